@@ -1,0 +1,21 @@
+# fovea_common: foveation model, partition, sampling, codecs, metrics, frames, cloud files.
+add_library(fovea_common STATIC
+  src/foveation.cpp
+  src/profile_io.cpp
+  src/partition.cpp
+  src/foveate.cpp
+  src/sampling.cpp
+  src/frames.cpp
+  src/metrics.cpp
+  src/cloud_io.cpp
+  src/codec/codec.cpp
+  src/codec/raw_codec.cpp
+  src/codec/pcl_octree_codec.cpp
+)
+fovea_target_options(fovea_common)
+target_include_directories(fovea_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(fovea_common
+  PUBLIC Eigen3::Eigen
+  PRIVATE yaml-cpp ZLIB::ZLIB ${PCL_LIBRARIES})
+target_include_directories(fovea_common SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})

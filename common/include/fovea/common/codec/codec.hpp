@@ -1,0 +1,74 @@
+#pragma once
+// Point-cloud codecs behind one interface, selected by name (profile YAML `codec:` or --codec).
+//
+// Every encoded buffer is an envelope (all integers little-endian):
+//   offset size field
+//        0    4 magic "FVCD"
+//        4    1 envelope format version (kEnvelopeVersion)
+//        5    1 codec id (CodecId)
+//        6    1 codec payload format version
+//        7    1 flags (0; reserved)
+//        8    4 point count of the encoded cloud (upper bound of the decoded count)
+//       12    4 payload size in bytes
+//       16    4 CRC-32 (zlib) of bytes [0, 16) and of the payload
+//       20    … payload
+// The decoder checks the magic, versions, sizes against the remaining input and the point count
+// against a configured maximum before allocating anything.
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "fovea/common/foveation.hpp"
+#include "fovea/common/point.hpp"
+
+namespace fovea::codec {
+
+enum class CodecId : std::uint8_t { raw = 1, pcl_octree = 2, draco = 3, fovea = 4 };
+inline constexpr std::uint8_t kEnvelopeVersion = 1;
+inline constexpr std::size_t kEnvelopeSize = 20;
+
+const char* to_string(CodecId id);
+
+/// What the encoder knows about the region it encodes.
+struct EncodeContext {
+  double voxel_size_m = 0;  ///< the region's sampling voxel size; 0 for an unsampled region
+};
+
+struct DecodeLimits {
+  std::uint32_t max_points = 20'000'000;  ///< refuse buffers that claim more points
+};
+
+/// Result of decoding: ok, or an error saying what is wrong with the bytes.
+struct DecodeResult {
+  bool ok = false;
+  std::string error;
+  CodecId codec = CodecId::raw;
+  Cloud points;
+};
+
+/// A codec instance with its settings. encode() is const and thread-safe.
+class Codec {
+ public:
+  virtual ~Codec() = default;
+  virtual CodecId id() const = 0;
+  virtual std::uint8_t payload_version() const = 0;
+  /// Human-readable effective settings, e.g. "profile=MED_RES_ONLINE_COMPRESSION_WITH_COLOR".
+  virtual std::string settings() const = 0;
+  /// Whether decoding yields exactly the encoded point count (false for voxelizing codecs).
+  virtual bool preserves_count() const { return true; }
+  /// Payload only; the envelope is added by encode().
+  virtual std::vector<std::uint8_t> encode_payload(std::span<const Point> cloud, const EncodeContext& ctx) const = 0;
+};
+
+/// Builds a codec from a spec; throws InputError naming `where` for an unknown codec or setting.
+std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& where);
+
+/// Envelope + payload.
+std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> cloud, const EncodeContext& ctx = {});
+
+/// Decodes any envelope whatever its codec. Never throws on bad bytes: returns !ok with a reason.
+DecodeResult decode(std::span<const std::uint8_t> bytes, const DecodeLimits& limits = {});
+
+}  // namespace fovea::codec

@@ -1,0 +1,57 @@
+#pragma once
+// The foveation stage of one frame: partition (Alg. 1) → d0 (Eq. 9–10) → per-region voxel size
+// (Eq. 11–12) → sampling (Eq. 13). Pure; the caller encodes and ships the regions.
+#include <vector>
+
+#include "fovea/common/foveation.hpp"
+#include "fovea/common/partition.hpp"
+#include "fovea/common/sampling.hpp"
+
+namespace fovea {
+
+struct FoveatedRegion {
+  const RegionSpec* spec = nullptr;  ///< points into the profile passed to foveate()
+  double voxel_size_m = 0;           ///< 0 for an unsampled region
+  std::size_t points_in = 0;
+  Cloud points;                      ///< sampled output
+};
+
+struct FoveatedFrame {
+  D0 d0;
+  std::vector<FoveatedRegion> regions;
+  double partition_ms = 0;
+  double sampling_ms = 0;
+  std::size_t points_in = 0;
+  std::size_t points_out() const;
+};
+
+/// Voxel size of a region for a given d0 (0 when the region is not sampled).
+double region_voxel_m(const Profile& profile, const RegionSpec& region, double d0_m);
+
+/// The psnr radius R of the paper: mean of the F3 voxel sizes of regions 1–5 (inner eccentricities
+/// 5, 8, 18, 30, 60 degrees) for the given d0.
+double default_psnr_radius_m(const AcuityModel& acuity, double d0_m);
+
+/// The stage with its working memory: a frame loop that reuses one Foveator allocates nothing once
+/// warm (on this VM a fresh page costs more than sampling the points on it). Not thread-safe: one
+/// per pipeline thread.
+class Foveator {
+ public:
+  /// Runs the stage. `gaze_hit` (may be null) is the ray-cast hit, used for d0 when the fovea cone
+  /// is empty. The result stays valid until the next run(). Throws std::invalid_argument for a
+  /// zero gaze direction.
+  const FoveatedFrame& run(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
+                           const Eigen::Vector3d* gaze_hit = nullptr);
+
+ private:
+  PartitionResult part_;
+  VoxelSampler sampler_;
+  FoveatedFrame frame_;
+  std::vector<double> outer_;
+};
+
+/// One-off convenience over a temporary Foveator.
+FoveatedFrame foveate(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
+                      const Eigen::Vector3d* gaze_hit = nullptr);
+
+}  // namespace fovea

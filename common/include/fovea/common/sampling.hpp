@@ -1,0 +1,46 @@
+#pragma once
+// Foveated sampling (Eq. 13): each occupied voxel of a grid anchored at the map origin is replaced
+// by the centroid of its points (position and mean colour).
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "fovea/common/point.hpp"
+
+namespace fovea {
+
+/// Voxel-centroid downsampling with voxel index floor(p / voxel_m) per axis, so the grid has its
+/// origin at (0,0,0) and results are reproducible. Output order = order of each voxel's first point.
+///
+/// The sampler keeps its hash table and accumulators between calls: a frame loop that reuses one
+/// sampler allocates nothing in steady state (fresh pages cost more than the sampling itself on a
+/// VM). Not thread-safe: one sampler per thread.
+class VoxelSampler {
+ public:
+  /// Replaces `out` with the sampled cloud. voxel_m <= 0 copies the input unchanged.
+  void sample(std::span<const Point> cloud, double voxel_m, Cloud& out);
+
+  struct Slot {
+    std::int32_t ix, iy, iz;
+    std::uint32_t idx;
+  };
+  struct Sums {
+    double sx, sy, sz;
+    std::uint64_t sr, sg, sb;
+    std::uint32_t count, slot;
+  };
+
+ private:
+  std::uint32_t find_or_insert(std::int32_t ix, std::int32_t iy, std::int32_t iz);
+  std::uint32_t insert(std::size_t slot, std::int32_t ix, std::int32_t iy, std::int32_t iz);
+  void grow();
+
+  std::vector<Slot> slots_;
+  std::size_t mask_ = 0;
+  std::vector<Sums> sums_;
+};
+
+/// Convenience: one-off sampling with a temporary sampler.
+Cloud voxel_centroids(std::span<const Point> cloud, double voxel_m);
+
+}  // namespace fovea

@@ -1,0 +1,156 @@
+#include "fovea/common/cloud_io.hpp"
+
+#include <pcl/PCLPointCloud2.h>
+#include <pcl/conversions.h>
+#include <pcl/io/pcd_io.h>
+#include <pcl/io/ply_io.h>
+#include <pcl/console/print.h>
+#include <pcl/point_types.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "fovea/common/error.hpp"
+
+namespace fovea {
+
+namespace {
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+bool has_field(const pcl::PCLPointCloud2& blob, const char* name) {
+  for (const auto& f : blob.fields)
+    if (f.name == name) return true;
+  return false;
+}
+
+pcl::PointCloud<pcl::PointXYZRGB> to_pcl(const Cloud& cloud) {
+  pcl::PointCloud<pcl::PointXYZRGB> pc;
+  pc.resize(cloud.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    auto& q = pc[i];
+    q.x = cloud[i].x;
+    q.y = cloud[i].y;
+    q.z = cloud[i].z;
+    q.r = cloud[i].r;
+    q.g = cloud[i].g;
+    q.b = cloud[i].b;
+  }
+  pc.width = static_cast<std::uint32_t>(cloud.size());
+  pc.height = 1;
+  pc.is_dense = true;
+  return pc;
+}
+
+/// PCL's readers trust their input (a header without points or a short data section crashes them),
+/// so check what they will rely on before handing them the file.
+void check_pcd(const std::string& path) {
+  pcl::PCDReader reader;
+  pcl::PCLPointCloud2 header;
+  Eigen::Vector4f origin;
+  Eigen::Quaternionf orientation;
+  int version = 0, data_type = 0;
+  unsigned int data_idx = 0;
+  if (reader.readHeader(path, header, origin, orientation, version, data_type, data_idx) < 0)
+    throw_input_error(path, "corrupt PCD header");
+  const std::uint64_t points = std::uint64_t{header.width} * header.height;
+  if (points == 0) throw_input_error(path, "PCD file declares no points");
+  if (header.point_step == 0 || header.fields.empty()) throw_input_error(path, "PCD header declares no fields");
+  const std::uint64_t size = std::filesystem::file_size(path);
+  if (data_idx > size) throw_input_error(path, "PCD file is truncated (header runs past the end)");
+  if (data_type == 1 && size - data_idx < points * header.point_step)  // binary
+    throw_input_error(path, "PCD file is truncated: binary data needs " + std::to_string(points * header.point_step) +
+                                " bytes, " + std::to_string(size - data_idx) + " present");
+  if (data_type == 2) {  // binary_compressed: u32 compressed size, u32 uncompressed size, LZF data
+    std::ifstream in(path, std::ios::binary);
+    in.seekg(data_idx);
+    std::uint32_t sizes[2] = {0, 0};
+    in.read(reinterpret_cast<char*>(sizes), sizeof sizes);
+    if (!in || size - data_idx - 8 < sizes[0]) throw_input_error(path, "PCD file is truncated (compressed data)");
+    if (sizes[1] != points * header.point_step)
+      throw_input_error(path, "PCD file is corrupt: uncompressed size does not match the header");
+  }
+}
+
+void check_ply(const std::string& path) {
+  std::ifstream in(path);
+  std::string line;
+  if (!std::getline(in, line) || line.rfind("ply", 0) != 0) throw_input_error(path, "not a PLY file (no 'ply' magic)");
+  bool vertex = false;
+  while (std::getline(in, line)) {
+    if (line.rfind("element vertex ", 0) == 0) vertex = std::stoll("0" + line.substr(15)) > 0;
+    if (line.rfind("end_header", 0) == 0) {
+      if (!vertex) throw_input_error(path, "PLY file declares no vertices");
+      return;
+    }
+  }
+  throw_input_error(path, "PLY header has no end_header");
+}
+
+}  // namespace
+
+Cloud load_cloud(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) throw_input_error(path, "no such file");
+  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);  // our error line is the only one
+  pcl::PCLPointCloud2 blob;
+  int rc = -1;
+  try {
+    if (ends_with(path, ".pcd")) {
+      check_pcd(path);
+      rc = pcl::io::loadPCDFile(path, blob);
+    } else if (ends_with(path, ".ply")) {
+      check_ply(path);
+      rc = pcl::io::loadPLYFile(path, blob);
+    } else
+      throw_input_error(path, "unknown point-cloud format (expected .pcd or .ply)");
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw_input_error(path, std::string("corrupt point-cloud file: ") + e.what());
+  }
+  if (rc < 0) throw_input_error(path, "corrupt or unreadable point-cloud file");
+  if (!has_field(blob, "x") || !has_field(blob, "y") || !has_field(blob, "z"))
+    throw_input_error(path, "point-cloud file has no x, y, z fields");
+  const bool colour = has_field(blob, "rgb") || has_field(blob, "rgba") || has_field(blob, "red");
+  if (blob.data.size() < std::size_t{blob.width} * blob.height * blob.point_step)
+    throw_input_error(path, "point-cloud file is truncated");
+
+  Cloud out;
+  if (colour) {
+    pcl::PointCloud<pcl::PointXYZRGB> pc;
+    pcl::fromPCLPointCloud2(blob, pc);
+    out.reserve(pc.size());
+    for (const auto& q : pc)
+      if (std::isfinite(q.x) && std::isfinite(q.y) && std::isfinite(q.z)) out.push_back({q.x, q.y, q.z, q.r, q.g, q.b, 255});
+  } else {
+    pcl::PointCloud<pcl::PointXYZ> pc;
+    pcl::fromPCLPointCloud2(blob, pc);
+    out.reserve(pc.size());
+    for (const auto& q : pc)
+      if (std::isfinite(q.x) && std::isfinite(q.y) && std::isfinite(q.z)) out.push_back({q.x, q.y, q.z, 255, 255, 255, 255});
+  }
+  return out;
+}
+
+void save_pcd(const std::string& path, const Cloud& cloud) {
+  const auto pc = to_pcl(cloud);
+  if (cloud.empty()) {
+    // PCL refuses to write an empty cloud; an empty region is legitimate, so write the header alone.
+    pcl::PCDWriter w;
+    pcl::PCLPointCloud2 blob;
+    pcl::toPCLPointCloud2(pc, blob);
+    if (w.writeASCII(path, blob) < 0) throw std::runtime_error(path + ": cannot write PCD");
+    return;
+  }
+  if (pcl::io::savePCDFileBinary(path, pc) < 0) throw std::runtime_error(path + ": cannot write PCD");
+}
+
+void save_ply(const std::string& path, const Cloud& cloud) {
+  if (pcl::io::savePLYFileBinary(path, to_pcl(cloud)) < 0) throw std::runtime_error(path + ": cannot write PLY");
+}
+
+}  // namespace fovea

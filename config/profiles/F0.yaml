@@ -1,0 +1,9 @@
+# F0 (§4.2): the whole cloud downsampled at the near-peripheral voxel size (E = 18°).
+# Acuity model MAR(E) = m·E + MAR0 (Eq. 1). A sampled region uses the voxel size
+# v = d0·tan(MAR0)·MAR(E)/MAR0 (Eq. 8–12) at E = voxel_eccentricity_deg; d0 is the distance from the
+# eye to the centroid of the points inside the 5° fovea cone. Eccentricities are half-angles (deg).
+name: F0
+acuity: {slope_deg_per_deg: 0.022, mar0_arcmin: 1.0}
+regions:
+  - {name: whole, eccentricity_deg: [0, 180], sampled: true, voxel_eccentricity_deg: 18}
+codec: {name: raw}

@@ -1,0 +1,12 @@
+# F1 (§4.2): fovea, parafovea, perifovea, and the remainder at the far-peripheral size (E = 60°).
+# Acuity model MAR(E) = m·E + MAR0 (Eq. 1). A sampled region uses the voxel size
+# v = d0·tan(MAR0)·MAR(E)/MAR0 (Eq. 8–12) at E = voxel_eccentricity_deg; d0 is the distance from the
+# eye to the centroid of the points inside the 5° fovea cone. Eccentricities are half-angles (deg).
+name: F1
+acuity: {slope_deg_per_deg: 0.022, mar0_arcmin: 1.0}
+regions:
+  - {name: fovea, eccentricity_deg: [0, 5], sampled: false}
+  - {name: parafovea, eccentricity_deg: [5, 8], sampled: true, voxel_eccentricity_deg: 5}
+  - {name: perifovea, eccentricity_deg: [8, 18], sampled: true, voxel_eccentricity_deg: 8}
+  - {name: remainder, eccentricity_deg: [18, 180], sampled: true, voxel_eccentricity_deg: 60}
+codec: {name: raw}

@@ -1,0 +1,14 @@
+# F3 (§4.2): all six retinal regions of Table II, each at its own inner eccentricity.
+# Acuity model MAR(E) = m·E + MAR0 (Eq. 1). A sampled region uses the voxel size
+# v = d0·tan(MAR0)·MAR(E)/MAR0 (Eq. 8–12) at E = voxel_eccentricity_deg; d0 is the distance from the
+# eye to the centroid of the points inside the 5° fovea cone. Eccentricities are half-angles (deg).
+name: F3
+acuity: {slope_deg_per_deg: 0.022, mar0_arcmin: 1.0}
+regions:
+  - {name: fovea, eccentricity_deg: [0, 5], sampled: false}
+  - {name: parafovea, eccentricity_deg: [5, 8], sampled: true, voxel_eccentricity_deg: 5}
+  - {name: perifovea, eccentricity_deg: [8, 18], sampled: true, voxel_eccentricity_deg: 8}
+  - {name: near_peripheral, eccentricity_deg: [18, 30], sampled: true, voxel_eccentricity_deg: 18}
+  - {name: mid_peripheral, eccentricity_deg: [30, 60], sampled: true, voxel_eccentricity_deg: 30}
+  - {name: far_peripheral, eccentricity_deg: [60, 180], sampled: true, voxel_eccentricity_deg: 60}
+codec: {name: raw}

@@ -1,0 +1,55 @@
+#pragma once
+// Embree gaze ray caster: the map's points (surfels) as oriented discs, answering the gaze ray
+// from eye H along L with the hit G (Algorithm 1's ray L = H→G, and d0 when the fovea cone is
+// empty). Embree stays behind a pimpl so that its headers never leak into other translation units.
+#include <Eigen/Core>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <span>
+
+#include "fovea/common/point.hpp"
+
+namespace fovea::server {
+
+/// One disc: centre (map frame, metres), unit normal and radius (metres).
+struct Disc {
+  Eigen::Vector3f center;
+  Eigen::Vector3f normal;
+  float radius_m;
+};
+
+struct GazeHit {
+  Eigen::Vector3d point;      ///< hit G, map frame, metres
+  double distance_m;          ///< |H − G|
+  std::uint32_t surfel_id;    ///< index of the disc that was hit
+};
+
+/// Not thread-safe for build(); cast() may be called from several threads once built.
+class GazeRaycaster {
+ public:
+  GazeRaycaster();
+  ~GazeRaycaster();
+  GazeRaycaster(const GazeRaycaster&) = delete;
+  GazeRaycaster& operator=(const GazeRaycaster&) = delete;
+
+  /// (Re)builds the scene from discs. An empty span gives a scene that never hits.
+  void build(std::span<const Disc> discs);
+
+  /// Builds from a plain cloud without normals: each point becomes a disc of `radius_m` facing
+  /// the eye (normal = unit(eye − p)), which is how a static map is ray cast in one-shot mode.
+  void build_facing(std::span<const Point> cloud, const Eigen::Vector3d& eye, float radius_m);
+
+  /// Nearest hit along eye + t·dir, t in (0, max_distance_m]; nullopt when nothing is hit or
+  /// dir is zero.
+  std::optional<GazeHit> cast(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
+                              double max_distance_m = 1e4) const;
+
+  std::size_t size() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace fovea::server

@@ -1,0 +1,98 @@
+// remote_server: the remote-site daemon. Today it runs the one-shot offline mode (--once); the
+// streaming daemon arrives with the daemons work.
+#include <spdlog/spdlog.h>
+
+#include <boost/program_options.hpp>
+#include <iostream>
+#include <sstream>
+
+#include "fovea/common/error.hpp"
+#include "fovea/common/profile_io.hpp"
+#include "fovea/server/oneshot.hpp"
+
+namespace po = boost::program_options;
+
+namespace {
+
+Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
+  std::stringstream ss(text);
+  std::string item;
+  double v[3];
+  int n = 0;
+  while (std::getline(ss, item, ',')) {
+    if (n == 3) fovea::throw_input_error(what, "expected X,Y,Z, got '" + text + "'");
+    try {
+      std::size_t used = 0;
+      v[n] = std::stod(item, &used);
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      fovea::throw_input_error(what, "'" + item + "' is not a number in '" + text + "'");
+    }
+    if (!std::isfinite(v[n])) fovea::throw_input_error(what, "value '" + item + "' is not finite");
+    ++n;
+  }
+  if (n != 3) fovea::throw_input_error(what, "expected X,Y,Z, got '" + text + "'");
+  return {v[0], v[1], v[2]};
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  po::options_description desc("remote_server options");
+  // clang-format off
+  desc.add_options()
+    ("help,h", "show this help")
+    ("once", "one-shot offline mode: foveate a static map for one eye/gaze and dump the regions")
+    ("map", po::value<std::string>(), "static map (.pcd or .ply), map frame, metres")
+    ("profile", po::value<std::string>(), "profile YAML (config/profiles/F0..F3, FREF)")
+    ("eye", po::value<std::string>(), "eye position H as X,Y,Z (map frame, metres)")
+    ("gaze", po::value<std::string>(), "gaze direction L as DX,DY,DZ (map frame)")
+    ("dump", po::value<std::string>(), "output directory for region_<k>.bin and stats.json")
+    ("dump-pcd", "also write decoded region_<k>.pcd and all.pcd")
+    ("codec", po::value<std::string>(), "override the profile's codec: NAME[:key=value,...]")
+    ("gaze-hit-radius", po::value<float>()->default_value(0.005f), "disc radius of map points for the gaze ray cast (m)")
+    ("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
+  // clang-format on
+  po::variables_map vm;
+  try {
+    po::store(po::parse_command_line(argc, argv, desc), vm);
+    po::notify(vm);
+  } catch (const po::error& e) {
+    std::cerr << "remote_server: " << e.what() << "\n";
+    return 2;
+  }
+  if (vm.count("help")) {
+    std::cout << desc << "\n";
+    return 0;
+  }
+  spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
+  if (!vm.count("once")) {
+    std::cerr << "remote_server: only the one-shot mode (--once) exists yet; the streaming daemon is not built\n";
+    return 2;
+  }
+  try {
+    fovea::server::OnceOptions o;
+    for (const char* required : {"map", "profile", "eye", "gaze", "dump"})
+      if (!vm.count(required)) fovea::throw_input_error(std::string("--") + required, "required with --once");
+    o.map_path = vm["map"].as<std::string>();
+    o.profile_path = vm["profile"].as<std::string>();
+    o.eye_m = parse_vec3(vm["eye"].as<std::string>(), "--eye");
+    o.gaze = parse_vec3(vm["gaze"].as<std::string>(), "--gaze");
+    if (o.gaze.norm() == 0) fovea::throw_input_error("--gaze", "gaze direction is the zero vector");
+    o.dump_dir = vm["dump"].as<std::string>();
+    o.dump_pcd = vm.count("dump-pcd") > 0;
+    if (vm.count("codec")) o.codec_override = fovea::parse_codec_spec(vm["codec"].as<std::string>(), "--codec");
+    o.gaze_hit_radius_m = vm["gaze-hit-radius"].as<float>();
+    if (!(o.gaze_hit_radius_m > 0)) fovea::throw_input_error("--gaze-hit-radius", "must be > 0");
+    const auto s = fovea::server::run_once(o);
+    spdlog::info("once: {} -> {} points, {} bytes, d0 = {:.3f} m, written to {}", s.points_in, s.points_out, s.bytes,
+                 s.d0_m, o.dump_dir);
+    return 0;
+  } catch (const fovea::InputError& e) {
+    std::cerr << "remote_server: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "remote_server: internal error: " << e.what() << "\n";
+    return 1;
+  }
+}

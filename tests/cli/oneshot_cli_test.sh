@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# The one-shot command-line contract on the real binaries: exit 0 and complete output for good
+# input; exit 2 and one error line naming the file/option for bad input, with no stats.json left.
+set -u
+BIN=$1 SRC=$2 DATA=$3
+MAP=$DATA/pcl/office1.pcd
+if [[ ! -f $MAP ]]; then
+  if [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]]; then echo "FAIL: required test data missing: $MAP"; exit 1; fi
+  echo "SKIP: test data missing: $MAP"; exit 0
+fi
+T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
+fails=0 passes=0
+check() { # name, expected status, expected stderr substring, command...
+  local name=$1 want=$2 needle=$3; shift 3
+  "$@" >"$T/out" 2>"$T/err"; local got=$?
+  if [[ $got -ne $want ]]; then echo "FAIL $name: exit $got, want $want; stderr: $(cat "$T/err")"; ((fails++)); return; fi
+  if [[ -n $needle ]] && ! grep -qF -- "$needle" "$T/err"; then echo "FAIL $name: stderr lacks '$needle': $(cat "$T/err")"; ((fails++)); return; fi
+  if [[ $want -eq 2 ]] && [[ $(grep -c . "$T/err") -ne 1 ]]; then echo "FAIL $name: want one error line, got: $(cat "$T/err")"; ((fails++)); return; fi
+  echo "ok   $name"; ((passes++))
+}
+once() { "$BIN/remote_server" --once --log-level warn "$@"; }
+P=$SRC/config/profiles
+
+check good-F2 0 "" once --map "$MAP" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/ok" --dump-pcd
+for f in stats.json region_0.bin region_4.bin region_0.pcd all.pcd; do
+  [[ -s $T/ok/$f ]] || { echo "FAIL good-F2: $f missing"; ((fails++)); }
+done
+check decode 0 "" "$BIN/operator_client" --decode "$T/ok" --reference "$MAP" --metrics-out "$T/m.json" --log-level warn
+grep -q '"psnr_vd_db"' "$T/m.json" && grep -q '"psnr_d1_db"' "$T/m.json" || { echo "FAIL decode: PSNRs missing"; ((fails++)); }
+
+# Bad input: one clear error line, exit 2, and no stats.json passed off as a result.
+printf 'not a pcd\n' >"$T/bad.pcd"
+check corrupt-map 2 "$T/bad.pcd" once --map "$T/bad.pcd" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b1"
+head -c 300000 "$MAP" >"$T/short.pcd"
+check truncated-map 2 "$T/short.pcd: PCD file is truncated" once --map "$T/short.pcd" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b9"
+head -c 100 "$MAP" >"$T/headonly.pcd"
+check header-only-map 2 "$T/headonly.pcd" once --map "$T/headonly.pcd" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b10"
+printf 'ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n' >"$T/bad.ply"
+check corrupt-ply 2 "$T/bad.ply" once --map "$T/bad.ply" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b11"
+check missing-map 2 "/nonexistent.pcd: no such file" once --map /nonexistent.pcd --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b2"
+{ cat "$P/F2.yaml"; echo "speed: 3"; } >"$T/unknown.yaml"
+check unknown-key 2 "unknown key 'speed'" once --map "$MAP" --profile "$T/unknown.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b3"
+sed 's/\[5, 8\]/[5, 4]/' "$P/F2.yaml" >"$T/nonincr.yaml"
+check non-increasing 2 "must be increasing" once --map "$MAP" --profile "$T/nonincr.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b4"
+sed 's/\[0, 5\]/[-1, 5]/' "$P/F2.yaml" >"$T/neg.yaml"
+check negative-ecc 2 "non-negative" once --map "$MAP" --profile "$T/neg.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b5"
+check zero-gaze 2 "--gaze" once --map "$MAP" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,0 --dump "$T/b6"
+check bad-eye 2 "--eye" once --map "$MAP" --profile "$P/F2.yaml" --eye 0,x,0 --gaze 0,0,1 --dump "$T/b7"
+check unknown-codec 2 "unknown codec 'zip'" once --map "$MAP" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b8" --codec zip
+for d in b1 b2 b3 b4 b5 b6 b7 b8 b9 b10 b11; do [[ -e $T/$d/stats.json ]] && { echo "FAIL: $d has a stats.json"; ((fails++)); }; done
+
+cp -r "$T/ok" "$T/trunc"; truncate -s -5 "$T/trunc/region_2.bin"
+check truncated-region 2 "region_2.bin" "$BIN/operator_client" --decode "$T/trunc" --metrics-out "$T/t.json"
+[[ -e $T/t.json ]] && { echo "FAIL truncated-region: metrics written"; ((fails++)); }
+check codec-override 0 "" once --map "$MAP" --profile "$P/F1.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/ov" --codec pcl_octree:profile=LOW_RES_ONLINE_COMPRESSION_WITH_COLOR
+grep -q '"codec": "pcl_octree"' "$T/ov/stats.json" || { echo "FAIL codec-override: stats.json does not name pcl_octree"; ((fails++)); }
+
+echo "$passes passed, $fails failed"
+[[ $fails -eq 0 ]]
