@@ -30,6 +30,7 @@ if [[ ${FOVEA_SKIP_INSTALL:-0} != 1 && ${#missing[@]} -gt 0 ]]; then
 fi
 
 export CCACHE_DIR=${CCACHE_DIR:-$HOME/.cache/ccache}
+export CCACHE_BASEDIR=$ROOT  # relative paths in the cache key: clones elsewhere reuse it
 if [[ ! -f $BUILD/build.ninja ]]; then
   cmake -S "$ROOT" -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release
 fi
