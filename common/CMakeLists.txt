@@ -8,6 +8,8 @@ add_library(fovea_common STATIC
   src/frames.cpp
   src/metrics.cpp
   src/cloud_io.cpp
+  src/protocol/wire.cpp
+  src/protocol/messages.cpp
   src/codec/codec.cpp
   src/codec/raw_codec.cpp
   src/codec/pcl_octree_codec.cpp

@@ -1,0 +1,246 @@
+#pragma once
+// The Fovea wire protocol, shared by remote_server and operator_client.
+//
+// Every message is one frame: a 16-byte header, then the payload (integers little-endian).
+//   offset size field
+//        0    2 magic "FV"
+//        2    1 protocol version (kProtocolVersion)
+//        3    1 message type (MsgType)
+//        4    2 flags (0; reserved)
+//        6    2 reserved (0)
+//        8    4 payload length in bytes (checked against a maximum before anything is allocated)
+//       12    4 CRC-32 (zlib) of header bytes [0, 12) and of the payload
+// Frames: head pose and gaze travel in Unreal's frame U (left-handed, z up, centimetres), the
+// camera pose in the remote site's OpenGL world frame O (metres); see fovea/common/frames.hpp.
+// Timestamps are int64 nanoseconds of the sender's system clock (Unix epoch).
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <variant>
+#include <vector>
+
+namespace fovea::protocol {
+
+inline constexpr std::uint8_t kProtocolVersion = 1;
+inline constexpr std::size_t kHeaderSize = 16;
+inline constexpr std::uint32_t kDefaultMaxPayload = 64u << 20;  ///< 64 MiB
+inline constexpr std::size_t kMaxRegions = 16;
+
+enum class MsgType : std::uint8_t {
+  hello = 1,
+  welcome = 2,
+  auth_challenge = 3,
+  auth_response = 4,
+  gaze_sample = 5,
+  camera_pose = 6,
+  profile_switch = 7,
+  clock_ping = 8,
+  clock_pong = 9,
+  region_chunk = 10,
+  frame_manifest = 11,
+  robot_command = 12,
+  robot_state = 13,
+  statistics = 14,
+  error = 15,
+  goodbye = 16,
+  stream_hello = 17,
+  robot_control = 18,
+};
+const char* to_string(MsgType t);
+
+using Nonce = std::array<std::uint8_t, 32>;
+using Mac = std::array<std::uint8_t, 32>;
+
+/// Client → server, first message on the control session.
+struct Hello {
+  std::uint16_t version = kProtocolVersion;
+  std::string client_name;
+  std::uint32_t capabilities = 0;
+  std::string requested_profile;  ///< empty = the server's default
+};
+
+/// Camera intrinsics (pixels) and distortion (radial k1 k2, tangential p1 p2).
+struct Intrinsics {
+  std::uint32_t width = 0, height = 0;
+  double fx = 0, fy = 0, cx = 0, cy = 0, k1 = 0, k2 = 0, p1 = 0, p2 = 0;
+};
+
+/// Server → client after a successful hello (and authentication).
+struct Welcome {
+  std::uint16_t version = kProtocolVersion;
+  std::uint64_t session_id = 0;
+  std::string server_name;
+  std::uint32_t capabilities = 0;
+  std::vector<std::uint16_t> region_ports;  ///< one TCP port per region stream, index = region
+  Intrinsics intrinsics;
+  std::string profile;                      ///< profile in force
+  std::vector<std::string> profiles;        ///< profiles the client may switch to
+  std::int64_t server_time_ns = 0;
+};
+
+/// Server → client: prove knowledge of the key: reply HMAC-SHA256(key, "fovea-auth-v1" | nonce | name).
+struct AuthChallenge {
+  Nonce nonce{};
+};
+struct AuthResponse {
+  Mac mac{};
+};
+
+/// Operator gaze: head pose ᵁH (position cm, unit quaternion x y z w) and gaze direction ᵁD, in U.
+struct GazeSample {
+  std::uint64_t sequence = 0;
+  std::int64_t operator_time_ns = 0;
+  std::array<double, 3> head_position_cm{};
+  std::array<double, 4> head_orientation_xyzw{0, 0, 0, 1};
+  std::array<double, 3> gaze_direction{1, 0, 0};
+};
+
+/// Remote camera pose ᴼP (camera-to-world, O frame, metres).
+struct CameraPose {
+  std::int64_t time_ns = 0;
+  std::array<double, 3> position_m{};
+  std::array<double, 4> orientation_xyzw{0, 0, 0, 1};
+};
+
+struct ProfileSwitch {
+  std::string profile;
+};
+
+/// NTP-style exchange: t1 client send, t2 server receive, t3 server send (t4 = client receive).
+struct ClockPing {
+  std::int64_t t1_ns = 0;
+};
+struct ClockPong {
+  std::int64_t t1_ns = 0, t2_ns = 0, t3_ns = 0;
+};
+
+/// Header of one encoded region of one frame. `data` is a codec envelope (fovea/common/codec).
+struct RegionChunk {
+  std::uint64_t frame_id = 0;
+  std::uint8_t region_index = 0;
+  std::uint8_t region_count = 0;
+  std::int64_t capture_time_ns = 0;  ///< server clock, when the map snapshot was taken
+  std::int64_t encoded_time_ns = 0;  ///< server clock, when the chunk was ready to send
+  std::uint64_t gaze_sequence = 0;   ///< the gaze sample this partition used (0 = none yet)
+  std::uint8_t codec_id = 0;
+  float voxel_size_m = 0;            ///< 0 for an unsampled region
+  std::uint32_t point_count = 0;
+  std::vector<std::uint8_t> data;
+};
+
+struct RegionSummary {
+  std::uint32_t points = 0;
+  std::uint32_t bytes = 0;
+  float voxel_size_m = 0;
+  float inner_deg = 0, outer_deg = 0;
+};
+
+/// Server → client on the control session for every frame: what the region streams will carry.
+struct FrameManifest {
+  std::uint64_t frame_id = 0;
+  std::int64_t capture_time_ns = 0;
+  std::uint64_t gaze_sequence = 0;
+  std::string profile;
+  float d0_m = 0;
+  std::optional<std::array<float, 3>> gaze_hit_m;  ///< O frame
+  std::vector<RegionSummary> regions;
+  float partition_ms = 0, sampling_ms = 0, encoding_ms = 0;
+  CameraPose camera;
+};
+
+/// Robot joint-velocity command (operator → server). Units: rad/s; gripper width m.
+struct RobotCommandMsg {
+  std::uint64_t sequence = 0;
+  std::int64_t operator_time_ns = 0;
+  std::array<double, 7> joint_velocity{};
+  double gripper_width_m = 0;
+  std::uint32_t flags = 0;  ///< bit 0: emergency stop, bit 1: gripper command valid
+};
+
+/// Robot joint state (server → every operator). Units: rad, rad/s, m.
+struct RobotStateMsg {
+  std::uint64_t sequence = 0;
+  std::int64_t server_time_ns = 0;
+  std::uint64_t last_command_sequence = 0;
+  std::array<double, 7> q{};
+  std::array<double, 7> dq{};
+  double gripper_width_m = 0;
+  std::uint32_t flags = 0;  ///< bit 0: you hold control, 1: someone holds control, 2: watchdog, 3: e-stop
+  std::uint32_t clamped_commands = 0;
+  std::uint32_t dropped_commands = 0;
+};
+
+/// Operator → server: request (true) or release (false) control of the robot.
+struct RobotControl {
+  bool acquire = true;
+};
+
+/// Free-form statistics as one JSON object (server → client, once a second).
+struct Statistics {
+  std::string json;
+};
+
+enum class ErrorCode : std::uint16_t {
+  bad_message = 1,
+  version_mismatch = 2,
+  auth_failed = 3,
+  unknown_profile = 4,
+  server_full = 5,
+  bad_stream = 6,
+  robot_refused = 7,
+  internal = 8,
+};
+struct Error {
+  ErrorCode code = ErrorCode::bad_message;
+  std::string reason;
+};
+
+struct Goodbye {
+  std::string reason;
+};
+
+/// Client → server, first message on a region stream: binds the socket to a control session.
+/// token = HMAC-SHA256(key, "fovea-stream-v1" | session_id | region_index) (zeros without auth).
+struct StreamHello {
+  std::uint64_t session_id = 0;
+  std::uint8_t region_index = 0;
+  Mac token{};
+};
+
+using Message = std::variant<Hello, Welcome, AuthChallenge, AuthResponse, GazeSample, CameraPose, ProfileSwitch,
+                             ClockPing, ClockPong, RegionChunk, FrameManifest, RobotCommandMsg, RobotStateMsg,
+                             Statistics, Error, Goodbye, StreamHello, RobotControl>;
+
+MsgType type_of(const Message& m);
+
+/// Serializes a message into one frame (header + payload).
+std::vector<std::uint8_t> encode(const Message& m);
+
+/// Frame prefix for a region chunk whose codec bytes are sent separately (scatter/gather, no copy
+/// of `data`): header + chunk fields; the CRC covers the prefix and `data`.
+std::vector<std::uint8_t> encode_region_chunk_prefix(const RegionChunk& header_fields, std::span<const std::uint8_t> data);
+
+struct Header {
+  MsgType type{};
+  std::uint16_t flags = 0;
+  std::uint32_t payload_size = 0;
+  std::uint32_t crc = 0;
+};
+
+/// Parses and checks a 16-byte header: magic, version, known type, reserved bits, payload size
+/// <= max_payload. Returns the error reason on failure.
+std::variant<Header, std::string> parse_header(std::span<const std::uint8_t> bytes16,
+                                               std::uint32_t max_payload = kDefaultMaxPayload);
+
+/// Checks the CRC and decodes the payload. Returns the error reason on failure (never throws on
+/// bad bytes; trailing bytes are an error).
+std::variant<Message, std::string> decode_payload(const Header& h, std::span<const std::uint8_t> header16,
+                                                  std::span<const std::uint8_t> payload);
+
+/// Convenience: decode one complete frame (header + payload, nothing more).
+std::variant<Message, std::string> decode_frame(std::span<const std::uint8_t> frame,
+                                                std::uint32_t max_payload = kDefaultMaxPayload);
+
+}  // namespace fovea::protocol

@@ -1,0 +1,469 @@
+#include "fovea/common/protocol/messages.hpp"
+
+#include <zlib.h>
+
+#include <cmath>
+#include <stdexcept>
+#include <type_traits>
+
+#include "fovea/common/protocol/wire.hpp"
+
+namespace fovea::protocol {
+
+namespace {
+
+constexpr std::uint8_t kMagic0 = 'F', kMagic1 = 'V';
+constexpr std::size_t kMaxListItems = 256;
+
+template <class... Ts>
+struct overloaded : Ts... {
+  using Ts::operator()...;
+};
+template <class... Ts>
+overloaded(Ts...) -> overloaded<Ts...>;
+
+template <std::size_t N>
+void put(ByteWriter& w, const std::array<double, N>& a) {
+  for (double v : a) w.f64(v);
+}
+template <std::size_t N>
+void get(ByteReader& r, std::array<double, N>& a) {
+  for (double& v : a) v = r.f64();
+}
+
+// ---- per-message payloads -------------------------------------------------------------------
+
+void write(ByteWriter& w, const Hello& m) {
+  w.u16(m.version);
+  w.str(m.client_name);
+  w.u32(m.capabilities);
+  w.str(m.requested_profile);
+}
+void read(ByteReader& r, Hello& m) {
+  m.version = r.u16();
+  m.client_name = r.str();
+  m.capabilities = r.u32();
+  m.requested_profile = r.str();
+}
+
+void write(ByteWriter& w, const Intrinsics& m) {
+  w.u32(m.width);
+  w.u32(m.height);
+  for (double v : {m.fx, m.fy, m.cx, m.cy, m.k1, m.k2, m.p1, m.p2}) w.f64(v);
+}
+void read(ByteReader& r, Intrinsics& m) {
+  m.width = r.u32();
+  m.height = r.u32();
+  for (double* v : {&m.fx, &m.fy, &m.cx, &m.cy, &m.k1, &m.k2, &m.p1, &m.p2}) *v = r.f64();
+}
+
+void write(ByteWriter& w, const Welcome& m) {
+  w.u16(m.version);
+  w.u64(m.session_id);
+  w.str(m.server_name);
+  w.u32(m.capabilities);
+  w.u8(static_cast<std::uint8_t>(m.region_ports.size()));
+  for (auto p : m.region_ports) w.u16(p);
+  write(w, m.intrinsics);
+  w.str(m.profile);
+  w.u8(static_cast<std::uint8_t>(m.profiles.size()));
+  for (const auto& p : m.profiles) w.str(p);
+  w.i64(m.server_time_ns);
+}
+void read(ByteReader& r, Welcome& m) {
+  m.version = r.u16();
+  m.session_id = r.u64();
+  m.server_name = r.str();
+  m.capabilities = r.u32();
+  const std::uint8_t n = r.u8();
+  if (n > kMaxRegions) r.fail("welcome lists " + std::to_string(n) + " region ports, more than " + std::to_string(kMaxRegions));
+  for (std::uint8_t i = 0; i < n && r.ok(); ++i) m.region_ports.push_back(r.u16());
+  read(r, m.intrinsics);
+  m.profile = r.str();
+  const std::uint8_t np = r.u8();
+  for (std::uint8_t i = 0; i < np && r.ok(); ++i) m.profiles.push_back(r.str());
+  m.server_time_ns = r.i64();
+}
+
+void write(ByteWriter& w, const AuthChallenge& m) { w.bytes(m.nonce); }
+void read(ByteReader& r, AuthChallenge& m) { m.nonce = r.fixed<32>(); }
+void write(ByteWriter& w, const AuthResponse& m) { w.bytes(m.mac); }
+void read(ByteReader& r, AuthResponse& m) { m.mac = r.fixed<32>(); }
+
+void write(ByteWriter& w, const GazeSample& m) {
+  w.u64(m.sequence);
+  w.i64(m.operator_time_ns);
+  put(w, m.head_position_cm);
+  put(w, m.head_orientation_xyzw);
+  put(w, m.gaze_direction);
+}
+void read(ByteReader& r, GazeSample& m) {
+  m.sequence = r.u64();
+  m.operator_time_ns = r.i64();
+  get(r, m.head_position_cm);
+  get(r, m.head_orientation_xyzw);
+  get(r, m.gaze_direction);
+  for (double v : m.head_position_cm) if (!std::isfinite(v)) r.fail("gaze sample: head position is not finite");
+  for (double v : m.head_orientation_xyzw) if (!std::isfinite(v)) r.fail("gaze sample: head orientation is not finite");
+  double n2 = 0;
+  for (double v : m.gaze_direction) {
+    if (!std::isfinite(v)) r.fail("gaze sample: gaze direction is not finite");
+    n2 += v * v;
+  }
+  if (r.ok() && !(n2 > 0)) r.fail("gaze sample: gaze direction is the zero vector");
+}
+
+void write(ByteWriter& w, const CameraPose& m) {
+  w.i64(m.time_ns);
+  put(w, m.position_m);
+  put(w, m.orientation_xyzw);
+}
+void read(ByteReader& r, CameraPose& m) {
+  m.time_ns = r.i64();
+  get(r, m.position_m);
+  get(r, m.orientation_xyzw);
+}
+
+void write(ByteWriter& w, const ProfileSwitch& m) { w.str(m.profile); }
+void read(ByteReader& r, ProfileSwitch& m) { m.profile = r.str(64); }
+void write(ByteWriter& w, const ClockPing& m) { w.i64(m.t1_ns); }
+void read(ByteReader& r, ClockPing& m) { m.t1_ns = r.i64(); }
+void write(ByteWriter& w, const ClockPong& m) {
+  w.i64(m.t1_ns);
+  w.i64(m.t2_ns);
+  w.i64(m.t3_ns);
+}
+void read(ByteReader& r, ClockPong& m) {
+  m.t1_ns = r.i64();
+  m.t2_ns = r.i64();
+  m.t3_ns = r.i64();
+}
+
+void write_chunk_fields(ByteWriter& w, const RegionChunk& m, std::uint32_t data_size) {
+  w.u64(m.frame_id);
+  w.u8(m.region_index);
+  w.u8(m.region_count);
+  w.i64(m.capture_time_ns);
+  w.i64(m.encoded_time_ns);
+  w.u64(m.gaze_sequence);
+  w.u8(m.codec_id);
+  w.f32(m.voxel_size_m);
+  w.u32(m.point_count);
+  w.u32(data_size);
+}
+void write(ByteWriter& w, const RegionChunk& m) {
+  write_chunk_fields(w, m, static_cast<std::uint32_t>(m.data.size()));
+  w.bytes(m.data);
+}
+void read(ByteReader& r, RegionChunk& m) {
+  m.frame_id = r.u64();
+  m.region_index = r.u8();
+  m.region_count = r.u8();
+  m.capture_time_ns = r.i64();
+  m.encoded_time_ns = r.i64();
+  m.gaze_sequence = r.u64();
+  m.codec_id = r.u8();
+  m.voxel_size_m = r.f32();
+  m.point_count = r.u32();
+  const std::uint32_t n = r.u32();
+  if (!r.ok()) return;
+  if (m.region_count == 0 || m.region_count > kMaxRegions || m.region_index >= m.region_count)
+    r.fail("region chunk: region " + std::to_string(m.region_index) + " of " + std::to_string(m.region_count));
+  const auto b = r.bytes(n);
+  m.data.assign(b.begin(), b.end());
+}
+
+void write(ByteWriter& w, const FrameManifest& m) {
+  w.u64(m.frame_id);
+  w.i64(m.capture_time_ns);
+  w.u64(m.gaze_sequence);
+  w.str(m.profile);
+  w.f32(m.d0_m);
+  w.u8(m.gaze_hit_m ? 1 : 0);
+  if (m.gaze_hit_m)
+    for (float v : *m.gaze_hit_m) w.f32(v);
+  w.u8(static_cast<std::uint8_t>(m.regions.size()));
+  for (const auto& r : m.regions) {
+    w.u32(r.points);
+    w.u32(r.bytes);
+    w.f32(r.voxel_size_m);
+    w.f32(r.inner_deg);
+    w.f32(r.outer_deg);
+  }
+  w.f32(m.partition_ms);
+  w.f32(m.sampling_ms);
+  w.f32(m.encoding_ms);
+  write(w, m.camera);
+}
+void read(ByteReader& r, FrameManifest& m) {
+  m.frame_id = r.u64();
+  m.capture_time_ns = r.i64();
+  m.gaze_sequence = r.u64();
+  m.profile = r.str(64);
+  m.d0_m = r.f32();
+  if (r.u8()) {
+    std::array<float, 3> h{};
+    for (float& v : h) v = r.f32();
+    m.gaze_hit_m = h;
+  }
+  const std::uint8_t n = r.u8();
+  if (n > kMaxRegions) r.fail("frame manifest lists " + std::to_string(n) + " regions");
+  for (std::uint8_t i = 0; i < n && r.ok(); ++i) {
+    RegionSummary s;
+    s.points = r.u32();
+    s.bytes = r.u32();
+    s.voxel_size_m = r.f32();
+    s.inner_deg = r.f32();
+    s.outer_deg = r.f32();
+    m.regions.push_back(s);
+  }
+  m.partition_ms = r.f32();
+  m.sampling_ms = r.f32();
+  m.encoding_ms = r.f32();
+  read(r, m.camera);
+}
+
+void write(ByteWriter& w, const RobotCommandMsg& m) {
+  w.u64(m.sequence);
+  w.i64(m.operator_time_ns);
+  put(w, m.joint_velocity);
+  w.f64(m.gripper_width_m);
+  w.u32(m.flags);
+}
+void read(ByteReader& r, RobotCommandMsg& m) {
+  m.sequence = r.u64();
+  m.operator_time_ns = r.i64();
+  get(r, m.joint_velocity);
+  m.gripper_width_m = r.f64();
+  m.flags = r.u32();
+  for (double v : m.joint_velocity)
+    if (!std::isfinite(v)) r.fail("robot command: joint velocity is not finite");
+  if (!std::isfinite(m.gripper_width_m)) r.fail("robot command: gripper width is not finite");
+}
+
+void write(ByteWriter& w, const RobotStateMsg& m) {
+  w.u64(m.sequence);
+  w.i64(m.server_time_ns);
+  w.u64(m.last_command_sequence);
+  put(w, m.q);
+  put(w, m.dq);
+  w.f64(m.gripper_width_m);
+  w.u32(m.flags);
+  w.u32(m.clamped_commands);
+  w.u32(m.dropped_commands);
+}
+void read(ByteReader& r, RobotStateMsg& m) {
+  m.sequence = r.u64();
+  m.server_time_ns = r.i64();
+  m.last_command_sequence = r.u64();
+  get(r, m.q);
+  get(r, m.dq);
+  m.gripper_width_m = r.f64();
+  m.flags = r.u32();
+  m.clamped_commands = r.u32();
+  m.dropped_commands = r.u32();
+}
+
+void write(ByteWriter& w, const RobotControl& m) { w.u8(m.acquire ? 1 : 0); }
+void read(ByteReader& r, RobotControl& m) {
+  const std::uint8_t v = r.u8();
+  if (v > 1) r.fail("robot control: flag must be 0 or 1");
+  m.acquire = v == 1;
+}
+
+void write(ByteWriter& w, const Statistics& m) {
+  const std::uint32_t n = static_cast<std::uint32_t>(m.json.size());
+  w.u32(n);
+  w.bytes({reinterpret_cast<const std::uint8_t*>(m.json.data()), m.json.size()});
+}
+void read(ByteReader& r, Statistics& m) {
+  const std::uint32_t n = r.u32();
+  if (n > (1u << 20)) r.fail("statistics larger than 1 MiB");
+  const auto b = r.bytes(n);
+  m.json.assign(b.begin(), b.end());
+}
+
+void write(ByteWriter& w, const Error& m) {
+  w.u16(static_cast<std::uint16_t>(m.code));
+  w.str(m.reason);
+}
+void read(ByteReader& r, Error& m) {
+  m.code = static_cast<ErrorCode>(r.u16());
+  m.reason = r.str();
+}
+void write(ByteWriter& w, const Goodbye& m) { w.str(m.reason); }
+void read(ByteReader& r, Goodbye& m) { m.reason = r.str(); }
+
+void write(ByteWriter& w, const StreamHello& m) {
+  w.u64(m.session_id);
+  w.u8(m.region_index);
+  w.bytes(m.token);
+}
+void read(ByteReader& r, StreamHello& m) {
+  m.session_id = r.u64();
+  m.region_index = r.u8();
+  m.token = r.fixed<32>();
+}
+
+// ---- framing ----------------------------------------------------------------------------------
+
+std::uint32_t crc_of(std::span<const std::uint8_t> head12, std::span<const std::uint8_t> a,
+                     std::span<const std::uint8_t> b = {}) {
+  uLong c = crc32(0L, Z_NULL, 0);
+  c = crc32(c, head12.data(), static_cast<uInt>(head12.size()));
+  for (auto part : {a, b})
+    for (std::size_t off = 0; off < part.size();) {
+      const std::size_t n = std::min<std::size_t>(part.size() - off, 1u << 30);
+      c = crc32(c, part.data() + off, static_cast<uInt>(n));
+      off += n;
+    }
+  return static_cast<std::uint32_t>(c);
+}
+
+void put_u32(std::uint8_t* p, std::uint32_t v) {
+  for (int i = 0; i < 4; ++i) p[i] = static_cast<std::uint8_t>(v >> (8 * i));
+}
+
+/// Writes the header for `type` in front of a payload of `size` bytes already at out[16...].
+void finish_header(std::vector<std::uint8_t>& out, MsgType type, std::size_t payload_size,
+                   std::span<const std::uint8_t> extra = {}) {
+  if (payload_size > UINT32_MAX) throw std::length_error("protocol payload larger than 4 GiB");
+  out[0] = kMagic0;
+  out[1] = kMagic1;
+  out[2] = kProtocolVersion;
+  out[3] = static_cast<std::uint8_t>(type);
+  out[4] = out[5] = out[6] = out[7] = 0;
+  put_u32(out.data() + 8, static_cast<std::uint32_t>(payload_size));
+  put_u32(out.data() + 12, crc_of({out.data(), 12}, {out.data() + kHeaderSize, out.size() - kHeaderSize}, extra));
+}
+
+template <typename T>
+std::variant<Message, std::string> decode_as(std::span<const std::uint8_t> payload) {
+  T m{};
+  ByteReader r(payload);
+  read(r, m);
+  if (!r.ok()) return std::string(to_string(type_of(Message{m}))) + ": " + r.error();
+  if (r.remaining() != 0)
+    return std::string(to_string(type_of(Message{m}))) + ": " + std::to_string(r.remaining()) + " trailing bytes";
+  return Message{std::move(m)};
+}
+
+}  // namespace
+
+const char* to_string(MsgType t) {
+  switch (t) {
+    case MsgType::hello: return "hello";
+    case MsgType::welcome: return "welcome";
+    case MsgType::auth_challenge: return "auth_challenge";
+    case MsgType::auth_response: return "auth_response";
+    case MsgType::gaze_sample: return "gaze_sample";
+    case MsgType::camera_pose: return "camera_pose";
+    case MsgType::profile_switch: return "profile_switch";
+    case MsgType::clock_ping: return "clock_ping";
+    case MsgType::clock_pong: return "clock_pong";
+    case MsgType::region_chunk: return "region_chunk";
+    case MsgType::frame_manifest: return "frame_manifest";
+    case MsgType::robot_command: return "robot_command";
+    case MsgType::robot_state: return "robot_state";
+    case MsgType::statistics: return "statistics";
+    case MsgType::error: return "error";
+    case MsgType::goodbye: return "goodbye";
+    case MsgType::stream_hello: return "stream_hello";
+    case MsgType::robot_control: return "robot_control";
+  }
+  return "unknown";
+}
+
+MsgType type_of(const Message& m) {
+  return std::visit(
+      overloaded{[](const Hello&) { return MsgType::hello; }, [](const Welcome&) { return MsgType::welcome; },
+                 [](const AuthChallenge&) { return MsgType::auth_challenge; },
+                 [](const AuthResponse&) { return MsgType::auth_response; },
+                 [](const GazeSample&) { return MsgType::gaze_sample; },
+                 [](const CameraPose&) { return MsgType::camera_pose; },
+                 [](const ProfileSwitch&) { return MsgType::profile_switch; },
+                 [](const ClockPing&) { return MsgType::clock_ping; },
+                 [](const ClockPong&) { return MsgType::clock_pong; },
+                 [](const RegionChunk&) { return MsgType::region_chunk; },
+                 [](const FrameManifest&) { return MsgType::frame_manifest; },
+                 [](const RobotCommandMsg&) { return MsgType::robot_command; },
+                 [](const RobotStateMsg&) { return MsgType::robot_state; },
+                 [](const Statistics&) { return MsgType::statistics; }, [](const Error&) { return MsgType::error; },
+                 [](const Goodbye&) { return MsgType::goodbye; },
+                 [](const StreamHello&) { return MsgType::stream_hello; },
+                 [](const RobotControl&) { return MsgType::robot_control; }},
+      m);
+}
+
+std::vector<std::uint8_t> encode(const Message& m) {
+  std::vector<std::uint8_t> out(kHeaderSize);
+  ByteWriter w(out);
+  std::visit([&w](const auto& msg) { write(w, msg); }, m);
+  finish_header(out, type_of(m), out.size() - kHeaderSize);
+  return out;
+}
+
+std::vector<std::uint8_t> encode_region_chunk_prefix(const RegionChunk& fields, std::span<const std::uint8_t> data) {
+  std::vector<std::uint8_t> out(kHeaderSize);
+  ByteWriter w(out);
+  write_chunk_fields(w, fields, static_cast<std::uint32_t>(data.size()));
+  finish_header(out, MsgType::region_chunk, out.size() - kHeaderSize + data.size(), data);
+  return out;
+}
+
+std::variant<Header, std::string> parse_header(std::span<const std::uint8_t> b, std::uint32_t max_payload) {
+  if (b.size() < kHeaderSize) return std::string("truncated header: ") + std::to_string(b.size()) + " bytes";
+  if (b[0] != kMagic0 || b[1] != kMagic1) return std::string("bad magic (not a Fovea peer)");
+  if (b[2] != kProtocolVersion)
+    return "protocol version " + std::to_string(b[2]) + ", this side speaks " + std::to_string(kProtocolVersion);
+  Header h;
+  h.type = static_cast<MsgType>(b[3]);
+  if (b[3] < 1 || b[3] > static_cast<std::uint8_t>(MsgType::robot_control))
+    return "unknown message type " + std::to_string(b[3]);
+  h.flags = static_cast<std::uint16_t>(b[4] | b[5] << 8);
+  if (h.flags != 0 || b[6] != 0 || b[7] != 0) return std::string("unknown flags or reserved bits set");
+  h.payload_size = std::uint32_t(b[8]) | std::uint32_t(b[9]) << 8 | std::uint32_t(b[10]) << 16 | std::uint32_t(b[11]) << 24;
+  h.crc = std::uint32_t(b[12]) | std::uint32_t(b[13]) << 8 | std::uint32_t(b[14]) << 16 | std::uint32_t(b[15]) << 24;
+  if (h.payload_size > max_payload)
+    return "payload of " + std::to_string(h.payload_size) + " bytes exceeds the maximum of " + std::to_string(max_payload);
+  return h;
+}
+
+std::variant<Message, std::string> decode_payload(const Header& h, std::span<const std::uint8_t> header16,
+                                                  std::span<const std::uint8_t> payload) {
+  if (payload.size() != h.payload_size) return std::string("payload size does not match the header");
+  if (crc_of(header16.first(12), payload) != h.crc) return std::string(to_string(h.type)) + ": checksum mismatch";
+  switch (h.type) {
+    case MsgType::hello: return decode_as<Hello>(payload);
+    case MsgType::welcome: return decode_as<Welcome>(payload);
+    case MsgType::auth_challenge: return decode_as<AuthChallenge>(payload);
+    case MsgType::auth_response: return decode_as<AuthResponse>(payload);
+    case MsgType::gaze_sample: return decode_as<GazeSample>(payload);
+    case MsgType::camera_pose: return decode_as<CameraPose>(payload);
+    case MsgType::profile_switch: return decode_as<ProfileSwitch>(payload);
+    case MsgType::clock_ping: return decode_as<ClockPing>(payload);
+    case MsgType::clock_pong: return decode_as<ClockPong>(payload);
+    case MsgType::region_chunk: return decode_as<RegionChunk>(payload);
+    case MsgType::frame_manifest: return decode_as<FrameManifest>(payload);
+    case MsgType::robot_command: return decode_as<RobotCommandMsg>(payload);
+    case MsgType::robot_state: return decode_as<RobotStateMsg>(payload);
+    case MsgType::statistics: return decode_as<Statistics>(payload);
+    case MsgType::error: return decode_as<Error>(payload);
+    case MsgType::goodbye: return decode_as<Goodbye>(payload);
+    case MsgType::stream_hello: return decode_as<StreamHello>(payload);
+    case MsgType::robot_control: return decode_as<RobotControl>(payload);
+  }
+  return std::string("unknown message type");
+}
+
+std::variant<Message, std::string> decode_frame(std::span<const std::uint8_t> frame, std::uint32_t max_payload) {
+  auto h = parse_header(frame, max_payload);
+  if (auto* e = std::get_if<std::string>(&h)) return *e;
+  const Header& hd = std::get<Header>(h);
+  if (frame.size() - kHeaderSize != hd.payload_size)
+    return "frame of " + std::to_string(frame.size()) + " bytes, header says " +
+           std::to_string(kHeaderSize + hd.payload_size);
+  return decode_payload(hd, frame.first(kHeaderSize), frame.subspan(kHeaderSize));
+}
+
+}  // namespace fovea::protocol

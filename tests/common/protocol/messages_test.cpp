@@ -1,0 +1,165 @@
+#include "fovea/common/protocol/messages.hpp"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+namespace fovea::protocol {
+namespace {
+
+std::vector<Message> samples() {
+  Welcome w;
+  w.session_id = 0x1122334455667788ull;
+  w.server_name = "remote-1";
+  w.capabilities = 5;
+  w.region_ports = {47801, 47802, 47803};
+  w.intrinsics = {640, 480, 585, 585, 320, 240, 0.1, -0.2, 0.001, 0.002};
+  w.profile = "F2";
+  w.profiles = {"F0", "F1", "F2", "F3", "FREF"};
+  w.server_time_ns = 1'700'000'000'000'000'000;
+  AuthChallenge ch;
+  for (std::size_t i = 0; i < 32; ++i) ch.nonce[i] = static_cast<std::uint8_t>(i * 7);
+  AuthResponse ar;
+  ar.mac[31] = 9;
+  GazeSample g{42, -5, {1.5, -2.5, 170}, {0, 0, 0.7071, 0.7071}, {1, 0.1, -0.2}};
+  CameraPose cp{77, {0.1, 0.2, 0.3}, {0, 1, 0, 0}};
+  RegionChunk rc;
+  rc.frame_id = 9;
+  rc.region_index = 2;
+  rc.region_count = 5;
+  rc.capture_time_ns = 123;
+  rc.encoded_time_ns = 456;
+  rc.gaze_sequence = 41;
+  rc.codec_id = 4;
+  rc.voxel_size_m = 0.0123f;
+  rc.point_count = 3;
+  rc.data = {1, 2, 3, 4, 5};
+  FrameManifest fm;
+  fm.frame_id = 9;
+  fm.capture_time_ns = 123;
+  fm.gaze_sequence = 41;
+  fm.profile = "F3";
+  fm.d0_m = 2.5f;
+  fm.gaze_hit_m = std::array<float, 3>{0.1f, 0.2f, 2.5f};
+  fm.regions = {{100, 2000, 0, 0, 5}, {50, 700, 0.004f, 5, 8}};
+  fm.partition_ms = 1;
+  fm.sampling_ms = 3;
+  fm.encoding_ms = 2;
+  fm.camera = cp;
+  RobotCommandMsg cmd{7, 8, {0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7}, 0.04, 2};
+  RobotStateMsg st{3, 4, 7, {1, 2, 3, 4, 5, 6, 7}, {0, 0, 0, 0, 0, 0, 0.1}, 0.08, 1, 2, 3};
+  StreamHello sh{0x1122334455667788ull, 3, {}};
+  sh.token[0] = 0xAB;
+  return {Hello{1, "operator-a", 3, "F1"},
+          w,
+          ch,
+          ar,
+          g,
+          cp,
+          ProfileSwitch{"FREF"},
+          ClockPing{11},
+          ClockPong{11, 12, 13},
+          rc,
+          fm,
+          cmd,
+          st,
+          Statistics{R"({"fps":30})"},
+          Error{ErrorCode::auth_failed, "bad key"},
+          Goodbye{"bye"},
+          sh,
+          RobotControl{false}};
+}
+
+TEST(Protocol, EveryMessageRoundTrips) {
+  const auto all = samples();
+  EXPECT_EQ(all.size(), std::variant_size_v<Message>) << "a message type has no round-trip sample";
+  for (const Message& m : all) {
+    SCOPED_TRACE(to_string(type_of(m)));
+    const auto bytes = encode(m);
+    auto decoded = decode_frame(bytes);
+    ASSERT_TRUE(std::holds_alternative<Message>(decoded)) << std::get<std::string>(decoded);
+    const Message& back = std::get<Message>(decoded);
+    EXPECT_EQ(type_of(back), type_of(m));
+    EXPECT_EQ(encode(back), bytes);  // every field survived
+  }
+}
+
+TEST(Protocol, FieldsSurviveExactly) {
+  const auto bytes = encode(samples()[4]);
+  const auto g = std::get<GazeSample>(std::get<Message>(decode_frame(bytes)));
+  EXPECT_EQ(g.sequence, 42u);
+  EXPECT_EQ(g.operator_time_ns, -5);
+  EXPECT_EQ(g.head_position_cm[2], 170);
+  EXPECT_EQ(g.gaze_direction[1], 0.1);
+  const auto w = std::get<Welcome>(std::get<Message>(decode_frame(encode(samples()[1]))));
+  EXPECT_EQ(w.region_ports.size(), 3u);
+  EXPECT_EQ(w.region_ports[2], 47803);
+  EXPECT_EQ(w.profiles.back(), "FREF");
+  EXPECT_EQ(w.intrinsics.p2, 0.002);
+}
+
+TEST(Protocol, RegionChunkPrefixMatchesTheWholeFrame) {
+  const RegionChunk rc = std::get<RegionChunk>(samples()[9]);
+  auto prefix = encode_region_chunk_prefix(rc, rc.data);
+  prefix.insert(prefix.end(), rc.data.begin(), rc.data.end());
+  EXPECT_EQ(prefix, encode(rc));
+}
+
+std::string error_of(const std::vector<std::uint8_t>& bytes, std::uint32_t max = kDefaultMaxPayload) {
+  auto r = decode_frame(bytes, max);
+  return std::holds_alternative<std::string>(r) ? std::get<std::string>(r) : "";
+}
+
+TEST(Protocol, TruncatedFramesAreRejectedWithAReason) {
+  for (const Message& m : samples()) {
+    const auto bytes = encode(m);
+    for (std::size_t n = 0; n < bytes.size(); n += 1 + bytes.size() / 13) {
+      const std::vector<std::uint8_t> cut(bytes.begin(), bytes.begin() + static_cast<long>(n));
+      EXPECT_FALSE(error_of(cut).empty()) << to_string(type_of(m)) << " truncated to " << n;
+    }
+  }
+}
+
+TEST(Protocol, CorruptWrongVersionOversizedAndGarbageAreRejected) {
+  auto bytes = encode(samples()[4]);
+  auto v = bytes;
+  v[2] = 9;
+  EXPECT_NE(error_of(v).find("protocol version 9"), std::string::npos) << error_of(v);
+  auto flip = bytes;
+  flip[30] ^= 1;
+  EXPECT_NE(error_of(flip).find("checksum"), std::string::npos);
+  auto type = bytes;
+  type[3] = 200;
+  EXPECT_NE(error_of(type).find("unknown message type"), std::string::npos);
+  EXPECT_NE(error_of(bytes, 10).find("exceeds the maximum"), std::string::npos);
+  std::mt19937 rng(5);
+  for (int i = 0; i < 200; ++i) {
+    std::vector<std::uint8_t> junk(1 + rng() % 100);
+    for (auto& b : junk) b = static_cast<std::uint8_t>(rng());
+    EXPECT_FALSE(error_of(junk).empty());
+  }
+  EXPECT_NE(error_of({'G', 'E', 'T', ' ', '/', ' ', 'H', 'T', 'T', 'P', '/', '1', '.', '1', '\r', '\n'}).find("magic"),
+            std::string::npos);
+}
+
+TEST(Protocol, SemanticallyInvalidPayloadsAreRejected) {
+  GazeSample g;
+  g.gaze_direction = {0, 0, 0};
+  EXPECT_NE(error_of(encode(g)).find("zero vector"), std::string::npos);
+  g.gaze_direction = {std::nan(""), 0, 1};
+  EXPECT_NE(error_of(encode(g)).find("not finite"), std::string::npos);
+  RegionChunk rc;
+  rc.region_index = 3;
+  rc.region_count = 2;
+  EXPECT_NE(error_of(encode(rc)).find("region 3 of 2"), std::string::npos);
+  RobotCommandMsg cmd;
+  cmd.joint_velocity[3] = std::numeric_limits<double>::infinity();
+  EXPECT_NE(error_of(encode(cmd)).find("not finite"), std::string::npos);
+  // Trailing bytes after a valid payload (with a recomputed header) are an error too.
+  auto bytes = encode(ClockPing{1});
+  bytes.push_back(0);
+  EXPECT_FALSE(error_of(bytes).empty());
+}
+
+}  // namespace
+}  // namespace fovea::protocol
