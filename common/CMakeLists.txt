@@ -2,6 +2,7 @@
 add_library(fovea_common STATIC
   src/foveation.cpp
   src/profile_io.cpp
+  src/yaml_config.cpp
   src/partition.cpp
   src/foveate.cpp
   src/sampling.cpp
@@ -10,6 +11,7 @@ add_library(fovea_common STATIC
   src/cloud_io.cpp
   src/protocol/wire.cpp
   src/protocol/messages.cpp
+  src/protocol/auth.cpp
   src/codec/codec.cpp
   src/codec/raw_codec.cpp
   src/codec/pcl_octree_codec.cpp
@@ -17,7 +19,7 @@ add_library(fovea_common STATIC
 fovea_target_options(fovea_common)
 target_include_directories(fovea_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_common
-  PUBLIC Eigen3::Eigen
-  PRIVATE yaml-cpp ZLIB::ZLIB ${PCL_LIBRARIES})
+  PUBLIC Eigen3::Eigen yaml-cpp
+  PRIVATE ZLIB::ZLIB OpenSSL::Crypto ${PCL_LIBRARIES})
 target_include_directories(fovea_common SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})

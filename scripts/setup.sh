@@ -12,7 +12,7 @@ PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config git
   libeigen3-dev libpcl-dev libopencv-dev libembree-dev
   libboost-dev libboost-program-options-dev libyaml-cpp-dev libspdlog-dev nlohmann-json3-dev
-  libgtest-dev libgmock-dev libbenchmark-dev libzstd-dev zlib1g-dev libdraco-dev
+  libgtest-dev libgmock-dev libbenchmark-dev libzstd-dev zlib1g-dev libdraco-dev libssl-dev
   python3
 )
 

@@ -1,20 +1,79 @@
-// operator_client: the operator-site daemon. Today it runs the offline decode of one-shot output
-// (--decode); the streaming client arrives with the daemons work.
+// operator_client: the operator-site daemon. Streams from a remote_server (default), or decodes a
+// one-shot output directory offline (--decode). Thin: parse options and config, wire, run.
+#include <spdlog/sinks/basic_file_sink.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
 #include <iostream>
 
+#include "fovea/client/config.hpp"
+#include "fovea/client/net/client.hpp"
 #include "fovea/client/offline_decode.hpp"
 #include "fovea/common/error.hpp"
 
 namespace po = boost::program_options;
+
+namespace {
+
+void setup_logging(const std::string& level, const std::string& file) {
+  std::vector<spdlog::sink_ptr> sinks{std::make_shared<spdlog::sinks::stderr_color_sink_mt>()};
+  if (!file.empty()) sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(file));
+  auto logger = std::make_shared<spdlog::logger>("fovea", sinks.begin(), sinks.end());
+  spdlog::set_default_logger(logger);
+  spdlog::set_level(spdlog::level::from_str(level));
+}
+
+int stream(const po::variables_map& vm) {
+  try {
+    std::vector<std::string> overrides;
+    if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
+    const std::pair<const char*, const char*> flags[] = {{"server", "operator.server"},   {"gaze", "operator.gaze"},
+                                                         {"profile", "operator.profile"}, {"name", "operator.name"},
+                                                         {"key", "operator.auth_key_file"}, {"stats-out", "output.stats_out"},
+                                                         {"dump-pcd", "output.dump_pcd_dir"}};
+    for (const auto& [flag, key] : flags)
+      if (vm.count(flag)) overrides.push_back(std::string(key) + "=" + vm[flag].as<std::string>());
+    if (vm.count("duration")) overrides.push_back("operator.duration_s=" + std::to_string(vm["duration"].as<double>()));
+    const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
+    fovea::client::ClientConfig cfg = fovea::client::load_client_config(config_path, overrides);
+    if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
+    setup_logging(cfg.log_level, cfg.log_file);
+    spdlog::info("operator_client starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
+    for (const auto& line : fovea::client::describe(cfg)) spdlog::info("  {}", line);
+    fovea::client::Client client(cfg);
+    const auto sum = client.run();
+    if (!sum.fatal_error.empty()) {
+      std::cerr << "operator_client: error: " << sum.fatal_error << "\n";
+      return 2;
+    }
+    return 0;
+  } catch (const fovea::InputError& e) {
+    std::cerr << "operator_client: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "operator_client: internal error: " << e.what() << "\n";
+    return 1;
+  }
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   po::options_description desc("operator_client options");
   // clang-format off
   desc.add_options()
     ("help,h", "show this help")
+    ("config", po::value<std::string>(), "client config YAML (default: none, built-in defaults)")
+    ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
+    ("server", po::value<std::string>(), "HOST:PORT of the remote_server control port")
+    ("gaze", po::value<std::string>(), "gaze source: scripted | trace:FILE | udp:PORT")
+    ("profile", po::value<std::string>(), "profile to request (F0..F3, FREF)")
+    ("name", po::value<std::string>(), "operator name")
+    ("key", po::value<std::string>(), "pre-shared key file")
+    ("duration", po::value<double>(), "exit cleanly after this many seconds")
+    ("stats-out", po::value<std::string>(), "statistics as JSON lines; the last line is the summary")
+    ("dump-pcd", po::value<std::string>(), "write every 30th received frame as PCD into this directory")
     ("decode", po::value<std::string>(), "decode a one-shot output directory")
     ("reference", po::value<std::string>(), "reference cloud (.pcd/.ply) for the PSNRs")
     ("psnr-radius", po::value<double>(), "radius R of the volumetric density (m); default from stats.json")
@@ -34,11 +93,8 @@ int main(int argc, char** argv) {
     std::cout << desc << "\n";
     return 0;
   }
+  if (!vm.count("decode")) return stream(vm);
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
-  if (!vm.count("decode")) {
-    std::cerr << "operator_client: only the offline decode (--decode DIR) exists yet; the streaming client is not built\n";
-    return 2;
-  }
   try {
     fovea::client::DecodeOptions o;
     o.dir = vm["decode"].as<std::string>();

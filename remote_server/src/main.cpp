@@ -1,5 +1,7 @@
-// remote_server: the remote-site daemon. Today it runs the one-shot offline mode (--once); the
-// streaming daemon arrives with the daemons work.
+// remote_server: the remote-site daemon. Streams foveated regions to operators (default), or runs
+// the one-shot offline mode (--once). Thin: parse options and config, wire objects, run.
+#include <spdlog/sinks/basic_file_sink.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
@@ -8,6 +10,8 @@
 
 #include "fovea/common/error.hpp"
 #include "fovea/common/profile_io.hpp"
+#include "fovea/server/config.hpp"
+#include "fovea/server/net/server.hpp"
 #include "fovea/server/oneshot.hpp"
 
 namespace po = boost::program_options;
@@ -35,6 +39,46 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
   return {v[0], v[1], v[2]};
 }
 
+void setup_logging(const std::string& level, const std::string& file) {
+  std::vector<spdlog::sink_ptr> sinks{std::make_shared<spdlog::sinks::stderr_color_sink_mt>()};
+  if (!file.empty()) sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(file));
+  auto logger = std::make_shared<spdlog::logger>("fovea", sinks.begin(), sinks.end());
+  spdlog::set_default_logger(logger);
+  spdlog::set_level(spdlog::level::from_str(level));
+}
+
+int serve(const po::variables_map& vm) {
+  try {
+    std::vector<std::string> overrides;
+    if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
+    if (vm.count("port")) overrides.push_back("server.port=" + std::to_string(vm["port"].as<int>()));
+    if (vm.count("map")) overrides.push_back("map.path=" + vm["map"].as<std::string>());
+    if (vm.count("profile")) overrides.push_back("pipeline.profile=" + vm["profile"].as<std::string>());
+    const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
+    fovea::server::ServerConfig cfg = fovea::server::load_server_config(config_path, overrides);
+    if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
+    setup_logging(cfg.log_level, cfg.log_file);
+    spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
+    for (const auto& line : fovea::server::describe(cfg)) spdlog::info("  {}", line);
+    if (cfg.map_path.empty()) fovea::throw_input_error("map.path", "no map to stream (set map.path or --map FILE)");
+    auto map = std::make_shared<fovea::server::StaticMapSource>(cfg.map_path, cfg.gaze_hit_radius_m);
+    spdlog::info("map {}: {} points", cfg.map_path, map->latest()->points.size());
+    fovea::server::Server server(cfg, map);
+    server.run();
+    spdlog::info("remote_server stopped");
+    return 0;
+  } catch (const fovea::InputError& e) {
+    std::cerr << "remote_server: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::system_error& e) {
+    std::cerr << "remote_server: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "remote_server: internal error: " << e.what() << "\n";
+    return 1;
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -42,9 +86,12 @@ int main(int argc, char** argv) {
   // clang-format off
   desc.add_options()
     ("help,h", "show this help")
+    ("config", po::value<std::string>(), "server config YAML (default: none, built-in defaults)")
+    ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
+    ("port", po::value<int>(), "control port BASE; region streams on BASE+1.. (= --set server.port=BASE)")
     ("once", "one-shot offline mode: foveate a static map for one eye/gaze and dump the regions")
     ("map", po::value<std::string>(), "static map (.pcd or .ply), map frame, metres")
-    ("profile", po::value<std::string>(), "profile YAML (config/profiles/F0..F3, FREF)")
+    ("profile", po::value<std::string>(), "--once: profile YAML file; streaming: default profile name (F0..F3, FREF)")
     ("eye", po::value<std::string>(), "eye position H as X,Y,Z (map frame, metres)")
     ("gaze", po::value<std::string>(), "gaze direction L as DX,DY,DZ (map frame)")
     ("dump", po::value<std::string>(), "output directory for region_<k>.bin and stats.json")
@@ -66,10 +113,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
-  if (!vm.count("once")) {
-    std::cerr << "remote_server: only the one-shot mode (--once) exists yet; the streaming daemon is not built\n";
-    return 2;
-  }
+  if (!vm.count("once")) return serve(vm);
   try {
     fovea::server::OnceOptions o;
     for (const char* required : {"map", "profile", "eye", "gaze", "dump"})

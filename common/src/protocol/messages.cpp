@@ -69,6 +69,8 @@ void write(ByteWriter& w, const Welcome& m) {
   w.u8(static_cast<std::uint8_t>(m.profiles.size()));
   for (const auto& p : m.profiles) w.str(p);
   w.i64(m.server_time_ns);
+  for (float v : m.scene_min_m) w.f32(v);
+  for (float v : m.scene_max_m) w.f32(v);
 }
 void read(ByteReader& r, Welcome& m) {
   m.version = r.u16();
@@ -83,6 +85,8 @@ void read(ByteReader& r, Welcome& m) {
   const std::uint8_t np = r.u8();
   for (std::uint8_t i = 0; i < np && r.ok(); ++i) m.profiles.push_back(r.str());
   m.server_time_ns = r.i64();
+  for (float& v : m.scene_min_m) v = r.f32();
+  for (float& v : m.scene_max_m) v = r.f32();
 }
 
 void write(ByteWriter& w, const AuthChallenge& m) { w.bytes(m.nonce); }

@@ -17,6 +17,8 @@ std::vector<Message> samples() {
   w.profile = "F2";
   w.profiles = {"F0", "F1", "F2", "F3", "FREF"};
   w.server_time_ns = 1'700'000'000'000'000'000;
+  w.scene_min_m = {-1, -2, 0.5f};
+  w.scene_max_m = {1, 2, 6};
   AuthChallenge ch;
   for (std::size_t i = 0; i < 32; ++i) ch.nonce[i] = static_cast<std::uint8_t>(i * 7);
   AuthResponse ar;

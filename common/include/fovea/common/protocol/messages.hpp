@@ -78,6 +78,8 @@ struct Welcome {
   std::string profile;                      ///< profile in force
   std::vector<std::string> profiles;        ///< profiles the client may switch to
   std::int64_t server_time_ns = 0;
+  std::array<float, 3> scene_min_m{};       ///< bounding box of the map (O frame), for gaze scripts
+  std::array<float, 3> scene_max_m{};
 };
 
 /// Server → client: prove knowledge of the key: reply HMAC-SHA256(key, "fovea-auth-v1" | nonce | name).

@@ -1,0 +1,41 @@
+#pragma once
+// operator_client configuration (config/client.yaml), parsed in one place. Units are in the names.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace fovea::client {
+
+struct ClientConfig {
+  // operator:
+  std::string name = "operator";
+  std::string server = "127.0.0.1:47800";  ///< HOST:PORT of the control session
+  std::string auth_key_file;               ///< pre-shared key; empty = none
+  std::string gaze = "scripted";           ///< scripted | trace:FILE | udp:PORT
+  unsigned gaze_seed = 1;
+  std::string profile;                     ///< requested profile; empty = the server's default
+  double duration_s = 0;                   ///< 0 = until SIGINT/SIGTERM
+  // stream:
+  double sync_deadline_ms = 50;            ///< a frame waits at most this long for late regions
+  unsigned decode_threads = 2;
+  std::uint32_t max_message_bytes = 64u << 20;
+  double connect_timeout_s = 3;
+  double reconnect_initial_s = 0.5;        ///< backoff doubles up to reconnect_max_s
+  double reconnect_max_s = 5;
+  double clock_ping_interval_s = 1;
+  // output:
+  std::string stats_out;                   ///< JSON lines, one per interval, the last one the summary
+  double stats_interval_s = 1;
+  std::string dump_pcd_dir;                ///< write every dump_every-th released frame as PCD here
+  unsigned dump_every = 30;
+  // logging:
+  std::string log_level = "info";
+  std::string log_file;
+};
+
+/// Reads `path` (may be empty: defaults only), applies `--set key.path=value` overrides, validates.
+/// Throws InputError naming the file (or "--set") and the key.
+ClientConfig load_client_config(const std::string& path, const std::vector<std::string>& overrides);
+std::vector<std::string> describe(const ClientConfig& c);
+
+}  // namespace fovea::client

@@ -1,0 +1,63 @@
+#pragma once
+// The streaming operator client: control session (hello, authentication, gaze out, clock pings),
+// one TCP stream per region, parallel decoding, the sync buffer, the conversion to Unreal's frame,
+// statistics. Reconnects with backoff when the server goes away. Boost.Asio stays in client.cpp.
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "fovea/client/config.hpp"
+#include "fovea/client/gaze/gaze_source.hpp"
+#include "fovea/client/latency_stats.hpp"
+#include "fovea/client/sync_buffer.hpp"
+
+namespace fovea::client {
+
+/// A released frame as the output stage sees it.
+struct FrameOut {
+  const AssembledFrame* frame = nullptr;
+  std::string profile;
+  std::size_t points = 0;
+  double motion_to_photon_ms = 0;  ///< gaze sample sent → this frame (built from it) ready; NaN if unknown
+  double capture_to_ready_ms = 0;  ///< map snapshot taken (server clock, offset-corrected) → ready
+  double conversion_ms = 0;        ///< conversion of every point to U (Eq. 3)
+};
+
+struct RunSummary {
+  std::uint64_t frames = 0, complete_frames = 0, bytes = 0;
+  double seconds = 0;
+  Samples motion_to_photon_ms, capture_to_ready_ms, decode_ms, points_per_frame;
+  SyncCounters sync;
+  unsigned connects = 0;
+  std::string profile;
+  std::string fatal_error;  ///< set when the run ended on a version or authentication mismatch
+  std::int64_t clock_offset_ns = 0;  ///< server − client
+};
+
+class Client {
+ public:
+  /// `gaze` overrides cfg.gaze (tests inject their own); with nullptr the source is made from
+  /// cfg.gaze once the server's welcome tells the scene box. Throws InputError for a bad key file.
+  explicit Client(ClientConfig cfg, std::unique_ptr<GazeSource> gaze = nullptr);
+  ~Client();
+  Client(const Client&) = delete;
+  Client& operator=(const Client&) = delete;
+
+  /// Runs until cfg.duration_s elapses (if > 0), stop(), a fatal error, or SIGINT/SIGTERM (when
+  /// handle_signals). Writes the stats lines and returns the summary of the whole run.
+  RunSummary run(bool handle_signals = true);
+  /// Thread-safe.
+  void stop();
+  /// Thread-safe: switches the profile on the current (and every later) connection.
+  void request_profile(const std::string& name);
+  /// Called on the client's network thread for every released frame (tests, handoff).
+  void set_frame_callback(std::function<void(const FrameOut&)> cb);
+
+  struct Impl;
+
+ private:
+  std::shared_ptr<Impl> impl_;
+};
+
+}  // namespace fovea::client

@@ -1,0 +1,104 @@
+// UDP gaze input. One datagram = one sample, 96 bytes, little-endian:
+//   0  4  magic "FVGZ"
+//   4  4  version u32 = 1
+//   8  8  sender time ns i64 (informational)
+//  16 24  head position cm, f64 x3 (Unreal frame U)
+//  40 32  head orientation quaternion x y z w, f64 x4
+//  72 24  gaze direction, f64 x3 (U, need not be unit, must not be zero)
+// The newest valid datagram wins; malformed ones are counted and dropped.
+#include <utility>  // Boost 1.74's awaitable.hpp uses std::exchange without including it
+#include <boost/asio.hpp>
+#include <cmath>
+#include <cstring>
+#include <mutex>
+#include <thread>
+
+#include "fovea/client/gaze/gaze_source.hpp"
+
+namespace fovea::client {
+
+namespace {
+
+namespace asio = boost::asio;
+using udp = asio::ip::udp;
+
+constexpr std::size_t kDatagramSize = 96;
+
+double f64_at(const std::uint8_t* p) {
+  std::uint64_t u = 0;
+  for (int i = 0; i < 8; ++i) u |= std::uint64_t{p[i]} << (8 * i);
+  double d;
+  std::memcpy(&d, &u, 8);
+  return d;
+}
+
+class UdpGaze final : public GazeSource {
+ public:
+  UdpGaze(unsigned short port, bool bind_any)
+      : socket_(ioc_, udp::endpoint(bind_any ? asio::ip::address(asio::ip::address_v4::any())
+                                              : asio::ip::address(asio::ip::address_v4::loopback()),
+                                    port)),
+        port_(port) {
+    receive();
+    thread_ = std::thread([this] { ioc_.run(); });
+  }
+  ~UdpGaze() override {
+    ioc_.stop();
+    thread_.join();
+  }
+
+  std::optional<Gaze> at(double) override {
+    std::lock_guard lk(mutex_);
+    return latest_;
+  }
+  double rate_hz() const override { return 120.0; }
+  std::string describe() const override {
+    return "udp(127.0.0.1:" + std::to_string(port_) + ", " + std::to_string(bad_.load()) + " malformed)";
+  }
+
+ private:
+  void receive() {
+    socket_.async_receive_from(asio::buffer(buf_), sender_, [this](boost::system::error_code ec, std::size_t n) {
+      if (ec == asio::error::operation_aborted) return;
+      if (!ec) parse(n);
+      receive();
+    });
+  }
+
+  void parse(std::size_t n) {
+    if (n != kDatagramSize || std::memcmp(buf_.data(), "FVGZ", 4) != 0 || buf_[4] != 1 || buf_[5] || buf_[6] || buf_[7]) {
+      ++bad_;
+      return;
+    }
+    const std::uint8_t* p = buf_.data();
+    Gaze g;
+    g.head_position_cm = {f64_at(p + 16), f64_at(p + 24), f64_at(p + 32)};
+    g.head_orientation = Eigen::Quaterniond(f64_at(p + 64), f64_at(p + 40), f64_at(p + 48), f64_at(p + 56));
+    g.direction = {f64_at(p + 72), f64_at(p + 80), f64_at(p + 88)};
+    if (!g.head_position_cm.allFinite() || !g.head_orientation.coeffs().allFinite() || !g.direction.allFinite() ||
+        g.direction.norm() < 1e-12 || g.head_orientation.norm() < 1e-9) {
+      ++bad_;
+      return;
+    }
+    g.direction.normalize();
+    g.head_orientation.normalize();
+    std::lock_guard lk(mutex_);
+    latest_ = g;
+  }
+
+  asio::io_context ioc_;
+  udp::socket socket_;
+  udp::endpoint sender_;
+  std::array<std::uint8_t, 512> buf_{};
+  unsigned short port_;
+  std::mutex mutex_;
+  std::optional<Gaze> latest_;
+  std::atomic<std::uint64_t> bad_{0};
+  std::thread thread_;
+};
+
+}  // namespace
+
+std::unique_ptr<GazeSource> make_udp_gaze(unsigned short port, bool bind_any) { return std::make_unique<UdpGaze>(port, bind_any); }
+
+}  // namespace fovea::client

@@ -1,0 +1,569 @@
+#include "fovea/client/net/client.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <utility>  // Boost 1.74's awaitable.hpp uses std::exchange without including it
+#include <boost/asio.hpp>
+#include <boost/asio/co_spawn.hpp>
+#include <boost/asio/detached.hpp>
+#include <chrono>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <nlohmann/json.hpp>
+
+#include "fovea/common/cloud_io.hpp"
+#include "fovea/common/codec/codec.hpp"
+#include "fovea/common/error.hpp"
+#include "fovea/common/frames.hpp"
+#include "fovea/common/protocol/asio_framing.hpp"
+#include "fovea/common/protocol/auth.hpp"
+
+namespace fovea::client {
+
+namespace asio = boost::asio;
+using tcp = asio::ip::tcp;
+using namespace fovea::protocol;
+using asio::awaitable;
+using asio::use_awaitable;
+
+namespace {
+
+std::int64_t now_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+nlohmann::json pct(const Samples& s) {
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  return {{"p50", num(s.percentile(50))}, {"p95", num(s.percentile(95))}, {"p99", num(s.percentile(99))}};
+}
+
+/// One connection: control socket, region sockets, the control write queue.
+struct Conn {
+  explicit Conn(asio::io_context& ioc) : control(ioc) {}
+  tcp::socket control;
+  std::vector<std::unique_ptr<tcp::socket>> streams;
+  std::deque<std::shared_ptr<const std::vector<std::uint8_t>>> queue;
+  bool writing = false, alive = true;
+  std::string profile;
+  std::vector<RegionSummary> last_regions;
+
+  void close() {
+    alive = false;
+    boost::system::error_code ec;
+    control.shutdown(tcp::socket::shutdown_both, ec);
+    control.close(ec);
+    for (auto& s : streams) {
+      s->shutdown(tcp::socket::shutdown_both, ec);
+      s->close(ec);
+    }
+  }
+};
+
+struct Fatal : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+}  // namespace
+
+struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
+  ClientConfig cfg;
+  Key key;
+  std::unique_ptr<GazeSource> gaze;
+  asio::io_context ioc;
+  asio::thread_pool decoders;
+  asio::signal_set signals{ioc};
+  asio::steady_timer backoff_timer{ioc};
+  asio::steady_timer duration_timer{ioc};
+  SyncBuffer sync;
+  RunSummary sum;
+  std::shared_ptr<Conn> conn;
+  bool stopping = false;
+  std::chrono::steady_clock::time_point start;
+
+  std::mutex profile_mutex;
+  std::string wanted_profile;
+  bool profile_dirty = false;
+
+  std::uint64_t gaze_seq = 0;
+  std::array<std::pair<std::uint64_t, std::int64_t>, 4096> gaze_sent{};  // seq → send time, ring
+
+  std::vector<std::pair<std::int64_t, std::int64_t>> clock_samples;  // (rtt, offset)
+  std::int64_t offset_ns = 0;
+
+  // This interval's figures (reset by each stats line).
+  std::uint64_t i_frames = 0, i_bytes = 0;
+  Samples i_m2p, i_c2r;
+  std::size_t last_points = 0;
+  std::ofstream stats_file;
+  std::function<void(const FrameOut&)> on_frame;
+  std::vector<float> converted;  // U-frame xyz (cm) of the last frame, reused
+  std::uint64_t released = 0;
+
+  Impl(ClientConfig c, std::unique_ptr<GazeSource> g)
+      : cfg(std::move(c)), gaze(std::move(g)), decoders(cfg.decode_threads), sync(SyncConfig{cfg.sync_deadline_ms, 16}) {
+    if (!cfg.auth_key_file.empty()) key = load_key_file(cfg.auth_key_file);
+    wanted_profile = cfg.profile;
+    if (!cfg.stats_out.empty()) {
+      stats_file.open(cfg.stats_out);
+      if (!stats_file) throw_input_error(cfg.stats_out, "cannot open stats output");
+    }
+    if (!cfg.dump_pcd_dir.empty()) std::filesystem::create_directories(cfg.dump_pcd_dir);
+  }
+
+  void send(const std::shared_ptr<Conn>& c, const Message& m) {
+    if (!c->alive) return;
+    c->queue.push_back(std::make_shared<std::vector<std::uint8_t>>(encode(m)));
+    if (c->queue.size() > 256) c->queue.pop_front();  // a stalled control socket must not grow memory
+    if (!c->writing) write_next(c);
+  }
+  void write_next(const std::shared_ptr<Conn>& c) {
+    if (c->queue.empty() || !c->alive) return;
+    c->writing = true;
+    auto bytes = c->queue.front();
+    asio::async_write(c->control, asio::buffer(*bytes), [self = shared_from_this(), c, bytes](boost::system::error_code ec, std::size_t) {
+      c->writing = false;
+      if (!c->queue.empty() && c->queue.front() == bytes) c->queue.pop_front();
+      if (ec) return c->close();
+      self->write_next(c);
+    });
+  }
+
+  awaitable<ReadResult> read_control(const std::shared_ptr<Conn>& c, std::vector<std::uint8_t>& buf) {
+    return async_read_message(c->control, 1u << 20, buf);
+  }
+
+  awaitable<bool> connect(tcp::socket& s, const tcp::resolver::results_type& eps) {
+    asio::steady_timer timer(ioc);
+    timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.connect_timeout_s * 1000)));
+    timer.async_wait([&s](boost::system::error_code ec) {
+      if (!ec) {
+        boost::system::error_code ignored;
+        s.close(ignored);
+      }
+    });
+    boost::system::error_code ec;
+    co_await asio::async_connect(s, eps, asio::redirect_error(use_awaitable, ec));
+    timer.cancel();
+    if (ec) co_return false;
+    s.set_option(tcp::no_delay(true), ec);
+    co_return true;
+  }
+
+  awaitable<void> main_loop() {
+    auto self = shared_from_this();
+    double backoff = cfg.reconnect_initial_s;
+    while (!stopping) {
+      bool welcomed = false;
+      try {
+        co_await session(welcomed);
+      } catch (const Fatal& e) {
+        sum.fatal_error = e.what();
+        spdlog::error("{}", e.what());
+        break;
+      }
+      if (stopping) break;
+      if (welcomed) backoff = cfg.reconnect_initial_s;
+      spdlog::info("reconnecting in {:.1f} s", backoff);
+      backoff_timer.expires_after(std::chrono::milliseconds(static_cast<int>(backoff * 1000)));
+      boost::system::error_code ec;
+      co_await backoff_timer.async_wait(asio::redirect_error(use_awaitable, ec));
+      backoff = std::min(backoff * 2, cfg.reconnect_max_s);
+    }
+    finish();
+  }
+
+  awaitable<void> session(bool& welcomed) {
+    auto self = shared_from_this();
+    const auto colon = cfg.server.rfind(':');
+    const std::string host = cfg.server.substr(0, colon), port = cfg.server.substr(colon + 1);
+    tcp::resolver resolver(ioc);
+    boost::system::error_code ec;
+    const auto eps = co_await resolver.async_resolve(host, port, asio::redirect_error(use_awaitable, ec));
+    if (ec) {
+      spdlog::warn("cannot resolve {}: {}", cfg.server, ec.message());
+      co_return;
+    }
+    auto c = std::make_shared<Conn>(ioc);
+    conn = c;
+    if (!co_await connect(c->control, eps)) {
+      spdlog::warn("cannot connect to {}", cfg.server);
+      co_return;
+    }
+    std::vector<std::uint8_t> buf;
+    {
+      std::string profile;
+      {
+        std::lock_guard lk(profile_mutex);
+        profile = wanted_profile;
+        profile_dirty = false;
+      }
+      // Named buffers, not temporaries, across co_await: GCC 12 destroys such temporaries wrongly.
+      const auto hello = encode(Hello{kProtocolVersion, cfg.name, 0, profile});
+      co_await asio::async_write(c->control, asio::buffer(hello), asio::redirect_error(use_awaitable, ec));
+    }
+    ReadResult r = co_await read_control(c, buf);
+    if (r.ok() && std::holds_alternative<AuthChallenge>(std::get<Message>(r.value))) {
+      if (!key.enabled()) throw Fatal("the server requires authentication and no auth_key_file is configured");
+      const auto& ch = std::get<AuthChallenge>(std::get<Message>(r.value));
+      const auto response = encode(AuthResponse{auth_mac(key, ch.nonce, cfg.name)});
+      co_await asio::async_write(c->control, asio::buffer(response), asio::redirect_error(use_awaitable, ec));
+      r = co_await read_control(c, buf);
+    }
+    if (!r.ok()) {
+      spdlog::warn("handshake with {} failed: {}", cfg.server, r.error());
+      c->close();
+      co_return;
+    }
+    const Message& first = std::get<Message>(r.value);
+    if (const auto* e = std::get_if<Error>(&first)) {
+      c->close();
+      if (e->code == ErrorCode::auth_failed || e->code == ErrorCode::version_mismatch || e->code == ErrorCode::unknown_profile)
+        throw Fatal("server refused the connection: " + e->reason);
+      spdlog::warn("server refused the connection: {}", e->reason);
+      co_return;
+    }
+    const auto* w = std::get_if<Welcome>(&first);
+    if (!w) {
+      c->close();
+      spdlog::warn("expected welcome, got {}", to_string(type_of(first)));
+      co_return;
+    }
+    if (w->version != kProtocolVersion) throw Fatal("server speaks protocol " + std::to_string(w->version));
+    welcomed = true;
+    ++sum.connects;
+    c->profile = w->profile;
+    spdlog::info("connected to '{}' at {}: session {}, profile {}, {} region streams", w->server_name, cfg.server,
+                 w->session_id, w->profile, w->region_ports.size());
+    if (!gaze) {
+      ScriptedGazeConfig sc;
+      sc.scene.min_m = {w->scene_min_m[0], w->scene_min_m[1], w->scene_min_m[2]};
+      sc.scene.max_m = {w->scene_max_m[0], w->scene_max_m[1], w->scene_max_m[2]};
+      sc.seed = cfg.gaze_seed;
+      gaze = make_gaze_source(cfg.gaze, sc);
+      spdlog::info("gaze source: {}", gaze->describe());
+    }
+    for (std::size_t k = 0; k < w->region_ports.size(); ++k) {
+      auto s = std::make_unique<tcp::socket>(ioc);
+      const std::string region_port = std::to_string(w->region_ports[k]);
+      const auto reps = co_await resolver.async_resolve(host, region_port, asio::redirect_error(use_awaitable, ec));
+      if (ec || !co_await connect(*s, reps)) {
+        spdlog::warn("cannot connect region stream {} (port {})", k, w->region_ports[k]);
+        c->close();
+        co_return;
+      }
+      const auto k8 = static_cast<std::uint8_t>(k);
+      const auto stream_hello = encode(StreamHello{w->session_id, k8, stream_token(key, w->session_id, k8)});
+      co_await asio::async_write(*s, asio::buffer(stream_hello), asio::redirect_error(use_awaitable, ec));
+      c->streams.push_back(std::move(s));
+    }
+    for (std::size_t k = 0; k < c->streams.size(); ++k) asio::co_spawn(ioc, region_reader(c, k), asio::detached);
+    asio::co_spawn(ioc, gaze_loop(c), asio::detached);
+    asio::co_spawn(ioc, ping_loop(c), asio::detached);
+    asio::co_spawn(ioc, poll_loop(c), asio::detached);
+
+    while (c->alive) {
+      r = co_await read_control(c, buf);
+      if (!r.ok()) {
+        if (c->alive && !stopping) spdlog::warn("control session ended: {}", r.error());
+        break;
+      }
+      sum.bytes += r.bytes;
+      i_bytes += r.bytes;
+      const Message& m = std::get<Message>(r.value);
+      if (const auto* fm = std::get_if<FrameManifest>(&m)) {
+        c->profile = fm->profile;
+        c->last_regions = fm->regions;
+      } else if (const auto* pong = std::get_if<ClockPong>(&m)) {
+        on_pong(*pong);
+      } else if (const auto* e = std::get_if<Error>(&m)) {
+        spdlog::warn("server: {}", e->reason);
+      } else if (const auto* g = std::get_if<Goodbye>(&m)) {
+        spdlog::info("server said goodbye: {}", g->reason);
+        break;
+      } else if (std::holds_alternative<Statistics>(m)) {
+        // server-side counters; logged at debug level
+        spdlog::debug("server stats: {}", std::get<Statistics>(m).json);
+      }
+    }
+    c->close();
+  }
+
+  awaitable<void> region_reader(std::shared_ptr<Conn> c, std::size_t k) {
+    auto self = shared_from_this();
+    std::vector<std::uint8_t> buf;
+    while (c->alive) {
+      ReadResult r = co_await async_read_message(*c->streams[k], cfg.max_message_bytes, buf);
+      if (!r.ok()) {
+        if (c->alive && !stopping) {
+          spdlog::warn("region stream {}: {}", k, r.error());
+          c->close();  // a broken region stream ends the session; the client reconnects
+        }
+        co_return;
+      }
+      auto* chunk = std::get_if<RegionChunk>(&std::get<Message>(r.value));
+      if (!chunk) continue;
+      sum.bytes += r.bytes;
+      i_bytes += r.bytes;
+      auto region = std::make_shared<DecodedRegion>();
+      region->frame_id = chunk->frame_id;
+      region->index = chunk->region_index;
+      region->count = chunk->region_count;
+      region->capture_time_ns = chunk->capture_time_ns;
+      region->gaze_sequence = chunk->gaze_sequence;
+      region->voxel_size_m = chunk->voxel_size_m;
+      region->wire_bytes = r.bytes;
+      region->arrival_ns = now_ns();
+      asio::post(decoders, [self, c, region, data = std::move(chunk->data), limit = chunk->point_count]() mutable {
+        const auto t0 = std::chrono::steady_clock::now();
+        codec::DecodeResult d = codec::decode(data, codec::DecodeLimits{std::max<std::uint32_t>(limit, 1)});
+        region->decode_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        if (!d.ok) {
+          asio::post(self->ioc, [c, e = d.error, i = region->index] {
+            spdlog::warn("region {}: undecodable chunk: {}", i, e);
+          });
+          return;
+        }
+        region->points = std::move(d.points);
+        asio::post(self->ioc, [self, c, region] { self->on_region(c, region); });
+      });
+    }
+  }
+
+  void on_region(const std::shared_ptr<Conn>& c, std::shared_ptr<const DecodedRegion> r) {
+    if (c != conn) return;
+    sum.decode_ms.add(r->decode_ms);
+    for (const auto& f : sync.add(std::move(r), now_ns())) on_released(c, f);
+  }
+
+  void on_released(const std::shared_ptr<Conn>& c, const AssembledFrame& f) {
+    const std::int64_t ready = now_ns();
+    FrameOut out;
+    out.frame = &f;
+    out.profile = c->profile;
+    const auto& sent = gaze_sent[f.gaze_sequence % gaze_sent.size()];
+    out.motion_to_photon_ms = (sent.first == f.gaze_sequence && f.gaze_sequence) ? (ready - sent.second) / 1e6 : std::nan("");
+    out.capture_to_ready_ms = (ready - (f.capture_time_ns - offset_ns)) / 1e6;
+    // Eq. 3 for every point: the map frame O (metres) into Unreal's U (centimetres).
+    const auto t0 = std::chrono::steady_clock::now();
+    const Eigen::Matrix3f M = (frames::basis_U_from_O() * frames::kCentimetresPerMetre).cast<float>();
+    converted.clear();
+    for (const auto& reg : f.regions) {
+      if (!reg) continue;
+      out.points += reg->points.size();
+      for (const Point& p : reg->points) {
+        const Eigen::Vector3f u = M * Eigen::Vector3f(p.x, p.y, p.z);
+        converted.insert(converted.end(), {u.x(), u.y(), u.z()});
+      }
+    }
+    out.conversion_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ++sum.frames;
+    if (f.complete) ++sum.complete_frames;
+    ++i_frames;
+    sum.motion_to_photon_ms.add(out.motion_to_photon_ms);
+    sum.capture_to_ready_ms.add(out.capture_to_ready_ms);
+    sum.points_per_frame.add(static_cast<double>(out.points));
+    i_m2p.add(out.motion_to_photon_ms);
+    i_c2r.add(out.capture_to_ready_ms);
+    last_points = out.points;
+    sum.profile = out.profile;
+    if (on_frame) on_frame(out);
+    if (!cfg.dump_pcd_dir.empty() && released++ % cfg.dump_every == 0) {
+      Cloud all;
+      for (const auto& reg : f.regions)
+        if (reg) all.insert(all.end(), reg->points.begin(), reg->points.end());
+      save_pcd(cfg.dump_pcd_dir + "/frame_" + std::to_string(f.frame_id) + ".pcd", all);
+    }
+  }
+
+  awaitable<void> gaze_loop(std::shared_ptr<Conn> c) {
+    auto self = shared_from_this();
+    asio::steady_timer t(ioc);
+    const auto period = std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / gaze->rate_hz()));
+    auto next = std::chrono::steady_clock::now();
+    while (c->alive) {
+      {
+        std::lock_guard lk(profile_mutex);
+        if (profile_dirty) {
+          send(c, ProfileSwitch{wanted_profile});
+          profile_dirty = false;
+        }
+      }
+      const double ts = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      if (const auto g = gaze->at(ts)) {
+        GazeSample s;
+        s.sequence = ++gaze_seq;
+        s.operator_time_ns = now_ns();
+        s.head_position_cm = {g->head_position_cm.x(), g->head_position_cm.y(), g->head_position_cm.z()};
+        s.head_orientation_xyzw = {g->head_orientation.x(), g->head_orientation.y(), g->head_orientation.z(), g->head_orientation.w()};
+        s.gaze_direction = {g->direction.x(), g->direction.y(), g->direction.z()};
+        gaze_sent[s.sequence % gaze_sent.size()] = {s.sequence, s.operator_time_ns};
+        send(c, s);
+      }
+      next += period;
+      t.expires_at(next);
+      boost::system::error_code ec;
+      co_await t.async_wait(asio::redirect_error(use_awaitable, ec));
+    }
+  }
+
+  awaitable<void> ping_loop(std::shared_ptr<Conn> c) {
+    auto self = shared_from_this();
+    asio::steady_timer t(ioc);
+    while (c->alive) {
+      send(c, ClockPing{now_ns()});
+      t.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.clock_ping_interval_s * 1000)));
+      boost::system::error_code ec;
+      co_await t.async_wait(asio::redirect_error(use_awaitable, ec));
+    }
+  }
+
+  awaitable<void> poll_loop(std::shared_ptr<Conn> c) {
+    auto self = shared_from_this();
+    asio::steady_timer t(ioc);
+    while (c->alive) {
+      for (const auto& f : sync.poll(now_ns())) on_released(c, f);
+      t.expires_after(std::chrono::milliseconds(2));
+      boost::system::error_code ec;
+      co_await t.async_wait(asio::redirect_error(use_awaitable, ec));
+    }
+  }
+
+  awaitable<void> stats_loop() {
+    auto self = shared_from_this();
+    asio::steady_timer t(ioc);
+    auto last = std::chrono::steady_clock::now();
+    while (!stopping) {
+      t.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
+      boost::system::error_code ec;
+      co_await t.async_wait(asio::redirect_error(use_awaitable, ec));
+      if (stopping) break;
+      const auto now = std::chrono::steady_clock::now();
+      const double dt = std::chrono::duration<double>(now - last).count();
+      last = now;
+      write_stats(dt, false);
+    }
+  }
+
+  void on_pong(const ClockPong& p) {
+    const std::int64_t t4 = now_ns();
+    const std::int64_t rtt = (t4 - p.t1_ns) - (p.t3_ns - p.t2_ns);
+    const std::int64_t off = ((p.t2_ns - p.t1_ns) + (p.t3_ns - t4)) / 2;
+    clock_samples.emplace_back(rtt, off);
+    if (clock_samples.size() > 8) clock_samples.erase(clock_samples.begin());
+    // The sample with the smallest round trip has the least queueing in it.
+    offset_ns = std::min_element(clock_samples.begin(), clock_samples.end())->second;
+    sum.clock_offset_ns = offset_ns;
+  }
+
+  nlohmann::json stats_json(double dt, const Samples& m2p, const Samples& c2r, std::uint64_t frames, std::uint64_t bytes) const {
+    nlohmann::json regions = nlohmann::json::array();
+    if (conn)
+      for (const auto& r : conn->last_regions) regions.push_back({{"points", r.points}, {"bytes", r.bytes}, {"voxel_size_m", r.voxel_size_m}});
+    const auto& sc = sync.counters();
+    return {{"t_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()},
+            {"frames", frames},
+            {"fps", dt > 0 ? frames / dt : 0.0},
+            {"bytes", bytes},
+            {"bandwidth_MBps", dt > 0 ? bytes / dt / 1e6 : 0.0},
+            {"motion_to_photon_ms", pct(m2p)},
+            {"capture_to_ready_ms", pct(c2r)},
+            {"points_per_frame", last_points},
+            {"regions", regions},
+            {"late_chunks", sc.late_chunks},
+            {"out_of_order_chunks", sc.out_of_order_chunks},
+            {"dropped_frames", sc.dropped_frames},
+            {"filled_regions", sc.filled_regions},
+            {"profile", conn ? conn->profile : std::string()},
+            {"clock_offset_ms", offset_ns / 1e6},
+            {"connects", sum.connects}};
+  }
+
+  void write_stats(double dt, bool summary) {
+    nlohmann::json j = summary ? stats_json(dt, sum.motion_to_photon_ms, sum.capture_to_ready_ms, sum.frames, sum.bytes)
+                               : stats_json(dt, i_m2p, i_c2r, i_frames, i_bytes);
+    if (summary) {
+      j["summary"] = true;
+      j["complete_frames"] = sum.complete_frames;
+      j["decode_ms"] = pct(sum.decode_ms);
+      j["mean_points_per_frame"] = sum.points_per_frame.empty() ? 0.0 : sum.points_per_frame.mean();
+      if (!sum.fatal_error.empty()) j["error"] = sum.fatal_error;
+    }
+    if (stats_file.is_open()) {
+      stats_file << j.dump() << "\n";
+      stats_file.flush();
+    }
+    spdlog::info("{}", summary ? "summary " + j.dump() : j.dump());
+    i_frames = i_bytes = 0;
+    i_m2p.clear();
+    i_c2r.clear();
+  }
+
+  void request_stop() {
+    if (stopping) return;
+    stopping = true;
+    backoff_timer.cancel();
+    duration_timer.cancel();
+    if (conn) {
+      send(conn, Goodbye{"operator leaving"});
+      // Give the goodbye a moment on the wire, then close.
+      auto t = std::make_shared<asio::steady_timer>(ioc, std::chrono::milliseconds(50));
+      t->async_wait([c = conn, t](boost::system::error_code) { c->close(); });
+    }
+  }
+
+  void finish() {
+    sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    sum.sync = sync.counters();
+    write_stats(sum.seconds, true);
+    boost::system::error_code ec;
+    signals.cancel(ec);
+    ioc.stop();
+  }
+};
+
+Client::Client(ClientConfig cfg, std::unique_ptr<GazeSource> gaze) : impl_(std::make_shared<Impl>(std::move(cfg), std::move(gaze))) {}
+
+Client::~Client() {
+  impl_->decoders.join();
+}
+
+RunSummary Client::run(bool handle_signals) {
+  auto impl = impl_;
+  impl->start = std::chrono::steady_clock::now();
+  if (handle_signals) {
+    impl->signals.add(SIGINT);
+    impl->signals.add(SIGTERM);
+    impl->signals.async_wait([impl](boost::system::error_code ec, int) {
+      if (!ec) impl->request_stop();
+    });
+  }
+  if (impl->cfg.duration_s > 0) {
+    impl->duration_timer.expires_after(std::chrono::milliseconds(static_cast<std::int64_t>(impl->cfg.duration_s * 1000)));
+    impl->duration_timer.async_wait([impl](boost::system::error_code ec) {
+      if (!ec) impl->request_stop();
+    });
+  }
+  asio::co_spawn(impl->ioc, impl->main_loop(), asio::detached);
+  asio::co_spawn(impl->ioc, impl->stats_loop(), asio::detached);
+  impl->ioc.run();
+  impl->decoders.wait();
+  return impl->sum;
+}
+
+void Client::stop() {
+  auto impl = impl_;
+  asio::post(impl->ioc, [impl] { impl->request_stop(); });
+}
+
+void Client::request_profile(const std::string& name) {
+  std::lock_guard lk(impl_->profile_mutex);
+  impl_->wanted_profile = name;
+  impl_->profile_dirty = true;
+}
+
+void Client::set_frame_callback(std::function<void(const FrameOut&)> cb) { impl_->on_frame = std::move(cb); }
+
+}  // namespace fovea::client

@@ -1,0 +1,43 @@
+#pragma once
+// remote_server configuration (config/server.yaml), parsed in one place. Units are in the names.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace fovea::server {
+
+struct ServerConfig {
+  // server:
+  std::string name = "fovea-remote";
+  std::string listen_address = "0.0.0.0";
+  std::uint16_t port = 47800;               ///< control session; region stream k listens on port + 1 + k
+  unsigned max_operators = 4;
+  unsigned max_regions = 6;                 ///< region streams offered (profiles may use fewer)
+  std::string auth_key_file;                ///< pre-shared key; empty = no authentication
+  int socket_send_buffer_bytes = 1 << 20;   ///< SO_SNDBUF of every stream (bounds in-kernel lag)
+  double handshake_timeout_s = 5.0;
+  std::uint32_t max_control_message_bytes = 1 << 16;
+  // map:
+  std::string map_path;                     ///< static map (.pcd/.ply, map frame O, metres)
+  // pipeline:
+  double frame_rate_hz = 30.0;              ///< per operator, upper bound
+  std::string profile = "F2";               ///< default profile of a new operator
+  std::string profiles_dir;                 ///< default: <config dir>/profiles
+  std::string codec;                        ///< "NAME[:k=v,...]" for every region; empty = profile's
+  unsigned encode_threads = 2;
+  float gaze_hit_radius_m = 0.005f;         ///< disc radius of static-map points for the gaze ray cast
+  double stats_interval_s = 1.0;
+  // logging:
+  std::string log_level = "info";
+  std::string log_file;                     ///< also log here when set
+};
+
+/// Reads `path` (may be empty: defaults only), applies `--set key.path=value` overrides, validates.
+/// Relative paths in the file are resolved against the file's directory. Throws InputError naming
+/// the file (or "--set") and the key.
+ServerConfig load_server_config(const std::string& path, const std::vector<std::string>& overrides);
+
+/// Every effective setting as "key: value" lines, for the start-up log.
+std::vector<std::string> describe(const ServerConfig& c);
+
+}  // namespace fovea::server

@@ -1,0 +1,42 @@
+#pragma once
+// Where the foveation pipeline gets the map M from. A snapshot is immutable once published, so a
+// pipeline thread reads it without locks while the producer (fusion) builds the next one.
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <memory>
+
+#include "fovea/common/point.hpp"
+
+namespace fovea::server {
+
+class GazeRaycaster;
+
+struct MapSnapshot {
+  Cloud points;                          ///< map frame O, metres
+  std::int64_t capture_time_ns = 0;      ///< system clock of the newest data in it (0 = static map)
+  Eigen::Isometry3d camera = Eigen::Isometry3d::Identity();  ///< ᴼP of the newest frame
+  std::uint64_t version = 0;
+  std::shared_ptr<const GazeRaycaster> raycaster;  ///< in step with `points` (may be null)
+  Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero(), bounds_max = Eigen::Vector3f::Zero();  ///< of `points`
+};
+
+/// Thread-safe: latest() may be called from any thread.
+class MapSource {
+ public:
+  virtual ~MapSource() = default;
+  virtual std::shared_ptr<const MapSnapshot> latest() const = 0;
+};
+
+/// A map loaded once from a file (one-shot and static-map streaming).
+class StaticMapSource final : public MapSource {
+ public:
+  /// Loads the cloud and builds its gaze ray caster (points as discs of `hit_radius_m` facing the
+  /// map origin; Embree's discs are two-sided). Throws InputError for a bad file.
+  StaticMapSource(const std::string& path, float hit_radius_m);
+  std::shared_ptr<const MapSnapshot> latest() const override { return snapshot_; }
+
+ private:
+  std::shared_ptr<const MapSnapshot> snapshot_;
+};
+
+}  // namespace fovea::server

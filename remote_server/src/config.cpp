@@ -1,0 +1,116 @@
+#include "fovea/server/config.hpp"
+
+#include <cmath>
+#include <algorithm>
+#include <filesystem>
+#include <sstream>
+
+#include "fovea/common/yaml_config.hpp"
+
+namespace fovea::server {
+
+namespace fs = std::filesystem;
+
+namespace {
+std::string resolve(const std::string& p, const fs::path& base) {
+  if (p.empty() || fs::path(p).is_absolute()) return p;
+  return (base / p).lexically_normal().string();
+}
+}  // namespace
+
+ServerConfig load_server_config(const std::string& path, const std::vector<std::string>& overrides) {
+  YAML::Node root = path.empty() ? YAML::Node(YAML::NodeType::Map) : load_yaml_file(path);
+  for (const auto& o : overrides) apply_override(root, o, "--set");
+  const std::string where = path.empty() ? "--set" : path;
+  const fs::path base = path.empty() ? fs::current_path() : fs::absolute(path).parent_path();
+
+  ServerConfig c;
+  YamlSection top(root, where);
+  {
+    YamlSection s = top.section("server");
+    s.get("name", c.name);
+    s.get("listen_address", c.listen_address);
+    int port = c.port;
+    s.get("port", port);
+    if (port < 1 || port > 65535 - 17) s.fail("port", "must be in 1..65518 (region streams use the ports above it)");
+    c.port = static_cast<std::uint16_t>(port);
+    s.get("max_operators", c.max_operators);
+    if (c.max_operators < 1 || c.max_operators > 64) s.fail("max_operators", "must be in 1..64");
+    s.get("max_regions", c.max_regions);
+    if (c.max_regions < 1 || c.max_regions > 16) s.fail("max_regions", "must be in 1..16");
+    s.get("auth_key_file", c.auth_key_file);
+    s.get("socket_send_buffer_bytes", c.socket_send_buffer_bytes);
+    if (c.socket_send_buffer_bytes < 4096) s.fail("socket_send_buffer_bytes", "must be >= 4096");
+    s.get("handshake_timeout_s", c.handshake_timeout_s);
+    if (!(c.handshake_timeout_s > 0)) s.fail("handshake_timeout_s", "must be > 0");
+    s.get("max_control_message_bytes", c.max_control_message_bytes);
+    if (c.max_control_message_bytes < 1024) s.fail("max_control_message_bytes", "must be >= 1024");
+    s.finish();
+  }
+  {
+    YamlSection s = top.section("map");
+    s.get("path", c.map_path);
+    s.finish();
+  }
+  {
+    YamlSection s = top.section("pipeline");
+    s.get("frame_rate_hz", c.frame_rate_hz);
+    if (!(c.frame_rate_hz > 0 && c.frame_rate_hz <= 1000)) s.fail("frame_rate_hz", "must be in (0, 1000]");
+    s.get("profile", c.profile);
+    s.get("profiles_dir", c.profiles_dir);
+    s.get("codec", c.codec);
+    s.get("encode_threads", c.encode_threads);
+    if (c.encode_threads < 1 || c.encode_threads > 64) s.fail("encode_threads", "must be in 1..64");
+    s.get("gaze_hit_radius_m", c.gaze_hit_radius_m);
+    if (!(c.gaze_hit_radius_m > 0)) s.fail("gaze_hit_radius_m", "must be > 0");
+    s.get("stats_interval_s", c.stats_interval_s);
+    if (!(c.stats_interval_s > 0)) s.fail("stats_interval_s", "must be > 0");
+    s.finish();
+  }
+  {
+    YamlSection s = top.section("logging");
+    s.get("level", c.log_level);
+    static const char* levels[] = {"trace", "debug", "info", "warn", "error", "critical", "off"};
+    if (std::find(std::begin(levels), std::end(levels), c.log_level) == std::end(levels))
+      s.fail("level", "must be one of trace, debug, info, warn, error, critical, off");
+    s.get("file", c.log_file);
+    s.finish();
+  }
+  top.raw("source");  // the capture source section, read by the capture module
+  top.finish();
+
+  c.map_path = resolve(c.map_path, base);
+  c.auth_key_file = resolve(c.auth_key_file, base);
+  c.log_file = resolve(c.log_file, base);
+  c.profiles_dir = c.profiles_dir.empty() ? (base / "profiles").lexically_normal().string() : resolve(c.profiles_dir, base);
+  return c;
+}
+
+std::vector<std::string> describe(const ServerConfig& c) {
+  auto s = [](const std::string& k, const auto& v) {
+    std::ostringstream o;
+    o << k << ": " << v;
+    return o.str();
+  };
+  return {s("server.name", c.name),
+          s("server.listen_address", c.listen_address),
+          s("server.port", c.port),
+          s("server.max_operators", c.max_operators),
+          s("server.max_regions", c.max_regions),
+          s("server.auth_key_file", c.auth_key_file.empty() ? "(none: authentication off)" : c.auth_key_file),
+          s("server.socket_send_buffer_bytes", c.socket_send_buffer_bytes),
+          s("server.handshake_timeout_s", c.handshake_timeout_s),
+          s("server.max_control_message_bytes", c.max_control_message_bytes),
+          s("map.path", c.map_path),
+          s("pipeline.frame_rate_hz", c.frame_rate_hz),
+          s("pipeline.profile", c.profile),
+          s("pipeline.profiles_dir", c.profiles_dir),
+          s("pipeline.codec", c.codec.empty() ? "(profile's)" : c.codec),
+          s("pipeline.encode_threads", c.encode_threads),
+          s("pipeline.gaze_hit_radius_m", c.gaze_hit_radius_m),
+          s("pipeline.stats_interval_s", c.stats_interval_s),
+          s("logging.level", c.log_level),
+          s("logging.file", c.log_file.empty() ? "(console only)" : c.log_file)};
+}
+
+}  // namespace fovea::server

@@ -1,0 +1,707 @@
+#include "fovea/server/net/server.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <utility>  // Boost 1.74's awaitable.hpp uses std::exchange without including it
+#include <boost/asio.hpp>
+#include <boost/asio/co_spawn.hpp>
+#include <boost/asio/detached.hpp>
+#include <chrono>
+#include <deque>
+#include <filesystem>
+#include <future>
+#include <map>
+#include <mutex>
+#include <set>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "fovea/common/codec/codec.hpp"
+#include "fovea/common/error.hpp"
+#include "fovea/common/foveate.hpp"
+#include "fovea/common/frames.hpp"
+#include "fovea/common/profile_io.hpp"
+#include "fovea/common/protocol/asio_framing.hpp"
+#include "fovea/common/protocol/auth.hpp"
+#include "fovea/server/gaze/raycaster.hpp"
+
+namespace fovea::server {
+
+namespace asio = boost::asio;
+using tcp = asio::ip::tcp;
+using namespace fovea::protocol;
+
+namespace {
+
+std::int64_t now_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+std::string peer_of(const tcp::socket& s) {
+  boost::system::error_code ec;
+  const auto ep = s.remote_endpoint(ec);
+  return ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
+}
+
+/// A profile ready to run: the parsed profile and its codec.
+struct LoadedProfile {
+  Profile profile;
+  std::shared_ptr<const codec::Codec> codec;
+};
+using ProfileSet = std::map<std::string, std::shared_ptr<const LoadedProfile>>;
+
+struct OutChunk {
+  std::vector<std::uint8_t> prefix;
+  std::shared_ptr<const std::vector<std::uint8_t>> data;
+};
+
+}  // namespace
+
+struct Operator;
+class ControlSession;
+
+/// One region's TCP stream to one operator. Latest-wins: while a chunk is being written, a newer one
+/// replaces the waiting one (the replaced one is dropped and counted), so lag never grows.
+/// All members are touched on the io thread only.
+class RegionStream : public std::enable_shared_from_this<RegionStream> {
+ public:
+  RegionStream(tcp::socket s, std::uint8_t index) : socket_(std::move(s)), index_(index) {}
+
+  void start_watch() {
+    // The client sends nothing after its stream hello: any byte or EOF ends the stream.
+    auto self = shared_from_this();
+    socket_.async_read_some(asio::buffer(probe_), [self](boost::system::error_code ec, std::size_t) {
+      if (!self->closed_) {
+        if (!ec) spdlog::warn("region stream {} from {}: unexpected bytes, closing", self->index_, peer_of(self->socket_));
+        self->close();
+      }
+    });
+  }
+
+  void offer(std::shared_ptr<const OutChunk> c) {
+    if (closed_) return;
+    if (writing_) {
+      if (pending_) ++dropped_;
+      pending_ = std::move(c);
+      return;
+    }
+    write(std::move(c));
+  }
+
+  void close() {
+    if (closed_) return;
+    closed_ = true;
+    boost::system::error_code ec;
+    socket_.shutdown(tcp::socket::shutdown_both, ec);
+    socket_.close(ec);
+  }
+  bool closed() const { return closed_; }
+  std::uint64_t dropped() const { return dropped_; }
+  std::uint64_t bytes() const { return bytes_; }
+  std::uint64_t sent() const { return sent_; }
+
+ private:
+  void write(std::shared_ptr<const OutChunk> c) {
+    writing_ = true;
+    current_ = std::move(c);
+    const std::array<asio::const_buffer, 2> bufs{asio::buffer(current_->prefix), asio::buffer(*current_->data)};
+    auto self = shared_from_this();
+    asio::async_write(socket_, bufs, [self](boost::system::error_code ec, std::size_t n) {
+      self->writing_ = false;
+      self->current_.reset();
+      if (ec) {
+        self->close();
+        return;
+      }
+      self->bytes_ += n;
+      ++self->sent_;
+      if (self->pending_) self->write(std::exchange(self->pending_, nullptr));
+    });
+  }
+
+  tcp::socket socket_;
+  std::uint8_t index_;
+  std::array<std::uint8_t, 1> probe_{};
+  std::shared_ptr<const OutChunk> current_, pending_;
+  bool writing_ = false, closed_ = false;
+  std::uint64_t dropped_ = 0, bytes_ = 0, sent_ = 0;
+};
+
+/// One operator: its gaze, its profile, its pipeline thread and its streams.
+struct Operator {
+  std::uint64_t id = 0;
+  std::string name, peer;
+  std::weak_ptr<ControlSession> control;
+  std::vector<std::shared_ptr<RegionStream>> streams;  // io thread only
+
+  std::mutex mutex;  // guards gaze and profile
+  std::optional<GazeSample> gaze;
+  std::string profile;
+
+  std::atomic<bool> stop{false};
+  std::atomic<std::uint64_t> frames{0};
+  std::atomic<std::uint64_t> points_out{0};
+  std::thread pipeline;
+};
+
+struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
+  ServerConfig cfg;
+  std::shared_ptr<MapSource> map;
+  Key key;
+  asio::io_context ioc;
+  asio::thread_pool encoders;
+  tcp::acceptor control_acceptor{ioc};
+  std::vector<std::unique_ptr<tcp::acceptor>> region_acceptors;
+  asio::signal_set signals{ioc};
+  asio::steady_timer stats_timer{ioc};
+
+  std::mutex profiles_mutex;
+  std::shared_ptr<const ProfileSet> profiles;
+
+  std::map<std::uint64_t, std::shared_ptr<Operator>> operators;  // io thread only
+  std::vector<std::thread> finished_pipelines;                     // io thread only
+  std::vector<std::weak_ptr<ControlSession>> sessions;             // io thread only
+  std::set<tcp::socket*> handshaking;                              // io thread only
+  std::uint64_t next_session = 0;
+  bool stopping = false;
+  std::atomic<bool> running{false};
+
+  Impl(ServerConfig c, std::shared_ptr<MapSource> m) : cfg(std::move(c)), map(std::move(m)), encoders(cfg.encode_threads) {
+    if (!cfg.auth_key_file.empty()) key = load_key_file(cfg.auth_key_file);
+    profiles = load_profiles();
+    if (!profiles->count(cfg.profile))
+      throw_input_error("pipeline.profile", "profile '" + cfg.profile + "' not found in " + cfg.profiles_dir);
+    next_session = (static_cast<std::uint64_t>(now_ns()) << 8) ^ 0x5eed;
+  }
+
+  std::shared_ptr<const ProfileSet> load_profiles() const {
+    namespace fs = std::filesystem;
+    auto set = std::make_shared<ProfileSet>();
+    if (!fs::is_directory(cfg.profiles_dir)) throw_input_error(cfg.profiles_dir, "profiles directory not found");
+    std::optional<CodecSpec> override_spec;
+    if (!cfg.codec.empty()) override_spec = parse_codec_spec(cfg.codec, "pipeline.codec");
+    for (const auto& e : fs::directory_iterator(cfg.profiles_dir)) {
+      if (e.path().extension() != ".yaml") continue;
+      auto lp = std::make_shared<LoadedProfile>();
+      lp->profile = load_profile(e.path().string());
+      if (lp->profile.regions.size() > cfg.max_regions)
+        throw_input_error(e.path().string(), "has " + std::to_string(lp->profile.regions.size()) +
+                                                 " regions, more than server.max_regions = " +
+                                                 std::to_string(cfg.max_regions));
+      if (override_spec) lp->profile.codec = *override_spec;
+      lp->codec = codec::make_codec(lp->profile.codec, override_spec ? "pipeline.codec" : e.path().string());
+      (*set)[lp->profile.name] = lp;
+    }
+    if (set->empty()) throw_input_error(cfg.profiles_dir, "no profiles (*.yaml) found");
+    return set;
+  }
+
+  std::shared_ptr<const ProfileSet> current_profiles() {
+    std::lock_guard lk(profiles_mutex);
+    return profiles;
+  }
+
+  void reload_profiles() {
+    try {
+      auto fresh = load_profiles();
+      std::lock_guard lk(profiles_mutex);
+      profiles = std::move(fresh);
+      spdlog::info("profiles reloaded from {} ({} profiles)", cfg.profiles_dir, profiles->size());
+    } catch (const std::exception& e) {
+      spdlog::error("profile reload failed, keeping the old ones: {}", e.what());
+    }
+  }
+
+  void bind(tcp::acceptor& a, std::uint16_t port) {
+    const tcp::endpoint ep(asio::ip::make_address(cfg.listen_address), port);
+    a.open(ep.protocol());
+    a.set_option(tcp::acceptor::reuse_address(true));
+    a.bind(ep);
+    a.listen();
+  }
+
+  void configure(tcp::socket& s) {
+    boost::system::error_code ec;
+    s.set_option(tcp::no_delay(true), ec);
+    s.set_option(asio::socket_base::send_buffer_size(cfg.socket_send_buffer_bytes), ec);
+  }
+
+  void start();
+  void accept_control();
+  void accept_region(std::uint8_t k);
+  asio::awaitable<void> region_handshake(tcp::socket s, std::uint8_t k);
+  void remove_operator(std::uint64_t id, const std::string& why);
+  void pipeline_loop(std::shared_ptr<Operator> op);
+  void publish_stats();
+  void shutdown();
+};
+
+/// The control session of one operator: handshake, authentication, then gaze, profile switches and
+/// clock pings in; welcome, manifests, statistics and errors out. One write in flight; the queue is
+/// bounded (frame manifests and statistics are dropped first when a client stops reading).
+class ControlSession : public std::enable_shared_from_this<ControlSession> {
+ public:
+  ControlSession(tcp::socket s, std::shared_ptr<Server::Impl> srv)
+      : socket_(std::move(s)), srv_(std::move(srv)), peer_(peer_of(socket_)), timer_(socket_.get_executor()) {}
+
+  void start() {
+    asio::co_spawn(socket_.get_executor(), [self = shared_from_this()] { return self->run(); }, asio::detached);
+  }
+
+  void send(const Message& m, bool droppable = false) { send_bytes(std::make_shared<std::vector<std::uint8_t>>(encode(m)), droppable); }
+  void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, bool droppable) {
+    if (closed_) return;
+    if (droppable && queue_.size() >= kMaxQueue) {
+      ++dropped_;
+      return;
+    }
+    queue_.push_back(std::move(bytes));
+    if (!writing_) write_next();
+  }
+
+  /// Sends an error (best effort) and closes.
+  void fail(ErrorCode code, const std::string& reason) {
+    spdlog::warn("control {} ({}): {}", peer_, name_.empty() ? "no hello yet" : name_, reason);
+    send(Error{code, reason});
+    close_after_flush_ = true;
+    if (!writing_) close();
+  }
+
+  void close() {
+    if (closed_) return;
+    closed_ = true;
+    boost::system::error_code ec;
+    timer_.cancel();
+    socket_.shutdown(tcp::socket::shutdown_both, ec);
+    socket_.close(ec);
+    if (op_) srv_->remove_operator(op_->id, "control session closed");
+  }
+
+  std::uint64_t dropped() const { return dropped_; }
+
+ private:
+  static constexpr std::size_t kMaxQueue = 64;
+
+  void write_next() {
+    if (queue_.empty()) {
+      if (close_after_flush_) close();
+      return;
+    }
+    writing_ = true;
+    auto self = shared_from_this();
+    asio::async_write(socket_, asio::buffer(*queue_.front()), [self](boost::system::error_code ec, std::size_t) {
+      self->writing_ = false;
+      self->queue_.pop_front();
+      if (ec) {
+        self->close();
+        return;
+      }
+      self->write_next();
+    });
+  }
+
+  asio::awaitable<ReadResult> read() { return async_read_message(socket_, srv_->cfg.max_control_message_bytes, buffer_); }
+
+  asio::awaitable<void> run() {
+    auto self = shared_from_this();
+    // The handshake must finish in time, or the connection is dropped.
+    timer_.expires_after(std::chrono::milliseconds(static_cast<int>(srv_->cfg.handshake_timeout_s * 1000)));
+    timer_.async_wait([self](boost::system::error_code ec) {
+      if (!ec && !self->op_) self->fail(ErrorCode::bad_message, "handshake timed out");
+    });
+
+    ReadResult r = co_await read();
+    if (!r.ok()) co_return r.closed ? close() : fail(ErrorCode::bad_message, "bad first message: " + r.error());
+    const auto* hello = std::get_if<Hello>(&std::get<Message>(r.value));
+    if (!hello) co_return fail(ErrorCode::bad_message, "expected hello, got " + std::string(to_string(type_of(std::get<Message>(r.value)))));
+    name_ = hello->client_name;
+    if (hello->version != kProtocolVersion)
+      co_return fail(ErrorCode::version_mismatch, "client speaks protocol " + std::to_string(hello->version) +
+                                                      ", server " + std::to_string(kProtocolVersion));
+    if (srv_->stopping) co_return fail(ErrorCode::server_full, "server is shutting down");
+    if (srv_->operators.size() >= srv_->cfg.max_operators)
+      co_return fail(ErrorCode::server_full, "server full (" + std::to_string(srv_->cfg.max_operators) + " operators)");
+
+    if (srv_->key.enabled()) {
+      const Nonce nonce = random_nonce();
+      send(AuthChallenge{nonce});
+      r = co_await read();
+      if (!r.ok()) co_return r.closed ? close() : fail(ErrorCode::bad_message, r.error());
+      const auto* resp = std::get_if<AuthResponse>(&std::get<Message>(r.value));
+      if (!resp || !equal(resp->mac, auth_mac(srv_->key, nonce, name_)))
+        co_return fail(ErrorCode::auth_failed, "authentication failed (wrong key)");
+    }
+
+    const auto profiles = srv_->current_profiles();
+    std::string profile = srv_->cfg.profile;
+    if (!hello->requested_profile.empty()) {
+      if (!profiles->count(hello->requested_profile))
+        co_return fail(ErrorCode::unknown_profile, "unknown profile '" + hello->requested_profile + "'");
+      profile = hello->requested_profile;
+    }
+
+    op_ = std::make_shared<Operator>();
+    op_->id = ++srv_->next_session;
+    op_->name = name_;
+    op_->peer = peer_;
+    op_->control = weak_from_this();
+    op_->profile = profile;
+    op_->streams.resize(srv_->cfg.max_regions);
+    srv_->operators[op_->id] = op_;
+    timer_.cancel();
+
+    Welcome w;
+    w.session_id = op_->id;
+    w.server_name = srv_->cfg.name;
+    for (unsigned k = 0; k < srv_->cfg.max_regions; ++k) w.region_ports.push_back(static_cast<std::uint16_t>(srv_->cfg.port + 1 + k));
+    w.profile = profile;
+    for (const auto& [n, _] : *profiles) w.profiles.push_back(n);
+    w.server_time_ns = now_ns();
+    if (const auto snap = srv_->map->latest()) {
+      for (int a = 0; a < 3; ++a) {
+        w.scene_min_m[a] = snap->bounds_min[a];
+        w.scene_max_m[a] = snap->bounds_max[a];
+      }
+    }
+    send(w);
+    spdlog::info("operator '{}' from {} connected: session {}, profile {}", name_, peer_, op_->id, profile);
+    op_->pipeline = std::thread([srv = srv_, op = op_] { srv->pipeline_loop(op); });
+
+    while (!closed_) {
+      r = co_await read();
+      if (!r.ok()) {
+        if (r.closed) {
+          spdlog::info("operator '{}' ({}) disconnected", name_, peer_);
+          close();
+        } else {
+          fail(ErrorCode::bad_message, r.error());
+        }
+        co_return;
+      }
+      handle(std::get<Message>(r.value));
+    }
+  }
+
+  void handle(const Message& m) {
+    if (const auto* g = std::get_if<GazeSample>(&m)) {
+      std::lock_guard lk(op_->mutex);
+      if (!op_->gaze || g->sequence > op_->gaze->sequence) op_->gaze = *g;  // out-of-order samples are stale
+    } else if (const auto* p = std::get_if<ProfileSwitch>(&m)) {
+      if (!srv_->current_profiles()->count(p->profile)) {
+        send(Error{ErrorCode::unknown_profile, "unknown profile '" + p->profile + "'"});
+        return;
+      }
+      std::lock_guard lk(op_->mutex);
+      op_->profile = p->profile;
+      spdlog::info("operator '{}' switched to profile {}", name_, p->profile);
+    } else if (const auto* ping = std::get_if<ClockPing>(&m)) {
+      const std::int64_t t2 = now_ns();
+      send(ClockPong{ping->t1_ns, t2, now_ns()});
+    } else if (std::holds_alternative<Goodbye>(m)) {
+      spdlog::info("operator '{}' said goodbye", name_);
+      close();
+    } else if (std::holds_alternative<RobotCommandMsg>(m) || std::holds_alternative<RobotControl>(m)) {
+      send(Error{ErrorCode::robot_refused, "this server drives no robot"});
+    } else {
+      fail(ErrorCode::bad_message, std::string("unexpected ") + to_string(type_of(m)) + " on the control session");
+    }
+  }
+
+  tcp::socket socket_;
+  std::shared_ptr<Server::Impl> srv_;
+  std::string peer_, name_;
+  asio::steady_timer timer_;
+  std::vector<std::uint8_t> buffer_;
+  std::deque<std::shared_ptr<const std::vector<std::uint8_t>>> queue_;
+  bool writing_ = false, closed_ = false, close_after_flush_ = false;
+  std::uint64_t dropped_ = 0;
+  std::shared_ptr<Operator> op_;
+};
+
+void Server::Impl::start() {
+  bind(control_acceptor, cfg.port);
+  for (unsigned k = 0; k < cfg.max_regions; ++k) {
+    region_acceptors.push_back(std::make_unique<tcp::acceptor>(ioc));
+    bind(*region_acceptors.back(), static_cast<std::uint16_t>(cfg.port + 1 + k));
+  }
+  accept_control();
+  for (unsigned k = 0; k < cfg.max_regions; ++k) accept_region(static_cast<std::uint8_t>(k));
+  stats_timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
+  stats_timer.async_wait([self = shared_from_this()](boost::system::error_code ec) {
+    if (!ec) self->publish_stats();
+  });
+}
+
+void Server::Impl::accept_control() {
+  control_acceptor.async_accept([self = shared_from_this()](boost::system::error_code ec, tcp::socket s) {
+    if (ec) return;  // acceptor closed
+    self->configure(s);
+    auto session = std::make_shared<ControlSession>(std::move(s), self);
+    self->sessions.push_back(session);
+    session->start();
+    self->accept_control();
+  });
+}
+
+void Server::Impl::accept_region(std::uint8_t k) {
+  region_acceptors[k]->async_accept([self = shared_from_this(), k](boost::system::error_code ec, tcp::socket s) {
+    if (ec) return;
+    self->configure(s);
+    asio::co_spawn(self->ioc, self->region_handshake(std::move(s), k), asio::detached);
+    self->accept_region(k);
+  });
+}
+
+asio::awaitable<void> Server::Impl::region_handshake(tcp::socket s, std::uint8_t k) {
+  auto self = shared_from_this();
+  const std::string peer = peer_of(s);
+  asio::steady_timer timer(ioc);
+  bool done = false;
+  timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.handshake_timeout_s * 1000)));
+  timer.async_wait([&s, &done](boost::system::error_code ec) {
+    if (!ec && !done) {
+      boost::system::error_code ignored;
+      s.close(ignored);
+    }
+  });
+  if (stopping) co_return;
+  handshaking.insert(&s);
+  struct Untrack {
+    std::set<tcp::socket*>& set;
+    tcp::socket* s;
+    ~Untrack() { set.erase(s); }
+  } untrack{handshaking, &s};
+  std::vector<std::uint8_t> buf;
+  ReadResult r = co_await async_read_message(s, 1024, buf);
+  done = true;
+  timer.cancel();
+  auto refuse = [&](const std::string& why) {
+    spdlog::warn("region stream {} from {}: {}", k, peer, why);
+    boost::system::error_code ec;
+    asio::write(s, asio::buffer(encode(Error{ErrorCode::bad_stream, why})), ec);
+    s.close(ec);
+  };
+  if (!r.ok()) {
+    if (!r.closed) refuse("bad stream hello: " + r.error());
+    co_return;
+  }
+  const auto* h = std::get_if<StreamHello>(&std::get<Message>(r.value));
+  if (!h) co_return refuse("expected stream_hello");
+  if (h->region_index != k) co_return refuse("stream hello for region " + std::to_string(h->region_index) + " on region " + std::to_string(k) + "'s port");
+  const auto it = operators.find(h->session_id);
+  if (it == operators.end()) co_return refuse("unknown session " + std::to_string(h->session_id));
+  if (!equal(h->token, stream_token(key, h->session_id, k))) co_return refuse("bad stream token");
+  auto& slot = it->second->streams[k];
+  if (slot) slot->close();
+  slot = std::make_shared<RegionStream>(std::move(s), k);
+  slot->start_watch();
+  spdlog::debug("operator '{}': region stream {} connected", it->second->name, k);
+}
+
+void Server::Impl::remove_operator(std::uint64_t id, const std::string& why) {
+  const auto it = operators.find(id);
+  if (it == operators.end()) return;
+  auto op = it->second;
+  operators.erase(it);
+  op->stop = true;
+  for (auto& s : op->streams)
+    if (s) s->close();
+  if (op->pipeline.joinable()) finished_pipelines.push_back(std::move(op->pipeline));
+  spdlog::info("operator '{}' (session {}) removed: {}; {} frames sent", op->name, id, why, op->frames.load());
+}
+
+void Server::Impl::pipeline_loop(std::shared_ptr<Operator> op) {
+  using clock = std::chrono::steady_clock;
+  const auto period = std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / cfg.frame_rate_hz));
+  Foveator foveator;
+  std::uint64_t frame_id = 0;
+  auto next = clock::now();
+  while (!op->stop) {
+    std::this_thread::sleep_until(next);
+    next += period;
+    if (next < clock::now()) next = clock::now();  // never try to catch up: that is growing lag
+    std::optional<GazeSample> gaze;
+    std::string profile_name;
+    {
+      std::lock_guard lk(op->mutex);
+      gaze = op->gaze;
+      profile_name = op->profile;
+    }
+    if (!gaze) continue;  // nothing to foveate around yet
+    const auto profiles = current_profiles();
+    const auto pit = profiles->find(profile_name);
+    if (pit == profiles->end()) continue;  // removed by a reload; the next switch fixes it
+    const LoadedProfile& lp = *pit->second;
+    const auto snap = map->latest();
+    if (!snap) continue;
+    const std::int64_t capture_ns = snap->capture_time_ns ? snap->capture_time_ns : now_ns();
+
+    // Eq. 5: head position and gaze from Unreal's frame into the map frame O.
+    const GazeRay ray{frames::point_O_from_U({gaze->head_position_cm[0], gaze->head_position_cm[1], gaze->head_position_cm[2]}),
+                      frames::dir_O_from_U({gaze->gaze_direction[0], gaze->gaze_direction[1], gaze->gaze_direction[2]})};
+    std::optional<GazeHit> hit;
+    if (snap->raycaster) hit = snap->raycaster->cast(ray.eye, ray.direction);
+    const FoveatedFrame& f = foveator.run(snap->points, ray, lp.profile, hit ? &hit->point : nullptr);
+
+    // Encode the regions in parallel on the shared encoder pool.
+    const auto t_enc = clock::now();
+    const std::size_t n = f.regions.size();
+    std::vector<std::future<std::shared_ptr<const std::vector<std::uint8_t>>>> jobs;
+    for (std::size_t k = 0; k < n; ++k) {
+      // Wrapped in a lambda: asio::post of a bare packaged_task would take its future itself.
+      auto task = std::make_shared<std::packaged_task<std::shared_ptr<const std::vector<std::uint8_t>>()>>([&f, &lp, k] {
+        return std::make_shared<const std::vector<std::uint8_t>>(
+            codec::encode(*lp.codec, f.regions[k].points, {f.regions[k].voxel_size_m}));
+      });
+      jobs.push_back(task->get_future());
+      asio::post(encoders, [task] { (*task)(); });
+    }
+    ++frame_id;
+    FrameManifest manifest;
+    manifest.frame_id = frame_id;
+    manifest.capture_time_ns = capture_ns;
+    manifest.gaze_sequence = gaze->sequence;
+    manifest.profile = lp.profile.name;
+    manifest.d0_m = static_cast<float>(f.d0.d0_m);
+    if (hit) manifest.gaze_hit_m = std::array<float, 3>{float(hit->point.x()), float(hit->point.y()), float(hit->point.z())};
+    manifest.partition_ms = static_cast<float>(f.partition_ms);
+    manifest.sampling_ms = static_cast<float>(f.sampling_ms);
+    const Eigen::Quaterniond q(snap->camera.linear());
+    manifest.camera = {capture_ns, {snap->camera.translation().x(), snap->camera.translation().y(), snap->camera.translation().z()},
+                       {q.x(), q.y(), q.z(), q.w()}};
+    std::vector<std::shared_ptr<const OutChunk>> chunks(n);
+    std::size_t points = 0;
+    for (std::size_t k = 0; k < n; ++k) {
+      auto data = jobs[k].get();
+      const FoveatedRegion& reg = f.regions[k];
+      RegionChunk h;
+      h.frame_id = frame_id;
+      h.region_index = static_cast<std::uint8_t>(k);
+      h.region_count = static_cast<std::uint8_t>(n);
+      h.capture_time_ns = capture_ns;
+      h.gaze_sequence = gaze->sequence;
+      h.codec_id = static_cast<std::uint8_t>(lp.codec->id());
+      h.voxel_size_m = static_cast<float>(reg.voxel_size_m);
+      h.point_count = static_cast<std::uint32_t>(reg.points.size());
+      h.encoded_time_ns = now_ns();
+      auto c = std::make_shared<OutChunk>();
+      c->prefix = encode_region_chunk_prefix(h, *data);
+      c->data = std::move(data);
+      manifest.regions.push_back({h.point_count, static_cast<std::uint32_t>(c->data->size()), h.voxel_size_m,
+                                  static_cast<float>(reg.spec->inner_deg), static_cast<float>(reg.spec->outer_deg)});
+      points += reg.points.size();
+      chunks[k] = std::move(c);
+    }
+    manifest.encoding_ms = std::chrono::duration<float, std::milli>(clock::now() - t_enc).count();
+    op->frames++;
+    op->points_out = points;
+    auto manifest_bytes = std::make_shared<const std::vector<std::uint8_t>>(encode(manifest));
+    asio::post(ioc, [op, chunks = std::move(chunks), manifest_bytes] {
+      if (auto c = op->control.lock()) c->send_bytes(manifest_bytes, true);
+      for (std::size_t k = 0; k < chunks.size() && k < op->streams.size(); ++k)
+        if (op->streams[k]) op->streams[k]->offer(chunks[k]);
+    });
+  }
+}
+
+void Server::Impl::publish_stats() {
+  for (auto& t : finished_pipelines) t.join();  // their operators are gone; they exit within a frame
+  finished_pipelines.clear();
+  std::erase_if(sessions, [](const auto& w) { return w.expired(); });
+  for (auto& [id, op] : operators) {
+    std::uint64_t dropped = 0, bytes = 0, sent = 0;
+    for (const auto& s : op->streams)
+      if (s) {
+        dropped += s->dropped();
+        bytes += s->bytes();
+        sent += s->sent();
+      }
+    std::string profile;
+    {
+      std::lock_guard lk(op->mutex);
+      profile = op->profile;
+    }
+    nlohmann::json j = {{"session", id},       {"operator", op->name},      {"profile", profile},
+                        {"frames", op->frames.load()}, {"chunks_sent", sent},  {"chunks_dropped", dropped},
+                        {"bytes_sent", bytes}, {"points_per_frame", op->points_out.load()}};
+    spdlog::debug("stats {}", j.dump());
+    if (auto c = op->control.lock()) c->send(Statistics{j.dump()}, true);
+  }
+  if (stopping) return;
+  stats_timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
+  stats_timer.async_wait([self = shared_from_this()](boost::system::error_code ec) {
+    if (!ec) self->publish_stats();
+  });
+}
+
+void Server::Impl::shutdown() {
+  if (stopping) return;
+  stopping = true;
+  spdlog::info("shutting down");
+  boost::system::error_code ec;
+  control_acceptor.close(ec);
+  for (auto& a : region_acceptors) a->close(ec);
+  stats_timer.cancel();
+  signals.cancel(ec);
+  for (auto& w : sessions)
+    if (auto s = w.lock()) {
+      s->send(Goodbye{"server shutting down"});
+      s->close();
+    }
+  std::vector<std::uint64_t> ids;
+  for (auto& [id, _] : operators) ids.push_back(id);
+  for (auto id : ids) remove_operator(id, "server shutting down");
+  for (tcp::socket* s : handshaking) s->close(ec);  // half-open region streams end their handshake
+}
+
+Server::Server(ServerConfig config, std::shared_ptr<MapSource> map)
+    : impl_(std::make_shared<Impl>(std::move(config), std::move(map))) {
+  impl_->start();
+}
+
+Server::~Server() {
+  if (!impl_->running) {
+    // run() is not (or no longer) serving: finish the shutdown here, so that every handler (and the
+    // references to impl_ they hold) completes before the io_context goes.
+    impl_->ioc.restart();
+    asio::post(impl_->ioc, [impl = impl_] { impl->shutdown(); });
+    impl_->ioc.run();
+    for (auto& t : impl_->finished_pipelines) t.join();
+  }
+  impl_->encoders.join();
+}
+
+void Server::run(bool handle_signals) {
+  auto impl = impl_;
+  if (handle_signals) {
+    impl->signals.add(SIGINT);
+    impl->signals.add(SIGTERM);
+    impl->signals.add(SIGHUP);
+    std::function<void(boost::system::error_code, int)> on_signal = [impl, &on_signal](boost::system::error_code ec, int sig) {
+      if (ec) return;
+      if (sig == SIGHUP) {
+        impl->reload_profiles();
+        impl->signals.async_wait(on_signal);
+        return;
+      }
+      spdlog::info("signal {} received", sig);
+      impl->shutdown();
+    };
+    impl->signals.async_wait(on_signal);
+  }
+  spdlog::info("serving: control on {}:{}, region streams on ports {}..{}", impl->cfg.listen_address, impl->cfg.port,
+               impl->cfg.port + 1, impl->cfg.port + impl->cfg.max_regions);
+  impl->running = true;
+  impl->ioc.run();
+  impl->running = false;
+  for (auto& t : impl->finished_pipelines) t.join();
+  impl->finished_pipelines.clear();
+}
+
+void Server::stop() {
+  auto impl = impl_;
+  asio::post(impl->ioc, [impl] { impl->shutdown(); });
+}
+
+}  // namespace fovea::server
