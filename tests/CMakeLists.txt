@@ -31,8 +31,14 @@ target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nloh
 
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
+  operator_client/sync_buffer_test.cpp
+  operator_client/gaze/gaze_source_test.cpp
 )
 target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json)
+
+# Both daemons over real sockets on loopback.
+fovea_add_test(streaming_tests remote_server/net/streaming_test.cpp)
+target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog)
 
 # The command-line contract, exit codes included, exercised on the real binaries.
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
