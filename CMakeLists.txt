@@ -45,3 +45,12 @@ if(FOVEA_BUILD_TESTS)
   find_package(GTest REQUIRED)
   add_subdirectory(tests)
 endif()
+
+# cmake --install: binaries, configs under /etc/fovea, systemd units.
+include(GNUInstallDirs)
+install(TARGETS remote_server operator_client RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+set(FOVEA_CONFIG_INSTALL_DIR "/etc/fovea" CACHE PATH "Where cmake --install puts the config files")
+install(FILES config/server.yaml config/client.yaml DESTINATION ${FOVEA_CONFIG_INSTALL_DIR})
+install(DIRECTORY config/profiles config/gaze DESTINATION ${FOVEA_CONFIG_INSTALL_DIR})
+install(FILES config/systemd/fovea-remote.service config/systemd/fovea-operator.service
+        DESTINATION lib/systemd/system)

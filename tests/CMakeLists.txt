@@ -26,6 +26,7 @@ target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 fovea_add_test(server_tests
   remote_server/gaze/raycaster_test.cpp
   remote_server/oneshot_test.cpp
+  remote_server/config_test.cpp
 )
 target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json)
 
@@ -33,6 +34,7 @@ fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
   operator_client/sync_buffer_test.cpp
   operator_client/gaze/gaze_source_test.cpp
+  operator_client/config_test.cpp
 )
 target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json)
 

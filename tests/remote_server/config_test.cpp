@@ -1,0 +1,61 @@
+#include "fovea/server/config.hpp"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "fovea/common/error.hpp"
+#include "fovea_test_data.hpp"
+
+namespace fovea::server {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string error_of(const std::string& path, const std::vector<std::string>& overrides = {}) {
+  try {
+    load_server_config(path, overrides);
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(ServerConfig, ShippedFileParsesToTheDefaults) {
+  const std::string path = test::source_dir() + "/config/server.yaml";
+  const ServerConfig c = load_server_config(path, {});
+  const ServerConfig d;
+  EXPECT_EQ(c.port, d.port);
+  EXPECT_EQ(c.max_regions, d.max_regions);
+  EXPECT_EQ(c.profile, "F2");
+  EXPECT_EQ(c.frame_rate_hz, d.frame_rate_hz);
+  EXPECT_EQ(fs::path(c.profiles_dir), fs::path(test::source_dir()) / "config" / "profiles");
+  EXPECT_TRUE(fs::is_directory(c.profiles_dir));
+  EXPECT_FALSE(describe(c).empty());
+}
+
+TEST(ServerConfig, OverridesWinAndAreValidated) {
+  const ServerConfig c = load_server_config("", {"server.port=50000", "pipeline.profile=F3", "pipeline.frame_rate_hz=15"});
+  EXPECT_EQ(c.port, 50000);
+  EXPECT_EQ(c.profile, "F3");
+  EXPECT_EQ(c.frame_rate_hz, 15);
+  EXPECT_NE(error_of("", {"server.port=70000"}).find("'server.port'"), std::string::npos);
+  EXPECT_NE(error_of("", {"pipeline.frame_rate_hz=-1"}).find("frame_rate_hz"), std::string::npos);
+  EXPECT_NE(error_of("", {"port"}).find("--set"), std::string::npos);
+}
+
+TEST(ServerConfig, UnknownKeysAndWrongTypesNameTheFileAndKey) {
+  const fs::path p = fs::temp_directory_path() / ("server_" + std::to_string(::getpid()) + ".yaml");
+  std::ofstream(p) << "server:\n  prot: 1\n";
+  EXPECT_EQ(error_of(p.string()), p.string() + ": unknown key 'server.prot'");
+  std::ofstream(p) << "pipeline:\n  encode_threads: many\n";
+  EXPECT_EQ(error_of(p.string()), p.string() + ": key 'pipeline.encode_threads' has the wrong type");
+  std::ofstream(p) << "colour: blue\n";
+  EXPECT_EQ(error_of(p.string()), p.string() + ": unknown key 'colour'");
+  fs::remove(p);
+  EXPECT_NE(error_of("/nonexistent/server.yaml").find("not found"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace fovea::server
