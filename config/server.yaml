@@ -9,6 +9,7 @@ server:
   max_regions: 6                   # region streams offered (F3 uses six, F0 and FREF one)
   auth_key_file: ""                # pre-shared key (chmod 600); empty = no authentication
   socket_send_buffer_bytes: 1048576
+  notsent_lowat_bytes: 131072      # TCP_NOTSENT_LOWAT: keeps stale frames out of the kernel queue
   handshake_timeout_s: 5
   max_control_message_bytes: 65536
 map:

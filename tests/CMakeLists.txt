@@ -46,6 +46,11 @@ target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_cor
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
+# Both daemons across an emulated 20 Mbit/s, 20 ms link between two network namespaces (root only).
+add_test(NAME link_emulation COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/net/link_emulation_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(link_emulation PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+
 if(FOVEA_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
   add_executable(bench_foveation bench/foveation_bench.cpp)

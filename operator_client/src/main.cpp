@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
+#include <filesystem>
 #include <iostream>
 
 #include "fovea/client/config.hpp"
@@ -28,12 +29,20 @@ int stream(const po::variables_map& vm) {
   try {
     std::vector<std::string> overrides;
     if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
-    const std::pair<const char*, const char*> flags[] = {{"server", "operator.server"},   {"gaze", "operator.gaze"},
-                                                         {"profile", "operator.profile"}, {"name", "operator.name"},
-                                                         {"key", "operator.auth_key_file"}, {"stats-out", "output.stats_out"},
-                                                         {"dump-pcd", "output.dump_pcd_dir"}};
+    const std::pair<const char*, const char*> flags[] = {{"server", "operator.server"}, {"profile", "operator.profile"},
+                                                         {"name", "operator.name"}};
     for (const auto& [flag, key] : flags)
       if (vm.count(flag)) overrides.push_back(std::string(key) + "=" + vm[flag].as<std::string>());
+    // Paths on the command line are relative to the working directory, not to the config file.
+    auto abs = [](const std::string& p) { return std::filesystem::absolute(p).string(); };
+    const std::pair<const char*, const char*> paths[] = {
+        {"key", "operator.auth_key_file"}, {"stats-out", "output.stats_out"}, {"dump-pcd", "output.dump_pcd_dir"}};
+    for (const auto& [flag, key] : paths)
+      if (vm.count(flag)) overrides.push_back(std::string(key) + "=" + abs(vm[flag].as<std::string>()));
+    if (vm.count("gaze")) {
+      const std::string g = vm["gaze"].as<std::string>();
+      overrides.push_back("operator.gaze=" + (g.rfind("trace:", 0) == 0 ? "trace:" + abs(g.substr(6)) : g));
+    }
     if (vm.count("duration")) overrides.push_back("operator.duration_s=" + std::to_string(vm["duration"].as<double>()));
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::client::ClientConfig cfg = fovea::client::load_client_config(config_path, overrides);

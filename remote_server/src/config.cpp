@@ -41,6 +41,8 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     s.get("auth_key_file", c.auth_key_file);
     s.get("socket_send_buffer_bytes", c.socket_send_buffer_bytes);
     if (c.socket_send_buffer_bytes < 4096) s.fail("socket_send_buffer_bytes", "must be >= 4096");
+    s.get("notsent_lowat_bytes", c.notsent_lowat_bytes);
+    if (c.notsent_lowat_bytes < 1024) s.fail("notsent_lowat_bytes", "must be >= 1024");
     s.get("handshake_timeout_s", c.handshake_timeout_s);
     if (!(c.handshake_timeout_s > 0)) s.fail("handshake_timeout_s", "must be > 0");
     s.get("max_control_message_bytes", c.max_control_message_bytes);
@@ -99,6 +101,7 @@ std::vector<std::string> describe(const ServerConfig& c) {
           s("server.max_regions", c.max_regions),
           s("server.auth_key_file", c.auth_key_file.empty() ? "(none: authentication off)" : c.auth_key_file),
           s("server.socket_send_buffer_bytes", c.socket_send_buffer_bytes),
+          s("server.notsent_lowat_bytes", c.notsent_lowat_bytes),
           s("server.handshake_timeout_s", c.handshake_timeout_s),
           s("server.max_control_message_bytes", c.max_control_message_bytes),
           s("map.path", c.map_path),

@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
+#include <filesystem>
 #include <iostream>
 #include <sstream>
 
@@ -52,7 +53,8 @@ int serve(const po::variables_map& vm) {
     std::vector<std::string> overrides;
     if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
     if (vm.count("port")) overrides.push_back("server.port=" + std::to_string(vm["port"].as<int>()));
-    if (vm.count("map")) overrides.push_back("map.path=" + vm["map"].as<std::string>());
+    // Paths on the command line are relative to the working directory, not to the config file.
+    if (vm.count("map")) overrides.push_back("map.path=" + std::filesystem::absolute(vm["map"].as<std::string>()).string());
     if (vm.count("profile")) overrides.push_back("pipeline.profile=" + vm["profile"].as<std::string>());
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::server::ServerConfig cfg = fovea::server::load_server_config(config_path, overrides);

@@ -6,6 +6,10 @@
 #include <boost/asio.hpp>
 #include <boost/asio/co_spawn.hpp>
 #include <boost/asio/detached.hpp>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
+
 #include <chrono>
 #include <deque>
 #include <filesystem>
@@ -225,6 +229,10 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     boost::system::error_code ec;
     s.set_option(tcp::no_delay(true), ec);
     s.set_option(asio::socket_base::send_buffer_size(cfg.socket_send_buffer_bytes), ec);
+    // The socket reports writable only while little is still unsent, so a chunk waits in our
+    // latest-wins slot (where a newer one can replace it) instead of in the kernel's queue.
+    const int lowat = cfg.notsent_lowat_bytes;
+    ::setsockopt(s.native_handle(), IPPROTO_TCP, TCP_NOTSENT_LOWAT, &lowat, sizeof lowat);
   }
 
   void start();

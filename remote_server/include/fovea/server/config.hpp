@@ -15,6 +15,7 @@ struct ServerConfig {
   unsigned max_regions = 6;                 ///< region streams offered (profiles may use fewer)
   std::string auth_key_file;                ///< pre-shared key; empty = no authentication
   int socket_send_buffer_bytes = 1 << 20;   ///< SO_SNDBUF of every stream (bounds in-kernel lag)
+  int notsent_lowat_bytes = 128 << 10;      ///< TCP_NOTSENT_LOWAT: unsent bytes the kernel may hold
   double handshake_timeout_s = 5.0;
   std::uint32_t max_control_message_bytes = 1 << 16;
   // map:
