@@ -1,4 +1,4 @@
-# fovea_common: foveation model, partition, sampling, codecs, metrics, frames, cloud files.
+# fovea_common: foveation model, partition, sampling, codecs, metrics, frames, cloud files, Panda kinematics.
 add_library(fovea_common STATIC
   src/foveation.cpp
   src/profile_io.cpp
@@ -8,6 +8,8 @@ add_library(fovea_common STATIC
   src/frames.cpp
   src/metrics.cpp
   src/cloud_io.cpp
+  src/robot/panda.cpp
+  src/robot/dls.cpp
   src/codec/codec.cpp
   src/codec/raw_codec.cpp
   src/codec/pcl_octree_codec.cpp

@@ -18,6 +18,8 @@ fovea_add_test(common_tests
   common/metrics_test.cpp
   common/frames_test.cpp
   common/codec_test.cpp
+  common/robot/panda_test.cpp
+  common/robot/dls_test.cpp
 )
 target_link_libraries(common_tests PRIVATE fovea_common ${PCL_LIBRARIES})
 target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
