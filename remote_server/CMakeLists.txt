@@ -2,6 +2,8 @@
 add_library(fovea_server_core STATIC
   src/oneshot.cpp
   src/gaze/raycaster.cpp
+  src/robot/simulated_panda.cpp
+  src/robot/arbiter.cpp
 )
 fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

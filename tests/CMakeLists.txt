@@ -27,6 +27,8 @@ target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 fovea_add_test(server_tests
   remote_server/gaze/raycaster_test.cpp
   remote_server/oneshot_test.cpp
+  remote_server/robot/simulated_panda_test.cpp
+  remote_server/robot/arbiter_test.cpp
 )
 target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json)
 
