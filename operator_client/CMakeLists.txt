@@ -1,12 +1,15 @@
 # fovea_client_core: everything of the operator site but main(); operator_client: the daemon.
 add_library(fovea_client_core STATIC
   src/offline_decode.cpp
+  src/teleop/controller.cpp
+  src/teleop/udp_controller.cpp
+  src/teleop/teleoperator.cpp
 )
 fovea_target_options(fovea_client_core)
 target_include_directories(fovea_client_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_client_core
   PUBLIC fovea_common
-  PRIVATE nlohmann_json::nlohmann_json Threads::Threads)
+  PRIVATE nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
 add_executable(operator_client src/main.cpp)
 fovea_target_options(operator_client)

@@ -34,8 +34,12 @@ target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nloh
 
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
+  operator_client/teleop/controller_test.cpp
+  operator_client/teleop/udp_controller_test.cpp
+  operator_client/teleop/teleoperator_test.cpp
+  operator_client/teleop/pick_and_place_test.cpp
 )
-target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json)
+target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
 # The command-line contract, exit codes included, exercised on the real binaries.
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
@@ -46,4 +50,7 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_foveation bench/foveation_bench.cpp)
   fovea_target_options(bench_foveation)
   target_link_libraries(bench_foveation PRIVATE fovea_common fovea_test_support benchmark::benchmark)
+  add_executable(bench_robot bench/robot_bench.cpp)
+  fovea_target_options(bench_robot)
+  target_link_libraries(bench_robot PRIVATE fovea_client_core fovea_server_core benchmark::benchmark)
 endif()

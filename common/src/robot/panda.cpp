@@ -11,7 +11,7 @@ Eigen::Isometry3d dh_transform(const DhRow& row, double theta) {
   const double ca = std::cos(row.alpha_rad), sa = std::sin(row.alpha_rad);
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   T.linear() << ct, -st, 0.0,  //
-      st * ca, ct * ca, -sa,                          //
+      st * ca, ct * ca, -sa,   //
       st * sa, ct * sa, ca;
   T.translation() << row.a_m, -sa * row.d_m, ca * row.d_m;
   return T;
@@ -61,8 +61,8 @@ Eigen::Isometry3d panda_forward_kinematics(const JointVector& q, const Eigen::Is
   return panda_frames(q, T_flange_tool)[kPandaJoints + 1];
 }
 
-void panda_fk_and_jacobian(const JointVector& q, const Eigen::Isometry3d& T_flange_tool,
-                           Eigen::Isometry3d& T_base_tool, Jacobian& J) {
+void panda_fk_and_jacobian(const JointVector& q, const Eigen::Isometry3d& T_flange_tool, Eigen::Isometry3d& T_base_tool,
+                           Jacobian& J) {
   const auto frames = panda_frames(q, T_flange_tool);
   T_base_tool = frames[kPandaJoints + 1];
   const Eigen::Vector3d p_tool = T_base_tool.translation();

@@ -32,27 +32,42 @@ void validate(const ArbiterConfig& c, const std::string& where) {
 
 const char* to_string(ControlReply r) {
   switch (r) {
-    case ControlReply::kGranted: return "granted";
-    case ControlReply::kAlreadyHolding: return "already holding";
-    case ControlReply::kRefused: return "refused: another operator holds control";
-    case ControlReply::kReleased: return "released";
-    case ControlReply::kNotHolding: return "not holding control";
-    case ControlReply::kInvalidOperator: return "invalid operator id";
+    case ControlReply::kGranted:
+      return "granted";
+    case ControlReply::kAlreadyHolding:
+      return "already holding";
+    case ControlReply::kRefused:
+      return "refused: another operator holds control";
+    case ControlReply::kReleased:
+      return "released";
+    case ControlReply::kNotHolding:
+      return "not holding control";
+    case ControlReply::kInvalidOperator:
+      return "invalid operator id";
   }
   return "?";
 }
 
 const char* to_string(CommandOutcome o) {
   switch (o) {
-    case CommandOutcome::kApplied: return "applied";
-    case CommandOutcome::kAppliedClamped: return "applied (clamped)";
-    case CommandOutcome::kRefusedNotPilot: return "refused: not holding control";
-    case CommandOutcome::kDroppedStale: return "dropped: stale";
-    case CommandOutcome::kDroppedOutOfOrder: return "dropped: out of order";
-    case CommandOutcome::kDroppedInvalid: return "dropped: invalid";
-    case CommandOutcome::kIgnoredEmergencyStop: return "ignored: emergency stop latched";
-    case CommandOutcome::kEmergencyStopEngaged: return "emergency stop engaged";
-    case CommandOutcome::kEmergencyStopReset: return "emergency stop reset";
+    case CommandOutcome::kApplied:
+      return "applied";
+    case CommandOutcome::kAppliedClamped:
+      return "applied (clamped)";
+    case CommandOutcome::kRefusedNotPilot:
+      return "refused: not holding control";
+    case CommandOutcome::kDroppedStale:
+      return "dropped: stale";
+    case CommandOutcome::kDroppedOutOfOrder:
+      return "dropped: out of order";
+    case CommandOutcome::kDroppedInvalid:
+      return "dropped: invalid";
+    case CommandOutcome::kIgnoredEmergencyStop:
+      return "ignored: emergency stop latched";
+    case CommandOutcome::kEmergencyStopEngaged:
+      return "emergency stop engaged";
+    case CommandOutcome::kEmergencyStopReset:
+      return "emergency stop reset";
   }
   return "?";
 }
@@ -71,7 +86,7 @@ ControlReply RobotArbiter::request_control(OperatorId id, std::int64_t now_ns) {
   pilot_ = id;
   session_has_command_ = false;  // a new control session: sequence numbers start afresh
   last_sequence_ = 0;
-  last_alive_ns_ = now_ns;       // the watchdog runs from the grant
+  last_alive_ns_ = now_ns;  // the watchdog runs from the grant
   return ControlReply::kGranted;
 }
 
@@ -162,12 +177,18 @@ CommandOutcome RobotArbiter::submit(OperatorId id, const RobotCommand& cmd, std:
   }
   if (estop_latched_) return CommandOutcome::kIgnoredEmergencyStop;
 
-  bool clamped = fovea::robot::clamp_velocity_uniform(dq, config_.velocity_limit_fraction * driver_.limits().dq_max_rad_s) < 1.0;
+  bool clamped =
+      fovea::robot::clamp_velocity_uniform(dq, config_.velocity_limit_fraction * driver_.limits().dq_max_rad_s) < 1.0;
   const double max_w = driver_.gripper_max_width_m();
   switch (cmd.gripper.mode) {
-    case GripperMode::kNone: break;
-    case GripperMode::kOpen: driver_.command_gripper_width(max_w); break;
-    case GripperMode::kClose: driver_.command_gripper_width(0.0); break;
+    case GripperMode::kNone:
+      break;
+    case GripperMode::kOpen:
+      driver_.command_gripper_width(max_w);
+      break;
+    case GripperMode::kClose:
+      driver_.command_gripper_width(0.0);
+      break;
     case GripperMode::kWidth: {
       const double w = std::clamp(cmd.gripper.width_m, 0.0, max_w);
       clamped = clamped || w != cmd.gripper.width_m;
@@ -229,7 +250,8 @@ std::optional<RobotState> RobotArbiter::poll_state(std::int64_t now_ns) {
   const std::int64_t period = seconds_to_ns(1.0 / config_.state_rate_hz);
   if (next_publish_ns_ && now_ns < *next_publish_ns_) return std::nullopt;
   // Keep the cadence (next = previous + period); after a stall, restart from now rather than burst.
-  next_publish_ns_ = (next_publish_ns_ && now_ns - *next_publish_ns_ < period) ? *next_publish_ns_ + period : now_ns + period;
+  next_publish_ns_ =
+      (next_publish_ns_ && now_ns - *next_publish_ns_ < period) ? *next_publish_ns_ + period : now_ns + period;
   ++published_;
   return make_state_locked(now_ns);
 }

@@ -94,7 +94,8 @@ void SimulatedPanda::step(double h) {
   for (int i = 0; i < fovea::robot::kPandaJoints; ++i) {
     const double a = lim.ddq_max_rad_s2[i];
     const double v = s.dq_rad_s[i];
-    double target = s.emergency_stopped ? 0.0 : std::clamp(s.dq_target_rad_s[i], -lim.dq_max_rad_s[i], lim.dq_max_rad_s[i]);
+    double target =
+        s.emergency_stopped ? 0.0 : std::clamp(s.dq_target_rad_s[i], -lim.dq_max_rad_s[i], lim.dq_max_rad_s[i]);
     const double up = max_velocity_towards_limit(v, lim.q_max_rad[i] - s.q_rad[i], a, h);
     const double down = max_velocity_towards_limit(-v, s.q_rad[i] - lim.q_min_rad[i], a, h);
     target = std::clamp(target, -down, up);
@@ -122,7 +123,8 @@ void SimulatedPanda::start_realtime(TickHook hook) {
   if (running_.exchange(true)) return;
   thread_ = std::thread([this, hook = std::move(hook)] {
     using clock = std::chrono::steady_clock;
-    const auto period = std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(1.0 / config_.rate_hz));
+    const auto period =
+        std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(1.0 / config_.rate_hz));
     const double h = 1.0 / config_.rate_hz;
     auto next = clock::now();
     while (running_.load()) {

@@ -39,8 +39,8 @@ TEST(PandaKinematics, ZeroPoseMatchesTheDhTableByHand) {
   EXPECT_NEAR(tcp.translation().y(), 0.0, 1e-12);
   EXPECT_NEAR(tcp.translation().z(), 1.033 - 0.107 - 0.1034, 1e-12);
   // The hand is mounted rotated −45° about the flange z axis.
-  const Eigen::Matrix3d expected =
-      Eigen::Vector3d(1, -1, -1).asDiagonal() * Eigen::AngleAxisd(-kPi / 4, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Matrix3d expected = Eigen::Vector3d(1, -1, -1).asDiagonal() *
+                                   Eigen::AngleAxisd(-kPi / 4, Eigen::Vector3d::UnitZ()).toRotationMatrix();
   EXPECT_TRUE(tcp.linear().isApprox(expected, 1e-12));
 }
 
@@ -104,7 +104,8 @@ TEST(PandaKinematics, JacobianMatchesFiniteDifferences) {
       Jfd.block<3, 1>(3, i) = dR.angle() * dR.axis() / (2 * h);
     }
     EXPECT_LT((J - Jfd).cwiseAbs().maxCoeff(), 1e-7) << "q = " << q.transpose() << "\nJ =\n"
-                                                      << J << "\nfinite differences =\n" << Jfd;
+                                                     << J << "\nfinite differences =\n"
+                                                     << Jfd;
   }
 }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <thread>
 #include <vector>
 
@@ -286,6 +287,34 @@ TEST(RobotArbiter, PublishesStatesAtTheConfiguredRate) {
   EXPECT_THROW(validate(cfg, "server.yaml"), InputError);
 }
 
+// The daemon's wiring: the simulator's real-time thread ticks the arbiter on the steady clock.
+TEST(RobotArbiter, RealTimeLoopWatchdogStopsTheRobot) {
+  SimulatedPanda sim;
+  RobotArbiter arbiter(sim);
+  auto steady_ns = [] {
+    return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
+        .count();
+  };
+  sim.start_realtime([&](std::int64_t now) { arbiter.tick(now); });
+  ASSERT_EQ(arbiter.request_control(kAlice, steady_ns()), ControlReply::kGranted);
+  RobotCommand c;
+  c.sequence = 1;
+  c.operator_timestamp_ns = steady_ns();
+  c.joint_velocity_rad_s = {0.2, 0, 0, 0, 0, 0, 0};
+  ASSERT_EQ(arbiter.submit(kAlice, c, steady_ns()), CommandOutcome::kApplied);
+  // No further command: the watchdog trips (after 100 ms) and the arm comes to rest. Wait for it
+  // with a generous deadline; nothing here asserts on how long it took.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while ((arbiter.snapshot(steady_ns()).watchdog_trip_count == 0 || !sim.read().dq_rad_s.isZero()) &&
+         std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  sim.stop_realtime();
+  EXPECT_EQ(arbiter.snapshot(steady_ns()).watchdog_trip_count, 1u);
+  EXPECT_TRUE(sim.read().dq_rad_s.isZero());
+  EXPECT_GT(sim.read().q_rad[0], 0.0);  // it did move before stopping
+}
+
 TEST(RobotArbiter, ConcurrentCallersKeepCountsConsistent) {
   SimulatedPanda sim;
   RobotArbiter arbiter(sim);
@@ -298,10 +327,18 @@ TEST(RobotArbiter, ConcurrentCallersKeepCountsConsistent) {
       c.sequence = static_cast<std::uint64_t>(first + k);
       c.operator_timestamp_ns = now;
       switch (arbiter.submit(id, c, now)) {
-        case CommandOutcome::kApplied: ++applied; break;
-        case CommandOutcome::kDroppedOutOfOrder: ++out_of_order; break;
-        case CommandOutcome::kRefusedNotPilot: ++refused; break;
-        default: ADD_FAILURE(); break;
+        case CommandOutcome::kApplied:
+          ++applied;
+          break;
+        case CommandOutcome::kDroppedOutOfOrder:
+          ++out_of_order;
+          break;
+        case CommandOutcome::kRefusedNotPilot:
+          ++refused;
+          break;
+        default:
+          ADD_FAILURE();
+          break;
       }
     }
   };

@@ -90,7 +90,7 @@ TEST(SimulatedPanda, StopRampsEmergencyStopIsImmediateAndLatched) {
   sim.emergency_stop();
   EXPECT_TRUE(sim.read().dq_rad_s.isZero());  // at once, before any step
   const JointVector q = sim.read().q_rad;
-  sim.command_velocity(unit(2, 1.0));          // ignored while latched
+  sim.command_velocity(unit(2, 1.0));  // ignored while latched
   for (int k = 0; k < 100; ++k) sim.step(kDt);
   EXPECT_TRUE(sim.read().q_rad.isApprox(q, 0.0));
   EXPECT_TRUE(sim.read().emergency_stopped);

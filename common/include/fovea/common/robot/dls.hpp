@@ -17,9 +17,9 @@
 namespace fovea::robot {
 
 struct DlsConfig {
-  double damping_lambda = 0.001;        ///< λ of Eq. 4, > 0
-  double gain_kp_per_s = 0.6;           ///< Kp, > 0
-  double velocity_limit_fraction = 1.0; ///< q̇ is clamped to this fraction of q̇_max, in (0, 1]
+  double damping_lambda = 0.001;         ///< λ of Eq. 4, > 0
+  double gain_kp_per_s = 0.6;            ///< Kp, > 0
+  double velocity_limit_fraction = 1.0;  ///< q̇ is clamped to this fraction of q̇_max, in (0, 1]
 };
 
 /// Throws InputError "<where>: ..." naming the offending field when a value is out of range.
@@ -34,10 +34,10 @@ Vector6 pose_error(const Eigen::Isometry3d& T_base_current, const Eigen::Isometr
 double clamp_velocity_uniform(JointVector& dq_rad_s, const JointVector& limit_rad_s);
 
 struct DlsStep {
-  Vector6 error = Vector6::Zero();               ///< e (see pose_error)
-  JointVector delta_q_rad = JointVector::Zero(); ///< Δq of Eq. 4
-  JointVector dq_rad_s = JointVector::Zero();    ///< Kp·Δq after uniform clamping
-  double scale = 1.0;                            ///< uniform factor of the clamp, 1 = not clamped
+  Vector6 error = Vector6::Zero();                ///< e (see pose_error)
+  JointVector delta_q_rad = JointVector::Zero();  ///< Δq of Eq. 4
+  JointVector dq_rad_s = JointVector::Zero();     ///< Kp·Δq after uniform clamping
+  double scale = 1.0;                             ///< uniform factor of the clamp, 1 = not clamped
   [[nodiscard]] bool clamped() const { return scale < 1.0; }
 };
 

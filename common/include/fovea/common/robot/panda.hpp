@@ -61,9 +61,9 @@ Eigen::Isometry3d franka_hand_tcp();
 struct JointLimits {
   JointVector q_min_rad;
   JointVector q_max_rad;
-  JointVector dq_max_rad_s;      ///< symmetric: |q̇_i| ≤ dq_max_i
-  JointVector ddq_max_rad_s2;    ///< symmetric: |q̈_i| ≤ ddq_max_i
-  JointVector dddq_max_rad_s3;   ///< symmetric jerk limit (reported; the simulator does not use it)
+  JointVector dq_max_rad_s;     ///< symmetric: |q̇_i| ≤ dq_max_i
+  JointVector ddq_max_rad_s2;   ///< symmetric: |q̈_i| ≤ ddq_max_i
+  JointVector dddq_max_rad_s3;  ///< symmetric jerk limit (reported; the simulator does not use it)
 };
 
 /// q_max = [2.8973, 1.7628, 2.8973, −0.0698, 2.8973, 3.7525, 2.8973] rad,

@@ -38,23 +38,23 @@ using fovea::robot::RobotCommand;
 using fovea::robot::RobotState;
 
 struct ArbiterConfig {
-  double watchdog_timeout_s = 0.1;      ///< stop when the pilot's commands stop this long
-  double max_command_age_s = 0.1;       ///< drop commands older than this (server clock)
-  double max_command_lead_s = 0.05;     ///< drop commands stamped further in the future (clock fault)
-  double state_rate_hz = 100.0;         ///< RobotState publication rate
-  double velocity_limit_fraction = 1.0; ///< clamp commands to this fraction of q̇_max, in (0, 1]
+  double watchdog_timeout_s = 0.1;       ///< stop when the pilot's commands stop this long
+  double max_command_age_s = 0.1;        ///< drop commands older than this (server clock)
+  double max_command_lead_s = 0.05;      ///< drop commands stamped further in the future (clock fault)
+  double state_rate_hz = 100.0;          ///< RobotState publication rate
+  double velocity_limit_fraction = 1.0;  ///< clamp commands to this fraction of q̇_max, in (0, 1]
 };
 
 /// Throws InputError "<where>: <field> ..." for a non-positive timeout, age, rate or fraction > 1.
 void validate(const ArbiterConfig& config, const std::string& where);
 
 enum class ControlReply : std::uint8_t {
-  kGranted = 0,         ///< the caller now holds control
-  kAlreadyHolding = 1,  ///< the caller held it already (idempotent request)
-  kRefused = 2,         ///< another operator holds it
-  kReleased = 3,        ///< the caller released it
-  kNotHolding = 4,      ///< release by an operator that did not hold it
-  kInvalidOperator = 5, ///< id 0 (kNoOperator)
+  kGranted = 0,          ///< the caller now holds control
+  kAlreadyHolding = 1,   ///< the caller held it already (idempotent request)
+  kRefused = 2,          ///< another operator holds it
+  kReleased = 3,         ///< the caller released it
+  kNotHolding = 4,       ///< release by an operator that did not hold it
+  kInvalidOperator = 5,  ///< id 0 (kNoOperator)
 };
 
 enum class CommandOutcome : std::uint8_t {

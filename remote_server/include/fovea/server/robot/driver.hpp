@@ -14,7 +14,7 @@ using fovea::robot::JointLimits;
 using fovea::robot::JointVector;
 
 struct DriverState {
-  std::int64_t time_ns = 0;          ///< the driver's own clock (simulated time for SimulatedPanda)
+  std::int64_t time_ns = 0;  ///< the driver's own clock (simulated time for SimulatedPanda)
   JointVector q_rad = JointVector::Zero();
   JointVector dq_rad_s = JointVector::Zero();
   JointVector dq_target_rad_s = JointVector::Zero();  ///< the velocity the driver is tracking

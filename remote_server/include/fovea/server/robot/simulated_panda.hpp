@@ -24,12 +24,12 @@
 namespace fovea::server::robot {
 
 struct SimulatedPandaConfig {
-  double rate_hz = 1000.0;                     ///< real-time thread rate (step() accepts any dt)
+  double rate_hz = 1000.0;  ///< real-time thread rate (step() accepts any dt)
   JointVector initial_q_rad = fovea::robot::panda_ready_pose();
   JointLimits limits = fovea::robot::panda_limits();
-  double gripper_max_width_m = 0.08;           ///< Franka Hand: 80 mm stroke (40 mm per finger)
-  double gripper_speed_m_per_s = 0.1;          ///< width rate; libfranka's Gripper::move accepts up to 0.1 m/s
-  double initial_gripper_width_m = 0.08;       ///< starts open
+  double gripper_max_width_m = 0.08;      ///< Franka Hand: 80 mm stroke (40 mm per finger)
+  double gripper_speed_m_per_s = 0.1;     ///< width rate; libfranka's Gripper::move accepts up to 0.1 m/s
+  double initial_gripper_width_m = 0.08;  ///< starts open
 };
 
 /// Throws InputError "<where>: <field> ..." for a non-positive rate or speed, an initial
