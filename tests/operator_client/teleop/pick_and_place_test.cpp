@@ -82,12 +82,16 @@ RunResult run_trace(const ControllerTrace& trace, const std::vector<TaskTarget>&
   return out;
 }
 
-TEST(PickAndPlace, ClosedLoopReachesEveryTargetWithin5mm) {
+// One-way network delay of commands and of states, in ms: a LAN and a long-distance link.
+class PickAndPlace : public ::testing::TestWithParam<int> {};
+
+TEST_P(PickAndPlace, ClosedLoopReachesEveryTargetWithin5mm) {
   const std::string dir = fovea::test::source_dir() + "/config/teleop/";
   const ControllerTrace trace = load_controller_trace(dir + "pick_and_place.csv");
   const std::vector<TaskTarget> targets = load_task_targets(dir + "pick_and_place_targets.csv");
   ASSERT_EQ(targets.size(), 7u);
-  const RunResult r = run_trace(trace, targets, 5 * kMs);
+  const RunResult r = run_trace(trace, targets, GetParam() * kMs);
+  std::cout << "  one-way delay " << GetParam() << " ms\n";
   for (std::size_t i = 0; i < targets.size(); ++i) {
     std::cout << "  " << targets[i].name << ": " << r.error_mm[i] << " mm, gripper " << r.gripper_after_mm[i]
               << " mm\n";
@@ -111,6 +115,9 @@ TEST(PickAndPlace, ClosedLoopReachesEveryTargetWithin5mm) {
   std::cout << "  max |dq|/dq_max " << r.max_speed_ratio << ", clamped commands " << r.final_robot_state.clamped_count
             << "\n";
 }
+
+INSTANTIATE_TEST_SUITE_P(Delays, PickAndPlace, ::testing::Values(5, 40),
+                         [](const ::testing::TestParamInfo<int>& i) { return std::to_string(i.param) + "ms"; });
 
 }  // namespace
 }  // namespace fovea::client::teleop

@@ -55,8 +55,8 @@ struct UdpReceiverStats {
 /// Receives controller datagrams on a UDP socket with Boost.Asio; keeps the newest one (latest
 /// wins: older samples are of no use to a clutch that follows the current pose).
 /// Thread-safety: the receive handlers run on the io_context's thread(s); poll(), stats(),
-/// last_error() and port() may be called from any thread. close() must be called from the
-/// io_context's thread or after it stopped; the destructor closes.
+/// last_error(), port() and close() may be called from any thread (one internal mutex serializes
+/// every use of the socket). The destructor closes. The io_context must outlive the receiver.
 class UdpControllerReceiver final : public ControllerSource {
  public:
   using Clock = std::function<std::int64_t()>;  ///< local clock in ns (default: steady clock)
