@@ -1,4 +1,4 @@
-# fovea_common: foveation model, partition, sampling, codecs, metrics, frames, cloud files.
+# fovea_common: foveation model, partition, sampling, codecs, metrics, frames, cloud files, Panda kinematics.
 add_library(fovea_common STATIC
   src/foveation.cpp
   src/profile_io.cpp
@@ -12,6 +12,8 @@ add_library(fovea_common STATIC
   src/protocol/wire.cpp
   src/protocol/messages.cpp
   src/protocol/auth.cpp
+  src/robot/panda.cpp
+  src/robot/dls.cpp
   src/codec/codec.cpp
   src/codec/raw_codec.cpp
   src/codec/pcl_octree_codec.cpp

@@ -7,6 +7,9 @@ add_library(fovea_client_core STATIC
   src/gaze/trace_gaze.cpp
   src/gaze/udp_gaze.cpp
   src/net/client.cpp
+  src/teleop/controller.cpp
+  src/teleop/udp_controller.cpp
+  src/teleop/teleoperator.cpp
 )
 fovea_target_options(fovea_client_core)
 target_include_directories(fovea_client_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -5,6 +5,8 @@ add_library(fovea_server_core STATIC
   src/map_source.cpp
   src/net/server.cpp
   src/gaze/raycaster.cpp
+  src/robot/simulated_panda.cpp
+  src/robot/arbiter.cpp
 )
 fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

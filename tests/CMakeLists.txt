@@ -19,6 +19,8 @@ fovea_add_test(common_tests
   common/frames_test.cpp
   common/codec_test.cpp
   common/protocol/messages_test.cpp
+  common/robot/panda_test.cpp
+  common/robot/dls_test.cpp
 )
 target_link_libraries(common_tests PRIVATE fovea_common ${PCL_LIBRARIES})
 target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
@@ -27,6 +29,8 @@ fovea_add_test(server_tests
   remote_server/gaze/raycaster_test.cpp
   remote_server/oneshot_test.cpp
   remote_server/config_test.cpp
+  remote_server/robot/simulated_panda_test.cpp
+  remote_server/robot/arbiter_test.cpp
 )
 target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json)
 
@@ -35,8 +39,12 @@ fovea_add_test(client_tests
   operator_client/sync_buffer_test.cpp
   operator_client/gaze/gaze_source_test.cpp
   operator_client/config_test.cpp
+  operator_client/teleop/controller_test.cpp
+  operator_client/teleop/udp_controller_test.cpp
+  operator_client/teleop/teleoperator_test.cpp
+  operator_client/teleop/pick_and_place_test.cpp
 )
-target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json)
+target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
 # Both daemons over real sockets on loopback.
 fovea_add_test(streaming_tests remote_server/net/streaming_test.cpp)
@@ -56,4 +64,7 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_foveation bench/foveation_bench.cpp)
   fovea_target_options(bench_foveation)
   target_link_libraries(bench_foveation PRIVATE fovea_common fovea_test_support benchmark::benchmark)
+  add_executable(bench_robot bench/robot_bench.cpp)
+  fovea_target_options(bench_robot)
+  target_link_libraries(bench_robot PRIVATE fovea_client_core fovea_server_core benchmark::benchmark)
 endif()
