@@ -17,6 +17,11 @@ stream:
   reconnect_initial_s: 0.5         # backoff doubles up to reconnect_max_s
   reconnect_max_s: 5
   clock_ping_interval_s: 1
+teleop:
+  controller: ""                   # "" = no robot control | trace:FILE | udp:PORT (FVCT datagrams)
+  targets: ""                      # CSV of task targets to score a scripted run (name,time_s,x_m,y_m,z_m)
+  command_rate_hz: 100
+  motion_scale: 1.0                # tool translation per controller translation
 output:
   stats_out: ""                    # JSON lines, one per interval; the last one is the run's summary
   stats_interval_s: 1

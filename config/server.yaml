@@ -22,6 +22,12 @@ pipeline:
   encode_threads: 2
   gaze_hit_radius_m: 0.005         # disc radius of static-map points for the Embree gaze ray cast
   stats_interval_s: 1
+robot:
+  enabled: true                    # drive the simulated Panda (1 kHz, datasheet limits)
+  state_rate_hz: 100               # joint states to every operator
+  watchdog_timeout_s: 0.1          # stop (ramped) when the pilot's commands stop this long
+  max_command_age_s: 0.1           # drop older commands
+  velocity_limit_fraction: 1.0     # clamp commands to this fraction of the joint velocity limits
 logging:
   level: info                      # trace | debug | info | warn | error | critical | off
   file: ""                         # also log to this file

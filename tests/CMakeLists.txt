@@ -54,6 +54,11 @@ target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_cor
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
+# The paper's Teleop trial over real sockets (about 110 s).
+add_test(NAME pick_and_place COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pick_and_place_test.sh
+         ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(pick_and_place PROPERTIES TIMEOUT 300 ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
+
 # Both daemons across an emulated 20 Mbit/s, 20 ms link between two network namespaces (root only).
 add_test(NAME link_emulation COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/net/link_emulation_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})

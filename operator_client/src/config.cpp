@@ -51,6 +51,18 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     s.finish();
   }
   {
+    YamlSection s = top.section("teleop");
+    s.get("controller", c.controller);
+    if (!c.controller.empty() && c.controller.rfind("trace:", 0) != 0 && c.controller.rfind("udp:", 0) != 0)
+      s.fail("controller", "must be empty, trace:FILE or udp:PORT");
+    s.get("targets", c.teleop_targets);
+    s.get("command_rate_hz", c.command_rate_hz);
+    if (!(c.command_rate_hz > 0 && c.command_rate_hz <= 1000)) s.fail("command_rate_hz", "must be in (0, 1000]");
+    s.get("motion_scale", c.motion_scale);
+    if (!(c.motion_scale > 0)) s.fail("motion_scale", "must be > 0");
+    s.finish();
+  }
+  {
     YamlSection s = top.section("output");
     s.get("stats_out", c.stats_out);
     s.get("stats_interval_s", c.stats_interval_s);
@@ -68,6 +80,12 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
   }
   top.finish();
   resolve(c.auth_key_file);
+  resolve(c.teleop_targets);
+  if (c.controller.rfind("trace:", 0) == 0) {
+    std::string p = c.controller.substr(6);
+    if (!path.empty()) resolve(p);
+    c.controller = "trace:" + p;
+  }
   resolve(c.log_file);
   if (c.gaze.rfind("trace:", 0) == 0) {
     std::string p = c.gaze.substr(6);
@@ -97,6 +115,10 @@ std::vector<std::string> describe(const ClientConfig& c) {
           s("stream.reconnect_initial_s", c.reconnect_initial_s),
           s("stream.reconnect_max_s", c.reconnect_max_s),
           s("stream.clock_ping_interval_s", c.clock_ping_interval_s),
+          s("teleop.controller", c.controller.empty() ? "(none: no robot control)" : c.controller),
+          s("teleop.targets", c.teleop_targets.empty() ? "(none)" : c.teleop_targets),
+          s("teleop.command_rate_hz", c.command_rate_hz),
+          s("teleop.motion_scale", c.motion_scale),
           s("output.stats_out", c.stats_out.empty() ? "(none)" : c.stats_out),
           s("output.stats_interval_s", c.stats_interval_s),
           s("output.dump_pcd_dir", c.dump_pcd_dir.empty() ? "(none)" : c.dump_pcd_dir),

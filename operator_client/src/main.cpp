@@ -39,6 +39,11 @@ int stream(const po::variables_map& vm) {
         {"key", "operator.auth_key_file"}, {"stats-out", "output.stats_out"}, {"dump-pcd", "output.dump_pcd_dir"}};
     for (const auto& [flag, key] : paths)
       if (vm.count(flag)) overrides.push_back(std::string(key) + "=" + abs(vm[flag].as<std::string>()));
+    if (vm.count("teleop-targets")) overrides.push_back("teleop.targets=" + abs(vm["teleop-targets"].as<std::string>()));
+    if (vm.count("controller")) {
+      const std::string c = vm["controller"].as<std::string>();
+      overrides.push_back("teleop.controller=" + (c.rfind("trace:", 0) == 0 ? "trace:" + abs(c.substr(6)) : c));
+    }
     if (vm.count("gaze")) {
       const std::string g = vm["gaze"].as<std::string>();
       overrides.push_back("operator.gaze=" + (g.rfind("trace:", 0) == 0 ? "trace:" + abs(g.substr(6)) : g));
@@ -83,6 +88,8 @@ int main(int argc, char** argv) {
     ("duration", po::value<double>(), "exit cleanly after this many seconds")
     ("stats-out", po::value<std::string>(), "statistics as JSON lines; the last line is the summary")
     ("dump-pcd", po::value<std::string>(), "write every 30th received frame as PCD into this directory")
+    ("controller", po::value<std::string>(), "drive the robot: trace:FILE | udp:PORT (motion-controller input)")
+    ("teleop-targets", po::value<std::string>(), "task targets CSV to score a scripted teleoperation run")
     ("decode", po::value<std::string>(), "decode a one-shot output directory")
     ("reference", po::value<std::string>(), "reference cloud (.pcd/.ply) for the PSNRs")
     ("psnr-radius", po::value<double>(), "radius R of the volumetric density (m); default from stats.json")

@@ -70,6 +70,20 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     s.finish();
   }
   {
+    YamlSection s = top.section("robot");
+    s.get("enabled", c.robot_enabled);
+    s.get("state_rate_hz", c.robot_state_rate_hz);
+    if (!(c.robot_state_rate_hz > 0 && c.robot_state_rate_hz <= 1000)) s.fail("state_rate_hz", "must be in (0, 1000]");
+    s.get("watchdog_timeout_s", c.robot_watchdog_timeout_s);
+    if (!(c.robot_watchdog_timeout_s > 0 && c.robot_watchdog_timeout_s <= 5)) s.fail("watchdog_timeout_s", "must be in (0, 5]");
+    s.get("max_command_age_s", c.robot_max_command_age_s);
+    if (!(c.robot_max_command_age_s > 0)) s.fail("max_command_age_s", "must be > 0");
+    s.get("velocity_limit_fraction", c.robot_velocity_limit_fraction);
+    if (!(c.robot_velocity_limit_fraction > 0 && c.robot_velocity_limit_fraction <= 1))
+      s.fail("velocity_limit_fraction", "must be in (0, 1]");
+    s.finish();
+  }
+  {
     YamlSection s = top.section("logging");
     s.get("level", c.log_level);
     static const char* levels[] = {"trace", "debug", "info", "warn", "error", "critical", "off"};
@@ -112,6 +126,11 @@ std::vector<std::string> describe(const ServerConfig& c) {
           s("pipeline.encode_threads", c.encode_threads),
           s("pipeline.gaze_hit_radius_m", c.gaze_hit_radius_m),
           s("pipeline.stats_interval_s", c.stats_interval_s),
+          s("robot.enabled", c.robot_enabled ? "true (simulated Panda)" : "false"),
+          s("robot.state_rate_hz", c.robot_state_rate_hz),
+          s("robot.watchdog_timeout_s", c.robot_watchdog_timeout_s),
+          s("robot.max_command_age_s", c.robot_max_command_age_s),
+          s("robot.velocity_limit_fraction", c.robot_velocity_limit_fraction),
           s("logging.level", c.log_level),
           s("logging.file", c.log_file.empty() ? "(console only)" : c.log_file)};
 }

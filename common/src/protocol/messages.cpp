@@ -229,43 +229,53 @@ void read(ByteReader& r, FrameManifest& m) {
 
 void write(ByteWriter& w, const RobotCommandMsg& m) {
   w.u64(m.sequence);
-  w.i64(m.operator_time_ns);
-  put(w, m.joint_velocity);
-  w.f64(m.gripper_width_m);
+  w.i64(m.operator_timestamp_ns);
+  put(w, m.joint_velocity_rad_s);
+  w.u8(static_cast<std::uint8_t>(m.gripper.mode));
+  w.f64(m.gripper.width_m);
   w.u32(m.flags);
 }
 void read(ByteReader& r, RobotCommandMsg& m) {
   m.sequence = r.u64();
-  m.operator_time_ns = r.i64();
-  get(r, m.joint_velocity);
-  m.gripper_width_m = r.f64();
+  m.operator_timestamp_ns = r.i64();
+  get(r, m.joint_velocity_rad_s);
+  const std::uint8_t mode = r.u8();
+  if (mode > static_cast<std::uint8_t>(robot::GripperMode::kWidth)) r.fail("robot command: unknown gripper mode " + std::to_string(mode));
+  m.gripper.mode = static_cast<robot::GripperMode>(mode);
+  m.gripper.width_m = r.f64();
   m.flags = r.u32();
-  for (double v : m.joint_velocity)
+  for (double v : m.joint_velocity_rad_s)
     if (!std::isfinite(v)) r.fail("robot command: joint velocity is not finite");
-  if (!std::isfinite(m.gripper_width_m)) r.fail("robot command: gripper width is not finite");
+  if (!std::isfinite(m.gripper.width_m)) r.fail("robot command: gripper width is not finite");
 }
 
 void write(ByteWriter& w, const RobotStateMsg& m) {
   w.u64(m.sequence);
-  w.i64(m.server_time_ns);
-  w.u64(m.last_command_sequence);
-  put(w, m.q);
-  put(w, m.dq);
+  w.i64(m.server_timestamp_ns);
+  put(w, m.q_rad);
+  put(w, m.dq_rad_s);
   w.f64(m.gripper_width_m);
   w.u32(m.flags);
-  w.u32(m.clamped_commands);
-  w.u32(m.dropped_commands);
+  w.u32(m.pilot);
+  w.u64(m.last_command_sequence);
+  w.i64(m.last_command_operator_timestamp_ns);
+  for (std::uint64_t v : {m.clamped_count, m.dropped_stale_count, m.dropped_out_of_order_count, m.refused_count,
+                          m.watchdog_trip_count})
+    w.u64(v);
 }
 void read(ByteReader& r, RobotStateMsg& m) {
   m.sequence = r.u64();
-  m.server_time_ns = r.i64();
-  m.last_command_sequence = r.u64();
-  get(r, m.q);
-  get(r, m.dq);
+  m.server_timestamp_ns = r.i64();
+  get(r, m.q_rad);
+  get(r, m.dq_rad_s);
   m.gripper_width_m = r.f64();
   m.flags = r.u32();
-  m.clamped_commands = r.u32();
-  m.dropped_commands = r.u32();
+  m.pilot = r.u32();
+  m.last_command_sequence = r.u64();
+  m.last_command_operator_timestamp_ns = r.i64();
+  for (std::uint64_t* v : {&m.clamped_count, &m.dropped_stale_count, &m.dropped_out_of_order_count, &m.refused_count,
+                           &m.watchdog_trip_count})
+    *v = r.u64();
 }
 
 void write(ByteWriter& w, const RobotControl& m) { w.u8(m.acquire ? 1 : 0); }

@@ -19,6 +19,10 @@
 #include "fovea/common/frames.hpp"
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
+#include "fovea/common/robot/panda.hpp"
+#include "fovea/client/teleop/controller.hpp"
+#include "fovea/client/teleop/teleoperator.hpp"
+#include "fovea/client/teleop/udp_controller.hpp"
 
 namespace fovea::client {
 
@@ -102,6 +106,17 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   std::vector<float> converted;  // U-frame xyz (cm) of the last frame, reused
   std::uint64_t released = 0;
 
+  // Robot teleoperation (when cfg.controller is set).
+  std::unique_ptr<teleop::ControllerSource> controller;
+  teleop::TraceControllerSource* trace = nullptr;  // = controller when it is a trace
+  std::unique_ptr<teleop::Teleoperator> teleoperator;
+  std::vector<teleop::TaskTarget> targets;
+  std::size_t next_target = 0;
+  std::int64_t trace_start_ns = 0, first_engage_ns = 0;
+  std::optional<robot::RobotState> robot_state;
+  std::uint64_t last_acked_command = 0;
+  Samples i_cmd_to_state;
+
   Impl(ClientConfig c, std::unique_ptr<GazeSource> g)
       : cfg(std::move(c)), gaze(std::move(g)), decoders(cfg.decode_threads), sync(SyncConfig{cfg.sync_deadline_ms, 16}) {
     if (!cfg.auth_key_file.empty()) key = load_key_file(cfg.auth_key_file);
@@ -111,6 +126,27 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       if (!stats_file) throw_input_error(cfg.stats_out, "cannot open stats output");
     }
     if (!cfg.dump_pcd_dir.empty()) std::filesystem::create_directories(cfg.dump_pcd_dir);
+    if (!cfg.controller.empty()) {
+      teleop::TeleopConfig tc;
+      tc.command_rate_hz = cfg.command_rate_hz;
+      tc.motion_scale = cfg.motion_scale;
+      teleoperator = std::make_unique<teleop::Teleoperator>(tc);
+      if (cfg.controller.rfind("trace:", 0) == 0) {
+        // Trace time 0 is set when the first connection is welcomed (see start_trace).
+        auto t = std::make_unique<teleop::TraceControllerSource>(teleop::load_controller_trace(cfg.controller.substr(6)), 0);
+        trace = t.get();
+        controller = std::move(t);
+      } else {
+        int port = 0;
+        try {
+          port = std::stoi(cfg.controller.substr(4));
+        } catch (const std::exception&) {
+        }
+        if (port < 1 || port > 65535) throw_input_error("teleop.controller", "bad UDP port in '" + cfg.controller + "'");
+        controller = std::make_unique<teleop::UdpControllerReceiver>(ioc, "127.0.0.1", static_cast<std::uint16_t>(port), now_ns);
+      }
+      if (!cfg.teleop_targets.empty()) targets = teleop::load_task_targets(cfg.teleop_targets);
+    }
   }
 
   void send(const std::shared_ptr<Conn>& c, const Message& m) {
@@ -260,6 +296,14 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       c->streams.push_back(std::move(s));
     }
     for (std::size_t k = 0; k < c->streams.size(); ++k) asio::co_spawn(ioc, region_reader(c, k), asio::detached);
+    if (teleoperator) {
+      send(c, RobotControl{true});
+      if (trace && !trace_start_ns) {
+        trace_start_ns = now_ns();
+        *trace = teleop::TraceControllerSource(trace->trace(), trace_start_ns);
+      }
+      asio::co_spawn(ioc, command_loop(c), asio::detached);
+    }
     asio::co_spawn(ioc, gaze_loop(c), asio::detached);
     asio::co_spawn(ioc, ping_loop(c), asio::detached);
     asio::co_spawn(ioc, poll_loop(c), asio::detached);
@@ -278,6 +322,8 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
         c->last_regions = fm->regions;
       } else if (const auto* pong = std::get_if<ClockPong>(&m)) {
         on_pong(*pong);
+      } else if (const auto* st = std::get_if<RobotStateMsg>(&m)) {
+        on_robot_state(*st);
       } else if (const auto* e = std::get_if<Error>(&m)) {
         spdlog::warn("server: {}", e->reason);
       } else if (const auto* g = std::get_if<Goodbye>(&m)) {
@@ -343,6 +389,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     FrameOut out;
     out.frame = &f;
     out.profile = c->profile;
+    out.robot = robot_state;
     const auto& sent = gaze_sent[f.gaze_sequence % gaze_sent.size()];
     out.motion_to_photon_ms = (sent.first == f.gaze_sequence && f.gaze_sequence) ? (ready - sent.second) / 1e6 : std::nan("");
     out.capture_to_ready_ms = (ready - (f.capture_time_ns - offset_ns)) / 1e6;
@@ -406,6 +453,53 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       t.expires_at(next);
       boost::system::error_code ec;
       co_await t.async_wait(asio::redirect_error(use_awaitable, ec));
+    }
+  }
+
+  awaitable<void> command_loop(std::shared_ptr<Conn> c) {
+    auto self = shared_from_this();
+    asio::steady_timer t(ioc);
+    const auto period = std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / cfg.command_rate_hz));
+    auto next = std::chrono::steady_clock::now();
+    while (c->alive) {
+      const std::int64_t now = now_ns();
+      if (const auto sample = controller->poll(now)) {
+        if (sample->engage && !first_engage_ns) first_engage_ns = now;
+        teleoperator->on_controller(*sample);
+      }
+      if (const auto cmd = teleoperator->tick(now)) send(c, *cmd);
+      next += period;
+      t.expires_at(next);
+      boost::system::error_code ec;
+      co_await t.async_wait(asio::redirect_error(use_awaitable, ec));
+    }
+  }
+
+  void on_robot_state(const robot::RobotState& st) {
+    const std::int64_t now = now_ns();
+    robot_state = st;
+    sum.holding_robot = st.flags & robot::state_flags::kHoldingControl;
+    if (teleoperator) {
+      teleoperator->on_robot_state(st, now);
+      // The first state that reflects a new command closes that command's round trip.
+      if (st.last_command_sequence > last_acked_command && st.last_command_operator_timestamp_ns > 0) {
+        last_acked_command = st.last_command_sequence;
+        const double ms = (now - st.last_command_operator_timestamp_ns) / 1e6;
+        sum.command_to_state_ms.add(ms);
+        i_cmd_to_state.add(ms);
+      }
+      // Score the task targets whose time has come (trace time, from the trace's start).
+      while (next_target < targets.size() && trace_start_ns &&
+             (now - trace_start_ns) / 1e9 >= targets[next_target].time_s) {
+        robot::JointVector q;
+        for (int i = 0; i < robot::kPandaJoints; ++i) q[i] = st.q_rad[i];
+        const Eigen::Vector3d tcp = robot::panda_forward_kinematics(q).translation();
+        const auto& tg = targets[next_target];
+        sum.targets.push_back({tg.name, (tcp - tg.position_base_m).norm() * 1000.0});
+        spdlog::info("target {}: TCP error {:.2f} mm", tg.name, sum.targets.back().error_mm);
+        if (first_engage_ns) sum.task_time_s = (now - first_engage_ns) / 1e9;
+        ++next_target;
+      }
     }
   }
 
@@ -478,17 +572,41 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
             {"filled_regions", sc.filled_regions},
             {"profile", conn ? conn->profile : std::string()},
             {"clock_offset_ms", offset_ns / 1e6},
+            {"robot", robot_json()},
             {"connects", sum.connects}};
+  }
+
+  nlohmann::json robot_json() const {
+    if (!robot_state) return nullptr;
+    const auto& st = *robot_state;
+    return {{"holding_control", bool(st.flags & robot::state_flags::kHoldingControl)},
+            {"watchdog_tripped", bool(st.flags & robot::state_flags::kWatchdogTripped)},
+            {"emergency_stop", bool(st.flags & robot::state_flags::kEmergencyStop)},
+            {"q_rad", st.q_rad},
+            {"gripper_width_m", st.gripper_width_m},
+            {"clamped", st.clamped_count},
+            {"dropped_stale", st.dropped_stale_count},
+            {"dropped_out_of_order", st.dropped_out_of_order_count}};
   }
 
   void write_stats(double dt, bool summary) {
     nlohmann::json j = summary ? stats_json(dt, sum.motion_to_photon_ms, sum.capture_to_ready_ms, sum.frames, sum.bytes)
                                : stats_json(dt, i_m2p, i_c2r, i_frames, i_bytes);
+    if (teleoperator) j["cmd_to_state_ms"] = pct(summary ? sum.command_to_state_ms : i_cmd_to_state);
     if (summary) {
       j["summary"] = true;
       j["complete_frames"] = sum.complete_frames;
       j["decode_ms"] = pct(sum.decode_ms);
       j["mean_points_per_frame"] = sum.points_per_frame.empty() ? 0.0 : sum.points_per_frame.mean();
+      if (teleoperator) {
+        nlohmann::json t = nlohmann::json::array();
+        for (const auto& r : sum.targets) t.push_back({{"name", r.name}, {"error_mm", r.error_mm}});
+        j["teleop"] = {{"targets", t},
+                       {"task_time_s", sum.task_time_s},
+                       {"cmd_to_state_ms", pct(sum.command_to_state_ms)},
+                       {"cmd_to_state_p99_ms", sum.command_to_state_ms.empty() ? nlohmann::json(nullptr)
+                                                                               : nlohmann::json(sum.command_to_state_ms.percentile(99))}};
+      }
       if (!sum.fatal_error.empty()) j["error"] = sum.fatal_error;
     }
     if (stats_file.is_open()) {
@@ -497,6 +615,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     }
     spdlog::info("{}", summary ? "summary " + j.dump() : j.dump());
     i_frames = i_bytes = 0;
+    i_cmd_to_state.clear();
     i_m2p.clear();
     i_c2r.clear();
   }

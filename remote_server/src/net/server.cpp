@@ -28,6 +28,8 @@
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
+#include "fovea/server/robot/arbiter.hpp"
+#include "fovea/server/robot/simulated_panda.hpp"
 
 namespace fovea::server {
 
@@ -135,6 +137,8 @@ class RegionStream : public std::enable_shared_from_this<RegionStream> {
 /// One operator: its gaze, its profile, its pipeline thread and its streams.
 struct Operator {
   std::uint64_t id = 0;
+  fovea::robot::OperatorId robot_id = 0;  ///< small id for the robot arbiter
+  std::int64_t clock_offset_ns = INT64_MIN;  ///< operator − server, max over pings of t1 − t2
   std::string name, peer;
   std::weak_ptr<ControlSession> control;
   std::vector<std::shared_ptr<RegionStream>> streams;  // io thread only
@@ -159,6 +163,10 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   std::vector<std::unique_ptr<tcp::acceptor>> region_acceptors;
   asio::signal_set signals{ioc};
   asio::steady_timer stats_timer{ioc};
+  asio::steady_timer robot_timer{ioc};
+  std::unique_ptr<robot::SimulatedPanda> panda;
+  std::unique_ptr<robot::RobotArbiter> arbiter;
+  fovea::robot::OperatorId next_robot_id = 0;
 
   std::mutex profiles_mutex;
   std::shared_ptr<const ProfileSet> profiles;
@@ -177,6 +185,20 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     if (!profiles->count(cfg.profile))
       throw_input_error("pipeline.profile", "profile '" + cfg.profile + "' not found in " + cfg.profiles_dir);
     next_session = (static_cast<std::uint64_t>(now_ns()) << 8) ^ 0x5eed;
+    if (cfg.robot_enabled) {
+      panda = std::make_unique<robot::SimulatedPanda>();
+      robot::ArbiterConfig ac;
+      ac.watchdog_timeout_s = cfg.robot_watchdog_timeout_s;
+      ac.max_command_age_s = cfg.robot_max_command_age_s;
+      ac.state_rate_hz = cfg.robot_state_rate_hz;
+      ac.velocity_limit_fraction = cfg.robot_velocity_limit_fraction;
+      arbiter = std::make_unique<robot::RobotArbiter>(*panda, ac);
+      // The 1 kHz simulation thread also runs the watchdog, so a stop never waits for the network.
+      panda->start_realtime([a = arbiter.get()](std::int64_t) { a->tick(now_ns()); });
+    }
+  }
+  ~Impl() {
+    if (panda) panda->stop_realtime();
   }
 
   std::shared_ptr<const ProfileSet> load_profiles() const {
@@ -242,6 +264,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   void remove_operator(std::uint64_t id, const std::string& why);
   void pipeline_loop(std::shared_ptr<Operator> op);
   void publish_stats();
+  void publish_robot_state();
   void shutdown();
 };
 
@@ -251,7 +274,11 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
 class ControlSession : public std::enable_shared_from_this<ControlSession> {
  public:
   ControlSession(tcp::socket s, std::shared_ptr<Server::Impl> srv)
-      : socket_(std::move(s)), srv_(std::move(srv)), peer_(peer_of(socket_)), timer_(socket_.get_executor()) {}
+      : socket_(std::move(s)),
+        srv_(std::move(srv)),
+        peer_(peer_of(socket_)),
+        timer_(socket_.get_executor()),
+        ack_timer_(socket_.get_executor()) {}
 
   void start() {
     asio::co_spawn(socket_.get_executor(), [self = shared_from_this()] { return self->run(); }, asio::detached);
@@ -281,6 +308,7 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     closed_ = true;
     boost::system::error_code ec;
     timer_.cancel();
+    ack_timer_.cancel();
     socket_.shutdown(tcp::socket::shutdown_both, ec);
     socket_.close(ec);
     if (op_) srv_->remove_operator(op_->id, "control session closed");
@@ -351,6 +379,7 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
 
     op_ = std::make_shared<Operator>();
     op_->id = ++srv_->next_session;
+    op_->robot_id = ++srv_->next_robot_id;
     op_->name = name_;
     op_->peer = peer_;
     op_->control = weak_from_this();
@@ -406,11 +435,38 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     } else if (const auto* ping = std::get_if<ClockPing>(&m)) {
       const std::int64_t t2 = now_ns();
       send(ClockPong{ping->t1_ns, t2, now_ns()});
+      // operator − server = t1 − t2 + one-way delay: the largest t1 − t2 is the closest estimate.
+      op_->clock_offset_ns = std::max(op_->clock_offset_ns, ping->t1_ns - t2);
+      if (srv_->arbiter) srv_->arbiter->set_clock_offset(op_->robot_id, op_->clock_offset_ns);
     } else if (std::holds_alternative<Goodbye>(m)) {
       spdlog::info("operator '{}' said goodbye", name_);
       close();
     } else if (std::holds_alternative<RobotCommandMsg>(m) || std::holds_alternative<RobotControl>(m)) {
-      send(Error{ErrorCode::robot_refused, "this server drives no robot"});
+      if (!srv_->arbiter) return send(Error{ErrorCode::robot_refused, "this server drives no robot"});
+      if (const auto* rc = std::get_if<RobotControl>(&m)) {
+        const auto reply = rc->acquire ? srv_->arbiter->request_control(op_->robot_id, now_ns())
+                                       : srv_->arbiter->release_control(op_->robot_id, now_ns());
+        if (reply == robot::ControlReply::kRefused) {
+          spdlog::warn("operator '{}' refused robot control: another operator holds it", name_);
+          send(Error{ErrorCode::robot_refused, "another operator holds control of the robot"});
+        } else if (reply == robot::ControlReply::kGranted) {
+          spdlog::info("operator '{}' holds robot control", name_);
+        }
+      } else {
+        const auto outcome = srv_->arbiter->submit(op_->robot_id, std::get<RobotCommandMsg>(m), now_ns());
+        // Answer the pilot with the state that reflects this command as soon as the 1 kHz
+        // simulation has integrated it, instead of at the next 100 Hz broadcast.
+        if ((outcome == robot::CommandOutcome::kApplied || outcome == robot::CommandOutcome::kAppliedClamped) &&
+            !ack_pending_) {
+          ack_pending_ = true;
+          ack_timer_.expires_after(std::chrono::microseconds(1100));
+          ack_timer_.async_wait([self = shared_from_this()](boost::system::error_code ec) {
+            self->ack_pending_ = false;
+            if (ec || self->closed_ || !self->op_) return;
+            self->send(fovea::robot::state_for_recipient(self->srv_->arbiter->snapshot(now_ns()), self->op_->robot_id), true);
+          });
+        }
+      }
     } else {
       fail(ErrorCode::bad_message, std::string("unexpected ") + to_string(type_of(m)) + " on the control session");
     }
@@ -419,7 +475,8 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
   tcp::socket socket_;
   std::shared_ptr<Server::Impl> srv_;
   std::string peer_, name_;
-  asio::steady_timer timer_;
+  asio::steady_timer timer_, ack_timer_;
+  bool ack_pending_ = false;
   std::vector<std::uint8_t> buffer_;
   std::deque<std::shared_ptr<const std::vector<std::uint8_t>>> queue_;
   bool writing_ = false, closed_ = false, close_after_flush_ = false;
@@ -438,6 +495,20 @@ void Server::Impl::start() {
   stats_timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
   stats_timer.async_wait([self = shared_from_this()](boost::system::error_code ec) {
     if (!ec) self->publish_stats();
+  });
+  if (arbiter) publish_robot_state();
+}
+
+void Server::Impl::publish_robot_state() {
+  // Poll faster than the publication rate; the arbiter hands out a state when one is due.
+  if (auto st = arbiter->poll_state(now_ns())) {
+    for (auto& [id, op] : operators)
+      if (auto c = op->control.lock()) c->send(fovea::robot::state_for_recipient(*st, op->robot_id), true);
+  }
+  if (stopping) return;
+  robot_timer.expires_after(std::chrono::microseconds(static_cast<int>(250'000 / cfg.robot_state_rate_hz)));
+  robot_timer.async_wait([self = shared_from_this()](boost::system::error_code ec) {
+    if (!ec) self->publish_robot_state();
   });
 }
 
@@ -513,6 +584,7 @@ void Server::Impl::remove_operator(std::uint64_t id, const std::string& why) {
   auto op = it->second;
   operators.erase(it);
   op->stop = true;
+  if (arbiter) arbiter->operator_disconnected(op->robot_id, now_ns());  // the watchdog stops a pilot's robot
   for (auto& s : op->streams)
     if (s) s->close();
   if (op->pipeline.joinable()) finished_pipelines.push_back(std::move(op->pipeline));
@@ -651,6 +723,7 @@ void Server::Impl::shutdown() {
   control_acceptor.close(ec);
   for (auto& a : region_acceptors) a->close(ec);
   stats_timer.cancel();
+  robot_timer.cancel();
   signals.cancel(ec);
   for (auto& w : sessions)
     if (auto s = w.lock()) {

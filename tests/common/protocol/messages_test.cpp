@@ -48,8 +48,24 @@ std::vector<Message> samples() {
   fm.sampling_ms = 3;
   fm.encoding_ms = 2;
   fm.camera = cp;
-  RobotCommandMsg cmd{7, 8, {0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7}, 0.04, 2};
-  RobotStateMsg st{3, 4, 7, {1, 2, 3, 4, 5, 6, 7}, {0, 0, 0, 0, 0, 0, 0.1}, 0.08, 1, 2, 3};
+  RobotCommandMsg cmd;
+  cmd.sequence = 7;
+  cmd.operator_timestamp_ns = 8;
+  cmd.joint_velocity_rad_s = {0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7};
+  cmd.gripper = {robot::GripperMode::kWidth, 0.04};
+  cmd.flags = 2;
+  RobotStateMsg st;
+  st.sequence = 3;
+  st.server_timestamp_ns = 4;
+  st.q_rad = {1, 2, 3, 4, 5, 6, 7};
+  st.dq_rad_s = {0, 0, 0, 0, 0, 0, 0.1};
+  st.gripper_width_m = 0.08;
+  st.flags = 5;
+  st.pilot = 9;
+  st.last_command_sequence = 7;
+  st.last_command_operator_timestamp_ns = 8;
+  st.clamped_count = 1;
+  st.watchdog_trip_count = 2;
   StreamHello sh{0x1122334455667788ull, 3, {}};
   sh.token[0] = 0xAB;
   return {Hello{1, "operator-a", 3, "F1"},
@@ -155,7 +171,7 @@ TEST(Protocol, SemanticallyInvalidPayloadsAreRejected) {
   rc.region_count = 2;
   EXPECT_NE(error_of(encode(rc)).find("region 3 of 2"), std::string::npos);
   RobotCommandMsg cmd;
-  cmd.joint_velocity[3] = std::numeric_limits<double>::infinity();
+  cmd.joint_velocity_rad_s[3] = std::numeric_limits<double>::infinity();
   EXPECT_NE(error_of(encode(cmd)).find("not finite"), std::string::npos);
   // Trailing bytes after a valid payload (with a recomputed header) are an error too.
   auto bytes = encode(ClockPing{1});

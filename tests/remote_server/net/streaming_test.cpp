@@ -299,5 +299,48 @@ TEST_F(Streaming, GarbageOnEveryPortClosesOnlyThatConnection) {
   EXPECT_GT(frames.load(), before + 30) << "the real client stopped receiving during the garbage";
 }
 
+TEST_F(Streaming, OnePilotDrivesTheRobotOthersWatchAndTheWatchdogHoldsItWhenThePilotLeaves) {
+  RunningServer s(server_config(48140), map_);
+  // A controller trace: engaged from 0.3 s, moves 10 cm forward over 1.5 s, stays engaged.
+  const fs::path trace = fs::temp_directory_path() / ("pilot_" + std::to_string(::getpid()) + ".csv");
+  {
+    std::ofstream f(trace);
+    f << "time_s,x_cm,y_cm,z_cm,qx,qy,qz,qw,engage,gripper\n";
+    for (int i = 0; i <= 40; ++i) {
+      const double t = i * 0.1, x = 30 + 10 * std::clamp((t - 0.5) / 1.5, 0.0, 1.0);
+      f << t << "," << x << ",0,100,0,0,0,1," << (t >= 0.3 ? 1 : 0) << ",0\n";
+    }
+  }
+  auto pilot_cfg = client_config(48140, 3);
+  pilot_cfg.controller = "trace:" + trace.string();
+  client::Client pilot(pilot_cfg, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  auto watcher_cfg = client_config(48140, 4.5);
+  watcher_cfg.controller = pilot_cfg.controller;  // it asks for control too, and must be refused
+  client::Client watcher(watcher_cfg, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  std::optional<robot::RobotState> first_seen, last_seen;
+  watcher.set_frame_callback([&](const client::FrameOut& f) {
+    if (!f.robot) return;
+    if (!first_seen) first_seen = f.robot;
+    last_seen = f.robot;
+  });
+  client::RunSummary ps;
+  std::thread tp([&] { ps = pilot.run(false); });
+  std::this_thread::sleep_for(300ms);
+  const auto ws = watcher.run(false);
+  tp.join();
+  fs::remove(trace);
+  EXPECT_TRUE(ps.holding_robot) << "the first operator should hold control";
+  EXPECT_FALSE(ws.holding_robot) << "the second operator must be refused";
+  ASSERT_TRUE(first_seen && last_seen) << "the watcher receives the robot's joint states";
+  double moved = 0;
+  for (int i = 0; i < 7; ++i) moved += std::abs(last_seen->q_rad[i] - first_seen->q_rad[i]);
+  EXPECT_GT(moved, 0.02) << "the watcher saw the robot move";
+  // The pilot left 1.5 s before the watcher's end: the watchdog stopped the robot.
+  EXPECT_TRUE(last_seen->flags & robot::state_flags::kWatchdogTripped);
+  for (int i = 0; i < 7; ++i) EXPECT_NEAR(last_seen->dq_rad_s[i], 0.0, 1e-9) << "joint " << i;
+  ASSERT_FALSE(ps.command_to_state_ms.empty());
+  EXPECT_GT(ps.command_to_state_ms.percentile(50), 0.0);
+}
+
 }  // namespace
 }  // namespace fovea

@@ -23,6 +23,11 @@ struct ClientConfig {
   double reconnect_initial_s = 0.5;        ///< backoff doubles up to reconnect_max_s
   double reconnect_max_s = 5;
   double clock_ping_interval_s = 1;
+  // teleop:
+  std::string controller;                  ///< "" = no robot control | trace:FILE | udp:PORT
+  std::string teleop_targets;              ///< CSV of task targets to score (scripted runs)
+  double command_rate_hz = 100;
+  double motion_scale = 1;                 ///< tool translation per controller translation
   // output:
   std::string stats_out;                   ///< JSON lines, one per interval, the last one the summary
   double stats_interval_s = 1;

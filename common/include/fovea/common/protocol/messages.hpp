@@ -21,6 +21,8 @@
 #include <variant>
 #include <vector>
 
+#include "fovea/common/robot/messages.hpp"
+
 namespace fovea::protocol {
 
 inline constexpr std::uint8_t kProtocolVersion = 1;
@@ -152,27 +154,10 @@ struct FrameManifest {
   CameraPose camera;
 };
 
-/// Robot joint-velocity command (operator → server). Units: rad/s; gripper width m.
-struct RobotCommandMsg {
-  std::uint64_t sequence = 0;
-  std::int64_t operator_time_ns = 0;
-  std::array<double, 7> joint_velocity{};
-  double gripper_width_m = 0;
-  std::uint32_t flags = 0;  ///< bit 0: emergency stop, bit 1: gripper command valid
-};
-
-/// Robot joint state (server → every operator). Units: rad, rad/s, m.
-struct RobotStateMsg {
-  std::uint64_t sequence = 0;
-  std::int64_t server_time_ns = 0;
-  std::uint64_t last_command_sequence = 0;
-  std::array<double, 7> q{};
-  std::array<double, 7> dq{};
-  double gripper_width_m = 0;
-  std::uint32_t flags = 0;  ///< bit 0: you hold control, 1: someone holds control, 2: watchdog, 3: e-stop
-  std::uint32_t clamped_commands = 0;
-  std::uint32_t dropped_commands = 0;
-};
+/// Robot joint-velocity command (operator → server) and joint state (server → every operator):
+/// fovea/common/robot/messages.hpp, serialized field by field.
+using RobotCommandMsg = robot::RobotCommand;
+using RobotStateMsg = robot::RobotState;
 
 /// Operator → server: request (true) or release (false) control of the robot.
 struct RobotControl {

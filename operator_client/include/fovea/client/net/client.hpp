@@ -11,6 +11,7 @@
 #include "fovea/client/gaze/gaze_source.hpp"
 #include "fovea/client/latency_stats.hpp"
 #include "fovea/client/sync_buffer.hpp"
+#include "fovea/common/robot/messages.hpp"
 
 namespace fovea::client {
 
@@ -22,6 +23,13 @@ struct FrameOut {
   double motion_to_photon_ms = 0;  ///< gaze sample sent → this frame (built from it) ready; NaN if unknown
   double capture_to_ready_ms = 0;  ///< map snapshot taken (server clock, offset-corrected) → ready
   double conversion_ms = 0;        ///< conversion of every point to U (Eq. 3)
+  std::optional<robot::RobotState> robot;  ///< latest joint state of the remote robot, if any
+};
+
+/// Score of one task target of a scripted teleoperation run.
+struct TargetResult {
+  std::string name;
+  double error_mm = 0;  ///< |TCP − target| from the joint state received at the target's time
 };
 
 struct RunSummary {
@@ -33,6 +41,10 @@ struct RunSummary {
   std::string profile;
   std::string fatal_error;  ///< set when the run ended on a version or authentication mismatch
   std::int64_t clock_offset_ns = 0;  ///< server − client
+  Samples command_to_state_ms;       ///< robot command sent → joint state reflecting it received
+  std::vector<TargetResult> targets;
+  double task_time_s = 0;            ///< first engage → last target (scripted teleoperation)
+  bool holding_robot = false;
 };
 
 class Client {

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# scripts/pick_and_place.sh end to end: every target reached within 5 mm over real sockets.
+set -u
+SRC=$1 DATA=$2
+if [[ ! -f $DATA/pcl/office1.pcd ]]; then
+  [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]] && { echo "FAIL: required test data missing"; exit 1; }
+  echo "SKIP: test data missing"; exit 0
+fi
+out=$("$SRC/scripts/pick_and_place.sh" --port 47960 2>/dev/null | tail -n 1)
+echo "$out"
+python3 - "$out" <<'PY'
+import json, sys
+r = json.loads(sys.argv[1])
+bad = [t for t in r["targets"] if not t["error_mm"] <= 5.0]
+n = len(r["targets"])
+print("%d passed, %d failed" % (n - len(bad), len(bad) + (n < 7)))
+for t in bad: print("FAIL: %s missed by %.2f mm" % (t["name"], t["error_mm"]))
+sys.exit(1 if bad or n < 7 or r["cmd_to_state_p99_ms"] is None else 0)
+PY
