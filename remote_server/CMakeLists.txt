@@ -2,12 +2,35 @@
 add_library(fovea_server_core STATIC
   src/oneshot.cpp
   src/gaze/raycaster.cpp
+  src/capture/frame.cpp
+  src/capture/source_config.cpp
+  src/capture/dataset_common.cpp
+  src/capture/image_io.cpp
+  src/capture/frames_source.cpp
+  src/capture/tum.cpp
+  src/capture/klg.cpp
+  src/capture/scene_model.cpp
+  src/capture/synthetic_source.cpp
 )
 fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_server_core
-  PUBLIC fovea_common
-  PRIVATE embree nlohmann_json::nlohmann_json Threads::Threads)
+  PUBLIC fovea_common yaml-cpp
+  PRIVATE embree nlohmann_json::nlohmann_json Threads::Threads ZLIB::ZLIB opencv_core opencv_imgcodecs opencv_imgproc)
+target_include_directories(fovea_server_core SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+
+# Live capture (OpenNI2) when Debian's libopenni2-dev is installed; a stub that says so otherwise.
+find_path(OPENNI2_INCLUDE_DIR OpenNI.h PATH_SUFFIXES openni2)
+find_library(OPENNI2_LIBRARY OpenNI2)
+if(OPENNI2_INCLUDE_DIR AND OPENNI2_LIBRARY)
+  message(STATUS "OpenNI2: ${OPENNI2_LIBRARY} (live capture enabled)")
+  target_sources(fovea_server_core PRIVATE src/capture/openni2_source.cpp)
+  target_include_directories(fovea_server_core SYSTEM PRIVATE ${OPENNI2_INCLUDE_DIR})
+  target_link_libraries(fovea_server_core PRIVATE ${OPENNI2_LIBRARY})
+else()
+  message(STATUS "OpenNI2: not found (live capture disabled)")
+  target_sources(fovea_server_core PRIVATE src/capture/openni2_stub.cpp)
+endif()
 
 add_executable(remote_server src/main.cpp)
 fovea_target_options(remote_server)

@@ -28,6 +28,17 @@ fovea_add_test(server_tests
 )
 target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json)
 
+fovea_add_test(capture_tests
+  remote_server/capture/frame_test.cpp
+  remote_server/capture/source_config_test.cpp
+  remote_server/capture/synthetic_test.cpp
+  remote_server/capture/frames_source_test.cpp
+  remote_server/capture/tum_test.cpp
+  remote_server/capture/klg_test.cpp
+  remote_server/capture/openni2_test.cpp
+)
+target_link_libraries(capture_tests PRIVATE fovea_server_core)
+
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
 )
@@ -37,9 +48,15 @@ target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core n
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
+add_test(NAME cli_export_dataset COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/remote_server/capture/export_cli_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+
 if(FOVEA_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
   add_executable(bench_foveation bench/foveation_bench.cpp)
   fovea_target_options(bench_foveation)
   target_link_libraries(bench_foveation PRIVATE fovea_common fovea_test_support benchmark::benchmark)
+  add_executable(bench_capture bench/capture_bench.cpp)
+  fovea_target_options(bench_capture)
+  target_link_libraries(bench_capture PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
 endif()

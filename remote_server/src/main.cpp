@@ -1,5 +1,6 @@
-// remote_server: the remote-site daemon. Today it runs the one-shot offline mode (--once); the
-// streaming daemon arrives with the daemons work.
+// remote_server: the remote-site daemon. Today it runs the one-shot offline mode (--once) and the
+// dataset export of a capture source (--export-dataset); the streaming daemon arrives with the
+// daemons work.
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
@@ -8,6 +9,8 @@
 
 #include "fovea/common/error.hpp"
 #include "fovea/common/profile_io.hpp"
+#include "fovea/server/capture/datasets.hpp"
+#include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/oneshot.hpp"
 
 namespace po = boost::program_options;
@@ -35,6 +38,36 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
   return {v[0], v[1], v[2]};
 }
 
+/// --export-dataset DIR --frames N: runs the configured source (as fast as it goes) into a TUM dataset.
+int export_dataset(const po::variables_map& vm) {
+  namespace cap = fovea::server::capture;
+  try {
+    if (!vm.count("frames")) fovea::throw_input_error("--frames", "required with --export-dataset");
+    const std::uint64_t n = vm["frames"].as<std::uint64_t>();
+    if (n == 0) fovea::throw_input_error("--frames", "must be >= 1");
+    cap::SourceConfig config = vm.count("config") ? cap::load_source_config(vm["config"].as<std::string>()) : cap::SourceConfig{};
+    cap::SourceOverrides o;
+    if (vm.count("source")) o.type = vm["source"].as<std::string>();
+    if (vm.count("path")) o.path = vm["path"].as<std::string>();
+    if (vm.count("scene")) o.scene = vm["scene"].as<std::string>();
+    cap::apply_overrides(config, o);
+    config.realtime = false;
+    spdlog::info("export: {}", cap::describe(config));
+    auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
+    const std::string dir = vm["export-dataset"].as<std::string>();
+    const std::uint64_t written = cap::export_tum_dataset(*source, dir, n);
+    if (written < n) spdlog::warn("export: the source ended after {} of {} frames", written, n);
+    spdlog::info("export: {} frames of {} written to {}", written, source->info().description, dir);
+    return 0;
+  } catch (const fovea::InputError& e) {
+    std::cerr << "remote_server: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "remote_server: internal error: " << e.what() << "\n";
+    return 1;
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -51,6 +84,12 @@ int main(int argc, char** argv) {
     ("dump-pcd", "also write decoded region_<k>.pcd and all.pcd")
     ("codec", po::value<std::string>(), "override the profile's codec: NAME[:key=value,...]")
     ("gaze-hit-radius", po::value<float>()->default_value(0.005f), "disc radius of map points for the gaze ray cast (m)")
+    ("config", po::value<std::string>(), "server.yaml (its source: section is read)")
+    ("source", po::value<std::string>(), "capture source type: synthetic|frames|tum|klg|openni2 (overrides server.yaml)")
+    ("path", po::value<std::string>(), "capture source path: dataset directory, .klg file, OpenNI2 URI or .oni")
+    ("scene", po::value<std::string>(), "synthetic scene: living_room|office|balloon")
+    ("export-dataset", po::value<std::string>(), "write the source's frames as a TUM RGB-D dataset into DIR and exit")
+    ("frames", po::value<std::uint64_t>(), "number of frames for --export-dataset")
     ("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
   // clang-format on
   po::variables_map vm;
@@ -66,8 +105,10 @@ int main(int argc, char** argv) {
     return 0;
   }
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
+  if (vm.count("export-dataset")) return export_dataset(vm);
   if (!vm.count("once")) {
-    std::cerr << "remote_server: only the one-shot mode (--once) exists yet; the streaming daemon is not built\n";
+    std::cerr << "remote_server: only the one-shot mode (--once) and --export-dataset exist yet; the streaming daemon is "
+                 "not built\n";
     return 2;
   }
   try {

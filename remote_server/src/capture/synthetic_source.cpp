@@ -1,0 +1,495 @@
+// Embree renderer of the synthetic scenes (see synthetic.hpp). Boxes are triangle meshes (12
+// triangles each), spheres Embree sphere points; moving primitives live in their own geometries whose
+// buffers are rewritten and recommitted before each frame. Primary rays have the camera-frame
+// direction (x, y, 1), so Embree's hit distance t is the depth z directly.
+//
+// Rendering is two passes over row bands shared by `threads` workers: (1) cast, shade, colour noise;
+// (2) depth noise, which needs the exact depth of the 4-neighbours (edge dropouts). Every random
+// number is a hash of (seed, frame, pixel, purpose), so results do not depend on the thread count.
+#include <embree3/rtcore.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <condition_variable>
+#include <functional>
+#include <mutex>
+#include <numbers>
+#include <thread>
+
+#include "fovea/server/capture/synthetic.hpp"
+
+namespace fovea::server::capture::synth {
+
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+std::uint64_t mix64(std::uint64_t z) {
+  z += 0x9e3779b97f4a7c15ULL;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+/// Approximately N(0, 1): sum of four 16-bit uniforms, centred and scaled (|n| ≤ 2√3).
+float approx_gauss(std::uint64_t h) {
+  const float s = static_cast<float>(h & 0xffff) + static_cast<float>((h >> 16) & 0xffff) +
+                  static_cast<float>((h >> 32) & 0xffff) + static_cast<float>(h >> 48);
+  return (s * (1.0f / 65536.0f) - 2.0f) * 1.7320508f;
+}
+
+float uniform01(std::uint64_t h) { return static_cast<float>(h >> 40) * (1.0f / 16777216.0f); }
+
+thread_local std::string embree_error;
+void on_embree_error(void*, RTCError, const char* str) { embree_error = str ? str : "unknown"; }
+
+void check(RTCDevice d, const char* what) {
+  if (rtcGetDeviceError(d) != RTC_ERROR_NONE)
+    throw std::runtime_error(std::string("Embree ") + what + " failed: " + embree_error);
+}
+
+/// Persistent workers running one job at a time over [0, n) in chunks.
+class Pool {
+ public:
+  explicit Pool(int threads) {
+    for (int i = 1; i < threads; ++i) workers_.emplace_back([this] { loop(); });
+  }
+  ~Pool() {
+    {
+      std::lock_guard<std::mutex> lk(mu_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    for (auto& t : workers_) t.join();
+  }
+  /// Runs f(begin, end) over [0, n) in chunks of `chunk`; returns when all are done.
+  void run(int n, int chunk, const std::function<void(int, int)>& f) {
+    if (workers_.empty()) {
+      f(0, n);
+      return;
+    }
+    {
+      std::lock_guard<std::mutex> lk(mu_);
+      job_ = &f;
+      n_ = n;
+      chunk_ = chunk;
+      next_.store(0);
+      active_ = static_cast<int>(workers_.size());
+      ++generation_;
+    }
+    cv_.notify_all();
+    work();
+    std::unique_lock<std::mutex> lk(mu_);
+    done_cv_.wait(lk, [this] { return active_ == 0; });
+    job_ = nullptr;
+  }
+
+ private:
+  void work() {
+    for (;;) {
+      const int b = next_.fetch_add(chunk_);
+      if (b >= n_) break;
+      (*job_)(b, std::min(n_, b + chunk_));
+    }
+  }
+  void loop() {
+    std::uint64_t seen = 0;
+    for (;;) {
+      {
+        std::unique_lock<std::mutex> lk(mu_);
+        cv_.wait(lk, [&] { return stop_ || generation_ != seen; });
+        if (stop_) return;
+        seen = generation_;
+      }
+      work();
+      {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (--active_ == 0) done_cv_.notify_all();
+      }
+    }
+  }
+  std::vector<std::thread> workers_;
+  std::mutex mu_;
+  std::condition_variable cv_, done_cv_;
+  const std::function<void(int, int)>* job_ = nullptr;
+  int n_ = 0, chunk_ = 1, active_ = 0;
+  std::atomic<int> next_{0};
+  std::uint64_t generation_ = 0;
+  bool stop_ = false;
+};
+
+/// The 8 corners and 12 triangles of a box.
+void box_triangles(const Box& b, float* vtx /*8×3 floats, stride 4*/, unsigned* idx /*12×3*/, unsigned base) {
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(b.yaw_rad, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  for (int i = 0; i < 8; ++i) {
+    const Eigen::Vector3d local((i & 1 ? 1 : -1) * b.half_extent_m.x(), (i & 2 ? 1 : -1) * b.half_extent_m.y(),
+                                (i & 4 ? 1 : -1) * b.half_extent_m.z());
+    const Eigen::Vector3d p = b.center_m + R * local;
+    vtx[4 * i] = static_cast<float>(p.x());
+    vtx[4 * i + 1] = static_cast<float>(p.y());
+    vtx[4 * i + 2] = static_cast<float>(p.z());
+    vtx[4 * i + 3] = 0.f;
+  }
+  static const unsigned faces[12][3] = {{0, 2, 1}, {1, 2, 3}, {4, 5, 6}, {5, 7, 6}, {0, 1, 4}, {1, 5, 4},
+                                        {2, 6, 3}, {3, 6, 7}, {0, 4, 2}, {2, 4, 6}, {1, 3, 5}, {3, 7, 5}};
+  for (int f = 0; f < 12; ++f)
+    for (int k = 0; k < 3; ++k) idx[3 * f + k] = base + faces[f][k];
+}
+
+struct GeometrySet {
+  bool is_boxes = true;
+  std::vector<int> prim;  ///< Embree primID → index into the snapshot's boxes/spheres
+  RTCGeometry geom = nullptr;
+};
+
+}  // namespace
+
+struct SyntheticSource::Impl {
+  SyntheticOptions opt;
+  Scene scene;     ///< at t = 0 (the model)
+  Scene snapshot;  ///< at the current frame's time
+  RTCDevice device = nullptr;
+  RTCScene rtc = nullptr;
+  std::vector<GeometrySet> geoms;  ///< indexed by geomID
+  std::vector<Eigen::Vector3f> rays_C;
+  std::vector<Eigen::Vector3f> lin_colour;  ///< pass 1 output before noise (linear, lit)
+  RenderAux aux;
+  std::uint64_t cursor = 0;
+  std::unique_ptr<Pool> pool;
+  std::uint8_t srgb_lut[4096];
+
+  ~Impl() {
+    if (rtc) rtcReleaseScene(rtc);
+    for (auto& g : geoms)
+      if (g.geom) rtcReleaseGeometry(g.geom);
+    if (device) rtcReleaseDevice(device);
+  }
+
+  void add_boxes(const std::vector<int>& which) {
+    if (which.empty()) return;
+    GeometrySet gs;
+    gs.is_boxes = true;
+    gs.geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
+    check(device, "rtcNewGeometry");
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(gs.geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                                          4 * sizeof(float), 8 * which.size()));
+    auto* ix = static_cast<unsigned*>(rtcSetNewGeometryBuffer(gs.geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                                              3 * sizeof(unsigned), 12 * which.size()));
+    check(device, "rtcSetNewGeometryBuffer");
+    for (std::size_t i = 0; i < which.size(); ++i) {
+      box_triangles(scene.boxes[static_cast<std::size_t>(which[i])], v + 32 * i, ix + 36 * i,
+                    static_cast<unsigned>(8 * i));
+      for (int k = 0; k < 12; ++k) gs.prim.push_back(which[i]);
+    }
+    rtcCommitGeometry(gs.geom);
+    attach(std::move(gs));
+  }
+
+  void add_spheres(const std::vector<int>& which) {
+    if (which.empty()) return;
+    GeometrySet gs;
+    gs.is_boxes = false;
+    gs.geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_SPHERE_POINT);
+    check(device, "rtcNewGeometry(sphere)");
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(gs.geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT4,
+                                                          4 * sizeof(float), which.size()));
+    check(device, "rtcSetNewGeometryBuffer(sphere)");
+    for (std::size_t i = 0; i < which.size(); ++i) {
+      const Sphere& s = scene.spheres[static_cast<std::size_t>(which[i])];
+      v[4 * i] = static_cast<float>(s.center_m.x());
+      v[4 * i + 1] = static_cast<float>(s.center_m.y());
+      v[4 * i + 2] = static_cast<float>(s.center_m.z());
+      v[4 * i + 3] = static_cast<float>(s.radius_m);
+      gs.prim.push_back(which[i]);
+    }
+    rtcCommitGeometry(gs.geom);
+    attach(std::move(gs));
+  }
+
+  void attach(GeometrySet gs) {
+    const unsigned id = rtcAttachGeometry(rtc, gs.geom);
+    check(device, "rtcAttachGeometry");
+    if (geoms.size() <= id) geoms.resize(id + 1);
+    geoms[id] = std::move(gs);
+  }
+
+  void build() {
+    device = rtcNewDevice("threads=1");
+    if (!device) throw std::runtime_error("Embree rtcNewDevice failed");
+    rtcSetDeviceErrorFunction(device, on_embree_error, nullptr);
+    rtc = rtcNewScene(device);
+    check(device, "rtcNewScene");
+    std::vector<int> static_boxes, static_spheres;
+    std::vector<std::vector<int>> moving_boxes(scene.motions.size()), moving_spheres(scene.motions.size());
+    for (std::size_t i = 0; i < scene.boxes.size(); ++i) {
+      const int m = scene.boxes[i].motion;
+      (m < 0 ? static_boxes : moving_boxes[static_cast<std::size_t>(m)]).push_back(static_cast<int>(i));
+    }
+    for (std::size_t i = 0; i < scene.spheres.size(); ++i) {
+      const int m = scene.spheres[i].motion;
+      (m < 0 ? static_spheres : moving_spheres[static_cast<std::size_t>(m)]).push_back(static_cast<int>(i));
+    }
+    add_boxes(static_boxes);
+    add_spheres(static_spheres);
+    for (std::size_t m = 0; m < scene.motions.size(); ++m) {
+      add_boxes(moving_boxes[m]);
+      add_spheres(moving_spheres[m]);
+    }
+    rtcCommitScene(rtc);
+    check(device, "rtcCommitScene");
+    snapshot = scene;
+  }
+
+  /// Moves the dynamic primitives to time t and recommits.
+  void update(double t) {
+    if (!scene.dynamic()) return;
+    snapshot = scene.at(t);
+    for (auto& gs : geoms) {
+      if (!gs.geom || gs.prim.empty()) continue;
+      const bool moving = gs.is_boxes ? snapshot.boxes[static_cast<std::size_t>(gs.prim[0])].motion >= 0
+                                      : snapshot.spheres[static_cast<std::size_t>(gs.prim[0])].motion >= 0;
+      if (!moving) continue;
+      auto* v = static_cast<float*>(rtcGetGeometryBufferData(gs.geom, RTC_BUFFER_TYPE_VERTEX, 0));
+      if (gs.is_boxes) {
+        std::vector<unsigned> ix(36);
+        for (std::size_t i = 0; i < gs.prim.size() / 12; ++i)
+          box_triangles(snapshot.boxes[static_cast<std::size_t>(gs.prim[12 * i])], v + 32 * i, ix.data(), 0);
+      } else {
+        for (std::size_t i = 0; i < gs.prim.size(); ++i) {
+          const Sphere& s = snapshot.spheres[static_cast<std::size_t>(gs.prim[i])];
+          v[4 * i] = static_cast<float>(s.center_m.x());
+          v[4 * i + 1] = static_cast<float>(s.center_m.y());
+          v[4 * i + 2] = static_cast<float>(s.center_m.z());
+          v[4 * i + 3] = static_cast<float>(s.radius_m);
+        }
+      }
+      rtcUpdateGeometryBuffer(gs.geom, RTC_BUFFER_TYPE_VERTEX, 0);
+      rtcCommitGeometry(gs.geom);
+    }
+    rtcCommitScene(rtc);
+    check(device, "rtcCommitScene(update)");
+  }
+
+  std::int64_t stamp(std::uint64_t i) const {
+    const auto ns = static_cast<std::int64_t>(std::llround(static_cast<double>(i) * 1e9 / opt.rate_hz));
+    return (ns + 500) / 1000 * 1000;
+  }
+
+  void render(std::uint64_t index, Frame& out);
+  void shade_rows(int v0, int v1, const Eigen::Isometry3d& T, std::uint64_t frame_key, Frame& out);
+  void noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out);
+};
+
+void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& T, std::uint64_t frame_key,
+                                       Frame& out) {
+  const int W = opt.intrinsics.width;
+  const Eigen::Matrix3f R = T.linear().cast<float>();
+  const Eigen::Vector3f o = T.translation().cast<float>();
+  const Eigen::Vector3f light = snapshot.light_m.cast<float>();
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  for (int v = v0; v < v1; ++v) {
+    for (int u = 0; u < W; ++u) {
+      const std::size_t i = static_cast<std::size_t>(v) * W + u;
+      const Eigen::Vector3f d = R * rays_C[i];
+      RTCRayHit rh;
+      rh.ray.org_x = o.x(), rh.ray.org_y = o.y(), rh.ray.org_z = o.z();
+      rh.ray.dir_x = d.x(), rh.ray.dir_y = d.y(), rh.ray.dir_z = d.z();
+      rh.ray.tnear = 1e-3f;
+      rh.ray.tfar = 1e30f;
+      rh.ray.time = 0.f;
+      rh.ray.mask = 0xffffffffu;
+      rh.ray.id = 0;
+      rh.ray.flags = 0;
+      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+      rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+      rtcIntersect1(rtc, &ctx, &rh);
+      float* nw = &aux.normal_world[3 * i];
+      if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) {
+        aux.exact_depth_m[i] = 0.f;
+        aux.incidence_rad[i] = 0.f;
+        nw[0] = nw[1] = nw[2] = 0.f;
+        lin_colour[i].setZero();
+        continue;
+      }
+      const float z = rh.ray.tfar;
+      Eigen::Vector3f n(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z);
+      n.normalize();
+      const float dlen = d.norm();
+      float c = n.dot(d) / dlen;
+      if (c > 0) {
+        n = -n;
+      } else {
+        c = -c;
+      }
+      aux.exact_depth_m[i] = z;
+      aux.incidence_rad[i] = std::acos(std::min(1.f, c));
+      nw[0] = n.x(), nw[1] = n.y(), nw[2] = n.z();
+
+      const Eigen::Vector3f p = o + z * d;
+      const GeometrySet& gs = geoms[rh.hit.geomID];
+      const int prim = gs.prim[rh.hit.primID];
+      Eigen::Vector3d pl, nl;
+      int mat_index;
+      if (gs.is_boxes) {
+        const Box& b = snapshot.boxes[static_cast<std::size_t>(prim)];
+        const double cy = std::cos(b.yaw_rad), sy = std::sin(b.yaw_rad);
+        const Eigen::Vector3d q = p.cast<double>() - b.center_m;
+        // Ry(−yaw)·q
+        pl = {cy * q.x() - sy * q.z(), q.y(), sy * q.x() + cy * q.z()};
+        nl = {cy * n.x() - sy * n.z(), n.y(), sy * n.x() + cy * n.z()};
+        mat_index = b.material;
+      } else {
+        const Sphere& s = snapshot.spheres[static_cast<std::size_t>(prim)];
+        pl = p.cast<double>() - s.center_m;
+        nl = n.cast<double>();
+        mat_index = s.material;
+      }
+      const Material& m = snapshot.materials[static_cast<std::size_t>(mat_index)];
+      const Eigen::Vector3f a = albedo(m, pl, nl);
+      Eigen::Vector3f l = light - p;
+      const float dist2 = l.squaredNorm();
+      l /= std::sqrt(dist2);
+      const float diffuse = std::max(0.f, n.dot(l)) * 1.1f / (1.f + 0.06f * dist2);
+      // A dim headlight keeps surfaces facing away from the lamp readable.
+      const float head = 0.12f * c;
+      lin_colour[i] = a * (0.28f + diffuse + head + m.emission);
+    }
+  }
+  (void)frame_key;
+  (void)out;
+}
+
+void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out) {
+  const int W = opt.intrinsics.width, H = opt.intrinsics.height;
+  const NoiseModel& nm = opt.noise;
+  const float* ez = aux.exact_depth_m.data();
+  const double bf = nm.baseline_m * nm.disparity_focal_px;
+  const double cos_start = nm.grazing_start_deg * kPi / 180.0, cos_full = nm.grazing_full_deg * kPi / 180.0;
+  for (int v = v0; v < v1; ++v) {
+    for (int u = 0; u < W; ++u) {
+      const std::size_t i = static_cast<std::size_t>(v) * W + u;
+      const std::uint64_t h = mix64(frame_key ^ (static_cast<std::uint64_t>(i) * 0x9E3779B97F4A7C15ULL));
+      // Colour: sRGB through the table, with per-channel noise.
+      const Eigen::Vector3f& c = lin_colour[i];
+      std::uint64_t hc = mix64(h ^ 0xC0105ULL);
+      for (int k = 0; k < 3; ++k) {
+        const float x = std::clamp(c[k], 0.f, 1.f);
+        float s = srgb_lut[static_cast<int>(x * 4095.f + 0.5f)];
+        if (nm.enabled) {
+          s += static_cast<float>(nm.colour_sigma) * approx_gauss(hc);
+          hc = mix64(hc);
+        }
+        out.rgb[3 * i + k] = static_cast<std::uint8_t>(std::clamp(s + 0.5f, 0.f, 255.f));
+      }
+      const float z = ez[i];
+      if (!nm.enabled || z <= 0.f) {
+        out.depth_m[i] = z;
+        continue;
+      }
+      if (z < nm.min_depth_m || z > nm.max_depth_m) {
+        out.depth_m[i] = 0.f;
+        continue;
+      }
+      const std::uint64_t h1 = mix64(h ^ 0xD1ULL), h2 = mix64(h ^ 0xD2ULL), h3 = mix64(h ^ 0xD3ULL);
+      const double theta = aux.incidence_rad[i];
+      if (theta > cos_start) {
+        const double p = std::min(1.0, (theta - cos_start) / std::max(1e-9, cos_full - cos_start));
+        if (uniform01(h1) < p) {
+          out.depth_m[i] = 0.f;
+          continue;
+        }
+      }
+      const double jump = nm.edge_jump_m + nm.edge_jump_rel * z;
+      bool edge = false;
+      if (u > 0 && std::abs(ez[i - 1] - z) > jump) edge = true;
+      if (u + 1 < W && std::abs(ez[i + 1] - z) > jump) edge = true;
+      if (v > 0 && std::abs(ez[i - W] - z) > jump) edge = true;
+      if (v + 1 < H && std::abs(ez[i + W] - z) > jump) edge = true;
+      if (edge && uniform01(h2) < nm.edge_dropout) {
+        out.depth_m[i] = 0.f;
+        continue;
+      }
+      const double zn = z + nm.sigma_m(z, theta) * approx_gauss(h3);
+      const double d = std::nearbyint(bf / zn * nm.subpixel) / nm.subpixel;
+      out.depth_m[i] = d > 0 ? static_cast<float>(bf / d) : 0.f;
+    }
+  }
+}
+
+void SyntheticSource::Impl::render(std::uint64_t index, Frame& out) {
+  const std::int64_t ts = stamp(index);
+  const double t = static_cast<double>(ts) * 1e-9;
+  update(t);
+  const Eigen::Isometry3d T = scene.trajectory.T_world_camera(t);
+  out.index = index;
+  out.timestamp_ns = ts;
+  out.intrinsics = opt.intrinsics;
+  out.resize_buffers();
+  out.T_world_camera = T;
+  out.origin = "synthetic:" + opt.scene + " frame " + std::to_string(index);
+  const int H = opt.intrinsics.height;
+  const std::uint64_t key = mix64(mix64(opt.seed) ^ (index * 0xA24BAED4963EE407ULL));
+  pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T, key, out); });
+  pool->run(H, 8, [&](int a, int b) { noise_rows(a, b, key, out); });
+}
+
+SyntheticSource::SyntheticSource(const SyntheticOptions& options, const std::string& where)
+    : impl_(std::make_unique<Impl>()) {
+  Impl& s = *impl_;
+  s.opt = options;
+  validate_intrinsics(options.intrinsics, where + ".intrinsics");
+  if (!(options.rate_hz > 0) || !std::isfinite(options.rate_hz)) throw_input_error(where + ".rate_hz", "must be > 0");
+  if (options.threads < 1 || options.threads > 64) throw_input_error(where + ".synthetic.threads", "must be in 1..64");
+  if (!(options.trajectory_period_s > 0)) throw_input_error(where + ".synthetic.trajectory_period_s", "must be > 0");
+  s.scene = make_scene(options.scene, options.seed, where + ".synthetic.scene");
+  s.scene.trajectory.period_s = options.trajectory_period_s;
+  const Intrinsics& k = options.intrinsics;
+  const std::size_t px = static_cast<std::size_t>(k.width) * k.height;
+  s.rays_C.resize(px);
+  for (int v = 0; v < k.height; ++v)
+    for (int u = 0; u < k.width; ++u) s.rays_C[static_cast<std::size_t>(v) * k.width + u] = k.ray(u, v).cast<float>();
+  s.lin_colour.resize(px);
+  s.aux.exact_depth_m.resize(px);
+  s.aux.incidence_rad.resize(px);
+  s.aux.normal_world.resize(3 * px);
+  for (int i = 0; i < 4096; ++i) {
+    const double x = i / 4095.0;
+    const double srgb = x <= 0.0031308 ? 12.92 * x : 1.055 * std::pow(x, 1 / 2.4) - 0.055;
+    s.srgb_lut[i] = static_cast<std::uint8_t>(std::clamp(srgb * 255.0 + 0.5, 0.0, 255.0));
+  }
+  s.build();
+  s.pool = std::make_unique<Pool>(options.threads);
+}
+
+SyntheticSource::~SyntheticSource() = default;
+
+bool SyntheticSource::read(Frame& out) {
+  if (impl_->opt.frames > 0 && impl_->cursor >= impl_->opt.frames) return false;
+  impl_->render(impl_->cursor++, out);
+  return true;
+}
+
+void SyntheticSource::rewind() { impl_->cursor = 0; }
+
+void SyntheticSource::render(std::uint64_t index, Frame& out) { impl_->render(index, out); }
+
+SourceInfo SyntheticSource::info() const {
+  SourceInfo i;
+  i.type = "synthetic";
+  i.description = impl_->opt.scene + " (seed " + std::to_string(impl_->opt.seed) +
+                  (impl_->opt.noise.enabled ? ", noise on)" : ", noise off)");
+  i.intrinsics = impl_->opt.intrinsics;
+  i.rate_hz = impl_->opt.rate_hz;
+  i.has_ground_truth = true;
+  if (impl_->opt.frames > 0) i.frame_count = impl_->opt.frames;
+  return i;
+}
+
+const Scene& SyntheticSource::scene() const { return impl_->scene; }
+const SyntheticOptions& SyntheticSource::options() const { return impl_->opt; }
+const RenderAux& SyntheticSource::last_aux() const { return impl_->aux; }
+std::int64_t SyntheticSource::timestamp_ns(std::uint64_t index) const { return impl_->stamp(index); }
+
+}  // namespace fovea::server::capture::synth

@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# remote_server --export-dataset on the real binary: a TUM dataset with ground truth for good input;
+# exit 2 and one error line naming the option, file or key for bad input.
+set -u
+BIN=$1 SRC=$2 DATA=$3
+T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
+fails=0 passes=0
+check() { # name, expected status, expected stderr substring, command...
+  local name=$1 want=$2 needle=$3; shift 3
+  "$@" >"$T/out" 2>"$T/err"; local got=$?
+  if [[ $got -ne $want ]]; then echo "FAIL $name: exit $got, want $want; stderr: $(cat "$T/err")"; ((fails++)); return; fi
+  if [[ -n $needle ]] && ! grep -qF -- "$needle" "$T/err"; then echo "FAIL $name: stderr lacks '$needle': $(cat "$T/err")"; ((fails++)); return; fi
+  if [[ $want -eq 2 ]] && [[ $(grep -c . "$T/err") -ne 1 ]]; then echo "FAIL $name: want one error line, got: $(cat "$T/err")"; ((fails++)); return; fi
+  echo "ok   $name"; ((passes++))
+}
+rs() { "$BIN/remote_server" --log-level warn "$@"; }
+
+printf 'source:\n  width: 160\n  height: 120\n  synthetic: {scene: office, threads: 1}\n' >"$T/small.yaml"
+check export-synthetic 0 "" rs --config "$T/small.yaml" --export-dataset "$T/ds" --frames 5
+for f in rgb.txt depth.txt groundtruth.txt intrinsics.txt; do
+  [[ -s $T/ds/$f ]] || { echo "FAIL export-synthetic: $f missing"; ((fails++)); }
+done
+n_gt=$(grep -vc '^#' "$T/ds/groundtruth.txt")
+n_rgb=$(ls "$T/ds/rgb" | wc -l)
+[[ $n_gt -eq 5 && $n_rgb -eq 5 ]] || { echo "FAIL export-synthetic: $n_gt poses, $n_rgb images, want 5"; ((fails++)); }
+grep -q '^160 120 ' "$T/ds/intrinsics.txt" || { echo "FAIL export-synthetic: intrinsics.txt is not 160x120"; ((fails++)); }
+
+# The export reads back through --source tum (and re-exports identically sized data).
+check reexport-tum 0 "" rs --source tum --path "$T/ds" --export-dataset "$T/ds2" --frames 100
+[[ $(ls "$T/ds2/depth" | wc -l) -eq 5 ]] || { echo "FAIL reexport-tum: want 5 depth images"; ((fails++)); }
+cmp -s "$T/ds/groundtruth.txt" "$T/ds2/groundtruth.txt" || { echo "FAIL reexport-tum: ground truth changed"; ((fails++)); }
+
+if [[ -d $DATA/redkitchen ]]; then
+  check export-redkitchen 0 "" rs --source frames --path "$DATA/redkitchen" --export-dataset "$T/rk" --frames 3
+  [[ $(grep -vc '^#' "$T/rk/groundtruth.txt") -eq 3 ]] || { echo "FAIL export-redkitchen: want 3 poses"; ((fails++)); }
+elif [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]]; then
+  echo "FAIL: required test data missing: $DATA/redkitchen"; ((fails++))
+else
+  echo "SKIP export-redkitchen: test data missing: $DATA/redkitchen"
+fi
+
+check no-frames 2 "--frames: required with --export-dataset" rs --export-dataset "$T/x1"
+check zero-frames 2 "--frames: must be >= 1" rs --export-dataset "$T/x2" --frames 0
+check bad-source 2 "--source: unknown source type 'webcam'" rs --source webcam --export-dataset "$T/x3" --frames 1
+check bad-scene 2 "--scene: unknown synthetic scene 'moon'" rs --scene moon --export-dataset "$T/x4" --frames 1
+check no-path 2 "source.path: required for source type 'frames'" rs --source frames --export-dataset "$T/x5" --frames 1
+check missing-dir 2 "/nonexistent/ds: no such directory" rs --source tum --path /nonexistent/ds --export-dataset "$T/x6" --frames 1
+printf 'source:\n  type: synthetic\n  colour: red\n' >"$T/bad.yaml"
+check unknown-key 2 "$T/bad.yaml: unknown key 'source.colour'" rs --config "$T/bad.yaml" --export-dataset "$T/x7" --frames 1
+check missing-config 2 "/nonexistent/server.yaml: cannot read file" rs --config /nonexistent/server.yaml --export-dataset "$T/x8" --frames 1
+check existing-dataset 2 "already holds a dataset" rs --config "$T/small.yaml" --export-dataset "$T/ds" --frames 1
+check example-config 0 "" rs --config "$SRC/config/server.yaml" --export-dataset "$T/ex" --frames 1
+
+echo "$passes passed, $fails failed"
+[[ $fails -eq 0 ]]
