@@ -15,6 +15,7 @@ source:
   height: 480
   skip_bad_frames: false   # true: log a bad frame (unreadable image, bad pose, ...) and go on
   tum_max_time_difference_s: 0.02   # colour/depth association tolerance of the tum reader
+  decode_threads: 2        # frames/tum: threads decoding images ahead (1 = on the caller's thread)
   # intrinsics:            # replaces the source's own values, field by field (pixels)
   #   fx: 525
   #   fy: 525

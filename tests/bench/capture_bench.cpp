@@ -65,10 +65,12 @@ void BM_FramesReaderRedKitchen(benchmark::State& state) {
     state.SkipWithError(("missing " + dir).c_str());
     return;
   }
-  cap::FramesSource src(dir, cap::DatasetOptions{});
+  cap::DatasetOptions o;
+  o.decode_threads = static_cast<int>(state.range(0));
+  cap::FramesSource src(dir, o);
   read_loop(state, src);
 }
-BENCHMARK(BM_FramesReaderRedKitchen)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_FramesReaderRedKitchen)->ArgName("decode_threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 /// A temporary fixture directory shared by the reader benchmarks (60 synthetic frames, 640×480).
 struct Fixture {
@@ -96,10 +98,12 @@ Fixture& fixture() {
 }
 
 void BM_TumReader(benchmark::State& state) {
-  cap::TumSource src((fixture().dir / "tum").string(), cap::DatasetOptions{});
+  cap::DatasetOptions o;
+  o.decode_threads = static_cast<int>(state.range(0));
+  cap::TumSource src((fixture().dir / "tum").string(), o);
   read_loop(state, src);
 }
-BENCHMARK(BM_TumReader)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_TumReader)->ArgName("decode_threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_KlgReader(benchmark::State& state) {
   cap::KlgSource src((fixture().dir / "log.klg").string(), cap::DatasetOptions{});

@@ -7,6 +7,7 @@
 #include "dataset_common.hpp"
 #include "fovea/server/capture/datasets.hpp"
 #include "image_io.hpp"
+#include "prefetch.hpp"
 
 namespace fovea::server::capture {
 
@@ -53,9 +54,10 @@ struct FramesSource::Impl {
   bool has_poses = false;
   double depth_scale = 1000.0;
   Eigen::Isometry3d R_up = Eigen::Isometry3d::Identity();
-  std::size_t cursor = 0;
-  std::vector<std::uint16_t> raw_depth;
-  std::vector<std::uint8_t> rgb_scratch;
+  std::unique_ptr<detail::Prefetcher> prefetch;
+
+  /// Decodes frame `pos` (thread-safe: called by the prefetch workers).
+  void load(std::size_t pos, Frame& out) const;
 
   void scan() {
     std::error_code ec;
@@ -140,51 +142,54 @@ FramesSource::FramesSource(const std::string& dir, const DatasetOptions& options
   // The image size is that of the first depth image; every frame must match it.
   int w = 0, h = 0;
   std::string err;
-  if (!image_io::read_u16(s.entries.front().depth, s.raw_depth, w, h, err))
+  std::vector<std::uint16_t> first;
+  if (!image_io::read_u16(s.entries.front().depth, first, w, h, err))
     throw_input_error(s.entries.front().depth, "frame " + std::to_string(s.entries.front().number) + ": " + err);
   s.intrinsics.width = w;
   s.intrinsics.height = h;
   validate_intrinsics(s.intrinsics, kpath);
+  s.prefetch = std::make_unique<detail::Prefetcher>(s.entries.size(), options.decode_threads,
+                                                    [&s](std::size_t pos, Frame& f) { s.load(pos, f); });
 }
 
 FramesSource::~FramesSource() = default;
 
-bool FramesSource::read(Frame& out) {
-  Impl& s = *impl_;
-  if (s.cursor >= s.entries.size()) return false;
-  const std::size_t pos = s.cursor++;  // past this frame whatever happens below
-  const Entry& e = s.entries[pos];
+void FramesSource::Impl::load(std::size_t pos, Frame& out) const {
+  thread_local std::vector<std::uint16_t> raw_depth;
+  thread_local std::vector<std::uint8_t> rgb_scratch;
+  const Entry& e = entries[pos];
   int dw = 0, dh = 0, cw = 0, ch = 0;
   std::string err;
-  if (!image_io::read_u16(e.depth, s.raw_depth, dw, dh, err)) throw_frame_error(e.depth, e.number, err);
-  if (!image_io::read_rgb(e.colour, s.rgb_scratch, cw, ch, err)) throw_frame_error(e.colour, e.number, err);
+  if (!image_io::read_u16(e.depth, raw_depth, dw, dh, err)) throw_frame_error(e.depth, e.number, err);
+  if (!image_io::read_rgb(e.colour, rgb_scratch, cw, ch, err)) throw_frame_error(e.colour, e.number, err);
   if (cw != dw || ch != dh)
     throw_frame_error(e.colour, e.number,
                       "colour image is " + std::to_string(cw) + "x" + std::to_string(ch) + " but depth image " +
                           e.depth + " is " + std::to_string(dw) + "x" + std::to_string(dh));
-  if (dw != s.intrinsics.width || dh != s.intrinsics.height)
+  if (dw != intrinsics.width || dh != intrinsics.height)
     throw_frame_error(e.depth, e.number,
                       "image is " + std::to_string(dw) + "x" + std::to_string(dh) + ", the sequence's is " +
-                          std::to_string(s.intrinsics.width) + "x" + std::to_string(s.intrinsics.height));
+                          std::to_string(intrinsics.width) + "x" + std::to_string(intrinsics.height));
   std::optional<Eigen::Isometry3d> pose;
-  if (s.has_poses) pose = s.read_pose(e);
+  if (has_poses) pose = read_pose(e);
 
   out.index = pos;
-  out.timestamp_ns = detail::round_to_us(static_cast<std::int64_t>(std::llround(static_cast<double>(pos) * 1e9 / s.options.rate_hz)));
-  out.intrinsics = s.intrinsics;
+  out.timestamp_ns = detail::round_to_us(static_cast<std::int64_t>(std::llround(static_cast<double>(pos) * 1e9 / options.rate_hz)));
+  out.intrinsics = intrinsics;
   out.resize_buffers();
-  std::swap(out.rgb, s.rgb_scratch);
-  const float inv = static_cast<float>(1.0 / s.depth_scale);
-  for (std::size_t i = 0; i < s.raw_depth.size(); ++i) {
-    const std::uint16_t r = s.raw_depth[i];
+  std::swap(out.rgb, rgb_scratch);
+  const float inv = static_cast<float>(1.0 / depth_scale);
+  for (std::size_t i = 0; i < raw_depth.size(); ++i) {
+    const std::uint16_t r = raw_depth[i];
     out.depth_m[i] = (r == 0 || r == 65535) ? 0.f : static_cast<float>(r) * inv;
   }
   out.T_world_camera = pose;
   out.origin = e.colour;
-  return true;
 }
 
-void FramesSource::rewind() { impl_->cursor = 0; }
+bool FramesSource::read(Frame& out) { return impl_->prefetch->next(out); }
+
+void FramesSource::rewind() { impl_->prefetch->rewind(); }
 
 SourceInfo FramesSource::info() const {
   SourceInfo i;

@@ -20,23 +20,55 @@ std::uint64_t mix64(std::uint64_t z) {
   return z ^ (z >> 31);
 }
 
-/// Hash of a 2D lattice point (and a salt) to [0, 1).
+/// Hash of a 2D lattice point (and a salt) to [0, 1): a cheap 32-bit integer mix, plenty for textures.
 float hash01(std::int64_t x, std::int64_t y, std::uint64_t salt) {
-  const std::uint64_t h = mix64(static_cast<std::uint64_t>(x) * 0x632be59bd9b4e019ULL ^
-                                mix64(static_cast<std::uint64_t>(y) + salt * 0x8cb92ba72f3d8dd7ULL));
-  return static_cast<float>(h >> 40) * (1.0f / 16777216.0f);
+  std::uint32_t h = static_cast<std::uint32_t>(x) * 0x8da6b343u ^ static_cast<std::uint32_t>(y) * 0xd8163841u ^
+                    static_cast<std::uint32_t>(salt) * 0xcb1ab31fu;
+  h ^= h >> 16;
+  h *= 0x7feb352du;
+  h ^= h >> 15;
+  h *= 0x846ca68bu;
+  h ^= h >> 16;
+  return static_cast<float>(h >> 8) * (1.0f / 16777216.0f);
+}
+
+/// sin(x) to about 1e-3, for textures (Bhaskara-style parabola with one refinement step).
+float fast_sin(double x) {
+  const double tp = 1.0 / (2.0 * kPi);
+  double t = x * tp - 0.25;  // the parabola approximates cos; sin(x) = cos(x − π/2)
+  t -= 0.25 + std::floor(t + 0.25);
+  t *= 16.0 * (std::abs(t) - 0.5);
+  t += 0.225 * t * (std::abs(t) - 1.0);
+  return static_cast<float>(t);
 }
 
 float smooth(float t) { return t * t * (3.f - 2.f * t); }
 
+/// Lattice values of the value noise: a 256×256 periodic table of hash01 values, so that a noise
+/// sample costs four table reads instead of four hashes (textures repeat every 256 lattice cells).
+struct NoiseTable {
+  float v[256 * 256];
+  NoiseTable() {
+    for (int y = 0; y < 256; ++y)
+      for (int x = 0; x < 256; ++x) v[y * 256 + x] = hash01(x, y, 0x7a11);
+  }
+};
+const NoiseTable& noise_table() {
+  static const NoiseTable t;
+  return t;
+}
+
 /// 2D value noise in [0, 1).
 float value_noise(double x, double y, std::uint64_t salt) {
+  const float* T = noise_table().v;
   const double fx = std::floor(x), fy = std::floor(y);
-  const auto ix = static_cast<std::int64_t>(fx), iy = static_cast<std::int64_t>(fy);
+  const auto ix = static_cast<std::uint32_t>(static_cast<std::int64_t>(fx) + static_cast<std::int64_t>(salt * 67));
+  const auto iy = static_cast<std::uint32_t>(static_cast<std::int64_t>(fy) + static_cast<std::int64_t>(salt * 131));
   const float tx = smooth(static_cast<float>(x - fx)), ty = smooth(static_cast<float>(y - fy));
-  const float a = hash01(ix, iy, salt), b = hash01(ix + 1, iy, salt);
-  const float c = hash01(ix, iy + 1, salt), d = hash01(ix + 1, iy + 1, salt);
-  return (a + (b - a) * tx) + ((c + (d - c) * tx) - (a + (b - a) * tx)) * ty;
+  const std::uint32_t x0 = ix & 255u, x1 = (ix + 1) & 255u, y0 = (iy & 255u) << 8, y1 = ((iy + 1) & 255u) << 8;
+  const float a = T[y0 | x0], b = T[y0 | x1], c = T[y1 | x0], d = T[y1 | x1];
+  const float ab = a + (b - a) * tx, cd = c + (d - c) * tx;
+  return ab + (cd - ab) * ty;
 }
 
 /// Three octaves of value noise, in [0, 1).
@@ -494,7 +526,7 @@ Eigen::Vector3f albedo(const Material& m, const Eigen::Vector3d& p, const Eigen:
       if (fv < 0.025f || fv > 0.975f || fu < 0.004f) return m.accent * 0.35f;
       const float tone = hash01(irow, static_cast<std::int64_t>(seg), 5);
       const float grain =
-          0.5f + 0.5f * static_cast<float>(std::sin((v * 70.0 + 9.0 * fbm(along * 1.5, v * 12.0, 13)) * 1.0));
+          0.5f + 0.5f * fast_sin(v * 70.0 + 9.0 * fbm(along * 1.5, v * 12.0, 13));
       return lerp(m.base, m.accent, 0.6f * tone) * (0.82f + 0.18f * grain);
     }
     case Pattern::kTiles: {
@@ -514,11 +546,11 @@ Eigen::Vector3f albedo(const Material& m, const Eigen::Vector3d& p, const Eigen:
     }
     case Pattern::kFabric: {
       const float f = fbm(u / (4 * s), v / (4 * s), 31);
-      const float weave = 0.9f + 0.1f * static_cast<float>(std::sin(u / s * 6.0) * std::sin(v / s * 6.0));
+      const float weave = 0.9f + 0.1f * fast_sin(u / s * 6.0) * fast_sin(v / s * 6.0);
       return lerp(m.base, m.accent, f) * weave;
     }
     case Pattern::kGrain: {
-      const float t = 0.5f + 0.5f * static_cast<float>(std::sin((u / s + 2.5 * fbm(u * 2, v * 6, 37)) * kPi));
+      const float t = 0.5f + 0.5f * fast_sin((u / s + 2.5 * fbm(u * 2, v * 6, 37)) * kPi);
       return lerp(m.base, m.accent, 0.7f * t);
     }
     case Pattern::kScreen: {

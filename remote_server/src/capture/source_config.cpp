@@ -174,7 +174,7 @@ SourceConfig parse_source_config(const YAML::Node& node, const std::string& wher
   const std::string ctx = "source";
   check_keys(node,
              {"type", "path", "rate_hz", "realtime", "loop", "depth_scale", "dataset_up_axis", "width", "height",
-              "intrinsics", "skip_bad_frames", "tum_max_time_difference_s", "synthetic"},
+              "intrinsics", "skip_bad_frames", "tum_max_time_difference_s", "decode_threads", "synthetic"},
              where, ctx);
   get(node, "type", c.type, where, ctx);
   get(node, "path", c.path, where, ctx);
@@ -187,6 +187,7 @@ SourceConfig parse_source_config(const YAML::Node& node, const std::string& wher
   get(node, "height", c.height, where, ctx);
   get(node, "skip_bad_frames", c.skip_bad_frames, where, ctx);
   get(node, "tum_max_time_difference_s", c.tum_max_time_difference_s, where, ctx);
+  get(node, "decode_threads", c.decode_threads, where, ctx);
   if (const YAML::Node k = node["intrinsics"]) {
     if (!k.IsMap()) throw_input_error(where, "key 'source.intrinsics' must be a mapping");
     const std::string kc = "source.intrinsics";
@@ -224,6 +225,7 @@ SourceConfig parse_source_config(const YAML::Node& node, const std::string& wher
   if (c.height < 1 || c.height > 16384) range_error(where, "height", "must be in 1..16384");
   if (!(c.tum_max_time_difference_s >= 0) || !(c.tum_max_time_difference_s <= 10))
     range_error(where, "tum_max_time_difference_s", "must be in [0, 10]");
+  if (c.decode_threads < 1 || c.decode_threads > 16) range_error(where, "decode_threads", "must be in 1..16");
   bool known_scene = false;
   for (const char* n : synth::kSceneNames) known_scene |= c.synthetic.scene == n;
   if (!known_scene) range_error(where, "synthetic.scene", "is '" + c.synthetic.scene + "', not one of living_room, office, balloon");
@@ -309,6 +311,7 @@ std::unique_ptr<FrameSource> make_source(const SourceConfig& c, WarningSink warn
     o.width = c.width;
     o.height = c.height;
     o.max_time_difference_s = c.tum_max_time_difference_s;
+    o.decode_threads = c.decode_threads;
     if (c.type == "frames")
       src = std::make_unique<FramesSource>(c.path, o);
     else if (c.type == "tum")
@@ -335,6 +338,7 @@ std::string describe(const SourceConfig& c) {
     s << "source.depth_scale = " << c.depth_scale << (c.depth_scale == 0 ? " (format default)" : "")
       << "\nsource.dataset_up_axis = " << c.dataset_up_axis << "\n";
   if (c.type == "tum") s << "source.tum_max_time_difference_s = " << c.tum_max_time_difference_s << "\n";
+  if (c.type == "frames" || c.type == "tum") s << "source.decode_threads = " << c.decode_threads << "\n";
   s << "source.skip_bad_frames = " << (c.skip_bad_frames ? "true" : "false") << "\n";
   const auto& k = c.intrinsics;
   if (!k.empty()) {

@@ -119,8 +119,8 @@ class Pool {
   bool stop_ = false;
 };
 
-/// The 8 corners and 12 triangles of a box.
-void box_triangles(const Box& b, float* vtx /*8×3 floats, stride 4*/, unsigned* idx /*12×3*/, unsigned base) {
+/// The 8 corners and 6 quads of a box.
+void box_quads(const Box& b, float* vtx /*8×3 floats, stride 4*/, unsigned* idx /*6×4*/, unsigned base) {
   const Eigen::Matrix3d R = Eigen::AngleAxisd(b.yaw_rad, Eigen::Vector3d::UnitY()).toRotationMatrix();
   for (int i = 0; i < 8; ++i) {
     const Eigen::Vector3d local((i & 1 ? 1 : -1) * b.half_extent_m.x(), (i & 2 ? 1 : -1) * b.half_extent_m.y(),
@@ -131,10 +131,23 @@ void box_triangles(const Box& b, float* vtx /*8×3 floats, stride 4*/, unsigned*
     vtx[4 * i + 2] = static_cast<float>(p.z());
     vtx[4 * i + 3] = 0.f;
   }
-  static const unsigned faces[12][3] = {{0, 2, 1}, {1, 2, 3}, {4, 5, 6}, {5, 7, 6}, {0, 1, 4}, {1, 5, 4},
-                                        {2, 6, 3}, {3, 6, 7}, {0, 4, 2}, {2, 4, 6}, {1, 3, 5}, {3, 7, 5}};
-  for (int f = 0; f < 12; ++f)
-    for (int k = 0; k < 3; ++k) idx[3 * f + k] = base + faces[f][k];
+  // Corner i has x, y, z from bits 0, 1, 2; each face is a cycle of its four corners.
+  static const unsigned faces[6][4] = {{0, 2, 6, 4}, {1, 5, 7, 3}, {0, 4, 5, 1},
+                                       {2, 3, 7, 6}, {0, 1, 3, 2}, {4, 6, 7, 5}};
+  if (!idx) return;
+  for (int f = 0; f < 6; ++f)
+    for (int k = 0; k < 4; ++k) idx[4 * f + k] = base + faces[f][k];
+}
+
+/// acos on [0, 1] with |error| <= 2e-8 rad (Abramowitz & Stegun 4.4.46), cheaper than libm's.
+inline float fast_acos01(float x) {
+  x = std::clamp(x, 0.f, 1.f);
+  const float p =
+      1.5707963050f +
+      x * (-0.2145988016f +
+           x * (0.0889789874f +
+                x * (-0.0501743046f + x * (0.0308918810f + x * (-0.0170881256f + x * (0.0066700901f - 0.0012624911f * x))))));
+  return std::sqrt(1.f - x) * p;
 }
 
 struct GeometrySet {
@@ -149,6 +162,7 @@ struct SyntheticSource::Impl {
   SyntheticOptions opt;
   Scene scene;     ///< at t = 0 (the model)
   Scene snapshot;  ///< at the current frame's time
+  std::vector<Eigen::Vector2d> box_cos_sin;  ///< cos, sin of each box's yaw
   RTCDevice device = nullptr;
   RTCScene rtc = nullptr;
   std::vector<GeometrySet> geoms;  ///< indexed by geomID
@@ -170,17 +184,16 @@ struct SyntheticSource::Impl {
     if (which.empty()) return;
     GeometrySet gs;
     gs.is_boxes = true;
-    gs.geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
+    gs.geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_QUAD);
     check(device, "rtcNewGeometry");
     auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(gs.geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
                                                           4 * sizeof(float), 8 * which.size()));
-    auto* ix = static_cast<unsigned*>(rtcSetNewGeometryBuffer(gs.geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
-                                                              3 * sizeof(unsigned), 12 * which.size()));
+    auto* ix = static_cast<unsigned*>(rtcSetNewGeometryBuffer(gs.geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4,
+                                                              4 * sizeof(unsigned), 6 * which.size()));
     check(device, "rtcSetNewGeometryBuffer");
     for (std::size_t i = 0; i < which.size(); ++i) {
-      box_triangles(scene.boxes[static_cast<std::size_t>(which[i])], v + 32 * i, ix + 36 * i,
-                    static_cast<unsigned>(8 * i));
-      for (int k = 0; k < 12; ++k) gs.prim.push_back(which[i]);
+      box_quads(scene.boxes[static_cast<std::size_t>(which[i])], v + 32 * i, ix + 24 * i, static_cast<unsigned>(8 * i));
+      for (int k = 0; k < 6; ++k) gs.prim.push_back(which[i]);
     }
     rtcCommitGeometry(gs.geom);
     attach(std::move(gs));
@@ -218,6 +231,7 @@ struct SyntheticSource::Impl {
     device = rtcNewDevice("threads=1");
     if (!device) throw std::runtime_error("Embree rtcNewDevice failed");
     rtcSetDeviceErrorFunction(device, on_embree_error, nullptr);
+    packets = rtcGetDeviceProperty(device, RTC_DEVICE_PROPERTY_NATIVE_RAY8_SUPPORTED) != 0;
     rtc = rtcNewScene(device);
     check(device, "rtcNewScene");
     std::vector<int> static_boxes, static_spheres;
@@ -239,6 +253,7 @@ struct SyntheticSource::Impl {
     rtcCommitScene(rtc);
     check(device, "rtcCommitScene");
     snapshot = scene;
+    for (const Box& b : scene.boxes) box_cos_sin.emplace_back(std::cos(b.yaw_rad), std::sin(b.yaw_rad));
   }
 
   /// Moves the dynamic primitives to time t and recommits.
@@ -252,9 +267,8 @@ struct SyntheticSource::Impl {
       if (!moving) continue;
       auto* v = static_cast<float*>(rtcGetGeometryBufferData(gs.geom, RTC_BUFFER_TYPE_VERTEX, 0));
       if (gs.is_boxes) {
-        std::vector<unsigned> ix(36);
-        for (std::size_t i = 0; i < gs.prim.size() / 12; ++i)
-          box_triangles(snapshot.boxes[static_cast<std::size_t>(gs.prim[12 * i])], v + 32 * i, ix.data(), 0);
+        for (std::size_t i = 0; i < gs.prim.size() / 6; ++i)
+          box_quads(snapshot.boxes[static_cast<std::size_t>(gs.prim[6 * i])], v + 32 * i, nullptr, 0);
       } else {
         for (std::size_t i = 0; i < gs.prim.size(); ++i) {
           const Sphere& s = snapshot.spheres[static_cast<std::size_t>(gs.prim[i])];
@@ -277,110 +291,150 @@ struct SyntheticSource::Impl {
   }
 
   void render(std::uint64_t index, Frame& out);
-  void shade_rows(int v0, int v1, const Eigen::Isometry3d& T, std::uint64_t frame_key, Frame& out);
+  bool packets = false;  ///< trace 8-ray packets (when the device has native 8-wide support)
+  void shade_pixel(std::size_t i, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float z,
+                   const Eigen::Vector3f& ng, unsigned geom_id, unsigned prim_id);
+  void shade_rows(int v0, int v1, const Eigen::Isometry3d& T);
   void noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out);
 };
 
-void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& T, std::uint64_t frame_key,
-                                       Frame& out) {
+void SyntheticSource::Impl::shade_pixel(std::size_t i, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float z,
+                                        const Eigen::Vector3f& ng, unsigned geom_id, unsigned prim_id) {
+  float* nw = &aux.normal_world[3 * i];
+  if (geom_id == RTC_INVALID_GEOMETRY_ID) {
+    aux.exact_depth_m[i] = 0.f;
+    aux.incidence_rad[i] = 0.f;
+    nw[0] = nw[1] = nw[2] = 0.f;
+    lin_colour[i].setZero();
+    return;
+  }
+  Eigen::Vector3f n = ng.normalized();
+  float c = n.dot(d) / d.norm();
+  if (c > 0) {
+    n = -n;
+  } else {
+    c = -c;
+  }
+  aux.exact_depth_m[i] = z;
+  aux.incidence_rad[i] = fast_acos01(c);
+  nw[0] = n.x(), nw[1] = n.y(), nw[2] = n.z();
+
+  const Eigen::Vector3f p = o + z * d;
+  const GeometrySet& gs = geoms[geom_id];
+  const int prim = gs.prim[prim_id];
+  Eigen::Vector3d pl, nl;
+  int mat_index;
+  if (gs.is_boxes) {
+    const Box& b = snapshot.boxes[static_cast<std::size_t>(prim)];
+    const double cy = box_cos_sin[static_cast<std::size_t>(prim)].x(), sy = box_cos_sin[static_cast<std::size_t>(prim)].y();
+    const Eigen::Vector3d q = p.cast<double>() - b.center_m;
+    // Ry(−yaw)·q
+    pl = {cy * q.x() - sy * q.z(), q.y(), sy * q.x() + cy * q.z()};
+    nl = {cy * n.x() - sy * n.z(), n.y(), sy * n.x() + cy * n.z()};
+    mat_index = b.material;
+  } else {
+    const Sphere& s = snapshot.spheres[static_cast<std::size_t>(prim)];
+    pl = p.cast<double>() - s.center_m;
+    nl = n.cast<double>();
+    mat_index = s.material;
+  }
+  const Material& m = snapshot.materials[static_cast<std::size_t>(mat_index)];
+  const Eigen::Vector3f a = albedo(m, pl, nl);
+  Eigen::Vector3f l = snapshot.light_m.cast<float>() - p;
+  const float dist2 = l.squaredNorm();
+  l /= std::sqrt(dist2);
+  const float diffuse = std::max(0.f, n.dot(l)) * 1.1f / (1.f + 0.06f * dist2);
+  // A dim headlight keeps surfaces facing away from the lamp readable.
+  const float head = 0.12f * c;
+  lin_colour[i] = a * (0.28f + diffuse + head + m.emission);
+}
+
+void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& T) {
   const int W = opt.intrinsics.width;
   const Eigen::Matrix3f R = T.linear().cast<float>();
   const Eigen::Vector3f o = T.translation().cast<float>();
-  const Eigen::Vector3f light = snapshot.light_m.cast<float>();
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);
-  for (int v = v0; v < v1; ++v) {
-    for (int u = 0; u < W; ++u) {
-      const std::size_t i = static_cast<std::size_t>(v) * W + u;
-      const Eigen::Vector3f d = R * rays_C[i];
-      RTCRayHit rh;
-      rh.ray.org_x = o.x(), rh.ray.org_y = o.y(), rh.ray.org_z = o.z();
-      rh.ray.dir_x = d.x(), rh.ray.dir_y = d.y(), rh.ray.dir_z = d.z();
-      rh.ray.tnear = 1e-3f;
-      rh.ray.tfar = 1e30f;
-      rh.ray.time = 0.f;
-      rh.ray.mask = 0xffffffffu;
-      rh.ray.id = 0;
-      rh.ray.flags = 0;
-      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-      rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-      rtcIntersect1(rtc, &ctx, &rh);
-      float* nw = &aux.normal_world[3 * i];
-      if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) {
-        aux.exact_depth_m[i] = 0.f;
-        aux.incidence_rad[i] = 0.f;
-        nw[0] = nw[1] = nw[2] = 0.f;
-        lin_colour[i].setZero();
-        continue;
+  if (!packets) {
+    for (int v = v0; v < v1; ++v) {
+      for (int u = 0; u < W; ++u) {
+        const std::size_t i = static_cast<std::size_t>(v) * W + u;
+        const Eigen::Vector3f d = R * rays_C[i];
+        RTCRayHit rh;
+        rh.ray.org_x = o.x(), rh.ray.org_y = o.y(), rh.ray.org_z = o.z();
+        rh.ray.dir_x = d.x(), rh.ray.dir_y = d.y(), rh.ray.dir_z = d.z();
+        rh.ray.tnear = 1e-3f;
+        rh.ray.tfar = 1e30f;
+        rh.ray.time = 0.f;
+        rh.ray.mask = 0xffffffffu;
+        rh.ray.id = 0;
+        rh.ray.flags = 0;
+        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        rtcIntersect1(rtc, &ctx, &rh);
+        shade_pixel(i, o, d, rh.ray.tfar, {rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z}, rh.hit.geomID, rh.hit.primID);
       }
-      const float z = rh.ray.tfar;
-      Eigen::Vector3f n(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z);
-      n.normalize();
-      const float dlen = d.norm();
-      float c = n.dot(d) / dlen;
-      if (c > 0) {
-        n = -n;
-      } else {
-        c = -c;
+    }
+    return;
+  }
+  // Coherent primary rays in 4×2 pixel packets.
+  ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  const int H = opt.intrinsics.height;
+  for (int v = v0; v < v1; v += 2) {
+    for (int u = 0; u < W; u += 4) {
+      alignas(32) int valid[8];
+      alignas(32) RTCRayHit8 rh;
+      std::size_t idx[8];
+      Eigen::Vector3f dirs[8];
+      for (int k = 0; k < 8; ++k) {
+        const int uu = u + (k & 3), vv = v + (k >> 2);
+        valid[k] = (uu < W && vv < v1 && vv < H) ? -1 : 0;
+        const std::size_t i = valid[k] ? static_cast<std::size_t>(vv) * W + uu : 0;
+        idx[k] = i;
+        dirs[k] = R * rays_C[i];
+        rh.ray.org_x[k] = o.x(), rh.ray.org_y[k] = o.y(), rh.ray.org_z[k] = o.z();
+        rh.ray.dir_x[k] = dirs[k].x(), rh.ray.dir_y[k] = dirs[k].y(), rh.ray.dir_z[k] = dirs[k].z();
+        rh.ray.tnear[k] = 1e-3f;
+        rh.ray.tfar[k] = 1e30f;
+        rh.ray.time[k] = 0.f;
+        rh.ray.mask[k] = 0xffffffffu;
+        rh.ray.id[k] = static_cast<unsigned>(k);
+        rh.ray.flags[k] = 0;
+        rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
       }
-      aux.exact_depth_m[i] = z;
-      aux.incidence_rad[i] = std::acos(std::min(1.f, c));
-      nw[0] = n.x(), nw[1] = n.y(), nw[2] = n.z();
-
-      const Eigen::Vector3f p = o + z * d;
-      const GeometrySet& gs = geoms[rh.hit.geomID];
-      const int prim = gs.prim[rh.hit.primID];
-      Eigen::Vector3d pl, nl;
-      int mat_index;
-      if (gs.is_boxes) {
-        const Box& b = snapshot.boxes[static_cast<std::size_t>(prim)];
-        const double cy = std::cos(b.yaw_rad), sy = std::sin(b.yaw_rad);
-        const Eigen::Vector3d q = p.cast<double>() - b.center_m;
-        // Ry(−yaw)·q
-        pl = {cy * q.x() - sy * q.z(), q.y(), sy * q.x() + cy * q.z()};
-        nl = {cy * n.x() - sy * n.z(), n.y(), sy * n.x() + cy * n.z()};
-        mat_index = b.material;
-      } else {
-        const Sphere& s = snapshot.spheres[static_cast<std::size_t>(prim)];
-        pl = p.cast<double>() - s.center_m;
-        nl = n.cast<double>();
-        mat_index = s.material;
-      }
-      const Material& m = snapshot.materials[static_cast<std::size_t>(mat_index)];
-      const Eigen::Vector3f a = albedo(m, pl, nl);
-      Eigen::Vector3f l = light - p;
-      const float dist2 = l.squaredNorm();
-      l /= std::sqrt(dist2);
-      const float diffuse = std::max(0.f, n.dot(l)) * 1.1f / (1.f + 0.06f * dist2);
-      // A dim headlight keeps surfaces facing away from the lamp readable.
-      const float head = 0.12f * c;
-      lin_colour[i] = a * (0.28f + diffuse + head + m.emission);
+      rtcIntersect8(valid, rtc, &ctx, &rh);
+      for (int k = 0; k < 8; ++k)
+        if (valid[k])
+          shade_pixel(idx[k], o, dirs[k], rh.ray.tfar[k], {rh.hit.Ng_x[k], rh.hit.Ng_y[k], rh.hit.Ng_z[k]},
+                      rh.hit.geomID[k], rh.hit.primID[k]);
     }
   }
-  (void)frame_key;
-  (void)out;
 }
 
 void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out) {
   const int W = opt.intrinsics.width, H = opt.intrinsics.height;
   const NoiseModel& nm = opt.noise;
   const float* ez = aux.exact_depth_m.data();
-  const double bf = nm.baseline_m * nm.disparity_focal_px;
-  const double cos_start = nm.grazing_start_deg * kPi / 180.0, cos_full = nm.grazing_full_deg * kPi / 180.0;
+  const double bfs = nm.baseline_m * nm.disparity_focal_px * nm.subpixel;  // b·f in 1/subpixel units
+  const double theta_start = nm.grazing_start_deg * kPi / 180.0, theta_full = nm.grazing_full_deg * kPi / 180.0;
   for (int v = v0; v < v1; ++v) {
     for (int u = 0; u < W; ++u) {
       const std::size_t i = static_cast<std::size_t>(v) * W + u;
       const std::uint64_t h = mix64(frame_key ^ (static_cast<std::uint64_t>(i) * 0x9E3779B97F4A7C15ULL));
-      // Colour: sRGB through the table, with per-channel noise.
+      // Colour: sRGB through the table, with per-channel noise (three approximate Gaussians from
+      // the 16-bit quarters of two hashes).
       const Eigen::Vector3f& c = lin_colour[i];
-      std::uint64_t hc = mix64(h ^ 0xC0105ULL);
+      float cn[3] = {0.f, 0.f, 0.f};
+      if (nm.enabled) {
+        const std::uint64_t a = mix64(h ^ 0xC0105ULL), b = mix64(a);
+        cn[0] = approx_gauss(a);
+        cn[1] = approx_gauss(b);
+        cn[2] = approx_gauss((a >> 32) | (b << 32));
+      }
       for (int k = 0; k < 3; ++k) {
         const float x = std::clamp(c[k], 0.f, 1.f);
-        float s = srgb_lut[static_cast<int>(x * 4095.f + 0.5f)];
-        if (nm.enabled) {
-          s += static_cast<float>(nm.colour_sigma) * approx_gauss(hc);
-          hc = mix64(hc);
-        }
+        const float s = srgb_lut[static_cast<int>(x * 4095.f + 0.5f)] + static_cast<float>(nm.colour_sigma) * cn[k];
         out.rgb[3 * i + k] = static_cast<std::uint8_t>(std::clamp(s + 0.5f, 0.f, 255.f));
       }
       const float z = ez[i];
@@ -392,11 +446,12 @@ void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, 
         out.depth_m[i] = 0.f;
         continue;
       }
-      const std::uint64_t h1 = mix64(h ^ 0xD1ULL), h2 = mix64(h ^ 0xD2ULL), h3 = mix64(h ^ 0xD3ULL);
+      // Two dropout uniforms from the halves of one hash, the depth Gaussian from another.
+      const std::uint64_t h1 = mix64(h ^ 0xD1ULL), h3 = mix64(h ^ 0xD3ULL);
       const double theta = aux.incidence_rad[i];
-      if (theta > cos_start) {
-        const double p = std::min(1.0, (theta - cos_start) / std::max(1e-9, cos_full - cos_start));
-        if (uniform01(h1) < p) {
+      if (theta > theta_start) {
+        const double p = std::min(1.0, (theta - theta_start) / std::max(1e-9, theta_full - theta_start));
+        if (uniform01(h1 << 32) < p) {
           out.depth_m[i] = 0.f;
           continue;
         }
@@ -407,13 +462,14 @@ void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, 
       if (u + 1 < W && std::abs(ez[i + 1] - z) > jump) edge = true;
       if (v > 0 && std::abs(ez[i - W] - z) > jump) edge = true;
       if (v + 1 < H && std::abs(ez[i + W] - z) > jump) edge = true;
-      if (edge && uniform01(h2) < nm.edge_dropout) {
+      if (edge && uniform01(h1) < nm.edge_dropout) {
         out.depth_m[i] = 0.f;
         continue;
       }
       const double zn = z + nm.sigma_m(z, theta) * approx_gauss(h3);
-      const double d = std::nearbyint(bf / zn * nm.subpixel) / nm.subpixel;
-      out.depth_m[i] = d > 0 ? static_cast<float>(bf / d) : 0.f;
+      // Disparity in 1/subpixel units, rounded to nearest (the 2^52 trick: no libm call), and back.
+      const double dq = (bfs / zn + 6755399441055744.0) - 6755399441055744.0;
+      out.depth_m[i] = dq > 0 ? static_cast<float>(bfs / dq) : 0.f;
     }
   }
 }
@@ -431,7 +487,7 @@ void SyntheticSource::Impl::render(std::uint64_t index, Frame& out) {
   out.origin = "synthetic:" + opt.scene + " frame " + std::to_string(index);
   const int H = opt.intrinsics.height;
   const std::uint64_t key = mix64(mix64(opt.seed) ^ (index * 0xA24BAED4963EE407ULL));
-  pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T, key, out); });
+  pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T); });
   pool->run(H, 8, [&](int a, int b) { noise_rows(a, b, key, out); });
 }
 

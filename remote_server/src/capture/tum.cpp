@@ -7,6 +7,7 @@
 #include "dataset_common.hpp"
 #include "fovea/server/capture/datasets.hpp"
 #include "image_io.hpp"
+#include "prefetch.hpp"
 
 namespace fovea::server::capture {
 
@@ -106,9 +107,9 @@ struct TumSource::Impl {
   Intrinsics intrinsics;
   double depth_scale = 5000.0;
   bool has_gt = false;
-  std::size_t cursor = 0;
-  std::vector<std::uint16_t> raw_depth;
-  std::vector<std::uint8_t> rgb_scratch;
+  std::unique_ptr<detail::Prefetcher> prefetch;
+
+  void load(std::size_t pos, Frame& out) const;
 
   /// associate.py: every pair closer than the tolerance, closest first, each image used once.
   void associate(const std::vector<Stamped>& rgb, const std::vector<Stamped>& depth) {
@@ -192,7 +193,8 @@ TumSource::TumSource(const std::string& dir, const DatasetOptions& options) : im
   const std::string k_path = (fs::path(dir) / "intrinsics.txt").string();
   int w = 0, h = 0;
   std::string err;
-  if (!image_io::read_u16(s.items.front().depth.path, s.raw_depth, w, h, err))
+  std::vector<std::uint16_t> first;
+  if (!image_io::read_u16(s.items.front().depth.path, first, w, h, err))
     throw_input_error(s.items.front().depth.path, "frame 0: " + err);
   s.intrinsics.width = w;
   s.intrinsics.height = h;
@@ -218,41 +220,42 @@ TumSource::TumSource(const std::string& dir, const DatasetOptions& options) : im
   }
   options.intrinsics.apply(s.intrinsics);
   validate_intrinsics(s.intrinsics, k_path);
+  s.prefetch = std::make_unique<detail::Prefetcher>(s.items.size(), options.decode_threads,
+                                                    [&s](std::size_t pos, Frame& f) { s.load(pos, f); });
 }
 
 TumSource::~TumSource() = default;
 
-bool TumSource::read(Frame& out) {
-  Impl& s = *impl_;
-  if (s.cursor >= s.items.size()) return false;
-  const std::size_t pos = s.cursor++;
-  const Impl::Item& it = s.items[pos];
+void TumSource::Impl::load(std::size_t pos, Frame& out) const {
+  thread_local std::vector<std::uint16_t> raw_depth;
+  thread_local std::vector<std::uint8_t> rgb_scratch;
+  const Item& it = items[pos];
   int dw = 0, dh = 0, cw = 0, ch = 0;
   std::string err;
-  if (!image_io::read_u16(it.depth.path, s.raw_depth, dw, dh, err)) throw_frame_error(it.depth.path, pos, err);
-  if (!image_io::read_rgb(it.colour.path, s.rgb_scratch, cw, ch, err)) throw_frame_error(it.colour.path, pos, err);
+  if (!image_io::read_u16(it.depth.path, raw_depth, dw, dh, err)) throw_frame_error(it.depth.path, pos, err);
+  if (!image_io::read_rgb(it.colour.path, rgb_scratch, cw, ch, err)) throw_frame_error(it.colour.path, pos, err);
   if (cw != dw || ch != dh)
     throw_frame_error(it.colour.path, pos,
                       "colour image is " + std::to_string(cw) + "x" + std::to_string(ch) + " but depth image " +
                           it.depth.path + " is " + std::to_string(dw) + "x" + std::to_string(dh));
-  if (dw != s.intrinsics.width || dh != s.intrinsics.height)
+  if (dw != intrinsics.width || dh != intrinsics.height)
     throw_frame_error(it.depth.path, pos,
                       "image is " + std::to_string(dw) + "x" + std::to_string(dh) + ", the sequence's is " +
-                          std::to_string(s.intrinsics.width) + "x" + std::to_string(s.intrinsics.height));
+                          std::to_string(intrinsics.width) + "x" + std::to_string(intrinsics.height));
   out.index = pos;
   out.timestamp_ns = it.depth.t_ns;
-  out.intrinsics = s.intrinsics;
+  out.intrinsics = intrinsics;
   out.resize_buffers();
-  std::swap(out.rgb, s.rgb_scratch);
-  const float inv = static_cast<float>(1.0 / s.depth_scale);
-  for (std::size_t i = 0; i < s.raw_depth.size(); ++i)
-    out.depth_m[i] = static_cast<float>(s.raw_depth[i]) * inv;
+  std::swap(out.rgb, rgb_scratch);
+  const float inv = static_cast<float>(1.0 / depth_scale);
+  for (std::size_t i = 0; i < raw_depth.size(); ++i) out.depth_m[i] = static_cast<float>(raw_depth[i]) * inv;
   out.T_world_camera = it.pose;
   out.origin = it.depth.path;
-  return true;
 }
 
-void TumSource::rewind() { impl_->cursor = 0; }
+bool TumSource::read(Frame& out) { return impl_->prefetch->next(out); }
+
+void TumSource::rewind() { impl_->prefetch->rewind(); }
 
 SourceInfo TumSource::info() const {
   SourceInfo i;

@@ -182,6 +182,8 @@ TEST(FramesSource, UnreadableImageNamesFileAndFrame) {
   TempDir dir;
   make_fixture(dir.str());
   test::write_file(stem(dir.str(), 2) + ".depth.png", "\x89PNG but not really");
+  // An 8-bit image where 16-bit depth belongs.
+  fs::copy_file(stem(dir.str(), 0) + ".color.png", stem(dir.str(), 3) + ".depth.png", fs::copy_options::overwrite_existing);
   FramesSource src(dir.str(), {});
   Frame f;
   ASSERT_TRUE(src.read(f));
@@ -193,8 +195,6 @@ TEST(FramesSource, UnreadableImageNamesFileAndFrame) {
     EXPECT_NE(std::string(e.what()).find("frame-000002.depth.png: frame 2: cannot decode"), std::string::npos)
         << e.what();
   }
-  // An 8-bit image where 16-bit depth belongs.
-  fs::copy_file(stem(dir.str(), 0) + ".color.png", stem(dir.str(), 3) + ".depth.png", fs::copy_options::overwrite_existing);
   try {
     src.read(f);
     FAIL() << "no error";
@@ -203,6 +203,7 @@ TEST(FramesSource, UnreadableImageNamesFileAndFrame) {
               std::string::npos)
         << e.what();
   }
+  EXPECT_FALSE(src.read(f));
 }
 
 TEST(FramesSource, NonRigidPoseNamesFileAndFrame) {
@@ -224,6 +225,46 @@ TEST(FramesSource, NonRigidPoseNamesFileAndFrame) {
     } catch (const FrameError& e) {
       EXPECT_NE(std::string(e.what()).find(w), std::string::npos) << e.what();
     }
+  }
+}
+
+TEST(FramesSource, ReadAheadThreadsChangeNothingButSpeed) {
+  TempDir dir;
+  make_fixture(dir.str(), 6);
+  test::write_file(stem(dir.str(), 2) + ".depth.png", "not a png");
+  for (int threads : {1, 2, 3}) {
+    DatasetOptions o;
+    o.decode_threads = threads;
+    FramesSource src(dir.str(), o);
+    DatasetOptions one;
+    one.decode_threads = 1;
+    FramesSource ref(dir.str(), one);
+    for (int pass = 0; pass < 2; ++pass) {
+      for (int i = 0; i < 6; ++i) {
+        Frame a, b;
+        if (i == 2) {
+          EXPECT_THROW(src.read(a), FrameError) << threads << " threads";
+          EXPECT_THROW(ref.read(b), FrameError);
+          continue;
+        }
+        ASSERT_TRUE(src.read(a)) << threads << " threads, frame " << i;
+        ASSERT_TRUE(ref.read(b));
+        EXPECT_EQ(a.index, static_cast<std::uint64_t>(i));
+        EXPECT_EQ(a.rgb, b.rgb);
+        EXPECT_EQ(a.depth_m, b.depth_m);
+      }
+      Frame end;
+      EXPECT_FALSE(src.read(end));
+      src.rewind();
+      ref.rewind();
+    }
+    // A rewind in the middle, with frames already decoded ahead.
+    Frame f;
+    ASSERT_TRUE(src.read(f));
+    ASSERT_TRUE(src.read(f));
+    src.rewind();
+    ASSERT_TRUE(src.read(f));
+    EXPECT_EQ(f.index, 0u);
   }
 }
 

@@ -29,6 +29,7 @@ TEST(SourceConfig, ExampleFileHoldsTheDefaults) {
   EXPECT_EQ(c.height, d.height);
   EXPECT_EQ(c.skip_bad_frames, d.skip_bad_frames);
   EXPECT_EQ(c.tum_max_time_difference_s, d.tum_max_time_difference_s);
+  EXPECT_EQ(c.decode_threads, d.decode_threads);
   EXPECT_TRUE(c.intrinsics.empty());
   EXPECT_EQ(c.synthetic.scene, d.synthetic.scene);
   EXPECT_EQ(c.synthetic.seed, d.synthetic.seed);
@@ -52,6 +53,7 @@ source:
   height: 240
   skip_bad_frames: true
   tum_max_time_difference_s: 0.01
+  decode_threads: 1
   intrinsics: {fx: 517.3, cy: 249.7, k1: 0.26}
   synthetic: {scene: office, seed: 7, noise: false, frames: 90, threads: 1, trajectory_period_s: 12}
 )");
@@ -65,6 +67,7 @@ source:
   EXPECT_EQ(c.width, 320);
   EXPECT_TRUE(c.skip_bad_frames);
   EXPECT_EQ(c.tum_max_time_difference_s, 0.01);
+  EXPECT_EQ(c.decode_threads, 1);
   EXPECT_EQ(*c.intrinsics.fx, 517.3);
   EXPECT_EQ(*c.intrinsics.cy, 249.7);
   EXPECT_EQ(*c.intrinsics.k1, 0.26);
@@ -97,6 +100,7 @@ TEST(SourceConfig, BadKeysTypesAndRangesNameFileAndKey) {
       {"source: {synthetic: {scene: garden}}", "key 'source.synthetic.scene' is 'garden'"},
       {"source: {synthetic: {threads: 0}}", "key 'source.synthetic.threads' must be in 1..64"},
       {"source: {width: 0}", "key 'source.width' must be in 1..16384"},
+      {"source: {decode_threads: 0}", "key 'source.decode_threads' must be in 1..16"},
       {"source: {depth_scale: -1000}", "key 'source.depth_scale' must be >= 0"},
       {"source: {dataset_up_axis: x}", "key 'source.dataset_up_axis' is 'x'"},
       {"source: {intrinsics: {fx: 0}}", "key 'source.intrinsics.fx/fy' must be > 0"},

@@ -25,6 +25,9 @@ struct DatasetOptions {
   IntrinsicsOverride intrinsics;        ///< replaces the dataset's own values field by field
   int width = 640, height = 480;        ///< klg only (the format does not store the image size)
   double max_time_difference_s = 0.02;  ///< tum: colour/depth association tolerance
+  /// frames, tum: images are decoded this many frames ahead on as many worker threads (1 = on the
+  /// caller's thread, nothing ahead). Frames still come out in order, errors with their frame.
+  int decode_threads = 2;
 };
 
 /// Rotation applied to dataset poses: T_map_camera = R_up · T_dataset_camera. Throws InputError

@@ -45,6 +45,8 @@ struct SourceConfig {
   bool skip_bad_frames = false;
   /// tum: colour and depth are paired by nearest timestamp within this tolerance, seconds.
   double tum_max_time_difference_s = 0.02;
+  /// frames, tum: image decoding threads, reading ahead (1 = decode on the caller's thread).
+  int decode_threads = 2;
 
   struct Synthetic {
     std::string scene = "living_room";  ///< living_room, office or balloon (synth::kSceneNames)
