@@ -4,11 +4,11 @@
 # noise model shows). Renders with build/bin/remote_server --export-dataset, composes with Debian's
 # python3-numpy and python3-matplotlib.
 #   scripts/contact_sheet.sh [OUT.png] [FRAMES_PER_SCENE] [noise: on|off]
-# Default: out/contact_sheet.png, 3 frames per scene, noise on.
+# Default: results/contact_sheet.png, 3 frames per scene, noise on.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 BIN=${FOVEA_BIN_DIR:-$ROOT/build/bin}
-OUT=${1:-$ROOT/out/contact_sheet.png}
+OUT=${1:-$ROOT/results/contact_sheet.png}
 N=${2:-3}
 NOISE=${3:-on}
 PY=/usr/bin/python3  # Debian's, where python3-numpy and python3-matplotlib live

@@ -13,7 +13,7 @@ PACKAGES=(
   libeigen3-dev libpcl-dev libopencv-dev libembree-dev
   libboost-dev libboost-program-options-dev libyaml-cpp-dev libspdlog-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev libzstd-dev zlib1g-dev libdraco-dev
-  python3
+  python3 python3-numpy python3-matplotlib libopenni2-dev
 )
 
 missing=()

@@ -38,11 +38,15 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
   return {v[0], v[1], v[2]};
 }
 
-/// --export-dataset DIR --frames N: runs the configured source (as fast as it goes) into a TUM dataset.
-int export_dataset(const po::variables_map& vm) {
+/// --export-dataset DIR / --export-klg FILE with --frames N: runs the configured source (as fast as it
+/// goes) into a TUM dataset or a .klg log.
+int export_source(const po::variables_map& vm) {
   namespace cap = fovea::server::capture;
   try {
-    if (!vm.count("frames")) fovea::throw_input_error("--frames", "required with --export-dataset");
+    const bool tum = vm.count("export-dataset") > 0;
+    if (tum && vm.count("export-klg")) fovea::throw_input_error("--export-klg", "give either --export-dataset or --export-klg");
+    const std::string what = tum ? "--export-dataset" : "--export-klg";
+    if (!vm.count("frames")) fovea::throw_input_error("--frames", "required with " + what);
     const std::uint64_t n = vm["frames"].as<std::uint64_t>();
     if (n == 0) fovea::throw_input_error("--frames", "must be >= 1");
     cap::SourceConfig config = vm.count("config") ? cap::load_source_config(vm["config"].as<std::string>()) : cap::SourceConfig{};
@@ -52,12 +56,25 @@ int export_dataset(const po::variables_map& vm) {
     if (vm.count("scene")) o.scene = vm["scene"].as<std::string>();
     cap::apply_overrides(config, o);
     config.realtime = false;
-    spdlog::info("export: {}", cap::describe(config));
+    std::istringstream lines(cap::describe(config));
+    for (std::string line; std::getline(lines, line);) spdlog::info("{}", line);
     auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
-    const std::string dir = vm["export-dataset"].as<std::string>();
-    const std::uint64_t written = cap::export_tum_dataset(*source, dir, n);
+    std::uint64_t written = 0;
+    const std::string out = vm[tum ? "export-dataset" : "export-klg"].as<std::string>();
+    if (tum) {
+      written = cap::export_tum_dataset(*source, out, n);
+    } else {
+      const cap::Intrinsics k = source->info().intrinsics;
+      cap::KlgWriter writer(out, k.width, k.height);
+      cap::Frame f;
+      while (written < n && source->read(f)) {
+        writer.write(f);
+        ++written;
+      }
+      writer.close();
+    }
     if (written < n) spdlog::warn("export: the source ended after {} of {} frames", written, n);
-    spdlog::info("export: {} frames of {} written to {}", written, source->info().description, dir);
+    spdlog::info("export: {} frames of {} written to {}", written, source->info().description, out);
     return 0;
   } catch (const fovea::InputError& e) {
     std::cerr << "remote_server: error: " << e.what() << "\n";
@@ -89,7 +106,8 @@ int main(int argc, char** argv) {
     ("path", po::value<std::string>(), "capture source path: dataset directory, .klg file, OpenNI2 URI or .oni")
     ("scene", po::value<std::string>(), "synthetic scene: living_room|office|balloon")
     ("export-dataset", po::value<std::string>(), "write the source's frames as a TUM RGB-D dataset into DIR and exit")
-    ("frames", po::value<std::uint64_t>(), "number of frames for --export-dataset")
+    ("export-klg", po::value<std::string>(), "write the source's frames as an ElasticFusion .klg log FILE and exit")
+    ("frames", po::value<std::uint64_t>(), "number of frames for --export-dataset / --export-klg")
     ("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
   // clang-format on
   po::variables_map vm;
@@ -105,9 +123,9 @@ int main(int argc, char** argv) {
     return 0;
   }
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
-  if (vm.count("export-dataset")) return export_dataset(vm);
+  if (vm.count("export-dataset") || vm.count("export-klg")) return export_source(vm);
   if (!vm.count("once")) {
-    std::cerr << "remote_server: only the one-shot mode (--once) and --export-dataset exist yet; the streaming daemon is "
+    std::cerr << "remote_server: only the one-shot mode (--once) and --export-dataset/--export-klg exist yet; the streaming daemon is "
                  "not built\n";
     return 2;
   }

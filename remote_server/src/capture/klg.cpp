@@ -139,16 +139,17 @@ bool KlgSource::read(Frame& out) {
     uLongf len = static_cast<uLongf>(px * 2);
     const int rc = uncompress(reinterpret_cast<Bytef*>(s.depth_raw.data()), &len, s.depth_buf.data(),
                               static_cast<uLong>(s.depth_buf.size()));
-    if (rc != Z_OK)
-      throw_frame_error(s.path, pos,
-                        rc == Z_BUF_ERROR ? "depth decompresses to more than " + std::to_string(px * 2) +
-                                                " bytes (is the image size " + std::to_string(s.intrinsics.width) +
-                                                "x" + std::to_string(s.intrinsics.height) + " right?)"
-                                          : "depth is not valid zlib data");
+    const std::string size_hint = " (the log does not store its image size: is source.width x height = " +
+                                  std::to_string(s.intrinsics.width) + "x" + std::to_string(s.intrinsics.height) +
+                                  " right?)";
+    if (rc == Z_BUF_ERROR)
+      throw_frame_error(s.path, pos, "depth decompresses to more than " + std::to_string(px * 2) + " bytes" + size_hint);
+    if (rc != Z_OK) throw_frame_error(s.path, pos, "depth is not valid zlib data");
     if (len != px * 2)
       throw_frame_error(s.path, pos, "depth decompresses to " + std::to_string(len) + " bytes, " +
                                          std::to_string(s.intrinsics.width) + "x" +
-                                         std::to_string(s.intrinsics.height) + " needs " + std::to_string(px * 2));
+                                         std::to_string(s.intrinsics.height) + " needs " + std::to_string(px * 2) +
+                                         size_hint);
   }
   if (s.colour_buf.empty()) {
     s.rgb_scratch.assign(px * 3, 0);

@@ -259,7 +259,7 @@ Scene living_room(std::uint64_t seed) {
   const int metal = b.material(mat(rgb(160, 160, 165), rgb(120, 120, 125), Pattern::kSolid, 0.1f));
   const int terracotta = b.material(mat(rgb(170, 85, 55), rgb(140, 65, 40), Pattern::kSolid, 0.1f));
   const int leaves = b.material(mat(rgb(50, 110, 45), rgb(25, 70, 25), Pattern::kFabric, 0.04f));
-  const int window = b.material(mat(rgb(200, 220, 240), rgb(170, 200, 230), Pattern::kSolid, 0.5f, 0.8f));
+  const int window = b.material(mat(rgb(200, 220, 240), rgb(170, 200, 230), Pattern::kSolid, 0.5f, 0.25f));
   const int picture1 = b.material(mat(rgb(40, 90, 150), rgb(230, 180, 60), Pattern::kFabric, 0.12f));
   const int picture2 = b.material(mat(rgb(200, 80, 60), rgb(240, 230, 200), Pattern::kChecker, 0.08f));
   const int fruit1 = b.material(mat(rgb(200, 40, 30), rgb(150, 25, 20), Pattern::kSolid, 0.02f));
@@ -406,7 +406,7 @@ Scene balloon(std::uint64_t seed) {
   const int balloon_red = b.material(mat(rgb(210, 25, 35), rgb(180, 15, 25), Pattern::kSolid, 0.1f));
   const int balloon_yellow = b.material(mat(rgb(240, 200, 40), rgb(210, 170, 20), Pattern::kSolid, 0.1f));
   const int string_m = b.material(mat(rgb(230, 230, 230), rgb(200, 200, 200), Pattern::kSolid, 0.01f));
-  const int window = b.material(mat(rgb(205, 225, 245), rgb(170, 200, 230), Pattern::kSolid, 0.5f, 0.8f));
+  const int window = b.material(mat(rgb(205, 225, 245), rgb(170, 200, 230), Pattern::kSolid, 0.5f, 0.25f));
   const auto books = book_materials(b);
 
   const Eigen::Vector3d lo(-2.5, 0.0, -2.5), hi(2.5, 2.6, 2.0);

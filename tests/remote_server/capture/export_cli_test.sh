@@ -39,6 +39,12 @@ else
   echo "SKIP export-redkitchen: test data missing: $DATA/redkitchen"
 fi
 
+check export-klg 0 "" rs --config "$T/small.yaml" --export-klg "$T/s.klg" --frames 4
+[[ $(stat -c %s "$T/s.klg") -gt 1000 ]] || { echo "FAIL export-klg: log too small"; ((fails++)); }
+printf 'source:\n  type: klg\n  path: %s\n  width: 160\n  height: 120\n' "$T/s.klg" >"$T/klg.yaml"
+check klg-to-tum 0 "" rs --config "$T/klg.yaml" --export-dataset "$T/fromklg" --frames 10
+[[ $(ls "$T/fromklg/depth" | wc -l) -eq 4 ]] || { echo "FAIL klg-to-tum: want 4 depth images"; ((fails++)); }
+check klg-wrong-size 2 "is source.width x height = 640x480 right?" rs --source klg --path "$T/s.klg" --export-dataset "$T/x0" --frames 1
 check no-frames 2 "--frames: required with --export-dataset" rs --export-dataset "$T/x1"
 check zero-frames 2 "--frames: must be >= 1" rs --export-dataset "$T/x2" --frames 0
 check bad-source 2 "--source: unknown source type 'webcam'" rs --source webcam --export-dataset "$T/x3" --frames 1
