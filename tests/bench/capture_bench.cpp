@@ -30,11 +30,16 @@ void BM_Synthetic(benchmark::State& state, const char* scene) {
   const bool noise = state.range(1) != 0;
   cap::synth::SyntheticSource src(options(scene, threads, noise));
   cap::Frame f;
+  double trace = 0, noise_ms = 0;
   for (auto _ : state) {
     src.read(f);
+    trace += src.last_aux().trace_ms;
+    noise_ms += src.last_aux().noise_ms;
     benchmark::DoNotOptimize(f.depth_m.data());
   }
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  state.counters["trace_ms"] = trace / static_cast<double>(state.iterations());
+  state.counters["noise_ms"] = noise_ms / static_cast<double>(state.iterations());
 }
 BENCHMARK_CAPTURE(BM_Synthetic, living_room, "living_room")
     ->ArgNames({"threads", "noise"})

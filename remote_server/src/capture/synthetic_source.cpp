@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <condition_variable>
 #include <functional>
@@ -231,9 +232,16 @@ struct SyntheticSource::Impl {
     device = rtcNewDevice("threads=1");
     if (!device) throw std::runtime_error("Embree rtcNewDevice failed");
     rtcSetDeviceErrorFunction(device, on_embree_error, nullptr);
-    packets = rtcGetDeviceProperty(device, RTC_DEVICE_PROPERTY_NATIVE_RAY8_SUPPORTED) != 0;
+    if (rtcGetDeviceProperty(device, RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED)) {
+      packet_width = 16;
+    } else if (rtcGetDeviceProperty(device, RTC_DEVICE_PROPERTY_NATIVE_RAY8_SUPPORTED)) {
+      packet_width = 8;
+    }
     rtc = rtcNewScene(device);
     check(device, "rtcNewScene");
+    // A static room is built once: spend the build time on a better tree. A dynamic one is rebuilt
+    // per frame (its few thousand primitives take well under a millisecond).
+    rtcSetSceneBuildQuality(rtc, scene.dynamic() ? RTC_BUILD_QUALITY_MEDIUM : RTC_BUILD_QUALITY_HIGH);
     std::vector<int> static_boxes, static_spheres;
     std::vector<std::vector<int>> moving_boxes(scene.motions.size()), moving_spheres(scene.motions.size());
     for (std::size_t i = 0; i < scene.boxes.size(); ++i) {
@@ -291,10 +299,13 @@ struct SyntheticSource::Impl {
   }
 
   void render(std::uint64_t index, Frame& out);
-  bool packets = false;  ///< trace 8-ray packets (when the device has native 8-wide support)
+  int packet_width = 1;  ///< 16 or 8 when the device traces such packets natively, else single rays
   void shade_pixel(std::size_t i, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float z,
                    const Eigen::Vector3f& ng, unsigned geom_id, unsigned prim_id);
   void shade_rows(int v0, int v1, const Eigen::Isometry3d& T);
+  template <int N, typename RayHitN, typename Intersect>
+  void trace_packets(int v0, int v1, const Eigen::Matrix3f& R, const Eigen::Vector3f& o, RTCIntersectContext& ctx,
+                     Intersect&& intersect);
   void noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out);
 };
 
@@ -355,7 +366,7 @@ void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& 
   const Eigen::Vector3f o = T.translation().cast<float>();
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);
-  if (!packets) {
+  if (packet_width == 1) {
     for (int v = v0; v < v1; ++v) {
       for (int u = 0; u < W; ++u) {
         const std::size_t i = static_cast<std::size_t>(v) * W + u;
@@ -377,16 +388,30 @@ void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& 
     }
     return;
   }
-  // Coherent primary rays in 4×2 pixel packets.
+  if (packet_width == 16)
+    trace_packets<16, RTCRayHit16>(v0, v1, R, o, ctx, [this](const int* valid, RTCIntersectContext* c, RTCRayHit16* rh) {
+      rtcIntersect16(valid, rtc, c, rh);
+    });
+  else
+    trace_packets<8, RTCRayHit8>(v0, v1, R, o, ctx, [this](const int* valid, RTCIntersectContext* c, RTCRayHit8* rh) {
+      rtcIntersect8(valid, rtc, c, rh);
+    });
+}
+
+template <int N, typename RayHitN, typename Intersect>
+void SyntheticSource::Impl::trace_packets(int v0, int v1, const Eigen::Matrix3f& R, const Eigen::Vector3f& o,
+                                          RTCIntersectContext& ctx, Intersect&& intersect) {
+  // Coherent primary rays in 4×(N/4) pixel packets.
   ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-  const int H = opt.intrinsics.height;
-  for (int v = v0; v < v1; v += 2) {
+  constexpr int kRows = N / 4;
+  const int W = opt.intrinsics.width, H = opt.intrinsics.height;
+  for (int v = v0; v < v1; v += kRows) {
     for (int u = 0; u < W; u += 4) {
-      alignas(32) int valid[8];
-      alignas(32) RTCRayHit8 rh;
-      std::size_t idx[8];
-      Eigen::Vector3f dirs[8];
-      for (int k = 0; k < 8; ++k) {
+      alignas(64) int valid[N];
+      alignas(64) RayHitN rh;
+      std::size_t idx[N];
+      Eigen::Vector3f dirs[N];
+      for (int k = 0; k < N; ++k) {
         const int uu = u + (k & 3), vv = v + (k >> 2);
         valid[k] = (uu < W && vv < v1 && vv < H) ? -1 : 0;
         const std::size_t i = valid[k] ? static_cast<std::size_t>(vv) * W + uu : 0;
@@ -403,8 +428,8 @@ void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& 
         rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
         rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
       }
-      rtcIntersect8(valid, rtc, &ctx, &rh);
-      for (int k = 0; k < 8; ++k)
+      intersect(valid, &ctx, &rh);
+      for (int k = 0; k < N; ++k)
         if (valid[k])
           shade_pixel(idx[k], o, dirs[k], rh.ray.tfar[k], {rh.hit.Ng_x[k], rh.hit.Ng_y[k], rh.hit.Ng_z[k]},
                       rh.hit.geomID[k], rh.hit.primID[k]);
@@ -487,8 +512,13 @@ void SyntheticSource::Impl::render(std::uint64_t index, Frame& out) {
   out.origin = "synthetic:" + opt.scene + " frame " + std::to_string(index);
   const int H = opt.intrinsics.height;
   const std::uint64_t key = mix64(mix64(opt.seed) ^ (index * 0xA24BAED4963EE407ULL));
+  using clock = std::chrono::steady_clock;
+  const auto t0 = clock::now();
   pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T); });
+  const auto t1 = clock::now();
   pool->run(H, 8, [&](int a, int b) { noise_rows(a, b, key, out); });
+  aux.trace_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
+  aux.noise_ms = std::chrono::duration<double, std::milli>(clock::now() - t1).count();
 }
 
 SyntheticSource::SyntheticSource(const SyntheticOptions& options, const std::string& where)

@@ -149,6 +149,8 @@ struct RenderAux {
   std::vector<float> exact_depth_m;    ///< noise-free z, 0 where no surface was hit
   std::vector<float> incidence_rad;    ///< angle between ray and surface normal
   std::vector<float> normal_world;     ///< 3 floats per pixel, unit surface normal facing the camera
+  double trace_ms = 0;                 ///< wall time of the ray casting and shading pass
+  double noise_ms = 0;                 ///< wall time of the noise and colour conversion pass
 };
 
 /// Renders frame i at t = timestamp: colour (Lambert + ambient, procedural albedo, sRGB), depth
