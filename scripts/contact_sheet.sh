@@ -92,3 +92,4 @@ fig.tight_layout()
 fig.savefig(out)
 print(out)
 PYEOF
+[[ -s $OUT ]] || { echo "contact_sheet: $OUT was not written" >&2; exit 1; }

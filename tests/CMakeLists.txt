@@ -51,6 +51,11 @@ add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_c
 add_test(NAME cli_export_dataset COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/remote_server/capture/export_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
+# The contact sheet script end to end (renders one frame per scene, composes the PNG).
+add_test(NAME contact_sheet COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/contact_sheet.sh
+         ${CMAKE_BINARY_DIR}/contact_sheet_test.png 1)
+set_tests_properties(contact_sheet PROPERTIES ENVIRONMENT "FOVEA_BIN_DIR=${CMAKE_BINARY_DIR}/bin")
+
 if(FOVEA_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
   add_executable(bench_foveation bench/foveation_bench.cpp)

@@ -48,8 +48,17 @@ BENCHMARK_CAPTURE(BM_Synthetic, living_room, "living_room")
     ->Args({2, 0})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
-BENCHMARK_CAPTURE(BM_Synthetic, office, "office")->ArgNames({"threads", "noise"})->Args({2, 1})->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(BM_Synthetic, balloon, "balloon")->ArgNames({"threads", "noise"})->Args({1, 1})->Args({2, 1})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Synthetic, office, "office")
+    ->ArgNames({"threads", "noise"})
+    ->Args({2, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_Synthetic, balloon, "balloon")
+    ->ArgNames({"threads", "noise"})
+    ->Args({1, 1})
+    ->Args({2, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 /// Reads frames in a loop, rewinding at the end.
 void read_loop(benchmark::State& state, cap::FrameSource& src) {
@@ -75,7 +84,12 @@ void BM_FramesReaderRedKitchen(benchmark::State& state) {
   cap::FramesSource src(dir, o);
   read_loop(state, src);
 }
-BENCHMARK(BM_FramesReaderRedKitchen)->ArgName("decode_threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_FramesReaderRedKitchen)
+    ->ArgName("decode_threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 /// A temporary fixture directory shared by the reader benchmarks (60 synthetic frames, 640×480).
 struct Fixture {

@@ -122,11 +122,12 @@ Eigen::Isometry3d rigid_from_matrix(const Eigen::Matrix4d& m, const std::string&
   const double err = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
   if (err > tolerance) {
     std::ostringstream s;
-    s << "pose is not a rigid transform: rotation is not orthonormal (max |R^T R - I| = " << err << " > "
-      << tolerance << ")";
+    s << "pose is not a rigid transform: rotation is not orthonormal (max |R^T R - I| = " << err << " > " << tolerance
+      << ")";
     throw_frame_error(where, frame, s.str());
   }
-  if (R.determinant() <= 0) throw_frame_error(where, frame, "pose is not a rigid transform: det(R) <= 0 (a reflection)");
+  if (R.determinant() <= 0)
+    throw_frame_error(where, frame, "pose is not a rigid transform: det(R) <= 0 (a reflection)");
   Eigen::JacobiSVD<Eigen::Matrix3d> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   T.linear() = svd.matrixU() * svd.matrixV().transpose();

@@ -29,7 +29,8 @@ std::string frame_stem(const std::string& dir, std::uint64_t n) {
 Intrinsics read_camera_intrinsics(const std::string& path) {
   const std::string text = detail::read_text_file(path);
   const auto tok = detail::split_ws(text);
-  if (tok.size() != 9) throw_input_error(path, "expected a 3x3 matrix (9 numbers), found " + std::to_string(tok.size()));
+  if (tok.size() != 9)
+    throw_input_error(path, "expected a 3x3 matrix (9 numbers), found " + std::to_string(tok.size()));
   double K[9];
   for (int i = 0; i < 9; ++i)
     if (!detail::parse_double(tok[i], K[i])) throw_input_error(path, "'" + std::string(tok[i]) + "' is not a number");
@@ -83,12 +84,15 @@ struct FramesSource::Impl {
     std::uint64_t expect = by_number.begin()->first;
     for (auto& [n, e] : by_number) {
       if (n != expect)
-        throw_input_error(frame_stem(dir, expect) + ".*",
-                          "frame " + std::to_string(expect) + " is missing (frame " + std::to_string(expect - 1) +
-                              " is followed by " + std::to_string(n) + ")");
+        throw_input_error(frame_stem(dir, expect) + ".*", "frame " + std::to_string(expect) + " is missing (frame " +
+                                                              std::to_string(expect - 1) + " is followed by " +
+                                                              std::to_string(n) + ")");
       ++expect;
-      if (e.colour.empty()) throw_input_error(frame_stem(dir, n) + ".color.{png,jpg}", "missing colour image of frame " + std::to_string(n));
-      if (e.depth.empty()) throw_input_error(frame_stem(dir, n) + ".depth.png", "missing depth image of frame " + std::to_string(n));
+      if (e.colour.empty())
+        throw_input_error(frame_stem(dir, n) + ".color.{png,jpg}",
+                          "missing colour image of frame " + std::to_string(n));
+      if (e.depth.empty())
+        throw_input_error(frame_stem(dir, n) + ".depth.png", "missing depth image of frame " + std::to_string(n));
       if (!e.pose.empty()) ++poses;
       entries.push_back(e);
     }
@@ -174,7 +178,8 @@ void FramesSource::Impl::load(std::size_t pos, Frame& out) const {
   if (has_poses) pose = read_pose(e);
 
   out.index = pos;
-  out.timestamp_ns = detail::round_to_us(static_cast<std::int64_t>(std::llround(static_cast<double>(pos) * 1e9 / options.rate_hz)));
+  out.timestamp_ns =
+      detail::round_to_us(static_cast<std::int64_t>(std::llround(static_cast<double>(pos) * 1e9 / options.rate_hz)));
   out.intrinsics = intrinsics;
   out.resize_buffers();
   std::swap(out.rgb, rgb_scratch);
@@ -217,7 +222,8 @@ std::uint64_t export_frames_dataset(FrameSource& source, const std::string& dir,
   };
   while ((n_frames == 0 || written < n_frames) && source.read(f)) {
     if (f.intrinsics.has_distortion())
-      throw_input_error(dir, "frame " + std::to_string(f.index) + " has lens distortion, which the 7-Scenes layout cannot hold");
+      throw_input_error(
+          dir, "frame " + std::to_string(f.index) + " has lens distortion, which the 7-Scenes layout cannot hold");
     const std::string stem = frame_stem(dir, written);
     std::string err;
     if (!image_io::write_rgb_png(stem + ".color.png", f.rgb.data(), f.width(), f.height(), err))

@@ -47,8 +47,7 @@ bool read_rgb(const std::string& path, std::vector<std::uint8_t>& rgb, int& widt
   return true;
 }
 
-bool read_u16(const std::string& path, std::vector<std::uint16_t>& data, int& width, int& height,
-              std::string& error) {
+bool read_u16(const std::string& path, std::vector<std::uint16_t>& data, int& width, int& height, std::string& error) {
   if (!exists_or_say(path, error)) return false;
   cv::Mat m;
   try {
@@ -69,7 +68,8 @@ bool read_u16(const std::string& path, std::vector<std::uint16_t>& data, int& wi
   height = m.rows;
   data.resize(static_cast<std::size_t>(width) * height);
   for (int r = 0; r < height; ++r)
-    std::memcpy(data.data() + static_cast<std::size_t>(r) * width, m.ptr<std::uint16_t>(r), width * sizeof(std::uint16_t));
+    std::memcpy(data.data() + static_cast<std::size_t>(r) * width, m.ptr<std::uint16_t>(r),
+                width * sizeof(std::uint16_t));
   return true;
 }
 

@@ -13,8 +13,7 @@ bool read_rgb(const std::string& path, std::vector<std::uint8_t>& rgb, int& widt
 
 /// 16-bit single-channel PNG (depth). Returns false with `error` set for a missing/undecodable file
 /// or an image that is not 16-bit single channel.
-bool read_u16(const std::string& path, std::vector<std::uint16_t>& data, int& width, int& height,
-              std::string& error);
+bool read_u16(const std::string& path, std::vector<std::uint16_t>& data, int& width, int& height, std::string& error);
 
 /// Lossless PNG writers; false with `error` on failure.
 bool write_rgb_png(const std::string& path, const std::uint8_t* rgb, int width, int height, std::string& error);

@@ -70,8 +70,8 @@ struct KlgSource::Impl {
       const std::string fw = "frame " + std::to_string(i) + " (byte " + std::to_string(pos) + ")";
       unsigned char hdr[16];
       if (!read_exact(file.get(), hdr, 16))
-        throw_input_error(path, "truncated: the header says " + std::to_string(count) + " frames, " + fw +
-                                    " has no header");
+        throw_input_error(path,
+                          "truncated: the header says " + std::to_string(count) + " frames, " + fw + " has no header");
       Entry e;
       std::memcpy(&e.t_us, hdr, 8);
       std::memcpy(&e.depth_bytes, hdr + 8, 4);
@@ -122,13 +122,14 @@ bool KlgSource::read(Frame& out) {
   const std::size_t pos = s.cursor++;
   const Impl::Entry& e = s.entries[pos];
   if (pos > 0 && e.t_us < s.entries[pos - 1].t_us)
-    throw_frame_error(s.path, pos, "timestamp " + std::to_string(e.t_us) + " us goes backwards (frame " +
-                                       std::to_string(pos - 1) + " has " + std::to_string(s.entries[pos - 1].t_us) +
-                                       " us)");
+    throw_frame_error(s.path, pos,
+                      "timestamp " + std::to_string(e.t_us) + " us goes backwards (frame " + std::to_string(pos - 1) +
+                          " has " + std::to_string(s.entries[pos - 1].t_us) + " us)");
   const std::size_t px = s.pixels();
   s.depth_buf.resize(static_cast<std::size_t>(e.depth_bytes));
   s.colour_buf.resize(static_cast<std::size_t>(e.colour_bytes));
-  if (std::fseek(s.file.get(), e.offset, SEEK_SET) != 0 || !read_exact(s.file.get(), s.depth_buf.data(), s.depth_buf.size()) ||
+  if (std::fseek(s.file.get(), e.offset, SEEK_SET) != 0 ||
+      !read_exact(s.file.get(), s.depth_buf.data(), s.depth_buf.size()) ||
       !read_exact(s.file.get(), s.colour_buf.data(), s.colour_buf.size()))
     throw_input_error(s.path, "frame " + std::to_string(pos) + ": read failed");
 
@@ -139,17 +140,18 @@ bool KlgSource::read(Frame& out) {
     uLongf len = static_cast<uLongf>(px * 2);
     const int rc = uncompress(reinterpret_cast<Bytef*>(s.depth_raw.data()), &len, s.depth_buf.data(),
                               static_cast<uLong>(s.depth_buf.size()));
-    const std::string size_hint = " (the log does not store its image size: is source.width x height = " +
-                                  std::to_string(s.intrinsics.width) + "x" + std::to_string(s.intrinsics.height) +
-                                  " right?)";
+    const std::string size_hint =
+        " (the log does not store its image size: is source.width x height = " + std::to_string(s.intrinsics.width) +
+        "x" + std::to_string(s.intrinsics.height) + " right?)";
     if (rc == Z_BUF_ERROR)
-      throw_frame_error(s.path, pos, "depth decompresses to more than " + std::to_string(px * 2) + " bytes" + size_hint);
+      throw_frame_error(s.path, pos,
+                        "depth decompresses to more than " + std::to_string(px * 2) + " bytes" + size_hint);
     if (rc != Z_OK) throw_frame_error(s.path, pos, "depth is not valid zlib data");
     if (len != px * 2)
-      throw_frame_error(s.path, pos, "depth decompresses to " + std::to_string(len) + " bytes, " +
-                                         std::to_string(s.intrinsics.width) + "x" +
-                                         std::to_string(s.intrinsics.height) + " needs " + std::to_string(px * 2) +
-                                         size_hint);
+      throw_frame_error(s.path, pos,
+                        "depth decompresses to " + std::to_string(len) + " bytes, " +
+                            std::to_string(s.intrinsics.width) + "x" + std::to_string(s.intrinsics.height) + " needs " +
+                            std::to_string(px * 2) + size_hint);
   }
   if (s.colour_buf.empty()) {
     s.rgb_scratch.assign(px * 3, 0);
@@ -161,9 +163,9 @@ bool KlgSource::read(Frame& out) {
     if (!image_io::decode_jpeg(s.colour_buf.data(), s.colour_buf.size(), s.rgb_scratch, w, h, err))
       throw_frame_error(s.path, pos, err);
     if (w != s.intrinsics.width || h != s.intrinsics.height)
-      throw_frame_error(s.path, pos, "colour image is " + std::to_string(w) + "x" + std::to_string(h) +
-                                         " but depth is " + std::to_string(s.intrinsics.width) + "x" +
-                                         std::to_string(s.intrinsics.height));
+      throw_frame_error(s.path, pos,
+                        "colour image is " + std::to_string(w) + "x" + std::to_string(h) + " but depth is " +
+                            std::to_string(s.intrinsics.width) + "x" + std::to_string(s.intrinsics.height));
   }
   out.index = pos;
   out.timestamp_ns = e.t_us * 1000;
@@ -260,8 +262,8 @@ void KlgWriter::write(const Frame& f) {
   }
   const std::int64_t t_us = (f.timestamp_ns + 500) / 1000;
   const std::int32_t db = static_cast<std::int32_t>(depth_bytes), cb = static_cast<std::int32_t>(colour_bytes);
-  if (std::fwrite(&t_us, 8, 1, file_) != 1 || std::fwrite(&db, 4, 1, file_) != 1 || std::fwrite(&cb, 4, 1, file_) != 1 ||
-      std::fwrite(depth_ptr, 1, depth_bytes, file_) != depth_bytes ||
+  if (std::fwrite(&t_us, 8, 1, file_) != 1 || std::fwrite(&db, 4, 1, file_) != 1 ||
+      std::fwrite(&cb, 4, 1, file_) != 1 || std::fwrite(depth_ptr, 1, depth_bytes, file_) != depth_bytes ||
       std::fwrite(colour_ptr, 1, colour_bytes, file_) != colour_bytes)
     throw_input_error(path_, "write failed at frame " + std::to_string(count_));
   ++count_;

@@ -89,8 +89,8 @@ OpenNI2Source::OpenNI2Source(const OpenNI2Options& options) : impl_(std::make_un
   if (s.device.open(uri) != openni::STATUS_OK) throw_input_error(s.where, "cannot open device: " + oni_error());
   if (s.depth.create(s.device, openni::SENSOR_DEPTH) != openni::STATUS_OK)
     throw_input_error(s.where, "no depth stream: " + oni_error());
-  s.has_colour = s.device.hasSensor(openni::SENSOR_COLOR) &&
-                 s.colour.create(s.device, openni::SENSOR_COLOR) == openni::STATUS_OK;
+  s.has_colour =
+      s.device.hasSensor(openni::SENSOR_COLOR) && s.colour.create(s.device, openni::SENSOR_COLOR) == openni::STATUS_OK;
   if (!s.is_file) {
     s.choose_mode(s.depth, openni::PIXEL_FORMAT_DEPTH_1_MM, "depth (1 mm)");
     if (s.has_colour) s.choose_mode(s.colour, openni::PIXEL_FORMAT_RGB888, "colour (RGB888)");
@@ -130,19 +130,20 @@ bool OpenNI2Source::read(Frame& out) {
     if (s.is_file) return false;  // a recording that stopped sending has ended
     throw_input_error(s.where, "no depth frame for " + std::to_string(s.opt.timeout_ms) + " ms: " + oni_error());
   }
-  if (s.depth.readFrame(&df) != openni::STATUS_OK) throw_input_error(s.where, "reading a depth frame failed: " + oni_error());
+  if (s.depth.readFrame(&df) != openni::STATUS_OK)
+    throw_input_error(s.where, "reading a depth frame failed: " + oni_error());
   if (s.has_colour && s.colour.readFrame(&cf) != openni::STATUS_OK)
     throw_input_error(s.where, "reading a colour frame failed: " + oni_error());
   const std::uint64_t idx = s.emitted++;
   if (df.getWidth() != s.intrinsics.width || df.getHeight() != s.intrinsics.height)
-    throw_frame_error(s.where, idx, "depth frame is " + std::to_string(df.getWidth()) + "x" + std::to_string(df.getHeight()));
+    throw_frame_error(s.where, idx,
+                      "depth frame is " + std::to_string(df.getWidth()) + "x" + std::to_string(df.getHeight()));
   if (s.has_colour && (cf.getWidth() != df.getWidth() || cf.getHeight() != df.getHeight()))
-    throw_frame_error(s.where, idx, "colour frame is " + std::to_string(cf.getWidth()) + "x" +
-                                        std::to_string(cf.getHeight()) + " but depth " + std::to_string(df.getWidth()) +
-                                        "x" + std::to_string(df.getHeight()));
+    throw_frame_error(s.where, idx,
+                      "colour frame is " + std::to_string(cf.getWidth()) + "x" + std::to_string(cf.getHeight()) +
+                          " but depth " + std::to_string(df.getWidth()) + "x" + std::to_string(df.getHeight()));
   const std::int64_t ts = static_cast<std::int64_t>(df.getTimestamp()) * 1000;
-  if (idx > 0 && ts < s.last_ts && !s.is_file)
-    throw_frame_error(s.where, idx, "device timestamp went backwards");
+  if (idx > 0 && ts < s.last_ts && !s.is_file) throw_frame_error(s.where, idx, "device timestamp went backwards");
   s.last_ts = ts;
   out.index = idx;
   out.timestamp_ns = ts;
@@ -152,15 +153,16 @@ bool OpenNI2Source::read(Frame& out) {
   const auto* dp = static_cast<const std::uint8_t*>(df.getData());
   const bool mm = df.getVideoMode().getPixelFormat() != openni::PIXEL_FORMAT_DEPTH_100_UM;
   for (int v = 0; v < H; ++v) {
-    const auto* row = reinterpret_cast<const openni::DepthPixel*>(dp + static_cast<std::size_t>(v) * df.getStrideInBytes());
+    const auto* row =
+        reinterpret_cast<const openni::DepthPixel*>(dp + static_cast<std::size_t>(v) * df.getStrideInBytes());
     for (int u = 0; u < W; ++u)
       out.depth_m[static_cast<std::size_t>(v) * W + u] = static_cast<float>(row[u]) * (mm ? 0.001f : 0.0001f);
   }
   if (s.has_colour && cf.getVideoMode().getPixelFormat() == openni::PIXEL_FORMAT_RGB888) {
     const auto* cp = static_cast<const std::uint8_t*>(cf.getData());
     for (int v = 0; v < H; ++v)
-      std::memcpy(out.rgb.data() + static_cast<std::size_t>(v) * W * 3, cp + static_cast<std::size_t>(v) * cf.getStrideInBytes(),
-                  static_cast<std::size_t>(W) * 3);
+      std::memcpy(out.rgb.data() + static_cast<std::size_t>(v) * W * 3,
+                  cp + static_cast<std::size_t>(v) * cf.getStrideInBytes(), static_cast<std::size_t>(W) * 3);
   } else {
     std::fill(out.rgb.begin(), out.rgb.end(), 0);
   }

@@ -2,8 +2,8 @@
 // Read-ahead for the dataset readers: decodes the next frames on worker threads (image decoding is
 // what limits a reader) and hands them out in order. Internal to fovea_server_core.
 #include <condition_variable>
-#include <cstdint>
 #include <cstddef>
+#include <cstdint>
 #include <exception>
 #include <functional>
 #include <mutex>

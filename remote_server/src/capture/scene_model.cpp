@@ -116,9 +116,7 @@ class Builder {
   void box(const Eigen::Vector3d& center, const Eigen::Vector3d& half, int m, double yaw = 0.0, int motion = -1) {
     s_.boxes.push_back({center, half, yaw, m, motion});
   }
-  void box_minmax(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, int m) {
-    box((lo + hi) / 2, (hi - lo) / 2, m);
-  }
+  void box_minmax(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, int m) { box((lo + hi) / 2, (hi - lo) / 2, m); }
   void sphere(const Eigen::Vector3d& c, double r, int m, int motion = -1) { s_.spheres.push_back({c, r, m, motion}); }
 
   /// Part of a piece of furniture: `c` and `half` in the piece's frame (origin on the floor).
@@ -127,8 +125,8 @@ class Builder {
   }
 
   /// Walls, floor and ceiling as slabs around the interior [lo, hi], plus skirting boards.
-  void room(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, int floor_m, int ceiling_m, int wall_xn,
-            int wall_xp, int wall_zn, int wall_zp, int skirting_m) {
+  void room(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, int floor_m, int ceiling_m, int wall_xn, int wall_xp,
+            int wall_zn, int wall_zp, int skirting_m) {
     const double t = 0.15;
     box_minmax({lo.x() - t, lo.y() - t, lo.z() - t}, {hi.x() + t, lo.y(), hi.z() + t}, floor_m);
     box_minmax({lo.x() - t, hi.y(), lo.z() - t}, {hi.x() + t, hi.y() + t, hi.z() + t}, ceiling_m);
@@ -185,15 +183,14 @@ class Builder {
   /// Sofa of width w facing local +z.
   void sofa(const Eigen::Vector3d& o, double yaw, double w, int fabric_m, int cushion_m) {
     const double d = 0.9, seat = 0.42, arm = 0.18;
-    part(o, yaw, {0, 0.2, 0}, {w / 2 - arm, 0.2, d / 2 - 0.02}, fabric_m);                       // base
-    part(o, yaw, {0, 0.55, -d / 2 + 0.11}, {w / 2 - arm, 0.3, 0.11}, fabric_m);                  // back
-    part(o, yaw, {-w / 2 + arm / 2, 0.32, 0}, {arm / 2, 0.32, d / 2}, fabric_m);                 // arms
+    part(o, yaw, {0, 0.2, 0}, {w / 2 - arm, 0.2, d / 2 - 0.02}, fabric_m);        // base
+    part(o, yaw, {0, 0.55, -d / 2 + 0.11}, {w / 2 - arm, 0.3, 0.11}, fabric_m);   // back
+    part(o, yaw, {-w / 2 + arm / 2, 0.32, 0}, {arm / 2, 0.32, d / 2}, fabric_m);  // arms
     part(o, yaw, {w / 2 - arm / 2, 0.32, 0}, {arm / 2, 0.32, d / 2}, fabric_m);
     const int n = 3;
     const double cw = (w - 2 * arm) / n;
     for (int i = 0; i < n; ++i)
-      part(o, yaw, {-w / 2 + arm + cw * (i + 0.5), seat + 0.05, 0.08}, {cw / 2 - 0.01, 0.07, d / 2 - 0.15},
-           cushion_m);
+      part(o, yaw, {-w / 2 + arm + cw * (i + 0.5), seat + 0.05, 0.08}, {cw / 2 - 0.01, 0.07, d / 2 - 0.15}, cushion_m);
   }
 
   void armchair(const Eigen::Vector3d& o, double yaw, int fabric_m, int cushion_m) {
@@ -232,8 +229,8 @@ class Builder {
 };
 
 std::vector<int> book_materials(Builder& b) {
-  const Eigen::Vector3f cols[] = {rgb(150, 30, 30),  rgb(30, 60, 130),  rgb(40, 110, 60),  rgb(200, 170, 60),
-                                  rgb(90, 40, 100),  rgb(210, 200, 180), rgb(30, 30, 35),   rgb(180, 90, 40),
+  const Eigen::Vector3f cols[] = {rgb(150, 30, 30),  rgb(30, 60, 130),   rgb(40, 110, 60), rgb(200, 170, 60),
+                                  rgb(90, 40, 100),  rgb(210, 200, 180), rgb(30, 30, 35),  rgb(180, 90, 40),
                                   rgb(70, 130, 150), rgb(160, 130, 110)};
   std::vector<int> out;
   for (const auto& c : cols) out.push_back(b.material(mat(c, c * 0.7f, Pattern::kSolid, 0.05f)));
@@ -270,16 +267,16 @@ Scene living_room(std::uint64_t seed) {
   const Eigen::Vector3d lo(-3.0, 0.0, -2.5), hi(3.0, 2.7, 2.5);
   b.room(lo, hi, floor, ceiling, wallpaper, wallpaper, sage, wallpaper, white);
 
-  b.box({0, 0.006, -0.9}, {1.3, 0.006, 0.9}, rug);                                 // rug
-  b.sofa({0.1, 0, -2.02}, 0.0, 2.3, sofa_fabric, cushion);                         // sofa at the back wall
-  b.sphere({-0.75, 0.68, -2.1}, 0.16, picture2);                                   // throw pillow
+  b.box({0, 0.006, -0.9}, {1.3, 0.006, 0.9}, rug);          // rug
+  b.sofa({0.1, 0, -2.02}, 0.0, 2.3, sofa_fabric, cushion);  // sofa at the back wall
+  b.sphere({-0.75, 0.68, -2.1}, 0.16, picture2);            // throw pillow
   b.sphere({0.95, 0.68, -2.1}, 0.15, cushion);
-  b.table({0.1, 0, -0.85}, b.uniform(-0.05, 0.05), 1.2, 0.6, 0.44, oak, walnut);   // coffee table
+  b.table({0.1, 0, -0.85}, b.uniform(-0.05, 0.05), 1.2, 0.6, 0.44, oak, walnut);  // coffee table
   b.sphere({-0.1, 0.48, -0.8}, 0.045, fruit1);
   b.sphere({0.0, 0.485, -0.9}, 0.05, fruit2);
   b.sphere({-0.2, 0.48, -0.92}, 0.042, fruit1);
-  b.box({0.45, 0.46, -0.75}, {0.12, 0.02, 0.09}, books[1], 0.3);                  // a book
-  b.box({0.35, 0.55, -0.95}, {0.04, 0.11, 0.04}, ceramic);                         // vase
+  b.box({0.45, 0.46, -0.75}, {0.12, 0.02, 0.09}, books[1], 0.3);  // a book
+  b.box({0.35, 0.55, -0.95}, {0.04, 0.11, 0.04}, ceramic);        // vase
   // TV unit against the front wall.
   b.part({0.0, 0, 2.3}, kPi, {0, 0.25, 0}, {0.95, 0.25, 0.2}, walnut);
   b.part({0.0, 0, 2.3}, kPi, {0, 0.53, 0}, {0.12, 0.03, 0.08}, black);
@@ -348,11 +345,11 @@ Scene office(std::uint64_t seed) {
   for (int i = 0; i < 2; ++i) {
     const double x = -1.15 + 2.1 * i + b.uniform(-0.05, 0.05);
     b.table({x, 0, -1.6}, 0.0, 1.5, 0.75, 0.74, desk, metal);
-    b.box({x, 0.755, -1.82}, {0.12, 0.015, 0.09}, dark);                   // monitor foot
-    b.box({x, 0.86, -1.84}, {0.025, 0.1, 0.02}, dark);                     // neck
-    b.box({x, 1.13, -1.8}, {0.29, 0.18, 0.02}, screen);                    // monitor
-    b.box({x, 0.755, -1.45}, {0.22, 0.012, 0.07}, dark);                   // keyboard
-    b.box({x + 0.33, 0.752, -1.45}, {0.03, 0.012, 0.05}, dark);            // mouse
+    b.box({x, 0.755, -1.82}, {0.12, 0.015, 0.09}, dark);         // monitor foot
+    b.box({x, 0.86, -1.84}, {0.025, 0.1, 0.02}, dark);           // neck
+    b.box({x, 1.13, -1.8}, {0.29, 0.18, 0.02}, screen);          // monitor
+    b.box({x, 0.755, -1.45}, {0.22, 0.012, 0.07}, dark);         // keyboard
+    b.box({x + 0.33, 0.752, -1.45}, {0.03, 0.012, 0.05}, dark);  // mouse
     b.sphere({x - 0.5, 0.79, -1.4}, 0.045, mug);
     b.box({x + 0.5, 0.745, -1.6}, {0.11, 0.004, 0.15}, paper, b.uniform(-0.4, 0.4));
     b.office_chair({x + b.uniform(-0.1, 0.1), 0, -0.95}, kPi + b.uniform(-0.5, 0.5), chair, metal);
@@ -525,14 +522,14 @@ Eigen::Vector3f albedo(const Material& m, const Eigen::Vector3d& p, const Eigen:
       const float fv = fract(v / s), fu = fract(along / 1.3);
       if (fv < 0.025f || fv > 0.975f || fu < 0.004f) return m.accent * 0.35f;
       const float tone = hash01(irow, static_cast<std::int64_t>(seg), 5);
-      const float grain =
-          0.5f + 0.5f * fast_sin(v * 70.0 + 9.0 * fbm(along * 1.5, v * 12.0, 13));
+      const float grain = 0.5f + 0.5f * fast_sin(v * 70.0 + 9.0 * fbm(along * 1.5, v * 12.0, 13));
       return lerp(m.base, m.accent, 0.6f * tone) * (0.82f + 0.18f * grain);
     }
     case Pattern::kTiles: {
       const float fu = fract(u / s), fv = fract(v / s);
       if (fu < 0.03f || fv < 0.03f) return m.accent;
-      const float tone = hash01(static_cast<std::int64_t>(std::floor(u / s)), static_cast<std::int64_t>(std::floor(v / s)), 17);
+      const float tone =
+          hash01(static_cast<std::int64_t>(std::floor(u / s)), static_cast<std::int64_t>(std::floor(v / s)), 17);
       return m.base * (0.85f + 0.15f * tone) * (0.9f + 0.1f * fbm(u * 20, v * 20, 19));
     }
     case Pattern::kStripes: {
@@ -564,7 +561,8 @@ Eigen::Vector3f albedo(const Material& m, const Eigen::Vector3d& p, const Eigen:
 double NoiseModel::sigma_m(double z, double theta) const {
   const double th = std::min(theta, 1.52);
   const double g = th * th / ((kPi / 2 - th) * (kPi / 2 - th));
-  return sigma_a_m + sigma_b_per_m2 * (z - sigma_z0_m) * (z - sigma_z0_m) + sigma_angle_m * g / std::sqrt(std::max(z, 0.1));
+  return sigma_a_m + sigma_b_per_m2 * (z - sigma_z0_m) * (z - sigma_z0_m) +
+         sigma_angle_m * g / std::sqrt(std::max(z, 0.1));
 }
 
 double NoiseModel::quantization_step_m(double z) const { return z * z / (baseline_m * disparity_focal_px * subpixel); }

@@ -67,7 +67,8 @@ void get_opt(const YAML::Node& node, const std::string& key, std::optional<doubl
 /// Turns FrameErrors into warnings and goes on with the next frame.
 class SkippingSource final : public FrameSource {
  public:
-  SkippingSource(std::unique_ptr<FrameSource> inner, WarningSink warn) : inner_(std::move(inner)), warn_(std::move(warn)) {}
+  SkippingSource(std::unique_ptr<FrameSource> inner, WarningSink warn)
+      : inner_(std::move(inner)), warn_(std::move(warn)) {}
   bool read(Frame& out) override {
     for (int failures = 0;; ++failures) {
       try {
@@ -216,9 +217,11 @@ SourceConfig parse_source_config(const YAML::Node& node, const std::string& wher
     get(s, "trajectory_period_s", c.synthetic.trajectory_period_s, where, sc);
   }
   // Ranges.
-  if (!kTypes.count(c.type)) range_error(where, "type", "is '" + c.type + "', not one of synthetic, frames, tum, klg, openni2");
+  if (!kTypes.count(c.type))
+    range_error(where, "type", "is '" + c.type + "', not one of synthetic, frames, tum, klg, openni2");
   if (!(c.rate_hz > 0) || !(c.rate_hz <= 1000)) range_error(where, "rate_hz", "must be in (0, 1000]");
-  if (!(c.depth_scale >= 0) || !std::isfinite(c.depth_scale)) range_error(where, "depth_scale", "must be >= 0 (0 = the format's default)");
+  if (!(c.depth_scale >= 0) || !std::isfinite(c.depth_scale))
+    range_error(where, "depth_scale", "must be >= 0 (0 = the format's default)");
   if (c.dataset_up_axis != "y" && c.dataset_up_axis != "-y" && c.dataset_up_axis != "z")
     range_error(where, "dataset_up_axis", "is '" + c.dataset_up_axis + "', not one of y, -y, z");
   if (c.width < 1 || c.width > 16384) range_error(where, "width", "must be in 1..16384");
@@ -228,7 +231,8 @@ SourceConfig parse_source_config(const YAML::Node& node, const std::string& wher
   if (c.decode_threads < 1 || c.decode_threads > 16) range_error(where, "decode_threads", "must be in 1..16");
   bool known_scene = false;
   for (const char* n : synth::kSceneNames) known_scene |= c.synthetic.scene == n;
-  if (!known_scene) range_error(where, "synthetic.scene", "is '" + c.synthetic.scene + "', not one of living_room, office, balloon");
+  if (!known_scene)
+    range_error(where, "synthetic.scene", "is '" + c.synthetic.scene + "', not one of living_room, office, balloon");
   if (c.synthetic.threads < 1 || c.synthetic.threads > 64) range_error(where, "synthetic.threads", "must be in 1..64");
   if (!(c.synthetic.trajectory_period_s > 0) || !std::isfinite(c.synthetic.trajectory_period_s))
     range_error(where, "synthetic.trajectory_period_s", "must be > 0");
@@ -259,7 +263,8 @@ void apply_overrides(SourceConfig& c, const SourceOverrides& o) {
   if (o.scene) {
     bool known = false;
     for (const char* n : synth::kSceneNames) known |= *o.scene == n;
-    if (!known) throw_input_error("--scene", "unknown synthetic scene '" + *o.scene + "' (living_room, office, balloon)");
+    if (!known)
+      throw_input_error("--scene", "unknown synthetic scene '" + *o.scene + "' (living_room, office, balloon)");
     c.synthetic.scene = *o.scene;
   }
 }
@@ -332,8 +337,8 @@ std::string describe(const SourceConfig& c) {
   s << "source.type = " << c.type << "\n";
   if (c.type != "synthetic") s << "source.path = " << c.path << "\n";
   s << "source.rate_hz = " << c.rate_hz << "\nsource.realtime = " << (c.realtime ? "true" : "false")
-    << "\nsource.loop = " << (c.loop ? "true" : "false") << "\nsource.width x height = " << c.width << " x "
-    << c.height << "\n";
+    << "\nsource.loop = " << (c.loop ? "true" : "false") << "\nsource.width x height = " << c.width << " x " << c.height
+    << "\n";
   if (c.type == "frames" || c.type == "tum" || c.type == "klg")
     s << "source.depth_scale = " << c.depth_scale << (c.depth_scale == 0 ? " (format default)" : "")
       << "\nsource.dataset_up_axis = " << c.dataset_up_axis << "\n";

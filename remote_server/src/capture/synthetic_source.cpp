@@ -147,7 +147,8 @@ inline float fast_acos01(float x) {
       1.5707963050f +
       x * (-0.2145988016f +
            x * (0.0889789874f +
-                x * (-0.0501743046f + x * (0.0308918810f + x * (-0.0170881256f + x * (0.0066700901f - 0.0012624911f * x))))));
+                x * (-0.0501743046f +
+                     x * (0.0308918810f + x * (-0.0170881256f + x * (0.0066700901f - 0.0012624911f * x))))));
   return std::sqrt(1.f - x) * p;
 }
 
@@ -161,8 +162,8 @@ struct GeometrySet {
 
 struct SyntheticSource::Impl {
   SyntheticOptions opt;
-  Scene scene;     ///< at t = 0 (the model)
-  Scene snapshot;  ///< at the current frame's time
+  Scene scene;                               ///< at t = 0 (the model)
+  Scene snapshot;                            ///< at the current frame's time
   std::vector<Eigen::Vector2d> box_cos_sin;  ///< cos, sin of each box's yaw
   RTCDevice device = nullptr;
   RTCScene rtc = nullptr;
@@ -337,7 +338,8 @@ void SyntheticSource::Impl::shade_pixel(std::size_t i, const Eigen::Vector3f& o,
   int mat_index;
   if (gs.is_boxes) {
     const Box& b = snapshot.boxes[static_cast<std::size_t>(prim)];
-    const double cy = box_cos_sin[static_cast<std::size_t>(prim)].x(), sy = box_cos_sin[static_cast<std::size_t>(prim)].y();
+    const double cy = box_cos_sin[static_cast<std::size_t>(prim)].x(),
+                 sy = box_cos_sin[static_cast<std::size_t>(prim)].y();
     const Eigen::Vector3d q = p.cast<double>() - b.center_m;
     // Ry(−yaw)·q
     pl = {cy * q.x() - sy * q.z(), q.y(), sy * q.x() + cy * q.z()};
@@ -389,9 +391,9 @@ void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& 
     return;
   }
   if (packet_width == 16)
-    trace_packets<16, RTCRayHit16>(v0, v1, R, o, ctx, [this](const int* valid, RTCIntersectContext* c, RTCRayHit16* rh) {
-      rtcIntersect16(valid, rtc, c, rh);
-    });
+    trace_packets<16, RTCRayHit16>(
+        v0, v1, R, o, ctx,
+        [this](const int* valid, RTCIntersectContext* c, RTCRayHit16* rh) { rtcIntersect16(valid, rtc, c, rh); });
   else
     trace_packets<8, RTCRayHit8>(v0, v1, R, o, ctx, [this](const int* valid, RTCIntersectContext* c, RTCRayHit8* rh) {
       rtcIntersect8(valid, rtc, c, rh);

@@ -85,8 +85,8 @@ std::vector<GroundTruth> read_ground_truth(const std::string& path) {
     g.q = Eigen::Quaterniond(v[6], v[3], v[4], v[5]);
     const double n = g.q.norm();
     if (std::abs(n - 1.0) > 1e-3)
-      throw_input_error(line_where(path, line), "pose is not a rigid transform: quaternion norm " + std::to_string(n) +
-                                                    " is not 1");
+      throw_input_error(line_where(path, line),
+                        "pose is not a rigid transform: quaternion norm " + std::to_string(n) + " is not 1");
     g.q.normalize();
     out.push_back(g);
     last_line = line;
@@ -145,8 +145,8 @@ struct TumSource::Impl {
     for (Item& it : items) {
       const std::int64_t t = it.depth.t_ns;
       if (t < gt.front().t_ns - tol || t > gt.back().t_ns + tol) continue;
-      auto hi = std::lower_bound(gt.begin(), gt.end(), t,
-                                 [](const GroundTruth& g, std::int64_t v) { return g.t_ns < v; });
+      auto hi =
+          std::lower_bound(gt.begin(), gt.end(), t, [](const GroundTruth& g, std::int64_t v) { return g.t_ns < v; });
       Eigen::Vector3d p;
       Eigen::Quaterniond q;
       if (hi == gt.begin()) {
@@ -156,7 +156,8 @@ struct TumSource::Impl {
       } else {
         const GroundTruth& a = *(hi - 1);
         const GroundTruth& b = *hi;
-        const double s = b.t_ns == a.t_ns ? 0.0 : static_cast<double>(t - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns);
+        const double s =
+            b.t_ns == a.t_ns ? 0.0 : static_cast<double>(t - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns);
         p = (1 - s) * a.t + s * b.t;
         q = a.q.slerp(s, b.q);
         if (s == 0.0) q = a.q;
@@ -177,8 +178,7 @@ TumSource::TumSource(const std::string& dir, const DatasetOptions& options) : im
   s.options = options;
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) throw_input_error(dir, "no such directory");
-  if (!(options.max_time_difference_s >= 0))
-    throw_input_error("source.tum_max_time_difference_s", "must be >= 0");
+  if (!(options.max_time_difference_s >= 0)) throw_input_error("source.tum_max_time_difference_s", "must be >= 0");
   const Eigen::Isometry3d R_up = up_axis_rotation(options.up_axis, "source.dataset_up_axis");
   s.depth_scale = options.depth_scale > 0 ? options.depth_scale : 5000.0;
   const auto rgb = read_image_list(dir, "rgb.txt");
@@ -209,8 +209,8 @@ TumSource::TumSource(const std::string& dir, const DatasetOptions& options) : im
       }
     });
     if (v.size() != 10)
-      throw_input_error(k_path, "expected 'width height fx fy cx cy k1 k2 p1 p2', found " + std::to_string(v.size()) +
-                                    " numbers");
+      throw_input_error(
+          k_path, "expected 'width height fx fy cx cy k1 k2 p1 p2', found " + std::to_string(v.size()) + " numbers");
     if (v[0] != w || v[1] != h)
       throw_input_error(k_path, "image size " + std::to_string(static_cast<long long>(v[0])) + "x" +
                                     std::to_string(static_cast<long long>(v[1])) + " differs from the depth images' " +
@@ -281,7 +281,8 @@ std::uint16_t tum_depth_raw(float depth_m) {
 std::uint64_t export_tum_dataset(FrameSource& source, const std::string& dir, std::uint64_t n_frames) {
   const fs::path root(dir);
   std::error_code ec;
-  if (fs::exists(root / "rgb.txt")) throw_input_error(dir, "already holds a dataset (rgb.txt); choose an empty directory");
+  if (fs::exists(root / "rgb.txt"))
+    throw_input_error(dir, "already holds a dataset (rgb.txt); choose an empty directory");
   fs::create_directories(root / "rgb", ec);
   if (!ec) fs::create_directories(root / "depth", ec);
   if (ec) throw_input_error(dir, "cannot create directory: " + ec.message());

@@ -68,7 +68,8 @@ TEST(DepthToCloud, StrideAndInvalidDepthAndBadInput) {
   f.depth_m[0] = 0.f;
   f.depth_m[2] = std::numeric_limits<float>::quiet_NaN();
   EXPECT_EQ(depth_to_cloud(f, Eigen::Isometry3d::Identity()).size(), 10u);
-  EXPECT_EQ(depth_to_cloud(f, Eigen::Isometry3d::Identity(), 2).size(), 2u);  // of (0,0) (2,0) (0,2) (2,2): 0 and NaN dropped
+  EXPECT_EQ(depth_to_cloud(f, Eigen::Isometry3d::Identity(), 2).size(),
+            2u);  // of (0,0) (2,0) (0,2) (2,2): 0 and NaN dropped
   EXPECT_THROW(depth_to_cloud(f, Eigen::Isometry3d::Identity(), 0), std::invalid_argument);
   f.depth_m.pop_back();
   EXPECT_THROW(depth_to_cloud(f, Eigen::Isometry3d::Identity()), std::invalid_argument);

@@ -183,7 +183,8 @@ TEST(FramesSource, UnreadableImageNamesFileAndFrame) {
   make_fixture(dir.str());
   test::write_file(stem(dir.str(), 2) + ".depth.png", "\x89PNG but not really");
   // An 8-bit image where 16-bit depth belongs.
-  fs::copy_file(stem(dir.str(), 0) + ".color.png", stem(dir.str(), 3) + ".depth.png", fs::copy_options::overwrite_existing);
+  fs::copy_file(stem(dir.str(), 0) + ".color.png", stem(dir.str(), 3) + ".depth.png",
+                fs::copy_options::overwrite_existing);
   FramesSource src(dir.str(), {});
   Frame f;
   ASSERT_TRUE(src.read(f));

@@ -126,7 +126,8 @@ TEST(Klg, ImpossibleSizesAreRejectedBeforeAllocating) {
   const std::int32_t negative = -5;
   write_log(dir / "b.klg", raw, 3);
   patch(dir / "b.klg", 0, &negative, 4);
-  EXPECT_NE(error_of([&] { KlgSource k(dir / "b.klg", klg_options()); }).find("negative frame count"), std::string::npos);
+  EXPECT_NE(error_of([&] { KlgSource k(dir / "b.klg", klg_options()); }).find("negative frame count"),
+            std::string::npos);
 }
 
 TEST(Klg, WrongImageSizeIsExplained) {

@@ -131,9 +131,13 @@ TEST(SourceConfig, CommandLineOverrides) {
   apply_overrides(c, {std::nullopt, std::nullopt, std::string("balloon")});
   EXPECT_EQ(c.synthetic.scene, "balloon");
   EXPECT_EQ(c.type, "frames");
-  EXPECT_NE(error_of([&] { apply_overrides(c, {std::string("webcam"), {}, {}}); }).find("--source: unknown source type 'webcam'"),
+  EXPECT_NE(error_of([&] {
+              apply_overrides(c, {std::string("webcam"), {}, {}});
+            }).find("--source: unknown source type 'webcam'"),
             std::string::npos);
-  EXPECT_NE(error_of([&] { apply_overrides(c, {{}, {}, std::string("moon")}); }).find("--scene: unknown synthetic scene"),
+  EXPECT_NE(error_of([&] {
+              apply_overrides(c, {{}, {}, std::string("moon")});
+            }).find("--scene: unknown synthetic scene"),
             std::string::npos);
 }
 
@@ -149,7 +153,8 @@ TEST(MakeSource, BuildsEachTypeOrSaysWhyNot) {
   EXPECT_EQ(s->info().intrinsics.width, 64);
   EXPECT_DOUBLE_EQ(s->info().intrinsics.cx, 31.5);
   c.type = "frames";
-  EXPECT_NE(error_of([&] { make_source(c); }).find("source.path: required for source type 'frames'"), std::string::npos);
+  EXPECT_NE(error_of([&] { make_source(c); }).find("source.path: required for source type 'frames'"),
+            std::string::npos);
   c.path = "/nonexistent/ds";
   for (const char* t : {"frames", "tum"}) {
     c.type = t;

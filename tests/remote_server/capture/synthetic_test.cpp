@@ -18,9 +18,9 @@ namespace {
 using test::small_synthetic;
 
 struct AnalyticHit {
-  double z = 0;                          ///< depth along the optical axis, 0 = nothing
+  double z = 0;                                 ///< depth along the optical axis, 0 = nothing
   Eigen::Vector3d n = Eigen::Vector3d::Zero();  ///< unit normal at the hit
-  int prim = -1;                         ///< box index, or boxes + sphere index
+  int prim = -1;                                ///< box index, or boxes + sphere index
 };
 
 /// Nearest intersection of o + t·d (t > 1e-3) with the scene's boxes and spheres, computed
@@ -125,9 +125,9 @@ TEST(AnalyticIntersect, HandComputedBoxAndSphere) {
   Scene s;
   s.boxes.push_back({{0, 0, -5}, {1, 1, 1}, 0.0, 0, -1});
   s.spheres.push_back({{0, 0, -2}, 0.5, 0, -1});
-  EXPECT_NEAR(intersect(s, {0, 0, 0}, {0, 0, -1}).z, 1.5, 1e-12);         // sphere in front
-  EXPECT_NEAR(intersect(s, {0.8, 0, 0}, {0, 0, -1}).z, 4.0, 1e-12);       // misses the sphere
-  s.boxes[0].yaw_rad = M_PI / 4;                                          // corner towards the eye
+  EXPECT_NEAR(intersect(s, {0, 0, 0}, {0, 0, -1}).z, 1.5, 1e-12);    // sphere in front
+  EXPECT_NEAR(intersect(s, {0.8, 0, 0}, {0, 0, -1}).z, 4.0, 1e-12);  // misses the sphere
+  s.boxes[0].yaw_rad = M_PI / 4;                                     // corner towards the eye
   EXPECT_NEAR(intersect(s, {0.8, 0, 0}, {0, 0, -1}).z, 5.0 - std::sqrt(2.0) + 0.8, 1e-9);
 }
 
@@ -149,8 +149,8 @@ TEST_P(SceneGeometry, NoiseFreeDepthEqualsAnalyticGeometry) {
         continue;
       }
       ASSERT_TRUE(near_silhouette(a, f.width(), f.height(), i))
-          << GetParam() << " frame " << index << " pixel " << i % f.width() << "," << i / f.width()
-          << ": rendered " << got << " m, analytic " << a.z[i] << " m";
+          << GetParam() << " frame " << index << " pixel " << i % f.width() << "," << i / f.width() << ": rendered "
+          << got << " m, analytic " << a.z[i] << " m";
       ++silhouette_mismatch;
     }
     EXPECT_LT(silhouette_mismatch, f.pixels() / 200) << "too many edge pixels disagree";
@@ -219,7 +219,8 @@ TEST(NoiseModel, ResidualStatisticsAndDropoutsFollowTheModel) {
         if (th_deg > nm.grazing_start_deg) {
           ++grazing_total;
           grazing_dropped += dropped;
-          grazing_expected += std::min(1.0, (th_deg - nm.grazing_start_deg) / (nm.grazing_full_deg - nm.grazing_start_deg));
+          grazing_expected +=
+              std::min(1.0, (th_deg - nm.grazing_start_deg) / (nm.grazing_full_deg - nm.grazing_start_deg));
           continue;
         }
         if (edge) {
@@ -256,9 +257,10 @@ TEST(NoiseModel, ResidualStatisticsAndDropoutsFollowTheModel) {
   }
   EXPECT_GE(bins_used, 2);
   // Noise grows with depth (Kinect: quadratically).
-  for (int b = 0; b < 4; ++b) std::cout << "bin " << edges[b] << "-" << edges[b + 1] << " m: " << count[b]
-                                        << " pixels, rms " << std::sqrt(sum_sq[b] / std::max<std::size_t>(1, count[b]))
-                                        << " m, model " << std::sqrt(model_sq[b] / std::max<std::size_t>(1, count[b])) << " m\n";
+  for (int b = 0; b < 4; ++b)
+    std::cout << "bin " << edges[b] << "-" << edges[b + 1] << " m: " << count[b] << " pixels, rms "
+              << std::sqrt(sum_sq[b] / std::max<std::size_t>(1, count[b])) << " m, model "
+              << std::sqrt(model_sq[b] / std::max<std::size_t>(1, count[b])) << " m\n";
   ASSERT_GT(count[0], 2000u);
   ASSERT_GT(count[3], 2000u);
   EXPECT_GT(sum_sq[3] / count[3], 4 * sum_sq[0] / count[0]);
@@ -404,7 +406,8 @@ TEST(Scenes, BalloonMovesAndTheRendererFollowsIt) {
 }
 
 TEST(Scenes, UnknownSceneAndBadOptionsAreInputErrors) {
-  EXPECT_NE(test::error_of([] { make_scene("garden", 1); }).find("unknown synthetic scene 'garden'"), std::string::npos);
+  EXPECT_NE(test::error_of([] { make_scene("garden", 1); }).find("unknown synthetic scene 'garden'"),
+            std::string::npos);
   auto o = small_synthetic();
   o.threads = 0;
   EXPECT_NE(test::error_of([&] { SyntheticSource s(o); }).find("threads"), std::string::npos);

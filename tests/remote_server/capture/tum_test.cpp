@@ -59,7 +59,8 @@ TEST(Tum, RoundTripOfTheSyntheticSourceIsIdentical) {
   Frame f;
   EXPECT_FALSE(back.read(f));
   // Exporting into a dataset again is refused (nothing is overwritten).
-  EXPECT_NE(error_of([&] { export_tum_dataset(src, dir / "ds", 1); }).find("already holds a dataset"), std::string::npos);
+  EXPECT_NE(error_of([&] { export_tum_dataset(src, dir / "ds", 1); }).find("already holds a dataset"),
+            std::string::npos);
 }
 
 TEST(Tum, ExportOfTheRealFramesLayoutReadsBack) {
@@ -89,7 +90,8 @@ struct HandMade {
   HandMade() {
     synth::SyntheticSource src(test::small_synthetic("living_room", 4, false, 80, 60));
     export_tum_dataset(src, dir / "src", 0);
-    for (const auto& e : fs::directory_iterator(dir / "src/rgb")) rgb.push_back("src/rgb/" + e.path().filename().string());
+    for (const auto& e : fs::directory_iterator(dir / "src/rgb"))
+      rgb.push_back("src/rgb/" + e.path().filename().string());
     for (const auto& e : fs::directory_iterator(dir / "src/depth"))
       depth.push_back("src/depth/" + e.path().filename().string());
     std::sort(rgb.begin(), rgb.end());
@@ -108,8 +110,8 @@ TEST(Tum, AssociatesNearestTimestampsAndInterpolatesGroundTruth) {
           "1.000 " + h.depth[0] + "\n1.500 " + h.depth[1] + "\n2.000 " + h.depth[2] + "\n");
   // Ground truth: from the origin to x = 1 while turning 90° about z, between t = 1 and t = 2.
   const double s = std::sqrt(0.5);
-  test::write_file(h.dir / "groundtruth.txt", "# gt\n1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 " + std::to_string(s) + " " +
-                                                   std::to_string(s) + "\n");
+  test::write_file(h.dir / "groundtruth.txt",
+                   "# gt\n1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 " + std::to_string(s) + " " + std::to_string(s) + "\n");
   TumSource src(h.dir.str(), DatasetOptions{});
   ASSERT_EQ(*src.info().frame_count, 3u);
   Frame f;

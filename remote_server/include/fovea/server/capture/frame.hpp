@@ -32,9 +32,9 @@ namespace fovea::server::capture {
 /// undistorted (x, y) = (X/Z, Y/Z) by xd = x·(1 + k1·r² + k2·r⁴) + 2·p1·x·y + p2·(r² + 2x²),
 /// yd = y·(1 + k1·r² + k2·r⁴) + p1·(r² + 2y²) + 2·p2·x·y, r² = x² + y².
 struct Intrinsics {
-  int width = 640, height = 480;              ///< image size, pixels
-  double fx = 525.0, fy = 525.0;              ///< focal lengths, pixels
-  double cx = 319.5, cy = 239.5;              ///< principal point, pixels
+  int width = 640, height = 480;                  ///< image size, pixels
+  double fx = 525.0, fy = 525.0;                  ///< focal lengths, pixels
+  double cx = 319.5, cy = 239.5;                  ///< principal point, pixels
   double k1 = 0.0, k2 = 0.0, p1 = 0.0, p2 = 0.0;  ///< distortion (dimensionless)
 
   bool has_distortion() const { return k1 != 0.0 || k2 != 0.0 || p1 != 0.0 || p2 != 0.0; }
@@ -65,7 +65,7 @@ struct Frame {
   /// Ground-truth camera-to-world pose (C → W) when the source has one (synthetic, 7-Scenes, TUM
   /// with groundtruth.txt); a proper rigid transform.
   std::optional<Eigen::Isometry3d> T_world_camera;
-  std::string origin;             ///< where the frame came from (file names), for messages
+  std::string origin;  ///< where the frame came from (file names), for messages
 
   int width() const { return intrinsics.width; }
   int height() const { return intrinsics.height; }
@@ -89,13 +89,13 @@ class FrameError : public InputError {
 
 /// What a source is, for logs and for callers that size buffers.
 struct SourceInfo {
-  std::string type;                     ///< "synthetic", "frames", "tum", "klg", "openni2"
-  std::string description;              ///< scene name or path
-  Intrinsics intrinsics;                ///< nominal intrinsics of its frames
-  double rate_hz = 30.0;                ///< nominal frame rate
-  bool has_ground_truth = false;        ///< frames carry T_world_camera
+  std::string type;                          ///< "synthetic", "frames", "tum", "klg", "openni2"
+  std::string description;                   ///< scene name or path
+  Intrinsics intrinsics;                     ///< nominal intrinsics of its frames
+  double rate_hz = 30.0;                     ///< nominal frame rate
+  bool has_ground_truth = false;             ///< frames carry T_world_camera
   std::optional<std::uint64_t> frame_count;  ///< frames until the end, when known (not when looping)
-  bool live = false;                    ///< frames come at the device's pace (no pacing needed)
+  bool live = false;                         ///< frames come at the device's pace (no pacing needed)
 };
 
 /// A stream of frames. Not thread-safe: one thread calls next()/read()/rewind().

@@ -13,14 +13,14 @@ namespace fovea::server::capture {
 bool openni2_built();
 
 struct OpenNI2Options {
-  std::string uri;                 ///< "" = first device; a path ending in .oni plays a recording
-  int width = 640, height = 480;   ///< requested mode of both streams
-  double rate_hz = 30.0;           ///< requested frame rate
-  bool loop = false;               ///< .oni playback: repeat at the end
-  bool realtime = true;            ///< .oni playback: at the recorded pace (false: as fast as possible)
-  Intrinsics intrinsics;           ///< used when intrinsics_given (else from the device's field of view)
+  std::string uri;                ///< "" = first device; a path ending in .oni plays a recording
+  int width = 640, height = 480;  ///< requested mode of both streams
+  double rate_hz = 30.0;          ///< requested frame rate
+  bool loop = false;              ///< .oni playback: repeat at the end
+  bool realtime = true;           ///< .oni playback: at the recorded pace (false: as fast as possible)
+  Intrinsics intrinsics;          ///< used when intrinsics_given (else from the device's field of view)
   bool intrinsics_given = false;
-  int timeout_ms = 2000;           ///< a device that sends nothing this long is lost (InputError)
+  int timeout_ms = 2000;  ///< a device that sends nothing this long is lost (InputError)
 };
 
 /// Depth registered to colour where the device supports it, colour/depth synchronized, depth in

@@ -37,8 +37,8 @@ struct Material {
   Eigen::Vector3f base{0.7f, 0.7f, 0.7f};    ///< linear RGB albedo in [0, 1]
   Eigen::Vector3f accent{0.3f, 0.3f, 0.3f};  ///< second colour of the pattern
   Pattern pattern = Pattern::kSolid;
-  float scale_m = 0.2f;                      ///< pattern feature size, metres
-  float emission = 0.0f;                     ///< added radiance (lamps, windows), [0, 1]
+  float scale_m = 0.2f;   ///< pattern feature size, metres
+  float emission = 0.0f;  ///< added radiance (lamps, windows), [0, 1]
 };
 
 /// A box rotated by `yaw_rad` about +y through its centre. Local frame: x, y, z along its edges.
@@ -87,8 +87,8 @@ struct Scene {
   std::vector<Box> boxes;
   std::vector<Sphere> spheres;
   std::vector<Motion> motions;
-  Eigen::Vector3d light_m{0, 2.5, 0};            ///< point light, W
-  Eigen::AlignedBox3d interior;                   ///< free space of the room (inside the walls)
+  Eigen::Vector3d light_m{0, 2.5, 0};  ///< point light, W
+  Eigen::AlignedBox3d interior;        ///< free space of the room (inside the walls)
   Trajectory trajectory;
 
   /// Boxes and spheres at time t (moving ones displaced by their motion; `motion` kept).
@@ -137,20 +137,20 @@ struct SyntheticOptions {
   std::string scene = "living_room";
   std::uint64_t seed = 1;
   NoiseModel noise;
-  Intrinsics intrinsics;           ///< default: 640×480, fx = fy = 525, cx = 319.5, cy = 239.5
-  double rate_hz = 30.0;           ///< frame i has timestamp i/rate_hz (rounded to the microsecond)
-  std::uint64_t frames = 0;        ///< sequence length, 0 = unbounded
-  int threads = 2;                 ///< render threads, ≥ 1 (results do not depend on it)
+  Intrinsics intrinsics;     ///< default: 640×480, fx = fy = 525, cx = 319.5, cy = 239.5
+  double rate_hz = 30.0;     ///< frame i has timestamp i/rate_hz (rounded to the microsecond)
+  std::uint64_t frames = 0;  ///< sequence length, 0 = unbounded
+  int threads = 2;           ///< render threads, ≥ 1 (results do not depend on it)
   double trajectory_period_s = 30.0;
 };
 
 /// Per-pixel by-products of the last rendered frame (for tests and tools).
 struct RenderAux {
-  std::vector<float> exact_depth_m;    ///< noise-free z, 0 where no surface was hit
-  std::vector<float> incidence_rad;    ///< angle between ray and surface normal
-  std::vector<float> normal_world;     ///< 3 floats per pixel, unit surface normal facing the camera
-  double trace_ms = 0;                 ///< wall time of the ray casting and shading pass
-  double noise_ms = 0;                 ///< wall time of the noise and colour conversion pass
+  std::vector<float> exact_depth_m;  ///< noise-free z, 0 where no surface was hit
+  std::vector<float> incidence_rad;  ///< angle between ray and surface normal
+  std::vector<float> normal_world;   ///< 3 floats per pixel, unit surface normal facing the camera
+  double trace_ms = 0;               ///< wall time of the ray casting and shading pass
+  double noise_ms = 0;               ///< wall time of the noise and colour conversion pass
 };
 
 /// Renders frame i at t = timestamp: colour (Lambert + ambient, procedural albedo, sRGB), depth
