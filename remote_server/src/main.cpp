@@ -1,6 +1,6 @@
 // remote_server: the remote-site daemon. Today it runs the one-shot offline mode (--once) and the
-// dataset export of a capture source (--export-dataset); the streaming daemon arrives with the
-// daemons work.
+// dataset export of a capture source (--export-dataset, --export-klg); the streaming daemon arrives
+// with the daemons work.
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
@@ -59,20 +59,8 @@ int export_source(const po::variables_map& vm) {
     std::istringstream lines(cap::describe(config));
     for (std::string line; std::getline(lines, line);) spdlog::info("{}", line);
     auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
-    std::uint64_t written = 0;
     const std::string out = vm[tum ? "export-dataset" : "export-klg"].as<std::string>();
-    if (tum) {
-      written = cap::export_tum_dataset(*source, out, n);
-    } else {
-      const cap::Intrinsics k = source->info().intrinsics;
-      cap::KlgWriter writer(out, k.width, k.height);
-      cap::Frame f;
-      while (written < n && source->read(f)) {
-        writer.write(f);
-        ++written;
-      }
-      writer.close();
-    }
+    const std::uint64_t written = tum ? cap::export_tum_dataset(*source, out, n) : cap::export_klg(*source, out, n);
     if (written < n) spdlog::warn("export: the source ended after {} of {} frames", written, n);
     spdlog::info("export: {} frames of {} written to {}", written, source->info().description, out);
     return 0;

@@ -279,4 +279,19 @@ void KlgWriter::close() {
   if (!ok || !closed) throw_input_error(path_, "cannot finish the .klg header");
 }
 
+std::uint64_t export_klg(FrameSource& source, const std::string& path, std::uint64_t n_frames) {
+  const Intrinsics k = source.info().intrinsics;
+  KlgWriter writer(path, k.width, k.height);
+  Frame f;
+  std::uint64_t written = 0;
+  while ((n_frames == 0 || written < n_frames) && source.read(f)) {
+    if (f.width() != k.width || f.height() != k.height)
+      throw_frame_error(f.origin.empty() ? path : f.origin, f.index, "frame size differs from the source's");
+    writer.write(f);
+    ++written;
+  }
+  writer.close();
+  return written;
+}
+
 }  // namespace fovea::server::capture

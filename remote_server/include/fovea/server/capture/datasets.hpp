@@ -108,6 +108,11 @@ class KlgSource final : public FrameSource {
   std::unique_ptr<Impl> impl_;
 };
 
+/// Writes up to `n_frames` frames of `source` (0 = until it ends) into a .klg log at `path` (zlib
+/// depth, JPEG colour, as Logger2), sized from the source's intrinsics. Returns the frames written.
+/// Throws InputError for I/O problems (naming the file) and whatever the source throws.
+std::uint64_t export_klg(FrameSource& source, const std::string& path, std::uint64_t n_frames);
+
 /// ElasticFusion's default intrinsics for .klg logs.
 Intrinsics klg_default_intrinsics();
 
