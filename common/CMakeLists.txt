@@ -3,6 +3,7 @@ add_library(fovea_common STATIC
   src/foveation.cpp
   src/profile_io.cpp
   src/yaml_config.cpp
+  src/daemon.cpp
   src/partition.cpp
   src/foveate.cpp
   src/sampling.cpp
@@ -22,6 +23,6 @@ fovea_target_options(fovea_common)
 target_include_directories(fovea_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_common
   PUBLIC Eigen3::Eigen yaml-cpp
-  PRIVATE ZLIB::ZLIB OpenSSL::Crypto ${PCL_LIBRARIES})
+  PRIVATE ZLIB::ZLIB OpenSSL::Crypto spdlog::spdlog ${PCL_LIBRARIES})
 target_include_directories(fovea_common SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})

@@ -34,6 +34,17 @@ fovea_add_test(server_tests
 )
 target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json)
 
+fovea_add_test(capture_tests
+  remote_server/capture/frame_test.cpp
+  remote_server/capture/source_config_test.cpp
+  remote_server/capture/synthetic_test.cpp
+  remote_server/capture/frames_source_test.cpp
+  remote_server/capture/tum_test.cpp
+  remote_server/capture/klg_test.cpp
+  remote_server/capture/openni2_test.cpp
+)
+target_link_libraries(capture_tests PRIVATE fovea_server_core)
+
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
   operator_client/sync_buffer_test.cpp
@@ -63,6 +74,13 @@ set_tests_properties(pick_and_place PROPERTIES TIMEOUT 300 ENVIRONMENT "FOVEA_BU
 add_test(NAME link_emulation COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/net/link_emulation_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 set_tests_properties(link_emulation PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+add_test(NAME cli_export_dataset COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/remote_server/capture/export_cli_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+
+# The contact sheet script end to end (renders one frame per scene, composes the PNG).
+add_test(NAME contact_sheet COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/contact_sheet.sh
+         ${CMAKE_BINARY_DIR}/contact_sheet_test.png 1)
+set_tests_properties(contact_sheet PROPERTIES ENVIRONMENT "FOVEA_BIN_DIR=${CMAKE_BINARY_DIR}/bin")
 
 if(FOVEA_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
@@ -72,4 +90,7 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_robot bench/robot_bench.cpp)
   fovea_target_options(bench_robot)
   target_link_libraries(bench_robot PRIVATE fovea_client_core fovea_server_core benchmark::benchmark)
+  add_executable(bench_capture bench/capture_bench.cpp)
+  fovea_target_options(bench_capture)
+  target_link_libraries(bench_capture PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
 endif()

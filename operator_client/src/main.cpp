@@ -1,7 +1,5 @@
 // operator_client: the operator-site daemon. Streams from a remote_server (default), or decodes a
 // one-shot output directory offline (--decode). Thin: parse options and config, wire, run.
-#include <spdlog/sinks/basic_file_sink.h>
-#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
@@ -11,22 +9,15 @@
 #include "fovea/client/config.hpp"
 #include "fovea/client/net/client.hpp"
 #include "fovea/client/offline_decode.hpp"
+#include "fovea/common/daemon.hpp"
 #include "fovea/common/error.hpp"
 
 namespace po = boost::program_options;
 
 namespace {
 
-void setup_logging(const std::string& level, const std::string& file) {
-  std::vector<spdlog::sink_ptr> sinks{std::make_shared<spdlog::sinks::stderr_color_sink_mt>()};
-  if (!file.empty()) sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(file));
-  auto logger = std::make_shared<spdlog::logger>("fovea", sinks.begin(), sinks.end());
-  spdlog::set_default_logger(logger);
-  spdlog::set_level(spdlog::level::from_str(level));
-}
-
 int stream(const po::variables_map& vm) {
-  try {
+  return fovea::run_guarded("operator_client", [&] {
     std::vector<std::string> overrides;
     if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
     const std::pair<const char*, const char*> flags[] = {{"server", "operator.server"}, {"profile", "operator.profile"},
@@ -52,7 +43,7 @@ int stream(const po::variables_map& vm) {
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::client::ClientConfig cfg = fovea::client::load_client_config(config_path, overrides);
     if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
-    setup_logging(cfg.log_level, cfg.log_file);
+    fovea::setup_logging(cfg.log_level, cfg.log_file);
     spdlog::info("operator_client starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::client::describe(cfg)) spdlog::info("  {}", line);
     fovea::client::Client client(cfg);
@@ -62,13 +53,7 @@ int stream(const po::variables_map& vm) {
       return 2;
     }
     return 0;
-  } catch (const fovea::InputError& e) {
-    std::cerr << "operator_client: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    std::cerr << "operator_client: internal error: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }
 
 }  // namespace
@@ -111,7 +96,7 @@ int main(int argc, char** argv) {
   }
   if (!vm.count("decode")) return stream(vm);
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
-  try {
+  return fovea::run_guarded("operator_client", [&] {
     fovea::client::DecodeOptions o;
     o.dir = vm["decode"].as<std::string>();
     if (!vm.count("metrics-out")) fovea::throw_input_error("--metrics-out", "required with --decode");
@@ -125,11 +110,5 @@ int main(int argc, char** argv) {
     const auto s = fovea::client::run_decode(o);
     spdlog::info("decode: {} points in {:.2f} ms", s.points, s.decode_ms);
     return 0;
-  } catch (const fovea::InputError& e) {
-    std::cerr << "operator_client: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    std::cerr << "operator_client: internal error: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }

@@ -1,7 +1,6 @@
-// remote_server: the remote-site daemon. Streams foveated regions to operators (default), or runs
-// the one-shot offline mode (--once). Thin: parse options and config, wire objects, run.
-#include <spdlog/sinks/basic_file_sink.h>
-#include <spdlog/sinks/stdout_color_sinks.h>
+// remote_server: the remote-site daemon. Streams foveated regions to operators (default), runs the
+// one-shot offline mode (--once), or exports a capture source as a dataset (--export-dataset,
+// --export-klg). Thin: parse options and config, wire objects, run.
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
@@ -9,10 +8,13 @@
 #include <iostream>
 #include <sstream>
 
+#include "fovea/common/daemon.hpp"
 #include "fovea/common/error.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea/server/config.hpp"
 #include "fovea/server/net/server.hpp"
+#include "fovea/server/capture/datasets.hpp"
+#include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/oneshot.hpp"
 
 namespace po = boost::program_options;
@@ -40,16 +42,8 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
   return {v[0], v[1], v[2]};
 }
 
-void setup_logging(const std::string& level, const std::string& file) {
-  std::vector<spdlog::sink_ptr> sinks{std::make_shared<spdlog::sinks::stderr_color_sink_mt>()};
-  if (!file.empty()) sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(file));
-  auto logger = std::make_shared<spdlog::logger>("fovea", sinks.begin(), sinks.end());
-  spdlog::set_default_logger(logger);
-  spdlog::set_level(spdlog::level::from_str(level));
-}
-
 int serve(const po::variables_map& vm) {
-  try {
+  return fovea::run_guarded("remote_server", [&] {
     std::vector<std::string> overrides;
     if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
     if (vm.count("port")) overrides.push_back("server.port=" + std::to_string(vm["port"].as<int>()));
@@ -59,7 +53,7 @@ int serve(const po::variables_map& vm) {
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::server::ServerConfig cfg = fovea::server::load_server_config(config_path, overrides);
     if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
-    setup_logging(cfg.log_level, cfg.log_file);
+    fovea::setup_logging(cfg.log_level, cfg.log_file);
     spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::server::describe(cfg)) spdlog::info("  {}", line);
     if (cfg.map_path.empty()) fovea::throw_input_error("map.path", "no map to stream (set map.path or --map FILE)");
@@ -69,16 +63,36 @@ int serve(const po::variables_map& vm) {
     server.run();
     spdlog::info("remote_server stopped");
     return 0;
-  } catch (const fovea::InputError& e) {
-    std::cerr << "remote_server: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::system_error& e) {
-    std::cerr << "remote_server: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    std::cerr << "remote_server: internal error: " << e.what() << "\n";
-    return 1;
-  }
+  });
+}
+
+/// --export-dataset DIR / --export-klg FILE with --frames N: runs the configured source (as fast as it
+/// goes) into a TUM dataset or a .klg log.
+int export_source(const po::variables_map& vm) {
+  namespace cap = fovea::server::capture;
+  return fovea::run_guarded("remote_server", [&] {
+    const bool tum = vm.count("export-dataset") > 0;
+    if (tum && vm.count("export-klg")) fovea::throw_input_error("--export-klg", "give either --export-dataset or --export-klg");
+    const std::string what = tum ? "--export-dataset" : "--export-klg";
+    if (!vm.count("frames")) fovea::throw_input_error("--frames", "required with " + what);
+    const std::uint64_t n = vm["frames"].as<std::uint64_t>();
+    if (n == 0) fovea::throw_input_error("--frames", "must be >= 1");
+    cap::SourceConfig config = vm.count("config") ? cap::load_source_config(vm["config"].as<std::string>()) : cap::SourceConfig{};
+    cap::SourceOverrides o;
+    if (vm.count("source")) o.type = vm["source"].as<std::string>();
+    if (vm.count("path")) o.path = vm["path"].as<std::string>();
+    if (vm.count("scene")) o.scene = vm["scene"].as<std::string>();
+    cap::apply_overrides(config, o);
+    config.realtime = false;
+    std::istringstream lines(cap::describe(config));
+    for (std::string line; std::getline(lines, line);) spdlog::info("{}", line);
+    auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
+    const std::string out = vm[tum ? "export-dataset" : "export-klg"].as<std::string>();
+    const std::uint64_t written = tum ? cap::export_tum_dataset(*source, out, n) : cap::export_klg(*source, out, n);
+    if (written < n) spdlog::warn("export: the source ended after {} of {} frames", written, n);
+    spdlog::info("export: {} frames of {} written to {}", written, source->info().description, out);
+    return 0;
+  });
 }
 
 }  // namespace
@@ -100,6 +114,12 @@ int main(int argc, char** argv) {
     ("dump-pcd", "also write decoded region_<k>.pcd and all.pcd")
     ("codec", po::value<std::string>(), "override the profile's codec: NAME[:key=value,...]")
     ("gaze-hit-radius", po::value<float>()->default_value(0.005f), "disc radius of map points for the gaze ray cast (m)")
+    ("source", po::value<std::string>(), "capture source type: synthetic|frames|tum|klg|openni2 (overrides server.yaml)")
+    ("path", po::value<std::string>(), "capture source path: dataset directory, .klg file, OpenNI2 URI or .oni")
+    ("scene", po::value<std::string>(), "synthetic scene: living_room|office|balloon")
+    ("export-dataset", po::value<std::string>(), "write the source's frames as a TUM RGB-D dataset into DIR and exit")
+    ("export-klg", po::value<std::string>(), "write the source's frames as an ElasticFusion .klg log FILE and exit")
+    ("frames", po::value<std::uint64_t>(), "number of frames for --export-dataset / --export-klg")
     ("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
   // clang-format on
   po::variables_map vm;
@@ -115,8 +135,9 @@ int main(int argc, char** argv) {
     return 0;
   }
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
+  if (vm.count("export-dataset") || vm.count("export-klg")) return export_source(vm);
   if (!vm.count("once")) return serve(vm);
-  try {
+  return fovea::run_guarded("remote_server", [&] {
     fovea::server::OnceOptions o;
     for (const char* required : {"map", "profile", "eye", "gaze", "dump"})
       if (!vm.count(required)) fovea::throw_input_error(std::string("--") + required, "required with --once");
@@ -134,11 +155,5 @@ int main(int argc, char** argv) {
     spdlog::info("once: {} -> {} points, {} bytes, d0 = {:.3f} m, written to {}", s.points_in, s.points_out, s.bytes,
                  s.d0_m, o.dump_dir);
     return 0;
-  } catch (const fovea::InputError& e) {
-    std::cerr << "remote_server: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    std::cerr << "remote_server: internal error: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }
