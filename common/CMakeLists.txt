@@ -9,6 +9,7 @@ add_library(fovea_common STATIC
   src/sampling.cpp
   src/frames.cpp
   src/metrics.cpp
+  src/acuity_error.cpp
   src/cloud_io.cpp
   src/protocol/wire.cpp
   src/protocol/messages.cpp

@@ -19,6 +19,7 @@ fovea_add_test(common_tests
   common/frames_test.cpp
   common/codec_test.cpp
   common/protocol/messages_test.cpp
+  common/acuity_error_test.cpp
   common/robot/panda_test.cpp
   common/robot/dls_test.cpp
 )

@@ -7,6 +7,7 @@
 #include <iterator>
 #include <nlohmann/json.hpp>
 
+#include "fovea/common/acuity_error.hpp"
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/error.hpp"
@@ -89,6 +90,18 @@ DecodeSummary run_decode(const DecodeOptions& o) {
     metrics["psnr_vd_db"] = number_or_null(vd.psnr_db);
     metrics["psnr_d1_db"] = number_or_null(d1.psnr_db);
     metrics["psnr_radius_m"] = radius;
+    // The perceptual cost: share of reference points whose error the eye can resolve.
+    try {
+      const auto& e = stats.at("eye_m");
+      const auto& g = stats.at("gaze");
+      const GazeRay ray{{e.at(0).get<double>(), e.at(1).get<double>(), e.at(2).get<double>()},
+                        {g.at(0).get<double>(), g.at(1).get<double>(), g.at(2).get<double>()}};
+      const AcuityError ae = acuity_error_share(ref, sum.merged, ray, acuity);
+      metrics["acuity_error_share"] = ae.share;
+      metrics["acuity_error_share_fovea"] = ae.fovea_share;
+    } catch (const nlohmann::json::exception& ex) {
+      throw_input_error(stats_path.string(), std::string("missing or malformed eye_m/gaze: ") + ex.what());
+    }
     metrics["reference"] = *o.reference_path;
     metrics["reference_points"] = ref.size();
   }

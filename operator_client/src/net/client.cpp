@@ -320,6 +320,12 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       if (const auto* fm = std::get_if<FrameManifest>(&m)) {
         c->profile = fm->profile;
         c->last_regions = fm->regions;
+        sum.partition_ms.add(fm->partition_ms);
+        sum.sampling_ms.add(fm->sampling_ms);
+        sum.encoding_ms.add(fm->encoding_ms);
+        double bytes = 0;
+        for (const auto& reg : fm->regions) bytes += reg.bytes;
+        sum.frame_bytes.add(bytes);
       } else if (const auto* pong = std::get_if<ClockPong>(&m)) {
         on_pong(*pong);
       } else if (const auto* st = std::get_if<RobotStateMsg>(&m)) {
@@ -406,6 +412,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       }
     }
     out.conversion_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    sum.conversion_ms.add(out.conversion_ms);
     ++sum.frames;
     if (f.complete) ++sum.complete_frames;
     ++i_frames;
@@ -597,6 +604,11 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       j["summary"] = true;
       j["complete_frames"] = sum.complete_frames;
       j["decode_ms"] = pct(sum.decode_ms);
+      auto mean = [](const Samples& x) { return x.empty() ? nlohmann::json(nullptr) : nlohmann::json(x.mean()); };
+      j["components_ms"] = {{"partition", mean(sum.partition_ms)},   {"sampling", mean(sum.sampling_ms)},
+                            {"encoding", mean(sum.encoding_ms)},     {"decoding", mean(sum.decode_ms)},
+                            {"conversion", mean(sum.conversion_ms)}};
+      j["bytes_per_frame"] = mean(sum.frame_bytes);
       j["mean_points_per_frame"] = sum.points_per_frame.empty() ? 0.0 : sum.points_per_frame.mean();
       if (teleoperator) {
         nlohmann::json t = nlohmann::json::array();

@@ -36,6 +36,9 @@ struct RunSummary {
   std::uint64_t frames = 0, complete_frames = 0, bytes = 0;
   double seconds = 0;
   Samples motion_to_photon_ms, capture_to_ready_ms, decode_ms, points_per_frame;
+  Samples partition_ms, sampling_ms, encoding_ms;  ///< server side, from the frame manifests
+  Samples conversion_ms;                           ///< Eq. 3 on every point of a released frame
+  Samples frame_bytes;                             ///< encoded bytes of a frame (all regions)
   SyncCounters sync;
   unsigned connects = 0;
   std::string profile;
