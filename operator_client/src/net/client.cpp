@@ -403,8 +403,10 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     const auto t0 = std::chrono::steady_clock::now();
     const Eigen::Matrix3f M = (frames::basis_U_from_O() * frames::kCentimetresPerMetre).cast<float>();
     converted.clear();
+    double decode_ms = 0;  // CPU time of this frame's regions (decoded in parallel)
     for (const auto& reg : f.regions) {
       if (!reg) continue;
+      if (reg->frame_id == f.frame_id) decode_ms += reg->decode_ms;
       out.points += reg->points.size();
       for (const Point& p : reg->points) {
         const Eigen::Vector3f u = M * Eigen::Vector3f(p.x, p.y, p.z);
@@ -413,6 +415,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     }
     out.conversion_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     sum.conversion_ms.add(out.conversion_ms);
+    sum.frame_decode_ms.add(decode_ms);
     ++sum.frames;
     if (f.complete) ++sum.complete_frames;
     ++i_frames;
@@ -606,7 +609,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       j["decode_ms"] = pct(sum.decode_ms);
       auto mean = [](const Samples& x) { return x.empty() ? nlohmann::json(nullptr) : nlohmann::json(x.mean()); };
       j["components_ms"] = {{"partition", mean(sum.partition_ms)},   {"sampling", mean(sum.sampling_ms)},
-                            {"encoding", mean(sum.encoding_ms)},     {"decoding", mean(sum.decode_ms)},
+                            {"encoding", mean(sum.encoding_ms)},     {"decoding", mean(sum.frame_decode_ms)},
                             {"conversion", mean(sum.conversion_ms)}};
       j["bytes_per_frame"] = mean(sum.frame_bytes);
       j["mean_points_per_frame"] = sum.points_per_frame.empty() ? 0.0 : sum.points_per_frame.mean();

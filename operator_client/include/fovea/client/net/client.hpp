@@ -38,6 +38,7 @@ struct RunSummary {
   Samples motion_to_photon_ms, capture_to_ready_ms, decode_ms, points_per_frame;
   Samples partition_ms, sampling_ms, encoding_ms;  ///< server side, from the frame manifests
   Samples conversion_ms;                           ///< Eq. 3 on every point of a released frame
+  Samples frame_decode_ms;                         ///< decoding CPU time of a frame's own regions
   Samples frame_bytes;                             ///< encoded bytes of a frame (all regions)
   SyncCounters sync;
   unsigned connects = 0;
