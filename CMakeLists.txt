@@ -30,6 +30,8 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(Boost 1.74 REQUIRED COMPONENTS program_options)
 find_package(embree 3 REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(zstd REQUIRED)
+find_package(draco REQUIRED)
 find_package(Threads REQUIRED)
 
 # Where the real test data lives: ../shared/data next to the project root (overridable).

@@ -11,11 +11,14 @@ add_library(fovea_common STATIC
   src/codec/codec.cpp
   src/codec/raw_codec.cpp
   src/codec/pcl_octree_codec.cpp
+  src/codec/entropy.cpp
+  src/codec/fovea_codec.cpp
+  src/codec/draco_codec.cpp
 )
 fovea_target_options(fovea_common)
 target_include_directories(fovea_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_common
   PUBLIC Eigen3::Eigen
-  PRIVATE yaml-cpp ZLIB::ZLIB ${PCL_LIBRARIES})
+  PRIVATE yaml-cpp ZLIB::ZLIB zstd::libzstd_shared draco::draco Threads::Threads ${PCL_LIBRARIES})
 target_include_directories(fovea_common SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})

@@ -159,4 +159,27 @@ PsnrD1 psnr_d1(std::span<const Point> ref, std::span<const Point> test) {
   return out;
 }
 
+double luma_bt709(const Point& p) { return 0.2126 * p.r + 0.7152 * p.g + 0.0722 * p.b; }
+
+PsnrY psnr_y(std::span<const Point> ref, std::span<const Point> test) {
+  if (ref.empty() || test.empty()) throw std::invalid_argument("psnr_y: empty cloud");
+  std::vector<int> nn;
+  std::vector<double> d2;
+  auto mse = [&](std::span<const Point> a, std::span<const Point> b) {
+    nearest(a, b, nn, d2);
+    double s = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const double e = luma_bt709(a[i]) - luma_bt709(b[nn[i]]);
+      s += e * e;
+    }
+    return s / static_cast<double>(a.size());
+  };
+  PsnrY out;
+  out.mse_ref_to_test = mse(ref, test);
+  out.mse_test_to_ref = mse(test, ref);
+  const double m = std::max(out.mse_ref_to_test, out.mse_test_to_ref);
+  out.psnr_db = m > 0 ? 10.0 * std::log10(255.0 * 255.0 / m) : std::numeric_limits<double>::infinity();
+  return out;
+}
+
 }  // namespace fovea

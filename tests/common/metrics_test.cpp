@@ -67,8 +67,29 @@ TEST(PsnrD1, IsSymmetricMaxOfTheTwoDirections) {
   EXPECT_NEAR(r.psnr_db, 10 * std::log10(4.0 / 2.0), 1e-9);
 }
 
+TEST(PsnrY, LumaUsesBt709Weights) {
+  EXPECT_NEAR(luma_bt709(Point{0, 0, 0, 255, 0, 0}), 54.213, 1e-9);
+  EXPECT_NEAR(luma_bt709(Point{0, 0, 0, 0, 255, 0}), 182.376, 1e-9);
+  EXPECT_NEAR(luma_bt709(Point{0, 0, 0, 0, 0, 255}), 18.411, 1e-9);
+  EXPECT_NEAR(luma_bt709(Point{0, 0, 0, 255, 255, 255}), 255.0, 1e-9);
+}
+
+TEST(PsnrY, HandComputedSymmetricNearestNeighbourLuma) {
+  // Reference: white at x = 0 (Y = 255), black at x = 10 (Y = 0). Test: one grey point (Y = 100)
+  // at x = 0.1. ref→test: both reference points pair with the grey one: (155² + 100²) / 2 = 17012.5;
+  // test→ref: the grey point pairs with the white one: 155² = 24025, the larger.
+  const std::vector<Point> ref = {{0, 0, 0, 255, 255, 255}, {10, 0, 0, 0, 0, 0}};
+  const std::vector<Point> test = {{0.1f, 0, 0, 100, 100, 100}};
+  const PsnrY r = psnr_y(ref, test);
+  EXPECT_NEAR(r.mse_ref_to_test, 17012.5, 1e-6);
+  EXPECT_NEAR(r.mse_test_to_ref, 24025.0, 1e-6);
+  EXPECT_NEAR(r.psnr_db, 10 * std::log10(65025.0 / 24025.0), 1e-9);  // 4.324 dB
+  EXPECT_TRUE(std::isinf(psnr_y(ref, ref).psnr_db));
+}
+
 TEST(Metrics, EmptyCloudsAreRejected) {
   const std::vector<Point> one = {{0, 0, 0}};
+  EXPECT_THROW(psnr_y(one, {}), std::invalid_argument);
   EXPECT_THROW(psnr_d1(one, {}), std::invalid_argument);
   EXPECT_THROW(psnr_volumetric_density({}, one, 1.0), std::invalid_argument);
   EXPECT_THROW(volumetric_density(one, 0.0), std::invalid_argument);

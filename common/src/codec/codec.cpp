@@ -32,12 +32,6 @@ std::uint32_t checksum(std::span<const std::uint8_t> head16, std::span<const std
   return static_cast<std::uint32_t>(c);
 }
 
-DecodeResult fail(std::string why) {
-  DecodeResult r;
-  r.error = std::move(why);
-  return r;
-}
-
 }  // namespace
 
 const char* to_string(CodecId id) {
@@ -53,27 +47,42 @@ const char* to_string(CodecId id) {
 std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& where) {
   if (spec.name == "raw") return detail::make_raw(spec.params, where);
   if (spec.name == "pcl_octree") return detail::make_pcl_octree(spec.params, where);
-  throw_input_error(where, "unknown codec '" + spec.name + "' (known: raw, pcl_octree)");
+  if (spec.name == "draco") return detail::make_draco(spec.params, where);
+  if (spec.name == "fovea") return detail::make_fovea(spec.params, where);
+  throw_input_error(where, "unknown codec '" + spec.name + "' (known: raw, pcl_octree, draco, fovea)");
 }
 
 std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> cloud, const EncodeContext& ctx) {
   if (cloud.size() > UINT32_MAX) throw std::length_error("encode: more than 2^32-1 points");
-  std::vector<std::uint8_t> payload = cloud.empty() ? std::vector<std::uint8_t>{} : codec.encode_payload(cloud, ctx);
-  if (payload.size() > UINT32_MAX) throw std::length_error("encode: payload larger than 4 GiB");
-  std::vector<std::uint8_t> out(kEnvelopeSize + payload.size());
+  std::vector<std::uint8_t> out(kEnvelopeSize);
+  if (!cloud.empty()) codec.append_payload(cloud, ctx, out);
+  const std::size_t payload = out.size() - kEnvelopeSize;
+  if (payload > UINT32_MAX) throw std::length_error("encode: payload larger than 4 GiB");
   std::memcpy(out.data(), kMagic, 4);
   out[4] = kEnvelopeVersion;
   out[5] = static_cast<std::uint8_t>(codec.id());
   out[6] = codec.payload_version();
   out[7] = 0;
   put_u32(out.data() + 8, static_cast<std::uint32_t>(cloud.size()));
-  put_u32(out.data() + 12, static_cast<std::uint32_t>(payload.size()));
-  std::memcpy(out.data() + kEnvelopeSize, payload.data(), payload.size());
-  put_u32(out.data() + 16, checksum({out.data(), 16}, payload));
+  put_u32(out.data() + 12, static_cast<std::uint32_t>(payload));
+  put_u32(out.data() + 16, checksum({out.data(), 16}, {out.data() + kEnvelopeSize, payload}));
   return out;
 }
 
 DecodeResult decode(std::span<const std::uint8_t> bytes, const DecodeLimits& limits) {
+  DecodeResult r;
+  decode_into(bytes, r, limits);
+  return r;
+}
+
+void decode_into(std::span<const std::uint8_t> bytes, DecodeResult& r, const DecodeLimits& limits) {
+  r.ok = false;
+  r.error.clear();
+  auto fail = [&r](std::string why) {
+    r.ok = false;
+    r.error = std::move(why);
+    r.points.clear();
+  };
   if (bytes.size() < kEnvelopeSize)
     return fail("truncated: " + std::to_string(bytes.size()) + " bytes, the header alone needs " +
                 std::to_string(kEnvelopeSize));
@@ -94,21 +103,24 @@ DecodeResult decode(std::span<const std::uint8_t> bytes, const DecodeLimits& lim
   const auto payload = bytes.subspan(kEnvelopeSize);
   if (checksum(bytes.first(16), payload) != get_u32(bytes.data() + 16)) return fail("checksum mismatch (corrupt data)");
 
-  DecodeResult r;
   r.codec = static_cast<CodecId>(id);
   std::string err;
   if (count == 0) {
     if (size != 0) err = "empty cloud with a non-empty payload";
+    r.points.clear();
   } else if (id == static_cast<std::uint8_t>(CodecId::raw)) {
     err = detail::decode_raw(payload, version, count, r.points);
   } else if (id == static_cast<std::uint8_t>(CodecId::pcl_octree)) {
     err = detail::decode_pcl_octree(payload, version, count, r.points);
+  } else if (id == static_cast<std::uint8_t>(CodecId::draco)) {
+    err = detail::decode_draco(payload, version, count, r.points);
+  } else if (id == static_cast<std::uint8_t>(CodecId::fovea)) {
+    err = detail::decode_fovea(payload, version, count, limits, r.points);
   } else {
     return fail("unknown codec id " + std::to_string(id));
   }
   if (!err.empty()) return fail(std::string(to_string(r.codec)) + " payload: " + err);
   r.ok = true;
-  return r;
 }
 
 }  // namespace fovea::codec

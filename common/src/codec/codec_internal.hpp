@@ -18,4 +18,12 @@ std::unique_ptr<Codec> make_pcl_octree(const Params& params, const std::string& 
 std::string decode_pcl_octree(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count,
                               Cloud& out);
 
+std::unique_ptr<Codec> make_fovea(const Params& params, const std::string& where);
+std::string decode_fovea(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count,
+                         const DecodeLimits& limits, Cloud& out);
+
+std::unique_ptr<Codec> make_draco(const Params& params, const std::string& where);
+std::string decode_draco(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count,
+                         Cloud& out);
+
 }  // namespace fovea::codec::detail

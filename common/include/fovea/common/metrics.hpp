@@ -33,4 +33,17 @@ struct PsnrD1 {
 /// Symmetric point-to-point PSNR. Throws std::invalid_argument if a cloud is empty.
 PsnrD1 psnr_d1(std::span<const Point> ref, std::span<const Point> test);
 
+struct PsnrY {
+  double psnr_db = 0;          ///< 10·log10(255² / max(mse_ab, mse_ba)); +inf if every luma matches
+  double mse_ref_to_test = 0;  ///< mean of (Y(p) − Y(nn_test(p)))² over reference points, 8-bit units²
+  double mse_test_to_ref = 0;  ///< mean of (Y(q) − Y(nn_ref(q)))² over test points
+};
+
+/// Luma of an 8-bit sRGB colour, BT.709 weights (as MPEG's pc_error): 0.2126 R + 0.7152 G + 0.0722 B.
+double luma_bt709(const Point& p);
+
+/// Symmetric colour PSNR of the luma: every point is compared with the nearest point (geometry) of
+/// the other cloud, peak 255. Throws std::invalid_argument if a cloud is empty.
+PsnrY psnr_y(std::span<const Point> ref, std::span<const Point> test);
+
 }  // namespace fovea

@@ -36,8 +36,10 @@ struct EncodeContext {
   double voxel_size_m = 0;  ///< the region's sampling voxel size; 0 for an unsampled region
 };
 
+/// What a decoder may spend on one buffer.
 struct DecodeLimits {
   std::uint32_t max_points = 20'000'000;  ///< refuse buffers that claim more points
+  unsigned threads = 1;                   ///< worker threads a codec may use (fovea: one per chunk); 0 = all cores
 };
 
 /// Result of decoding: ok, or an error saying what is wrong with the bytes.
@@ -58,17 +60,29 @@ class Codec {
   virtual std::string settings() const = 0;
   /// Whether decoding yields exactly the encoded point count (false for voxelizing codecs).
   virtual bool preserves_count() const { return true; }
-  /// Payload only; the envelope is added by encode().
+  /// Payload only; the envelope is added by encode(). `cloud` is never empty.
   virtual std::vector<std::uint8_t> encode_payload(std::span<const Point> cloud, const EncodeContext& ctx) const = 0;
+  /// Appends the payload to `out` (which already holds the envelope header); the default copies
+  /// encode_payload(). Codecs that can write in place override it to save a copy.
+  virtual void append_payload(std::span<const Point> cloud, const EncodeContext& ctx, std::vector<std::uint8_t>& out) const {
+    const std::vector<std::uint8_t> p = encode_payload(cloud, ctx);
+    out.insert(out.end(), p.begin(), p.end());
+  }
 };
 
 /// Builds a codec from a spec; throws InputError naming `where` for an unknown codec or setting.
 std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& where);
 
-/// Envelope + payload.
+/// Envelope + payload. Throws std::invalid_argument for a cloud the codec cannot represent (for
+/// example a non-finite coordinate, or `fovea` with more than 2^21 steps across).
 std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> cloud, const EncodeContext& ctx = {});
 
 /// Decodes any envelope whatever its codec. Never throws on bad bytes: returns !ok with a reason.
+/// Thread-safe (codecs keep per-thread scratch memory).
 DecodeResult decode(std::span<const std::uint8_t> bytes, const DecodeLimits& limits = {});
+
+/// As decode(), into `result`, reusing the memory of result.points: a frame loop that keeps one
+/// result per stream then allocates nothing per frame. On failure result.points is empty.
+void decode_into(std::span<const std::uint8_t> bytes, DecodeResult& result, const DecodeLimits& limits = {});
 
 }  // namespace fovea::codec

@@ -1,0 +1,90 @@
+#pragma once
+// 3-D Morton (Z-order) codes of up to 21 bits an axis, and an LSD radix sort of 64-bit keys.
+// Bit 3k of a code is bit k of x, 3k+1 of y, 3k+2 of z, so the child index of an octree node at
+// any level is (x & 1) | (y & 1) << 1 | (z & 1) << 2 of the coordinates at that level.
+#include <array>
+#include <cstdint>
+#include <vector>
+
+namespace fovea::codec::detail {
+
+inline std::uint64_t morton_spread(std::uint32_t v) {
+  std::uint64_t x = v & 0x1fffff;
+  x = (x | x << 32) & 0x1f00000000ffffull;
+  x = (x | x << 16) & 0x1f0000ff0000ffull;
+  x = (x | x << 8) & 0x100f00f00f00f00full;
+  x = (x | x << 4) & 0x10c30c30c30c30c3ull;
+  x = (x | x << 2) & 0x1249249249249249ull;
+  return x;
+}
+
+inline std::uint32_t morton_compact(std::uint64_t x) {
+  x &= 0x1249249249249249ull;
+  x = (x ^ (x >> 2)) & 0x10c30c30c30c30c3ull;
+  x = (x ^ (x >> 4)) & 0x100f00f00f00f00full;
+  x = (x ^ (x >> 8)) & 0x1f0000ff0000ffull;
+  x = (x ^ (x >> 16)) & 0x1f00000000ffffull;
+  x = (x ^ (x >> 32)) & 0x1fffffull;
+  return static_cast<std::uint32_t>(x);
+}
+
+inline std::uint64_t morton_encode(std::uint32_t x, std::uint32_t y, std::uint32_t z) {
+  return morton_spread(x) | morton_spread(y) << 1 | morton_spread(z) << 2;
+}
+
+/// The same through a 256-entry table of spread bytes (fewer instructions than the magic bits).
+struct MortonTable {
+  std::uint32_t spread[256];
+  MortonTable() {
+    for (std::uint32_t b = 0; b < 256; ++b) spread[b] = static_cast<std::uint32_t>(morton_spread(b));
+  }
+  std::uint64_t axis(std::uint32_t v) const {
+    return std::uint64_t{spread[v & 0xff]} | std::uint64_t{spread[(v >> 8) & 0xff]} << 24 |
+           std::uint64_t{spread[(v >> 16) & 0x1f]} << 48;
+  }
+  std::uint64_t encode(std::uint32_t x, std::uint32_t y, std::uint32_t z) const {
+    return axis(x) | axis(y) << 1 | axis(z) << 2;
+  }
+};
+
+/// Stable LSD radix sort of `items` by bits [lo, hi) of key(item) (11-bit digits); `tmp` is
+/// scratch. Digits in which every key agrees are skipped. The sorted items end up in `items`.
+template <class T, class Key>
+void radix_sort_bits(std::vector<T>& items, std::vector<T>& tmp, int lo, int hi, Key key) {
+  constexpr int kBits = 11, kBuckets = 1 << kBits;
+  const std::size_t n = items.size();
+  if (n < 2 || hi <= lo) return;
+  const int passes = (hi - lo + kBits - 1) / kBits;
+  std::vector<std::array<std::uint32_t, kBuckets>> hist(static_cast<std::size_t>(passes));
+  std::array<std::uint64_t, 8> masks{};
+  for (int p = 0; p < passes; ++p) {
+    hist[p].fill(0);
+    masks[p] = (std::uint64_t{1} << std::min(kBits, hi - (lo + p * kBits))) - 1;
+  }
+  for (const T& it : items) {
+    const std::uint64_t k = key(it) >> lo;
+    for (int p = 0; p < passes; ++p) ++hist[p][(k >> (p * kBits)) & masks[p]];
+  }
+  tmp.resize(n);
+  for (int p = 0; p < passes; ++p) {
+    const int shift = lo + p * kBits;
+    const std::uint64_t mask = masks[p];
+    auto& h = hist[p];
+    bool trivial = false;
+    for (std::uint32_t c : h)
+      if (c == n) trivial = true;
+    if (trivial) continue;
+    std::uint32_t sum = 0;
+    for (auto& c : h) {
+      const std::uint32_t v = c;
+      c = sum;
+      sum += v;
+    }
+    const T* src = items.data();
+    T* dst = tmp.data();
+    for (std::size_t i = 0; i < n; ++i) dst[h[(key(src[i]) >> shift) & mask]++] = src[i];
+    items.swap(tmp);
+  }
+}
+
+}  // namespace fovea::codec::detail
