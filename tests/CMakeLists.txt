@@ -18,8 +18,11 @@ fovea_add_test(common_tests
   common/metrics_test.cpp
   common/frames_test.cpp
   common/codec_test.cpp
+  common/codec_fovea_test.cpp
+  common/codec_entropy_test.cpp
 )
-target_link_libraries(common_tests PRIVATE fovea_common ${PCL_LIBRARIES})
+target_link_libraries(common_tests PRIVATE fovea_common ZLIB::ZLIB ${PCL_LIBRARIES})
+target_include_directories(common_tests PRIVATE ${CMAKE_SOURCE_DIR}/common/src)  # codec internals
 target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 
 fovea_add_test(server_tests
