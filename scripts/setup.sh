@@ -13,6 +13,7 @@ PACKAGES=(
   libeigen3-dev libpcl-dev libopencv-dev libembree-dev
   libboost-dev libboost-program-options-dev libyaml-cpp-dev libspdlog-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev libzstd-dev zlib1g-dev libdraco-dev
+  clang libclang-rt-14-dev
   python3
 )
 

@@ -6,4 +6,4 @@ name: F0
 acuity: {slope_deg_per_deg: 0.022, mar0_arcmin: 1.0}
 regions:
   - {name: whole, eccentricity_deg: [0, 180], sampled: true, voxel_eccentricity_deg: 18}
-codec: {name: raw}
+codec: {name: fovea}    # step 1 mm in the fovea, max(1 mm, voxel / 8) elsewhere; lossless colour

@@ -9,4 +9,4 @@ regions:
   - {name: parafovea, eccentricity_deg: [5, 8], sampled: true, voxel_eccentricity_deg: 5}
   - {name: perifovea, eccentricity_deg: [8, 18], sampled: true, voxel_eccentricity_deg: 8}
   - {name: remainder, eccentricity_deg: [18, 180], sampled: true, voxel_eccentricity_deg: 60}
-codec: {name: raw}
+codec: {name: fovea}    # step 1 mm in the fovea, max(1 mm, voxel / 8) elsewhere; lossless colour

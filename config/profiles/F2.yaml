@@ -10,4 +10,4 @@ regions:
   - {name: perifovea, eccentricity_deg: [8, 18], sampled: true, voxel_eccentricity_deg: 8}
   - {name: near_peripheral, eccentricity_deg: [18, 30], sampled: true, voxel_eccentricity_deg: 18}
   - {name: remainder, eccentricity_deg: [30, 180], sampled: true, voxel_eccentricity_deg: 60}
-codec: {name: raw}
+codec: {name: fovea}    # step 1 mm in the fovea, max(1 mm, voxel / 8) elsewhere; lossless colour

@@ -11,4 +11,4 @@ regions:
   - {name: near_peripheral, eccentricity_deg: [18, 30], sampled: true, voxel_eccentricity_deg: 18}
   - {name: mid_peripheral, eccentricity_deg: [30, 60], sampled: true, voxel_eccentricity_deg: 30}
   - {name: far_peripheral, eccentricity_deg: [60, 180], sampled: true, voxel_eccentricity_deg: 60}
-codec: {name: raw}
+codec: {name: fovea}    # step 1 mm in the fovea, max(1 mm, voxel / 8) elsewhere; lossless colour

@@ -84,10 +84,12 @@ DecodeSummary run_decode(const DecodeOptions& o) {
     if (!(radius > 0)) throw_input_error(o.dir, "PSNR radius is not positive (d0 in stats.json is 0?)");
     const PsnrVd vd = psnr_volumetric_density(ref, sum.merged, radius);
     const PsnrD1 d1 = psnr_d1(ref, sum.merged);
+    const PsnrY y = psnr_y(ref, sum.merged);  // luma against the nearest reference point, both ways
     sum.psnr_vd_db = vd.psnr_db;
     sum.psnr_d1_db = d1.psnr_db;
     metrics["psnr_vd_db"] = number_or_null(vd.psnr_db);
     metrics["psnr_d1_db"] = number_or_null(d1.psnr_db);
+    metrics["psnr_y_db"] = number_or_null(y.psnr_db);
     metrics["psnr_radius_m"] = radius;
     metrics["reference"] = *o.reference_path;
     metrics["reference_points"] = ref.size();

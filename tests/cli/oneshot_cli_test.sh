@@ -26,7 +26,8 @@ for f in stats.json region_0.bin region_4.bin region_0.pcd all.pcd; do
   [[ -s $T/ok/$f ]] || { echo "FAIL good-F2: $f missing"; ((fails++)); }
 done
 check decode 0 "" "$BIN/operator_client" --decode "$T/ok" --reference "$MAP" --metrics-out "$T/m.json" --log-level warn
-grep -q '"psnr_vd_db"' "$T/m.json" && grep -q '"psnr_d1_db"' "$T/m.json" || { echo "FAIL decode: PSNRs missing"; ((fails++)); }
+grep -q '"psnr_vd_db"' "$T/m.json" && grep -q '"psnr_d1_db"' "$T/m.json" && grep -q '"psnr_y_db"' "$T/m.json" || { echo "FAIL decode: PSNRs missing"; ((fails++)); }
+grep -q '"codec": "fovea"' "$T/ok/stats.json" || { echo "FAIL good-F2: F2 does not default to the fovea codec"; ((fails++)); }
 
 # Bad input: one clear error line, exit 2, and no stats.json passed off as a result.
 printf 'not a pcd\n' >"$T/bad.pcd"
@@ -54,6 +55,19 @@ check truncated-region 2 "region_2.bin" "$BIN/operator_client" --decode "$T/trun
 [[ -e $T/t.json ]] && { echo "FAIL truncated-region: metrics written"; ((fails++)); }
 check codec-override 0 "" once --map "$MAP" --profile "$P/F1.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/ov" --codec pcl_octree:profile=LOW_RES_ONLINE_COMPRESSION_WITH_COLOR
 grep -q '"codec": "pcl_octree"' "$T/ov/stats.json" || { echo "FAIL codec-override: stats.json does not name pcl_octree"; ((fails++)); }
+
+# Every codec through the one-shot override and back through the decoder.
+for spec in raw fovea:step_m=0.001,color_bits=8 fovea:step_m=0.005,color_bits=5,merge=true draco:quantization_bits=11,speed=7 \
+            pcl_octree:profile=MED_RES_ONLINE_COMPRESSION_WITH_COLOR; do
+  d=$T/codec_${spec%%:*}_$RANDOM
+  check "once-$spec" 0 "" once --map "$MAP" --profile "$P/F3.yaml" --eye 0,0,0 --gaze 0.1,0.05,1 --dump "$d" --codec "$spec"
+  grep -q "\"codec\": \"${spec%%:*}\"" "$d/stats.json" || { echo "FAIL once-$spec: stats.json does not name ${spec%%:*}"; ((fails++)); }
+  grep -q '"encode_ms"' "$d/stats.json" || { echo "FAIL once-$spec: no encode_ms"; ((fails++)); }
+  check "decode-$spec" 0 "" "$BIN/operator_client" --decode "$d" --reference "$MAP" --metrics-out "$d/m.json" --log-level warn
+  grep -q '"psnr_y_db"' "$d/m.json" || { echo "FAIL decode-$spec: no psnr_y_db"; ((fails++)); }
+done
+check bad-codec-setting 2 "--codec: codec 'fovea' setting 'color_bits'" once --map "$MAP" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b12" --codec fovea:color_bits=9
+[[ -e $T/b12/stats.json ]] && { echo "FAIL: b12 has a stats.json"; ((fails++)); }
 
 echo "$passes passed, $fails failed"
 [[ $fails -eq 0 ]]

@@ -336,15 +336,18 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   const double inv = 1.0 / step;
 
   // Bounding box; rounding is monotonic, so the grid cells of its corners bound every point's.
+  // x * 0 is 0 for a finite x and NaN otherwise: one sum flags any non-finite coordinate, and the
+  // loop stays free of branches.
   float lo_f[3] = {cloud[0].x, cloud[0].y, cloud[0].z}, hi_f[3] = {lo_f[0], lo_f[1], lo_f[2]};
-  bool finite = true;
+  float nonfinite = 0;
   for (const Point& p : cloud) {
-    finite &= std::isfinite(p.x) & std::isfinite(p.y) & std::isfinite(p.z);
+    nonfinite += p.x * 0.0f + p.y * 0.0f + p.z * 0.0f;
     lo_f[0] = std::min(lo_f[0], p.x), hi_f[0] = std::max(hi_f[0], p.x);
     lo_f[1] = std::min(lo_f[1], p.y), hi_f[1] = std::max(hi_f[1], p.y);
     lo_f[2] = std::min(lo_f[2], p.z), hi_f[2] = std::max(hi_f[2], p.z);
   }
-  if (!finite) throw std::invalid_argument("fovea codec: the cloud has a non-finite coordinate");
+  if (nonfinite != 0 || !std::isfinite(lo_f[0] + lo_f[1] + lo_f[2]))
+    throw std::invalid_argument("fovea codec: the cloud has a non-finite coordinate");
   constexpr double kRound = 6755399441055744.0;  // 1.5·2^52: (v + kRound) - kRound rounds to nearest
   auto grid = [&](float v) { return ((v * inv) + kRound) - kRound; };
   std::int32_t qmin[3];
