@@ -89,7 +89,7 @@ TEST_P(EveryCodec, PointsFarApart) {
   Cloud in = random_cloud(3000, 4);
   for (std::size_t i = 0; i < in.size(); i += 2) in[i].x += 800.0f, in[i].y -= 400.0f;
   const Case& c = GetParam();
-  if (std::string(c.name) == "pcl_octree") GTEST_SKIP() << "PCL's octree would need 2^17 leaves a side";
+
   // float spacing near 800 m is 6e-5 m: allow it on top of the codec's own error.
   Case loose = c;
   if (loose.tolerance_m > 0) loose.tolerance_m += 1.2e-4;

@@ -71,15 +71,15 @@ void enc_sym_init(EntropyScratch::Sym& e, std::uint32_t start, std::uint32_t fre
 }
 
 /// Branch-free: the word is always stored below ptr (scratch space until emitted), and ptr moves
-/// only when it is emitted; the renormalization decision is data-dependent and mispredicts.
-inline void enc_put(std::uint32_t& x, std::uint8_t*& ptr, const EntropyScratch::Sym& s) {
-  const std::uint32_t emit = x >= s.x_max;
-  ptr[-2] = static_cast<std::uint8_t>(x);
-  ptr[-1] = static_cast<std::uint8_t>(x >> 8);
-  ptr -= 2 * emit;
-  x >>= 16 * emit;
+/// only when it is emitted; the renormalization decision is data-dependent and would mispredict.
+[[gnu::always_inline]] inline std::uint32_t enc_put(std::uint32_t x, std::uint8_t*& ptr, const EntropyScratch::Sym& s) {
+  const bool emit = x >= s.x_max;
+  const std::uint16_t word = static_cast<std::uint16_t>(x);  // little-endian host
+  std::memcpy(ptr - 2, &word, 2);
+  ptr = emit ? ptr - 2 : ptr;
+  x = emit ? x >> 16 : x;
   const std::uint32_t q = static_cast<std::uint32_t>((std::uint64_t{x} * s.rcp_freq) >> 32) >> s.rcp_shift;
-  x = x + s.bias + q * s.cmpl_freq;
+  return x + s.bias + q * s.cmpl_freq;
 }
 
 void write_table(ByteWriter& w, const Freqs& f) {
@@ -140,25 +140,42 @@ template <bool kBase, bool kMap>
 std::uint8_t* encode_symbols(std::span<const std::uint8_t> raw, const std::uint8_t* base, const std::uint8_t* map,
                              const EntropyScratch::Sym* table, std::uint8_t* ptr, std::uint32_t* x) {
   const Quarters qs(raw.size());
-  auto put = [&](int q, std::size_t r) {
-    const std::size_t i = qs.begin[q] + r;
-    const std::uint32_t c = (kBase ? base[i] : 0u) + (kMap ? map[r ? raw[i - 1] : 0] : 0u);
-    enc_put(x[q], ptr, table[c * 256 + raw[i]]);
+  const std::uint8_t* src[kStates];
+  const std::uint8_t* bs[kStates];
+  for (int q = 0; q < kStates; ++q) src[q] = raw.data() + qs.begin[q], bs[q] = base + qs.begin[q];
+  std::uint32_t x0 = x[0], x1 = x[1], x2 = x[2], x3 = x[3];
+  // Symbol r of quarter q (its context from the quarter's previous symbol, 0 for the first).
+  auto sym = [&](int q, std::size_t r) -> const EntropyScratch::Sym& {
+    const std::uint32_t c = (kBase ? bs[q][r] : 0u) + (kMap ? map[r ? src[q][r - 1] : 0] : 0u);
+    return table[c * 256 + src[q][r]];
   };
   // Exactly the reverse of the decoder's order: rounds backwards, quarters 3..0 within a round.
   std::size_t r = qs.len;
   while (r > qs.size[kStates - 1]) {  // the rounds in which the last quarters have run out
     --r;
-    for (int q = kStates - 1; q >= 0; --q)
-      if (r < qs.size[q]) put(q, r);
+    if (r < qs.size[3]) x3 = enc_put(x3, ptr, sym(3, r));
+    if (r < qs.size[2]) x2 = enc_put(x2, ptr, sym(2, r));
+    if (r < qs.size[1]) x1 = enc_put(x1, ptr, sym(1, r));
+    if (r < qs.size[0]) x0 = enc_put(x0, ptr, sym(0, r));
   }
-  while (r > 0) {
+  while (r > 1) {
     --r;
-    put(3, r);
-    put(2, r);
-    put(1, r);
-    put(0, r);
+    auto at = [&](int q) -> const EntropyScratch::Sym& {
+      const std::uint32_t c = (kBase ? bs[q][r] : 0u) + (kMap ? map[src[q][r - 1]] : 0u);
+      return table[c * 256 + src[q][r]];
+    };
+    x3 = enc_put(x3, ptr, at(3));
+    x2 = enc_put(x2, ptr, at(2));
+    x1 = enc_put(x1, ptr, at(1));
+    x0 = enc_put(x0, ptr, at(0));
   }
+  if (r == 1) {
+    x3 = enc_put(x3, ptr, sym(3, 0));
+    x2 = enc_put(x2, ptr, sym(2, 0));
+    x1 = enc_put(x1, ptr, sym(1, 0));
+    x0 = enc_put(x0, ptr, sym(0, 0));
+  }
+  x[0] = x0, x[1] = x1, x[2] = x2, x[3] = x3;
   return ptr;
 }
 
@@ -254,47 +271,53 @@ std::string read_table(ByteReader& r, std::uint32_t* tab) {
   return "";
 }
 
-inline std::uint32_t load16(const std::uint8_t* p) { return std::uint32_t(p[0]) | std::uint32_t(p[1]) << 8; }
-
 template <bool kBase, bool kMap>
 std::string rans_decode_loop(const std::uint32_t* tab, const std::uint32_t* x_in, const std::uint8_t* p,
                              const std::uint8_t* end, std::uint8_t* out, std::size_t n, const std::uint8_t* base,
                              const std::uint8_t* map) {
   const Quarters qs(n);
-  std::uint32_t x[kStates] = {x_in[0], x_in[1], x_in[2], x_in[3]};
-  std::uint32_t prev[kStates] = {0, 0, 0, 0};
+  std::uint8_t* dst[kStates];
+  const std::uint8_t* bs[kStates];
+  for (int q = 0; q < kStates; ++q) dst[q] = out + qs.begin[q], bs[q] = base + qs.begin[q];
+  std::uint32_t x0 = x_in[0], x1 = x_in[1], x2 = x_in[2], x3 = x_in[3];
+  std::uint32_t prev0 = 0, prev1 = 0, prev2 = 0, prev3 = 0;
+  // One symbol of quarter q; `checked` guards the word it may read (off the fast path).
   bool short_input = false;
-  // Branch-free renormalization: the next word is loaded speculatively (0 past the end, which
-  // is reported below) and taken only when the state fell under L.
-  auto step = [&](int q, std::size_t r) {
-    const std::size_t i = qs.begin[q] + r;
-    std::uint32_t s = x[q];
-    const std::uint32_t c = (kBase ? base[i] : 0u) + (kMap ? map[prev[q]] : 0u);
-    const std::uint32_t e = tab[(c << kScaleBits) | (s & (kScale - 1))];
-    s = (((e >> 8) & (kScale - 1)) + 1) * (s >> kScaleBits) + (e >> 20);
+  auto step = [&](std::uint32_t& x, std::uint32_t& prev, int q, std::size_t r, bool checked) {
+    const std::uint32_t c = (kBase ? bs[q][r] : 0u) + (kMap ? map[prev] : 0u);
+    const std::uint32_t e = tab[(c << kScaleBits) | (x & (kScale - 1))];
+    std::uint32_t s = (((e >> 8) & (kScale - 1)) + 1) * (x >> kScaleBits) + (e >> 20);
     const bool take = s < kL;
-    const bool have = end - p >= 2;
-    const std::uint32_t word = have ? load16(p) : 0u;
-    short_input |= take & !have;
-    x[q] = take ? (s << 16) | word : s;
+    bool have = true;
+    if (checked) {
+      have = end - p >= 2;
+      short_input |= take & !have;
+    }
+    std::uint16_t word = 0;
+    if (!checked || have) std::memcpy(&word, p, 2);
+    x = take ? (s << 16) | word : s;
     p += 2 * (take & have);
-    prev[q] = e & 0xff;
-    out[i] = static_cast<std::uint8_t>(e);
+    prev = e & 0xff;
+    dst[q][r] = static_cast<std::uint8_t>(e);
   };
   std::size_t r = 0;
-  for (const std::size_t full = qs.size[kStates - 1]; r < full; ++r) {
-    step(0, r);
-    step(1, r);
-    step(2, r);
-    step(3, r);
+  const std::size_t full = qs.size[kStates - 1];
+  // A round reads at most 8 bytes: while that many remain, no per-symbol bounds check.
+  for (; r < full && end - p >= 8; ++r) {
+    step(x0, prev0, 0, r, false);
+    step(x1, prev1, 1, r, false);
+    step(x2, prev2, 2, r, false);
+    step(x3, prev3, 3, r, false);
   }
-  for (; r < qs.len; ++r)
-    for (int q = 0; q < kStates; ++q)
-      if (r < qs.size[q]) step(q, r);
+  for (; r < qs.len; ++r) {
+    if (r < qs.size[0]) step(x0, prev0, 0, r, true);
+    if (r < qs.size[1]) step(x1, prev1, 1, r, true);
+    if (r < qs.size[2]) step(x2, prev2, 2, r, true);
+    if (r < qs.size[3]) step(x3, prev3, 3, r, true);
+  }
   if (short_input) return "rANS data ends early";
   if (p != end) return "rANS data has " + std::to_string(end - p) + " trailing bytes";
-  for (std::uint32_t s : x)
-    if (s != kL) return "rANS final state mismatch (corrupt data)";
+  if (x0 != kL || x1 != kL || x2 != kL || x3 != kL) return "rANS final state mismatch (corrupt data)";
   return "";
 }
 

@@ -110,7 +110,8 @@ struct Item {  // a point's Morton code and index, when they do not fit one 64-b
 
 struct ChunkScratch {
   ScratchBuffer<std::uint64_t> codes, cells, level_a, level_b;
-  ScratchBuffer<std::uint32_t> counts, order;
+  ScratchBuffer<std::uint32_t> counts;
+  ScratchBuffer<std::uint8_t> r8, g8, b8;  ///< the chunk's points' colours in curve order
   std::vector<ScratchBuffer<std::uint8_t>> occ;
   ScratchBuffer<std::uint8_t> cnt, g, r, b, zg, zr, zb, base;
   std::vector<std::uint8_t> out;
@@ -128,20 +129,21 @@ struct EncodeWork {
 
 constexpr int kDigitBits = 11, kBuckets = 1 << kDigitBits, kMaxPasses = 6;
 
-/// Codes one chunk: its points' sorted Morton codes and their indices into the cloud.
-void encode_chunk(const Settings& s, int D, std::span<const std::uint64_t> codes, std::span<const std::uint32_t> order,
-                  std::span<const Point> cloud, ChunkScratch& sc) {
+/// Codes one chunk: its points' sorted Morton codes, with their colours in sc.r8/g8/b8.
+void encode_chunk(const Settings& s, int D, std::span<const std::uint64_t> codes, ChunkScratch& sc) {
   const Maps& mp = maps();
   const std::size_t n = codes.size();
   // Cells and counts.
   std::uint64_t* cell = sc.cells.resize(n);
   std::uint32_t* count = sc.counts.resize(n);
   std::size_t cells = 0;
+  std::uint32_t most = 1;
   for (std::size_t i = 0; i < n;) {
     std::size_t j = i + 1;
     while (j < n && codes[j] == codes[i]) ++j;
     cell[cells] = codes[i];
     count[cells++] = static_cast<std::uint32_t>(j - i);
+    most = std::max(most, static_cast<std::uint32_t>(j - i));
     i = j;
   }
   sc.cells.truncate(cells);
@@ -157,20 +159,16 @@ void encode_chunk(const Settings& s, int D, std::span<const std::uint64_t> codes
     for (std::size_t c = 0; c < cells; ++c) {
       const std::uint32_t k = count[c];
       std::uint32_t sr = 0, sg = 0, sb = 0;
-      for (std::uint32_t j = 0; j < k; ++j, ++i) {
-        const Point& p = cloud[order[i]];
-        sr += p.r, sg += p.g, sb += p.b;
-      }
+      for (std::uint32_t j = 0; j < k; ++j, ++i) sr += sc.r8[i], sg += sc.g8[i], sb += sc.b8[i];
       R[c] = static_cast<std::uint8_t>(((sr + k / 2) / k) >> shift);
       G[c] = static_cast<std::uint8_t>(((sg + k / 2) / k) >> shift);
       B[c] = static_cast<std::uint8_t>(((sb + k / 2) / k) >> shift);
     }
   } else {
     for (std::size_t i = 0; i < n; ++i) {
-      const Point& p = cloud[order[i]];
-      R[i] = static_cast<std::uint8_t>(p.r >> shift);
-      G[i] = static_cast<std::uint8_t>(p.g >> shift);
-      B[i] = static_cast<std::uint8_t>(p.b >> shift);
+      R[i] = static_cast<std::uint8_t>(sc.r8[i] >> shift);
+      G[i] = static_cast<std::uint8_t>(sc.g8[i] >> shift);
+      B[i] = static_cast<std::uint8_t>(sc.b8[i] >> shift);
     }
   }
 
@@ -215,7 +213,11 @@ void encode_chunk(const Settings& s, int D, std::span<const std::uint64_t> codes
   }
   for (std::size_t l = 0; l < levels; ++l) put_block(w, sc.occ[l].span(), s.entropy, {}, mp.occ, kOccContexts, sc.entropy);
 
-  if (!s.merge) {
+  if (!s.merge && most == 1) {  // no two points share a cell: a constant block of zeros
+    w.u8(1);
+    w.u8(0);
+    w.varint(0);
+  } else if (!s.merge) {
     std::uint8_t* cnt = sc.cnt.resize(cells);
     sc.overflow.clear();
     for (std::size_t c = 0; c < cells; ++c) {
@@ -302,6 +304,53 @@ void team_radix_sort(unsigned t, unsigned threads, std::vector<T>& items, std::v
   sync();
 }
 
+enum class KeyMode { colour, index, pair };
+
+/// What the key builder needs: the cloud, 1 / step and the grid cell of the bounding box corner.
+struct KeyJob {
+  const Point* cloud;
+  double inv;
+  double off[3];
+};
+
+/// Sort keys of points [i0, i1): q = round(p / step) (via 1.5·2^52: one add and one subtract, no
+/// libm call) minus the box corner, interleaved by `morton`, packed as `mode` says.
+template <class Morton>
+[[gnu::always_inline]] inline void fill_keys_impl(const KeyJob& j, KeyMode mode, int ib, std::size_t i0,
+                                                  std::size_t i1, std::uint64_t* keys, Item* items, Morton morton) {
+  constexpr double kRound = 6755399441055744.0;
+  for (std::size_t i = i0; i < i1; ++i) {
+    const Point& p = j.cloud[i];
+    const auto x = static_cast<std::uint32_t>(static_cast<std::int64_t>(((p.x * j.inv) + kRound) - kRound - j.off[0]));
+    const auto y = static_cast<std::uint32_t>(static_cast<std::int64_t>(((p.y * j.inv) + kRound) - kRound - j.off[1]));
+    const auto z = static_cast<std::uint32_t>(static_cast<std::int64_t>(((p.z * j.inv) + kRound) - kRound - j.off[2]));
+    const std::uint64_t code = morton(x, y, z);
+    if (mode == KeyMode::colour)
+      keys[i] = code << 24 | std::uint64_t{p.r} | std::uint64_t{p.g} << 8 | std::uint64_t{p.b} << 16;
+    else if (mode == KeyMode::index)
+      keys[i] = code << ib | i;
+    else
+      items[i] = {code, static_cast<std::uint32_t>(i)};
+  }
+}
+
+#if defined(__x86_64__)
+[[gnu::target("bmi2")]] void fill_keys_bmi2(const KeyJob& j, KeyMode mode, int ib, std::size_t i0, std::size_t i1,
+                                            std::uint64_t* keys, Item* items) {
+  fill_keys_impl(j, mode, ib, i0, i1, keys, items, PdepMorton{});
+}
+#endif
+
+void fill_keys(const KeyJob& j, KeyMode mode, int ib, std::size_t i0, std::size_t i1, std::uint64_t* keys, Item* items) {
+#if defined(__x86_64__)
+  static const bool pdep = pdep_is_fast();
+  if (pdep) return fill_keys_bmi2(j, mode, ib, i0, i1, keys, items);
+#endif
+  static const MortonTable table;
+  fill_keys_impl(j, mode, ib, i0, i1, keys, items,
+                 [](std::uint32_t x, std::uint32_t y, std::uint32_t z) { return table.encode(x, y, z); });
+}
+
 class FoveaCodec final : public Codec {
  public:
   explicit FoveaCodec(Settings s) : s_(s) {}
@@ -364,22 +413,19 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
     throw std::invalid_argument("fovea codec: the cloud spans " + std::to_string(extent) + " steps of " +
                                 std::to_string(step) + " m, more than 2^21; use a larger step_m");
   const int D = extent ? 32 - std::countl_zero(extent) : 0;
-  const double off[3] = {double(qmin[0]), double(qmin[1]), double(qmin[2])};
-  static const MortonTable morton;
-  auto code_of = [&](const Point& p) {
-    return morton.encode(static_cast<std::uint32_t>(static_cast<std::int64_t>(grid(p.x) - off[0])),
-                         static_cast<std::uint32_t>(static_cast<std::int64_t>(grid(p.y) - off[1])),
-                         static_cast<std::uint32_t>(static_cast<std::int64_t>(grid(p.z) - off[2])));
-  };
+  const KeyJob job{cloud.data(), inv, {double(qmin[0]), double(qmin[1]), double(qmin[2])}};
 
   // A thread_local is not captured by lambdas (each thread would see its own): take a reference.
   thread_local EncodeWork caller_work;
   EncodeWork& wk = caller_work;
   const unsigned threads = static_cast<unsigned>(
       std::clamp<std::size_t>(resolve_threads(s_.threads), 1, std::max<std::size_t>(1, n / 16384)));
+  // The sort key: the Morton code over the point's colour (no gather after the sort), or over
+  // its index, or beside its index when neither fits 64 bits.
   const int ib = n > 1 ? 64 - std::countl_zero(std::uint64_t{n - 1}) : 0;  // index bits
-  const bool packed = 3 * D + ib <= 64;
-  const int lo_bit = packed ? ib : 0, hi_bit = lo_bit + 3 * D;
+  const KeyMode mode = 3 * D + 24 <= 64 ? KeyMode::colour : 3 * D + ib <= 64 ? KeyMode::index : KeyMode::pair;
+  const bool packed = mode != KeyMode::pair;
+  const int lo_bit = mode == KeyMode::colour ? 24 : mode == KeyMode::index ? ib : 0, hi_bit = lo_bit + 3 * D;
   const int passes = (hi_bit - lo_bit + kDigitBits - 1) / kDigitBits;
   wk.hist.assign(std::size_t(threads) * kMaxPasses * kBuckets * 2, 0);  // two copies a member
   if (packed) {
@@ -413,13 +459,12 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
         for (int d = 0; d < kBuckets; ++d) a[d] += b[d];
       }
     };
+    fill_keys(job, mode, ib, i0, i1, wk.keys.data(), wk.items.data());
     if (packed) {
-      std::uint64_t* keys = wk.keys.data();
-      for (std::size_t i = i0; i < i1; ++i) keys[i] = code_of(cloud[i]) << ib | i;
+      const std::uint64_t* keys = wk.keys.data();
       count([&](std::size_t i) { return keys[i] >> lo_bit; });
     } else {
-      Item* items = wk.items.data();
-      for (std::size_t i = i0; i < i1; ++i) items[i] = {code_of(cloud[i]), static_cast<std::uint32_t>(i)};
+      const Item* items = wk.items.data();
       count([&](std::size_t i) { return items[i].code; });
     }
     sync();
@@ -450,20 +495,27 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
       ChunkScratch& sc = wk.chunks[k];
       const std::size_t b = wk.chunk_begin[k], e = wk.chunk_begin[k + 1];
       std::uint64_t* codes = sc.codes.resize(e - b);
-      std::uint32_t* order = sc.order.resize(e - b);
-      if (packed) {
-        const std::uint64_t imask = ib ? (std::uint64_t{1} << ib) - 1 : 0;
+      std::uint8_t* r8 = sc.r8.resize(e - b);
+      std::uint8_t* g8 = sc.g8.resize(e - b);
+      std::uint8_t* b8 = sc.b8.resize(e - b);
+      if (mode == KeyMode::colour) {
         for (std::size_t i = b; i < e; ++i) {
-          codes[i - b] = wk.keys[i] >> ib;
-          order[i - b] = static_cast<std::uint32_t>(wk.keys[i] & imask);
+          const std::uint64_t k = wk.keys[i];
+          codes[i - b] = k >> 24;
+          r8[i - b] = static_cast<std::uint8_t>(k);
+          g8[i - b] = static_cast<std::uint8_t>(k >> 8);
+          b8[i - b] = static_cast<std::uint8_t>(k >> 16);
         }
       } else {
+        const std::uint64_t imask = ib ? (std::uint64_t{1} << ib) - 1 : 0;
         for (std::size_t i = b; i < e; ++i) {
-          codes[i - b] = wk.items[i].code;
-          order[i - b] = wk.items[i].index;
+          const std::uint64_t k = packed ? wk.keys[i] : 0;
+          codes[i - b] = packed ? k >> ib : wk.items[i].code;
+          const Point& p = cloud[packed ? k & imask : wk.items[i].index];
+          r8[i - b] = p.r, g8[i - b] = p.g, b8[i - b] = p.b;
         }
       }
-      encode_chunk(s_, D, sc.codes.span(), sc.order.span(), cloud, sc);
+      encode_chunk(s_, D, sc.codes.span(), sc);
     }
   };
   if (threads == 1) {

@@ -5,6 +5,10 @@
 #include <array>
 #include <cstdint>
 #include <vector>
+#if defined(__x86_64__)
+#include <cpuid.h>
+#include <immintrin.h>
+#endif
 
 namespace fovea::codec::detail {
 
@@ -46,6 +50,35 @@ struct MortonTable {
     return axis(x) | axis(y) << 1 | axis(z) << 2;
   }
 };
+
+#if defined(__x86_64__)
+/// The same with BMI2's pdep (three instructions); only where pdep_is_fast().
+struct PdepMorton {
+  [[gnu::target("bmi2")]] std::uint64_t operator()(std::uint32_t x, std::uint32_t y, std::uint32_t z) const {
+    return _pdep_u64(x, 0x1249249249249249ull) | _pdep_u64(y, 0x2492492492492492ull) |
+           _pdep_u64(z, 0x4924924924924924ull);
+  }
+};
+#endif
+
+/// Whether the CPU has BMI2 and runs pdep in hardware: Intel, and AMD from Zen 3 (family 19h) on;
+/// Zen 1 and 2 microcode it at tens of cycles, slower than the table.
+inline bool pdep_is_fast() {
+#if defined(__x86_64__)
+  __builtin_cpu_init();
+  if (!__builtin_cpu_supports("bmi2")) return false;
+  unsigned a = 0, b = 0, c = 0, d = 0;
+  if (!__get_cpuid(0, &a, &b, &c, &d)) return false;
+  if (b == 0x756e6547) return true;  // "GenuineIntel"
+  if (b != 0x68747541) return false;  // not "AuthenticAMD"
+  if (!__get_cpuid(1, &a, &b, &c, &d)) return false;
+  unsigned family = (a >> 8) & 0xf;
+  if (family == 0xf) family += (a >> 20) & 0xff;
+  return family >= 0x19;
+#else
+  return false;
+#endif
+}
 
 /// Stable LSD radix sort of `items` by bits [lo, hi) of key(item) (11-bit digits); `tmp` is
 /// scratch. Digits in which every key agrees are skipped. The sorted items end up in `items`.
