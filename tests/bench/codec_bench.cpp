@@ -4,7 +4,9 @@
 // on all threads, and `raw`. Prints a table and writes JSON; every figure is measured here.
 //
 //   build/bin/bench_codec [--repeat N] [--json out.json] [--data DIR] [--cloud NAME]... [--only SUBSTR]
-//                         [--no-metrics]
+//                         [--spec NAME:k=v,...]... [--no-metrics]
+// --only keeps the configurations whose spec contains SUBSTR (or whose level is SUBSTR); --spec
+// replaces the list by the given codecs.
 // Times are the fastest of N encodes (N decodes) of the same cloud after one warm-up call, as the
 // machine is shared and slower runs measure other people's jobs; the JSON also has the medians.
 // Encode includes the envelope and checksum, decode verifies them. Encoders keep scratch memory
@@ -73,7 +75,9 @@ std::vector<Config> configs() {
     bool merge;
   };
   // pointResolution and colorBitResolution of PCL's compression profiles; LOW_RES voxelizes at
-  // the 1 cm octree resolution (one point per occupied voxel), which fovea's merge=true matches.
+  // the 1 cm octree resolution (one point per occupied voxel, at the voxel's centre), which
+  // fovea's merge=true matches, with the point at its voxel's centroid to 5 mm
+  // (merge_refine_bits=1).
   const Pcl pcl[] = {{"LOW", "LOW_RES_ONLINE_COMPRESSION_WITH_COLOR", 0.01, 4, true},
                      {"MED", "MED_RES_ONLINE_COMPRESSION_WITH_COLOR", 0.005, 5, false},
                      {"HIGH", "HIGH_RES_ONLINE_COMPRESSION_WITH_COLOR", 0.0001, 7, false}};
@@ -84,8 +88,9 @@ std::vector<Config> configs() {
     const std::string common = std::string("step_m=") + step + ",color_bits=" + std::to_string(p.bits);
     out.push_back({p.name, std::string("pcl_octree:profile=") + p.profile, p.step, p.bits});
     out.push_back({p.name, "draco:" + common, p.step, p.bits});
-    out.push_back({p.name, "fovea:" + common + (p.merge ? ",merge=true" : "") + ",threads=1", p.step, p.bits});
-    out.push_back({p.name, "fovea:" + common + (p.merge ? ",merge=true" : ""), p.step, p.bits, 0});
+    const std::string merge = p.merge ? ",merge=true,merge_refine_bits=1" : "";
+    out.push_back({p.name, "fovea:" + common + merge + ",threads=1", p.step, p.bits});
+    out.push_back({p.name, "fovea:" + common + merge, p.step, p.bits, 0});
   }
   out.push_back({"lossless", "fovea:step_m=0.001,color_bits=8,threads=1", 0.001, 8});
   out.push_back({"lossless", "fovea:step_m=0.001,color_bits=8,threads=2", 0.001, 8, 2});
@@ -103,7 +108,7 @@ nlohmann::json number_or_null(double v) { return std::isfinite(v) ? nlohmann::js
 int main(int argc, char** argv) {
   int repeat = 5;
   std::string json_path, data = fovea::test::data_dir(), only;
-  std::vector<std::string> clouds;
+  std::vector<std::string> clouds, specs;
   bool metrics = true;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -126,9 +131,11 @@ int main(int argc, char** argv) {
       only = next();
     else if (a == "--no-metrics")
       metrics = false;
+    else if (a == "--spec")
+      specs.push_back(next());
     else {
       std::cerr << "usage: bench_codec [--repeat N] [--json FILE] [--data DIR] [--cloud NAME]... [--only SUBSTR] "
-                   "[--no-metrics]\n";
+                   "[--spec NAME:k=v,...]... [--no-metrics]\n";
       return 2;
     }
   }
@@ -144,7 +151,21 @@ int main(int argc, char** argv) {
       return 2;
     }
     const Cloud cloud = fovea::load_cloud(path);
-    for (const Config& cfg : configs()) {
+    std::vector<Config> todo = configs();
+    if (!specs.empty()) {  // --spec: just these, step and colour bits from their settings
+      todo.clear();
+      for (const std::string& sp : specs) {
+        const fovea::CodecSpec cs = fovea::parse_codec_spec(sp, "--spec");
+        Config c{"custom", sp, 0, 8};
+        for (const auto& [k, v] : cs.params) {
+          if (k == "step_m") c.step_m = std::stod(v);
+          if (k == "color_bits") c.color_bits = std::stoi(v);
+          if (k == "threads" && v == "0") c.decode_threads = 0;
+        }
+        todo.push_back(c);
+      }
+    }
+    for (const Config& cfg : todo) {
       if (!only.empty() && cfg.spec.find(only) == std::string::npos && cfg.precision != only) continue;
       const auto c = codec::make_codec(fovea::parse_codec_spec(cfg.spec, "bench"), "bench");
       std::vector<std::uint8_t> bytes = codec::encode(*c, cloud);  // warm-up

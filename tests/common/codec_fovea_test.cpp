@@ -129,6 +129,30 @@ TEST(FoveaCodec, MergeKeepsOnePointPerCellWithTheMeanColour) {
   EXPECT_EQ(got[1].r, 200);
 }
 
+TEST(FoveaCodec, RefinedMergePutsEachCellsPointAtItsCentroid) {
+  // 1 cm cells, centroids on a 2.5 mm grid (2 bits). The first cell's points fall on fine cells
+  // x = 40, 42, 42 and y = 84, 86, 86: centroid (41, 85) → (0.1025, 0.2125); a lone point stays
+  // on its own fine cell.
+  const Cloud in = {{0.101f, 0.210f, 0.3f, 10, 20, 30}, {0.104f, 0.214f, 0.3f, 11, 20, 40}, {0.105f, 0.216f, 0.3f, 12, 23, 50},
+                    {0.5071f, 0.5f, 0.5f, 200, 100, 0}};
+  const DecodeResult r =
+      round_trip(*fovea({{"step_m", "0.01"}, {"merge", "true"}, {"merge_refine_bits", "2"}}), in);
+  ASSERT_TRUE(r.ok) << r.error;
+  ASSERT_EQ(r.points.size(), 2u);
+  const auto got = sorted(r.points);
+  EXPECT_NEAR(got[0].x, 0.1025, 1e-6);
+  EXPECT_NEAR(got[0].y, 0.2125, 1e-6);
+  EXPECT_NEAR(got[0].z, 0.3, 1e-6);
+  EXPECT_EQ(got[0].g, 21);
+  EXPECT_NEAR(got[1].x, 0.5075, 1e-6);
+  EXPECT_NEAR(got[1].y, 0.5, 1e-6);
+  // A cell is 2^k fine cells of the origin's grid: with k = 1 and a 5 mm fine grid, fine cells
+  // 0 and 1 (x in [-2.5, 7.5) mm) make one 1 cm cell, fine cell 2 starts the next.
+  const auto codec = fovea({{"step_m", "0.01"}, {"merge", "true"}, {"merge_refine_bits", "1"}});
+  EXPECT_EQ(round_trip(*codec, Cloud{{0.0001f, 0.f, 0.f}, {0.0074f, 0.f, 0.f}}).points.size(), 1u);
+  EXPECT_EQ(round_trip(*codec, Cloud{{0.0074f, 0.f, 0.f}, {0.0076f, 0.f, 0.f}}).points.size(), 2u);
+}
+
 TEST(FoveaCodec, OutputIsTheSameWhateverTheThreadCount) {
   const Cloud in = random_cloud(300000, 8);
   const auto ref = encode(*fovea({{"threads", "1"}}), in);
@@ -286,7 +310,8 @@ TEST(FoveaCodec, Office1BeatsPclAtEachOnlineProfilesPrecision) {
     Params fovea;
   };
   const Level levels[] = {
-      {"LOW_RES_ONLINE_COMPRESSION_WITH_COLOR", {{"step_m", "0.01"}, {"color_bits", "4"}, {"merge", "true"}}},
+      {"LOW_RES_ONLINE_COMPRESSION_WITH_COLOR",
+       {{"step_m", "0.01"}, {"color_bits", "4"}, {"merge", "true"}, {"merge_refine_bits", "1"}}},
       {"MED_RES_ONLINE_COMPRESSION_WITH_COLOR", {{"step_m", "0.005"}, {"color_bits", "5"}}},
       {"HIGH_RES_ONLINE_COMPRESSION_WITH_COLOR", {{"step_m", "0.0001"}, {"color_bits", "7"}}},
   };

@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   const Params settings[] = {{},
                              {{"color_bits", "4"}, {"step_m", "0.01"}},
                              {{"merge", "true"}, {"step_m", "0.05"}},
+                             {{"merge", "true"}, {"merge_refine_bits", "2"}, {"step_m", "0.02"}},
                              {{"entropy", "zstd"}},
                              {{"entropy", "stored"}},
                              {{"chunk_points", "1024"}, {"step_m", "0.002"}}};

@@ -9,7 +9,9 @@
 // stable LSD radix sort of the codes) and coded as an octree: one occupancy byte per internal node,
 // breadth first, each depth its own block whose context is the previous node's occupancy (its child
 // index if it has one child, else "several"). Points in the same cell are all kept (a per-cell
-// count), unless merge=true keeps one per cell with their mean colour (PCL's voxel-grid mode).
+// count), unless merge=true keeps one per cell with their mean colour (PCL's voxel-grid mode), at
+// the cell's centre or, with merge_refine_bits=k, at the centroid of the cell's points rounded to
+// a grid of step/2^k (coded as a cloud on that finer grid; the decoder does not tell them apart).
 //
 // Colour. Each channel is cut to color_bits (8 = lossless) and reconstructed at its bin centre.
 // Channels are decorrelated as G, R−G, B−G (mod 2^bits), predicted from the previous point along
@@ -63,6 +65,7 @@ struct Settings {
   double voxel_divisor = 8;
   int color_bits = 8;
   bool merge = false;
+  int merge_refine_bits = 0;  ///< merged points at their centroid on a grid of step / 2^bits
   EntropyOptions entropy;
   unsigned threads = 0;  ///< 0: one per hardware thread
   std::uint32_t chunk_points = 1u << 17;
@@ -133,15 +136,27 @@ constexpr int kDigitBits = 11, kBuckets = 1 << kDigitBits, kMaxPasses = 6;
 void encode_chunk(const Settings& s, int D, std::span<const std::uint64_t> codes, ChunkScratch& sc) {
   const Maps& mp = maps();
   const std::size_t n = codes.size();
-  // Cells and counts.
+  // Cells and counts. A refined merge groups the fine-grid codes by their coarse cell (the code
+  // without its last 3·bits bits) and puts the cell's point at their centroid on the fine grid,
+  // which stays inside the coarse cell, so the cells stay in curve order.
   std::uint64_t* cell = sc.cells.resize(n);
   std::uint32_t* count = sc.counts.resize(n);
   std::size_t cells = 0;
   std::uint32_t most = 1;
+  const int group = s.merge ? 3 * s.merge_refine_bits : 0;
   for (std::size_t i = 0; i < n;) {
     std::size_t j = i + 1;
-    while (j < n && codes[j] == codes[i]) ++j;
-    cell[cells] = codes[i];
+    while (j < n && codes[j] >> group == codes[i] >> group) ++j;
+    if (group == 0) {
+      cell[cells] = codes[i];
+    } else {
+      std::uint64_t sx = 0, sy = 0, sz = 0;
+      for (std::size_t k = i; k < j; ++k)
+        sx += morton_compact(codes[k]), sy += morton_compact(codes[k] >> 1), sz += morton_compact(codes[k] >> 2);
+      const std::uint64_t m = j - i;
+      cell[cells] = morton_encode(static_cast<std::uint32_t>((sx + m / 2) / m), static_cast<std::uint32_t>((sy + m / 2) / m),
+                                  static_cast<std::uint32_t>((sz + m / 2) / m));
+    }
     count[cells++] = static_cast<std::uint32_t>(j - i);
     most = std::max(most, static_cast<std::uint32_t>(j - i));
     i = j;
@@ -360,7 +375,9 @@ class FoveaCodec final : public Codec {
   std::string settings() const override {
     std::ostringstream o;
     o << "step_m=" << s_.step_m << ",voxel_divisor=" << s_.voxel_divisor << ",color_bits=" << s_.color_bits
-      << ",merge=" << (s_.merge ? "true" : "false") << ",entropy="
+      << ",merge=" << (s_.merge ? "true" : "false");
+    if (s_.merge && s_.merge_refine_bits) o << ",merge_refine_bits=" << s_.merge_refine_bits;
+    o << ",entropy="
       << (s_.entropy.mode == EntropyMode::rans ? "rans" : s_.entropy.mode == EntropyMode::zstd ? "zstd" : "stored");
     if (s_.entropy.mode == EntropyMode::zstd) o << ",zstd_level=" << s_.entropy.zstd_level;
     o << ",threads=" << s_.threads << ",chunk_points=" << s_.chunk_points;
@@ -379,7 +396,10 @@ class FoveaCodec final : public Codec {
 
 void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContext& ctx, std::vector<std::uint8_t>& out) const {
   const std::size_t n = cloud.size();
-  const double step = ctx.voxel_size_m > 0 ? std::max(s_.step_m, ctx.voxel_size_m / s_.voxel_divisor) : s_.step_m;
+  const double cell_step = ctx.voxel_size_m > 0 ? std::max(s_.step_m, ctx.voxel_size_m / s_.voxel_divisor) : s_.step_m;
+  // A refined merge quantizes on a grid 2^bits finer and merges blocks of (2^bits)^3 fine cells.
+  const int refine = s_.merge ? s_.merge_refine_bits : 0;
+  const double step = cell_step / (1 << refine);
   if (!(step >= kMinStep && step <= kMaxStep))
     throw std::invalid_argument("fovea codec: geometry step " + std::to_string(step) + " m is out of range");
   const double inv = 1.0 / step;
@@ -406,7 +426,8 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
     if (!(std::abs(g0) < kMaxGrid && std::abs(g1) < kMaxGrid))
       throw std::invalid_argument("fovea codec: the cloud lies too far from the origin for a step of " +
                                   std::to_string(step) + " m");
-    qmin[a] = static_cast<std::int32_t>(g0);
+    // A multiple of 2^refine, so that merged cells are aligned with the origin's grid.
+    qmin[a] = static_cast<std::int32_t>(std::floor(g0 / (1 << refine)) * (1 << refine));
     extent = std::max(extent, static_cast<std::uint32_t>(static_cast<std::int64_t>(g1) - qmin[a]));
   }
   if (extent >= (1u << kMaxDepth))
@@ -476,8 +497,10 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
                       sync);
     // 3. Chunk boundaries (every chunk_points points, moved to the next cell boundary).
     if (t == 0) {
-      const std::uint64_t cmask = ~std::uint64_t{0} << lo_bit;
-      auto code_at = [&](std::size_t i) { return packed ? wk.keys[i] & cmask : wk.items[i].code; };
+      // Cells (merged blocks of cells, with refine) must not straddle two chunks.
+      auto code_at = [&](std::size_t i) {
+        return packed ? wk.keys[i] >> (lo_bit + 3 * refine) : wk.items[i].code >> (3 * refine);
+      };
       wk.chunk_begin.clear();
       for (std::size_t b = 0; b < n;) {
         wk.chunk_begin.push_back(b);
@@ -744,6 +767,9 @@ std::unique_ptr<Codec> make_fovea(const Params& params, const std::string& where
         s.merge = false;
       else
         bad(k, v, "true or false");
+    } else if (k == "merge_refine_bits") {
+      if (!parse_double(v, d) || d != std::floor(d) || d < 0 || d > 4) bad(k, v, "an integer in 0..4");
+      s.merge_refine_bits = static_cast<int>(d);
     } else if (k == "entropy") {
       if (v == "rans")
         s.entropy.mode = EntropyMode::rans;
@@ -764,8 +790,8 @@ std::unique_ptr<Codec> make_fovea(const Params& params, const std::string& where
       s.chunk_points = static_cast<std::uint32_t>(d);
     } else {
       throw_input_error(where, "codec 'fovea': unknown setting '" + k +
-                                   "' (known: step_m, voxel_divisor, color_bits, merge, entropy, zstd_level, threads, "
-                                   "chunk_points)");
+                                   "' (known: step_m, voxel_divisor, color_bits, merge, merge_refine_bits, entropy, zstd_level, "
+                                   "threads, chunk_points)");
     }
   }
   return std::make_unique<FoveaCodec>(s);
