@@ -142,7 +142,7 @@ std::uint8_t* encode_symbols(std::span<const std::uint8_t> raw, const std::uint8
   const Quarters qs(raw.size());
   const std::uint8_t* src[kStates];
   const std::uint8_t* bs[kStates];
-  for (int q = 0; q < kStates; ++q) src[q] = raw.data() + qs.begin[q], bs[q] = base + qs.begin[q];
+  for (int q = 0; q < kStates; ++q) src[q] = raw.data() + qs.begin[q], bs[q] = kBase ? base + qs.begin[q] : nullptr;
   std::uint32_t x0 = x[0], x1 = x[1], x2 = x[2], x3 = x[3];
   // Symbol r of quarter q (its context from the quarter's previous symbol, 0 for the first).
   auto sym = [&](int q, std::size_t r) -> const EntropyScratch::Sym& {
@@ -278,7 +278,7 @@ std::string rans_decode_loop(const std::uint32_t* tab, const std::uint32_t* x_in
   const Quarters qs(n);
   std::uint8_t* dst[kStates];
   const std::uint8_t* bs[kStates];
-  for (int q = 0; q < kStates; ++q) dst[q] = out + qs.begin[q], bs[q] = base + qs.begin[q];
+  for (int q = 0; q < kStates; ++q) dst[q] = out + qs.begin[q], bs[q] = kBase ? base + qs.begin[q] : nullptr;
   std::uint32_t x0 = x_in[0], x1 = x_in[1], x2 = x_in[2], x3 = x_in[3];
   std::uint32_t prev0 = 0, prev1 = 0, prev2 = 0, prev3 = 0;
   // One symbol of quarter q; `checked` guards the word it may read (off the fast path).
