@@ -32,6 +32,8 @@ find_package(embree 3 REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc)
+find_package(zstd REQUIRED)
+find_package(draco REQUIRED)
 find_package(Threads REQUIRED)
 
 # Where the real test data lives: ../shared/data next to the project root (overridable).

@@ -22,8 +22,11 @@ fovea_add_test(common_tests
   common/acuity_error_test.cpp
   common/robot/panda_test.cpp
   common/robot/dls_test.cpp
+  common/codec_fovea_test.cpp
+  common/codec_entropy_test.cpp
 )
-target_link_libraries(common_tests PRIVATE fovea_common ${PCL_LIBRARIES})
+target_link_libraries(common_tests PRIVATE fovea_common ZLIB::ZLIB ${PCL_LIBRARIES})
+target_include_directories(common_tests PRIVATE ${CMAKE_SOURCE_DIR}/common/src)  # codec internals
 target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 
 fovea_add_test(server_tests
@@ -94,4 +97,7 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_capture bench/capture_bench.cpp)
   fovea_target_options(bench_capture)
   target_link_libraries(bench_capture PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
+  add_executable(bench_codec bench/codec_bench.cpp)
+  fovea_target_options(bench_codec)
+  target_link_libraries(bench_codec PRIVATE fovea_common fovea_test_support nlohmann_json::nlohmann_json)
 endif()
