@@ -25,8 +25,31 @@ teleop:
 output:
   stats_out: ""                    # JSON lines, one per interval; the last one is the run's summary
   stats_interval_s: 1
-  dump_pcd_dir: ""                 # write every dump_every-th frame as PCD here
+  dump_pcd_dir: ""                 # write every dump_every-th frame as PCD (or PLY) here
   dump_every: 30
+  dump_format: pcd                 # pcd (XYZRGB) | ply (XYZRGB + region index), map frame O, metres
+handoff:                           # rendering handoff for a game engine (docs/HANDOFF.md)
+  target: ""                       # "" = off | shm:NAME (POSIX shared memory /NAME)
+  texture_width: 1024              # texels per row of the RGBA32F positions / RGBA8 colours
+  max_points: 524288               # capacity per frame; texture height = ceil(max_points / width)
+  min_splat_size_cm: 0.5           # splat size (w) of unsampled regions (fovea, FREF)
+viewer:                            # desktop window (--viewer) and offscreen snapshots (--snapshot)
+  enabled: false
+  width_px: 1280
+  height_px: 720
+  fov_y_deg: 60
+  eye_m: [0, 0, 0]                 # camera in the map frame O; the default is the Kinect's own view
+  target_m: [0, 0, 1]              # of a PCL cloud (y down, z forward), as office1.pcd; for a y-up
+  up: [0, -1, 0]                   # map looking along -z use target_m: [0, 0, -1], up: [0, 1, 0]
+  gaze_point: [0.5, 0.5]           # gaze "viewer" without a mouse (snapshots): fraction of width, height
+  color_regions: false             # colour points by region (key R)
+  show_robot: true                 # robot from its joint states (key B)
+  show_gaze: true                  # gaze marker in the window (key G)
+  splat_scale: 1.4                 # splat edge = scale x region voxel size (overlap closes gaps)
+  min_splat_px: 2                  # splat size bounds on screen
+  max_splat_px: 64
+  snapshot: ""                     # PNG of the operator's view of the last frame, written at exit
+  snapshot_regions: false          # the snapshot with regions coloured
 logging:
   level: info
   file: ""

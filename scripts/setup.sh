@@ -13,7 +13,9 @@ PACKAGES=(
   libeigen3-dev libpcl-dev libopencv-dev libembree-dev
   libboost-dev libboost-program-options-dev libyaml-cpp-dev libspdlog-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev libzstd-dev zlib1g-dev libdraco-dev libssl-dev
-  python3
+  python3 python3-numpy
+  libglfw3-dev libgl-dev libegl-dev libegl-mesa0 libgl1-mesa-dri libpng-dev
+  xvfb xauth imagemagick
 )
 
 missing=()

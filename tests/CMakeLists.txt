@@ -50,6 +50,34 @@ target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core n
 fovea_add_test(streaming_tests remote_server/net/streaming_test.cpp)
 target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog)
 
+# Rendering handoff (shared memory, textures, exports) and the viewer's pure parts.
+fovea_add_test(handoff_tests
+  operator_client/handoff/texture_conversion_test.cpp
+  operator_client/handoff/shm_handoff_test.cpp
+  operator_client/handoff/c_header_check.c
+  operator_client/handoff/c_header_test.cpp
+  operator_client/handoff/frame_export_test.cpp
+  operator_client/handoff/handoff_config_test.cpp
+  operator_client/viewer/camera_test.cpp
+)
+target_link_libraries(handoff_tests PRIVATE fovea_client_core Threads::Threads)
+
+# The viewer's OpenGL side: offscreen snapshots of a real frame (EGL + Mesa), and the window
+# under Xvfb streaming from a real server (skips without Xvfb).
+if(FOVEA_WITH_VIEWER)
+  fovea_add_test(viewer_tests operator_client/viewer/snapshot_test.cpp)
+  target_link_libraries(viewer_tests PRIVATE fovea_client_viewer PNG::PNG)
+  add_test(NAME viewer_xvfb COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/operator_client/viewer/viewer_xvfb_test.sh
+           ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+  set_tests_properties(viewer_xvfb PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
+endif()
+
+# The handoff written by the real client (streaming from a real server on loopback), read back by
+# the example reader and by a Python script, checked against the client's own PLY dumps.
+add_test(NAME handoff_e2e COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/operator_client/handoff/handoff_e2e_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(handoff_e2e PROPERTIES TIMEOUT 120)
+
 # The command-line contract, exit codes included, exercised on the real binaries.
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
@@ -69,6 +97,9 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_foveation bench/foveation_bench.cpp)
   fovea_target_options(bench_foveation)
   target_link_libraries(bench_foveation PRIVATE fovea_common fovea_test_support benchmark::benchmark)
+  add_executable(bench_handoff bench/handoff_bench.cpp)
+  fovea_target_options(bench_handoff)
+  target_link_libraries(bench_handoff PRIVATE fovea_client_core fovea_test_support benchmark::benchmark)
   add_executable(bench_robot bench/robot_bench.cpp)
   fovea_target_options(bench_robot)
   target_link_libraries(bench_robot PRIVATE fovea_client_core fovea_server_core benchmark::benchmark)

@@ -70,6 +70,56 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     s.get("dump_pcd_dir", c.dump_pcd_dir);
     s.get("dump_every", c.dump_every);
     if (c.dump_every < 1) s.fail("dump_every", "must be >= 1");
+    s.get("dump_format", c.dump_format);
+    if (c.dump_format != "pcd" && c.dump_format != "ply") s.fail("dump_format", "must be pcd or ply");
+    s.finish();
+  }
+  {
+    YamlSection s = top.section("handoff");
+    std::string target;
+    s.get("target", target);
+    if (!target.empty()) c.handoff.name = handoff::parse_handoff_target(target, where + ": handoff.target");
+    s.get("texture_width", c.handoff.texture_width);
+    if (c.handoff.texture_width < 1 || c.handoff.texture_width > 16384) s.fail("texture_width", "must be in 1..16384");
+    s.get("max_points", c.handoff.max_points);
+    if (c.handoff.max_points < 1 || c.handoff.max_points > 16384u * c.handoff.texture_width)
+      s.fail("max_points", "must be in 1..16384 * texture_width");
+    s.get("min_splat_size_cm", c.handoff.min_splat_size_cm);
+    if (!(c.handoff.min_splat_size_cm > 0)) s.fail("min_splat_size_cm", "must be > 0");
+    s.finish();
+  }
+  {
+    YamlSection s = top.section("viewer");
+    viewer::ViewerConfig& v = c.viewer;
+    s.get("enabled", v.enabled);
+    s.get("width_px", v.width_px);
+    s.get("height_px", v.height_px);
+    if (v.width_px < 16 || v.width_px > 8192 || v.height_px < 16 || v.height_px > 8192)
+      s.fail("width_px", "width_px and height_px must be in 16..8192");
+    s.get("fov_y_deg", v.fov_y_deg);
+    if (!(v.fov_y_deg > 1 && v.fov_y_deg < 170)) s.fail("fov_y_deg", "must be in (1, 170)");
+    s.get("eye_m", v.eye_m);
+    s.get("target_m", v.target_m);
+    s.get("up", v.up);
+    const double dx = v.target_m[0] - v.eye_m[0], dy = v.target_m[1] - v.eye_m[1], dz = v.target_m[2] - v.eye_m[2];
+    if (!(dx * dx + dy * dy + dz * dz > 1e-12)) s.fail("target_m", "must differ from eye_m");
+    // up must not be parallel to the viewing direction
+    const double cx = dy * v.up[2] - dz * v.up[1], cy = dz * v.up[0] - dx * v.up[2], cz = dx * v.up[1] - dy * v.up[0];
+    if (!(cx * cx + cy * cy + cz * cz > 1e-12)) s.fail("up", "must not be zero or parallel to target_m - eye_m");
+    s.get("gaze_point", v.gaze_point);
+    if (!(v.gaze_point[0] >= 0 && v.gaze_point[0] <= 1 && v.gaze_point[1] >= 0 && v.gaze_point[1] <= 1))
+      s.fail("gaze_point", "must be fractions of the width and height in [0, 1]");
+    s.get("color_regions", v.color_regions);
+    s.get("show_robot", v.show_robot);
+    s.get("show_gaze", v.show_gaze);
+    s.get("splat_scale", v.splat_scale);
+    if (!(v.splat_scale > 0 && v.splat_scale <= 10)) s.fail("splat_scale", "must be in (0, 10]");
+    s.get("min_splat_px", v.min_splat_px);
+    s.get("max_splat_px", v.max_splat_px);
+    if (!(v.min_splat_px >= 1 && v.max_splat_px >= v.min_splat_px)) s.fail("max_splat_px", "need 1 <= min_splat_px <= max_splat_px");
+    s.get("snapshot", v.snapshot);
+    if (!v.snapshot.empty() && fs::path(v.snapshot).extension() != ".png") s.fail("snapshot", "must be a .png file");
+    s.get("snapshot_regions", v.snapshot_regions);
     s.finish();
   }
   {
@@ -87,6 +137,7 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     c.controller = "trace:" + p;
   }
   resolve(c.log_file);
+  resolve(c.viewer.snapshot);
   if (c.gaze.rfind("trace:", 0) == 0) {
     std::string p = c.gaze.substr(6);
     if (!path.empty()) resolve(p);
@@ -96,9 +147,16 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
 }
 
 std::vector<std::string> describe(const ClientConfig& c) {
+  auto vec = [](const auto& a) {
+    std::ostringstream o;
+    o << "[";
+    for (std::size_t i = 0; i < a.size(); ++i) o << (i ? ", " : "") << a[i];
+    o << "]";
+    return o.str();
+  };
   auto s = [](const std::string& k, const auto& v) {
     std::ostringstream o;
-    o << k << ": " << v;
+    o << std::boolalpha << k << ": " << v;
     return o.str();
   };
   return {s("operator.name", c.name),
@@ -123,6 +181,25 @@ std::vector<std::string> describe(const ClientConfig& c) {
           s("output.stats_interval_s", c.stats_interval_s),
           s("output.dump_pcd_dir", c.dump_pcd_dir.empty() ? "(none)" : c.dump_pcd_dir),
           s("output.dump_every", c.dump_every),
+          s("output.dump_format", c.dump_format),
+          s("handoff.target", c.handoff.name.empty() ? "(none)" : "shm:" + c.handoff.name),
+          s("handoff.texture_width", c.handoff.texture_width),
+          s("handoff.max_points", c.handoff.max_points),
+          s("handoff.min_splat_size_cm", c.handoff.min_splat_size_cm),
+          s("viewer.enabled", c.viewer.enabled),
+          s("viewer.size_px", std::to_string(c.viewer.width_px) + "x" + std::to_string(c.viewer.height_px)),
+          s("viewer.fov_y_deg", c.viewer.fov_y_deg),
+          s("viewer.eye_m", vec(c.viewer.eye_m)),
+          s("viewer.target_m", vec(c.viewer.target_m)),
+          s("viewer.up", vec(c.viewer.up)),
+          s("viewer.gaze_point", vec(c.viewer.gaze_point)),
+          s("viewer.color_regions", c.viewer.color_regions),
+          s("viewer.show_robot", c.viewer.show_robot),
+          s("viewer.show_gaze", c.viewer.show_gaze),
+          s("viewer.splat_scale", c.viewer.splat_scale),
+          s("viewer.splat_px", std::to_string(c.viewer.min_splat_px) + ".." + std::to_string(c.viewer.max_splat_px)),
+          s("viewer.snapshot", c.viewer.snapshot.empty() ? "(none)" : c.viewer.snapshot),
+          s("viewer.snapshot_regions", c.viewer.snapshot_regions),
           s("logging.level", c.log_level),
           s("logging.file", c.log_file.empty() ? "(console only)" : c.log_file)};
 }

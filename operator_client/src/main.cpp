@@ -4,14 +4,24 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <atomic>
 #include <boost/program_options.hpp>
 #include <filesystem>
 #include <iostream>
+#include <thread>
 
 #include "fovea/client/config.hpp"
+#include "fovea/client/handoff/shm_handoff.hpp"
 #include "fovea/client/net/client.hpp"
 #include "fovea/client/offline_decode.hpp"
+#include "fovea/client/viewer/camera.hpp"
+#include "fovea/client/viewer/frame_store.hpp"
 #include "fovea/common/error.hpp"
+#include "fovea/common/frames.hpp"
+#ifdef FOVEA_HAVE_VIEWER
+#include "fovea/client/viewer/renderer.hpp"
+#include "fovea/client/viewer/window.hpp"
+#endif
 
 namespace po = boost::program_options;
 
@@ -23,6 +33,42 @@ void setup_logging(const std::string& level, const std::string& file) {
   auto logger = std::make_shared<spdlog::logger>("fovea", sinks.begin(), sinks.end());
   spdlog::set_default_logger(logger);
   spdlog::set_level(spdlog::level::from_str(level));
+}
+
+namespace viewer = fovea::client::viewer;
+
+/// Everything the view needs at exit: the last frame drawn offscreen from the operator's camera.
+int write_exit_snapshot(const fovea::client::ClientConfig& cfg, const viewer::FrameStore& store,
+                        const viewer::ViewCamera& camera, bool color_regions) {
+#ifdef FOVEA_HAVE_VIEWER
+  const auto f = store.newer_than(0);
+  if (!f) {
+    std::cerr << "operator_client: error: no frame was received; snapshot " << cfg.viewer.snapshot << " not written\n";
+    return 1;
+  }
+  viewer::ViewCamera cam = camera;
+  cam.width_px = static_cast<int>(cfg.viewer.width_px);
+  cam.height_px = static_cast<int>(cfg.viewer.height_px);
+  viewer::RenderOptions opt;
+  opt.color_regions = color_regions;
+  opt.show_robot = cfg.viewer.show_robot;
+  opt.splat_scale = cfg.viewer.splat_scale;
+  opt.min_splat_px = cfg.viewer.min_splat_px;
+  opt.max_splat_px = cfg.viewer.max_splat_px;
+  if (cfg.viewer.show_gaze && f->gaze) {
+    const Eigen::Vector3d head = fovea::frames::point_O_from_U(f->gaze->head_position_cm);
+    opt.gaze_px = cam.project(head + 3.0 * fovea::frames::dir_O_from_U(f->gaze->direction));
+  }
+  opt.top_lines = {f->profile + "  " + std::to_string(f->points) + " pts  frame " + std::to_string(f->frame.frame_id) +
+                   (color_regions ? "  regions" : "")};
+  viewer::write_snapshot_png(cfg.viewer.snapshot, *f, cam, opt);
+  spdlog::info("snapshot of frame {} ({} points, profile {}) written to {}", f->frame.frame_id, f->points, f->profile,
+               cfg.viewer.snapshot);
+  return 0;
+#else
+  (void)cfg, (void)store, (void)camera, (void)color_regions;
+  return 1;
+#endif
 }
 
 int stream(const po::variables_map& vm) {
@@ -49,18 +95,92 @@ int stream(const po::variables_map& vm) {
       overrides.push_back("operator.gaze=" + (g.rfind("trace:", 0) == 0 ? "trace:" + abs(g.substr(6)) : g));
     }
     if (vm.count("duration")) overrides.push_back("operator.duration_s=" + std::to_string(vm["duration"].as<double>()));
+    if (vm.count("handoff")) overrides.push_back("handoff.target=" + vm["handoff"].as<std::string>());
+    if (vm.count("dump-format")) overrides.push_back("output.dump_format=" + vm["dump-format"].as<std::string>());
+    if (vm.count("viewer")) overrides.push_back("viewer.enabled=true");
+    if (vm.count("snapshot")) overrides.push_back("viewer.snapshot=" + abs(vm["snapshot"].as<std::string>()));
+    if (vm.count("snapshot-regions")) overrides.push_back("viewer.snapshot_regions=true");
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::client::ClientConfig cfg = fovea::client::load_client_config(config_path, overrides);
     if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
     setup_logging(cfg.log_level, cfg.log_file);
     spdlog::info("operator_client starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::client::describe(cfg)) spdlog::info("  {}", line);
-    fovea::client::Client client(cfg);
-    const auto sum = client.run();
+#ifndef FOVEA_HAVE_VIEWER
+    if (cfg.viewer.enabled || !cfg.viewer.snapshot.empty())
+      fovea::throw_input_error("--viewer/--snapshot", "this build has no viewer (configure with -DFOVEA_WITH_VIEWER=ON)");
+#endif
+    // The gaze "viewer": the ray from the viewer's camera through the mouse pointer (through
+    // viewer.gaze_point without a window). The default gaze with --viewer.
+    std::unique_ptr<fovea::client::GazeSource> injected;
+    viewer::ViewerGaze* mouse = nullptr;
+    const viewer::ViewCamera camera = viewer::camera_from_config(cfg.viewer);
+    if (cfg.gaze == "viewer" || (cfg.viewer.enabled && !vm.count("gaze") && cfg.gaze == "scripted")) {
+      const double px = cfg.viewer.gaze_point[0] * camera.width_px, py = cfg.viewer.gaze_point[1] * camera.height_px;
+      auto g = std::make_unique<viewer::ViewerGaze>(camera.gaze_through(px, py));
+      mouse = g.get();
+      injected = std::move(g);
+      spdlog::info("gaze source: {}", injected->describe());
+    }
+    std::unique_ptr<fovea::client::handoff::ShmHandoffWriter> handoff;
+    if (!cfg.handoff.name.empty()) {
+      handoff = std::make_unique<fovea::client::handoff::ShmHandoffWriter>(cfg.handoff, "handoff.target");
+      spdlog::info("handoff: shm /{}, {}x{} texels ({} points) x 3 slots, {} bytes", handoff->name(),
+                   cfg.handoff.texture_width, handoff->capacity() / cfg.handoff.texture_width, handoff->capacity(),
+                   handoff->size());
+    }
+    const bool view = cfg.viewer.enabled || !cfg.viewer.snapshot.empty();
+    viewer::FrameStore store;
+    double conversion_ms = 0;
+    fovea::client::Client client(cfg, std::move(injected));
+    client.set_frame_callback([&](const fovea::client::FrameOut& f) {
+      if (handoff) {
+        handoff->publish(f);
+        conversion_ms += handoff->last_conversion_ms();
+      }
+      if (view) store.push(f);
+    });
+    fovea::client::RunSummary sum;
+    viewer::ViewCamera final_camera = camera;
+    bool color_regions = cfg.viewer.snapshot_regions;
+    if (cfg.viewer.enabled) {
+#ifdef FOVEA_HAVE_VIEWER
+      std::atomic<bool> done{false};
+      std::exception_ptr client_error;
+      std::thread net([&] {
+        try {
+          sum = client.run();
+        } catch (...) {
+          client_error = std::current_exception();
+        }
+        done = true;
+      });
+      try {
+        const auto w = viewer::run_window(cfg.viewer, store, mouse, [&](const std::string& p) { client.request_profile(p); },
+                                          done);
+        final_camera = w.camera;
+        if (!vm.count("snapshot-regions") && !cfg.viewer.snapshot_regions) color_regions = w.color_regions;
+      } catch (const std::runtime_error& e) {  // no display, no OpenGL 3.3: not a bug of ours
+        client.stop();
+        net.join();
+        std::cerr << "operator_client: error: " << e.what() << "\n";
+        return 1;
+      }
+      client.stop();
+      net.join();
+      if (client_error) std::rethrow_exception(client_error);
+#endif
+    } else {
+      sum = client.run();
+    }
+    if (handoff && handoff->publications())
+      spdlog::info("handoff: {} frames published, conversion to textures {:.3f} ms per frame on average",
+                   handoff->publications(), conversion_ms / handoff->publications());
     if (!sum.fatal_error.empty()) {
       std::cerr << "operator_client: error: " << sum.fatal_error << "\n";
       return 2;
     }
+    if (!cfg.viewer.snapshot.empty()) return write_exit_snapshot(cfg, store, final_camera, color_regions);
     return 0;
   } catch (const fovea::InputError& e) {
     std::cerr << "operator_client: error: " << e.what() << "\n";
@@ -81,13 +201,18 @@ int main(int argc, char** argv) {
     ("config", po::value<std::string>(), "client config YAML (default: none, built-in defaults)")
     ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
     ("server", po::value<std::string>(), "HOST:PORT of the remote_server control port")
-    ("gaze", po::value<std::string>(), "gaze source: scripted | trace:FILE | udp:PORT")
+    ("gaze", po::value<std::string>(), "gaze source: scripted | trace:FILE | udp:PORT | viewer (the mouse; default with --viewer)")
     ("profile", po::value<std::string>(), "profile to request (F0..F3, FREF)")
     ("name", po::value<std::string>(), "operator name")
     ("key", po::value<std::string>(), "pre-shared key file")
     ("duration", po::value<double>(), "exit cleanly after this many seconds")
     ("stats-out", po::value<std::string>(), "statistics as JSON lines; the last line is the summary")
-    ("dump-pcd", po::value<std::string>(), "write every 30th received frame as PCD into this directory")
+    ("dump-pcd", po::value<std::string>(), "write every 30th received frame as PCD (or PLY) into this directory")
+    ("dump-format", po::value<std::string>(), "format of --dump-pcd: pcd (XYZRGB) | ply (XYZRGB + region index)")
+    ("handoff", po::value<std::string>(), "rendering handoff for a game engine: shm:NAME (POSIX shared memory)")
+    ("viewer", "open the desktop viewer (mouse as gaze, keys 0-4 switch profile)")
+    ("snapshot", po::value<std::string>(), "write the operator's view of the last frame as PNG at exit (offscreen)")
+    ("snapshot-regions", "the snapshot with regions coloured")
     ("controller", po::value<std::string>(), "drive the robot: trace:FILE | udp:PORT (motion-controller input)")
     ("teleop-targets", po::value<std::string>(), "task targets CSV to score a scripted teleoperation run")
     ("decode", po::value<std::string>(), "decode a one-shot output directory")

@@ -20,6 +20,7 @@
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
 #include "fovea/common/robot/panda.hpp"
+#include "fovea/client/handoff/frame_export.hpp"
 #include "fovea/client/teleop/controller.hpp"
 #include "fovea/client/teleop/teleoperator.hpp"
 #include "fovea/client/teleop/udp_controller.hpp"
@@ -93,6 +94,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
 
   std::uint64_t gaze_seq = 0;
   std::array<std::pair<std::uint64_t, std::int64_t>, 4096> gaze_sent{};  // seq → send time, ring
+  std::array<Gaze, 4096> gaze_samples{};                                  // seq → the sample, same ring
 
   std::vector<std::pair<std::int64_t, std::int64_t>> clock_samples;  // (rtt, offset)
   std::int64_t offset_ns = 0;
@@ -392,6 +394,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     out.robot = robot_state;
     const auto& sent = gaze_sent[f.gaze_sequence % gaze_sent.size()];
     out.motion_to_photon_ms = (sent.first == f.gaze_sequence && f.gaze_sequence) ? (ready - sent.second) / 1e6 : std::nan("");
+    if (sent.first == f.gaze_sequence && f.gaze_sequence) out.gaze = gaze_samples[f.gaze_sequence % gaze_samples.size()];
     out.capture_to_ready_ms = (ready - (f.capture_time_ns - offset_ns)) / 1e6;
     // Eq. 3 for every point: the map frame O (metres) into Unreal's U (centimetres).
     const auto t0 = std::chrono::steady_clock::now();
@@ -418,10 +421,15 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     sum.profile = out.profile;
     if (on_frame) on_frame(out);
     if (!cfg.dump_pcd_dir.empty() && released++ % cfg.dump_every == 0) {
-      Cloud all;
-      for (const auto& reg : f.regions)
-        if (reg) all.insert(all.end(), reg->points.begin(), reg->points.end());
-      save_pcd(cfg.dump_pcd_dir + "/frame_" + std::to_string(f.frame_id) + ".pcd", all);
+      const std::string stem = cfg.dump_pcd_dir + "/frame_" + std::to_string(f.frame_id);
+      if (cfg.dump_format == "ply") {
+        handoff::write_frame_ply(stem + ".ply", f);
+      } else {
+        Cloud all;
+        for (const auto& reg : f.regions)
+          if (reg) all.insert(all.end(), reg->points.begin(), reg->points.end());
+        save_pcd(stem + ".pcd", all);
+      }
     }
   }
 
@@ -447,6 +455,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
         s.head_orientation_xyzw = {g->head_orientation.x(), g->head_orientation.y(), g->head_orientation.z(), g->head_orientation.w()};
         s.gaze_direction = {g->direction.x(), g->direction.y(), g->direction.z()};
         gaze_sent[s.sequence % gaze_sent.size()] = {s.sequence, s.operator_time_ns};
+        gaze_samples[s.sequence % gaze_samples.size()] = *g;
         send(c, s);
       }
       next += period;

@@ -4,6 +4,9 @@
 #include <string>
 #include <vector>
 
+#include "fovea/client/handoff/handoff_config.hpp"
+#include "fovea/client/viewer/viewer_config.hpp"
+
 namespace fovea::client {
 
 struct ClientConfig {
@@ -33,6 +36,11 @@ struct ClientConfig {
   double stats_interval_s = 1;
   std::string dump_pcd_dir;                ///< write every dump_every-th released frame as PCD here
   unsigned dump_every = 30;
+  std::string dump_format = "pcd";         ///< pcd (XYZRGB) | ply (XYZRGB + region index)
+  // handoff: (shm segment for a game engine; name empty = off)
+  handoff::HandoffConfig handoff;
+  // viewer: (desktop window, snapshots)
+  viewer::ViewerConfig viewer;
   // logging:
   std::string log_level = "info";
   std::string log_file;

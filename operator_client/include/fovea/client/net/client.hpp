@@ -24,6 +24,7 @@ struct FrameOut {
   double capture_to_ready_ms = 0;  ///< map snapshot taken (server clock, offset-corrected) → ready
   double conversion_ms = 0;        ///< conversion of every point to U (Eq. 3)
   std::optional<robot::RobotState> robot;  ///< latest joint state of the remote robot, if any
+  std::optional<Gaze> gaze;  ///< head pose and gaze (U) the server cut this frame for, if still known
 };
 
 /// Score of one task target of a scripted teleoperation run.
