@@ -12,6 +12,7 @@
 
 #include "fovea/client/config.hpp"
 #include "fovea/client/handoff/shm_handoff.hpp"
+#include "fovea/client/latency_stats.hpp"
 #include "fovea/client/net/client.hpp"
 #include "fovea/client/offline_decode.hpp"
 #include "fovea/client/viewer/camera.hpp"
@@ -131,12 +132,12 @@ int stream(const po::variables_map& vm) {
     }
     const bool view = cfg.viewer.enabled || !cfg.viewer.snapshot.empty();
     viewer::FrameStore store;
-    double conversion_ms = 0;
+    fovea::client::Samples conversion_ms;
     fovea::client::Client client(cfg, std::move(injected));
     client.set_frame_callback([&](const fovea::client::FrameOut& f) {
       if (handoff) {
         handoff->publish(f);
-        conversion_ms += handoff->last_conversion_ms();
+        conversion_ms.add(handoff->last_conversion_ms());
       }
       if (view) store.push(f);
     });
@@ -174,8 +175,10 @@ int stream(const po::variables_map& vm) {
       sum = client.run();
     }
     if (handoff && handoff->publications())
-      spdlog::info("handoff: {} frames published, conversion to textures {:.3f} ms per frame on average",
-                   handoff->publications(), conversion_ms / handoff->publications());
+      spdlog::info("handoff: {} frames published; conversion to textures per frame: mean {:.3f} ms, p50 {:.3f} ms, "
+                   "p99 {:.3f} ms",
+                   handoff->publications(), conversion_ms.mean(), conversion_ms.percentile(50),
+                   conversion_ms.percentile(99));
     if (!sum.fatal_error.empty()) {
       std::cerr << "operator_client: error: " << sum.fatal_error << "\n";
       return 2;

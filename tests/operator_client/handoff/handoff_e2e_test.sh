@@ -3,8 +3,8 @@
 # operator_client writes every frame into shared memory (--handoff shm:NAME) and dumps the same
 # frames as PLY; the example reader (fast, and deliberately slower than the frame rate) and a
 # Python reader read the segment meanwhile; the Python side then checks the textures against the
-# dumps (Eq. 3 positions in Unreal centimetres, colours, regions, counts). Also checks a bad
-# handoff target exits 2 with one clear line.
+# dumps (Eq. 3 positions in Unreal centimetres, colours, regions, counts). Also checks the exit
+# snapshot (--snapshot, offscreen) and that a bad handoff target exits 2 with one clear line.
 #   handoff_e2e_test.sh BIN_DIR SOURCE_DIR DATA_DIR      (exit 77 = skipped)
 set -uo pipefail
 BIN=$1 SRC=$2 DATA=$3
@@ -44,7 +44,7 @@ r3=$!
 mkdir -p "$WORK/dump"
 "$BIN/operator_client" --config "$SRC/config/client.yaml" --server 127.0.0.1:$PORT --profile F2 --gaze viewer \
   --duration 5 --handoff "shm:$NAME" --dump-pcd "$WORK/dump" --dump-format ply --set output.dump_every=1 \
-  --stats-out "$WORK/stats.jsonl" --log-level warn > "$WORK/client.log" 2>&1
+  --stats-out "$WORK/stats.jsonl" --snapshot "$WORK/last.png" --log-level warn > "$WORK/client.log" 2>&1
 rc=$?
 [[ $rc == 0 ]] || { cat "$WORK/client.log"; fail "operator_client exited with $rc"; }
 wait $r1 || { cat "$WORK/reader_fast.err"; fail "fast reader failed"; }
@@ -55,6 +55,15 @@ cat "$WORK/reader_fast.err" "$WORK/reader_slow.err" "$WORK/py.log"
 [[ $(wc -l < "$WORK/reader_fast.jsonl") -eq 40 ]] || fail "fast reader: $(wc -l < "$WORK/reader_fast.jsonl") frames"
 [[ $(wc -l < "$WORK/reader_slow.jsonl") -eq 8 ]] || fail "slow reader: $(wc -l < "$WORK/reader_slow.jsonl") frames"
 ls "$WORK"/dump/*.ply > /dev/null 2>&1 || fail "no PLY dumps"
+# The exit snapshot (offscreen, no display): a 1280x720 PNG.
+"$PY" - "$WORK/last.png" <<'PY' || fail "exit snapshot"
+import struct, sys
+d = open(sys.argv[1], "rb").read()
+assert d[:8] == b"\x89PNG\r\n\x1a\n" and d[12:16] == b"IHDR", "not a PNG"
+w, h = struct.unpack(">II", d[16:24])
+assert (w, h) == (1280, 720) and len(d) > 20000, (w, h, len(d))
+print("exit snapshot: %dx%d, %d bytes" % (w, h, len(d)))
+PY
 "$PY" "$SRC/tests/operator_client/handoff/handoff_check.py" verify "$WORK" || fail "verification"
 # The slow reader skips frames (it needs two frame periods per copy) but never shows a torn one.
 "$PY" - "$WORK/reader_slow.jsonl" <<'PY' || fail "slow reader frames"

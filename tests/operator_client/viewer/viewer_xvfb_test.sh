@@ -5,7 +5,7 @@
 #   run A: regions coloured — the fovea colour must sit around the pointer (mouse as gaze) and the
 #          near-peripheral colour 18–30° away; the statistics line must be drawn;
 #   run B: every point one pixel — lit pixels per area (point density on screen) must be far higher
-#          in the fovea than in the near periphery.
+#          in the fovea than in the near periphery; then key 4 must switch the stream to FREF.
 #   viewer_xvfb_test.sh BIN_DIR SOURCE_DIR DATA_DIR      (exit 77 = skipped; KEEP_SHOTS=DIR keeps them)
 set -uo pipefail
 BIN=$1 SRC=$2 DATA=$3
@@ -59,20 +59,48 @@ PY
 pids+=($!)
 for _ in $(seq 100); do (exec 3<>/dev/tcp/127.0.0.1/$PORT) 2>/dev/null && break; sleep 0.1; done
 
-run_viewer() {  # NAME, extra client flags...
-  local name=$1; shift
+press_key() {  # KEYSYM: a key press and release through XTEST (to the window under the pointer)
+  "$PY" - "$1" <<'PY'
+import ctypes, sys
+x, t = ctypes.CDLL("libX11.so.6"), ctypes.CDLL("libXtst.so.6")
+x.XOpenDisplay.restype = ctypes.c_void_p
+x.XOpenDisplay.argtypes = [ctypes.c_char_p]
+x.XStringToKeysym.restype = ctypes.c_ulong
+x.XStringToKeysym.argtypes = [ctypes.c_char_p]
+x.XKeysymToKeycode.restype = ctypes.c_ubyte
+x.XKeysymToKeycode.argtypes = [ctypes.c_void_p, ctypes.c_ulong]
+t.XTestFakeKeyEvent.argtypes = [ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_ulong]
+x.XFlush.argtypes = x.XCloseDisplay.argtypes = [ctypes.c_void_p]
+d = x.XOpenDisplay(None)
+code = x.XKeysymToKeycode(d, x.XStringToKeysym(sys.argv[1].encode()))
+assert code, "no keycode"
+t.XTestFakeKeyEvent(d, code, 1, 0)
+t.XTestFakeKeyEvent(d, code, 0, 0)
+x.XFlush(d)
+x.XCloseDisplay(d)
+PY
+}
+
+run_viewer() {  # NAME, KEY to press after the screenshot (or -), extra client flags...
+  local name=$1 key=$2; shift 2
   "$BIN/operator_client" --config "$SRC/config/client.yaml" --server 127.0.0.1:$PORT --profile F2 --viewer \
-    --duration 7 --set viewer.width_px=$W --set viewer.height_px=$H "$@" > "$WORK/$name.log" 2>&1 &
+    --duration 7 --set viewer.width_px=$W --set viewer.height_px=$H --stats-out "$WORK/$name.jsonl" "$@" \
+    > "$WORK/$name.log" 2>&1 &
   local c=$!
   sleep 5
   import -window root "$WORK/$name.png" || fail "screenshot $name"
+  [[ $key == - ]] || press_key "$key" || fail "cannot send key $key"
   wait $c || { cat "$WORK/$name.log"; fail "viewer run $name exited with $?"; }
   grep -q "viewer: llvmpipe\|viewer: .*Mesa\|viewer: " "$WORK/$name.log" || { cat "$WORK/$name.log"; fail "no GL context line"; }
   convert "$WORK/$name.png" -depth 8 "rgb:$WORK/$name.rgb" || fail "convert $name"
 }
-run_viewer regions --set viewer.color_regions=true
-run_viewer dots --set viewer.splat_scale=0.001 --set viewer.min_splat_px=1 --set viewer.max_splat_px=1 \
+run_viewer regions - --set viewer.color_regions=true
+# Key 4 after the screenshot: the profile switches to FREF at run time.
+run_viewer dots 4 --set viewer.splat_scale=0.001 --set viewer.min_splat_px=1 --set viewer.max_splat_px=1 \
   --set viewer.show_gaze=false
+grep -q "profile FREF requested" "$WORK/dots.log" || { cat "$WORK/dots.log"; fail "key 4 did not request FREF"; }
+tail -1 "$WORK/dots.jsonl" | grep -q '"profile":"FREF"' || fail "the run did not end on FREF: $(tail -1 "$WORK/dots.jsonl")"
+echo "key 4: profile switched to FREF"
 grep -h "viewer: " "$WORK"/regions.log | head -2
 if [[ -n ${KEEP_SHOTS:-} ]]; then mkdir -p "$KEEP_SHOTS" && cp "$WORK"/*.png "$KEEP_SHOTS"/; fi
 
