@@ -15,6 +15,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev libzstd-dev zlib1g-dev libdraco-dev libssl-dev
   clang libclang-rt-14-dev
   python3 python3-numpy python3-matplotlib libopenni2-dev
+  libglfw3-dev libgl-dev libegl-dev libegl-mesa0 libgl1-mesa-dri libpng-dev
+  xvfb xauth imagemagick
 )
 
 missing=()
