@@ -4,10 +4,15 @@ add_library(fovea_test_support INTERFACE)
 target_include_directories(fovea_test_support INTERFACE ${CMAKE_CURRENT_BINARY_DIR}/generated ${CMAKE_CURRENT_SOURCE_DIR})
 
 function(fovea_add_test name)
-  add_executable(${name} ${ARGN})
+  cmake_parse_arguments(ARG "" "RESOURCE_LOCK" "" ${ARGN})
+  add_executable(${name} ${ARG_UNPARSED_ARGUMENTS})
   fovea_target_options(${name})
   target_link_libraries(${name} PRIVATE fovea_test_support GTest::gtest_main GTest::gtest)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "FOVEA_BIN_DIR=${CMAKE_BINARY_DIR}/bin")
+  set(props ENVIRONMENT "FOVEA_BIN_DIR=${CMAKE_BINARY_DIR}/bin")
+  if(ARG_RESOURCE_LOCK)
+    list(APPEND props RESOURCE_LOCK ${ARG_RESOURCE_LOCK})
+  endif()
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ${props})
 endfunction()
 
 fovea_add_test(common_tests
@@ -62,7 +67,9 @@ fovea_add_test(client_tests
 target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
 # Both daemons over real sockets on loopback.
-fovea_add_test(streaming_tests remote_server/net/streaming_test.cpp)
+# One loopback streaming test at a time: two servers and their clients at once on two cores measure
+# the machine, not the code.
+fovea_add_test(streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/streaming_test.cpp)
 target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog)
 
 # Rendering handoff (shared memory, textures, exports) and the viewer's pure parts.
