@@ -195,7 +195,7 @@ bool rans_encode(std::span<const std::uint8_t> raw, const std::uint8_t* base, co
       if (seen[s]) ++distinct, *constant = static_cast<std::uint8_t>(s);
     if (distinct <= 1) return false;
   }
-  sc.syms.resize(static_cast<std::size_t>(n_ctx) * 256);
+  EntropyScratch::Sym* syms = sc.syms.resize(static_cast<std::size_t>(n_ctx) * 256);
   sc.coded.clear();
   ByteWriter w(sc.coded);
   for (int c = 0; c < n_ctx; ++c) {
@@ -207,7 +207,7 @@ bool rans_encode(std::span<const std::uint8_t> raw, const std::uint8_t* base, co
     write_table(w, f);
     std::uint32_t start = 0;
     for (int s = 0; s < 256; ++s) {
-      if (f[s]) enc_sym_init(sc.syms[std::size_t(c) * 256 + s], start, f[s]);
+      if (f[s]) enc_sym_init(syms[std::size_t(c) * 256 + s], start, f[s]);
       start += f[s];
     }
   }
@@ -217,7 +217,7 @@ bool rans_encode(std::span<const std::uint8_t> raw, const std::uint8_t* base, co
   std::uint8_t* const begin = sc.words.resize(2 * n + 2);
   std::uint8_t* const end = begin + 2 * n + 2;
   std::uint32_t x[kStates] = {kL, kL, kL, kL};
-  std::uint8_t* ptr = encode_symbols<kBase, kMap>(raw, base, map, sc.syms.data(), end, x);
+  std::uint8_t* ptr = encode_symbols<kBase, kMap>(raw, base, map, syms, end, x);
   // States before the words: the decoder reads state 0 first.
   for (int k = 0; k < kStates; ++k)
     for (int b = 0; b < 4; ++b) sc.coded.push_back(static_cast<std::uint8_t>(x[k] >> (8 * b)));

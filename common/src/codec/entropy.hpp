@@ -54,7 +54,7 @@ struct EntropyScratch {
     std::uint32_t x_max, rcp_freq, bias;
     std::uint16_t cmpl_freq, rcp_shift;
   };
-  std::vector<Sym> syms;
+  ScratchBuffer<Sym> syms;  ///< only the entries of symbols present are written (and read)
 };
 
 /// Appends one block coding `raw` with the contexts given by base and map as above (every context

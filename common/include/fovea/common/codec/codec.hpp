@@ -33,7 +33,9 @@ const char* to_string(CodecId id);
 
 /// What the encoder knows about the region it encodes.
 struct EncodeContext {
-  double voxel_size_m = 0;  ///< the region's sampling voxel size; 0 for an unsampled region
+  /// The region's sampling voxel size, metres; 0 for an unsampled region (the fovea). `fovea` derives
+  /// its geometry step from it: max(step_m, voxel_size_m / voxel_divisor).
+  double voxel_size_m = 0;
 };
 
 /// What a decoder may spend on one buffer.
@@ -70,7 +72,9 @@ class Codec {
   }
 };
 
-/// Builds a codec from a spec; throws InputError naming `where` for an unknown codec or setting.
+/// Builds a codec from a spec: `raw`, `pcl_octree` (FREF), `draco` or `fovea` (settings documented in
+/// common/src/codec/<name>_codec.cpp and NOTES/README). Throws InputError naming `where` for an
+/// unknown codec or setting.
 std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& where);
 
 /// Envelope + payload. Throws std::invalid_argument for a cloud the codec cannot represent (for
