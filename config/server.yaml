@@ -63,3 +63,23 @@ source:
     frames: 0              # sequence length, 0 = unbounded
     threads: 2             # render threads (results do not depend on it)
     trajectory_period_s: 30   # the camera path is closed and repeats with this period
+fusion:
+  # Live surfel map (ElasticFusion-style, CPU) used when map.path is empty: the source above is fused
+  # into a map that is streamed as it grows.
+  track: gt                # camera pose: gt (the source's ground truth) | icp (frame-to-model tracking)
+  max_surfels: 2000000     # memory cap; least recently updated surfels are evicted first
+  threads: 2               # per-pixel worker threads
+  min_depth_m: 0.3         # measurements outside [min, max] are ignored
+  max_depth_m: 3.5
+  association_distance_m: 0.01   # along the normal, times (1 + z²)
+  association_normal_deg: 30
+  normal_radius_px: 2      # normals from neighbours this many pixels away
+  max_radius_m: 0.05       # surfel radius cap
+  confidence_threshold: 10 # stable surfels (streamed, ray cast, exported) have at least this weight
+  unstable_window_s: 1     # unstable surfels not updated for this long are removed
+  merge_distance_factor: 0.5     # merge neighbours closer than this times the smaller radius
+  merge_normal_deg: 15
+  free_space_margin_m: 0.05      # seen through by more than this times (1 + z): free-space violation
+  free_space_penalty: 2          # confidence a stable surfel loses per violation
+  depth_edge_jump_m: 0.05        # no normal across depth steps above this times (1 + z)
+  raycaster_rate_hz: 2     # gaze ray-caster rebuilds per second

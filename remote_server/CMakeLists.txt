@@ -16,6 +16,8 @@ add_library(fovea_server_core STATIC
   src/capture/klg.cpp
   src/capture/scene_model.cpp
   src/capture/synthetic_source.cpp
+  src/fusion/surfel_map.cpp
+  src/fusion/fusion_map_source.cpp
 )
 fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -45,6 +45,11 @@ fovea_add_test(capture_tests
 )
 target_link_libraries(capture_tests PRIVATE fovea_server_core)
 
+fovea_add_test(fusion_tests
+  remote_server/fusion/surfel_map_test.cpp
+)
+target_link_libraries(fusion_tests PRIVATE fovea_server_core yaml-cpp)
+
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
   operator_client/sync_buffer_test.cpp

@@ -93,6 +93,7 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     s.finish();
   }
   top.raw("source");  // the capture source section, read by the capture module
+  top.raw("fusion");  // the live surfel map section, read by the fusion module
   top.finish();
 
   c.map_path = resolve(c.map_path, base);

@@ -1,0 +1,60 @@
+#pragma once
+// The live map M: a capture source fused into a SurfelMap on its own thread, published as immutable
+// MapSnapshots for the foveation pipeline.
+//
+// Threads: the fusion thread reads the source (at its own pace: realtime sources sleep between
+// frames), estimates the pose (ground truth or ICP), fuses, and after every frame builds a new
+// snapshot (stable surfels as points, bounds, camera pose, version) that replaces the previous one
+// with a shared_ptr swap under a mutex (latest wins). A reader of latest() therefore never waits for
+// fusion and never sees a half-updated map. The gaze ray caster is rebuilt from the stable surfels
+// at most `raycaster_rate_hz` times per second on the fusion thread; between rebuilds a snapshot
+// carries the last built one (at most 1/raycaster_rate_hz seconds older than its points; its
+// surfel ids index that build's discs).
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include "fovea/server/capture/frame.hpp"
+#include "fovea/server/fusion/surfel_map.hpp"
+#include "fovea/server/map_source.hpp"
+
+namespace fovea::server::fusion {
+
+
+
+class FusionMapSource final : public MapSource {
+ public:
+  /// Starts the fusion thread. Throws std::invalid_argument for a null source.
+  FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config);
+  /// Stops and joins the fusion thread.
+  ~FusionMapSource() override;
+  FusionMapSource(const FusionMapSource&) = delete;
+  FusionMapSource& operator=(const FusionMapSource&) = delete;
+
+  /// Thread-safe. Null until the first frame has been fused.
+  std::shared_ptr<const MapSnapshot> latest() const override;
+
+  /// Asks the fusion thread to stop after the frame in hand and joins it. Idempotent.
+  void stop();
+  /// The source has ended (or failed); the last snapshot stays.
+  bool finished() const { return finished_.load(); }
+  /// The error that ended fusion ("" = none or not ended).
+  std::string error() const;
+  std::uint64_t frames_fused() const { return frames_.load(); }
+
+ private:
+  void run();
+
+  std::unique_ptr<capture::FrameSource> source_;
+  FusionConfig config_;
+  mutable std::mutex mutex_;
+  std::shared_ptr<const MapSnapshot> snapshot_;
+  std::string error_;
+  std::atomic<bool> stop_{false}, finished_{false};
+  std::atomic<std::uint64_t> frames_{0};
+  std::thread thread_;
+};
+
+}  // namespace fovea::server::fusion

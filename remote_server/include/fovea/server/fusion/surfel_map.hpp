@@ -1,0 +1,144 @@
+#pragma once
+// Live surfel map M (paper §3.2.2): ElasticFusion-style fusion of RGB-D frames with known camera
+// poses, on the CPU.
+//
+// Frames and units: surfel positions and normals are in the world/map frame W (metres, unit
+// normals); the camera frame C and the pose T_world_camera (C → W) follow capture/frame.hpp;
+// timestamps are the frame's timestamp_ns (nanoseconds, source clock).
+//
+// Fusion of one frame (SurfelMap::fuse):
+//  1. Measurement maps: per pixel the camera-frame vertex, normal (central differences over
+//     ±normal_radius_px, none across depth jumps), radius r = √2·z/f / max(|n_z|, 0.26) (the disc covering the pixel
+//     footprint, larger at grazing angles) and the ElasticFusion measurement confidence
+//     α = exp(−γ²/(2·0.6²)), γ = distance of the pixel from the image centre, normalized.
+//  2. Index map: every surfel is projected into the current view; per pixel the nearest one whose
+//     normal faces the camera is kept (z-buffer), at the frame's resolution.
+//  3. Projective data association: a measurement is associated with the surfel of the index map in
+//     its 3×3 pixel window that lies within `association_distance_m`·(1 + z²) of the measured point
+//     along the normal and within 2 radii across it, with normals within `association_normal_deg`,
+//     preferring the one closest to the measurement's ray (then the most confident). (ElasticFusion
+//     prefers confidence first; in a 3×3 window that drags stable surfels towards their neighbours.)
+//  4. Update: p ← (c·p + α·v)/(c + α), likewise normal (renormalized), colour and radius, c ← c + α,
+//     last-update time ← t. A surfel is updated once per frame (the first measurement to claim it);
+//     other measurements falling onto it within its radius are dropped as redundant.
+//  5. Unmatched measurements become new surfels (c = α, init = last-update time = t).
+//  6. Cleaning: neighbouring surfels of the index map closer than `merge_distance_factor`·radius with
+//     normals within `merge_normal_deg` are merged (confidence-weighted) into one; surfels of the view
+//     that the measurement sees through (free-space violation: more than `free_space_margin_m`·(1+z)
+//     in front of the measured surface) go at once when unstable, and lose `free_space_penalty` of
+//     confidence when stable (going when it is used up), so moving objects leave no trails; unstable surfels (c < confidence_threshold) not updated for
+//     `unstable_window_s` are removed.
+//  7. Memory cap (eviction policy): when the map exceeds max_surfels after a frame, surfels are
+//     evicted least recently updated first (ties: unstable before stable, then lowest confidence),
+//     so what the camera is looking at now survives and the longest-unseen parts of the map go first.
+//
+// The per-pixel stages (1, 3, 6 free-space test) and the projection (2) run on `threads` threads.
+// Thread-safety: a SurfelMap is not thread-safe; one thread fuses while nobody else reads it (take a
+// copy of surfels() for other threads).
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "fovea/common/point.hpp"
+#include "fovea/server/capture/frame.hpp"
+#include "fovea/server/gaze/raycaster.hpp"
+
+namespace YAML {
+class Node;
+}
+
+namespace fovea::server::fusion {
+
+/// One surfel: every field of §3.2.2.
+struct Surfel {
+  Eigen::Vector3f position = Eigen::Vector3f::Zero();  ///< W, metres
+  Eigen::Vector3f normal = Eigen::Vector3f::UnitZ();   ///< W, unit
+  Eigen::Vector3f colour = Eigen::Vector3f::Zero();    ///< sRGB, 0..255 (float, averaged)
+  float confidence = 0.f;                              ///< weight c, sum of measurement confidences
+  float radius_m = 0.f;                                ///< disc radius, metres
+  std::int64_t init_time_ns = 0;                       ///< timestamp of the frame that created it
+  std::int64_t update_time_ns = 0;                     ///< timestamp of the last frame that updated it
+};
+
+/// The `fusion:` section of config/server.yaml. Units in the names.
+struct FusionConfig {
+  std::size_t max_surfels = 2'000'000;   ///< memory cap (eviction policy above)
+  int threads = 2;                       ///< per-pixel worker threads (≥ 1)
+  double min_depth_m = 0.3, max_depth_m = 3.5;  ///< measurements outside are ignored
+  double association_distance_m = 0.01;  ///< along the normal, scaled by (1 + (z/1 m)²)
+  double association_normal_deg = 30.0;
+  double max_radius_m = 0.05;            ///< radius cap (grazing measurements)
+  double confidence_threshold = 10.0;    ///< c ≥ this: stable (exported, streamed, ray cast)
+  double unstable_window_s = 1.0;        ///< unstable and not updated for this long: removed
+  double merge_distance_factor = 0.5;    ///< merge when closer than this × the smaller radius
+  double merge_normal_deg = 15.0;
+  double free_space_margin_m = 0.05;     ///< in front of the measurement by more: violation
+  double free_space_penalty = 2.0;       ///< confidence lost per violation
+  double depth_edge_jump_m = 0.05;       ///< no normal across a depth step larger than this·(1 + z)
+  int normal_radius_px = 2;              ///< normals from the neighbours this many pixels away
+
+  // Live map (FusionMapSource).
+  std::string track = "gt";              ///< camera pose: "gt" (the source's ground truth) | "icp"
+  double raycaster_rate_hz = 2.0;        ///< gaze ray-caster rebuilds per second (≤ one per frame)
+};
+
+/// Parses the `fusion:` mapping (every key optional); throws InputError "<where>: key 'fusion.<key>'
+/// ..." for unknown keys, wrong types and out-of-range values.
+FusionConfig parse_fusion_config(const YAML::Node& node, const std::string& where);
+/// Reads the `fusion:` section of a server.yaml (defaults when absent).
+FusionConfig load_fusion_config(const std::string& path);
+
+/// What one fuse() did (counts and per-stage wall times, milliseconds).
+struct FuseStats {
+  std::size_t measurements = 0, associated = 0, added = 0, redundant = 0;
+  std::size_t merged = 0, removed_unstable = 0, removed_free_space = 0, evicted = 0;
+  double measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0, clean_ms = 0;
+};
+
+/// Model prediction for tracking: per pixel of a view, the nearest surfel (−1 = none).
+struct Prediction {
+  int width = 0, height = 0;
+  std::vector<std::int32_t> index;  ///< surfel index per pixel, −1 = none
+};
+
+class SurfelMap {
+ public:
+  /// Throws std::invalid_argument for threads < 1 or non-positive limits.
+  explicit SurfelMap(FusionConfig config = {});
+
+  /// Fuses a frame (depth in metres, colour, intrinsics) seen from T_world_camera (C → W) at
+  /// frame.timestamp_ns. Distortion is ignored (pinhole). Throws std::invalid_argument for buffers
+  /// that do not match the intrinsics.
+  FuseStats fuse(const capture::Frame& frame, const Eigen::Isometry3d& T_world_camera);
+
+  /// Index map of the stable surfels seen from T_world_camera with intrinsics k (for ICP).
+  Prediction predict(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera,
+                     bool stable_only = true) const;
+
+  const std::vector<Surfel>& surfels() const { return surfels_; }
+  std::size_t size() const { return surfels_.size(); }
+  std::size_t stable_count() const;
+  bool stable(const Surfel& s) const { return s.confidence >= config_.confidence_threshold; }
+  const FusionConfig& config() const { return config_; }
+  void clear() { surfels_.clear(); }
+
+  /// Stable surfels (or all) as a coloured cloud, in surfels() order.
+  Cloud to_cloud(bool stable_only = true) const;
+  /// Stable surfels (or all) as oriented discs for the gaze ray caster.
+  std::vector<Disc> to_discs(bool stable_only = true) const;
+  /// Writes the stable surfels to .ply or .pcd (by extension). Throws InputError for another
+  /// extension, std::runtime_error when the file cannot be written.
+  void save(const std::string& path, bool stable_only = true) const;
+
+ private:
+  void project(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera, bool stable_only,
+               std::vector<std::int32_t>& index, std::vector<float>& zbuf) const;
+  void evict_to_cap(FuseStats& stats);
+
+  FusionConfig config_;
+  std::vector<Surfel> surfels_;
+};
+
+}  // namespace fovea::server::fusion

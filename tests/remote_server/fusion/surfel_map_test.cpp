@@ -1,0 +1,259 @@
+// Surfel fusion on hand-made frames with known answers, and on the synthetic living room against
+// the scene model's true surfaces.
+#include "fovea/server/fusion/surfel_map.hpp"
+
+#include <gtest/gtest.h>
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+
+#include "fovea/common/cloud_io.hpp"
+#include "fovea/server/capture/synthetic.hpp"
+
+namespace fovea::server::fusion {
+namespace {
+
+constexpr int kW = 64, kH = 48;
+
+capture::Frame wall_frame(float depth_m, std::uint8_t grey, std::int64_t t_ns) {
+  capture::Frame f;
+  f.intrinsics.width = kW, f.intrinsics.height = kH;
+  f.intrinsics.fx = f.intrinsics.fy = 50.0;
+  f.intrinsics.cx = 31.5, f.intrinsics.cy = 23.5;
+  f.resize_buffers();
+  std::fill(f.depth_m.begin(), f.depth_m.end(), depth_m);
+  std::fill(f.rgb.begin(), f.rgb.end(), grey);
+  f.timestamp_ns = t_ns;
+  return f;
+}
+
+/// Sets a rectangle of pixels (u0 ≤ u < u1, v0 ≤ v < v1) to `depth_m`.
+void paint(capture::Frame& f, int u0, int u1, int v0, int v1, float depth_m) {
+  for (int v = v0; v < v1; ++v)
+    for (int u = u0; u < u1; ++u) f.depth_m[static_cast<std::size_t>(v * kW + u)] = depth_m;
+}
+
+constexpr std::size_t kInterior = (kW - 4) * (kH - 4);  // pixels with four neighbours 2 px away
+const Eigen::Isometry3d kIdentity = Eigen::Isometry3d::Identity();
+
+TEST(SurfelMap, FirstFrameAddsOneSurfelPerValidPixelWithKnownFields) {
+  SurfelMap map;
+  const auto st = map.fuse(wall_frame(1.0f, 100, 5000), kIdentity);
+  EXPECT_EQ(st.added, kInterior);
+  EXPECT_EQ(st.associated, 0u);
+  ASSERT_EQ(map.size(), kInterior);
+  for (const Surfel& s : map.surfels()) {
+    EXPECT_NEAR(s.position.z(), 1.0f, 1e-5f);
+    EXPECT_NEAR(s.normal.z(), -1.0f, 1e-5f);  // facing the camera
+    EXPECT_NEAR(s.colour.x(), 100.f, 1e-4f);
+    EXPECT_NEAR(s.radius_m, std::sqrt(2.f) * 1.0f / 50.f, 1e-5f);  // √2·z/f head on
+    EXPECT_GT(s.confidence, 0.f);
+    EXPECT_LE(s.confidence, 1.f);
+    EXPECT_EQ(s.init_time_ns, 5000);
+    EXPECT_EQ(s.update_time_ns, 5000);
+  }
+}
+
+TEST(SurfelMap, SecondFrameAssociatesAndAveragesByConfidence) {
+  SurfelMap map;
+  map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
+  const std::vector<Surfel> first = map.surfels();
+  const auto st = map.fuse(wall_frame(1.01f, 200, 33'000'000), kIdentity);
+  EXPECT_EQ(st.added, 0u);
+  EXPECT_EQ(st.associated, kInterior);
+  ASSERT_EQ(map.size(), kInterior);
+  for (std::size_t i = 0; i < map.size(); ++i) {
+    const Surfel& s = map.surfels()[i];
+    // Same pixel, same measurement confidence α: the plain mean.
+    EXPECT_NEAR(s.position.z(), 1.005f, 1e-4f);
+    EXPECT_NEAR(s.colour.x(), 150.f, 1e-3f);
+    EXPECT_NEAR(s.confidence, 2 * first[i].confidence, 1e-5f);
+    EXPECT_EQ(s.init_time_ns, 0);
+    EXPECT_EQ(s.update_time_ns, 33'000'000);
+  }
+}
+
+TEST(SurfelMap, ShiftedCameraAssociatesInsteadOfDuplicating) {
+  SurfelMap map;
+  map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
+  Eigen::Isometry3d moved = kIdentity;
+  moved.translation() = Eigen::Vector3d(0.005, 0.003, 0);  // a quarter pixel at 1 m
+  const auto st = map.fuse(wall_frame(1.0f, 100, 1), moved);
+  EXPECT_GT(st.associated, kInterior * 9 / 10);
+  EXPECT_LT(map.size(), kInterior * 11 / 10);
+}
+
+TEST(SurfelMap, UnmatchedPixelsBecomeNewSurfels) {
+  SurfelMap map;
+  map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
+  capture::Frame f = wall_frame(1.0f, 100, 1);
+  paint(f, 20, 30, 10, 20, 0.6f);  // a 10×10 box in front of the wall
+  const auto st = map.fuse(f, kIdentity);
+  // Interior of the box (6×6 with four valid neighbours 2 px away at the same depth) is new.
+  EXPECT_EQ(st.added, 36u);
+  std::size_t near = 0;
+  for (const Surfel& s : map.surfels()) near += std::abs(s.position.z() - 0.6f) < 1e-4f;
+  EXPECT_EQ(near, 36u);
+}
+
+TEST(SurfelMap, SeenThroughSurfelsLeaveSoMovingObjectsLeaveNoTrail) {
+  SurfelMap map;
+  capture::Frame f = wall_frame(1.0f, 100, 0);
+  paint(f, 20, 30, 10, 20, 0.6f);
+  for (int i = 0; i < 3; ++i) {
+    f.timestamp_ns = i;
+    map.fuse(f, kIdentity);
+  }
+  auto count_box = [&] {
+    return std::count_if(map.surfels().begin(), map.surfels().end(),
+                         [](const Surfel& s) { return std::abs(s.position.z() - 0.6f) < 0.01f; });
+  };
+  ASSERT_EQ(count_box(), 36);
+  // The box has moved away: the camera now sees the wall through where it was.
+  const auto st = map.fuse(wall_frame(1.0f, 100, 10), kIdentity);
+  EXPECT_EQ(count_box(), 0);
+  EXPECT_EQ(st.removed_free_space, 36u);
+}
+
+TEST(SurfelMap, UnstableSurfelsAreRemovedAfterTheWindowStableOnesStay) {
+  FusionConfig cfg;
+  cfg.unstable_window_s = 1.0;
+  SurfelMap map(cfg);
+  for (int i = 0; i < 30; ++i) {
+    const auto st = map.fuse(wall_frame(1.0f, 100, i * 1'000'000), kIdentity);
+    ASSERT_EQ(map.size(), kInterior) << "frame " << i << ": " << st.merged << " merged, " << st.removed_free_space
+                                     << " free space, " << st.removed_unstable << " unstable, " << st.added << " added";
+  }
+  const std::size_t stable = map.stable_count();
+  ASSERT_GT(stable, 0u);
+  ASSERT_LT(stable, map.size());  // the image corners have low α and stay unstable
+  capture::Frame empty = wall_frame(0.0f, 0, 500'000'000);
+  const auto mid = map.fuse(empty, kIdentity);
+  EXPECT_EQ(map.size(), kInterior) << mid.merged << " merged, " << mid.removed_free_space << " free space, "
+                                   << mid.removed_unstable << " unstable";  // within the window: nothing removed yet
+  empty.timestamp_ns = 1'100'000'000;
+  const auto st = map.fuse(empty, kIdentity);
+  EXPECT_EQ(map.size(), stable);
+  EXPECT_EQ(map.stable_count(), stable);
+  EXPECT_EQ(st.removed_unstable, kInterior - stable);
+}
+
+TEST(SurfelMap, RedundantNeighboursMerge) {
+  SurfelMap map;
+  map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
+  // The same wall seen from half a pixel aside: many new surfels land next to old ones.
+  Eigen::Isometry3d moved = kIdentity;
+  moved.translation() = Eigen::Vector3d(0.01, 0.01, 0);
+  FuseStats total;
+  for (int i = 1; i < 6; ++i) {
+    const auto st = map.fuse(wall_frame(1.0f, 100, i), i % 2 ? moved : kIdentity);
+    total.merged += st.merged;
+  }
+  // Merging keeps the map at about one surfel per pixel footprint.
+  EXPECT_LT(map.size(), kInterior * 13 / 10);
+}
+
+TEST(SurfelMap, MemoryCapEvictsTheLeastRecentlyUpdated) {
+  FusionConfig cfg;
+  cfg.max_surfels = 4000;
+  SurfelMap map(cfg);
+  for (int i = 0; i < 5; ++i) map.fuse(wall_frame(1.0f, 100, i), kIdentity);
+  ASSERT_EQ(map.size(), kInterior);
+  Eigen::Isometry3d elsewhere = kIdentity;
+  elsewhere.translation() = Eigen::Vector3d(10, 0, 0);  // no overlap with the first wall
+  const auto st = map.fuse(wall_frame(1.0f, 50, 1'000'000'000), elsewhere);
+  EXPECT_EQ(map.size(), 4000u);
+  EXPECT_EQ(st.evicted, 2 * kInterior - 4000);
+  const auto fresh = std::count_if(map.surfels().begin(), map.surfels().end(),
+                                   [](const Surfel& s) { return s.update_time_ns == 1'000'000'000; });
+  EXPECT_EQ(static_cast<std::size_t>(fresh), kInterior);  // what the camera sees now survives
+  for (int i = 0; i < 5; ++i) {
+    map.fuse(wall_frame(1.0f, 50, 2'000'000'000 + i), elsewhere);
+    EXPECT_LE(map.size(), 4000u);
+  }
+}
+
+TEST(SurfelMap, ExportsStableSurfelsToPlyAndPcd) {
+  SurfelMap map;
+  for (int i = 0; i < 20; ++i) map.fuse(wall_frame(1.0f, 100, i), kIdentity);
+  const auto dir = std::filesystem::temp_directory_path() / ("fovea_fusion_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  for (const char* ext : {".ply", ".pcd"}) {
+    const std::string path = (dir / (std::string("map") + ext)).string();
+    map.save(path);
+    const Cloud c = load_cloud(path);
+    EXPECT_EQ(c.size(), map.stable_count()) << ext;
+    ASSERT_FALSE(c.empty());
+    EXPECT_NEAR(c[0].z, 1.0f, 1e-4f);
+    EXPECT_EQ(c[0].r, 100);
+  }
+  EXPECT_THROW(map.save((dir / "map.xyz").string()), InputError);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(FusionConfig, ParsesAndRejectsBadKeys) {
+  const FusionConfig c = parse_fusion_config(YAML::Load("max_surfels: 1000\nthreads: 1\ntrack: icp"), "server.yaml");
+  EXPECT_EQ(c.max_surfels, 1000u);
+  EXPECT_EQ(c.threads, 1);
+  EXPECT_EQ(c.track, "icp");
+  EXPECT_EQ(parse_fusion_config(YAML::Node(), "x").max_surfels, 2'000'000u);
+  EXPECT_THROW(parse_fusion_config(YAML::Load("bogus: 1"), "server.yaml"), InputError);
+  EXPECT_THROW(parse_fusion_config(YAML::Load("max_surfels: 0"), "server.yaml"), InputError);
+  EXPECT_THROW(parse_fusion_config(YAML::Load("track: magic"), "server.yaml"), InputError);
+  try {
+    parse_fusion_config(YAML::Load("threads: many"), "server.yaml");
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("fusion.threads"), std::string::npos) << e.what();
+  }
+}
+
+/// Distance from p to the nearest surface of the scene model (boxes and spheres), metres.
+double distance_to_scene(const capture::synth::Scene& scene, const Eigen::Vector3d& p) {
+  double best = std::numeric_limits<double>::infinity();
+  for (const auto& b : scene.boxes) {
+    const Eigen::Matrix3d R = Eigen::AngleAxisd(b.yaw_rad, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    const Eigen::Vector3d q = (R.transpose() * (p - b.center_m)).cwiseAbs() - b.half_extent_m;
+    const double outside = q.cwiseMax(0.0).norm();
+    const double inside = std::min(q.maxCoeff(), 0.0);
+    best = std::min(best, std::abs(outside + inside));
+  }
+  for (const auto& s : scene.spheres) best = std::min(best, std::abs((p - s.center_m).norm() - s.radius_m));
+  return best;
+}
+
+TEST(SurfelMap, SyntheticLivingRoomWithTruePosesLiesOnTheTrueSurfaces) {
+  capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  o.frames = 60;
+  capture::synth::SyntheticSource source(o);
+  SurfelMap map;
+  capture::Frame f;
+  while (source.read(f)) {
+    const auto st = map.fuse(f, *f.T_world_camera);
+    if (f.index % 10 == 0 || std::getenv("FOVEA_FUSION_VERBOSE"))
+      std::printf("frame %llu: %zu meas, %zu assoc, %zu added, %zu redundant, %zu merged, %zu/%zu removed, %zu surfels\n",
+                  static_cast<unsigned long long>(f.index), st.measurements, st.associated, st.added, st.redundant,
+                  st.merged, st.removed_unstable, st.removed_free_space, map.size());
+  }
+  const Cloud stable = map.to_cloud(true);
+  ASSERT_GT(stable.size(), 50'000u);
+  double sum = 0;
+  std::size_t far = 0;
+  for (const Point& p : stable) {
+    const double d = distance_to_scene(source.scene(), Eigen::Vector3d(p.x, p.y, p.z));
+    sum += d;
+    far += d > 0.05;
+  }
+  const double mean = sum / static_cast<double>(stable.size());
+  RecordProperty("mean_distance_mm", std::to_string(mean * 1000));
+  std::printf("living room: %zu surfels, %zu stable, mean distance %.2f mm, %zu beyond 5 cm\n", map.size(),
+              stable.size(), mean * 1000, far);
+  EXPECT_LE(mean, 0.01);
+  EXPECT_LT(static_cast<double>(far), 0.01 * static_cast<double>(stable.size()));
+}
+
+}  // namespace
+}  // namespace fovea::server::fusion
