@@ -47,8 +47,9 @@ target_link_libraries(capture_tests PRIVATE fovea_server_core)
 
 fovea_add_test(fusion_tests
   remote_server/fusion/surfel_map_test.cpp
+  remote_server/fusion/fusion_map_source_test.cpp
 )
-target_link_libraries(fusion_tests PRIVATE fovea_server_core yaml-cpp)
+target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog)
 
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp

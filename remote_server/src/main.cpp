@@ -1,6 +1,7 @@
 // remote_server: the remote-site daemon. Streams foveated regions to operators (default), runs the
-// one-shot offline mode (--once), or exports a capture source as a dataset (--export-dataset,
-// --export-klg). Thin: parse options and config, wire objects, run.
+// one-shot offline mode (--once), exports a capture source as a dataset (--export-dataset,
+// --export-klg), or fuses it once into a map and trajectory (--export-map, --export-trajectory).
+// Thin: parse options and config, wire objects, run.
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
@@ -15,6 +16,7 @@
 #include "fovea/server/net/server.hpp"
 #include "fovea/server/capture/datasets.hpp"
 #include "fovea/server/capture/source_config.hpp"
+#include "fovea/server/fusion/fusion_map_source.hpp"
 #include "fovea/server/oneshot.hpp"
 
 namespace po = boost::program_options;
@@ -42,6 +44,66 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
   return {v[0], v[1], v[2]};
 }
 
+/// The `source:` section of the config file (defaults without one) with --source/--path/--scene.
+fovea::server::capture::SourceConfig source_config(const po::variables_map& vm) {
+  namespace cap = fovea::server::capture;
+  cap::SourceConfig config = vm.count("config") ? cap::load_source_config(vm["config"].as<std::string>()) : cap::SourceConfig{};
+  cap::SourceOverrides o;
+  if (vm.count("source")) o.type = vm["source"].as<std::string>();
+  if (vm.count("path")) o.path = vm["path"].as<std::string>();
+  if (vm.count("scene")) o.scene = vm["scene"].as<std::string>();
+  cap::apply_overrides(config, o);
+  return config;
+}
+
+/// The `fusion:` section of the config file with --track.
+fovea::server::fusion::FusionConfig fusion_config(const po::variables_map& vm) {
+  fovea::server::fusion::FusionConfig config =
+      vm.count("config") ? fovea::server::fusion::load_fusion_config(vm["config"].as<std::string>())
+                         : fovea::server::fusion::FusionConfig{};
+  if (vm.count("track")) {
+    config.track = vm["track"].as<std::string>();
+    if (config.track != "gt" && config.track != "icp") fovea::throw_input_error("--track", "must be gt or icp, got '" + config.track + "'");
+  }
+  return config;
+}
+
+void log_source(const fovea::server::capture::SourceConfig& config) {
+  std::istringstream lines(fovea::server::capture::describe(config));
+  for (std::string line; std::getline(lines, line);) spdlog::info("  {}", line);
+}
+
+/// --export-map FILE / --export-trajectory FILE: fuses the source once (as fast as it goes), writes
+/// the stable surfels (.ply/.pcd) and/or the TUM trajectory and exits.
+int export_fused(const po::variables_map& vm) {
+  namespace cap = fovea::server::capture;
+  namespace fus = fovea::server::fusion;
+  return fovea::run_guarded("remote_server", [&] {
+    cap::SourceConfig config = source_config(vm);
+    config.realtime = false;
+    if (config.loop && !vm.count("frames")) fovea::throw_input_error("source.loop", "a looping source never ends; give --frames N");
+    const fus::FusionConfig fcfg = fusion_config(vm);
+    log_source(config);
+    auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
+    fus::SurfelMap map(fcfg);
+    const std::uint64_t n = vm.count("frames") ? vm["frames"].as<std::uint64_t>() : 0;
+    const auto poses = fus::fuse_source(*source, map, fcfg, n);
+    spdlog::info("fusion: {} frames, {} surfels ({} stable), track {}", poses.size(), map.size(), map.stable_count(),
+                 fcfg.track);
+    if (vm.count("export-map")) {
+      const std::string out = vm["export-map"].as<std::string>();
+      map.save(out);
+      spdlog::info("map: {} stable surfels written to {}", map.stable_count(), out);
+    }
+    if (vm.count("export-trajectory")) {
+      const std::string out = vm["export-trajectory"].as<std::string>();
+      fus::write_tum_trajectory(out, poses);
+      spdlog::info("trajectory: {} poses written to {}", poses.size(), out);
+    }
+    return 0;
+  });
+}
+
 int serve(const po::variables_map& vm) {
   return fovea::run_guarded("remote_server", [&] {
     std::vector<std::string> overrides;
@@ -56,9 +118,21 @@ int serve(const po::variables_map& vm) {
     fovea::setup_logging(cfg.log_level, cfg.log_file);
     spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::server::describe(cfg)) spdlog::info("  {}", line);
-    if (cfg.map_path.empty()) fovea::throw_input_error("map.path", "no map to stream (set map.path or --map FILE)");
-    auto map = std::make_shared<fovea::server::StaticMapSource>(cfg.map_path, cfg.gaze_hit_radius_m);
-    spdlog::info("map {}: {} points", cfg.map_path, map->latest()->points.size());
+    std::shared_ptr<fovea::server::MapSource> map;
+    if (cfg.map_path.empty()) {
+      // No static map: the live map, fused from the configured capture source.
+      const auto source_cfg = source_config(vm);
+      const auto fusion_cfg = fusion_config(vm);
+      spdlog::info("live map from the capture source (track {}, at most {} surfels):", fusion_cfg.track,
+                   fusion_cfg.max_surfels);
+      log_source(source_cfg);
+      auto source = fovea::server::capture::make_source(source_cfg, [](std::string_view w) { spdlog::warn("{}", w); });
+      map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg);
+    } else {
+      auto file_map = std::make_shared<fovea::server::StaticMapSource>(cfg.map_path, cfg.gaze_hit_radius_m);
+      spdlog::info("map {}: {} points", cfg.map_path, file_map->latest()->points.size());
+      map = file_map;
+    }
     fovea::server::Server server(cfg, map);
     server.run();
     spdlog::info("remote_server stopped");
@@ -77,15 +151,9 @@ int export_source(const po::variables_map& vm) {
     if (!vm.count("frames")) fovea::throw_input_error("--frames", "required with " + what);
     const std::uint64_t n = vm["frames"].as<std::uint64_t>();
     if (n == 0) fovea::throw_input_error("--frames", "must be >= 1");
-    cap::SourceConfig config = vm.count("config") ? cap::load_source_config(vm["config"].as<std::string>()) : cap::SourceConfig{};
-    cap::SourceOverrides o;
-    if (vm.count("source")) o.type = vm["source"].as<std::string>();
-    if (vm.count("path")) o.path = vm["path"].as<std::string>();
-    if (vm.count("scene")) o.scene = vm["scene"].as<std::string>();
-    cap::apply_overrides(config, o);
+    cap::SourceConfig config = source_config(vm);
     config.realtime = false;
-    std::istringstream lines(cap::describe(config));
-    for (std::string line; std::getline(lines, line);) spdlog::info("{}", line);
+    log_source(config);
     auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
     const std::string out = vm[tum ? "export-dataset" : "export-klg"].as<std::string>();
     const std::uint64_t written = tum ? cap::export_tum_dataset(*source, out, n) : cap::export_klg(*source, out, n);
@@ -119,7 +187,10 @@ int main(int argc, char** argv) {
     ("scene", po::value<std::string>(), "synthetic scene: living_room|office|balloon")
     ("export-dataset", po::value<std::string>(), "write the source's frames as a TUM RGB-D dataset into DIR and exit")
     ("export-klg", po::value<std::string>(), "write the source's frames as an ElasticFusion .klg log FILE and exit")
-    ("frames", po::value<std::uint64_t>(), "number of frames for --export-dataset / --export-klg")
+    ("frames", po::value<std::uint64_t>(), "number of frames for --export-dataset / --export-klg (--export-map: at most)")
+    ("track", po::value<std::string>(), "live map camera pose: gt (source ground truth) | icp (overrides fusion.track)")
+    ("export-map", po::value<std::string>(), "fuse the source once, write the stable surfels to FILE (.ply/.pcd) and exit")
+    ("export-trajectory", po::value<std::string>(), "fuse the source once, write the camera poses to FILE (TUM format) and exit")
     ("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
   // clang-format on
   po::variables_map vm;
@@ -136,6 +207,7 @@ int main(int argc, char** argv) {
   }
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
   if (vm.count("export-dataset") || vm.count("export-klg")) return export_source(vm);
+  if (vm.count("export-map") || vm.count("export-trajectory")) return export_fused(vm);
   if (!vm.count("once")) return serve(vm);
   return fovea::run_guarded("remote_server", [&] {
     fovea::server::OnceOptions o;

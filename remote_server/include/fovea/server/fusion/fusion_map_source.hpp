@@ -9,12 +9,14 @@
 // fusion and never sees a half-updated map. The gaze ray caster is rebuilt from the stable surfels
 // at most `raycaster_rate_hz` times per second on the fusion thread; between rebuilds a snapshot
 // carries the last built one (at most 1/raycaster_rate_hz seconds older than its points; its
-// surfel ids index that build's discs).
+// surfel ids index that build's discs); it is rebuilt on every frame while it is empty, and once
+// more for the final map when the source ends.
 #include <atomic>
 #include <memory>
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "fovea/server/capture/frame.hpp"
 #include "fovea/server/fusion/surfel_map.hpp"
@@ -23,6 +25,22 @@
 namespace fovea::server::fusion {
 
 
+
+/// One pose of a trajectory: frame timestamp (source clock, ns) and T_world_camera (C → W).
+struct StampedPose {
+  std::int64_t timestamp_ns = 0;
+  Eigen::Isometry3d T_world_camera = Eigen::Isometry3d::Identity();
+};
+
+/// Offline run: reads `source` to its end (or `max_frames`, 0 = all), estimates each pose as
+/// configured (config.track) and fuses it into `map`. Returns one pose per frame read, in order.
+/// Throws InputError for a source without ground truth under track gt.
+std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& map, const FusionConfig& config,
+                                     std::uint64_t max_frames = 0);
+
+/// Writes a TUM RGB-D trajectory: "timestamp tx ty tz qx qy qz qw" per line (seconds, metres, unit
+/// quaternion of the rotation C → W). Throws std::runtime_error when the file cannot be written.
+void write_tum_trajectory(const std::string& path, const std::vector<StampedPose>& poses);
 
 class FusionMapSource final : public MapSource {
  public:

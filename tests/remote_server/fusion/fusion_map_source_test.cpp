@@ -1,0 +1,177 @@
+// The live map: a synthetic source fused on its own thread, published as snapshots, streamed over
+// real sockets on loopback.
+#include "fovea/server/fusion/fusion_map_source.hpp"
+
+#include <gtest/gtest.h>
+#include <spdlog/spdlog.h>
+
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "fovea/client/net/client.hpp"
+#include "fovea/common/frames.hpp"
+#include "fovea/server/capture/source_config.hpp"
+#include "fovea/server/gaze/raycaster.hpp"
+#include "fovea/server/net/server.hpp"
+#include "fovea_test_data.hpp"
+
+namespace fovea {
+namespace {
+
+using namespace std::chrono_literals;
+namespace cap = server::capture;
+namespace fus = server::fusion;
+
+cap::SourceConfig synthetic(std::uint64_t frames, bool realtime) {
+  cap::SourceConfig c;
+  c.type = "synthetic";
+  c.synthetic.scene = "living_room";
+  c.synthetic.frames = frames;
+  c.realtime = realtime;
+  return c;
+}
+
+void wait_finished(const fus::FusionMapSource& m) {
+  for (int i = 0; i < 1200 && !m.finished(); ++i) std::this_thread::sleep_for(50ms);
+  ASSERT_TRUE(m.finished());
+}
+
+TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
+  fus::FusionMapSource live(cap::make_source(synthetic(12, false)), fus::FusionConfig{});
+  std::vector<std::shared_ptr<const server::MapSnapshot>> seen;
+  while (!live.finished()) {
+    if (auto s = live.latest(); s && (seen.empty() || seen.back() != s)) seen.push_back(s);
+    std::this_thread::sleep_for(5ms);
+  }
+  ASSERT_TRUE(live.error().empty()) << live.error();
+  EXPECT_EQ(live.frames_fused(), 12u);
+  const auto last = live.latest();
+  ASSERT_TRUE(last);
+  EXPECT_EQ(last->version, 12u);
+  ASSERT_FALSE(last->points.empty());
+  ASSERT_TRUE(last->raycaster);
+  for (std::size_t i = 1; i < seen.size(); ++i) EXPECT_GT(seen[i]->version, seen[i - 1]->version);
+  // Snapshots are immutable: an early one still holds what it held.
+  for (const auto& s : seen)
+    for (const Point& p : s->points) {
+      ASSERT_GE(p.x, s->bounds_min.x());
+      ASSERT_LE(p.x, s->bounds_max.x());
+      ASSERT_GE(p.y, s->bounds_min.y());
+      ASSERT_LE(p.y, s->bounds_max.y());
+    }
+  // Gaze rays from the last camera towards points of the snapshot hit the fused surfels (that
+  // point's disc or something in front of it), and a ray away from the room misses.
+  EXPECT_EQ(last->raycaster->size(), last->points.size());
+  const Eigen::Vector3d eye = last->camera.translation();
+  std::size_t hits = 0;
+  const std::size_t step = last->points.size() / 50 + 1;
+  for (std::size_t i = 0; i < last->points.size(); i += step) {
+    const Point& p = last->points[i];
+    const Eigen::Vector3d target(p.x, p.y, p.z);
+    const auto hit = last->raycaster->cast(eye, target - eye);
+    if (!hit) continue;
+    ++hits;
+    EXPECT_LE(hit->distance_m, (target - eye).norm() + 0.01);
+    EXPECT_LT(hit->surfel_id, last->raycaster->size());
+  }
+  EXPECT_GE(hits * 10, (last->points.size() / step) * 9);
+  EXPECT_FALSE(last->raycaster->cast(Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(0, 1, 0)));
+}
+
+TEST(FusionMapSource, UnknownTrackModeEndsWithAClearError) {
+  cap::SourceConfig c;
+  c.type = "frames";
+  FOVEA_REQUIRE_DATA_FILE(dir, "redkitchen");
+  fus::FusionConfig f;
+  f.track = "bogus";
+  c.path = dir;
+  c.realtime = false;
+  fus::FusionMapSource live(cap::make_source(c), f);
+  wait_finished(live);
+  EXPECT_NE(live.error().find("fusion.track"), std::string::npos) << live.error();
+  EXPECT_FALSE(live.latest());
+}
+
+TEST(FusionMapSource, OfflineRunWritesAMapAndATumTrajectory) {
+  auto source = cap::make_source(synthetic(5, false));
+  fus::FusionConfig f;
+  fus::SurfelMap map(f);
+  const auto poses = fus::fuse_source(*source, map, f);
+  ASSERT_EQ(poses.size(), 5u);
+  const auto path = std::filesystem::temp_directory_path() / ("fovea_traj_" + std::to_string(::getpid()) + ".txt");
+  fus::write_tum_trajectory(path.string(), poses);
+  std::ifstream in(path);
+  std::string line;
+  std::vector<std::string> lines;
+  while (std::getline(in, line))
+    if (!line.empty() && line[0] != '#') lines.push_back(line);
+  ASSERT_EQ(lines.size(), 5u);
+  std::istringstream ss(lines[1]);
+  double t, v[7];
+  ss >> t;
+  for (double& x : v) ss >> x;
+  ASSERT_FALSE(ss.fail());
+  EXPECT_NEAR(t, 1.0 / 30.0, 1e-6);
+  EXPECT_NEAR(v[0], poses[1].T_world_camera.translation().x(), 1e-6);
+  EXPECT_NEAR(std::sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]), 1.0, 1e-5);
+  std::filesystem::remove(path);
+}
+
+/// A gaze that never moves, looking along `dir_O` (map frame).
+class FixedGaze final : public client::GazeSource {
+ public:
+  explicit FixedGaze(Eigen::Vector3d dir_O) { g_.direction = frames::dir_U_from_O(dir_O.normalized()); }
+  std::optional<client::Gaze> at(double) override { return g_; }
+  double rate_hz() const override { return 120; }
+  std::string describe() const override { return "fixed"; }
+
+ private:
+  client::Gaze g_;
+};
+
+TEST(FusionMapSource, ClientReceivesTheGrowingFusedRoomOverLoopback) {
+  spdlog::set_level(spdlog::level::warn);
+  auto live = std::make_shared<fus::FusionMapSource>(cap::make_source(synthetic(40, true)), fus::FusionConfig{});
+  server::ServerConfig sc;
+  sc.listen_address = "127.0.0.1";
+  sc.port = 49610;
+  sc.profiles_dir = test::source_dir() + "/config/profiles";
+  sc.handshake_timeout_s = 2;
+  auto srv = std::make_unique<server::Server>(sc, live);
+  std::thread thread([&] { srv->run(false); });
+
+  client::ClientConfig cc;
+  cc.server = "127.0.0.1:49610";
+  cc.duration_s = 1.0;
+  cc.reconnect_initial_s = 0.2;
+  cc.reconnect_max_s = 0.5;
+  cc.decode_threads = 1;
+  cc.profile = "F0";
+  std::vector<std::size_t> points;
+  bool done_seen = false;
+  std::size_t after_done = 0;
+  // Keep a client connected until the source has ended and a second more.
+  for (int round = 0; round < 60 && after_done < 2; ++round) {
+    client::Client c(cc, std::make_unique<FixedGaze>(Eigen::Vector3d(0, -0.3, -1)));
+    c.set_frame_callback([&](const client::FrameOut& f) { points.push_back(f.points); });
+    const auto sum = c.run(false);
+    EXPECT_TRUE(sum.fatal_error.empty()) << sum.fatal_error;
+    if (done_seen) ++after_done;
+    done_seen = done_seen || live->finished();
+  }
+  srv->stop();
+  thread.join();
+  ASSERT_TRUE(live->finished());
+  ASSERT_TRUE(live->error().empty()) << live->error();
+  ASSERT_GE(points.size(), 20u);
+  // Grows while the camera explores, then stays put once the source has ended.
+  const std::size_t first = points.front(), last = points.back();
+  EXPECT_GT(last, first);
+  EXPECT_GT(last, 1000u);
+  const std::size_t tail = std::min<std::size_t>(10, points.size() / 4);
+  for (std::size_t i = points.size() - tail; i < points.size(); ++i) EXPECT_EQ(points[i], last) << "frame " << i;
+}
+
+}  // namespace
+}  // namespace fovea
