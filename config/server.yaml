@@ -67,6 +67,7 @@ fusion:
   # Live surfel map (ElasticFusion-style, CPU) used when map.path is empty: the source above is fused
   # into a map that is streamed as it grows.
   track: gt                # camera pose: gt (the source's ground truth) | icp (frame-to-model tracking)
+  on_loss: relocalize      # icp tracking lost: relocalize (do not fuse, retry from the last good pose) | reset (new map)
   max_surfels: 2000000     # memory cap; least recently updated surfels are evicted first
   threads: 2               # per-pixel worker threads
   min_depth_m: 0.3         # measurements outside [min, max] are ignored

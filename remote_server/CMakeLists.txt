@@ -18,6 +18,7 @@ add_library(fovea_server_core STATIC
   src/capture/synthetic_source.cpp
   src/fusion/surfel_map.cpp
   src/fusion/fusion_map_source.cpp
+  src/fusion/tracker.cpp
 )
 fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -48,6 +48,7 @@ target_link_libraries(capture_tests PRIVATE fovea_server_core)
 fovea_add_test(fusion_tests
   remote_server/fusion/surfel_map_test.cpp
   remote_server/fusion/fusion_map_source_test.cpp
+  remote_server/fusion/tracker_test.cpp
 )
 target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog)
 

@@ -9,28 +9,63 @@
 #include <stdexcept>
 
 #include "fovea/common/error.hpp"
+#include "fovea/server/fusion/tracker.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
 
 namespace fovea::server::fusion {
 
 namespace {
 
-/// The pose of a frame as configured: the source's ground truth (track gt) or the tracker's estimate.
+/// The pose of a frame as configured: the source's ground truth (track gt) or frame-to-model ICP
+/// (track icp), with the tracking-loss policy. `fuse` is false for a frame that must not be fused.
 class PoseEstimator {
  public:
+  struct Estimate {
+    Eigen::Isometry3d pose;
+    bool fuse = true;
+  };
   explicit PoseEstimator(const FusionConfig& config) : config_(config) {
-    if (config_.track != "gt")
-      throw InputError("fusion.track: '" + config_.track + "' is not available yet (use gt)");
+    if (config_.track != "gt" && config_.track != "icp")
+      throw InputError("fusion.track: '" + config_.track + "' is not gt or icp");
+    TrackerConfig t;
+    t.threads = config_.threads;
+    t.on_loss = config_.on_loss;
+    tracker_ = Tracker(t);
   }
-  Eigen::Isometry3d estimate(const capture::Frame& frame, const SurfelMap& /*map*/) {
-    if (!frame.T_world_camera)
-      throw InputError(frame.origin + ": frame " + std::to_string(frame.index) +
-                       ": no ground-truth pose (fusion.track gt needs a source with poses)");
-    return *frame.T_world_camera;
+  Estimate estimate(const capture::Frame& frame, SurfelMap& map) {
+    if (config_.track == "gt") {
+      if (!frame.T_world_camera)
+        throw InputError(frame.origin + ": frame " + std::to_string(frame.index) +
+                         ": no ground-truth pose (fusion.track gt needs a source with poses)");
+      return {*frame.T_world_camera, true};
+    }
+    if (!started_ || map.size() == 0) {
+      // The first frame anchors the map: at the source's pose when it has one (so the map frame is
+      // the source's world), at the identity otherwise.
+      if (!started_) last_good_ = frame.T_world_camera.value_or(Eigen::Isometry3d::Identity());
+      started_ = true;
+      return {last_good_, true};
+    }
+    const TrackResult r = tracker_.track(frame, map, last_good_);
+    if (!r.lost) {
+      last_good_ = r.T_world_camera;
+      return {last_good_, true};
+    }
+    if (config_.on_loss == "reset") {
+      spdlog::warn("tracking lost at frame {} ({}): starting a new map at the last good pose", frame.index, r.reason);
+      map.clear();
+      return {last_good_, true};
+    }
+    spdlog::warn("tracking lost at frame {} ({}): not fused, relocalizing against the model from the last good pose",
+                 frame.index, r.reason);
+    return {last_good_, false};
   }
 
  private:
   FusionConfig config_;
+  Tracker tracker_;
+  bool started_ = false;
+  Eigen::Isometry3d last_good_ = Eigen::Isometry3d::Identity();
 };
 
 }  // namespace
@@ -41,9 +76,9 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
   std::vector<StampedPose> poses;
   capture::Frame frame;
   while ((max_frames == 0 || poses.size() < max_frames) && source.read(frame)) {
-    const Eigen::Isometry3d pose = estimator.estimate(frame, map);
-    map.fuse(frame, pose);
-    poses.push_back({frame.timestamp_ns, pose});
+    const auto e = estimator.estimate(frame, map);
+    if (e.fuse) map.fuse(frame, e.pose);
+    poses.push_back({frame.timestamp_ns, e.pose});
   }
   return poses;
 }
@@ -99,8 +134,9 @@ void FusionMapSource::run() {
     bool caster_current = true;
     while (!stop_) {
       if (!source_->read(frame)) break;
-      const Eigen::Isometry3d pose = estimator.estimate(frame, map);
-      const FuseStats st = map.fuse(frame, pose);
+      const auto e = estimator.estimate(frame, map);
+      const Eigen::Isometry3d pose = e.pose;
+      const FuseStats st = e.fuse ? map.fuse(frame, pose) : FuseStats{};
       auto snap = std::make_shared<MapSnapshot>();
       snap->points = map.to_cloud(true);
       snap->capture_time_ns =

@@ -79,6 +79,8 @@ FusionConfig parse_fusion_config(const YAML::Node& node, const std::string& wher
   s.get("track", c.track);
   if (c.track != "gt" && c.track != "icp") s.fail("track", "must be gt or icp");
   positive("raycaster_rate_hz", c.raycaster_rate_hz);
+  s.get("on_loss", c.on_loss);
+  if (c.on_loss != "relocalize" && c.on_loss != "reset") s.fail("on_loss", "must be relocalize or reset");
   if (c.merge_normal_deg >= 90) s.fail("merge_normal_deg", "must be < 90");
   s.finish();
   return c;

@@ -1,0 +1,68 @@
+#pragma once
+// Camera tracking for the live map: frame-to-model point-to-plane ICP on the CPU.
+//
+// The model is the surfel map predicted (index map, SurfelMap::predict) from the last tracked pose.
+// Each iteration transforms the frame's vertices (camera frame C, metres) with the current estimate
+// of T_world_camera, finds their model surfel by projecting into the predicted view (projective data
+// association), rejects pairs farther than `max_pair_distance_m` or with normals more than
+// `max_pair_normal_deg` apart, and solves the Gauss–Newton normal equations of the residuals
+// r = n_model·(T·v − p_model) with Huber weights (`huber_m`) for a small left-multiplied twist.
+// Coarse to fine: the vertex maps are sampled every 4th, 2nd and every pixel (iterations per level
+// `iterations`); the normal equations are accumulated on `threads` threads.
+//
+// Tracking loss: when the last level ends with fewer than `min_inliers` pairs, an inlier fraction below
+// `min_inlier_fraction` of the vertices that
+// found a model surfel in the predicted view (the overlap), an RMS residual above `max_rms_m`, or a jump from
+// the previous pose larger than `max_jump_m` / `max_jump_deg`, the result is `lost` and the caller must
+// not fuse the frame (FusionMapSource and fuse_source log it and, per `on_loss`, keep tracking
+// against the model from the last good pose ("relocalize") or start a new map there ("reset")).
+//
+// Thread-safety: one Tracker per fusion thread; not thread-safe.
+#include <Eigen/Geometry>
+#include <string>
+#include <vector>
+
+#include "fovea/server/capture/frame.hpp"
+#include "fovea/server/fusion/surfel_map.hpp"
+
+namespace fovea::server::fusion {
+
+struct TrackerConfig {
+  int iterations[3] = {10, 5, 4};          ///< Gauss–Newton iterations at strides 4, 2, 1
+  double max_pair_distance_m = 0.1;        ///< association gate at the coarsest level (halved per level), m
+  double max_pair_normal_deg = 30.0;       ///< association gate, degrees
+  double huber_m = 0.01;                   ///< robust weight threshold on the residual, metres
+  int min_inliers = 1000;                  ///< loss: fewer pairs at the finest level
+  double min_inlier_fraction = 0.25;       ///< loss: pairs / vertices with a model surfel
+  double max_rms_m = 0.02;                 ///< loss: RMS point-to-plane residual of the pairs
+  double max_jump_m = 0.3, max_jump_deg = 30.0;  ///< loss: pose change from the previous frame
+  std::string on_loss = "relocalize";      ///< "relocalize" | "reset"
+  int threads = 2;
+};
+
+struct TrackResult {
+  Eigen::Isometry3d T_world_camera = Eigen::Isometry3d::Identity();  ///< estimate (C → W)
+  bool lost = false;
+  std::string reason;       ///< why it is lost ("" when tracked)
+  int inliers = 0;          ///< pairs at the finest level
+  double inlier_fraction = 0;  ///< pairs / vertices that found a model surfel
+  double rms_m = 0;         ///< RMS point-to-plane residual, metres
+};
+
+class Tracker {
+ public:
+  explicit Tracker(TrackerConfig config = {});
+  /// Aligns `frame` (depth in metres, intrinsics) to `map` predicted from `T_guess`, starting there.
+  TrackResult track(const capture::Frame& frame, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const;
+  const TrackerConfig& config() const { return config_; }
+
+ private:
+  TrackerConfig config_;
+};
+
+/// Absolute trajectory error: RMSE (metres) of the translations after the rigid (no scale) alignment
+/// of `estimate` onto `truth` (Horn/Umeyama), pose by pose. Throws std::invalid_argument for sizes
+/// that differ or fewer than 3 poses.
+double ate_rmse(const std::vector<Eigen::Isometry3d>& estimate, const std::vector<Eigen::Isometry3d>& truth);
+
+}  // namespace fovea::server::fusion

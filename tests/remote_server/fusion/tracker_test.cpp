@@ -1,0 +1,107 @@
+// Frame-to-model ICP: a known rigid motion of a synthetic frame pair, loss detection, and the
+// absolute trajectory error on the real redkitchen frames.
+#include "fovea/server/fusion/tracker.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "fovea/server/capture/source_config.hpp"
+#include "fovea/server/capture/synthetic.hpp"
+#include "fovea/server/fusion/fusion_map_source.hpp"
+#include "fovea_test_data.hpp"
+
+namespace fovea::server::fusion {
+namespace {
+
+double angle_deg(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
+  return Eigen::AngleAxisd((a.inverse() * b).linear()).angle() * 180.0 / 3.14159265358979;
+}
+
+TEST(Tracker, RecoversAKnownRigidMotionOfASyntheticFramePair) {
+  capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  // Exact depth: the motion is the only difference between the frames. (With the Kinect noise model
+  // the pose is still found, but the disparity steps far away make frame normals, and so the
+  // normal gate's inlier fraction, poor; the real-data check is the redkitchen ATE below.)
+  o.noise.enabled = false;
+  capture::synth::SyntheticSource source(o);
+  capture::Frame f0, f1;
+  source.render(0, f0);
+  source.render(3, f1);  // 0.1 s later along the camera path
+  SurfelMap map;
+  map.fuse(f0, *f0.T_world_camera);
+  const Eigen::Isometry3d truth = *f1.T_world_camera;
+  const double moved = (truth.translation() - f0.T_world_camera->translation()).norm();
+  ASSERT_GT(moved, 0.01) << "the pair should differ by a real motion";
+  const TrackResult r = Tracker().track(f1, map, *f0.T_world_camera);
+  EXPECT_FALSE(r.lost) << r.reason;
+  EXPECT_LT((r.T_world_camera.translation() - truth.translation()).norm(), 0.01);
+  EXPECT_LT(angle_deg(r.T_world_camera, truth), 0.5);
+  EXPECT_GT(r.inlier_fraction, 0.5);
+}
+
+TEST(Tracker, FrameOfAnotherPlaceIsReportedLost) {
+  capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  capture::synth::SyntheticSource source(o);
+  capture::Frame f0;
+  source.render(0, f0);
+  SurfelMap map;
+  map.fuse(f0, *f0.T_world_camera);
+  // The same frame, but the model is predicted from a pose two metres and 90° away.
+  Eigen::Isometry3d far = *f0.T_world_camera;
+  far.translation() += Eigen::Vector3d(2, 0, 0);
+  far.linear() = far.linear() * Eigen::AngleAxisd(1.57, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  const TrackResult r = Tracker().track(f0, map, far);
+  EXPECT_TRUE(r.lost);
+  EXPECT_FALSE(r.reason.empty());
+}
+
+TEST(Tracker, AteOfAKnownRigidOffsetIsZeroAndOfNoiseIsItsSize) {
+  std::vector<Eigen::Isometry3d> truth, moved, noisy;
+  Eigen::Isometry3d offset = Eigen::Isometry3d::Identity();
+  offset.linear() = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  offset.translation() = Eigen::Vector3d(1, -2, 0.5);
+  for (int i = 0; i < 20; ++i) {
+    Eigen::Isometry3d p = Eigen::Isometry3d::Identity();
+    p.translation() = Eigen::Vector3d(std::cos(i * 0.3), std::sin(i * 0.3), 0.1 * i);
+    truth.push_back(p);
+    moved.push_back(offset * p);
+    Eigen::Isometry3d q = p;
+    q.translation().z() += (i % 2 ? 0.01 : -0.01);
+    noisy.push_back(q);
+  }
+  EXPECT_NEAR(ate_rmse(moved, truth), 0.0, 1e-9);
+  EXPECT_NEAR(ate_rmse(noisy, truth), 0.01, 1e-3);
+  EXPECT_THROW(ate_rmse({truth[0]}, {truth[0]}), std::invalid_argument);
+}
+
+TEST(Tracker, RedkitchenTrajectoryWithinThreeCentimetresAte) {
+  FOVEA_REQUIRE_DATA_FILE(dir, "redkitchen/frame-000000.pose.txt");
+  capture::SourceConfig sc;
+  sc.type = "frames";
+  sc.path = fovea::test::data_dir() + "/redkitchen";
+  sc.realtime = false;
+  auto source = capture::make_source(sc);
+  FusionConfig fc;
+  fc.track = "icp";
+  SurfelMap map(fc);
+  const auto poses = fuse_source(*source, map, fc);
+  ASSERT_EQ(poses.size(), 100u);
+  source->rewind();
+  std::vector<Eigen::Isometry3d> est, truth;
+  capture::Frame f;
+  for (const auto& p : poses) {
+    ASSERT_TRUE(source->read(f));
+    est.push_back(p.T_world_camera);
+    truth.push_back(*f.T_world_camera);
+  }
+  const double ate = ate_rmse(est, truth);
+  std::printf("redkitchen: ATE RMSE %.2f mm over %zu frames\n", ate * 1000, est.size());
+  RecordProperty("ate_rmse_mm", std::to_string(ate * 1000));
+  EXPECT_LE(ate, 0.03);
+}
+
+}  // namespace
+}  // namespace fovea::server::fusion
