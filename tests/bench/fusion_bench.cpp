@@ -1,0 +1,140 @@
+// Live map speed: fusion (and ICP tracking) of 640×480 frames (target ≥ 30 frames/s on two cores),
+// the gaze ray cast on a 1-million-surfel map (target ≤ 50 µs per ray) and the ray-caster rebuild
+// (target ≤ 10 ms per frame). Frames per second as "fps", per-stage wall times in milliseconds.
+// Run: build/bin/bench_fusion [--benchmark_filter=Fusion]
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <random>
+
+#include "fovea/server/capture/source_config.hpp"
+#include "fovea/server/fusion/surfel_map.hpp"
+#include "fovea/server/fusion/tracker.hpp"
+#include "fovea/server/gaze/raycaster.hpp"
+#include "fovea_test_data.hpp"
+
+namespace {
+
+namespace cap = fovea::server::capture;
+namespace fus = fovea::server::fusion;
+
+/// The redkitchen frames, decoded once (decoding is not part of what is measured).
+const std::vector<cap::Frame>& redkitchen() {
+  static const std::vector<cap::Frame> frames = [] {
+    std::vector<cap::Frame> out;
+    cap::SourceConfig c;
+    c.type = "frames";
+    c.path = fovea::test::data_dir() + "/redkitchen";
+    c.realtime = false;
+    if (!std::filesystem::exists(c.path)) return out;
+    auto src = cap::make_source(c);
+    cap::Frame f;
+    while (src->read(f)) out.push_back(f);
+    return out;
+  }();
+  return frames;
+}
+
+void BM_Fusion(benchmark::State& state, bool icp) {
+  const auto& frames = redkitchen();
+  if (frames.empty()) {
+    state.SkipWithError("redkitchen data missing (set FOVEA_DATA_DIR)");
+    return;
+  }
+  fus::FusionConfig cfg;
+  cfg.threads = static_cast<int>(state.range(0));
+  fus::SurfelMap map(cfg);
+  fus::TrackerConfig tc;
+  tc.threads = cfg.threads;
+  const fus::Tracker tracker(tc);
+  std::size_t i = 0;
+  Eigen::Isometry3d pose = *frames[0].T_world_camera;
+  double measure = 0, index = 0, associate = 0, update = 0, clean = 0, track = 0;
+  std::size_t surfels = 0;
+  for (auto _ : state) {
+    if (i == frames.size()) {  // start again with an empty map
+      i = 0;
+      map.clear();
+      pose = *frames[0].T_world_camera;
+    }
+    const cap::Frame& f = frames[i];
+    if (icp && map.size() > 0) {
+      const auto t0 = std::chrono::steady_clock::now();
+      const auto r = tracker.track(f, map, pose);
+      track += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      if (!r.lost) pose = r.T_world_camera;
+    } else if (!icp) {
+      pose = *f.T_world_camera;
+    }
+    const auto st = map.fuse(f, pose);
+    measure += st.measure_ms, index += st.index_ms, associate += st.associate_ms, update += st.update_ms,
+        clean += st.clean_ms;
+    surfels += map.size();
+    ++i;
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["fps"] = benchmark::Counter(n, benchmark::Counter::kIsRate);
+  state.counters["measure_ms"] = measure / n;
+  state.counters["index_ms"] = index / n;
+  state.counters["associate_ms"] = associate / n;
+  state.counters["update_ms"] = update / n;
+  state.counters["clean_ms"] = clean / n;
+  state.counters["track_ms"] = track / n;
+  state.counters["surfels"] = static_cast<double>(surfels) / n;
+}
+BENCHMARK_CAPTURE(BM_Fusion, gt, false)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
+
+/// `n` discs of 8 mm on the walls, floor and ceiling of a 6 × 2.7 × 5 m room (about 1 cm apart at
+/// 1 M), facing inwards.
+std::vector<fovea::server::Disc> room_discs(std::size_t n) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> x(-3, 3), y(0, 2.7f), z(-2.5f, 2.5f);
+  const float area[6] = {2.7f * 5, 2.7f * 5, 6 * 5, 6 * 5, 6 * 2.7f, 6 * 2.7f};
+  std::discrete_distribution<int> face(std::begin(area), std::end(area));
+  std::vector<fovea::server::Disc> d(n);
+  for (auto& disc : d) {
+    Eigen::Vector3f p(x(rng), y(rng), z(rng)), nrm;
+    switch (face(rng)) {
+      case 0: p.x() = -3, nrm = {1, 0, 0}; break;
+      case 1: p.x() = 3, nrm = {-1, 0, 0}; break;
+      case 2: p.y() = 0, nrm = {0, 1, 0}; break;
+      case 3: p.y() = 2.7f, nrm = {0, -1, 0}; break;
+      case 4: p.z() = -2.5f, nrm = {0, 0, 1}; break;
+      default: p.z() = 2.5f, nrm = {0, 0, -1}; break;
+    }
+    disc = {p, nrm, 0.008f};
+  }
+  return d;
+}
+
+void BM_GazeRayCast(benchmark::State& state) {
+  const auto discs = room_discs(static_cast<std::size_t>(state.range(0)));
+  fovea::server::GazeRaycaster rc;
+  rc.build(discs);
+  std::mt19937 rng(3);
+  std::normal_distribution<double> g;
+  std::size_t hits = 0;
+  for (auto _ : state) {
+    const Eigen::Vector3d dir(g(rng), g(rng), g(rng));
+    const auto h = rc.cast(Eigen::Vector3d(0.2, 1.5, 0.3), dir);
+    hits += h.has_value();
+    benchmark::DoNotOptimize(h);
+  }
+  state.counters["hit_fraction"] = static_cast<double>(hits) / static_cast<double>(state.iterations());
+}
+BENCHMARK(BM_GazeRayCast)->Arg(1'000'000)->Unit(benchmark::kMicrosecond);
+
+void BM_RaycasterBuild(benchmark::State& state) {
+  const auto discs = room_discs(static_cast<std::size_t>(state.range(0)));
+  for (auto _ : state) {
+    fovea::server::GazeRaycaster rc;
+    rc.build(discs);
+    benchmark::DoNotOptimize(rc.size());
+  }
+}
+BENCHMARK(BM_RaycasterBuild)->Arg(200'000)->Arg(1'000'000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();
