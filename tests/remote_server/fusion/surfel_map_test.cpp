@@ -255,5 +255,29 @@ TEST(SurfelMap, SyntheticLivingRoomWithTruePosesLiesOnTheTrueSurfaces) {
   EXPECT_LT(static_cast<double>(far), 0.01 * static_cast<double>(stable.size()));
 }
 
+TEST(SurfelMap, MovingBalloonsLeaveNoTrailInView) {
+  capture::synth::SyntheticOptions o;
+  o.scene = "balloon";
+  o.frames = 150;  // 5 s: the balloons drift about 2 m
+  capture::synth::SyntheticSource source(o);
+  SurfelMap map;
+  capture::Frame f;
+  while (source.read(f)) map.fuse(f, *f.T_world_camera);
+  // Stable surfels in the last view must lie on the scene as it is now, not where the balloons were.
+  const capture::synth::Scene now = source.scene().at(static_cast<double>(f.timestamp_ns) * 1e-9);
+  const Prediction view = map.predict(f.intrinsics, *f.T_world_camera, true);
+  std::size_t visible = 0, off = 0;
+  std::vector<std::uint8_t> seen(map.size(), 0);
+  for (const std::int32_t id : view.index) {
+    if (id < 0 || seen[static_cast<std::size_t>(id)]) continue;
+    seen[static_cast<std::size_t>(id)] = 1;
+    ++visible;
+    off += distance_to_scene(now, map.surfels()[static_cast<std::size_t>(id)].position.cast<double>()) > 0.05;
+  }
+  std::printf("balloon: %zu stable surfels in the last view, %zu more than 5 cm off the current scene\n", visible, off);
+  ASSERT_GT(visible, 10'000u);
+  EXPECT_LT(static_cast<double>(off), 0.01 * static_cast<double>(visible));
+}
+
 }  // namespace
 }  // namespace fovea::server::fusion
