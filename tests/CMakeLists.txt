@@ -54,6 +54,13 @@ fovea_add_test(capture_tests
 )
 target_link_libraries(capture_tests PRIVATE fovea_server_core)
 
+fovea_add_test(fusion_tests
+  remote_server/fusion/surfel_map_test.cpp
+  remote_server/fusion/fusion_map_source_test.cpp
+  remote_server/fusion/tracker_test.cpp
+)
+target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog)
+
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
   operator_client/sync_buffer_test.cpp
@@ -138,4 +145,7 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_codec bench/codec_bench.cpp)
   fovea_target_options(bench_codec)
   target_link_libraries(bench_codec PRIVATE fovea_common fovea_test_support nlohmann_json::nlohmann_json)
+  add_executable(bench_fusion bench/fusion_bench.cpp)
+  fovea_target_options(bench_fusion)
+  target_link_libraries(bench_fusion PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
 endif()
