@@ -2,11 +2,14 @@
 # Streaming benchmark on loopback: a remote_server with a static map and N operator_clients per
 # profile, each with the scripted gaze; prints each operator's frame rate, bandwidth and latency
 # and writes results/stream_bench.json.
-#   scripts/bench_stream.sh [--map FILE] [--profiles "F0 F1 F2 F3 FREF"] [--operators "1 4"] [--duration S] [--port P]
+#   scripts/bench_stream.sh [--map FILE | --scene living_room|office|balloon] [--profiles "F0 F1 F2 F3 FREF"]
+#                           [--operators "1 4"] [--duration S] [--port P] [--set key=value]
+# --scene streams the live surfel map fused from the synthetic RGB-D scene instead of a static map.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 BIN=${FOVEA_BUILD_DIR:-$ROOT/build}/bin
 MAP=$ROOT/../shared/data/pcl/office1.pcd
+SCENE=""
 PROFILES="F2"
 OPERATORS="1 4"
 DURATION=10
@@ -15,6 +18,7 @@ EXTRA=()
 while [[ $# -gt 0 ]]; do
   case $1 in
     --map) MAP=$2; shift 2 ;;
+    --scene) SCENE=$2; shift 2 ;;
     --profiles) PROFILES=$2; shift 2 ;;
     --operators) OPERATORS=$2; shift 2 ;;
     --duration) DURATION=$2; shift 2 ;;
@@ -26,7 +30,8 @@ done
 [[ -x $BIN/remote_server ]] || "$ROOT/scripts/setup.sh"
 OUT=$ROOT/results/stream_bench
 mkdir -p "$OUT"
-"$BIN/remote_server" --config "$ROOT/config/server.yaml" --map "$MAP" --port "$PORT" --log-level warn \
+if [[ -n $SCENE ]]; then SRC_ARGS=(--source synthetic --scene "$SCENE"); MAP="synthetic:$SCENE (fused live)"; else SRC_ARGS=(--map "$MAP"); fi
+"$BIN/remote_server" --config "$ROOT/config/server.yaml" "${SRC_ARGS[@]}" --port "$PORT" --log-level warn \
   --set server.listen_address=127.0.0.1 "${EXTRA[@]}" &
 SRV=$!
 trap 'kill $SRV 2>/dev/null; wait $SRV 2>/dev/null || true' EXIT
