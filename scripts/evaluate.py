@@ -175,9 +175,13 @@ def main():
     help_text = subprocess.run([os.path.join(BIN, "remote_server"), "--help"], capture_output=True, text=True).stdout
     notes = []
     if "--export-map" in help_text:
-        for name, args in (("LIV", ["--source", "synthetic", "--scene", "living_room"]), ("OFF", ["--source", "synthetic", "--scene", "office"]),
-                           ("BAL", ["--source", "synthetic", "--scene", "balloon"]),
+        # 120 frames (4 s) of each synthetic scene; the 100 real redkitchen frames; ground-truth poses.
+        for name, args in (("LIV", ["--source", "synthetic", "--scene", "living_room", "--frames", "120"]),
+                           ("OFF", ["--source", "synthetic", "--scene", "office", "--frames", "120"]),
+                           ("BAL", ["--source", "synthetic", "--scene", "balloon", "--frames", "120"]),
                            ("redkitchen", ["--source", "frames", "--path", os.path.join(DATA, "redkitchen")])):
+            if a.datasets and name not in a.datasets.split(","):
+                continue
             out = os.path.join(RESULTS, "tmp", "%s_map.ply" % name)
             try:
                 run([os.path.join(BIN, "remote_server"), "--config", os.path.join(ROOT, "config/server.yaml")] + args +
