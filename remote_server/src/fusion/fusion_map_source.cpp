@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <condition_variable>
 #include <cstdio>
 #include <fstream>
 #include <limits>
@@ -121,17 +122,99 @@ std::string FusionMapSource::error() const {
   return error_;
 }
 
+namespace {
+
+/// Builds gaze ray casters on its own thread so that a slow Embree build never holds up fusion.
+/// request() hands over the latest discs (a pending older request is replaced: latest wins);
+/// current() is the last finished build.
+class CasterBuilder {
+ public:
+  CasterBuilder() : thread_([this] { loop(); }) {}
+  ~CasterBuilder() {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      quit_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+  void request(std::vector<Disc> discs) {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      pending_ = std::move(discs);
+      has_pending_ = true;
+      ++requested_;
+    }
+    cv_.notify_all();
+  }
+  std::shared_ptr<const GazeRaycaster> current() const {
+    std::lock_guard<std::mutex> lock(m_);
+    return built_;
+  }
+  bool busy() const {
+    std::lock_guard<std::mutex> lock(m_);
+    return has_pending_ || building_;
+  }
+  /// Waits until every request so far has been built; returns the result.
+  std::shared_ptr<const GazeRaycaster> wait() {
+    std::unique_lock<std::mutex> lock(m_);
+    cv_.wait(lock, [&] { return finished_ == requested_; });
+    if (!error_.empty()) throw std::runtime_error("gaze ray caster: " + error_);
+    return built_;
+  }
+
+ private:
+  void loop() {
+    std::unique_lock<std::mutex> lock(m_);
+    for (;;) {
+      cv_.wait(lock, [&] { return quit_ || has_pending_; });
+      if (!has_pending_) return;
+      std::vector<Disc> discs = std::move(pending_);
+      has_pending_ = false;
+      building_ = true;
+      const std::uint64_t generation = requested_;
+      lock.unlock();
+      std::shared_ptr<GazeRaycaster> next;
+      std::string error;
+      try {
+        next = std::make_shared<GazeRaycaster>();
+        next->build(discs);
+      } catch (const std::exception& e) {
+        error = e.what();
+        next.reset();
+      }
+      lock.lock();
+      building_ = false;
+      if (next) built_ = std::move(next);
+      if (!error.empty()) error_ = error;
+      finished_ = generation;
+      cv_.notify_all();
+    }
+  }
+
+  mutable std::mutex m_;
+  std::condition_variable cv_;
+  std::vector<Disc> pending_;
+  bool has_pending_ = false, building_ = false, quit_ = false;
+  std::uint64_t requested_ = 0, finished_ = 0;
+  std::shared_ptr<const GazeRaycaster> built_;
+  std::string error_;
+  std::thread thread_;
+};
+
+}  // namespace
+
 void FusionMapSource::run() {
   using Clock = std::chrono::steady_clock;
   try {
     SurfelMap map(config_);
     capture::Frame frame;
-    std::shared_ptr<const GazeRaycaster> caster;
-    Clock::time_point last_build{};
+    CasterBuilder builder;
+    Clock::time_point last_request{};
+    bool requested_once = false;
     const auto build_period = std::chrono::duration<double>(1.0 / config_.raycaster_rate_hz);
     std::uint64_t version = 0;
     PoseEstimator estimator(config_);
-    bool caster_current = true;
     while (!stop_) {
       if (!source_->read(frame)) break;
       const auto e = estimator.estimate(frame, map);
@@ -151,16 +234,17 @@ void FusionMapSource::run() {
         }
         snap->bounds_min = lo, snap->bounds_max = hi;
       }
+      // A rebuild at the configured rate (sooner while there is none with discs), never queued
+      // behind one still running.
       const auto now = Clock::now();
-      if (!caster || caster->size() == 0 || now - last_build >= build_period) {
-        auto next = std::make_shared<GazeRaycaster>();
-        const auto discs = map.to_discs(true);
-        next->build(discs);
-        caster = std::move(next);
-        last_build = now;
+      const auto current = builder.current();
+      const bool empty = !current || current->size() == 0;
+      if (!builder.busy() && (!requested_once || (empty && !snap->points.empty()) || now - last_request >= build_period)) {
+        builder.request(map.to_discs(true));
+        last_request = now;
+        requested_once = true;
       }
-      snap->raycaster = caster;
-      caster_current = last_build == now;
+      snap->raycaster = builder.current();
       {
         std::lock_guard<std::mutex> lock(mutex_);
         snapshot_ = std::move(snap);
@@ -170,12 +254,14 @@ void FusionMapSource::run() {
                     map.size(), map.stable_count(), st.added, st.associated, st.merged, st.removed_unstable,
                     st.removed_free_space);
     }
-    if (!caster_current) {
-      // The source has ended: the final map gets a ray caster in step with it (same points, same version).
+    if (version > 0) {
+      // The source has ended (or we stop): the final map gets a ray caster in step with it (same
+      // points, same version).
+      builder.wait();
+      builder.request(map.to_discs(true));
+      auto caster = builder.wait();
       auto snap = std::make_shared<MapSnapshot>(*latest());
-      auto next = std::make_shared<GazeRaycaster>();
-      next->build(map.to_discs(true));
-      snap->raycaster = std::move(next);
+      snap->raycaster = std::move(caster);
       std::lock_guard<std::mutex> lock(mutex_);
       snapshot_ = std::move(snap);
     }

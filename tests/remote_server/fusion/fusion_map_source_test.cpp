@@ -51,7 +51,13 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
   EXPECT_EQ(last->version, 12u);
   ASSERT_FALSE(last->points.empty());
   ASSERT_TRUE(last->raycaster);
-  for (std::size_t i = 1; i < seen.size(); ++i) EXPECT_GT(seen[i]->version, seen[i - 1]->version);
+  // Versions increase; only the final ray-caster republish repeats one, with the same points.
+  for (std::size_t i = 1; i < seen.size(); ++i) {
+    EXPECT_GE(seen[i]->version, seen[i - 1]->version);
+    if (seen[i]->version == seen[i - 1]->version) {
+      EXPECT_EQ(seen[i]->points.size(), seen[i - 1]->points.size());
+    }
+  }
   // Snapshots are immutable: an early one still holds what it held.
   for (const auto& s : seen)
     for (const Point& p : s->points) {

@@ -6,11 +6,12 @@
 // frames), estimates the pose (ground truth or ICP), fuses, and after every frame builds a new
 // snapshot (stable surfels as points, bounds, camera pose, version) that replaces the previous one
 // with a shared_ptr swap under a mutex (latest wins). A reader of latest() therefore never waits for
-// fusion and never sees a half-updated map. The gaze ray caster is rebuilt from the stable surfels
-// at most `raycaster_rate_hz` times per second on the fusion thread; between rebuilds a snapshot
-// carries the last built one (at most 1/raycaster_rate_hz seconds older than its points; its
-// surfel ids index that build's discs); it is rebuilt on every frame while it is empty, and once
-// more for the final map when the source ends.
+// fusion and never sees a half-updated map. The gaze ray caster is rebuilt from the stable surfels on
+// a builder thread of its own, at most `raycaster_rate_hz` times per second and never queued behind
+// a build still running, so a slow Embree build does not hold up fusion; each snapshot carries the
+// last finished one (older than its points by up to the build time plus 1/raycaster_rate_hz; its
+// surfel ids index that build's discs). When the source ends, a last build in step with the final
+// map is published (same points, same version).
 #include <atomic>
 #include <memory>
 #include <mutex>
