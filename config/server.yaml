@@ -27,6 +27,7 @@ robot:
   state_rate_hz: 100               # joint states to every operator
   watchdog_timeout_s: 0.1          # stop (ramped) when the pilot's commands stop this long
   max_command_age_s: 0.1           # drop older commands
+  max_command_lead_s: 0.05         # drop commands stamped further in the future (clock fault)
   velocity_limit_fraction: 1.0     # clamp commands to this fraction of the joint velocity limits
 logging:
   level: info                      # trace | debug | info | warn | error | critical | off

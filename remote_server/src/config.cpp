@@ -72,15 +72,12 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
   {
     YamlSection s = top.section("robot");
     s.get("enabled", c.robot_enabled);
-    s.get("state_rate_hz", c.robot_state_rate_hz);
-    if (!(c.robot_state_rate_hz > 0 && c.robot_state_rate_hz <= 1000)) s.fail("state_rate_hz", "must be in (0, 1000]");
-    s.get("watchdog_timeout_s", c.robot_watchdog_timeout_s);
-    if (!(c.robot_watchdog_timeout_s > 0 && c.robot_watchdog_timeout_s <= 5)) s.fail("watchdog_timeout_s", "must be in (0, 5]");
-    s.get("max_command_age_s", c.robot_max_command_age_s);
-    if (!(c.robot_max_command_age_s > 0)) s.fail("max_command_age_s", "must be > 0");
-    s.get("velocity_limit_fraction", c.robot_velocity_limit_fraction);
-    if (!(c.robot_velocity_limit_fraction > 0 && c.robot_velocity_limit_fraction <= 1))
-      s.fail("velocity_limit_fraction", "must be in (0, 1]");
+    s.get("state_rate_hz", c.robot.state_rate_hz);
+    s.get("watchdog_timeout_s", c.robot.watchdog_timeout_s);
+    s.get("max_command_age_s", c.robot.max_command_age_s);
+    s.get("max_command_lead_s", c.robot.max_command_lead_s);
+    s.get("velocity_limit_fraction", c.robot.velocity_limit_fraction);
+    robot::validate(c.robot, where + ": robot");
     s.finish();
   }
   {
@@ -104,36 +101,32 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
 }
 
 std::vector<std::string> describe(const ServerConfig& c) {
-  auto s = [](const std::string& k, const auto& v) {
-    std::ostringstream o;
-    o << k << ": " << v;
-    return o.str();
-  };
-  return {s("server.name", c.name),
-          s("server.listen_address", c.listen_address),
-          s("server.port", c.port),
-          s("server.max_operators", c.max_operators),
-          s("server.max_regions", c.max_regions),
-          s("server.auth_key_file", c.auth_key_file.empty() ? "(none: authentication off)" : c.auth_key_file),
-          s("server.socket_send_buffer_bytes", c.socket_send_buffer_bytes),
-          s("server.notsent_lowat_bytes", c.notsent_lowat_bytes),
-          s("server.handshake_timeout_s", c.handshake_timeout_s),
-          s("server.max_control_message_bytes", c.max_control_message_bytes),
-          s("map.path", c.map_path),
-          s("pipeline.frame_rate_hz", c.frame_rate_hz),
-          s("pipeline.profile", c.profile),
-          s("pipeline.profiles_dir", c.profiles_dir),
-          s("pipeline.codec", c.codec.empty() ? "(profile's)" : c.codec),
-          s("pipeline.encode_threads", c.encode_threads),
-          s("pipeline.gaze_hit_radius_m", c.gaze_hit_radius_m),
-          s("pipeline.stats_interval_s", c.stats_interval_s),
-          s("robot.enabled", c.robot_enabled ? "true (simulated Panda)" : "false"),
-          s("robot.state_rate_hz", c.robot_state_rate_hz),
-          s("robot.watchdog_timeout_s", c.robot_watchdog_timeout_s),
-          s("robot.max_command_age_s", c.robot_max_command_age_s),
-          s("robot.velocity_limit_fraction", c.robot_velocity_limit_fraction),
-          s("logging.level", c.log_level),
-          s("logging.file", c.log_file.empty() ? "(console only)" : c.log_file)};
+  return {config_line("server.name", c.name),
+          config_line("server.listen_address", c.listen_address),
+          config_line("server.port", c.port),
+          config_line("server.max_operators", c.max_operators),
+          config_line("server.max_regions", c.max_regions),
+          config_line("server.auth_key_file", c.auth_key_file.empty() ? "(none: authentication off)" : c.auth_key_file),
+          config_line("server.socket_send_buffer_bytes", c.socket_send_buffer_bytes),
+          config_line("server.notsent_lowat_bytes", c.notsent_lowat_bytes),
+          config_line("server.handshake_timeout_s", c.handshake_timeout_s),
+          config_line("server.max_control_message_bytes", c.max_control_message_bytes),
+          config_line("map.path", c.map_path),
+          config_line("pipeline.frame_rate_hz", c.frame_rate_hz),
+          config_line("pipeline.profile", c.profile),
+          config_line("pipeline.profiles_dir", c.profiles_dir),
+          config_line("pipeline.codec", c.codec.empty() ? "(profile's)" : c.codec),
+          config_line("pipeline.encode_threads", c.encode_threads),
+          config_line("pipeline.gaze_hit_radius_m", c.gaze_hit_radius_m),
+          config_line("pipeline.stats_interval_s", c.stats_interval_s),
+          config_line("robot.enabled", c.robot_enabled ? "true (simulated Panda)" : "false"),
+          config_line("robot.state_rate_hz", c.robot.state_rate_hz),
+          config_line("robot.watchdog_timeout_s", c.robot.watchdog_timeout_s),
+          config_line("robot.max_command_age_s", c.robot.max_command_age_s),
+          config_line("robot.max_command_lead_s", c.robot.max_command_lead_s),
+          config_line("robot.velocity_limit_fraction", c.robot.velocity_limit_fraction),
+          config_line("logging.level", c.log_level),
+          config_line("logging.file", c.log_file.empty() ? "(console only)" : c.log_file)};
 }
 
 }  // namespace fovea::server

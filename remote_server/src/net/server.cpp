@@ -187,12 +187,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     next_session = (static_cast<std::uint64_t>(now_ns()) << 8) ^ 0x5eed;
     if (cfg.robot_enabled) {
       panda = std::make_unique<robot::SimulatedPanda>();
-      robot::ArbiterConfig ac;
-      ac.watchdog_timeout_s = cfg.robot_watchdog_timeout_s;
-      ac.max_command_age_s = cfg.robot_max_command_age_s;
-      ac.state_rate_hz = cfg.robot_state_rate_hz;
-      ac.velocity_limit_fraction = cfg.robot_velocity_limit_fraction;
-      arbiter = std::make_unique<robot::RobotArbiter>(*panda, ac);
+      arbiter = std::make_unique<robot::RobotArbiter>(*panda, cfg.robot);
       // The 1 kHz simulation thread also runs the watchdog, so a stop never waits for the network.
       panda->start_realtime([a = arbiter.get()](std::int64_t) { a->tick(now_ns()); });
     }
@@ -506,7 +501,7 @@ void Server::Impl::publish_robot_state() {
       if (auto c = op->control.lock()) c->send(fovea::robot::state_for_recipient(*st, op->robot_id), true);
   }
   if (stopping) return;
-  robot_timer.expires_after(std::chrono::microseconds(static_cast<int>(250'000 / cfg.robot_state_rate_hz)));
+  robot_timer.expires_after(std::chrono::microseconds(static_cast<int>(250'000 / cfg.robot.state_rate_hz)));
   robot_timer.async_wait([self = shared_from_this()](boost::system::error_code ec) {
     if (!ec) self->publish_robot_state();
   });

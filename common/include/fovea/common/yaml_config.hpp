@@ -4,6 +4,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include <set>
+#include <sstream>
 #include <string>
 
 #include "fovea/common/error.hpp"
@@ -16,6 +17,14 @@ YAML::Node load_yaml_file(const std::string& path);
 /// Applies "a.b.c=value" to the tree (value parsed as YAML scalar/flow). Throws InputError naming
 /// `where` (e.g. "--set") for a malformed override.
 void apply_override(YAML::Node& root, const std::string& assignment, const std::string& where);
+
+/// "key: value", for the start-up log of every effective setting.
+template <typename T>
+std::string config_line(const std::string& key, const T& value) {
+  std::ostringstream o;
+  o << std::boolalpha << key << ": " << value;
+  return o.str();
+}
 
 /// A mapping being read. Every key read is remembered; finish() rejects any other key.
 class YamlSection {

@@ -4,6 +4,8 @@
 #include <string>
 #include <vector>
 
+#include "fovea/server/robot/arbiter.hpp"
+
 namespace fovea::server {
 
 struct ServerConfig {
@@ -30,10 +32,7 @@ struct ServerConfig {
   double stats_interval_s = 1.0;
   // robot:
   bool robot_enabled = true;                ///< drive the simulated Panda (the only driver yet)
-  double robot_state_rate_hz = 100;         ///< joint-state publication to every operator
-  double robot_watchdog_timeout_s = 0.1;    ///< stop when the pilot's commands stop this long
-  double robot_max_command_age_s = 0.1;     ///< drop commands older than this
-  double robot_velocity_limit_fraction = 1; ///< clamp to this fraction of the datasheet limits
+  robot::ArbiterConfig robot;               ///< watchdog, command age, state rate, velocity clamp
   // logging:
   std::string log_level = "info";
   std::string log_file;                     ///< also log here when set
