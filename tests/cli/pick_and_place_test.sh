@@ -6,7 +6,7 @@ if [[ ! -f $DATA/pcl/office1.pcd ]]; then
   [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]] && { echo "FAIL: required test data missing"; exit 1; }
   echo "SKIP: test data missing"; exit 0
 fi
-out=$("$SRC/scripts/pick_and_place.sh" --port 47960 2>/dev/null | tail -n 1)
+out=$("$SRC/scripts/pick_and_place.sh" --port 27960 2>/dev/null | tail -n 1)
 echo "$out"
 python3 - "$out" <<'PY'
 import json, sys

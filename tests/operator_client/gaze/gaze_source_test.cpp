@@ -82,7 +82,7 @@ TEST(TraceGaze, BadRowsNameFileAndLine) {
 }
 
 TEST(UdpGaze, TakesTheLatestValidDatagramAndIgnoresGarbage) {
-  const unsigned short port = 47990;
+  const unsigned short port = 27990;
   auto g = make_udp_gaze(port);
   EXPECT_FALSE(g->at(0));
   boost::asio::io_context ioc;

@@ -17,7 +17,7 @@ fi
 PY=""
 for p in python3 /usr/bin/python3; do "$p" -c "import numpy" 2>/dev/null && { PY=$p; break; }; done
 [[ -n $PY ]] || { echo "SKIP: python3 with numpy is needed (python3-numpy)"; exit 77; }
-PORT=49120
+PORT=29120
 NAME=fovea_e2e_$$
 WORK=$(mktemp -d)
 pids=()

@@ -22,7 +22,7 @@ PY=""
 for p in python3 /usr/bin/python3; do "$p" -c "import numpy" 2>/dev/null && { PY=$p; break; }; done
 [[ -n $PY ]] || skip "python3 with numpy is needed (python3-numpy)"
 
-PORT=49140
+PORT=29140
 W=1280 H=720
 WORK=$(mktemp -d)
 pids=()

@@ -141,14 +141,14 @@ TEST(FusionMapSource, ClientReceivesTheGrowingFusedRoomOverLoopback) {
   auto live = std::make_shared<fus::FusionMapSource>(cap::make_source(synthetic(40, true)), fus::FusionConfig{});
   server::ServerConfig sc;
   sc.listen_address = "127.0.0.1";
-  sc.port = 49610;
+  sc.port = 29610;
   sc.profiles_dir = test::source_dir() + "/config/profiles";
   sc.handshake_timeout_s = 2;
   auto srv = std::make_unique<server::Server>(sc, live);
   std::thread thread([&] { srv->run(false); });
 
   client::ClientConfig cc;
-  cc.server = "127.0.0.1:49610";
+  cc.server = "127.0.0.1:29610";
   cc.duration_s = 1.0;
   cc.reconnect_initial_s = 0.2;
   cc.reconnect_max_s = 0.5;

@@ -80,8 +80,8 @@ class Streaming : public ::testing::Test {
 };
 
 TEST_F(Streaming, ClientAssemblesFramesFromEveryRegion) {
-  RunningServer s(server_config(48000), map_);
-  client::Client c(client_config(48000, 2.5), std::make_unique<FixedGaze>(Eigen::Vector3d(0.1, 0.05, 1)));
+  RunningServer s(server_config(28000), map_);
+  client::Client c(client_config(28000, 2.5), std::make_unique<FixedGaze>(Eigen::Vector3d(0.1, 0.05, 1)));
   std::set<std::size_t> region_counts;
   std::size_t max_points = 0;
   c.set_frame_callback([&](const client::FrameOut& f) {
@@ -104,8 +104,8 @@ TEST_F(Streaming, ClientAssemblesFramesFromEveryRegion) {
 }
 
 TEST_F(Streaming, ProfileSwitchesMidStream) {
-  RunningServer s(server_config(48020), map_);
-  auto cfg = client_config(48020, 3);
+  RunningServer s(server_config(28020), map_);
+  auto cfg = client_config(28020, 3);
   cfg.profile = "F0";
   client::Client c(cfg, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   std::vector<std::pair<std::string, std::size_t>> seen;
@@ -139,10 +139,10 @@ struct FoveaProbe {
 };
 
 TEST_F(Streaming, TwoOperatorsGetTheirOwnFoveatedStreams) {
-  RunningServer s(server_config(48040), map_);
+  RunningServer s(server_config(28040), map_);
   const Eigen::Vector3d left(-0.35, 0, 1), right(0.35, 0, 1);
-  client::Client a(client_config(48040, 2.5), std::make_unique<FixedGaze>(left));
-  client::Client b(client_config(48040, 2.5), std::make_unique<FixedGaze>(right));
+  client::Client a(client_config(28040, 2.5), std::make_unique<FixedGaze>(left));
+  client::Client b(client_config(28040, 2.5), std::make_unique<FixedGaze>(right));
   FoveaProbe pa, pb;
   a.set_frame_callback([&](const client::FrameOut& f) { pa(f); });
   b.set_frame_callback([&](const client::FrameOut& f) { pb(f); });
@@ -190,14 +190,14 @@ void stalled_operator(std::uint16_t port, std::vector<std::unique_ptr<boost::asi
 }
 
 TEST_F(Streaming, AStalledOrKilledOperatorDoesNotSlowTheOthers) {
-  RunningServer s(server_config(48060), map_);
+  RunningServer s(server_config(28060), map_);
   boost::asio::io_context ioc;
   std::vector<std::unique_ptr<boost::asio::ip::tcp::socket>> stalled;
-  stalled_operator(48060, stalled, ioc);
+  stalled_operator(28060, stalled, ioc);
   // A real client that is killed half-way (its sockets vanish).
-  auto victim = std::make_unique<client::Client>(client_config(48060, 1.0), std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  auto victim = std::make_unique<client::Client>(client_config(28060, 1.0), std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   std::thread tv([&] { victim->run(false); });
-  client::Client c(client_config(48060, 3), std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  client::Client c(client_config(28060, 3), std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   std::vector<double> arrival_s;
   const auto t0 = std::chrono::steady_clock::now();
   c.set_frame_callback([&](const client::FrameOut&) {
@@ -213,7 +213,7 @@ TEST_F(Streaming, AStalledOrKilledOperatorDoesNotSlowTheOthers) {
 }
 
 TEST_F(Streaming, ARestartedServerIsReconnectedTo) {
-  auto cfg = client_config(48080, 5);
+  auto cfg = client_config(28080, 5);
   client::Client c(cfg, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   std::atomic<std::uint64_t> frames{0};
   c.set_frame_callback([&](const client::FrameOut&) { ++frames; });
@@ -222,14 +222,14 @@ TEST_F(Streaming, ARestartedServerIsReconnectedTo) {
     EXPECT_EQ(sum.connects, 2u);
   });
   {
-    RunningServer s(server_config(48080), map_);
+    RunningServer s(server_config(28080), map_);
     std::this_thread::sleep_for(1500ms);
   }
   const std::uint64_t before = frames;
   EXPECT_GT(before, 5u);
   std::this_thread::sleep_for(500ms);
   {
-    RunningServer s(server_config(48080), map_);
+    RunningServer s(server_config(28080), map_);
     std::this_thread::sleep_for(2000ms);
   }
   tc.join();
@@ -246,19 +246,19 @@ fs::path write_key(const std::string& name, const std::string& key) {
 TEST_F(Streaming, AWrongKeyIsRefusedAndTheRightOneStreams) {
   const auto good = write_key("good", "correct horse battery staple");
   const auto bad = write_key("bad", "incorrect horse battery staple");
-  auto scfg = server_config(48100);
+  auto scfg = server_config(28100);
   scfg.auth_key_file = good.string();
   RunningServer s(scfg, map_);
-  auto wrong = client_config(48100, 2);
+  auto wrong = client_config(28100, 2);
   wrong.auth_key_file = bad.string();
   client::Client w(wrong, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   const auto ws = w.run(false);
   EXPECT_NE(ws.fatal_error.find("authentication failed"), std::string::npos) << ws.fatal_error;
   EXPECT_EQ(ws.frames, 0u);
-  auto none = client_config(48100, 2);
+  auto none = client_config(28100, 2);
   client::Client n(none, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   EXPECT_NE(n.run(false).fatal_error.find("requires authentication"), std::string::npos);
-  auto right = client_config(48100, 1.5);
+  auto right = client_config(28100, 1.5);
   right.auth_key_file = good.string();
   client::Client r(right, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   const auto rs = r.run(false);
@@ -269,8 +269,8 @@ TEST_F(Streaming, AWrongKeyIsRefusedAndTheRightOneStreams) {
 }
 
 TEST_F(Streaming, GarbageOnEveryPortClosesOnlyThatConnection) {
-  RunningServer s(server_config(48120), map_);
-  client::Client c(client_config(48120, 3), std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  RunningServer s(server_config(28120), map_);
+  client::Client c(client_config(28120, 3), std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   std::atomic<std::uint64_t> frames{0};
   c.set_frame_callback([&](const client::FrameOut&) { ++frames; });
   std::thread tc([&] {
@@ -280,7 +280,7 @@ TEST_F(Streaming, GarbageOnEveryPortClosesOnlyThatConnection) {
   std::this_thread::sleep_for(800ms);
   const std::uint64_t before = frames;
   boost::asio::io_context ioc;
-  for (std::uint16_t port = 48120; port <= 48126; ++port) {
+  for (std::uint16_t port = 28120; port <= 28126; ++port) {
     boost::asio::ip::tcp::socket g(ioc);
     g.connect({boost::asio::ip::address_v4::loopback(), port});
     const std::string junk = "GET / HTTP/1.1\r\nHost: fovea\r\n\r\n";
@@ -300,7 +300,7 @@ TEST_F(Streaming, GarbageOnEveryPortClosesOnlyThatConnection) {
 }
 
 TEST_F(Streaming, OnePilotDrivesTheRobotOthersWatchAndTheWatchdogHoldsItWhenThePilotLeaves) {
-  RunningServer s(server_config(48140), map_);
+  RunningServer s(server_config(28140), map_);
   // A controller trace: engaged from 0.3 s, moves 10 cm forward over 1.5 s, stays engaged.
   const fs::path trace = fs::temp_directory_path() / ("pilot_" + std::to_string(::getpid()) + ".csv");
   {
@@ -311,10 +311,10 @@ TEST_F(Streaming, OnePilotDrivesTheRobotOthersWatchAndTheWatchdogHoldsItWhenTheP
       f << t << "," << x << ",0,100,0,0,0,1," << (t >= 0.3 ? 1 : 0) << ",0\n";
     }
   }
-  auto pilot_cfg = client_config(48140, 3);
+  auto pilot_cfg = client_config(28140, 3);
   pilot_cfg.controller = "trace:" + trace.string();
   client::Client pilot(pilot_cfg, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
-  auto watcher_cfg = client_config(48140, 4.5);
+  auto watcher_cfg = client_config(28140, 4.5);
   watcher_cfg.controller = pilot_cfg.controller;  // it asks for control too, and must be refused
   client::Client watcher(watcher_cfg, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
   std::optional<robot::RobotState> first_seen, last_seen;
