@@ -10,4 +10,7 @@ regions:
   - {name: perifovea, eccentricity_deg: [8, 18], sampled: true, voxel_eccentricity_deg: 8}
   - {name: near_peripheral, eccentricity_deg: [18, 30], sampled: true, voxel_eccentricity_deg: 18}
   - {name: remainder, eccentricity_deg: [30, 180], sampled: true, voxel_eccentricity_deg: 60}
-codec: {name: fovea}    # step 1 mm in the fovea, max(1 mm, voxel / 8) elsewhere; lossless colour
+# Codec: positions on a 1 mm grid in the fovea and on max(1 mm, voxel / 4) in sampled regions (error
+# <= voxel / 8 an axis, below what the eye resolves there); colour lossless in the fovea and cut to
+# 6 bits a channel in sampled regions (FREF keeps 5 bits everywhere).
+codec: {name: fovea, voxel_divisor: 4, sampled_color_bits: 6}

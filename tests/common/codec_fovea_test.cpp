@@ -14,6 +14,7 @@
 #include "common/codec_test_util.hpp"
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
+#include "fovea/common/error.hpp"
 #include "fovea/common/metrics.hpp"
 #include "fovea_test_data.hpp"
 
@@ -108,6 +109,23 @@ TEST(FoveaCodec, SampledRegionsUseAStepFromTheirVoxelSize) {
     const auto got = sorted(r.points);
     for (std::size_t i = 0; i < want.size(); ++i) ASSERT_TRUE(key(want[i]) == key(got[i])) << i;
   }
+}
+
+TEST(FoveaCodec, SampledRegionsUseSampledColourBitsAndTheFoveaKeepsColorBits) {
+  // sampled_color_bits applies where voxel_size_m > 0 only; an unsampled region keeps color_bits.
+  const Cloud in = random_cloud(5000, 6);
+  const auto codec = fovea({{"sampled_color_bits", "5"}});
+  const DecodeResult fovea_region = round_trip(*codec, in, EncodeContext{0});
+  const DecodeResult sampled_region = round_trip(*codec, in, EncodeContext{0.004});  // 1 mm step
+  ASSERT_TRUE(fovea_region.ok) << fovea_region.error;
+  ASSERT_TRUE(sampled_region.ok) << sampled_region.error;
+  for (const auto& [r, bits] : {std::pair{&fovea_region, 8}, std::pair{&sampled_region, 5}}) {
+    const auto want = expected(in, 0.001, bits);
+    const auto got = sorted(r->points);
+    ASSERT_EQ(got.size(), want.size());
+    for (std::size_t i = 0; i < want.size(); ++i) ASSERT_TRUE(key(want[i]) == key(got[i])) << bits << " bits, point " << i;
+  }
+  EXPECT_THROW(fovea({{"sampled_color_bits", "9"}}), ::fovea::InputError);
 }
 
 TEST(FoveaCodec, MergeKeepsOnePointPerCellWithTheMeanColour) {

@@ -13,7 +13,9 @@
 // the cell's centre or, with merge_refine_bits=k, at the centroid of the cell's points rounded to
 // a grid of step/2^k (coded as a cloud on that finer grid; the decoder does not tell them apart).
 //
-// Colour. Each channel is cut to color_bits (8 = lossless) and reconstructed at its bin centre.
+// Colour. Each channel is cut to color_bits (8 = lossless) and reconstructed at its bin centre;
+// sampled regions use sampled_color_bits instead when it is set (colour acuity falls off outside the
+// fovea as spatial acuity does; the payload records the bits it was coded with).
 // Channels are decorrelated as G, R−G, B−G (mod 2^bits), predicted from the previous point along
 // the curve and the residuals zigzag-mapped. Contexts: G by the previous G residual; R−G by the
 // point's G residual and the previous R−G residual; B−G by the point's G and R−G residuals.
@@ -64,6 +66,7 @@ struct Settings {
   double step_m = 0.001;
   double voxel_divisor = 8;
   int color_bits = 8;
+  int sampled_color_bits = 0;  ///< colour bits of sampled regions (voxel_size_m > 0); 0: color_bits
   bool merge = false;
   int merge_refine_bits = 0;  ///< merged points at their centroid on a grid of step / 2^bits
   EntropyOptions entropy;
@@ -374,8 +377,9 @@ class FoveaCodec final : public Codec {
   bool preserves_count() const override { return !s_.merge; }
   std::string settings() const override {
     std::ostringstream o;
-    o << "step_m=" << s_.step_m << ",voxel_divisor=" << s_.voxel_divisor << ",color_bits=" << s_.color_bits
-      << ",merge=" << (s_.merge ? "true" : "false");
+    o << "step_m=" << s_.step_m << ",voxel_divisor=" << s_.voxel_divisor << ",color_bits=" << s_.color_bits;
+    if (s_.sampled_color_bits) o << ",sampled_color_bits=" << s_.sampled_color_bits;
+    o << ",merge=" << (s_.merge ? "true" : "false");
     if (s_.merge && s_.merge_refine_bits) o << ",merge_refine_bits=" << s_.merge_refine_bits;
     o << ",entropy="
       << (s_.entropy.mode == EntropyMode::rans ? "rans" : s_.entropy.mode == EntropyMode::zstd ? "zstd" : "stored");
@@ -397,6 +401,8 @@ class FoveaCodec final : public Codec {
 void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContext& ctx, std::vector<std::uint8_t>& out) const {
   const std::size_t n = cloud.size();
   const double cell_step = ctx.voxel_size_m > 0 ? std::max(s_.step_m, ctx.voxel_size_m / s_.voxel_divisor) : s_.step_m;
+  Settings s = s_;  // this region's colour bits
+  if (ctx.voxel_size_m > 0 && s_.sampled_color_bits) s.color_bits = s_.sampled_color_bits;
   // A refined merge quantizes on a grid 2^bits finer and merges blocks of (2^bits)^3 fine cells.
   const int refine = s_.merge ? s_.merge_refine_bits : 0;
   const double step = cell_step / (1 << refine);
@@ -538,7 +544,7 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
           r8[i - b] = p.r, g8[i - b] = p.g, b8[i - b] = p.b;
         }
       }
-      encode_chunk(s_, D, sc.codes.span(), sc);
+      encode_chunk(s, D, sc.codes.span(), sc);
     }
   };
   if (threads == 1) {
@@ -557,7 +563,7 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   out.reserve(total);
   ByteWriter w(out);
   w.u8(s_.merge ? kFlagMerged : 0);
-  w.u8(static_cast<std::uint8_t>(s_.color_bits));
+  w.u8(static_cast<std::uint8_t>(s.color_bits));
   w.u8(static_cast<std::uint8_t>(D));
   w.u8(0);
   w.f64(step);
@@ -760,6 +766,9 @@ std::unique_ptr<Codec> make_fovea(const Params& params, const std::string& where
     } else if (k == "color_bits") {
       if (!parse_double(v, d) || d != std::floor(d) || d < 1 || d > 8) bad(k, v, "an integer in 1..8");
       s.color_bits = static_cast<int>(d);
+    } else if (k == "sampled_color_bits") {
+      if (!parse_double(v, d) || d != std::floor(d) || d < 1 || d > 8) bad(k, v, "an integer in 1..8");
+      s.sampled_color_bits = static_cast<int>(d);
     } else if (k == "merge") {
       if (v == "true" || v == "1")
         s.merge = true;
@@ -790,7 +799,7 @@ std::unique_ptr<Codec> make_fovea(const Params& params, const std::string& where
       s.chunk_points = static_cast<std::uint32_t>(d);
     } else {
       throw_input_error(where, "codec 'fovea': unknown setting '" + k +
-                                   "' (known: step_m, voxel_divisor, color_bits, merge, merge_refine_bits, entropy, zstd_level, "
+                                   "' (known: step_m, voxel_divisor, color_bits, sampled_color_bits, merge, merge_refine_bits, entropy, zstd_level, "
                                    "threads, chunk_points)");
     }
   }
