@@ -19,6 +19,7 @@
 #include "fovea/common/frames.hpp"
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
+#include "fovea/common/protocol/socket_counters.hpp"
 #include "fovea/common/robot/panda.hpp"
 #include "fovea/client/handoff/frame_export.hpp"
 #include "fovea/client/teleop/controller.hpp"
@@ -54,8 +55,22 @@ struct Conn {
   bool writing = false, alive = true;
   std::string profile;
   std::vector<RegionSummary> last_regions;
+  std::uint64_t closed_socket_bytes = 0;  ///< the kernel's received-byte count when it closed
+
+  /// Bytes the kernel received on this connection's sockets (TCP_INFO), so far.
+  std::uint64_t socket_bytes() const {
+    if (!alive) return closed_socket_bytes;
+    std::uint64_t n = 0;
+    auto add = [&](const tcp::socket& s) {
+      if (s.is_open()) n += protocol::tcp_counters(const_cast<tcp::socket&>(s).native_handle()).bytes_received;
+    };
+    add(control);
+    for (const auto& s : streams) add(*s);
+    return n;
+  }
 
   void close() {
+    if (alive) closed_socket_bytes = socket_bytes();
     alive = false;
     boost::system::error_code ec;
     control.shutdown(tcp::socket::shutdown_both, ec);
@@ -84,6 +99,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   asio::steady_timer duration_timer{ioc};
   SyncBuffer sync;
   RunSummary sum;
+  std::uint64_t socket_bytes_before = 0;  ///< of the connections before the current one
   std::shared_ptr<Conn> conn;
   bool stopping = false;
   std::chrono::steady_clock::time_point start;
@@ -225,6 +241,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       co_return;
     }
     auto c = std::make_shared<Conn>(ioc);
+    if (conn) socket_bytes_before += conn->socket_bytes();
     conn = c;
     if (!co_await connect(c->control, eps)) {
       spdlog::warn("cannot connect to {}", cfg.server);
@@ -613,7 +630,9 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
                                : stats_json(dt, i_m2p, i_c2r, i_frames, i_bytes);
     if (teleoperator) j["cmd_to_state_ms"] = pct(summary ? sum.command_to_state_ms : i_cmd_to_state);
     if (summary) {
+      sum.socket_bytes = socket_bytes_before + (conn ? conn->socket_bytes() : 0);
       j["summary"] = true;
+      j["socket_bytes"] = sum.socket_bytes;
       j["complete_frames"] = sum.complete_frames;
       j["decode_ms"] = pct(sum.decode_ms);
       auto mean = [](const Samples& x) { return x.empty() ? nlohmann::json(nullptr) : nlohmann::json(x.mean()); };

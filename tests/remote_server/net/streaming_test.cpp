@@ -101,6 +101,10 @@ TEST_F(Streaming, ClientAssemblesFramesFromEveryRegion) {
   EXPECT_FALSE(sum.motion_to_photon_ms.empty());
   EXPECT_GT(sum.motion_to_photon_ms.percentile(50), 0.0);
   EXPECT_GT(sum.bytes, sum.frames * 1000);
+  // What the client counted is what the kernel received on its sockets, give or take the messages
+  // in flight when the run ended and the handshake before counting starts.
+  EXPECT_GE(sum.socket_bytes, sum.bytes);
+  EXPECT_LE(sum.socket_bytes, sum.bytes + sum.bytes / 50 + 4'000'000) << "client " << sum.bytes << ", sockets " << sum.socket_bytes;
 }
 
 TEST_F(Streaming, ProfileSwitchesMidStream) {

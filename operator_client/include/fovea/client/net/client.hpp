@@ -35,6 +35,7 @@ struct TargetResult {
 
 struct RunSummary {
   std::uint64_t frames = 0, complete_frames = 0, bytes = 0;
+  std::uint64_t socket_bytes = 0;  ///< what the kernel received on the run's TCP sockets (TCP_INFO)
   double seconds = 0;
   Samples motion_to_photon_ms, capture_to_ready_ms, decode_ms, points_per_frame;
   Samples partition_ms, sampling_ms, encoding_ms;  ///< server side, from the frame manifests
