@@ -100,6 +100,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   SyncBuffer sync;
   RunSummary sum;
   std::uint64_t socket_bytes_before = 0;  ///< of the connections before the current one
+  nlohmann::json server_stages;           ///< the server's latest read / fusion / ray-cast means (ms)
   std::shared_ptr<Conn> conn;
   bool stopping = false;
   std::chrono::steady_clock::time_point start;
@@ -354,9 +355,11 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       } else if (const auto* g = std::get_if<Goodbye>(&m)) {
         spdlog::info("server said goodbye: {}", g->reason);
         break;
-      } else if (std::holds_alternative<Statistics>(m)) {
-        // server-side counters; logged at debug level
-        spdlog::debug("server stats: {}", std::get<Statistics>(m).json);
+      } else if (const auto* s = std::get_if<Statistics>(&m)) {
+        // Server-side counters, once a second; its stage means go into the summary's components.
+        spdlog::debug("server stats: {}", s->json);
+        const auto j = nlohmann::json::parse(s->json, nullptr, /*allow_exceptions=*/false);
+        if (j.is_object() && j.contains("stages_ms") && j["stages_ms"].is_object()) server_stages = j["stages_ms"];
       }
     }
     c->close();
@@ -639,6 +642,10 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       j["components_ms"] = {{"partition", mean(sum.partition_ms)},   {"sampling", mean(sum.sampling_ms)},
                             {"encoding", mean(sum.encoding_ms)},     {"decoding", mean(sum.frame_decode_ms)},
                             {"conversion", mean(sum.conversion_ms)}};
+      for (const char* k : {"read", "fusion", "ray_cast"})
+        j["components_ms"][k] = server_stages.is_object() && server_stages.contains(k) && server_stages[k].is_number()
+                                    ? server_stages[k]
+                                    : nlohmann::json(nullptr);
       j["bytes_per_frame"] = mean(sum.frame_bytes);
       j["mean_points_per_frame"] = sum.points_per_frame.empty() ? 0.0 : sum.points_per_frame.mean();
       if (teleoperator) {

@@ -216,12 +216,16 @@ void FusionMapSource::run() {
     std::uint64_t version = 0;
     PoseEstimator estimator(config_);
     while (!stop_) {
+      const auto t_read = Clock::now();
       if (!source_->read(frame)) break;
+      const auto t_fuse = Clock::now();
       const auto e = estimator.estimate(frame, map);
       const Eigen::Isometry3d pose = e.pose;
       const FuseStats st = e.fuse ? map.fuse(frame, pose) : FuseStats{};
       auto snap = std::make_shared<MapSnapshot>();
       snap->points = map.to_cloud(true);
+      snap->read_ms = std::chrono::duration<float, std::milli>(t_fuse - t_read).count();
+      snap->fusion_ms = std::chrono::duration<float, std::milli>(Clock::now() - t_fuse).count();
       snap->capture_time_ns =
           std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
       snap->camera = pose;

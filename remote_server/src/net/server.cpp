@@ -151,6 +151,15 @@ struct Operator {
   std::atomic<std::uint64_t> frames{0};
   std::atomic<std::uint64_t> points_out{0};
   std::thread pipeline;
+
+  /// Table V's server stages not in the manifest, summed over the frames sent (pipeline thread
+  /// writes, the stats timer reads).
+  struct StageTimes {
+    double read_ms = 0, fusion_ms = 0, ray_cast_ms = 0;
+    std::uint64_t frames = 0;
+  };
+  std::mutex stage_mutex;
+  StageTimes stages;
 };
 
 struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
@@ -616,7 +625,9 @@ void Server::Impl::pipeline_loop(std::shared_ptr<Operator> op) {
     const GazeRay ray{frames::point_O_from_U({gaze->head_position_cm[0], gaze->head_position_cm[1], gaze->head_position_cm[2]}),
                       frames::dir_O_from_U({gaze->gaze_direction[0], gaze->gaze_direction[1], gaze->gaze_direction[2]})};
     std::optional<GazeHit> hit;
+    const auto t_cast = clock::now();
     if (snap->raycaster) hit = snap->raycaster->cast(ray.eye, ray.direction);
+    const double ray_cast_ms = std::chrono::duration<double, std::milli>(clock::now() - t_cast).count();
     const FoveatedFrame& f = foveator.run(snap->points, ray, lp.profile, hit ? &hit->point : nullptr);
 
     // Encode the regions in parallel on the shared encoder pool.
@@ -671,6 +682,13 @@ void Server::Impl::pipeline_loop(std::shared_ptr<Operator> op) {
     manifest.encoding_ms = std::chrono::duration<float, std::milli>(clock::now() - t_enc).count();
     op->frames++;
     op->points_out = points;
+    {
+      std::lock_guard lk(op->stage_mutex);
+      op->stages.read_ms += snap->read_ms;
+      op->stages.fusion_ms += snap->fusion_ms;
+      op->stages.ray_cast_ms += ray_cast_ms;
+      op->stages.frames++;
+    }
     auto manifest_bytes = std::make_shared<const std::vector<std::uint8_t>>(encode(manifest));
     asio::post(ioc, [op, chunks = std::move(chunks), manifest_bytes] {
       if (auto c = op->control.lock()) c->send_bytes(manifest_bytes, true);
@@ -700,6 +718,12 @@ void Server::Impl::publish_stats() {
     nlohmann::json j = {{"session", id},       {"operator", op->name},      {"profile", profile},
                         {"frames", op->frames.load()}, {"chunks_sent", sent},  {"chunks_dropped", dropped},
                         {"bytes_sent", bytes}, {"points_per_frame", op->points_out.load()}};
+    {
+      // Means over the session's frames; read and fusion stay 0 for a static map.
+      std::lock_guard lk(op->stage_mutex);
+      const double n = std::max<double>(1, op->stages.frames);
+      j["stages_ms"] = {{"read", op->stages.read_ms / n}, {"fusion", op->stages.fusion_ms / n}, {"ray_cast", op->stages.ray_cast_ms / n}};
+    }
     spdlog::debug("stats {}", j.dump());
     if (auto c = op->control.lock()) c->send(Statistics{j.dump()}, true);
   }

@@ -51,6 +51,12 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
   EXPECT_EQ(last->version, 12u);
   ASSERT_FALSE(last->points.empty());
   ASSERT_TRUE(last->raycaster);
+  // Each snapshot carries how long its frame took to read and to fuse (Table V's first stages).
+  for (const auto& s : seen) {
+    EXPECT_GT(s->read_ms, 0.f);
+    EXPECT_GT(s->fusion_ms, 0.f);
+    EXPECT_LT(s->read_ms + s->fusion_ms, 60'000.f);
+  }
   // Versions increase; only the final ray-caster republish repeats one, with the same points.
   for (std::size_t i = 1; i < seen.size(); ++i) {
     EXPECT_GE(seen[i]->version, seen[i - 1]->version);

@@ -18,6 +18,8 @@ struct MapSnapshot {
   std::uint64_t version = 0;
   std::shared_ptr<const GazeRaycaster> raycaster;  ///< in step with `points` (may be null)
   Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero(), bounds_max = Eigen::Vector3f::Zero();  ///< of `points`
+  float read_ms = 0;    ///< reading the newest frame from its source (0 = static map)
+  float fusion_ms = 0;  ///< tracking + fusing it + taking this snapshot (0 = static map)
 };
 
 /// Thread-safe: latest() may be called from any thread.
