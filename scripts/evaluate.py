@@ -1,23 +1,31 @@
 #!/usr/bin/env python3
 """Reproduces the paper's evaluation (Tables III-V, Figure 10) with the real daemons.
 
-For every dataset map and five randomized head positions at different distances from the scene
-centre, every profile F0-F3/FREF:
+For every dataset map and N randomized head positions at different distances from the scene centre,
+every profile F0-F3/FREF:
   * quality (one-shot mode, identical eye and gaze across profiles): volumetric-density PSNR and D1
     PSNR of each profile's decoded cloud against FREF's decoded cloud, and the acuity-weighted error
     share against the original map;
-  * streaming (remote_server + operator_client on loopback, or across an emulated link): points
-    and bytes per frame, bandwidth, motion-to-photon and capture-to-ready latency, per-component
-    times.
-Writes results/*.json, results/*.csv, results/summary.json, results/*.png and docs/RESULTS.md.
+  * streaming (remote_server + operator_client, static map, constant gaze) under every network
+    condition: loopback, and links between two network namespaces emulated by scripts/netlink.sh
+    (rate, one-way delay, loss): points and bytes per frame, bandwidth (the client's count checked
+    against the kernel's socket counters and, on emulated links, the interface counters),
+    motion-to-photon and capture-to-ready latency;
+  * a live pass (loopback) for datasets the server can capture and fuse itself: every profile
+    streamed from the live surfel map, for Table V's per-component times (read, fusion, ray cast,
+    partition, sampling, encoding, decoding, conversion).
+Writes results/evaluation.json, runs.csv, quality.csv, summary.json, summary.csv, *.png and the
+results page (docs/RESULTS.md for a full run, results/RESULTS.md for --quick).
 """
-import argparse, csv, json, math, os, random, shutil, socket, subprocess, sys, time
+import argparse, csv, json, math, os, random, shlex, shutil, socket, struct, subprocess, sys, time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(os.environ.get("FOVEA_BUILD_DIR", os.path.join(ROOT, "build")), "bin")
 DATA = os.environ.get("FOVEA_DATA_DIR", os.path.join(ROOT, "..", "shared", "data"))
 PROFILES = ["F0", "F1", "F2", "F3", "FREF"]
-# Paper, Tables III-IV (BAL, OFF, LIV) and Fig. 10 averages, for the side-by-side page.
+# name: (rate Mbit/s, one-way delay ms, loss %), None = loopback on this host.
+CONDITIONS = {"loopback": None, "100mbit_10ms": (100, 10, 0.0), "20mbit_20ms_0.1loss": (20, 20, 0.1)}
+# Paper, Tables III-IV (BAL, OFF, LIV), Table V (OFF) and Fig. 10 averages, for the side-by-side page.
 PAPER = {"points": {"F0": [39e3, 18e3, 20e3], "F1": [45e3, 51e3, 49e3], "F2": [65e3, 54e3, 69e3],
                     "F3": [66e3, 56e3, 73e3], "FREF": [252e3, 307e3, 307e3]},
          "MBps": {"F0": [0.78, 0.49, 0.25], "F1": [0.80, 1.02, 0.50], "F2": [0.97, 1.03, 0.55],
@@ -25,6 +33,22 @@ PAPER = {"points": {"F0": [39e3, 18e3, 20e3], "F1": [45e3, 51e3, 49e3], "F2": [6
          "latency_ms": {"F0": [198, 196, 190], "F1": [226, 224, 223], "F2": [235, 240, 242],
                         "F3": [256, 256, 257], "FREF": [562, 622, 618]},
          "psnr_vd_db": {"F1": 69.5, "F2": 70.0, "F3": 71.6}}
+# Scenes the server can capture and fuse itself: a fused map for the static passes, a live pass.
+LIVE = {"LIV": ["--source", "synthetic", "--scene", "living_room"],
+        "OFF": ["--source", "synthetic", "--scene", "office"],
+        "BAL": ["--source", "synthetic", "--scene", "balloon"],
+        "redkitchen": ["--source", "frames", "--path", os.path.join(DATA, "redkitchen")]}
+KINECT = {"office1": "pcl/office1.pcd", "five_people": "pcl/five_people.pcd",
+          "table_mug": "pcl/table_scene_mug_stereo_textured.pcd", "milk": "pcl/milk_cartoon_all_small_clorox.pcd"}
+COMPONENTS = ["read", "fusion", "ray_cast", "partition", "sampling", "encoding", "decoding", "conversion"]
+
+
+class Unavailable(Exception):
+    """A condition this machine cannot provide (no root, no namespaces, no emulator)."""
+
+
+def log(*a):
+    print("[%s]" % time.strftime("%H:%M:%S"), *a, flush=True)
 
 
 def run(cmd, **kw):
@@ -34,44 +58,51 @@ def run(cmd, **kw):
     return r
 
 
-def map_stats(path):
+def exe(name):
+    return os.path.join(BIN, name)
+
+
+def profile_yaml(p):
+    return os.path.join(ROOT, "config/profiles/%s.yaml" % p)
+
+
+def map_stats(path, tmp):
     """Centroid and point count of a map, from a one-shot raw dump (the server reads any .pcd/.ply)."""
-    out = os.path.join(RESULTS, "tmp", "probe")
-    run([os.path.join(BIN, "remote_server"), "--once", "--map", path, "--profile", os.path.join(ROOT, "config/profiles/FREF.yaml"),
-         "--eye", "0,0,0", "--gaze", "0,0,1", "--dump", out, "--dump-pcd", "--log-level", "warn",
-         "--codec", "raw"])
-    import struct
-    pts = []
+    out = os.path.join(tmp, "probe")
+    run([exe("remote_server"), "--once", "--map", path, "--profile", profile_yaml("FREF"), "--eye", "0,0,0",
+         "--gaze", "0,0,1", "--dump", out, "--dump-pcd", "--log-level", "warn", "--codec", "raw"])
     with open(os.path.join(out, "all.pcd"), "rb") as f:
         hdr = {}
         while True:
-            line = f.readline().decode("ascii", "replace").strip()
-            k, _, v = line.partition(" ")
+            k, _, v = f.readline().decode("ascii", "replace").strip().partition(" ")
             hdr[k] = v
             if k == "DATA":
                 break
         n = int(hdr["POINTS"])
-        if hdr["DATA"] == "binary":
-            data = f.read(n * 16)
-            for i in range(0, n, max(1, n // 20000)):
-                x, y, z = struct.unpack_from("<fff", data, i * 16)
-                pts.append((x, y, z))
-    c = [sum(p[a] for p in pts) / len(pts) for a in range(3)]
-    return c, n
+        data = f.read(n * 16)
+    pts = [struct.unpack_from("<fff", data, i * 16) for i in range(0, n, max(1, n // 20000))]
+    return [sum(p[a] for p in pts) / len(pts) for a in range(3)], n
 
 
 def positions(center, n, seed):
-    """n eyes between the sensor origin and the scene centre at distances 40-120 % of theirs,
-    slightly off-axis, each gazing at a random point near the centre."""
+    """n head positions at 50-150 % of the sensor origin's distance from the scene centre (the map
+    origin is the first camera pose for every map here), each turned a random yaw of up to 25 deg
+    about the vertical (y) axis and raised or lowered up to 15 cm, gazing at a random point within
+    30 cm of the centre. Deterministic per dataset."""
     rng = random.Random(seed)
+    back = [-c for c in center]  # centre -> origin
+    dist = max(0.8, math.sqrt(sum(v * v for v in back)))
     out = []
     for i in range(n):
-        s = 0.4 + 0.8 * i / max(1, n - 1)
-        # The sensor origin is the map origin for every map here: the eye moves along origin → centre.
-        eye = [(1 - s) * center[a] + rng.uniform(-0.15, 0.15) for a in range(3)]
+        s = 0.5 + 1.0 * i / max(1, n - 1)
+        yaw = math.radians(rng.uniform(-25, 25))
+        bx, bz = back[0], back[2]
+        rx, rz = bx * math.cos(yaw) + bz * math.sin(yaw), -bx * math.sin(yaw) + bz * math.cos(yaw)
+        norm = math.sqrt(rx * rx + back[1] ** 2 + rz * rz) or 1.0
+        d = s * dist
+        eye = [center[0] + rx / norm * d, center[1] + back[1] / norm * d + rng.uniform(-0.15, 0.15), center[2] + rz / norm * d]
         target = [center[a] + rng.uniform(-0.3, 0.3) for a in range(3)]
-        gaze = [target[a] - eye[a] for a in range(3)]
-        out.append((eye, gaze))
+        out.append((eye, [target[a] - eye[a] for a in range(3)]))
     return out
 
 
@@ -81,33 +112,31 @@ def u_from_o(v, scale):
 
 
 def write_trace(path, eye, gaze):
-    h = u_from_o(eye, 100.0)
-    g = u_from_o(gaze, 1.0)
+    h, g = u_from_o(eye, 100.0), u_from_o(gaze, 1.0)
     with open(path, "w") as f:
         f.write("t_s,head_x_cm,head_y_cm,head_z_cm,head_qx,head_qy,head_qz,head_qw,gaze_x,gaze_y,gaze_z\n")
         for t in (0.0, 1.0):
             f.write("%g,%f,%f,%f,0,0,0,1,%f,%f,%f\n" % (t, h[0], h[1], h[2], g[0], g[1], g[2]))
 
 
-def quality(dataset, mapfile, k, eye, gaze):
+def quality(tmp, mapfile, eye, gaze):
     rows = {}
-    base = os.path.join(RESULTS, "tmp", dataset, "pos%d" % k)
     for p in PROFILES:
-        d = os.path.join(base, p)
-        run([os.path.join(BIN, "remote_server"), "--once", "--map", mapfile, "--profile", os.path.join(ROOT, "config/profiles/%s.yaml" % p),
+        run([exe("remote_server"), "--once", "--map", mapfile, "--profile", profile_yaml(p),
              "--eye", ",".join("%.6f" % v for v in eye), "--gaze", ",".join("%.6f" % v for v in gaze),
-             "--dump", d, "--dump-pcd", "--log-level", "warn"])
-    ref = os.path.join(base, "FREF", "all.pcd")
+             "--dump", os.path.join(tmp, p), "--dump-pcd", "--log-level", "warn"])
+    ref = os.path.join(tmp, "FREF", "all.pcd")
     for p in PROFILES:
-        d = os.path.join(base, p)
-        run([os.path.join(BIN, "operator_client"), "--decode", d, "--reference", ref, "--metrics-out", os.path.join(d, "vs_fref.json"), "--log-level", "warn"])
-        run([os.path.join(BIN, "operator_client"), "--decode", d, "--reference", mapfile, "--metrics-out", os.path.join(d, "vs_map.json"), "--log-level", "warn"])
+        d = os.path.join(tmp, p)
+        run([exe("operator_client"), "--decode", d, "--reference", ref, "--metrics-out", os.path.join(d, "vs_fref.json"), "--log-level", "warn"])
+        run([exe("operator_client"), "--decode", d, "--reference", mapfile, "--metrics-out", os.path.join(d, "vs_map.json"), "--log-level", "warn"])
         vs_fref = json.load(open(os.path.join(d, "vs_fref.json")))
         vs_map = json.load(open(os.path.join(d, "vs_map.json")))
         stats = json.load(open(os.path.join(d, "stats.json")))
         rows[p] = {"points": stats["points_out"], "bytes": stats["bytes"], "d0_m": stats["d0_m"],
-                   "psnr_vd_db": vs_fref["psnr_vd_db"], "psnr_d1_db": vs_fref["psnr_d1_db"],
-                   "acuity_error_share": vs_map["acuity_error_share"], "timings_ms": stats["timings_ms"]}
+                   "psnr_vd_db": vs_fref["psnr_vd_db"] if p != "FREF" else None,
+                   "psnr_d1_db": vs_fref["psnr_d1_db"] if p != "FREF" else None,
+                   "acuity_error_share": vs_map["acuity_error_share"]}
     return rows
 
 
@@ -122,34 +151,111 @@ def free_port(base):
     raise RuntimeError("no free port")
 
 
-def streaming(dataset, mapfile, k, eye, gaze, seconds, port):
-    trace = os.path.join(RESULTS, "tmp", dataset, "pos%d" % k, "gaze.csv")
-    write_trace(trace, eye, gaze)
-    srv = subprocess.Popen([os.path.join(BIN, "remote_server"), "--config", os.path.join(ROOT, "config/server.yaml"), "--map", mapfile,
-                            "--port", str(port), "--set", "server.listen_address=127.0.0.1", "--set", "robot.enabled=false",
-                            "--log-level", "warn"], stderr=subprocess.DEVNULL)
-    try:
-        for _ in range(100):
-            try:
-                socket.create_connection(("127.0.0.1", port), 0.2).close()
-                break
-            except OSError:
-                time.sleep(0.1)
-        rows = {}
-        for p in PROFILES:
-            out = os.path.join(RESULTS, "tmp", dataset, "pos%d" % k, p, "stream.jsonl")
-            run([os.path.join(BIN, "operator_client"), "--server", "127.0.0.1:%d" % port, "--profile", p, "--gaze", "trace:" + trace,
-                 "--duration", str(seconds), "--stats-out", out, "--log-level", "warn"])
-            s = json.loads(open(out).read().strip().splitlines()[-1])
-            rows[p] = {"points_per_frame": s["mean_points_per_frame"], "bytes_per_frame": s["bytes_per_frame"],
-                       "fps": s["fps"], "bandwidth_MBps": s["bandwidth_MBps"],
-                       "m2p_p50_ms": s["motion_to_photon_ms"]["p50"], "m2p_p99_ms": s["motion_to_photon_ms"]["p99"],
-                       "c2r_p50_ms": s["capture_to_ready_ms"]["p50"], "c2r_p99_ms": s["capture_to_ready_ms"]["p99"],
-                       "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"]}
-        return rows
-    finally:
-        srv.terminate()
-        srv.wait()
+class Link:
+    """Loopback (spec None) or an emulated link between two namespaces (scripts/netlink.sh)."""
+
+    def __init__(self, name, spec):
+        self.name, self.spec, self.env = name, spec, None
+
+    def __enter__(self):
+        if self.spec is None:
+            self.mode, self.server_ip = "loopback", "127.0.0.1"
+            return self
+        script = os.path.join(ROOT, "scripts", "netlink.sh")
+        if os.geteuid() != 0:
+            raise Unavailable("needs root for network namespaces")
+        if not os.path.exists(script):
+            raise Unavailable("scripts/netlink.sh is missing")
+        self.tag = "fev%d" % (os.getpid() % 10000)
+        r = subprocess.run(["bash", script, "up", self.tag] + [str(v) for v in self.spec], capture_output=True, text=True)
+        if r.returncode != 0:
+            subprocess.run(["bash", script, "down", self.tag], capture_output=True)
+            raise Unavailable("netlink.sh up failed: %s" % (r.stderr.strip() or r.stdout.strip())[-300:])
+        env = {}
+        for line in r.stdout.splitlines():
+            for tok in shlex.split(line):
+                if "=" in tok:
+                    k, _, v = tok.partition("=")
+                    env[k] = v
+        missing = [k for k in ("NS_S", "NS_C", "S_IP") if k not in env]
+        if missing:
+            self.__exit__(None, None, None)
+            raise Unavailable("netlink.sh printed no %s" % ",".join(missing))
+        self.env, self.server_ip, self.mode = env, env["S_IP"], env.get("MODE", "emulated")
+        return self
+
+    def __exit__(self, *exc):
+        if self.env is not None:
+            subprocess.run(["bash", os.path.join(ROOT, "scripts", "netlink.sh"), "down", self.tag], capture_output=True)
+            self.env = None
+
+    def server_prefix(self):
+        return [] if self.env is None else ["ip", "netns", "exec", self.env["NS_S"]]
+
+    def client_prefix(self):
+        return [] if self.env is None else ["ip", "netns", "exec", self.env["NS_C"]]
+
+    def client_rx_bytes(self):
+        """Bytes received on the operator namespace's interfaces (link level, with TCP/IP headers)."""
+        if self.env is None:
+            return None
+        r = run(self.client_prefix() + ["cat", "/proc/net/dev"])
+        total = 0
+        for line in r.stdout.splitlines()[2:]:
+            dev, _, rest = line.partition(":")
+            if dev.strip() != "lo":
+                total += int(rest.split()[0])
+        return total
+
+
+class Server:
+    def __init__(self, link, args, port, log_path):
+        self.link, self.args, self.port, self.log_path = link, args, port, log_path
+
+    def __enter__(self):
+        listen = "0.0.0.0" if self.link.env else "127.0.0.1"
+        self.logf = open(self.log_path, "w")
+        self.proc = subprocess.Popen(self.link.server_prefix() + [exe("remote_server"), "--config", os.path.join(ROOT, "config/server.yaml")] +
+                                     self.args + ["--port", str(self.port), "--set", "server.listen_address=" + listen,
+                                                  "--set", "robot.enabled=false", "--log-level", "warn"],
+                                     stdout=self.logf, stderr=subprocess.STDOUT)
+        probe = "import socket,sys\ntry: socket.create_connection((sys.argv[1], int(sys.argv[2])), 0.5).close()\nexcept OSError: sys.exit(1)"
+        for _ in range(150):
+            if self.proc.poll() is not None:
+                raise RuntimeError("remote_server exited (%d): see %s" % (self.proc.returncode, self.log_path))
+            if subprocess.run(self.link.client_prefix() + ["/usr/bin/python3", "-c", probe, self.link.server_ip, str(self.port)]).returncode == 0:
+                return self
+            time.sleep(0.1)
+        raise RuntimeError("remote_server did not listen on port %d" % self.port)
+
+    def __exit__(self, *exc):
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.logf.close()
+
+
+def stream(link, port, profile, trace, seconds, out):
+    rx0 = link.client_rx_bytes()
+    t0 = time.time()
+    run(link.client_prefix() + [exe("operator_client"), "--server", "%s:%d" % (link.server_ip, port), "--profile", profile,
+                                "--gaze", "trace:" + trace, "--duration", str(seconds), "--stats-out", out, "--log-level", "warn"])
+    wall = time.time() - t0
+    rx1 = link.client_rx_bytes()
+    s = json.loads(open(out).read().strip().splitlines()[-1])
+    if not s.get("summary") or s["frames"] == 0:
+        raise RuntimeError("operator_client received no frames (%s)" % out)
+    m2p, c2r = s["motion_to_photon_ms"], s["capture_to_ready_ms"]
+    return {"frames": s["frames"], "fps": s["fps"], "points_per_frame": s["mean_points_per_frame"],
+            "bytes_per_frame": s["bytes_per_frame"], "bandwidth_MBps": s["bandwidth_MBps"],
+            "client_bytes": s["bytes"], "socket_bytes": s.get("socket_bytes"),
+            "link_MBps": None if rx0 is None else (rx1 - rx0) / wall / 1e6,
+            "m2p_mean_ms": m2p.get("mean"), "m2p_p50_ms": m2p["p50"], "m2p_p99_ms": m2p["p99"],
+            "c2r_mean_ms": c2r.get("mean"), "c2r_p50_ms": c2r["p50"], "c2r_p99_ms": c2r["p99"],
+            "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"], "late_chunks": s["late_chunks"]}
 
 
 def mean(xs):
@@ -157,142 +263,306 @@ def mean(xs):
     return sum(xs) / len(xs) if xs else None
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="one dataset, two positions, 3 s streams")
-    ap.add_argument("--seconds", type=float, default=None)
-    ap.add_argument("--positions", type=int, default=None)
-    ap.add_argument("--datasets", default=None, help="comma list of names: office1,five_people,table_mug,milk,redkitchen,LIV,OFF,BAL")
-    a = ap.parse_args()
-    global RESULTS
-    RESULTS = os.path.join(ROOT, "results")
-    os.makedirs(os.path.join(RESULTS, "tmp"), exist_ok=True)
-    candidates = {"office1": os.path.join(DATA, "pcl/office1.pcd"),
-                  "five_people": os.path.join(DATA, "pcl/five_people.pcd"),
-                  "table_mug": os.path.join(DATA, "pcl/table_scene_mug_stereo_textured.pcd"),
-                  "milk": os.path.join(DATA, "pcl/milk_cartoon_all_small_clorox.pcd")}
-    # Fused maps of the synthetic scenes and of redkitchen, when the server can export them.
-    help_text = subprocess.run([os.path.join(BIN, "remote_server"), "--help"], capture_output=True, text=True).stdout
-    notes = []
-    if "--export-map" in help_text:
-        # 120 frames (4 s) of each synthetic scene; the 100 real redkitchen frames; ground-truth poses.
-        for name, args in (("LIV", ["--source", "synthetic", "--scene", "living_room", "--frames", "120"]),
-                           ("OFF", ["--source", "synthetic", "--scene", "office", "--frames", "120"]),
-                           ("BAL", ["--source", "synthetic", "--scene", "balloon", "--frames", "120"]),
-                           ("redkitchen", ["--source", "frames", "--path", os.path.join(DATA, "redkitchen")])):
-            if a.datasets and name not in a.datasets.split(","):
-                continue
-            out = os.path.join(RESULTS, "tmp", "%s_map.ply" % name)
-            try:
-                run([os.path.join(BIN, "remote_server"), "--config", os.path.join(ROOT, "config/server.yaml")] + args +
-                    ["--export-map", out, "--log-level", "warn"], timeout=600)
-                candidates[name] = out
-            except Exception as e:  # noqa: BLE001 - reported, the run goes on with the real clouds
-                notes.append("%s: map export failed: %s" % (name, str(e)[:200]))
-    else:
-        notes.append("the synthetic scenes (LIV, OFF, BAL) and redkitchen need a fused map (remote_server --export-map), which this build lacks; they are left out")
-    names = a.datasets.split(",") if a.datasets else (["office1"] if a.quick else list(candidates))
-    n_pos = a.positions or (2 if a.quick else 5)
-    seconds = a.seconds or (3 if a.quick else 8)
-    port = free_port(48500)
-    per = {}
-    for name in names:
-        if name not in candidates or not os.path.exists(candidates[name]):
-            notes.append("%s: no map, skipped" % name)
-            continue
-        center, npts = map_stats(candidates[name])
-        per[name] = []
-        for k, (eye, gaze) in enumerate(positions(center, n_pos, seed=sum(map(ord, name)))):
-            print("%s position %d: eye %s" % (name, k, ["%.2f" % v for v in eye]), flush=True)
-            q = quality(name, candidates[name], k, eye, gaze)
-            s = streaming(name, candidates[name], k, eye, gaze, seconds, port)
-            per[name].append({"eye_m": eye, "gaze": gaze, "quality": q, "stream": s})
-    json.dump({"datasets": per, "notes": notes}, open(os.path.join(RESULTS, "evaluation.json"), "w"), indent=1)
+STREAM_KEYS = ["points_per_frame", "bytes_per_frame", "bandwidth_MBps", "fps", "m2p_mean_ms", "m2p_p50_ms", "m2p_p99_ms",
+               "c2r_mean_ms", "c2r_p50_ms", "c2r_p99_ms", "link_MBps"]
 
-    summary = {"profiles": {}}
+
+def aggregate(per, cond):
+    """Per profile: streaming means over every dataset and position of `cond`, quality means."""
+    out = {}
     for p in PROFILES:
-        q = [r["quality"][p] for rs in per.values() for r in rs]
-        st = [r["stream"][p] for rs in per.values() for r in rs]
-        summary["profiles"][p] = {"points_per_frame": mean([x["points_per_frame"] for x in st]),
-                                  "bytes_per_frame": mean([x["bytes_per_frame"] for x in st]),
-                                  "bandwidth_MBps": mean([x["bandwidth_MBps"] for x in st]),
-                                  "m2p_p50_ms": mean([x["m2p_p50_ms"] for x in st]),
-                                  "m2p_p99_ms": mean([x["m2p_p99_ms"] for x in st]),
-                                  "psnr_vd_db": mean([x["psnr_vd_db"] for x in q]) if p != "FREF" else None,
-                                  "psnr_d1_db": mean([x["psnr_d1_db"] for x in q]) if p != "FREF" else None,
-                                  "acuity_error_share": mean([x["acuity_error_share"] for x in q])}
-    summary["datasets"] = list(per)
-    summary["notes"] = notes
-    json.dump(summary, open(os.path.join(RESULTS, "summary.json"), "w"), indent=1)
-    with open(os.path.join(RESULTS, "summary.csv"), "w", newline="") as f:
-        w = csv.writer(f)
-        keys = list(summary["profiles"]["F0"])
-        w.writerow(["profile"] + keys)
-        for p in PROFILES:
-            w.writerow([p] + [summary["profiles"][p][k2] for k2 in keys])
-    plots(summary)
-    write_results_md(summary, per, seconds, n_pos)
-    shutil.rmtree(os.path.join(RESULTS, "tmp"), ignore_errors=True)
+        q = [pos["quality"][p] for d in per.values() for pos in d["positions"]]
+        st = [pos["stream"][cond][p] for d in per.values() for pos in d["positions"] if cond in pos["stream"]]
+        row = {k: mean([x[k] for x in st]) for k in STREAM_KEYS}
+        row.update({"psnr_vd_db": mean([x["psnr_vd_db"] for x in q]), "psnr_d1_db": mean([x["psnr_d1_db"] for x in q]),
+                    "acuity_error_share": mean([x["acuity_error_share"] for x in q]), "runs": len(st)})
+        ratios = [x["socket_bytes"] / x["client_bytes"] for x in st if x.get("socket_bytes") and x["client_bytes"]]
+        row["socket_to_client_bytes"] = mean(ratios)
+        out[p] = row
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="LIV only (60 fused frames), one position, loopback + the 20 Mbit link, 2 s streams")
+    ap.add_argument("--seconds", type=float, default=None, help="streaming time per profile, position and condition (default 3, quick 2)")
+    ap.add_argument("--positions", type=int, default=None, help="head positions per dataset (default 5, quick 1)")
+    ap.add_argument("--datasets", default=None, help="comma list of: LIV,OFF,BAL,redkitchen,office1,five_people,table_mug,milk "
+                                                      "(default LIV,OFF,BAL,redkitchen,office1; quick LIV)")
+    ap.add_argument("--conditions", default=None, help="comma list of: %s (default all; quick loopback,20mbit_20ms_0.1loss)" % ",".join(CONDITIONS))
+    ap.add_argument("--out", default=os.path.join(ROOT, "results"), help="results folder (made if missing)")
+    a = ap.parse_args()
+    started = time.time()
+    names = a.datasets.split(",") if a.datasets else (["LIV"] if a.quick else ["LIV", "OFF", "BAL", "redkitchen", "office1"])
+    conds = a.conditions.split(",") if a.conditions else (["loopback", "20mbit_20ms_0.1loss"] if a.quick else list(CONDITIONS))
+    for c in conds:
+        if c not in CONDITIONS:
+            sys.exit("evaluate: unknown condition '%s' (known: %s)" % (c, ", ".join(CONDITIONS)))
+    for n in names:
+        if n not in LIVE and n not in KINECT:
+            sys.exit("evaluate: unknown dataset '%s' (known: %s)" % (n, ", ".join(list(LIVE) + list(KINECT))))
+    n_pos = a.positions or (1 if a.quick else 5)
+    seconds = a.seconds or (2 if a.quick else 3)
+    fused_frames = 60 if a.quick else 120
+    results = os.path.abspath(a.out)
+    tmp = os.path.join(results, "tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    notes, per = [], {}
+
+    # Maps: the Kinect clouds as they are; the scenes fused by the server itself with ground-truth
+    # poses (the synthetic scenes for fused_frames frames, redkitchen's 100 real frames).
+    for name in names:
+        if name in KINECT:
+            path = os.path.join(DATA, KINECT[name])
+            if not os.path.exists(path):
+                sys.exit("evaluate: %s: missing %s" % (name, path))
+        else:
+            path = os.path.join(tmp, "%s_map.ply" % name)
+            extra = ["--frames", str(fused_frames)] if LIVE[name][1] == "synthetic" else []
+            log("%s: fusing a map" % name)
+            t0 = time.time()
+            run([exe("remote_server"), "--config", os.path.join(ROOT, "config/server.yaml")] + LIVE[name] + extra +
+                ["--export-map", path, "--log-level", "warn"], timeout=900)
+            notes.append("%s: map fused by remote_server --export-map in %.0f s" % (name, time.time() - t0))
+        center, npts = map_stats(path, tmp)
+        per[name] = {"map": path, "map_points": npts, "center_m": center, "positions": []}
+        for k, (eye, gaze) in enumerate(positions(center, n_pos, seed=sum(map(ord, name)))):
+            d = os.path.join(tmp, name, "pos%d" % k)
+            os.makedirs(d)
+            write_trace(os.path.join(d, "gaze.csv"), eye, gaze)
+            log("%s position %d: eye %s, %.2f m from the centre; quality" % (name, k, ["%.2f" % v for v in eye],
+                                                                             math.dist(eye, center)))
+            per[name]["positions"].append({"eye_m": eye, "gaze": gaze, "distance_m": math.dist(eye, center),
+                                           "quality": quality(d, path, eye, gaze), "stream": {}})
+
+    # Streaming: one server per dataset and condition, every position and profile through it.
+    modes = {}
+    for cond in conds:
+        try:
+            with Link(cond, CONDITIONS[cond]) as link:
+                modes[cond] = link.mode
+                port = free_port(29400) if link.env is None else 29400
+                for name in names:
+                    with Server(link, ["--map", per[name]["map"]], port, os.path.join(tmp, "server_%s_%s.log" % (name, cond))):
+                        for k, pos in enumerate(per[name]["positions"]):
+                            d = os.path.join(tmp, name, "pos%d" % k)
+                            log("%s position %d, %s: streaming" % (name, k, cond))
+                            pos["stream"][cond] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), seconds,
+                                                             os.path.join(d, "%s_%s.jsonl" % (p, cond))) for p in PROFILES}
+        except Unavailable as e:
+            notes.append("condition %s not run: %s" % (cond, e))
+            log("condition %s not run: %s" % (cond, e))
+    conds = [c for c in conds if c in modes]
+
+    # Live pass: capture + fusion + foveation + streaming in one server, loopback, gaze of position 0.
+    live = {}
+    with Link("loopback", None) as link:
+        port = free_port(29400)
+        for name in names:
+            if name not in LIVE:
+                continue
+            args = LIVE[name] + (["--set", "source.loop=true"] if LIVE[name][1] == "frames" else [])
+            log("%s: live pass" % name)
+            with Server(link, args, port, os.path.join(tmp, "server_%s_live.log" % name)):
+                time.sleep(1.0)  # a few frames fused before the first operator
+                d = os.path.join(tmp, name, "pos0")
+                live[name] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), seconds, os.path.join(d, "%s_live.jsonl" % p)) for p in PROFILES}
+
+    summary = {"profiles": aggregate(per, conds[0]) if conds else {}, "condition": conds[0] if conds else None,
+               "conditions": {c: {"mode": modes[c], "profiles": aggregate(per, c)} for c in conds},
+               "components_ms": {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES} if live else {},
+               "datasets": {n: {"map_points": per[n]["map_points"], "positions": len(per[n]["positions"])} for n in per},
+               "seconds_per_run": seconds, "duration_s": None, "notes": notes}
+    summary["duration_s"] = time.time() - started
+    json.dump({"datasets": per, "live": live, "notes": notes, "modes": modes}, open(os.path.join(results, "evaluation.json"), "w"), indent=1)
+    json.dump(summary, open(os.path.join(results, "summary.json"), "w"), indent=1)
+    write_csvs(results, per, live, summary, conds)
+    plots(results, summary, conds)
+    page = os.path.join(results, "RESULTS.md") if a.quick else os.path.join(ROOT, "docs", "RESULTS.md")
+    write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, a.quick)
+    if not a.quick and os.path.exists(os.path.join(results, "summary.png")):
+        os.makedirs(os.path.join(ROOT, "docs", "images"), exist_ok=True)
+        shutil.copy(os.path.join(results, "summary.png"), os.path.join(ROOT, "docs", "images", "evaluation_summary.png"))
+    shutil.rmtree(tmp, ignore_errors=True)
+    log("done in %.0f s; %s" % (summary["duration_s"], page))
     print(json.dumps(summary["profiles"], indent=1))
+    # The run must have measured what it promises (summary.json's fields), or it fails.
+    want = ["points_per_frame", "bytes_per_frame", "bandwidth_MBps", "m2p_p50_ms", "m2p_p99_ms", "acuity_error_share"]
+    bad = [(p, k) for p in PROFILES for k in want + (["psnr_vd_db", "psnr_d1_db"] if p != "FREF" else [])
+           if summary["profiles"].get(p, {}).get(k) is None]
+    if bad:
+        sys.exit("evaluate: no measurement for %s" % ", ".join("%s.%s" % b for b in bad))
 
 
-def plots(summary):
+def write_csvs(results, per, live, summary, conds):
+    with open(os.path.join(results, "runs.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        keys = STREAM_KEYS + ["client_bytes", "socket_bytes", "dropped_frames", "late_chunks"]
+        w.writerow(["dataset", "position", "distance_m", "condition", "profile"] + keys + ["comp_" + c for c in COMPONENTS])
+        rows = [(n, k, pos["distance_m"], c, p, pos["stream"][c][p]) for n in per for k, pos in enumerate(per[n]["positions"])
+                for c in pos["stream"] for p in PROFILES]
+        rows += [(n, 0, per[n]["positions"][0]["distance_m"], "live_loopback", p, live[n][p]) for n in live for p in PROFILES]
+        for n, k, dist, c, p, r in rows:
+            w.writerow([n, k, "%.3f" % dist, c, p] + [r.get(x) for x in keys] + [r["components_ms"].get(x) for x in COMPONENTS])
+    with open(os.path.join(results, "quality.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        keys = ["points", "bytes", "d0_m", "psnr_vd_db", "psnr_d1_db", "acuity_error_share"]
+        w.writerow(["dataset", "position", "distance_m", "profile"] + keys)
+        for n in per:
+            for k, pos in enumerate(per[n]["positions"]):
+                for p in PROFILES:
+                    w.writerow([n, k, "%.3f" % pos["distance_m"], p] + [pos["quality"][p][x] for x in keys])
+    with open(os.path.join(results, "summary.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        keys = list(next(iter(summary["conditions"].values()))["profiles"]["F0"]) if summary["conditions"] else []
+        w.writerow(["condition", "profile"] + keys)
+        for c in conds:
+            for p in PROFILES:
+                w.writerow([c, p] + [summary["conditions"][c]["profiles"][p][k] for k in keys])
+
+
+def plots(results, summary, conds):
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
+        summary["notes"].append("python3-matplotlib missing: no plots")
         return
-    fig, ax = plt.subplots(1, 4, figsize=(16, 3.5))
-    for i, (key, title) in enumerate((("points_per_frame", "points / frame"), ("bandwidth_MBps", "bandwidth MB/s"),
-                                      ("m2p_p50_ms", "motion-to-photon p50 ms"), ("psnr_vd_db", "PSNR_vd dB vs FREF"))):
-        vals = [summary["profiles"][p][key] or 0 for p in PROFILES]
-        ax[i].bar(PROFILES, vals, color=["#888", "#4a90d9", "#2a70b9", "#1a5099", "#d94a4a"])
-        ax[i].set_title(title)
+    panels = (("bandwidth_MBps", "bandwidth (MB/s)", "bandwidth"), ("m2p_p50_ms", "motion-to-photon p50 (ms)", "latency"),
+              ("points_per_frame", "points per frame", "points"), ("psnr_vd_db", "PSNR_vd vs FREF (dB)", "psnr"),
+              ("psnr_d1_db", "PSNR_D1 vs FREF (dB)", None), ("acuity_error_share", "acuity error share", None))
+    colours = ["#4a90d9", "#e0a030", "#c04040"]
+
+    def draw(ax, key, title):
+        width = 0.8 / max(1, len(conds))
+        for i, c in enumerate(conds):
+            vals = [summary["conditions"][c]["profiles"][p][key] or 0 for p in PROFILES]
+            ax.bar([x + (i - (len(conds) - 1) / 2) * width for x in range(len(PROFILES))], vals, width, label=c, color=colours[i % 3])
+        ax.set_xticks(range(len(PROFILES)))
+        ax.set_xticklabels(PROFILES)
+        ax.set_title(title)
+
+    fig, axes = plt.subplots(2, 3, figsize=(15, 7))
+    for ax, (key, title, _) in zip(axes.flat, panels):
+        draw(ax, key, title)
+    axes.flat[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(os.path.join(RESULTS, "summary.png"), dpi=100)
+    fig.savefig(os.path.join(results, "summary.png"), dpi=90)
+    plt.close(fig)
+    for key, title, name in panels:
+        if name:
+            fig, ax = plt.subplots(figsize=(6, 3.5))
+            draw(ax, key, title)
+            ax.legend(fontsize=8)
+            fig.tight_layout()
+            fig.savefig(os.path.join(results, "%s.png" % name), dpi=90)
+            plt.close(fig)
 
 
-def write_results_md(summary, per, seconds, n_pos):
+def write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, quick):
     commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     cpu = "?"
     try:
         cpu = [l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")][0]
     except (OSError, IndexError):
         pass
-    P = summary["profiles"]
     fmt = lambda v, f="%.1f": "–" if v is None else f % v
-    lines = ["# Evaluation results", "",
-             "Produced by `scripts/evaluate.sh` at commit `%s` on %s (%d cores), %s." % (commit, cpu, os.cpu_count() or 0, time.strftime("%Y-%m-%d")),
-             "Datasets: %s; %d head positions each; %g s of streaming per profile and position, loopback." % (", ".join(per) or "none", n_pos, seconds), ""]
+    L = ["# Evaluation results", "",
+         "Produced by `scripts/evaluate.sh%s` at commit `%s` on %s (%d cores, no GPU), %s; the run took %.0f min." % (
+             " --quick" if quick else "", commit, cpu, os.cpu_count() or 0, time.strftime("%Y-%m-%d"), summary["duration_s"] / 60),
+         "Datasets: %s; %d head positions each (%.1f–%.1f m from the scene centre); %g s of streaming per profile, position and condition." % (
+             ", ".join("%s (%dk points)" % (n, per[n]["map_points"] / 1e3) for n in per), n_pos,
+             min(p["distance_m"] for d in per.values() for p in d["positions"]), max(p["distance_m"] for d in per.values() for p in d["positions"]), seconds),
+         "Conditions: " + "; ".join("**%s**: %s" % (c, modes[c]) for c in conds) + ".", ""]
     for n in summary["notes"]:
-        lines.append("- note: " + n)
-    lines += ["", "## Points per frame (Table III) and bandwidth / latency (Table IV)", "",
-              "| profile | points/frame | reduction vs FREF | bytes/frame | MB/s | m2p p50 ms | m2p p99 ms | paper points (BAL/OFF/LIV) | paper MB/s | paper latency ms |",
-              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | --- |"]
-    fref = P["FREF"]["points_per_frame"] or 1
+        L.append("- " + n)
+    for c in conds:
+        P = summary["conditions"][c]["profiles"]
+        fb, fp = P["FREF"]["bytes_per_frame"] or 1, P["FREF"]["points_per_frame"] or 1
+        L += ["", "## Points, bytes, bandwidth and latency — %s (Tables III–IV)" % c, "",
+              "| profile | points/frame | vs FREF | bytes/frame | vs FREF | fps | MB/s | m2p mean / p50 / p99 ms | capture-to-ready mean / p50 / p99 ms | sockets / counted |" +
+              (" link MB/s |" if c != "loopback" else ""),
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if c != "loopback" else "")]
+        for p in PROFILES:
+            r = P[p]
+            red = lambda v, ref: "–" if v is None or p == "FREF" else "−%.0f %%" % (100 * (1 - v / ref))
+            L.append("| %s | %s | %s | %s | %s | %s | %s | %s / %s / %s | %s / %s / %s | %s |" % (
+                p, fmt(r["points_per_frame"], "%.0f"), red(r["points_per_frame"], fp), fmt(r["bytes_per_frame"], "%.0f"),
+                red(r["bytes_per_frame"], fb), fmt(r["fps"]), fmt(r["bandwidth_MBps"], "%.2f"), fmt(r["m2p_mean_ms"]), fmt(r["m2p_p50_ms"]),
+                fmt(r["m2p_p99_ms"]), fmt(r["c2r_mean_ms"]), fmt(r["c2r_p50_ms"]), fmt(r["c2r_p99_ms"]), fmt(r["socket_to_client_bytes"], "%.4f")) +
+                (" %s |" % fmt(r["link_MBps"], "%.2f") if c != "loopback" else ""))
+    L += ["", "Paper (BAL / OFF / LIV, GTX 1080, Wi-Fi): points/frame, MB/s and latency ms:", "",
+          "| profile | points | MB/s | latency ms |", "| --- | --- | --- | --- |"]
     for p in PROFILES:
-        r = P[p]
-        red = None if r["points_per_frame"] is None else 100 * (1 - r["points_per_frame"] / fref)
-        lines.append("| %s | %s | %s%% | %s | %s | %s | %s | %s | %s | %s |" % (
-            p, fmt(r["points_per_frame"], "%.0f"), fmt(red), fmt(r["bytes_per_frame"], "%.0f"), fmt(r["bandwidth_MBps"], "%.2f"),
-            fmt(r["m2p_p50_ms"]), fmt(r["m2p_p99_ms"]), "/".join("%dK" % (v / 1e3) for v in PAPER["points"][p]),
-            "/".join("%.2f" % v for v in PAPER["MBps"][p]), "/".join("%d" % v for v in PAPER["latency_ms"][p])))
-    lines += ["", "## Per-component times, ms per frame (Table V)", "",
-              "| profile | partition | sampling | encoding | decoding | conversion |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+        L.append("| %s | %s | %s | %s |" % (p, " / ".join("%dk" % (v / 1e3) for v in PAPER["points"][p]),
+                                           " / ".join("%.2f" % v for v in PAPER["MBps"][p]), " / ".join("%d" % v for v in PAPER["latency_ms"][p])))
+    L += ["", "## Per-component times, ms per frame (Table V)", ""]
+    if summary["components_ms"]:
+        L += ["Live pass: the server captures, fuses and streams %s itself (loopback, gaze of position 0); means over %s." % (
+                  ", ".join(live), "the frames each profile received"), "",
+              "| profile | " + " | ".join(COMPONENTS) + " |", "| --- |" + " ---: |" * len(COMPONENTS)]
+        for p in PROFILES:
+            L.append("| %s | %s |" % (p, " | ".join(fmt(summary["components_ms"][p][c], "%.2f") for c in COMPONENTS)))
+        L += ["", "read = the source's frame (for the synthetic scenes that is rendering the simulated camera with Embree; "
+                  "for redkitchen decoding its PNG files); fusion = tracking + surfel fusion + the map snapshot; "
+                  "ray cast = the gaze ray into the map (Embree); decoding and conversion are the operator's."]
+    else:
+        L.append("No live pass in this run (the datasets were clouds the server cannot capture itself).")
+    L += ["", "Paper (OFF, GTX 1080): partitioning 0.3, sampling 21–25, encoding 60–114 (FREF 319), decoding 25–47 (FREF 121), conversion 0.7–2 (FREF 7).", "",
+          "## Quality (Figure 10) and the acuity-weighted error", "",
+          "Identical eye and gaze for every profile (one-shot mode); PSNR of each profile's decoded cloud against FREF's decoded cloud; "
+          "the acuity error share against the map.", "",
+          "| profile | PSNR_vd dB vs FREF | PSNR_D1 dB vs FREF | acuity error share | paper PSNR_vd dB |", "| --- | ---: | ---: | ---: | ---: |"]
+    Q = summary["profiles"]
     for p in PROFILES:
-        comps = [r["stream"][p]["components_ms"] for rs in per.values() for r in rs]
-        lines.append("| %s | %s |" % (p, " | ".join(fmt(mean([c[k] for c in comps]), "%.2f") for k in ("partition", "sampling", "encoding", "decoding", "conversion"))))
-    lines += ["", "Paper (OFF, GTX 1080): partitioning 0.3, sampling 21–25, encoding 60–114 (FREF 319), decoding 25–47 (FREF 121), conversion 0.7–2 (FREF 7).", "",
-              "## Quality (Figure 10) and the acuity-weighted error", "",
-              "| profile | PSNR_vd dB vs FREF | PSNR_D1 dB vs FREF | acuity error share vs map | paper PSNR_vd dB |", "| --- | ---: | ---: | ---: | ---: |"]
-    for p in PROFILES:
-        r = P[p]
-        lines.append("| %s | %s | %s | %s | %s |" % (p, fmt(r["psnr_vd_db"]), fmt(r["psnr_d1_db"]), fmt(r["acuity_error_share"], "%.3f"),
+        L.append("| %s | %s | %s | %s | %s |" % (p, fmt(Q[p]["psnr_vd_db"]), fmt(Q[p]["psnr_d1_db"]), fmt(Q[p]["acuity_error_share"], "%.3f"),
                                                 fmt(PAPER["psnr_vd_db"].get(p))))
-    lines += ["", "The acuity error share counts the map points whose error, seen from the eye, exceeds MAR(E) at their eccentricity.", ""]
-    os.makedirs(os.path.join(ROOT, "docs"), exist_ok=True)
-    open(os.path.join(ROOT, "docs", "RESULTS.md"), "w").write("\n".join(lines) + "\n")
+    L += ["", "Per dataset (mean over positions):", "", "| dataset | " + " | ".join("%s points / PSNR_D1 / acuity" % p for p in PROFILES) + " |",
+          "| --- |" + " ---: |" * len(PROFILES)]
+    for n in per:
+        cells = []
+        for p in PROFILES:
+            qs = [pos["quality"][p] for pos in per[n]["positions"]]
+            cells.append("%s / %s / %s" % (fmt(mean([q["points"] for q in qs]), "%.0f"), fmt(mean([q["psnr_d1_db"] for q in qs])),
+                                           fmt(mean([q["acuity_error_share"] for q in qs]), "%.3f")))
+        L.append("| %s | %s |" % (n, " | ".join(cells)))
+    L += ["", "The acuity error share counts the map points whose nearest decoded point, seen from the eye, is farther than "
+              "MAR(E) at their eccentricity E (common/acuity_error): 0 means nothing the eye could resolve was lost.", "",
+          "![summary](%s)" % ("summary.png" if quick else "images/evaluation_summary.png"), ""]
+    L += EXPLANATION
+    os.makedirs(os.path.dirname(page), exist_ok=True)
+    open(page, "w").write("\n".join(L) + "\n")
+
+
+EXPLANATION = """## Where and why our numbers differ from the paper's
+
+- **Latency.** The paper's 190–257 ms (F0–F3) and 562–622 ms (FREF) include a GPU renderer, Unreal
+  Engine and Wi-Fi; ours is motion-to-photon up to the frame being ready for the renderer (the gaze
+  sample's time to the frame's release by the synchronization buffer, with the clock offset
+  measured by the client), on CPUs. FREF's latency is dominated by PCL's octree coder, which runs at
+  a few frames per second on one core of this machine.
+- **Bandwidth.** MB/s is what each profile *used*: the foveated profiles run at the server's 30 fps
+  while FREF runs as fast as PCL's coder allows, so bytes per frame is the fair comparison of the
+  payloads, and MB/s shows what a link must carry. Our client counts every message byte and checks
+  it against the kernel's TCP_INFO byte counter of its sockets (the "sockets / counted" column);
+  on emulated links the interface counter (with TCP/IP headers) is shown too.
+- **F0 against F1–F3.** F0 is the whole map at the near-peripheral (18°) voxel size; F1–F3 put
+  everything beyond 18° or 30° at the far-peripheral (60°) size, three times coarser. When the eye
+  stands inside a fused room most of the map lies beyond 18°, so F0 carries *more* points than F1
+  (the paper's datasets are single camera views in front of the eye, where almost everything lies
+  within the inner cones, and there F0 is smallest — as on the office1 Kinect cloud in the README).
+- **PSNR_vd.** We compute Eq. 14–16 as written: density = neighbours within R over the sphere's
+  volume, R the mean voxel size of F3's sampled regions at the frame's d0, the peak from the mean
+  density of each reference point's k = 10 nearest neighbours, the symmetric RMS of the density
+  differences. The paper does not give its density units or normalization, and its 69.5–71.6 dB
+  cannot be reproduced from the text; our absolute values are not comparable with it. D1 PSNR (peak
+  = the reference's bounding-box diagonal) and the acuity error share are standard and
+  reproducible, and they order the profiles.
+- **Loss.** This kernel has no `tc netem`: scripts/netlink.sh emulates the links with `tbf` (rate)
+  and an NFQUEUE packet delayer/dropper (delay and loss per packet, both directions; docs/NETWORK.md).
+"""
 
 
 if __name__ == "__main__":

@@ -43,7 +43,10 @@ std::int64_t now_ns() {
 
 nlohmann::json pct(const Samples& s) {
   auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
-  return {{"p50", num(s.percentile(50))}, {"p95", num(s.percentile(95))}, {"p99", num(s.percentile(99))}};
+  return {{"mean", s.empty() ? nlohmann::json(nullptr) : num(s.mean())},
+          {"p50", num(s.percentile(50))},
+          {"p95", num(s.percentile(95))},
+          {"p99", num(s.percentile(99))}};
 }
 
 /// One connection: control socket, region sockets, the control write queue.
