@@ -17,6 +17,7 @@ PACKAGES=(
   python3 python3-numpy python3-matplotlib libopenni2-dev
   libglfw3-dev libgl-dev libegl-dev libegl-mesa0 libgl1-mesa-dri libpng-dev
   xvfb xauth imagemagick
+  libnetfilter-queue-dev iptables
 )
 
 missing=()

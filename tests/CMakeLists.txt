@@ -116,10 +116,8 @@ add_test(NAME pick_and_place COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pick_a
          ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 set_tests_properties(pick_and_place PROPERTIES TIMEOUT 300 ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
 
-# Both daemons across an emulated 20 Mbit/s, 20 ms link between two network namespaces (root only).
-add_test(NAME link_emulation COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/net/link_emulation_test.sh
-         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
-set_tests_properties(link_emulation PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+# The link emulator and both daemons across an emulated link between two network namespaces (root only).
+add_subdirectory(net)
 add_test(NAME cli_export_dataset COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/remote_server/capture/export_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
