@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Both daemons across an emulated slow link between two network namespaces: 20 Mbit/s with 20 ms
-# one-way delay (server → operator). With `tc netem` when the kernel has it; otherwise `tbf` shapes
-# the rate and tests/net/delay_relay.py adds the delay. FREF should saturate the link; with F2 the
-# latency must stay bounded: p99 motion-to-photon of the last 5 s <= 1.5 x that of the first 5 s.
-# Needs root (network namespaces); skips itself otherwise.
+# Both daemons across an emulated slow link between two network namespaces (scripts/netlink.sh):
+# 20 Mbit/s each way, 20 ms one-way delay each way (RTT 40 ms) and 0.1 % packet loss each way,
+# emulated per packet by fovea_linkem (this kernel has no netem). FREF should saturate the link;
+# with F2 the latency must stay bounded: p99 motion-to-photon of the last 5 s <= 1.5 x that of
+# the first 5 s. Needs root (network namespaces) and fovea_linkem; skips itself otherwise.
 set -u
 BIN=$1 SRC=$2 DATA=$3
 MAP=$DATA/pcl/office1.pcd
@@ -14,35 +14,25 @@ if [[ ! -f $MAP ]]; then
 fi
 [[ $(id -u) -eq 0 ]] || skip "needs root for network namespaces"
 command -v ip >/dev/null && command -v tc >/dev/null || skip "iproute2 (ip, tc) not installed"
+command -v iptables >/dev/null || skip "iptables not installed"
+export FOVEA_BUILD_DIR=${FOVEA_BUILD_DIR:-$(dirname "$BIN")}
+[[ -x $FOVEA_BUILD_DIR/bin/fovea_linkem ]] || skip "fovea_linkem not built (needs libnetfilter-queue-dev): $FOVEA_BUILD_DIR/bin/fovea_linkem"
+ip netns add fovea_probe$$ 2>/dev/null || skip "cannot create network namespaces here"
+ip netns del fovea_probe$$
 
-ID=$$ NS_S=fovea_s$$ NS_C=fovea_c$$
-A=$(( (ID % 200) + 20 ))
-S_IP=10.251.$A.1 C_IP=10.251.$A.2 PORT=47700 DURATION=12
+LINK=fvlink$$ PORT=47700 DURATION=12
 T=$(mktemp -d)
 cleanup() {
   for p in $(jobs -p); do kill "$p" 2>/dev/null; done
   wait 2>/dev/null
-  ip netns del "$NS_S" 2>/dev/null; ip netns del "$NS_C" 2>/dev/null
+  "$SRC/scripts/netlink.sh" down "$LINK" >"$T/linkem.txt"
+  sed 's/^/link counters: /' "$T/linkem.txt"
   [[ -n ${KEEP:-} ]] && cp -r "$T" /tmp/linktest_keep; rm -rf "$T"
 }
 trap cleanup EXIT
-ip netns add "$NS_S" && ip netns add "$NS_C" || skip "cannot create network namespaces here"
-ip link add vs$ID type veth peer name vc$ID || skip "cannot create a veth pair here"
-ip link set vs$ID netns "$NS_S"; ip link set vc$ID netns "$NS_C"
-ip -n "$NS_S" addr add $S_IP/30 dev vs$ID; ip -n "$NS_C" addr add $C_IP/30 dev vc$ID
-for ns in "$NS_S" "$NS_C"; do ip -n "$ns" link set lo up; done
-ip -n "$NS_S" link set vs$ID up; ip -n "$NS_C" link set vc$ID up
-
+LINK_ENV=$("$SRC/scripts/netlink.sh" up "$LINK" 20 20 0.1) || { echo "FAIL: scripts/netlink.sh up failed"; exit 1; }
+eval "$LINK_ENV"
 TARGET=$S_IP:$PORT
-if ip netns exec "$NS_S" tc qdisc add dev vs$ID root netem delay 20ms rate 20mbit 2>/dev/null; then
-  MODE="netem delay 20ms rate 20mbit"
-else
-  ip netns exec "$NS_S" tc qdisc add dev vs$ID root tbf rate 20mbit burst 32kbit latency 100ms || skip "neither netem nor tbf available"
-  MODE="tbf rate 20mbit + 20 ms delay relay (no netem in this kernel)"
-  ip netns exec "$NS_C" python3 "$SRC/tests/net/delay_relay.py" 127.0.0.1 $S_IP 20 $(seq $PORT $((PORT + 6))) --lifetime 120 >"$T/relay.log" 2>&1 &
-  for _ in $(seq 50); do grep -q ready "$T/relay.log" && break; sleep 0.1; done
-  TARGET=127.0.0.1:$PORT
-fi
 echo "link: $MODE"
 
 ip netns exec "$NS_S" "$BIN/remote_server" --config "$SRC/config/server.yaml" --map "$MAP" --port $PORT \
