@@ -127,6 +127,8 @@ for ns in "$NS_S" "$NS_C"; do
   ip -n "$ns" link set lo up
   # One MTU packet per skb: the loss must hit single packets, not 64 KB TSO/GSO super-packets.
   ip -n "$ns" link set dev "$DEV" gso_max_size 1500 gso_max_segs 1 mtu 1500
+  # IPv4 only: the emulator sees what iptables sees, and IPv6 would pass beside it.
+  ip netns exec "$ns" sysctl -qw net.ipv6.conf.all.disable_ipv6=1 2>/dev/null || true
   ip -n "$ns" link set dev "$DEV" up
   if [[ $RATE != 0 && $RATE != 0.0 ]]; then
     tc -n "$ns" qdisc add dev "$DEV" root tbf rate "${RATE}mbit" burst "$burst" latency 100ms
