@@ -124,6 +124,7 @@ struct State {
   std::deque<Held> held;
   std::uint64_t packets = 0, dropped = 0, max_held = 0, verdict_errors = 0, recv_overruns = 0;
   std::int64_t max_late_ns = 0;  // how far after its due time a packet was released, at worst
+  std::uint64_t late_1ms = 0;     // packets released more than 1 ms after their due time
 };
 
 int on_packet(nfq_q_handle* qh, nfgenmsg*, nfq_data* nfa, void* data) {
@@ -150,6 +151,7 @@ void release_due(State& st, std::int64_t now) {
   while (!st.held.empty() && st.held.front().due_ns <= now) {
     const std::int64_t late = now - st.held.front().due_ns;
     if (late > st.max_late_ns) st.max_late_ns = late;
+    if (late > 1000000) ++st.late_1ms;
     last = st.held.front().id;
     any = true;
     st.held.pop_front();
@@ -173,9 +175,10 @@ void print_counters(const State& st, unsigned queue) {
   const double pct = st.packets ? 100.0 * static_cast<double>(st.dropped) / static_cast<double>(st.packets) : 0.0;
   std::fprintf(stderr,
                "fovea_linkem: queue %u packets %llu dropped %llu (%.3f %%) max_held %llu max_late_us %.0f"
-               " verdict_errors %llu recv_overruns %llu\n",
+               " late_1ms %llu verdict_errors %llu recv_overruns %llu\n",
                queue, static_cast<unsigned long long>(st.packets), static_cast<unsigned long long>(st.dropped), pct,
                static_cast<unsigned long long>(st.max_held), static_cast<double>(st.max_late_ns) / 1e3,
+               static_cast<unsigned long long>(st.late_1ms),
                static_cast<unsigned long long>(st.verdict_errors), static_cast<unsigned long long>(st.recv_overruns));
 }
 
