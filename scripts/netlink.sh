@@ -120,8 +120,8 @@ loss_p=$(awk -v l="$LOSS" 'BEGIN { printf "%.6f", l / 100 }')
 burst=$(awk -v r="$RATE" 'BEGIN { b = r * 1e6 / 8 / 1000; if (b < 3028) b = 3028; printf "%d", b }')
 # The emulator runs real-time (as netem runs in the kernel's timer context), so that busy daemons on
 # the same cores do not add their scheduling delays to the link's.
-RT=""
-chrt -f 10 true 2>/dev/null && RT="chrt -f 10"
+RT=()
+chrt -f 10 true 2>/dev/null && RT=(chrt -f 10)
 i=0
 for ns in "$NS_S" "$NS_C"; do
   ip -n "$ns" link set lo up
@@ -133,7 +133,7 @@ for ns in "$NS_S" "$NS_C"; do
   if [[ $RATE != 0 && $RATE != 0.0 ]]; then
     tc -n "$ns" qdisc add dev "$DEV" root tbf rate "${RATE}mbit" burst "$burst" latency 100ms
   fi
-  ip netns exec "$ns" $RT "$LINKEM" --queue 0 --delay-ms "$DELAY" --loss "$loss_p" --seed $((SEED + i)) \
+  ip netns exec "$ns" "${RT[@]}" "$LINKEM" --queue 0 --delay-ms "$DELAY" --loss "$loss_p" --seed $((SEED + i)) \
     </dev/null >"$RUN/$ns.out" 2>"$RUN/$ns.err" &
   echo $! >"$RUN/$ns.pid"
   i=$((i + 1))
