@@ -472,8 +472,8 @@ def write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, qui
     L = ["# Evaluation results", "",
          "Produced by `scripts/evaluate.sh%s` at commit `%s` on %s (%d cores, no GPU), %s; the run took %.0f min." % (
              " --quick" if quick else "", commit, cpu, os.cpu_count() or 0, time.strftime("%Y-%m-%d"), summary["duration_s"] / 60),
-         "Datasets: %s; %d head positions each (%.1f–%.1f m from the scene centre); %g s of streaming per profile, position and condition." % (
-             ", ".join("%s (%dk points)" % (n, per[n]["map_points"] / 1e3) for n in per), n_pos,
+         "Datasets: %s; %d head position%s each (%.1f–%.1f m from the scene centre); %g s of streaming per profile, position and condition." % (
+             ", ".join("%s (%dk points)" % (n, per[n]["map_points"] / 1e3) for n in per), n_pos, "s" if n_pos > 1 else "",
              min(p["distance_m"] for d in per.values() for p in d["positions"]), max(p["distance_m"] for d in per.values() for p in d["positions"]), seconds),
          "Conditions: " + "; ".join("**%s**: %s" % (c, modes[c]) for c in conds) + ".", ""]
     for n in summary["notes"]:
