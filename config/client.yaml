@@ -9,6 +9,7 @@ operator:
   gaze_seed: 1
   profile: ""                      # requested profile; empty = the server's default
   duration_s: 0                    # 0 = until SIGINT/SIGTERM
+  max_frames: 0                    # exit after this many frames (0 = no limit); --frames N
 stream:
   sync_deadline_ms: 50             # a frame waits at most this long for its late regions
   decode_threads: 2

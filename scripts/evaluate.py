@@ -238,21 +238,22 @@ class Server:
         self.logf.close()
 
 
-def stream(link, port, profile, trace, seconds, out):
+def stream(link, port, profile, trace, frames, seconds, out):
     rx0 = link.client_rx_bytes()
-    t0 = time.time()
     run(link.client_prefix() + [exe("operator_client"), "--server", "%s:%d" % (link.server_ip, port), "--profile", profile,
-                                "--gaze", "trace:" + trace, "--duration", str(seconds), "--stats-out", out, "--log-level", "warn"])
-    wall = time.time() - t0
+                                "--gaze", "trace:" + trace, "--frames", str(frames), "--duration", str(seconds), "--stats-out", out,
+                                "--log-level", "warn"])
     rx1 = link.client_rx_bytes()
     s = json.loads(open(out).read().strip().splitlines()[-1])
     if not s.get("summary") or s["frames"] == 0:
         raise RuntimeError("operator_client received no frames (%s)" % out)
     m2p, c2r = s["motion_to_photon_ms"], s["capture_to_ready_ms"]
-    return {"frames": s["frames"], "fps": s["fps"], "points_per_frame": s["mean_points_per_frame"],
-            "bytes_per_frame": s["bytes_per_frame"], "bandwidth_MBps": s["bandwidth_MBps"],
+    # Rates while frames flow (the client's streaming_fps: first to last frame, no set-up time).
+    fps = s.get("streaming_fps") or s["fps"]
+    return {"frames": s["frames"], "fps": fps, "points_per_frame": s["mean_points_per_frame"],
+            "bytes_per_frame": s["bytes_per_frame"], "bandwidth_MBps": s["bytes_per_frame"] * fps / 1e6,
             "client_bytes": s["bytes"], "socket_bytes": s.get("socket_bytes"),
-            "link_MBps": None if rx0 is None else (rx1 - rx0) / wall / 1e6,
+            "link_bytes": None if rx0 is None else rx1 - rx0,
             "m2p_mean_ms": m2p.get("mean"), "m2p_p50_ms": m2p["p50"], "m2p_p99_ms": m2p["p99"],
             "c2r_mean_ms": c2r.get("mean"), "c2r_p50_ms": c2r["p50"], "c2r_p99_ms": c2r["p99"],
             "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"], "late_chunks": s["late_chunks"]}
@@ -264,7 +265,7 @@ def mean(xs):
 
 
 STREAM_KEYS = ["points_per_frame", "bytes_per_frame", "bandwidth_MBps", "fps", "m2p_mean_ms", "m2p_p50_ms", "m2p_p99_ms",
-               "c2r_mean_ms", "c2r_p50_ms", "c2r_p99_ms", "link_MBps"]
+               "c2r_mean_ms", "c2r_p50_ms", "c2r_p99_ms"]
 
 
 def aggregate(per, cond):
@@ -278,14 +279,17 @@ def aggregate(per, cond):
                     "acuity_error_share": mean([x["acuity_error_share"] for x in q]), "runs": len(st)})
         ratios = [x["socket_bytes"] / x["client_bytes"] for x in st if x.get("socket_bytes") and x["client_bytes"]]
         row["socket_to_client_bytes"] = mean(ratios)
+        # Interface bytes (with TCP/IP headers, both directions' ACKs excluded: receive side only).
+        row["link_to_socket_bytes"] = mean([x["link_bytes"] / x["socket_bytes"] for x in st if x.get("link_bytes") and x.get("socket_bytes")])
         out[p] = row
     return out
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="LIV only (60 fused frames), one position, loopback + the 20 Mbit link, 2 s streams")
-    ap.add_argument("--seconds", type=float, default=None, help="streaming time per profile, position and condition (default 3, quick 2)")
+    ap.add_argument("--quick", action="store_true", help="LIV only (60 fused frames), one position, loopback + the 20 Mbit link, 40 frames a run")
+    ap.add_argument("--frames", type=int, default=None, help="frames streamed per profile, position and condition (default 90, quick 40)")
+    ap.add_argument("--seconds", type=float, default=None, help="at most this long for those frames (default 12, quick 5): a slow profile gets fewer")
     ap.add_argument("--positions", type=int, default=None, help="head positions per dataset (default 5, quick 1)")
     ap.add_argument("--datasets", default=None, help="comma list of: LIV,OFF,BAL,redkitchen,office1,five_people,table_mug,milk "
                                                       "(default LIV,OFF,BAL,redkitchen,office1; quick LIV)")
@@ -302,7 +306,8 @@ def main():
         if n not in LIVE and n not in KINECT:
             sys.exit("evaluate: unknown dataset '%s' (known: %s)" % (n, ", ".join(list(LIVE) + list(KINECT))))
     n_pos = a.positions or (1 if a.quick else 5)
-    seconds = a.seconds or (2 if a.quick else 3)
+    frames = a.frames or (40 if a.quick else 90)
+    seconds = a.seconds or (5 if a.quick else 12)
     fused_frames = 60 if a.quick else 120
     results = os.path.abspath(a.out)
     tmp = os.path.join(results, "tmp")
@@ -348,7 +353,7 @@ def main():
                         for k, pos in enumerate(per[name]["positions"]):
                             d = os.path.join(tmp, name, "pos%d" % k)
                             log("%s position %d, %s: streaming" % (name, k, cond))
-                            pos["stream"][cond] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), seconds,
+                            pos["stream"][cond] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds,
                                                              os.path.join(d, "%s_%s.jsonl" % (p, cond))) for p in PROFILES}
         except Unavailable as e:
             notes.append("condition %s not run: %s" % (cond, e))
@@ -367,20 +372,20 @@ def main():
             with Server(link, args, port, os.path.join(tmp, "server_%s_live.log" % name)):
                 time.sleep(1.0)  # a few frames fused before the first operator
                 d = os.path.join(tmp, name, "pos0")
-                live[name] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), seconds, os.path.join(d, "%s_live.jsonl" % p)) for p in PROFILES}
+                live[name] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds, os.path.join(d, "%s_live.jsonl" % p)) for p in PROFILES}
 
     summary = {"profiles": aggregate(per, conds[0]) if conds else {}, "condition": conds[0] if conds else None,
                "conditions": {c: {"mode": modes[c], "profiles": aggregate(per, c)} for c in conds},
                "components_ms": {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES} if live else {},
                "datasets": {n: {"map_points": per[n]["map_points"], "positions": len(per[n]["positions"])} for n in per},
-               "seconds_per_run": seconds, "duration_s": None, "notes": notes}
+               "frames_per_run": frames, "max_seconds_per_run": seconds, "duration_s": None, "notes": notes}
     summary["duration_s"] = time.time() - started
     json.dump({"datasets": per, "live": live, "notes": notes, "modes": modes}, open(os.path.join(results, "evaluation.json"), "w"), indent=1)
     json.dump(summary, open(os.path.join(results, "summary.json"), "w"), indent=1)
     write_csvs(results, per, live, summary, conds)
     plots(results, summary, conds)
     page = os.path.join(results, "RESULTS.md") if a.quick else os.path.join(ROOT, "docs", "RESULTS.md")
-    write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, a.quick)
+    write_results_md(page, summary, per, live, conds, modes, frames, seconds, n_pos, a.quick)
     if not a.quick and os.path.exists(os.path.join(results, "summary.png")):
         os.makedirs(os.path.join(ROOT, "docs", "images"), exist_ok=True)
         shutil.copy(os.path.join(results, "summary.png"), os.path.join(ROOT, "docs", "images", "evaluation_summary.png"))
@@ -398,7 +403,7 @@ def main():
 def write_csvs(results, per, live, summary, conds):
     with open(os.path.join(results, "runs.csv"), "w", newline="") as f:
         w = csv.writer(f)
-        keys = STREAM_KEYS + ["client_bytes", "socket_bytes", "dropped_frames", "late_chunks"]
+        keys = STREAM_KEYS + ["frames", "client_bytes", "socket_bytes", "link_bytes", "dropped_frames", "late_chunks"]
         w.writerow(["dataset", "position", "distance_m", "condition", "profile"] + keys + ["comp_" + c for c in COMPONENTS])
         rows = [(n, k, pos["distance_m"], c, p, pos["stream"][c][p]) for n in per for k, pos in enumerate(per[n]["positions"])
                 for c in pos["stream"] for p in PROFILES]
@@ -461,7 +466,7 @@ def plots(results, summary, conds):
             plt.close(fig)
 
 
-def write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, quick):
+def write_results_md(page, summary, per, live, conds, modes, frames, seconds, n_pos, quick):
     commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     cpu = "?"
     try:
@@ -472,9 +477,9 @@ def write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, qui
     L = ["# Evaluation results", "",
          "Produced by `scripts/evaluate.sh%s` at commit `%s` on %s (%d cores, no GPU), %s; the run took %.0f min." % (
              " --quick" if quick else "", commit, cpu, os.cpu_count() or 0, time.strftime("%Y-%m-%d"), summary["duration_s"] / 60),
-         "Datasets: %s; %d head position%s each (%.1f–%.1f m from the scene centre); %g s of streaming per profile, position and condition." % (
+         "Datasets: %s; %d head position%s each (%.1f–%.1f m from the scene centre); %d frames (at most %g s) per profile, position and condition." % (
              ", ".join("%s (%dk points)" % (n, per[n]["map_points"] / 1e3) for n in per), n_pos, "s" if n_pos > 1 else "",
-             min(p["distance_m"] for d in per.values() for p in d["positions"]), max(p["distance_m"] for d in per.values() for p in d["positions"]), seconds),
+             min(p["distance_m"] for d in per.values() for p in d["positions"]), max(p["distance_m"] for d in per.values() for p in d["positions"]), frames, seconds),
          "Conditions: " + "; ".join("**%s**: %s" % (c, modes[c]) for c in conds) + ".", ""]
     for n in summary["notes"]:
         L.append("- " + n)
@@ -483,7 +488,7 @@ def write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, qui
         fb, fp = P["FREF"]["bytes_per_frame"] or 1, P["FREF"]["points_per_frame"] or 1
         L += ["", "## Points, bytes, bandwidth and latency — %s (Tables III–IV)" % c, "",
               "| profile | points/frame | vs FREF | bytes/frame | vs FREF | fps | MB/s | m2p mean / p50 / p99 ms | capture-to-ready mean / p50 / p99 ms | sockets / counted |" +
-              (" link MB/s |" if c != "loopback" else ""),
+              (" link / sockets |" if c != "loopback" else ""),
               "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if c != "loopback" else "")]
         for p in PROFILES:
             r = P[p]
@@ -492,7 +497,7 @@ def write_results_md(page, summary, per, live, conds, modes, seconds, n_pos, qui
                 p, fmt(r["points_per_frame"], "%.0f"), red(r["points_per_frame"], fp), fmt(r["bytes_per_frame"], "%.0f"),
                 red(r["bytes_per_frame"], fb), fmt(r["fps"]), fmt(r["bandwidth_MBps"], "%.2f"), fmt(r["m2p_mean_ms"]), fmt(r["m2p_p50_ms"]),
                 fmt(r["m2p_p99_ms"]), fmt(r["c2r_mean_ms"]), fmt(r["c2r_p50_ms"]), fmt(r["c2r_p99_ms"]), fmt(r["socket_to_client_bytes"], "%.4f")) +
-                (" %s |" % fmt(r["link_MBps"], "%.2f") if c != "loopback" else ""))
+                (" %s |" % fmt(r["link_to_socket_bytes"], "%.3f") if c != "loopback" else ""))
     L += ["", "Paper (BAL / OFF / LIV, GTX 1080, Wi-Fi): points/frame, MB/s and latency ms:", "",
           "| profile | points | MB/s | latency ms |", "| --- | --- | --- | --- |"]
     for p in PROFILES:
@@ -547,7 +552,8 @@ EXPLANATION = """## Where and why our numbers differ from the paper's
   while FREF runs as fast as PCL's coder allows, so bytes per frame is the fair comparison of the
   payloads, and MB/s shows what a link must carry. Our client counts every message byte and checks
   it against the kernel's TCP_INFO byte counter of its sockets (the "sockets / counted" column);
-  on emulated links the interface counter (with TCP/IP headers) is shown too.
+  on emulated links the operator's interface counter (bytes with their TCP/IP headers) against the
+  sockets' count is shown too ("link / sockets").
 - **F0 against F1–F3.** F0 is the whole map at the near-peripheral (18°) voxel size; F1–F3 put
   everything beyond 18° or 30° at the far-peripheral (60°) size, three times coarser. When the eye
   stands inside a fused room most of the map lies beyond 18°, so F0 carries *more* points than F1

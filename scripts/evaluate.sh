@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces the paper's evaluation with the real daemons (see scripts/evaluate.py, docs/RESULTS.md).
 #   scripts/evaluate.sh [--quick] [--datasets LIV,OFF,BAL,redkitchen,office1,...] [--positions N]
-#                       [--seconds S] [--conditions loopback,100mbit_10ms,20mbit_20ms_0.1loss] [--out DIR]
+#                       [--frames N] [--seconds S] [--conditions loopback,100mbit_10ms,20mbit_20ms_0.1loss] [--out DIR]
 # The emulated links need root (network namespaces); without it only loopback runs, with a note.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)

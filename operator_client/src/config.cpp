@@ -31,6 +31,7 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     s.get("profile", c.profile);
     s.get("duration_s", c.duration_s);
     if (!(c.duration_s >= 0)) s.fail("duration_s", "must be >= 0");
+    s.get("max_frames", c.max_frames);
     s.finish();
   }
   {
@@ -161,6 +162,7 @@ std::vector<std::string> describe(const ClientConfig& c) {
           config_line("operator.gaze_seed", c.gaze_seed),
           config_line("operator.profile", c.profile.empty() ? "(server default)" : c.profile),
           config_line("operator.duration_s", c.duration_s),
+          config_line("operator.max_frames", c.max_frames),
           config_line("stream.sync_deadline_ms", c.sync_deadline_ms),
           config_line("stream.decode_threads", c.decode_threads),
           config_line("stream.max_message_bytes", c.max_message_bytes),

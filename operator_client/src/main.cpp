@@ -87,6 +87,7 @@ int stream(const po::variables_map& vm) {
       overrides.push_back("operator.gaze=" + (g.rfind("trace:", 0) == 0 ? "trace:" + abs(g.substr(6)) : g));
     }
     if (vm.count("duration")) overrides.push_back("operator.duration_s=" + std::to_string(vm["duration"].as<double>()));
+    if (vm.count("frames")) overrides.push_back("operator.max_frames=" + vm["frames"].as<std::string>());
     if (vm.count("handoff")) overrides.push_back("handoff.target=" + vm["handoff"].as<std::string>());
     if (vm.count("dump-format")) overrides.push_back("output.dump_format=" + vm["dump-format"].as<std::string>());
     if (vm.count("viewer")) overrides.push_back("viewer.enabled=true");
@@ -194,6 +195,7 @@ int main(int argc, char** argv) {
     ("name", po::value<std::string>(), "operator name")
     ("key", po::value<std::string>(), "pre-shared key file")
     ("duration", po::value<double>(), "exit cleanly after this many seconds")
+    ("frames", po::value<std::string>(), "exit cleanly after this many frames (with --duration: whichever comes first)")
     ("stats-out", po::value<std::string>(), "statistics as JSON lines; the last line is the summary")
     ("dump-pcd", po::value<std::string>(), "write every 30th received frame as PCD (or PLY) into this directory")
     ("dump-format", po::value<std::string>(), "format of --dump-pcd: pcd (XYZRGB) | ply (XYZRGB + region index)")

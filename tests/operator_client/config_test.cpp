@@ -17,6 +17,7 @@ TEST(ClientConfig, ShippedFileParsesToTheDefaults) {
   EXPECT_EQ(c.server, d.server);
   EXPECT_EQ(c.gaze, "scripted");
   EXPECT_EQ(c.sync_deadline_ms, d.sync_deadline_ms);
+  EXPECT_EQ(c.max_frames, d.max_frames);
   EXPECT_FALSE(describe(c).empty());
 }
 
@@ -27,6 +28,9 @@ TEST(ClientConfig, OverridesAndErrors) {
   EXPECT_THROW(load_client_config("", {"operator.server=nohost"}), InputError);
   EXPECT_THROW(load_client_config("", {"stream.decode_threads=0"}), InputError);
   EXPECT_THROW(load_client_config("", {"stream.colour=1"}), InputError);
+  EXPECT_EQ(load_client_config("", {"operator.max_frames=60"}).max_frames, 60u);
+  EXPECT_THROW(load_client_config("", {"operator.max_frames=-3"}), InputError);
+  EXPECT_THROW(load_client_config("", {"operator.max_frames=many"}), InputError);
 }
 
 TEST(GazeTraces, ShippedTracesLoad) {

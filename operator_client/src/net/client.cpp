@@ -104,6 +104,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   RunSummary sum;
   std::uint64_t socket_bytes_before = 0;  ///< of the connections before the current one
   nlohmann::json server_stages;           ///< the server's latest read / fusion / ray-cast means (ms)
+  std::chrono::steady_clock::time_point first_frame, last_frame;  ///< releases of the run's first and last frames
   std::shared_ptr<Conn> conn;
   bool stopping = false;
   std::chrono::steady_clock::time_point start;
@@ -443,6 +444,8 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     sum.conversion_ms.add(out.conversion_ms);
     sum.frame_decode_ms.add(decode_ms);
     ++sum.frames;
+    (sum.frames == 1 ? first_frame : last_frame) = std::chrono::steady_clock::now();
+    if (cfg.max_frames && sum.frames == cfg.max_frames) asio::post(ioc, [self = shared_from_this()] { self->request_stop(); });
     if (f.complete) ++sum.complete_frames;
     ++i_frames;
     sum.motion_to_photon_ms.add(out.motion_to_photon_ms);
@@ -650,6 +653,9 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
                                     ? server_stages[k]
                                     : nlohmann::json(nullptr);
       j["bytes_per_frame"] = mean(sum.frame_bytes);
+      // The rate while frames flow (first to last frame), without the connection's set-up.
+      const double flow_s = sum.frames > 1 ? std::chrono::duration<double>(last_frame - first_frame).count() : 0;
+      j["streaming_fps"] = flow_s > 0 ? nlohmann::json((sum.frames - 1) / flow_s) : nlohmann::json(nullptr);
       j["mean_points_per_frame"] = sum.points_per_frame.empty() ? 0.0 : sum.points_per_frame.mean();
       if (teleoperator) {
         nlohmann::json t = nlohmann::json::array();

@@ -107,6 +107,20 @@ TEST_F(Streaming, ClientAssemblesFramesFromEveryRegion) {
   EXPECT_LE(sum.socket_bytes, sum.bytes + sum.bytes / 50 + 4'000'000) << "client " << sum.bytes << ", sockets " << sum.socket_bytes;
 }
 
+TEST_F(Streaming, ClientStopsAfterItsFrameCount) {
+  RunningServer s(server_config(28010), map_);
+  auto cfg = client_config(28010, 20);
+  cfg.max_frames = 6;
+  client::Client c(cfg, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto sum = c.run(false);
+  const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_TRUE(sum.fatal_error.empty()) << sum.fatal_error;
+  EXPECT_GE(sum.frames, 6u);
+  EXPECT_LE(sum.frames, 12u) << "stops at its count, give or take the frames already released";
+  EXPECT_LT(took_s, 15.0) << "the 20 s duration is only the ceiling";
+}
+
 TEST_F(Streaming, ProfileSwitchesMidStream) {
   RunningServer s(server_config(28020), map_);
   auto cfg = client_config(28020, 3);

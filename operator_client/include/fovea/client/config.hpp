@@ -18,6 +18,7 @@ struct ClientConfig {
   unsigned gaze_seed = 1;
   std::string profile;                     ///< requested profile; empty = the server's default
   double duration_s = 0;                   ///< 0 = until SIGINT/SIGTERM
+  std::uint64_t max_frames = 0;            ///< exit cleanly after this many frames; 0 = no limit
   // stream:
   double sync_deadline_ms = 50;            ///< a frame waits at most this long for late regions
   unsigned decode_threads = 2;
