@@ -295,7 +295,10 @@ def main():
                                                       "(default LIV,OFF,BAL,redkitchen,office1; quick LIV)")
     ap.add_argument("--conditions", default=None, help="comma list of: %s (default all; quick loopback,20mbit_20ms_0.1loss)" % ",".join(CONDITIONS))
     ap.add_argument("--out", default=os.path.join(ROOT, "results"), help="results folder (made if missing)")
+    ap.add_argument("--from-results", action="store_true", help="measure nothing: rewrite the summary, CSVs, plots and page from OUT/evaluation.json")
     a = ap.parse_args()
+    if a.from_results:
+        return report(os.path.abspath(a.out), json.load(open(os.path.join(os.path.abspath(a.out), "evaluation.json"))))
     started = time.time()
     names = a.datasets.split(",") if a.datasets else (["LIV"] if a.quick else ["LIV", "OFF", "BAL", "redkitchen", "office1"])
     conds = a.conditions.split(",") if a.conditions else (["loopback", "20mbit_20ms_0.1loss"] if a.quick else list(CONDITIONS))
@@ -374,22 +377,29 @@ def main():
                 d = os.path.join(tmp, name, "pos0")
                 live[name] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds, os.path.join(d, "%s_live.jsonl" % p)) for p in PROFILES}
 
+    ev = {"datasets": per, "live": live, "notes": notes, "modes": modes, "conditions": conds, "frames": frames,
+          "seconds": seconds, "positions": n_pos, "quick": a.quick, "duration_s": time.time() - started}
+    json.dump(ev, open(os.path.join(results, "evaluation.json"), "w"), indent=1)
+    shutil.rmtree(tmp, ignore_errors=True)
+    report(results, ev)
+
+
+def report(results, ev):
+    """summary.json, the CSVs, the plots and the results page from a run's evaluation.json."""
+    per, live, notes, modes, conds = ev["datasets"], ev["live"], ev["notes"], ev["modes"], ev["conditions"]
     summary = {"profiles": aggregate(per, conds[0]) if conds else {}, "condition": conds[0] if conds else None,
                "conditions": {c: {"mode": modes[c], "profiles": aggregate(per, c)} for c in conds},
                "components_ms": {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES} if live else {},
                "datasets": {n: {"map_points": per[n]["map_points"], "positions": len(per[n]["positions"])} for n in per},
-               "frames_per_run": frames, "max_seconds_per_run": seconds, "duration_s": None, "notes": notes}
-    summary["duration_s"] = time.time() - started
-    json.dump({"datasets": per, "live": live, "notes": notes, "modes": modes}, open(os.path.join(results, "evaluation.json"), "w"), indent=1)
+               "frames_per_run": ev["frames"], "max_seconds_per_run": ev["seconds"], "duration_s": ev["duration_s"], "notes": notes}
     json.dump(summary, open(os.path.join(results, "summary.json"), "w"), indent=1)
     write_csvs(results, per, live, summary, conds)
     plots(results, summary, conds)
-    page = os.path.join(results, "RESULTS.md") if a.quick else os.path.join(ROOT, "docs", "RESULTS.md")
-    write_results_md(page, summary, per, live, conds, modes, frames, seconds, n_pos, a.quick)
-    if not a.quick and os.path.exists(os.path.join(results, "summary.png")):
+    page = os.path.join(results, "RESULTS.md") if ev["quick"] else os.path.join(ROOT, "docs", "RESULTS.md")
+    write_results_md(page, summary, per, live, conds, modes, ev["frames"], ev["seconds"], ev["positions"], ev["quick"])
+    if not ev["quick"] and os.path.exists(os.path.join(results, "summary.png")):
         os.makedirs(os.path.join(ROOT, "docs", "images"), exist_ok=True)
         shutil.copy(os.path.join(results, "summary.png"), os.path.join(ROOT, "docs", "images", "evaluation_summary.png"))
-    shutil.rmtree(tmp, ignore_errors=True)
     log("done in %.0f s; %s" % (summary["duration_s"], page))
     print(json.dumps(summary["profiles"], indent=1))
     # The run must have measured what it promises (summary.json's fields), or it fails.
@@ -440,11 +450,15 @@ def plots(results, summary, conds):
               ("psnr_d1_db", "PSNR_D1 vs FREF (dB)", None), ("acuity_error_share", "acuity error share", None))
     colours = ["#4a90d9", "#e0a030", "#c04040"]
 
+    quality_keys = {"psnr_vd_db", "psnr_d1_db", "acuity_error_share"}  # one-shot: the same under every condition
+
     def draw(ax, key, title):
-        width = 0.8 / max(1, len(conds))
-        for i, c in enumerate(conds):
+        series = conds[:1] if key in quality_keys else conds
+        width = 0.8 / max(1, len(series))
+        for i, c in enumerate(series):
             vals = [summary["conditions"][c]["profiles"][p][key] or 0 for p in PROFILES]
-            ax.bar([x + (i - (len(conds) - 1) / 2) * width for x in range(len(PROFILES))], vals, width, label=c, color=colours[i % 3])
+            ax.bar([x + (i - (len(series) - 1) / 2) * width for x in range(len(PROFILES))], vals, width,
+                   label="one-shot" if key in quality_keys else c, color=colours[i % 3])
         ax.set_xticks(range(len(PROFILES)))
         ax.set_xticklabels(PROFILES)
         ax.set_title(title)
