@@ -250,13 +250,23 @@ def stream(link, port, profile, trace, frames, seconds, out):
     m2p, c2r = s["motion_to_photon_ms"], s["capture_to_ready_ms"]
     # Rates while frames flow (the client's streaming_fps: first to last frame, no set-up time).
     fps = s.get("streaming_fps") or s["fps"]
-    return {"frames": s["frames"], "fps": fps, "points_per_frame": s["mean_points_per_frame"],
-            "bytes_per_frame": s["bytes_per_frame"], "bandwidth_MBps": s["bytes_per_frame"] * fps / 1e6,
+    return {"frames": s["frames"], "complete_frames": s["complete_frames"], "fps": fps, "points_per_frame": s["mean_points_per_frame"],
+            "bytes_per_frame": s["bytes_per_frame"],
             "client_bytes": s["bytes"], "socket_bytes": s.get("socket_bytes"),
             "link_bytes": None if rx0 is None else rx1 - rx0,
             "m2p_mean_ms": m2p.get("mean"), "m2p_p50_ms": m2p["p50"], "m2p_p99_ms": m2p["p99"],
             "c2r_mean_ms": c2r.get("mean"), "c2r_p50_ms": c2r["p50"], "c2r_p99_ms": c2r["p99"],
             "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"], "late_chunks": s["late_chunks"]}
+
+
+def derive(r):
+    """Figures computed from a run's measurements (kept out of stream() so --from-results redoes them).
+    bandwidth: the bytes the client received over the time its frames flowed (the first frame's
+    bytes arrive before it is released). Not bytes/frame x fps: on a slow link latest-wins drops
+    chunks and a released frame reuses older regions, so frames can flow faster than their bytes."""
+    r["bandwidth_MBps"] = r["client_bytes"] * r["fps"] / r["frames"] / 1e6 if r["frames"] and r["fps"] else None
+    r["complete_share"] = r["complete_frames"] / r["frames"] if "complete_frames" in r and r["frames"] else None
+    return r
 
 
 def mean(xs):
@@ -265,7 +275,7 @@ def mean(xs):
 
 
 STREAM_KEYS = ["points_per_frame", "bytes_per_frame", "bandwidth_MBps", "fps", "m2p_mean_ms", "m2p_p50_ms", "m2p_p99_ms",
-               "c2r_mean_ms", "c2r_p50_ms", "c2r_p99_ms"]
+               "c2r_mean_ms", "c2r_p50_ms", "c2r_p99_ms", "complete_share"]
 
 
 def aggregate(per, cond):
@@ -378,7 +388,9 @@ def main():
                 live[name] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds, os.path.join(d, "%s_live.jsonl" % p)) for p in PROFILES}
 
     ev = {"datasets": per, "live": live, "notes": notes, "modes": modes, "conditions": conds, "frames": frames,
-          "seconds": seconds, "positions": n_pos, "quick": a.quick, "duration_s": time.time() - started}
+          "seconds": seconds, "positions": n_pos, "quick": a.quick, "duration_s": time.time() - started,
+          "commit": subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip(),
+          "date": time.strftime("%Y-%m-%d")}
     json.dump(ev, open(os.path.join(results, "evaluation.json"), "w"), indent=1)
     shutil.rmtree(tmp, ignore_errors=True)
     report(results, ev)
@@ -387,6 +399,9 @@ def main():
 def report(results, ev):
     """summary.json, the CSVs, the plots and the results page from a run's evaluation.json."""
     per, live, notes, modes, conds = ev["datasets"], ev["live"], ev["notes"], ev["modes"], ev["conditions"]
+    for r in [pos["stream"][c][p] for d in per.values() for pos in d["positions"] for c in pos["stream"] for p in PROFILES] + \
+             [live[n][p] for n in live for p in PROFILES]:
+        derive(r)
     summary = {"profiles": aggregate(per, conds[0]) if conds else {}, "condition": conds[0] if conds else None,
                "conditions": {c: {"mode": modes[c], "profiles": aggregate(per, c)} for c in conds},
                "components_ms": {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES} if live else {},
@@ -396,7 +411,7 @@ def report(results, ev):
     write_csvs(results, per, live, summary, conds)
     plots(results, summary, conds)
     page = os.path.join(results, "RESULTS.md") if ev["quick"] else os.path.join(ROOT, "docs", "RESULTS.md")
-    write_results_md(page, summary, per, live, conds, modes, ev["frames"], ev["seconds"], ev["positions"], ev["quick"])
+    write_results_md(page, summary, per, live, conds, modes, ev)
     if not ev["quick"] and os.path.exists(os.path.join(results, "summary.png")):
         os.makedirs(os.path.join(ROOT, "docs", "images"), exist_ok=True)
         shutil.copy(os.path.join(results, "summary.png"), os.path.join(ROOT, "docs", "images", "evaluation_summary.png"))
@@ -480,8 +495,8 @@ def plots(results, summary, conds):
             plt.close(fig)
 
 
-def write_results_md(page, summary, per, live, conds, modes, frames, seconds, n_pos, quick):
-    commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+def write_results_md(page, summary, per, live, conds, modes, ev):
+    frames, seconds, n_pos, quick, commit = ev["frames"], ev["seconds"], ev["positions"], ev["quick"], ev.get("commit", "?")
     cpu = "?"
     try:
         cpu = [l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")][0]
@@ -490,7 +505,7 @@ def write_results_md(page, summary, per, live, conds, modes, frames, seconds, n_
     fmt = lambda v, f="%.1f": "–" if v is None else f % v
     L = ["# Evaluation results", "",
          "Produced by `scripts/evaluate.sh%s` at commit `%s` on %s (%d cores, no GPU), %s; the run took %.0f min." % (
-             " --quick" if quick else "", commit, cpu, os.cpu_count() or 0, time.strftime("%Y-%m-%d"), summary["duration_s"] / 60),
+             " --quick" if quick else "", commit, cpu, os.cpu_count() or 0, ev.get("date", "?"), summary["duration_s"] / 60),
          "Datasets: %s; %d head position%s each (%.1f–%.1f m from the scene centre); %d frames (at most %g s) per profile, position and condition." % (
              ", ".join("%s (%dk points)" % (n, per[n]["map_points"] / 1e3) for n in per), n_pos, "s" if n_pos > 1 else "",
              min(p["distance_m"] for d in per.values() for p in d["positions"]), max(p["distance_m"] for d in per.values() for p in d["positions"]), frames, seconds),
@@ -501,15 +516,16 @@ def write_results_md(page, summary, per, live, conds, modes, frames, seconds, n_
         P = summary["conditions"][c]["profiles"]
         fb, fp = P["FREF"]["bytes_per_frame"] or 1, P["FREF"]["points_per_frame"] or 1
         L += ["", "## Points, bytes, bandwidth and latency — %s (Tables III–IV)" % c, "",
-              "| profile | points/frame | vs FREF | bytes/frame | vs FREF | fps | MB/s | m2p mean / p50 / p99 ms | capture-to-ready mean / p50 / p99 ms | sockets / counted |" +
+              "| profile | points/frame | vs FREF | bytes/frame | vs FREF | fps | complete | MB/s | m2p mean / p50 / p99 ms | capture-to-ready mean / p50 / p99 ms | sockets / counted |" +
               (" link / sockets |" if c != "loopback" else ""),
-              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if c != "loopback" else "")]
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if c != "loopback" else "")]
         for p in PROFILES:
             r = P[p]
             red = lambda v, ref: "–" if v is None or p == "FREF" else "−%.0f %%" % (100 * (1 - v / ref))
-            L.append("| %s | %s | %s | %s | %s | %s | %s | %s / %s / %s | %s / %s / %s | %s |" % (
+            L.append("| %s | %s | %s | %s | %s | %s | %s | %s | %s / %s / %s | %s / %s / %s | %s |" % (
                 p, fmt(r["points_per_frame"], "%.0f"), red(r["points_per_frame"], fp), fmt(r["bytes_per_frame"], "%.0f"),
-                red(r["bytes_per_frame"], fb), fmt(r["fps"]), fmt(r["bandwidth_MBps"], "%.2f"), fmt(r["m2p_mean_ms"]), fmt(r["m2p_p50_ms"]),
+                red(r["bytes_per_frame"], fb), fmt(r["fps"]),
+                "–" if r["complete_share"] is None else "%.0f %%" % (100 * r["complete_share"]), fmt(r["bandwidth_MBps"], "%.2f"), fmt(r["m2p_mean_ms"]), fmt(r["m2p_p50_ms"]),
                 fmt(r["m2p_p99_ms"]), fmt(r["c2r_mean_ms"]), fmt(r["c2r_p50_ms"]), fmt(r["c2r_p99_ms"]), fmt(r["socket_to_client_bytes"], "%.4f")) +
                 (" %s |" % fmt(r["link_to_socket_bytes"], "%.3f") if c != "loopback" else ""))
     L += ["", "Paper (BAL / OFF / LIV, GTX 1080, Wi-Fi): points/frame, MB/s and latency ms:", "",
@@ -550,9 +566,34 @@ def write_results_md(page, summary, per, live, conds, modes, frames, seconds, n_
     L += ["", "The acuity error share counts the map points whose nearest decoded point, seen from the eye, is farther than "
               "MAR(E) at their eccentricity E (common/acuity_error): 0 means nothing the eye could resolve was lost.", "",
           "![summary](%s)" % ("summary.png" if quick else "images/evaluation_summary.png"), ""]
-    L += EXPLANATION
+    L += targets(summary, conds, per)
+    L += EXPLANATION.splitlines()
     os.makedirs(os.path.dirname(page), exist_ok=True)
     open(page, "w").write("\n".join(L) + "\n")
+
+
+def targets(summary, conds, per):
+    """The issue's expectations, checked against this run's numbers."""
+    L = ["## Against the expected reductions", ""]
+    for c in conds:
+        P = summary["conditions"][c]["profiles"]
+        fb = P["FREF"]["bytes_per_frame"]
+        if not fb:
+            continue
+        red = {p: 100 * (1 - P[p]["bytes_per_frame"] / fb) for p in PROFILES[:4]}
+        fewest = min(PROFILES[:4], key=lambda p: P[p]["bytes_per_frame"])
+        L.append("- %s: bytes per frame against FREF F0 −%.0f %%, F1 −%.0f %%, F2 −%.0f %%, F3 −%.0f %% (F1–F3 ≥ 60 %%: %s; the paper 55–61 %%); "
+                 "fewest bytes: %s (F0 expected%s); m2p p50 F0–F3 %.0f–%.0f ms, FREF %.0f ms (the paper 190–257 and 562–622 ms)." % (
+                     c, red["F0"], red["F1"], red["F2"], red["F3"], "yes" if min(red[p] for p in ("F1", "F2", "F3")) >= 60 else "no",
+                     fewest, "" if fewest == "F0" else "; see below", min(P[p]["m2p_p50_ms"] for p in PROFILES[:4]),
+                     max(P[p]["m2p_p50_ms"] for p in PROFILES[:4]), P["FREF"]["m2p_p50_ms"]))
+    if per:
+        by = []
+        for n in per:
+            pts = {p: mean([pos["quality"][p]["bytes"] for pos in per[n]["positions"]]) for p in PROFILES}
+            by.append("%s %s" % (n, min(PROFILES[:4], key=lambda p: pts[p])))
+        L.append("- Fewest bytes per dataset (one-shot): " + ", ".join(by) + ".")
+    return L + [""]
 
 
 EXPLANATION = """## Where and why our numbers differ from the paper's
@@ -562,17 +603,26 @@ EXPLANATION = """## Where and why our numbers differ from the paper's
   sample's time to the frame's release by the synchronization buffer, with the clock offset
   measured by the client), on CPUs. FREF's latency is dominated by PCL's octree coder, which runs at
   a few frames per second on one core of this machine.
-- **Bandwidth.** MB/s is what each profile *used*: the foveated profiles run at the server's 30 fps
-  while FREF runs as fast as PCL's coder allows, so bytes per frame is the fair comparison of the
-  payloads, and MB/s shows what a link must carry. Our client counts every message byte and checks
+- **Bandwidth.** MB/s is what each profile *used* (bytes received over the time frames flowed):
+  the foveated profiles run at the server's 30 fps while FREF runs as fast as PCL's coder allows,
+  so bytes per frame (what the server encoded for a frame) is the fair comparison of the payloads.
+  On a link slower than a profile's 30 fps × bytes/frame, latest-wins drops the chunks that would
+  queue, and the client releases frames whose slow regions reuse their previous version: fps stays
+  up and latency bounded while MB/s stays under the link rate ("complete" is the share of frames
+  with every region new). Our client counts every message byte and checks
   it against the kernel's TCP_INFO byte counter of its sockets (the "sockets / counted" column);
   on emulated links the operator's interface counter (bytes with their TCP/IP headers) against the
   sockets' count is shown too ("link / sockets").
 - **F0 against F1–F3.** F0 is the whole map at the near-peripheral (18°) voxel size; F1–F3 put
-  everything beyond 18° or 30° at the far-peripheral (60°) size, three times coarser. When the eye
-  stands inside a fused room most of the map lies beyond 18°, so F0 carries *more* points than F1
-  (the paper's datasets are single camera views in front of the eye, where almost everything lies
-  within the inner cones, and there F0 is smallest — as on the office1 Kinect cloud in the README).
+  everything beyond 18° or 30° at the far-peripheral (60°) size, three times coarser. Which is
+  smaller depends on where the map lies around the gaze. Seen from outside, with the scene in front
+  of the eye (the paper's single camera views, office1, the redkitchen positions), most points lie
+  within the inner cones, and F0 is the smallest profile as in the paper. With the eye inside a
+  fused room (LIV, OFF, BAL), most of the map lies beyond 18°, and F0 carries more points than F1–F3.
+  The per-dataset table shows both cases. The same geometry orders the acuity error share: in the
+  rooms F0 stays close to what the eye resolves beyond 18° while F1's 60° remainder does not; in
+  the scenes in front of the eye F0's coarse centre loses what the fovea resolves, and F0 is worst
+  of all, as the paper found it. F3 loses the least everywhere (0.3–1.3 % of the points).
 - **PSNR_vd.** We compute Eq. 14–16 as written: density = neighbours within R over the sphere's
   volume, R the mean voxel size of F3's sampled regions at the frame's d0, the peak from the mean
   density of each reference point's k = 10 nearest neighbours, the symmetric RMS of the density
