@@ -61,14 +61,14 @@ struct Conn {
   std::uint64_t closed_socket_bytes = 0;  ///< the kernel's received-byte count when it closed
 
   /// Bytes the kernel received on this connection's sockets (TCP_INFO), so far.
-  std::uint64_t socket_bytes() const {
+  std::uint64_t socket_bytes() {
     if (!alive) return closed_socket_bytes;
     std::uint64_t n = 0;
-    auto add = [&](const tcp::socket& s) {
-      if (s.is_open()) n += protocol::tcp_counters(const_cast<tcp::socket&>(s).native_handle()).bytes_received;
+    auto add = [&](tcp::socket& s) {
+      if (s.is_open()) n += protocol::tcp_counters(s.native_handle()).bytes_received;
     };
     add(control);
-    for (const auto& s : streams) add(*s);
+    for (auto& s : streams) add(*s);
     return n;
   }
 
