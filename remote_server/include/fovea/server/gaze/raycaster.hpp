@@ -7,6 +7,8 @@
 #include <memory>
 #include <optional>
 #include <span>
+#include <utility>
+#include <vector>
 
 #include "fovea/common/point.hpp"
 
@@ -17,6 +19,18 @@ struct Disc {
   Eigen::Vector3f center;
   Eigen::Vector3f normal;
   float radius_m;
+};
+
+/// Changes to a set of keyed discs between two moments (the live map's stable surfels between two
+/// fused frames): the feed from fusion::SurfelMap to an incrementally updated ray caster.
+/// Keys are unique for a map's lifetime and never reused. A key in `removed` was reported in an
+/// earlier `upserted` (it left the set: removed, merged, evicted, or no longer stable); a key in
+/// `upserted` is new to the set or replaces its earlier disc (it moved or changed enough to matter
+/// for a gaze hit). A key appears at most once per DiscChanges, in one of the two lists.
+struct DiscChanges {
+  std::vector<std::uint64_t> removed;
+  std::vector<std::pair<std::uint64_t, Disc>> upserted;
+  bool empty() const { return removed.empty() && upserted.empty(); }
 };
 
 struct GazeHit {
