@@ -14,6 +14,7 @@ add_library(fovea_common STATIC
   src/protocol/wire.cpp
   src/protocol/messages.cpp
   src/protocol/auth.cpp
+  src/protocol/validate.cpp
   src/protocol/socket_counters.cpp
   src/robot/panda.cpp
   src/robot/dls.cpp

@@ -15,8 +15,8 @@ stream:
   decode_threads: 2
   max_message_bytes: 67108864
   connect_timeout_s: 3
-  reconnect_initial_s: 0.5         # backoff doubles up to reconnect_max_s
-  reconnect_max_s: 5
+  reconnect_initial_s: 0.25        # backoff doubles up to reconnect_max_s
+  reconnect_max_s: 0.5             # short: frames resume within a second of a server restart
   clock_ping_interval_s: 1
 teleop:
   controller: ""                   # "" = no robot control | trace:FILE | udp:PORT (FVCT datagrams)

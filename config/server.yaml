@@ -12,6 +12,8 @@ server:
   notsent_lowat_bytes: 131072      # TCP_NOTSENT_LOWAT: keeps stale frames out of the kernel queue
   handshake_timeout_s: 5
   max_control_message_bytes: 65536
+  idle_timeout_s: 10               # a control session that sends nothing this long is closed
+  max_eye_distance_m: 1000         # gaze samples with the head farther than this from the map are refused
 map:
   path: ""                         # static map (.pcd/.ply, metres), e.g. ../../shared/data/pcl/office1.pcd
 pipeline:

@@ -24,6 +24,8 @@ fovea_add_test(common_tests
   common/frames_test.cpp
   common/codec_test.cpp
   common/protocol/messages_test.cpp
+  common/protocol/validate_test.cpp
+  common/cloud_io_test.cpp
   common/acuity_error_test.cpp
   common/robot/panda_test.cpp
   common/robot/dls_test.cpp
@@ -41,7 +43,7 @@ fovea_add_test(server_tests
   remote_server/robot/simulated_panda_test.cpp
   remote_server/robot/arbiter_test.cpp
 )
-target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json)
+target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json spdlog::spdlog)
 
 fovea_add_test(capture_tests
   remote_server/capture/frame_test.cpp
@@ -78,6 +80,9 @@ target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core n
 # the machine, not the code.
 fovea_add_test(streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/streaming_test.cpp)
 target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog)
+# The server against a hostile peer (issue 13); ports 26000-26199.
+fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
+target_link_libraries(hardening_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto)
 
 # Rendering handoff (shared memory, textures, exports) and the viewer's pure parts.
 fovea_add_test(handoff_tests
@@ -110,6 +115,11 @@ set_tests_properties(handoff_e2e PROPERTIES TIMEOUT 120)
 # The command-line contract, exit codes included, exercised on the real binaries.
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+
+# Issue 13's command-line and signal cases on the real binaries.
+add_test(NAME cli_hardening COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/hardening_cli_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(cli_hardening PROPERTIES TIMEOUT 120 RESOURCE_LOCK loopback_streaming)
 
 # The paper's Teleop trial over real sockets (about 110 s).
 add_test(NAME pick_and_place COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pick_and_place_test.sh

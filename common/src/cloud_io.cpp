@@ -10,6 +10,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "fovea/common/error.hpp"
 
@@ -75,15 +76,64 @@ void check_pcd(const std::string& path) {
   }
 }
 
+/// Bytes one PLY scalar type takes in a binary file (0 for an unknown type).
+std::uint64_t ply_type_size(const std::string& t) {
+  if (t == "char" || t == "uchar" || t == "int8" || t == "uint8") return 1;
+  if (t == "short" || t == "ushort" || t == "int16" || t == "uint16") return 2;
+  if (t == "int" || t == "uint" || t == "float" || t == "int32" || t == "uint32" || t == "float32") return 4;
+  if (t == "double" || t == "float64") return 8;
+  return 0;
+}
+
+/// Checks the header and that the file can hold what it declares, before the PLY reader allocates
+/// for the declared counts (a 135-byte file declaring 3e8 vertices must fail at once, not after
+/// gigabytes). The bound is the least data each element can take: every property's bytes in a
+/// binary file (a list's count only), "0 " per property in an ASCII one.
 void check_ply(const std::string& path) {
-  std::ifstream in(path);
+  std::ifstream in(path, std::ios::binary);
   std::string line;
   if (!std::getline(in, line) || line.rfind("ply", 0) != 0) throw_input_error(path, "not a PLY file (no 'ply' magic)");
-  bool vertex = false;
+  bool ascii = false, vertex = false;
+  std::uint64_t need = 0, count = 0, per_item = 0;
+  std::string element;
+  auto close_element = [&] {
+    if (count && per_item && count > (std::uint64_t{1} << 62) / per_item)
+      throw_input_error(path, "PLY element '" + element + "' declares an impossible count " + std::to_string(count));
+    need += count * per_item;
+  };
   while (std::getline(in, line)) {
-    if (line.rfind("element vertex ", 0) == 0) vertex = std::stoll("0" + line.substr(15)) > 0;
-    if (line.rfind("end_header", 0) == 0) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    std::istringstream ls(line);
+    std::string word;
+    ls >> word;
+    if (word == "format") {
+      std::string f;
+      ls >> f;
+      ascii = f == "ascii";
+    } else if (word == "element") {
+      close_element();
+      std::string n;
+      ls >> element >> n;
+      if (n.empty() || n.size() > 19 || n.find_first_not_of("0123456789") != std::string::npos)
+        throw_input_error(path, "PLY element '" + element + "' has a bad count '" + n + "'");
+      count = std::stoull(n);
+      per_item = 0;
+      if (element == "vertex") vertex = count > 0;
+    } else if (word == "property") {
+      std::string t;
+      ls >> t;
+      if (t == "list") ls >> t;  // the count's type; the items may be none
+      per_item += ascii ? 2 : std::max<std::uint64_t>(1, ply_type_size(t));
+    } else if (word == "end_header") {
+      close_element();
       if (!vertex) throw_input_error(path, "PLY file declares no vertices");
+      const auto header_end = static_cast<std::uint64_t>(in.tellg());
+      const std::uint64_t size = std::filesystem::file_size(path);
+      const std::uint64_t have = size > header_end ? size - header_end : 0;
+      if (ascii && need) --need;  // the last value needs no separator
+      if (have < need)
+        throw_input_error(path, "PLY file is truncated: its header declares at least " + std::to_string(need) +
+                                    " bytes of data, " + std::to_string(have) + " present");
       return;
     }
   }

@@ -11,7 +11,14 @@
 
 namespace fovea {
 
-void setup_logging(const std::string& level, const std::string& file) {
+bool is_log_level(const std::string& level) {
+  for (const char* l : {"trace", "debug", "info", "warn", "error", "critical", "off"})
+    if (level == l) return true;
+  return false;
+}
+
+void setup_logging(const std::string& level, const std::string& file, const std::string& where) {
+  if (!is_log_level(level)) throw_input_error(where, "log level '" + level + "' is not one of " + kLogLevels);
   std::vector<spdlog::sink_ptr> sinks{std::make_shared<spdlog::sinks::stderr_color_sink_mt>()};
   if (!file.empty()) sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(file));
   auto logger = std::make_shared<spdlog::logger>("fovea", sinks.begin(), sinks.end());

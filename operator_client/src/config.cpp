@@ -1,8 +1,10 @@
 #include "fovea/client/config.hpp"
 
+#include <algorithm>
 #include <filesystem>
 #include <sstream>
 
+#include "fovea/common/daemon.hpp"
 #include "fovea/common/yaml_config.hpp"
 
 namespace fovea::client {
@@ -24,7 +26,15 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     YamlSection s = top.section("operator");
     s.get("name", c.name);
     s.get("server", c.server);
-    if (c.server.find(':') == std::string::npos) s.fail("server", "must be HOST:PORT");
+    {
+      const auto colon = c.server.rfind(':');
+      if (colon == std::string::npos || colon == 0) s.fail("server", "must be HOST:PORT, got '" + c.server + "'");
+      const std::string port = c.server.substr(colon + 1);
+      const bool digits = !port.empty() && port.size() <= 5 &&
+                          std::all_of(port.begin(), port.end(), [](char ch) { return ch >= '0' && ch <= '9'; });
+      if (!digits || std::stoi(port) < 1 || std::stoi(port) > 65535)
+        s.fail("server", "port '" + port + "' in '" + c.server + "' is not in 1..65535");
+    }
     s.get("auth_key_file", c.auth_key_file);
     s.get("gaze", c.gaze);
     s.get("gaze_seed", c.gaze_seed);
@@ -126,6 +136,7 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
   {
     YamlSection s = top.section("logging");
     s.get("level", c.log_level);
+    if (!is_log_level(c.log_level)) s.fail("level", std::string("must be one of ") + kLogLevels);
     s.get("file", c.log_file);
     s.finish();
   }

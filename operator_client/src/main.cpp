@@ -96,7 +96,7 @@ int stream(const po::variables_map& vm) {
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::client::ClientConfig cfg = fovea::client::load_client_config(config_path, overrides);
     if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
-    fovea::setup_logging(cfg.log_level, cfg.log_file);
+    fovea::setup_logging(cfg.log_level, cfg.log_file, vm["log-level"].defaulted() ? "logging.level" : "--log-level");
     spdlog::info("operator_client starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::client::describe(cfg)) spdlog::info("  {}", line);
 #ifndef FOVEA_HAVE_VIEWER
@@ -223,6 +223,11 @@ int main(int argc, char** argv) {
   if (vm.count("help")) {
     std::cout << desc << "\n";
     return 0;
+  }
+  if (!fovea::is_log_level(vm["log-level"].as<std::string>())) {
+    std::cerr << "operator_client: error: --log-level: '" << vm["log-level"].as<std::string>() << "' is not one of "
+              << fovea::kLogLevels << "\n";
+    return 2;
   }
   if (!vm.count("decode")) return stream(vm);
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));

@@ -32,6 +32,13 @@ std::vector<AssembledFrame> SyncBuffer::add(std::shared_ptr<const DecodedRegion>
   return out;
 }
 
+void SyncBuffer::reset_session() {
+  pending_.clear();
+  last_released_ = 0;
+  newest_on_region_.clear();
+  previous_.clear();
+}
+
 std::vector<AssembledFrame> SyncBuffer::poll(std::int64_t now_ns) {
   std::vector<AssembledFrame> out;
   const auto deadline = static_cast<std::int64_t>(cfg_.deadline_ms * 1e6);

@@ -1,10 +1,14 @@
 #include "fovea/server/config.hpp"
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+
 #include <cmath>
 #include <algorithm>
 #include <filesystem>
 #include <sstream>
 
+#include "fovea/common/daemon.hpp"
 #include "fovea/common/yaml_config.hpp"
 
 namespace fovea::server {
@@ -30,6 +34,12 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     YamlSection s = top.section("server");
     s.get("name", c.name);
     s.get("listen_address", c.listen_address);
+    {
+      in6_addr a6{};
+      in_addr a4{};
+      if (::inet_pton(AF_INET, c.listen_address.c_str(), &a4) != 1 && ::inet_pton(AF_INET6, c.listen_address.c_str(), &a6) != 1)
+        s.fail("listen_address", "'" + c.listen_address + "' is not an IPv4 or IPv6 address");
+    }
     int port = c.port;
     s.get("port", port);
     if (port < 1 || port > 65535 - 17) s.fail("port", "must be in 1..65518 (region streams use the ports above it)");
@@ -47,6 +57,10 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     if (!(c.handshake_timeout_s > 0)) s.fail("handshake_timeout_s", "must be > 0");
     s.get("max_control_message_bytes", c.max_control_message_bytes);
     if (c.max_control_message_bytes < 1024) s.fail("max_control_message_bytes", "must be >= 1024");
+    s.get("idle_timeout_s", c.idle_timeout_s);
+    if (!(c.idle_timeout_s > 0 && c.idle_timeout_s <= 3600)) s.fail("idle_timeout_s", "must be in (0, 3600]");
+    s.get("max_eye_distance_m", c.max_eye_distance_m);
+    if (!(c.max_eye_distance_m > 0 && c.max_eye_distance_m <= 1e6)) s.fail("max_eye_distance_m", "must be in (0, 1e6]");
     s.finish();
   }
   {
@@ -83,9 +97,7 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
   {
     YamlSection s = top.section("logging");
     s.get("level", c.log_level);
-    static const char* levels[] = {"trace", "debug", "info", "warn", "error", "critical", "off"};
-    if (std::find(std::begin(levels), std::end(levels), c.log_level) == std::end(levels))
-      s.fail("level", "must be one of trace, debug, info, warn, error, critical, off");
+    if (!is_log_level(c.log_level)) s.fail("level", std::string("must be one of ") + kLogLevels);
     s.get("file", c.log_file);
     s.finish();
   }
@@ -111,6 +123,8 @@ std::vector<std::string> describe(const ServerConfig& c) {
           config_line("server.notsent_lowat_bytes", c.notsent_lowat_bytes),
           config_line("server.handshake_timeout_s", c.handshake_timeout_s),
           config_line("server.max_control_message_bytes", c.max_control_message_bytes),
+          config_line("server.idle_timeout_s", c.idle_timeout_s),
+          config_line("server.max_eye_distance_m", c.max_eye_distance_m),
           config_line("map.path", c.map_path),
           config_line("pipeline.frame_rate_hz", c.frame_rate_hz),
           config_line("pipeline.profile", c.profile),

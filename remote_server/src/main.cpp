@@ -115,7 +115,7 @@ int serve(const po::variables_map& vm) {
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::server::ServerConfig cfg = fovea::server::load_server_config(config_path, overrides);
     if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
-    fovea::setup_logging(cfg.log_level, cfg.log_file);
+    fovea::setup_logging(cfg.log_level, cfg.log_file, vm["log-level"].defaulted() ? "logging.level" : "--log-level");
     spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::server::describe(cfg)) spdlog::info("  {}", line);
     std::shared_ptr<fovea::server::MapSource> map;
@@ -204,6 +204,11 @@ int main(int argc, char** argv) {
   if (vm.count("help")) {
     std::cout << desc << "\n";
     return 0;
+  }
+  if (!fovea::is_log_level(vm["log-level"].as<std::string>())) {
+    std::cerr << "remote_server: error: --log-level: '" << vm["log-level"].as<std::string>() << "' is not one of "
+              << fovea::kLogLevels << "\n";
+    return 2;
   }
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
   if (vm.count("export-dataset") || vm.count("export-klg")) return export_source(vm);

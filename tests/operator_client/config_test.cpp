@@ -26,6 +26,10 @@ TEST(ClientConfig, OverridesAndErrors) {
   EXPECT_EQ(c.server, "10.1.2.3:5000");
   EXPECT_EQ(c.sync_deadline_ms, 20);
   EXPECT_THROW(load_client_config("", {"operator.server=nohost"}), InputError);
+  for (const char* bad : {"operator.server=127.0.0.1:99999", "operator.server=127.0.0.1:0", "operator.server=h:",
+                          "operator.server=h:80x", "logging.level=bogus"})
+    EXPECT_THROW(load_client_config("", {bad}), InputError) << bad;
+  EXPECT_EQ(load_client_config("", {"operator.server=localhost:65535"}).server, "localhost:65535");
   EXPECT_THROW(load_client_config("", {"stream.decode_threads=0"}), InputError);
   EXPECT_THROW(load_client_config("", {"stream.colour=1"}), InputError);
   EXPECT_EQ(load_client_config("", {"operator.max_frames=60"}).max_frames, 60u);

@@ -89,5 +89,24 @@ TEST(SyncBuffer, PendingFramesAreBounded) {
   EXPECT_GT(released, 0u);  // beyond 4 pending frames the oldest is released, never queued forever
 }
 
+// A reconnect starts a new session whose frame ids restart at 1: without the reset every frame up
+// to the previous session's last id was counted late and never shown.
+TEST(SyncBuffer, ANewSessionsFrameIdsRestartAfterAReset) {
+  SyncBuffer b;
+  for (std::uint64_t f = 1; f <= 300; ++f) ASSERT_EQ(b.add(region(f, 0, 1), 0).size(), 1u);
+  b.reset_session();
+  const auto out = b.add(region(1, 0, 1), 1);
+  ASSERT_EQ(out.size(), 1u) << "the new session's first frame must be released";
+  EXPECT_EQ(out[0].frame_id, 1u);
+  EXPECT_EQ(b.counters().late_chunks, 0u);
+  EXPECT_EQ(b.counters().frames_released, 301u) << "counters are kept over sessions";
+  // Nothing of the old session fills the new one's regions.
+  b.reset_session();
+  b.add(region(1, 0, 2), 2);
+  const auto polled = b.poll(1000 * kMs);
+  ASSERT_EQ(polled.size(), 1u);
+  EXPECT_EQ(polled[0].missing, 1u);
+}
+
 }  // namespace
 }  // namespace fovea::client

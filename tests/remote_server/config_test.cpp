@@ -45,6 +45,17 @@ TEST(ServerConfig, OverridesWinAndAreValidated) {
   EXPECT_NE(error_of("", {"port"}).find("--set"), std::string::npos);
 }
 
+// Issue 13: a bad listen address used to surface as "internal error: Invalid argument" at bind.
+TEST(ServerConfig, ListenAddressLogLevelAndHardeningKeysAreValidated) {
+  EXPECT_NE(error_of("", {"server.listen_address=not-an-ip"}).find("'server.listen_address'"), std::string::npos)
+      << error_of("", {"server.listen_address=not-an-ip"});
+  EXPECT_EQ(load_server_config("", {"server.listen_address=::1"}).listen_address, "::1");
+  EXPECT_NE(error_of("", {"logging.level=bogus"}).find("'logging.level'"), std::string::npos);
+  EXPECT_NE(error_of("", {"server.max_eye_distance_m=0"}).find("max_eye_distance_m"), std::string::npos);
+  EXPECT_NE(error_of("", {"server.idle_timeout_s=-1"}).find("idle_timeout_s"), std::string::npos);
+  EXPECT_EQ(load_server_config("", {}).max_eye_distance_m, 1000.0);
+}
+
 TEST(ServerConfig, UnknownKeysAndWrongTypesNameTheFileAndKey) {
   const fs::path p = fs::temp_directory_path() / ("server_" + std::to_string(::getpid()) + ".yaml");
   std::ofstream(p) << "server:\n  prot: 1\n";

@@ -5,6 +5,7 @@
 #include <openssl/rand.h>
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -34,6 +35,22 @@ Nonce random_nonce() {
   return n;
 }
 
+Mac random_secret() {
+  Mac s{};
+  if (RAND_bytes(s.data(), static_cast<int>(s.size())) != 1) throw std::runtime_error("RAND_bytes failed");
+  return s;
+}
+
+std::uint64_t random_session_id() {
+  for (;;) {
+    std::uint8_t b[8];
+    if (RAND_bytes(b, sizeof b) != 1) throw std::runtime_error("RAND_bytes failed");
+    std::uint64_t id = 0;
+    for (int i = 0; i < 8; ++i) id |= std::uint64_t(b[i]) << (8 * i);
+    if (id) return id;
+  }
+}
+
 namespace {
 Mac hmac(const Key& key, const std::string& label, const std::uint8_t* data, std::size_t n, const std::string& tail) {
   std::string msg = label;
@@ -53,12 +70,15 @@ Mac auth_mac(const Key& key, const Nonce& nonce, const std::string& client_name)
   return hmac(key, "fovea-auth-v1", nonce.data(), nonce.size(), client_name);
 }
 
-Mac stream_token(const Key& key, std::uint64_t session_id, std::uint8_t region_index) {
-  if (!key.enabled()) return Mac{};
-  std::uint8_t buf[9];
-  for (int i = 0; i < 8; ++i) buf[i] = static_cast<std::uint8_t>(session_id >> (8 * i));
-  buf[8] = region_index;
-  return hmac(key, "fovea-stream-v1", buf, sizeof buf, "");
+Mac stream_token(const Key& key, const Nonce& session_nonce, const Mac& stream_secret, std::uint64_t session_id,
+                 std::uint8_t region_index) {
+  std::uint8_t buf[32 + 32 + 9];
+  std::copy(session_nonce.begin(), session_nonce.end(), buf);
+  std::copy(stream_secret.begin(), stream_secret.end(), buf + 32);
+  for (int i = 0; i < 8; ++i) buf[64 + i] = static_cast<std::uint8_t>(session_id >> (8 * i));
+  buf[72] = region_index;
+  const Key k = key.enabled() ? key : Key{std::string(stream_secret.begin(), stream_secret.end())};
+  return hmac(k, "fovea-stream-v2", buf, sizeof buf, "");
 }
 
 bool equal(const Mac& a, const Mac& b) { return CRYPTO_memcmp(a.data(), b.data(), a.size()) == 0; }

@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <type_traits>
 
+#include "fovea/common/protocol/validate.hpp"
 #include "fovea/common/protocol/wire.hpp"
 
 namespace fovea::protocol {
@@ -71,6 +72,7 @@ void write(ByteWriter& w, const Welcome& m) {
   w.i64(m.server_time_ns);
   for (float v : m.scene_min_m) w.f32(v);
   for (float v : m.scene_max_m) w.f32(v);
+  w.bytes(m.stream_secret);
 }
 void read(ByteReader& r, Welcome& m) {
   m.version = r.u16();
@@ -87,6 +89,7 @@ void read(ByteReader& r, Welcome& m) {
   m.server_time_ns = r.i64();
   for (float& v : m.scene_min_m) v = r.f32();
   for (float& v : m.scene_max_m) v = r.f32();
+  m.stream_secret = r.fixed<32>();
 }
 
 void write(ByteWriter& w, const AuthChallenge& m) { w.bytes(m.nonce); }
@@ -107,14 +110,9 @@ void read(ByteReader& r, GazeSample& m) {
   get(r, m.head_position_cm);
   get(r, m.head_orientation_xyzw);
   get(r, m.gaze_direction);
-  for (double v : m.head_position_cm) if (!std::isfinite(v)) r.fail("gaze sample: head position is not finite");
-  for (double v : m.head_orientation_xyzw) if (!std::isfinite(v)) r.fail("gaze sample: head orientation is not finite");
-  double n2 = 0;
-  for (double v : m.gaze_direction) {
-    if (!std::isfinite(v)) r.fail("gaze sample: gaze direction is not finite");
-    n2 += v * v;
-  }
-  if (r.ok() && !(n2 > 0)) r.fail("gaze sample: gaze direction is the zero vector");
+  if (!r.ok()) return;
+  // Wire-level checks (finite, normalisable); the map-scale checks are the server's (check_gaze).
+  if (auto why = check_gaze_values(m)) r.fail("gaze sample: " + *why);
 }
 
 void write(ByteWriter& w, const CameraPose& m) {

@@ -56,6 +56,10 @@ struct Conn {
   std::vector<std::unique_ptr<tcp::socket>> streams;
   std::deque<std::shared_ptr<const std::vector<std::uint8_t>>> queue;
   bool writing = false, alive = true;
+  /// Chunks handed to the decoders and not yet back; beyond kMaxDecoding a chunk is dropped
+  /// (counted): a stream that outruns the decoders must not queue without bound.
+  std::shared_ptr<std::atomic<int>> decoding = std::make_shared<std::atomic<int>>(0);
+  static constexpr int kMaxDecoding = 64;
   std::string profile;
   std::vector<RegionSummary> last_regions;
   std::uint64_t closed_socket_bytes = 0;  ///< the kernel's received-byte count when it closed
@@ -128,6 +132,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   std::function<void(const FrameOut&)> on_frame;
   std::vector<float> converted;  // U-frame xyz (cm) of the last frame, reused
   std::uint64_t released = 0;
+  std::atomic<std::uint64_t> decode_dropped{0};  ///< chunks dropped because the decoders were behind
 
   // Robot teleoperation (when cfg.controller is set).
   std::unique_ptr<teleop::ControllerSource> controller;
@@ -265,9 +270,11 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       co_await asio::async_write(c->control, asio::buffer(hello), asio::redirect_error(use_awaitable, ec));
     }
     ReadResult r = co_await read_control(c, buf);
+    Nonce nonce{};  // the session's challenge; zeros without authentication
     if (r.ok() && std::holds_alternative<AuthChallenge>(std::get<Message>(r.value))) {
       if (!key.enabled()) throw Fatal("the server requires authentication and no auth_key_file is configured");
       const auto& ch = std::get<AuthChallenge>(std::get<Message>(r.value));
+      nonce = ch.nonce;
       const auto response = encode(AuthResponse{auth_mac(key, ch.nonce, cfg.name)});
       co_await asio::async_write(c->control, asio::buffer(response), asio::redirect_error(use_awaitable, ec));
       r = co_await read_control(c, buf);
@@ -294,6 +301,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     if (w->version != kProtocolVersion) throw Fatal("server speaks protocol " + std::to_string(w->version));
     welcomed = true;
     ++sum.connects;
+    new_session();
     c->profile = w->profile;
     spdlog::info("connected to '{}' at {}: session {}, profile {}, {} region streams", w->server_name, cfg.server,
                  w->session_id, w->profile, w->region_ports.size());
@@ -315,7 +323,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
         co_return;
       }
       const auto k8 = static_cast<std::uint8_t>(k);
-      const auto stream_hello = encode(StreamHello{w->session_id, k8, stream_token(key, w->session_id, k8)});
+      const auto stream_hello = encode(StreamHello{w->session_id, k8, stream_token(key, nonce, w->stream_secret, w->session_id, k8)});
       co_await asio::async_write(*s, asio::buffer(stream_hello), asio::redirect_error(use_awaitable, ec));
       c->streams.push_back(std::move(s));
     }
@@ -385,6 +393,11 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       if (!chunk) continue;
       sum.bytes += r.bytes;
       i_bytes += r.bytes;
+      if (c->decoding->load() >= Conn::kMaxDecoding) {
+        ++decode_dropped;
+        continue;
+      }
+      ++*c->decoding;
       auto region = std::make_shared<DecodedRegion>();
       region->frame_id = chunk->frame_id;
       region->index = chunk->region_index;
@@ -395,8 +408,18 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       region->wire_bytes = r.bytes;
       region->arrival_ns = now_ns();
       asio::post(decoders, [self, c, region, data = std::move(chunk->data), limit = chunk->point_count]() mutable {
+        struct Done {
+          std::atomic<int>& n;
+          ~Done() { --n; }
+        } done{*c->decoding};
         const auto t0 = std::chrono::steady_clock::now();
-        codec::DecodeResult d = codec::decode(data, codec::DecodeLimits{std::max<std::uint32_t>(limit, 1)});
+        codec::DecodeResult d;
+        try {  // the decoder thread's error boundary: a chunk that breaks the codec is one bad chunk
+          d = codec::decode(data, codec::DecodeLimits{std::max<std::uint32_t>(limit, 1)});
+        } catch (const std::exception& e) {
+          d.ok = false;
+          d.error = e.what();
+        }
         region->decode_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
         if (!d.ok) {
           asio::post(self->ioc, [c, e = d.error, i = region->index] {
@@ -408,6 +431,14 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
         asio::post(self->ioc, [self, c, region] { self->on_region(c, region); });
       });
     }
+  }
+
+  /// A new session's frame ids start again at 1 and its clock may be another: forget what belongs
+  /// to the previous one (frames in assembly, the last released id, clock samples, robot state).
+  void new_session() {
+    sync.reset_session();
+    clock_samples.clear();
+    robot_state.reset();
   }
 
   void on_region(const std::shared_ptr<Conn>& c, std::shared_ptr<const DecodedRegion> r) {
@@ -615,6 +646,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
             {"out_of_order_chunks", sc.out_of_order_chunks},
             {"dropped_frames", sc.dropped_frames},
             {"filled_regions", sc.filled_regions},
+            {"decode_dropped", decode_dropped.load()},
             {"profile", conn ? conn->profile : std::string()},
             {"clock_offset_ms", offset_ns / 1e6},
             {"robot", robot_json()},

@@ -27,9 +27,11 @@
 #include "fovea/common/profile_io.hpp"
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
+#include "fovea/common/protocol/validate.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
 #include "fovea/server/robot/arbiter.hpp"
 #include "fovea/server/robot/simulated_panda.hpp"
+#include "send_queue.hpp"
 
 namespace fovea::server {
 
@@ -139,7 +141,9 @@ struct Operator {
   std::uint64_t id = 0;
   fovea::robot::OperatorId robot_id = 0;  ///< small id for the robot arbiter
   std::int64_t clock_offset_ns = INT64_MIN;  ///< operator − server, max over pings of t1 − t2
-  std::string name, peer;
+  std::string name, peer;  ///< name as printable() for logs
+  Nonce auth_nonce{};      ///< the challenge of this session's authentication (zeros without)
+  Mac stream_secret{};     ///< random per session, sent only in the Welcome
   std::weak_ptr<ControlSession> control;
   std::vector<std::shared_ptr<RegionStream>> streams;  // io thread only
 
@@ -150,6 +154,10 @@ struct Operator {
   std::atomic<bool> stop{false};
   std::atomic<std::uint64_t> frames{0};
   std::atomic<std::uint64_t> points_out{0};
+  /// Frames handed to the io thread and not yet delivered; beyond kMaxFramesInFlight the pipeline
+  /// skips a frame (counted) instead of queueing it: latest wins there too.
+  std::atomic<int> frames_in_flight{0};
+  std::atomic<std::uint64_t> frames_skipped{0};
   std::thread pipeline;
 
   /// Table V's server stages not in the manifest, summed over the frames sent (pipeline thread
@@ -184,8 +192,14 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   std::vector<std::thread> finished_pipelines;                     // io thread only
   std::vector<std::weak_ptr<ControlSession>> sessions;             // io thread only
   std::set<tcp::socket*> handshaking;                              // io thread only
-  std::uint64_t next_session = 0;
   bool stopping = false;
+  asio::steady_timer control_accept_backoff{ioc};
+  std::vector<std::unique_ptr<asio::steady_timer>> region_accept_backoff;
+  /// Server-wide counters of defended events (io thread), in every operator's statistics.
+  struct Defences {
+    std::uint64_t accept_errors = 0, refused_stream_hellos = 0, slow_peer_disconnects = 0, refused_gaze = 0,
+                  idle_disconnects = 0, session_failures = 0;
+  } defences;
   std::atomic<bool> running{false};
 
   Impl(ServerConfig c, std::shared_ptr<MapSource> m) : cfg(std::move(c)), map(std::move(m)), encoders(cfg.encode_threads) {
@@ -193,7 +207,6 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     profiles = load_profiles();
     if (!profiles->count(cfg.profile))
       throw_input_error("pipeline.profile", "profile '" + cfg.profile + "' not found in " + cfg.profiles_dir);
-    next_session = (static_cast<std::uint64_t>(now_ns()) << 8) ^ 0x5eed;
     if (cfg.robot_enabled) {
       panda = std::make_unique<robot::SimulatedPanda>();
       arbiter = std::make_unique<robot::RobotArbiter>(*panda, cfg.robot);
@@ -262,11 +275,21 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   }
 
   void start();
+  void arm_signals();
   void accept_control();
   void accept_region(std::uint8_t k);
+  /// After an accept error: logs it, waits (100 ms, doubling to 2 s while errors repeat: EMFILE
+  /// clears when descriptors are released) and calls `retry`. Never gives up while serving.
+  void accept_failed(const char* what, const boost::system::error_code& ec, asio::steady_timer& timer, unsigned& streak,
+                     std::function<void()> retry);
+  unsigned control_accept_streak = 0;
+  std::vector<unsigned> region_accept_streak;
   asio::awaitable<void> region_handshake(tcp::socket s, std::uint8_t k);
   void remove_operator(std::uint64_t id, const std::string& why);
   void pipeline_loop(std::shared_ptr<Operator> op);
+  void pipeline_frames(const std::shared_ptr<Operator>& op);
+  /// Frames of one operator waiting for the io thread; more are skipped (counted), not queued.
+  static constexpr int kMaxFramesInFlight = 2;
   void publish_stats();
   void publish_robot_state();
   void shutdown();
@@ -274,7 +297,8 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
 
 /// The control session of one operator: handshake, authentication, then gaze, profile switches and
 /// clock pings in; welcome, manifests, statistics and errors out. One write in flight; the queue is
-/// bounded (frame manifests and statistics are dropped first when a client stops reading).
+/// bounded (SendQueue: frame manifests, statistics and robot states are dropped first when a client
+/// stops reading; a peer that lets even the replies pile up is disconnected).
 class ControlSession : public std::enable_shared_from_this<ControlSession> {
  public:
   ControlSession(tcp::socket s, std::shared_ptr<Server::Impl> srv)
@@ -282,26 +306,50 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
         srv_(std::move(srv)),
         peer_(peer_of(socket_)),
         timer_(socket_.get_executor()),
-        ack_timer_(socket_.get_executor()) {}
+        ack_timer_(socket_.get_executor()),
+        idle_timer_(socket_.get_executor()) {}
 
   void start() {
-    asio::co_spawn(socket_.get_executor(), [self = shared_from_this()] { return self->run(); }, asio::detached);
+    // The error boundary of this operator: whatever escapes the session's coroutine ends this
+    // session (logged, an Error to the peer), never the process.
+    asio::co_spawn(socket_.get_executor(), [self = shared_from_this()] { return self->run(); },
+                   [self = shared_from_this()](std::exception_ptr e) {
+                     if (!e) return;
+                     try {
+                       std::rethrow_exception(e);
+                     } catch (const std::exception& x) {
+                       self->internal_failure(x.what());
+                     } catch (...) {
+                       self->internal_failure("unknown exception");
+                     }
+                   });
+  }
+
+  /// Ends the session after a failure on the server's side (an exception in its coroutine or in
+  /// its pipeline thread).
+  void internal_failure(const std::string& what) {
+    ++srv_->defences.session_failures;
+    spdlog::error("control {} ({}): session failed: {}", peer_, log_name_.empty() ? "no hello yet" : log_name_, what);
+    fail(ErrorCode::internal, "internal error, session closed: " + what);
   }
 
   void send(const Message& m, bool droppable = false) { send_bytes(std::make_shared<std::vector<std::uint8_t>>(encode(m)), droppable); }
   void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, bool droppable) {
     if (closed_) return;
-    if (droppable && queue_.size() >= kMaxQueue) {
-      ++dropped_;
+    if (queue_.push(std::move(bytes), droppable) == SendQueue::Push::overflow) {
+      ++srv_->defences.slow_peer_disconnects;
+      spdlog::warn("control {} ({}): does not read its control session ({} messages, {} bytes queued), disconnecting",
+                   peer_, log_name_.empty() ? "no hello yet" : log_name_, queue_.size(), queue_.bytes());
+      close();
       return;
     }
-    queue_.push_back(std::move(bytes));
     if (!writing_) write_next();
   }
 
   /// Sends an error (best effort) and closes.
   void fail(ErrorCode code, const std::string& reason) {
-    spdlog::warn("control {} ({}): {}", peer_, name_.empty() ? "no hello yet" : name_, reason);
+    if (closed_ || close_after_flush_) return;  // one reason per session
+    spdlog::warn("control {} ({}): {}", peer_, log_name_.empty() ? "no hello yet" : log_name_, reason);
     send(Error{code, reason});
     close_after_flush_ = true;
     if (!writing_) close();
@@ -313,16 +361,15 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     boost::system::error_code ec;
     timer_.cancel();
     ack_timer_.cancel();
+    idle_timer_.cancel();
     socket_.shutdown(tcp::socket::shutdown_both, ec);
     socket_.close(ec);
     if (op_) srv_->remove_operator(op_->id, "control session closed");
   }
 
-  std::uint64_t dropped() const { return dropped_; }
+  std::uint64_t dropped() const { return queue_.dropped(); }
 
  private:
-  static constexpr std::size_t kMaxQueue = 64;
-
   void write_next() {
     if (queue_.empty()) {
       if (close_after_flush_) close();
@@ -356,6 +403,7 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     const auto* hello = std::get_if<Hello>(&std::get<Message>(r.value));
     if (!hello) co_return fail(ErrorCode::bad_message, "expected hello, got " + std::string(to_string(type_of(std::get<Message>(r.value)))));
     name_ = hello->client_name;
+    log_name_ = "'" + printable(name_) + "'";
     if (hello->version != kProtocolVersion)
       co_return fail(ErrorCode::version_mismatch, "client speaks protocol " + std::to_string(hello->version) +
                                                       ", server " + std::to_string(kProtocolVersion));
@@ -363,28 +411,37 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     if (srv_->operators.size() >= srv_->cfg.max_operators)
       co_return fail(ErrorCode::server_full, "server full (" + std::to_string(srv_->cfg.max_operators) + " operators)");
 
+    Nonce nonce{};
     if (srv_->key.enabled()) {
-      const Nonce nonce = random_nonce();
+      nonce = random_nonce();
       send(AuthChallenge{nonce});
       r = co_await read();
       if (!r.ok()) co_return r.closed ? close() : fail(ErrorCode::bad_message, r.error());
       const auto* resp = std::get_if<AuthResponse>(&std::get<Message>(r.value));
       if (!resp || !equal(resp->mac, auth_mac(srv_->key, nonce, name_)))
         co_return fail(ErrorCode::auth_failed, "authentication failed (wrong key)");
+      // Checked again: the slots may have filled while this peer was answering the challenge.
+      if (srv_->stopping) co_return fail(ErrorCode::server_full, "server is shutting down");
+      if (srv_->operators.size() >= srv_->cfg.max_operators)
+        co_return fail(ErrorCode::server_full, "server full (" + std::to_string(srv_->cfg.max_operators) + " operators)");
     }
 
     const auto profiles = srv_->current_profiles();
     std::string profile = srv_->cfg.profile;
     if (!hello->requested_profile.empty()) {
       if (!profiles->count(hello->requested_profile))
-        co_return fail(ErrorCode::unknown_profile, "unknown profile '" + hello->requested_profile + "'");
+        co_return fail(ErrorCode::unknown_profile, "unknown profile '" + printable(hello->requested_profile) + "'");
       profile = hello->requested_profile;
     }
 
+    // From here to the insertion nothing awaits: the operator count checked above still holds.
     op_ = std::make_shared<Operator>();
-    op_->id = ++srv_->next_session;
+    do op_->id = random_session_id();
+    while (srv_->operators.count(op_->id));
+    op_->auth_nonce = nonce;
+    op_->stream_secret = random_secret();
     op_->robot_id = ++srv_->next_robot_id;
-    op_->name = name_;
+    op_->name = log_name_;
     op_->peer = peer_;
     op_->control = weak_from_this();
     op_->profile = profile;
@@ -399,6 +456,7 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     w.profile = profile;
     for (const auto& [n, _] : *profiles) w.profiles.push_back(n);
     w.server_time_ns = now_ns();
+    w.stream_secret = op_->stream_secret;
     if (const auto snap = srv_->map->latest()) {
       for (int a = 0; a < 3; ++a) {
         w.scene_min_m[a] = snap->bounds_min[a];
@@ -406,14 +464,16 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
       }
     }
     send(w);
-    spdlog::info("operator '{}' from {} connected: session {}, profile {}", name_, peer_, op_->id, profile);
+    spdlog::info("operator {} from {} connected: session {}, profile {}", log_name_, peer_, op_->id, profile);
     op_->pipeline = std::thread([srv = srv_, op = op_] { srv->pipeline_loop(op); });
+    arm_idle_timer();
 
-    while (!closed_) {
+    while (!closed_ && !close_after_flush_) {
       r = co_await read();
+      last_rx_ = std::chrono::steady_clock::now();
       if (!r.ok()) {
         if (r.closed) {
-          spdlog::info("operator '{}' ({}) disconnected", name_, peer_);
+          spdlog::info("operator {} ({}) disconnected", log_name_, peer_);
           close();
         } else {
           fail(ErrorCode::bad_message, r.error());
@@ -424,18 +484,45 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     }
   }
 
+  /// Closes a session that sent nothing for server.idle_timeout_s (a client pings every second):
+  /// a silent peer does not hold an operator slot.
+  void arm_idle_timer() {
+    const auto timeout = std::chrono::milliseconds(static_cast<std::int64_t>(srv_->cfg.idle_timeout_s * 1000));
+    idle_timer_.expires_at(last_rx_ + timeout);
+    idle_timer_.async_wait([self = shared_from_this(), timeout](boost::system::error_code ec) {
+      if (ec || self->closed_) return;
+      if (std::chrono::steady_clock::now() - self->last_rx_ >= timeout) {
+        ++self->srv_->defences.idle_disconnects;
+        return self->fail(ErrorCode::bad_message, "idle for " + std::to_string(self->srv_->cfg.idle_timeout_s) +
+                                                      " s (server.idle_timeout_s), closing");
+      }
+      self->arm_idle_timer();
+    });
+  }
+
   void handle(const Message& m) {
     if (const auto* g = std::get_if<GazeSample>(&m)) {
+      // Checked for the domain before it can reach the ray cast or the partition.
+      std::optional<MapBox> box;
+      if (const auto snap = srv_->map->latest())
+        box = MapBox{{snap->bounds_min[0], snap->bounds_min[1], snap->bounds_min[2]},
+                     {snap->bounds_max[0], snap->bounds_max[1], snap->bounds_max[2]}};
+      if (auto why = check_gaze(*g, box, srv_->cfg.max_eye_distance_m)) {
+        ++srv_->defences.refused_gaze;
+        return fail(ErrorCode::bad_message, "gaze sample " + std::to_string(g->sequence) + ": " + *why);
+      }
+      GazeSample clean = *g;
+      clean.gaze_direction = *unit_direction(g->gaze_direction);
       std::lock_guard lk(op_->mutex);
-      if (!op_->gaze || g->sequence > op_->gaze->sequence) op_->gaze = *g;  // out-of-order samples are stale
+      if (!op_->gaze || g->sequence > op_->gaze->sequence) op_->gaze = clean;  // out-of-order samples are stale
     } else if (const auto* p = std::get_if<ProfileSwitch>(&m)) {
       if (!srv_->current_profiles()->count(p->profile)) {
-        send(Error{ErrorCode::unknown_profile, "unknown profile '" + p->profile + "'"});
+        send(Error{ErrorCode::unknown_profile, "unknown profile '" + printable(p->profile) + "'"});
         return;
       }
       std::lock_guard lk(op_->mutex);
       op_->profile = p->profile;
-      spdlog::info("operator '{}' switched to profile {}", name_, p->profile);
+      spdlog::info("operator {} switched to profile {}", log_name_, p->profile);
     } else if (const auto* ping = std::get_if<ClockPing>(&m)) {
       const std::int64_t t2 = now_ns();
       send(ClockPong{ping->t1_ns, t2, now_ns()});
@@ -443,7 +530,7 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
       op_->clock_offset_ns = std::max(op_->clock_offset_ns, ping->t1_ns - t2);
       if (srv_->arbiter) srv_->arbiter->set_clock_offset(op_->robot_id, op_->clock_offset_ns);
     } else if (std::holds_alternative<Goodbye>(m)) {
-      spdlog::info("operator '{}' said goodbye", name_);
+      spdlog::info("operator {} said goodbye", log_name_);
       close();
     } else if (std::holds_alternative<RobotCommandMsg>(m) || std::holds_alternative<RobotControl>(m)) {
       if (!srv_->arbiter) return send(Error{ErrorCode::robot_refused, "this server drives no robot"});
@@ -451,10 +538,10 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
         const auto reply = rc->acquire ? srv_->arbiter->request_control(op_->robot_id, now_ns())
                                        : srv_->arbiter->release_control(op_->robot_id, now_ns());
         if (reply == robot::ControlReply::kRefused) {
-          spdlog::warn("operator '{}' refused robot control: another operator holds it", name_);
+          spdlog::warn("operator {} refused robot control: another operator holds it", log_name_);
           send(Error{ErrorCode::robot_refused, "another operator holds control of the robot"});
         } else if (reply == robot::ControlReply::kGranted) {
-          spdlog::info("operator '{}' holds robot control", name_);
+          spdlog::info("operator {} holds robot control", log_name_);
         }
       } else {
         const auto outcome = srv_->arbiter->submit(op_->robot_id, std::get<RobotCommandMsg>(m), now_ns());
@@ -478,13 +565,13 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
 
   tcp::socket socket_;
   std::shared_ptr<Server::Impl> srv_;
-  std::string peer_, name_;
-  asio::steady_timer timer_, ack_timer_;
+  std::string peer_, name_, log_name_;  // name_ as sent (the auth MAC covers it), log_name_ quoted and escaped
+  asio::steady_timer timer_, ack_timer_, idle_timer_;
+  std::chrono::steady_clock::time_point last_rx_ = std::chrono::steady_clock::now();
   bool ack_pending_ = false;
   std::vector<std::uint8_t> buffer_;
-  std::deque<std::shared_ptr<const std::vector<std::uint8_t>>> queue_;
+  SendQueue queue_;
   bool writing_ = false, closed_ = false, close_after_flush_ = false;
-  std::uint64_t dropped_ = 0;
   std::shared_ptr<Operator> op_;
 };
 
@@ -494,6 +581,8 @@ void Server::Impl::start() {
     region_acceptors.push_back(std::make_unique<tcp::acceptor>(ioc));
     bind(*region_acceptors.back(), static_cast<std::uint16_t>(cfg.port + 1 + k));
   }
+  region_accept_streak.assign(cfg.max_regions, 0);
+  for (unsigned k = 0; k < cfg.max_regions; ++k) region_accept_backoff.push_back(std::make_unique<asio::steady_timer>(ioc));
   accept_control();
   for (unsigned k = 0; k < cfg.max_regions; ++k) accept_region(static_cast<std::uint8_t>(k));
   stats_timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
@@ -516,9 +605,27 @@ void Server::Impl::publish_robot_state() {
   });
 }
 
+void Server::Impl::accept_failed(const char* what, const boost::system::error_code& ec, asio::steady_timer& timer,
+                                 unsigned& streak, std::function<void()> retry) {
+  ++defences.accept_errors;
+  const auto delay = std::chrono::milliseconds(std::min(2000, 100 << std::min(streak, 5u)));
+  if (streak < 3 || streak % 50 == 0)  // an error that repeats is logged, but not a line per retry
+    spdlog::error("accept on the {} port failed: {} (retrying in {} ms; {} in a row)", what, ec.message(), delay.count(),
+                  streak + 1);
+  ++streak;
+  timer.expires_after(delay);
+  timer.async_wait([self = shared_from_this(), retry = std::move(retry)](boost::system::error_code e) {
+    if (!e && !self->stopping) retry();
+  });
+}
+
 void Server::Impl::accept_control() {
   control_acceptor.async_accept([self = shared_from_this()](boost::system::error_code ec, tcp::socket s) {
-    if (ec) return;  // acceptor closed
+    if (self->stopping || ec == asio::error::operation_aborted || !self->control_acceptor.is_open()) return;
+    if (ec) return self->accept_failed("control", ec, self->control_accept_backoff, self->control_accept_streak,
+                                       [self] { self->accept_control(); });
+    if (self->control_accept_streak) spdlog::info("accepting on the control port again");
+    self->control_accept_streak = 0;
     self->configure(s);
     auto session = std::make_shared<ControlSession>(std::move(s), self);
     self->sessions.push_back(session);
@@ -529,7 +636,10 @@ void Server::Impl::accept_control() {
 
 void Server::Impl::accept_region(std::uint8_t k) {
   region_acceptors[k]->async_accept([self = shared_from_this(), k](boost::system::error_code ec, tcp::socket s) {
-    if (ec) return;
+    if (self->stopping || ec == asio::error::operation_aborted || !self->region_acceptors[k]->is_open()) return;
+    if (ec) return self->accept_failed("region stream", ec, *self->region_accept_backoff[k], self->region_accept_streak[k],
+                                       [self, k] { self->accept_region(k); });
+    self->region_accept_streak[k] = 0;
     self->configure(s);
     asio::co_spawn(self->ioc, self->region_handshake(std::move(s), k), asio::detached);
     self->accept_region(k);
@@ -560,6 +670,7 @@ asio::awaitable<void> Server::Impl::region_handshake(tcp::socket s, std::uint8_t
   done = true;
   timer.cancel();
   auto refuse = [&](const std::string& why) {
+    ++defences.refused_stream_hellos;
     spdlog::warn("region stream {} from {}: {}", k, peer, why);
     boost::system::error_code ec;
     asio::write(s, asio::buffer(encode(Error{ErrorCode::bad_stream, why})), ec);
@@ -572,14 +683,17 @@ asio::awaitable<void> Server::Impl::region_handshake(tcp::socket s, std::uint8_t
   const auto* h = std::get_if<StreamHello>(&std::get<Message>(r.value));
   if (!h) co_return refuse("expected stream_hello");
   if (h->region_index != k) co_return refuse("stream hello for region " + std::to_string(h->region_index) + " on region " + std::to_string(k) + "'s port");
+  // Unknown session and wrong token get the same answer: a guesser learns nothing from it.
   const auto it = operators.find(h->session_id);
-  if (it == operators.end()) co_return refuse("unknown session " + std::to_string(h->session_id));
-  if (!equal(h->token, stream_token(key, h->session_id, k))) co_return refuse("bad stream token");
+  if (it == operators.end() ||
+      !equal(h->token, stream_token(key, it->second->auth_nonce, it->second->stream_secret, h->session_id, k)))
+    co_return refuse("unknown session or bad stream token");
   auto& slot = it->second->streams[k];
-  if (slot) slot->close();
+  // One stream per region and session, for the session's life: a second hello never replaces it.
+  if (slot) co_return refuse("region stream " + std::to_string(k) + " of this session is already attached");
   slot = std::make_shared<RegionStream>(std::move(s), k);
   slot->start_watch();
-  spdlog::debug("operator '{}': region stream {} connected", it->second->name, k);
+  spdlog::debug("operator {}: region stream {} connected", it->second->name, k);
 }
 
 void Server::Impl::remove_operator(std::uint64_t id, const std::string& why) {
@@ -592,10 +706,23 @@ void Server::Impl::remove_operator(std::uint64_t id, const std::string& why) {
   for (auto& s : op->streams)
     if (s) s->close();
   if (op->pipeline.joinable()) finished_pipelines.push_back(std::move(op->pipeline));
-  spdlog::info("operator '{}' (session {}) removed: {}; {} frames sent", op->name, id, why, op->frames.load());
+  spdlog::info("operator {} (session {}) removed: {}; {} frames sent", op->name, id, why, op->frames.load());
 }
 
 void Server::Impl::pipeline_loop(std::shared_ptr<Operator> op) {
+  // The error boundary of this operator's pipeline thread: a failure ends this operator's session
+  // (logged, an Error to its peer), never the process.
+  try {
+    pipeline_frames(op);
+  } catch (const std::exception& e) {
+    asio::post(ioc, [self = shared_from_this(), op, what = std::string(e.what())] {
+      if (auto c = op->control.lock()) return c->internal_failure("pipeline: " + what);
+      self->remove_operator(op->id, "pipeline failed: " + what);
+    });
+  }
+}
+
+void Server::Impl::pipeline_frames(const std::shared_ptr<Operator>& op) {
   using clock = std::chrono::steady_clock;
   const auto period = std::chrono::nanoseconds(static_cast<std::int64_t>(1e9 / cfg.frame_rate_hz));
   Foveator foveator;
@@ -619,6 +746,10 @@ void Server::Impl::pipeline_loop(std::shared_ptr<Operator> op) {
     const LoadedProfile& lp = *pit->second;
     const auto snap = map->latest();
     if (!snap) continue;
+    if (op->frames_in_flight.load() >= kMaxFramesInFlight) {
+      ++op->frames_skipped;
+      continue;
+    }
     const std::int64_t capture_ns = snap->capture_time_ns ? snap->capture_time_ns : now_ns();
 
     // Eq. 5: head position and gaze from Unreal's frame into the map frame O.
@@ -690,7 +821,9 @@ void Server::Impl::pipeline_loop(std::shared_ptr<Operator> op) {
       op->stages.frames++;
     }
     auto manifest_bytes = std::make_shared<const std::vector<std::uint8_t>>(encode(manifest));
+    ++op->frames_in_flight;
     asio::post(ioc, [op, chunks = std::move(chunks), manifest_bytes] {
+      --op->frames_in_flight;
       if (auto c = op->control.lock()) c->send_bytes(manifest_bytes, true);
       for (std::size_t k = 0; k < chunks.size() && k < op->streams.size(); ++k)
         if (op->streams[k]) op->streams[k]->offer(chunks[k]);
@@ -715,9 +848,19 @@ void Server::Impl::publish_stats() {
       std::lock_guard lk(op->mutex);
       profile = op->profile;
     }
+    const auto control = op->control.lock();
     nlohmann::json j = {{"session", id},       {"operator", op->name},      {"profile", profile},
                         {"frames", op->frames.load()}, {"chunks_sent", sent},  {"chunks_dropped", dropped},
-                        {"bytes_sent", bytes}, {"points_per_frame", op->points_out.load()}};
+                        {"bytes_sent", bytes}, {"points_per_frame", op->points_out.load()},
+                        {"frames_skipped", op->frames_skipped.load()},
+                        {"control_dropped", control ? control->dropped() : 0}};
+    // What the server refused or cut off since it started, over all peers.
+    j["defences"] = {{"accept_errors", defences.accept_errors},
+                     {"refused_stream_hellos", defences.refused_stream_hellos},
+                     {"slow_peer_disconnects", defences.slow_peer_disconnects},
+                     {"refused_gaze", defences.refused_gaze},
+                     {"idle_disconnects", defences.idle_disconnects},
+                     {"session_failures", defences.session_failures}};
     {
       // Means over the session's frames; read and fusion stay 0 for a static map.
       std::lock_guard lk(op->stage_mutex);
@@ -725,7 +868,7 @@ void Server::Impl::publish_stats() {
       j["stages_ms"] = {{"read", op->stages.read_ms / n}, {"fusion", op->stages.fusion_ms / n}, {"ray_cast", op->stages.ray_cast_ms / n}};
     }
     spdlog::debug("stats {}", j.dump());
-    if (auto c = op->control.lock()) c->send(Statistics{j.dump()}, true);
+    if (control) control->send(Statistics{j.dump()}, true);
   }
   if (stopping) return;
   stats_timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
@@ -743,6 +886,8 @@ void Server::Impl::shutdown() {
   for (auto& a : region_acceptors) a->close(ec);
   stats_timer.cancel();
   robot_timer.cancel();
+  control_accept_backoff.cancel();
+  for (auto& t : region_accept_backoff) t->cancel();
   signals.cancel(ec);
   for (auto& w : sessions)
     if (auto s = w.lock()) {
@@ -772,28 +917,42 @@ Server::~Server() {
   impl_->encoders.join();
 }
 
+void Server::Impl::arm_signals() {
+  // Re-armed from its own handler after every SIGHUP; the handler owns what it uses.
+  signals.async_wait([self = shared_from_this()](boost::system::error_code ec, int sig) {
+    if (ec) return;
+    if (sig == SIGHUP) {
+      spdlog::info("SIGHUP: reloading the profiles");
+      self->reload_profiles();
+      if (!self->stopping) self->arm_signals();
+      return;
+    }
+    spdlog::info("signal {} received", sig);
+    self->shutdown();
+  });
+}
+
 void Server::run(bool handle_signals) {
   auto impl = impl_;
   if (handle_signals) {
     impl->signals.add(SIGINT);
     impl->signals.add(SIGTERM);
     impl->signals.add(SIGHUP);
-    std::function<void(boost::system::error_code, int)> on_signal = [impl, &on_signal](boost::system::error_code ec, int sig) {
-      if (ec) return;
-      if (sig == SIGHUP) {
-        impl->reload_profiles();
-        impl->signals.async_wait(on_signal);
-        return;
-      }
-      spdlog::info("signal {} received", sig);
-      impl->shutdown();
-    };
-    impl->signals.async_wait(on_signal);
+    impl->arm_signals();
   }
   spdlog::info("serving: control on {}:{}, region streams on ports {}..{}", impl->cfg.listen_address, impl->cfg.port,
                impl->cfg.port + 1, impl->cfg.port + impl->cfg.max_regions);
   impl->running = true;
-  impl->ioc.run();
+  // The last error boundary: a handler that throws is logged and the io thread goes on serving
+  // (the sessions' own boundaries end the operator concerned first).
+  for (;;) {
+    try {
+      impl->ioc.run();
+      break;
+    } catch (const std::exception& e) {
+      spdlog::error("io handler failed, serving on: {}", e.what());
+    }
+  }
   impl->running = false;
   for (auto& t : impl->finished_pipelines) t.join();
   impl->finished_pipelines.clear();

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <spdlog/spdlog.h>
+
 #include "fovea/common/error.hpp"
 #include "fovea/common/robot/dls.hpp"
 
@@ -104,7 +106,7 @@ void RobotArbiter::operator_disconnected(OperatorId id, std::int64_t /*now_ns*/)
   clock_offset_ns_.erase(id);
   if (id != fovea::robot::kNoOperator && pilot_ == id) {
     pilot_ = fovea::robot::kNoOperator;
-    stop_for_watchdog_locked();
+    stop_for_watchdog_locked("the pilot (operator " + std::to_string(id) + ") disconnected");
   }
 }
 
@@ -113,17 +115,21 @@ void RobotArbiter::set_clock_offset(OperatorId id, std::int64_t offset_ns) {
   clock_offset_ns_[id] = offset_ns;
 }
 
-void RobotArbiter::stop_for_watchdog_locked() {
+void RobotArbiter::stop_for_watchdog_locked(const std::string& why) {
   driver_.stop();
   if (!watchdog_tripped_) {
     watchdog_tripped_ = true;
     ++trips_;
+    // A safety stop is always on record (once per trip; spdlog is thread-safe, this is the 1 kHz thread).
+    spdlog::warn("robot stopped by the watchdog: {} (trip {})", why, trips_);
   }
 }
 
 void RobotArbiter::watchdog_locked(std::int64_t now_ns) {
   if (pilot_ == fovea::robot::kNoOperator || watchdog_tripped_ || estop_latched_) return;
-  if (now_ns - last_alive_ns_ > seconds_to_ns(config_.watchdog_timeout_s)) stop_for_watchdog_locked();
+  if (now_ns - last_alive_ns_ > seconds_to_ns(config_.watchdog_timeout_s))
+    stop_for_watchdog_locked("no command from the pilot (operator " + std::to_string(pilot_) + ") for " +
+                             std::to_string((now_ns - last_alive_ns_) / 1'000'000) + " ms, more than robot.watchdog_timeout_s");
 }
 
 void RobotArbiter::tick(std::int64_t now_ns) {

@@ -19,6 +19,7 @@ std::vector<Message> samples() {
   w.server_time_ns = 1'700'000'000'000'000'000;
   w.scene_min_m = {-1, -2, 0.5f};
   w.scene_max_m = {1, 2, 6};
+  for (std::size_t i = 0; i < 32; ++i) w.stream_secret[i] = static_cast<std::uint8_t>(0xA0 + i);
   AuthChallenge ch;
   for (std::size_t i = 0; i < 32; ++i) ch.nonce[i] = static_cast<std::uint8_t>(i * 7);
   AuthResponse ar;
@@ -114,6 +115,8 @@ TEST(Protocol, FieldsSurviveExactly) {
   EXPECT_EQ(w.region_ports[2], 47803);
   EXPECT_EQ(w.profiles.back(), "FREF");
   EXPECT_EQ(w.intrinsics.p2, 0.002);
+  EXPECT_EQ(w.stream_secret[31], 0xA0 + 31);
+  EXPECT_EQ(w.version, 2) << "protocol 2: the Welcome carries the stream secret";
 }
 
 TEST(Protocol, RegionChunkPrefixMatchesTheWholeFrame) {
@@ -166,6 +169,10 @@ TEST(Protocol, SemanticallyInvalidPayloadsAreRejected) {
   EXPECT_NE(error_of(encode(g)).find("zero vector"), std::string::npos);
   g.gaze_direction = {std::nan(""), 0, 1};
   EXPECT_NE(error_of(encode(g)).find("not finite"), std::string::npos);
+  g.gaze_direction = {1e200, 0, 0};  // normalisable: the map-scale checks are the server's
+  EXPECT_EQ(error_of(encode(g)), "");
+  g.head_orientation_xyzw = {0, 0, 0, 0};
+  EXPECT_NE(error_of(encode(g)).find("zero quaternion"), std::string::npos);
   RegionChunk rc;
   rc.region_index = 3;
   rc.region_count = 2;

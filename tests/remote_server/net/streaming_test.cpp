@@ -13,7 +13,9 @@
 #include "fovea/common/frames.hpp"
 #include "fovea/common/protocol/messages.hpp"
 #include "fovea/server/net/server.hpp"
+#include "fovea/common/protocol/auth.hpp"
 #include "fovea_test_data.hpp"
+#include "remote_server/net/loopback_fixture.hpp"
 
 namespace fovea {
 namespace {
@@ -21,28 +23,8 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 
-/// A gaze that never moves: the head at the map origin, looking at `target_O` (map frame, m).
-class FixedGaze final : public client::GazeSource {
- public:
-  explicit FixedGaze(Eigen::Vector3d target_O) { g_.direction = frames::dir_U_from_O(target_O.normalized()); }
-  std::optional<client::Gaze> at(double) override { return g_; }
-  double rate_hz() const override { return 120; }
-  std::string describe() const override { return "fixed"; }
-
- private:
-  client::Gaze g_;
-};
-
-struct RunningServer {
-  RunningServer(server::ServerConfig cfg, std::shared_ptr<server::MapSource> map)
-      : srv(std::make_unique<server::Server>(std::move(cfg), std::move(map))), thread([this] { srv->run(false); }) {}
-  ~RunningServer() {
-    srv->stop();
-    thread.join();
-  }
-  std::unique_ptr<server::Server> srv;
-  std::thread thread;
-};
+using test::FixedGaze;
+using test::RunningServer;
 
 class Streaming : public ::testing::Test {
  protected:
@@ -57,21 +39,11 @@ class Streaming : public ::testing::Test {
     map_ = map;
   }
 
-  server::ServerConfig server_config(std::uint16_t port) const {
-    server::ServerConfig c;
-    c.listen_address = "127.0.0.1";
-    c.port = port;
-    c.profiles_dir = test::source_dir() + "/config/profiles";
-    c.handshake_timeout_s = 2;
-    return c;
-  }
+  server::ServerConfig server_config(std::uint16_t port) const { return test::loopback_server_config(port); }
   static client::ClientConfig client_config(std::uint16_t port, double duration_s) {
-    client::ClientConfig c;
-    c.server = "127.0.0.1:" + std::to_string(port);
-    c.duration_s = duration_s;
+    client::ClientConfig c = test::loopback_client_config(port, duration_s);
     c.reconnect_initial_s = 0.2;
     c.reconnect_max_s = 0.5;
-    c.decode_threads = 1;
     return c;
   }
 
@@ -201,7 +173,8 @@ void stalled_operator(std::uint16_t port, std::vector<std::unique_ptr<boost::asi
     s->open(tcp::v4());
     s->set_option(boost::asio::socket_base::receive_buffer_size(4096));
     s->connect({boost::asio::ip::address_v4::loopback(), w.region_ports[k]});
-    boost::asio::write(*s, boost::asio::buffer(encode(StreamHello{w.session_id, static_cast<std::uint8_t>(k), {}})));
+    const auto k8 = static_cast<std::uint8_t>(k);
+    boost::asio::write(*s, boost::asio::buffer(encode(StreamHello{w.session_id, k8, stream_token({}, {}, w.stream_secret, w.session_id, k8)})));
     keep.push_back(std::move(s));
   }
   keep.push_back(std::move(ctl));
@@ -254,12 +227,7 @@ TEST_F(Streaming, ARestartedServerIsReconnectedTo) {
   EXPECT_GT(frames.load(), before + 5) << "no frames after the server came back";
 }
 
-fs::path write_key(const std::string& name, const std::string& key) {
-  const fs::path p = fs::temp_directory_path() / (name + std::to_string(::getpid()) + ".key");
-  std::ofstream(p) << key << "\n";
-  fs::permissions(p, fs::perms::owner_read | fs::perms::owner_write);
-  return p;
-}
+using test::write_key;
 
 TEST_F(Streaming, AWrongKeyIsRefusedAndTheRightOneStreams) {
   const auto good = write_key("good", "correct horse battery staple");

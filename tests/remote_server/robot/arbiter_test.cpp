@@ -7,6 +7,9 @@
 #include <thread>
 #include <vector>
 
+#include <spdlog/sinks/ringbuffer_sink.h>
+#include <spdlog/spdlog.h>
+
 #include "fovea/common/error.hpp"
 #include "fovea/server/robot/simulated_panda.hpp"
 
@@ -189,6 +192,26 @@ TEST(RobotArbiter, WatchdogTripsWhenOnlyStaleCommandsArrive) {
   }
   EXPECT_TRUE(r.sim.read().dq_rad_s.isZero(1e-12));
   EXPECT_EQ(r.arbiter.snapshot(r.now).watchdog_trip_count, 1u);
+}
+
+// A safety stop is on record: the watchdog logs why it stopped the robot, once per trip.
+TEST(RobotArbiter, WatchdogStopsAreLogged) {
+  auto sink = std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(64);
+  auto old = spdlog::default_logger();
+  spdlog::set_default_logger(std::make_shared<spdlog::logger>("capture", sink));
+  Rig r;
+  ASSERT_EQ(r.arbiter.request_control(kAlice, r.now), ControlReply::kGranted);
+  ASSERT_EQ(r.arbiter.submit(kAlice, r.command(some_velocity()), r.now), CommandOutcome::kApplied);
+  r.run_ms(500);  // no more commands: the watchdog trips
+  r.arbiter.operator_disconnected(kAlice, r.now);  // already tripped: no second line
+  spdlog::set_default_logger(old);
+  int lines = 0;
+  for (const auto& m : sink->last_formatted())
+    if (m.find("robot stopped by the watchdog") != std::string::npos) {
+      ++lines;
+      EXPECT_NE(m.find("no command from the pilot"), std::string::npos) << m;
+    }
+  EXPECT_EQ(lines, 1);
 }
 
 TEST(RobotArbiter, PilotDisconnectStopsTheRobotAndFreesControl) {

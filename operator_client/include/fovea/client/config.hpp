@@ -24,8 +24,8 @@ struct ClientConfig {
   unsigned decode_threads = 2;
   std::uint32_t max_message_bytes = 64u << 20;
   double connect_timeout_s = 3;
-  double reconnect_initial_s = 0.5;        ///< backoff doubles up to reconnect_max_s
-  double reconnect_max_s = 5;
+  double reconnect_initial_s = 0.25;       ///< backoff doubles up to reconnect_max_s
+  double reconnect_max_s = 0.5;            ///< kept short: frames resume within a second of a server restart
   double clock_ping_interval_s = 1;
   // teleop:
   std::string controller;                  ///< "" = no robot control | trace:FILE | udp:PORT

@@ -55,6 +55,9 @@ class SyncBuffer {
   std::vector<AssembledFrame> add(std::shared_ptr<const DecodedRegion> r, std::int64_t now_ns);
   /// Releases frames whose deadline passed.
   std::vector<AssembledFrame> poll(std::int64_t now_ns);
+  /// Starts a new session (after a reconnect, frame ids restart at 1): drops the frames in
+  /// assembly, the last released id and the previous regions; keeps the counters.
+  void reset_session();
 
   const SyncCounters& counters() const { return c_; }
 

@@ -20,6 +20,8 @@ struct ServerConfig {
   int notsent_lowat_bytes = 128 << 10;      ///< TCP_NOTSENT_LOWAT: unsent bytes the kernel may hold
   double handshake_timeout_s = 5.0;
   std::uint32_t max_control_message_bytes = 1 << 16;
+  double idle_timeout_s = 10.0;             ///< a control session silent this long is closed (clients ping every 1 s)
+  double max_eye_distance_m = 1000.0;       ///< a head position farther than this from the map's box is refused
   // map:
   std::string map_path;                     ///< static map (.pcd/.ply, map frame O, metres)
   // pipeline:

@@ -25,7 +25,9 @@
 
 namespace fovea::protocol {
 
-inline constexpr std::uint8_t kProtocolVersion = 1;
+/// Bumped on every change of a message's layout or meaning (2: Welcome carries the per-session
+/// stream secret; stream tokens are derived from it).
+inline constexpr std::uint8_t kProtocolVersion = 2;
 inline constexpr std::size_t kHeaderSize = 16;
 inline constexpr std::uint32_t kDefaultMaxPayload = 64u << 20;  ///< 64 MiB
 inline constexpr std::size_t kMaxRegions = 16;
@@ -82,6 +84,9 @@ struct Welcome {
   std::int64_t server_time_ns = 0;
   std::array<float, 3> scene_min_m{};       ///< bounding box of the map (O frame), for gaze scripts
   std::array<float, 3> scene_max_m{};
+  /// Per-session random secret (256 bits) the region stream tokens are derived from
+  /// (fovea/common/protocol/auth.hpp). Travels only on the control session.
+  Mac stream_secret{};
 };
 
 /// Server → client: prove knowledge of the key: reply HMAC-SHA256(key, "fovea-auth-v1" | nonce | name).
@@ -189,7 +194,8 @@ struct Goodbye {
 };
 
 /// Client → server, first message on a region stream: binds the socket to a control session.
-/// token = HMAC-SHA256(key, "fovea-stream-v1" | session_id | region_index) (zeros without auth).
+/// token = stream_token(...) of fovea/common/protocol/auth.hpp: an HMAC of the session's stream
+/// secret, keyed by the pre-shared key and bound to the session's auth nonce when authentication is on.
 struct StreamHello {
   std::uint64_t session_id = 0;
   std::uint8_t region_index = 0;

@@ -103,7 +103,7 @@ class RobotArbiter {
  private:
   RobotState make_state_locked(std::int64_t now_ns) const;
   void watchdog_locked(std::int64_t now_ns);
-  void stop_for_watchdog_locked();
+  void stop_for_watchdog_locked(const std::string& why);
 
   RobotDriver& driver_;
   ArbiterConfig config_;
