@@ -33,7 +33,7 @@ ms=$(( ($(date +%s%N) - start) / 1000000 ))
 if (( ms > 3000 )); then echo "FAIL huge-ply: took $ms ms"; ((fails++)); fi
 
 # SIGHUP three times: still serving (a client streams after it), then SIGTERM ends it with 0.
-"$BIN/remote_server" --map "$MAP" --port 26200 --set server.listen_address=127.0.0.1 --log-level info 2>"$T/server.log" &
+"$BIN/remote_server" --config "$SRC/config/server.yaml" --map "$MAP" --port 26200 --set server.listen_address=127.0.0.1 --log-level info 2>"$T/server.log" &
 SERVER_PID=$!
 for _ in $(seq 50); do grep -q "serving:" "$T/server.log" && break; sleep 0.1; done
 for _ in 1 2 3; do kill -HUP $SERVER_PID; sleep 0.2; done

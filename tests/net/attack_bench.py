@@ -75,7 +75,7 @@ class Legit:
     def __init__(self, binary, port, out):
         self.path = out
         self.p = subprocess.Popen([binary, "--server", f"127.0.0.1:{port}", "--profile", "F2", "--stats-out", out,
-                                   "--set", "output.stats_interval_s=0.25", "--log-level", "warn"],
+                                   "--set", "output.stats_interval_s=0.1", "--log-level", "warn"],
                                   stderr=subprocess.DEVNULL)
         self.pos = 0
         self.lines = []  # (wall time seen, json)
@@ -95,7 +95,7 @@ class Legit:
 
     def fps_between(self, t0, t1):
         frames = sum(j["frames"] for t, j in self.lines if t0 < t <= t1 and not j.get("summary"))
-        return frames / (t1 - t0)
+        return frames / (t1 - t0)  # lines are stamped when read, every 10 ms
 
     def stop(self):
         self.p.send_signal(signal.SIGINT)
@@ -116,6 +116,7 @@ def main():
     ap.add_argument("--map", required=True)
     ap.add_argument("--port", type=int, default=26300)
     ap.add_argument("--phase-s", type=float, default=4.0)
+    ap.add_argument("--phases", default="", help="comma-separated subset (default: all), e.g. ping_flood_no_read,restart")
     args = ap.parse_args()
     port, bindir = args.port, os.path.join(args.build, "bin")
     tmp = tempfile.mkdtemp()
@@ -126,7 +127,8 @@ def main():
             resource.setrlimit(resource.RLIMIT_NOFILE, (256, 256))
         server_log.seek(0, 2)
         mark = server_log.tell()
-        p = subprocess.Popen([os.path.join(bindir, "remote_server"), "--map", args.map, "--port", str(port),
+        config = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "config", "server.yaml")
+        p = subprocess.Popen([os.path.join(bindir, "remote_server"), "--config", config, "--map", args.map, "--port", str(port),
                               "--set", "server.listen_address=127.0.0.1", "--set", "server.max_operators=4",
                               "--set", "server.idle_timeout_s=2", "--log-level", "info"],
                              stderr=server_log, preexec_fn=limit)
@@ -135,14 +137,19 @@ def main():
             if "serving:" in server_log.read():
                 return p, time.time()
             if p.poll() is not None:
-                sys.exit("remote_server exited at start")
+                server_log.seek(mark)
+                sys.exit("remote_server exited at start: " + server_log.read()[-500:])
             time.sleep(0.01)
 
     server, _ = start_server()
     legit = Legit(os.path.join(bindir, "operator_client"), port, os.path.join(tmp, "legit.jsonl"))
     results = {}
 
+    wanted = set(filter(None, args.phases.split(",")))
+
     def phase(name, attack):
+        if wanted and name not in wanted and not name.startswith("baseline"):
+            return
         t0 = time.time()
         end = t0 + args.phase_s
         state = {}
@@ -159,7 +166,9 @@ def main():
         print(f"{name:28s} fps {results[name]['operator_fps']:5.1f}  alive {results[name]['server_alive']}"
               f"  {state.get('extra', '')}", file=sys.stderr)
 
-    time.sleep(2)  # the operator connects and streams
+    for _ in range(300):  # the operator connects and streams
+        legit.poll()
+        time.sleep(0.01)
 
     phase("baseline", lambda st: None)
 
@@ -233,45 +242,50 @@ def main():
     phase("silent_slot_holders", silent)
 
     def exhaust(st):
+        # Hold 400 connections (the server's descriptor limit is 256: EMFILE), release them at 60 %.
         st.setdefault("socks", [])
-        if len(st["socks"]) < 400:
+        release_at = st.setdefault("release_at", time.time() + args.phase_s * 0.6)
+        if time.time() < release_at and len(st["socks"]) < 400:
             for _ in range(50):
                 try:
                     st["socks"].append(connect(port))
                 except OSError:
                     break
-        st["extra"] = {"connections_held": len(st["socks"])}
-        if time.time() > st.setdefault("release_at", time.time() + args.phase_s * 0.6) and st["socks"]:
+            st["extra"] = {"connections_held": len(st["socks"])}
+        elif st["socks"]:
             for s in st["socks"]:
                 s.close()
-            st["released"] = len(st["socks"])
             st["socks"].clear()
     phase("descriptor_exhaustion", exhaust)
     # After the exhaustion: does a new operator get frames?
-    probe = Legit(os.path.join(bindir, "operator_client"), port, os.path.join(tmp, "probe.jsonl"))
-    t0 = time.time()
-    first = None
-    while time.time() - t0 < 5 and first is None:
-        probe.poll()
-        first = next((t for t, j in probe.lines if j["frames"] > 0), None)
-        time.sleep(0.01)
-    probe.stop()
-    results["descriptor_exhaustion"]["new_operator_first_frame_s"] = round(first - t0, 2) if first else None
+    if "descriptor_exhaustion" in results:
+        probe = Legit(os.path.join(bindir, "operator_client"), port, os.path.join(tmp, "probe.jsonl"))
+        t0 = time.time()
+        first = None
+        while time.time() - t0 < 5 and first is None:
+            probe.poll()
+            first = next((t for t, j in probe.lines if j["frames"] > 0), None)
+            time.sleep(0.01)
+        probe.stop()
+        results["descriptor_exhaustion"]["new_operator_first_frame_s"] = round(first - t0, 2) if first else None
 
-    # Reconnect: kill -9 and restart; time from "serving" to the operator's first frame after it.
-    server.kill()
-    server.wait()
-    time.sleep(2)
-    server, accepting = start_server()
-    first = None
-    while time.time() - accepting < 10 and first is None:
-        legit.poll()
-        first = next((t for t, j in legit.lines if t > accepting and j["frames"] > 0), None)
-        time.sleep(0.005)
-    results["restart"] = {"recovery_s": round(first - accepting, 2) if first else None,
-                          "resolution_s": 0.25}
-    print(f"restart: first frame {results['restart']['recovery_s']} s after the server accepted "
-          f"(stats lines every 0.25 s)", file=sys.stderr)
+    phase("baseline_again", lambda st: None)
+    if not wanted or "restart" in wanted:
+        # kill -9 and restart; time from "serving" to the operator's first frame after it.
+        server.kill()
+        server.wait()
+        for _ in range(200):
+            legit.poll()  # every line of the old session read before the restart
+            time.sleep(0.01)
+        server, accepting = start_server()
+        first = None
+        while time.time() - accepting < 10 and first is None:
+            legit.poll()
+            first = next((t for t, j in legit.lines if t > accepting and j["frames"] > 0), None)
+            time.sleep(0.005)
+        results["restart"] = {"recovery_s": round(first - accepting, 2) if first else None, "resolution_s": 0.1}
+        print(f"restart: first frame {results['restart']['recovery_s']} s after the server accepted "
+              f"(stats lines every 0.1 s)", file=sys.stderr)
     legit.stop()
     server.send_signal(signal.SIGTERM)
     server.wait(timeout=10)

@@ -159,6 +159,7 @@ struct Operator {
   std::atomic<int> frames_in_flight{0};
   std::atomic<std::uint64_t> frames_skipped{0};
   std::thread pipeline;
+  std::atomic<bool> pipeline_done{false};  ///< set when pipeline_loop returns
 
   /// Table V's server stages not in the manifest, summed over the frames sent (pipeline thread
   /// writes, the stats timer reads).
@@ -189,7 +190,20 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   std::shared_ptr<const ProfileSet> profiles;
 
   std::map<std::uint64_t, std::shared_ptr<Operator>> operators;  // io thread only
-  std::vector<std::thread> finished_pipelines;                     // io thread only
+  /// Pipelines of removed operators, joined once they have returned (a join never waits for a
+  /// frame in progress on the io thread: connection churn must not stall the other operators).
+  struct Finished {
+    std::shared_ptr<Operator> op;
+    std::thread thread;
+  };
+  std::vector<Finished> finished_pipelines;  // io thread only
+  void join_finished(bool all) {
+    std::erase_if(finished_pipelines, [all](Finished& f) {
+      if (!all && !f.op->pipeline_done) return false;
+      f.thread.join();
+      return true;
+    });
+  }
   std::vector<std::weak_ptr<ControlSession>> sessions;             // io thread only
   std::set<tcp::socket*> handshaking;                              // io thread only
   bool stopping = false;
@@ -705,7 +719,7 @@ void Server::Impl::remove_operator(std::uint64_t id, const std::string& why) {
   if (arbiter) arbiter->operator_disconnected(op->robot_id, now_ns());  // the watchdog stops a pilot's robot
   for (auto& s : op->streams)
     if (s) s->close();
-  if (op->pipeline.joinable()) finished_pipelines.push_back(std::move(op->pipeline));
+  if (op->pipeline.joinable()) finished_pipelines.push_back({op, std::move(op->pipeline)});
   spdlog::info("operator {} (session {}) removed: {}; {} frames sent", op->name, id, why, op->frames.load());
 }
 
@@ -720,6 +734,7 @@ void Server::Impl::pipeline_loop(std::shared_ptr<Operator> op) {
       self->remove_operator(op->id, "pipeline failed: " + what);
     });
   }
+  op->pipeline_done = true;
 }
 
 void Server::Impl::pipeline_frames(const std::shared_ptr<Operator>& op) {
@@ -832,8 +847,7 @@ void Server::Impl::pipeline_frames(const std::shared_ptr<Operator>& op) {
 }
 
 void Server::Impl::publish_stats() {
-  for (auto& t : finished_pipelines) t.join();  // their operators are gone; they exit within a frame
-  finished_pipelines.clear();
+  join_finished(false);  // their operators are gone; they exit within a frame
   std::erase_if(sessions, [](const auto& w) { return w.expired(); });
   for (auto& [id, op] : operators) {
     std::uint64_t dropped = 0, bytes = 0, sent = 0;
@@ -912,7 +926,7 @@ Server::~Server() {
     impl_->ioc.restart();
     asio::post(impl_->ioc, [impl = impl_] { impl->shutdown(); });
     impl_->ioc.run();
-    for (auto& t : impl_->finished_pipelines) t.join();
+    impl_->join_finished(true);
   }
   impl_->encoders.join();
 }
@@ -954,8 +968,7 @@ void Server::run(bool handle_signals) {
     }
   }
   impl->running = false;
-  for (auto& t : impl->finished_pipelines) t.join();
-  impl->finished_pipelines.clear();
+  impl->join_finished(true);
 }
 
 void Server::stop() {
