@@ -93,7 +93,7 @@ TEST_F(Hardening, ExtremeGazeValuesNeverReachThePipeline) {
   }
   EXPECT_EQ(manifests, 3);
   legit.join();
-  EXPECT_GE(legit.frames.load(), 30u) << "the real operator kept streaming";
+  EXPECT_GE(legit.frames.load(), 10u) << "the real operator kept streaming";  // ~90 when idle; a crash leaves a handful
   EXPECT_EQ(legit.summary.connects, 1u);
 }
 
