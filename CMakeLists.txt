@@ -49,11 +49,19 @@ if(FOVEA_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 
-# cmake --install: binaries, configs under /etc/fovea, systemd units.
+# cmake --install [--prefix P]: the three tools, configs, systemd units (paths from the install
+# dirs), sysusers.d and tmpfiles.d; the prefix given at install time decides (cmake/FoveaInstall.cmake).
+set(CMAKE_INSTALL_DOCDIR share/doc/fovea CACHE PATH "Documentation root")
 include(GNUInstallDirs)
-install(TARGETS remote_server operator_client RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-set(FOVEA_CONFIG_INSTALL_DIR "/etc/fovea" CACHE PATH "Where cmake --install puts the config files")
-install(FILES config/server.yaml config/client.yaml DESTINATION ${FOVEA_CONFIG_INSTALL_DIR})
-install(DIRECTORY config/profiles config/gaze DESTINATION ${FOVEA_CONFIG_INSTALL_DIR})
-install(FILES config/systemd/fovea-remote.service config/systemd/fovea-operator.service
-        DESTINATION lib/systemd/system)
+install(TARGETS remote_server operator_client fovea_handoff_reader RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+set(FOVEA_CONFIG_INSTALL_DIR "" CACHE STRING
+    "Config directory for cmake --install (absolute, or relative to the prefix); empty = /etc/fovea for the prefixes /usr and /usr/local, <prefix>/etc/fovea otherwise")
+install(CODE "set(FOVEA_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\")
+set(FOVEA_BINARY_DIR \"${CMAKE_BINARY_DIR}\")
+set(FOVEA_CONFIG_INSTALL_DIR \"${FOVEA_CONFIG_INSTALL_DIR}\")
+set(FOVEA_BINDIR_REL \"${CMAKE_INSTALL_BINDIR}\")
+set(FOVEA_DOCDIR_REL \"${CMAKE_INSTALL_DOCDIR}\")")
+install(SCRIPT cmake/FoveaInstall.cmake)
+install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR}/docs)
+include(FoveaPackage)

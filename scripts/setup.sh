@@ -18,6 +18,7 @@ PACKAGES=(
   libglfw3-dev libgl-dev libegl-dev libegl-mesa0 libgl1-mesa-dri libpng-dev
   xvfb xauth imagemagick
   libnetfilter-queue-dev iptables
+  systemd dpkg-dev
 )
 
 missing=()
