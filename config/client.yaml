@@ -26,6 +26,7 @@ teleop:
 output:
   stats_out: ""                    # JSON lines, one per interval; the last one is the run's summary
   stats_interval_s: 1
+  progress_interval_s: 5           # one human line (fps, m2p, MB/s, complete, robot) at info level; 0 = none
   dump_pcd_dir: ""                 # write every dump_every-th frame as PCD (or PLY) here
   dump_every: 30
   dump_format: pcd                 # pcd (XYZRGB) | ply (XYZRGB + region index), map frame O, metres

@@ -3,11 +3,14 @@
 # with --set section.key=value (for example --set pipeline.profile=F3).
 server:
   name: fovea-remote
-  listen_address: 0.0.0.0
+  # Safe by default: without auth_key_file only this machine (loopback) may connect. Another address
+  # (0.0.0.0 = every interface) needs auth_key_file, or allow_unauthenticated_remote: true (warned).
+  listen_address: 127.0.0.1
   port: 47800                      # control session; region stream k on port + 1 + k
   max_operators: 4
   max_regions: 6                   # region streams offered (F3 uses six, F0 and FREF one)
   auth_key_file: ""                # pre-shared key (chmod 600); empty = no authentication
+  allow_unauthenticated_remote: false  # true: listen beyond loopback with no authentication
   socket_send_buffer_bytes: 1048576
   notsent_lowat_bytes: 131072      # TCP_NOTSENT_LOWAT: keeps stale frames out of the kernel queue
   handshake_timeout_s: 5
@@ -22,6 +25,7 @@ pipeline:
   encode_threads: 2
   gaze_hit_radius_m: 0.005         # disc radius of static-map points for the Embree gaze ray cast
   stats_interval_s: 1
+  progress_interval_s: 5           # one human line (operators, fps, MB/s, map) at info level; 0 = none
 robot:
   enabled: true                    # drive the simulated Panda (1 kHz, datasheet limits)
   state_rate_hz: 100               # joint states to every operator

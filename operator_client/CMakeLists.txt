@@ -2,6 +2,7 @@
 add_library(fovea_client_core STATIC
   src/offline_decode.cpp
   src/config.cpp
+  src/progress.cpp
   src/sync_buffer.cpp
   src/gaze/scripted_gaze.cpp
   src/gaze/trace_gaze.cpp
@@ -52,4 +53,6 @@ endif()
 # The example handoff reader: only the C layout header and POSIX, like an engine plugin.
 add_executable(fovea_handoff_reader tools/fovea_handoff_reader.cpp)
 fovea_target_options(fovea_handoff_reader)
-target_include_directories(fovea_handoff_reader PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(fovea_handoff_reader PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include
+                           ${CMAKE_SOURCE_DIR}/common/include ${FOVEA_GENERATED_INCLUDE_DIR})  # version.hpp: macros only
+add_dependencies(fovea_handoff_reader fovea_version_header)

@@ -2,6 +2,7 @@
 add_library(fovea_server_core STATIC
   src/oneshot.cpp
   src/config.cpp
+  src/progress.cpp
   src/map_source.cpp
   src/net/server.cpp
   src/gaze/raycaster.cpp

@@ -217,6 +217,8 @@ class Server:
         self.logf = open(self.log_path, "w")
         self.proc = subprocess.Popen(self.link.server_prefix() + [exe("remote_server"), "--config", os.path.join(ROOT, "config/server.yaml")] +
                                      self.args + ["--port", str(self.port), "--set", "server.listen_address=" + listen,
+                                                  # the emulated link joins two namespaces of this machine only
+                                                  "--set", "server.allow_unauthenticated_remote=true",
                                                   "--set", "robot.enabled=false", "--log-level", "warn"],
                                      stdout=self.logf, stderr=subprocess.STDOUT)
         probe = "import socket,sys\ntry: socket.create_connection((sys.argv[1], int(sys.argv[2])), 0.5).close()\nexcept OSError: sys.exit(1)"

@@ -147,3 +147,17 @@ if(FOVEA_BUILD_BENCHMARKS)
   fovea_target_options(bench_fusion)
   target_link_libraries(bench_fusion PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
 endif()
+
+# Installing and packaging: cmake --install into a temporary DESTDIR for /usr/local and a custom
+# prefix (systemd-analyze verify/security on the installed units, sysusers/tmpfiles applied), and the
+# .deb that CPack builds, checked with dpkg-deb.
+add_test(NAME install_layout COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/install_test.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(install_layout PROPERTIES TIMEOUT 120)
+add_test(NAME package_deb COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/package_test.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(package_deb PROPERTIES TIMEOUT 300)
+
+# The daemons' command line: --help/--version of every tool, loopback-only without a key, exit 1
+# with the reason for a run without frames, silent gaze warned, progress lines (ports 25500-25540).
+add_test(NAME cli_daemons COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/daemon_cli_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${PROJECT_VERSION})
+set_tests_properties(cli_daemons PROPERTIES TIMEOUT 120)

@@ -68,6 +68,8 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     s.get("stats_out", c.stats_out);
     s.get("stats_interval_s", c.stats_interval_s);
     if (!(c.stats_interval_s > 0)) s.fail("stats_interval_s", "must be > 0");
+    s.get("progress_interval_s", c.progress_interval_s);
+    if (!(c.progress_interval_s >= 0)) s.fail("progress_interval_s", "must be >= 0 (0 = no progress line)");
     s.get("dump_pcd_dir", c.dump_pcd_dir);
     s.get("dump_every", c.dump_every);
     if (c.dump_every < 1) s.fail("dump_every", "must be >= 1");
@@ -176,6 +178,7 @@ std::vector<std::string> describe(const ClientConfig& c) {
           config_line("teleop.motion_scale", c.motion_scale),
           config_line("output.stats_out", c.stats_out.empty() ? "(none)" : c.stats_out),
           config_line("output.stats_interval_s", c.stats_interval_s),
+          config_line("output.progress_interval_s", c.progress_interval_s),
           config_line("output.dump_pcd_dir", c.dump_pcd_dir.empty() ? "(none)" : c.dump_pcd_dir),
           config_line("output.dump_every", c.dump_every),
           config_line("output.dump_format", c.dump_format),

@@ -18,6 +18,8 @@
 #include "fovea/client/viewer/frame_store.hpp"
 #include "fovea/common/error.hpp"
 #include "fovea/common/frames.hpp"
+#include "fovea/common/version.hpp"
+#include "fovea/client/progress.hpp"
 #ifdef FOVEA_HAVE_VIEWER
 #include "fovea/client/viewer/renderer.hpp"
 #include "fovea/client/viewer/window.hpp"
@@ -175,6 +177,10 @@ int stream(const po::variables_map& vm) {
       std::cerr << "operator_client: error: " << sum.fatal_error << "\n";
       return 2;
     }
+    if (sum.frames == 0) {
+      std::cerr << "operator_client: error: no frame received: " << fovea::client::no_frame_reason(cfg, sum) << "\n";
+      return 1;
+    }
     if (!cfg.viewer.snapshot.empty()) return write_exit_snapshot(cfg, store, final_camera, color_regions);
     return 0;
   });
@@ -187,6 +193,7 @@ int main(int argc, char** argv) {
   // clang-format off
   desc.add_options()
     ("help,h", "show this help")
+    ("version", "print the version and git commit")
     ("config", po::value<std::string>(), "client config YAML (default: none, built-in defaults)")
     ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
     ("server", po::value<std::string>(), "HOST:PORT of the remote_server control port")
@@ -221,7 +228,16 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (vm.count("help")) {
-    std::cout << desc << "\n";
+    std::cout << "usage: operator_client [--config FILE] [--server HOST:PORT] [options]   (streams until SIGINT/SIGTERM,\n"
+              << "       --duration S or --frames N)\n"
+              << "       operator_client --decode DIR --metrics-out FILE [--reference CLOUD]\n"
+              << "exit status: 0 done, 1 no frame received or runtime failure (one line says why), 2 bad input\n"
+              << "(option, config, file) or refused by the server (authentication, version, profile)\n\n"
+              << desc << "\n";
+    return 0;
+  }
+  if (vm.count("version")) {
+    std::cout << FOVEA_VERSION_LINE("operator_client") << "\n";
     return 0;
   }
   if (!vm.count("decode")) return stream(vm);

@@ -3,11 +3,7 @@
 // new frame read:
 //   {"publication":12,"frame_id":40,"profile":"F2","points":55676,"regions":[6613,...],
 //    "retries":0,"consistent":true,...}
-// Usage: fovea_handoff_reader NAME [--frames N] [--timeout-s T] [--slow-ms M]
-//   --frames N     stop after N frames (default: until the writer closes)
-//   --timeout-s T  give up when the segment does not appear, or no new frame comes, for T s (10)
-//   --slow-ms M    copy deliberately slowly (M ms spread over each copy), to show torn-read retries
-// Exit status: 0 after reading frames, 1 when none came, 2 for bad arguments or a bad segment.
+// Usage: see kUsage below (fovea_handoff_reader --help).
 #include <fcntl.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
@@ -24,6 +20,7 @@
 #include <vector>
 
 #include "fovea/client/handoff/fovea_handoff.h"
+#include "fovea/common/version.hpp"  // macros only
 
 namespace {
 
@@ -35,10 +32,21 @@ std::int64_t realtime_ns() {
   return std::int64_t{ts.tv_sec} * 1000000000 + ts.tv_nsec;
 }
 
+constexpr double kDefaultTimeoutS = 10;
+
+const char* const kUsage =
+    "usage: fovea_handoff_reader NAME [--frames N] [--timeout-s T] [--slow-ms M]\n"
+    "Reads the rendering handoff /dev/shm/NAME that `operator_client --handoff shm:NAME` writes and prints\n"
+    "one JSON line per new frame (frame id, points per region, torn-read retries, consistency, latencies).\n"
+    "  --frames N     stop after N frames (default: until the writer closes)\n"
+    "  --timeout-s T  give up when the segment does not appear, or no new frame comes, for T s (default 10)\n"
+    "  --slow-ms M    copy deliberately slowly (M ms spread over each copy), to show torn-read retries\n"
+    "  --help, --version\n"
+    "Exit status: 0 after reading frames, 1 when none came (one line says why), 2 for bad arguments or a\n"
+    "bad segment.\n";
+
 int usage(const char* msg) {
-  std::fprintf(
-      stderr, "fovea_handoff_reader: %s\nusage: fovea_handoff_reader NAME [--frames N] [--timeout-s T] [--slow-ms M]\n",
-      msg);
+  std::fprintf(stderr, "fovea_handoff_reader: %s (fovea_handoff_reader --help for the usage)\n", msg);
   return 2;
 }
 
@@ -93,10 +101,20 @@ int copy_once(const void* base, fovea_handoff_slot& info, std::vector<float>& po
 }  // namespace
 
 int main(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--help") == 0 || std::strcmp(argv[i], "-h") == 0) {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (std::strcmp(argv[i], "--version") == 0) {
+      std::puts(FOVEA_VERSION_LINE("fovea_handoff_reader"));
+      return 0;
+    }
+  }
   if (argc < 2 || argv[1][0] == '-') return usage("missing segment NAME");
   const std::string name = argv[1];
   long frames_wanted = -1, slow_ms = 0;
-  double timeout_s = 10;
+  double timeout_s = kDefaultTimeoutS;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
     if (i + 1 >= argc) return usage(("missing value after " + a).c_str());
@@ -133,7 +151,9 @@ int main(int argc, char** argv) {
       m.base = nullptr;
     }
     if (Clock::now() - t_open > std::chrono::duration<double>(timeout_s)) {
-      std::fprintf(stderr, "fovea_handoff_reader: /%s: %s\n", name.c_str(), err.c_str());
+      std::fprintf(stderr,
+                   "fovea_handoff_reader: /%s: %s after %g s (is `operator_client --handoff shm:%s` running?)\n",
+                   name.c_str(), err.c_str(), timeout_s, name.c_str());
       return 1;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -213,6 +233,11 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
     if (++frames == frames_wanted) break;
   }
+  if (frames == 0) {
+    std::fprintf(stderr, "fovea_handoff_reader: /%s: no frame published in %g s (is the client receiving frames?)\n",
+                 name.c_str(), timeout_s);
+    return 1;
+  }
   std::fprintf(stderr, "fovea_handoff_reader: %ld frames, %lu torn-read retries\n", frames, total_retries);
-  return frames > 0 ? 0 : 1;
+  return 0;
 }

@@ -1,6 +1,7 @@
 #include "fovea/server/config.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <algorithm>
 #include <filesystem>
 #include <sstream>
@@ -39,6 +40,10 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     s.get("max_regions", c.max_regions);
     if (c.max_regions < 1 || c.max_regions > 16) s.fail("max_regions", "must be in 1..16");
     s.get("auth_key_file", c.auth_key_file);
+    s.get("allow_unauthenticated_remote", c.allow_unauthenticated_remote);
+    if (c.auth_key_file.empty() && !c.allow_unauthenticated_remote && !is_loopback_address(c.listen_address))
+      s.fail("listen_address", c.listen_address + " is reachable from other machines and server.auth_key_file is empty: "
+             "set a pre-shared key, or server.allow_unauthenticated_remote: true to accept anyone who reaches the port");
     s.get("socket_send_buffer_bytes", c.socket_send_buffer_bytes);
     if (c.socket_send_buffer_bytes < 4096) s.fail("socket_send_buffer_bytes", "must be >= 4096");
     s.get("notsent_lowat_bytes", c.notsent_lowat_bytes);
@@ -67,6 +72,8 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     if (!(c.gaze_hit_radius_m > 0)) s.fail("gaze_hit_radius_m", "must be > 0");
     s.get("stats_interval_s", c.stats_interval_s);
     if (!(c.stats_interval_s > 0)) s.fail("stats_interval_s", "must be > 0");
+    s.get("progress_interval_s", c.progress_interval_s);
+    if (!(c.progress_interval_s >= 0)) s.fail("progress_interval_s", "must be >= 0 (0 = no progress line)");
     s.finish();
   }
   {
@@ -100,6 +107,24 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
   return c;
 }
 
+bool is_loopback_address(const std::string& address) {
+  if (address == "localhost" || address == "::1") return true;
+  unsigned a = 0, b = 0, c = 0, d = 0;
+  char tail = 0;
+  return std::sscanf(address.c_str(), "%u.%u.%u.%u%c", &a, &b, &c, &d, &tail) == 4 && a == 127 && b < 256 && c < 256 &&
+         d < 256;
+}
+
+std::string security_summary(const ServerConfig& c) {
+  if (!c.auth_key_file.empty())
+    return "operators authenticate with the pre-shared key " + c.auth_key_file + " (listening on " + c.listen_address + ")";
+  if (is_loopback_address(c.listen_address))
+    return "no authentication: listening on loopback (" + c.listen_address + ") only; set server.auth_key_file to "
+           "accept operators from other machines";
+  return "no authentication on " + c.listen_address + " (server.allow_unauthenticated_remote: true): anyone who "
+         "reaches port " + std::to_string(c.port) + " can stream the map and drive the robot";
+}
+
 std::vector<std::string> describe(const ServerConfig& c) {
   return {config_line("server.name", c.name),
           config_line("server.listen_address", c.listen_address),
@@ -107,6 +132,7 @@ std::vector<std::string> describe(const ServerConfig& c) {
           config_line("server.max_operators", c.max_operators),
           config_line("server.max_regions", c.max_regions),
           config_line("server.auth_key_file", c.auth_key_file.empty() ? "(none: authentication off)" : c.auth_key_file),
+          config_line("server.allow_unauthenticated_remote", c.allow_unauthenticated_remote ? "true" : "false"),
           config_line("server.socket_send_buffer_bytes", c.socket_send_buffer_bytes),
           config_line("server.notsent_lowat_bytes", c.notsent_lowat_bytes),
           config_line("server.handshake_timeout_s", c.handshake_timeout_s),
@@ -119,6 +145,7 @@ std::vector<std::string> describe(const ServerConfig& c) {
           config_line("pipeline.encode_threads", c.encode_threads),
           config_line("pipeline.gaze_hit_radius_m", c.gaze_hit_radius_m),
           config_line("pipeline.stats_interval_s", c.stats_interval_s),
+          config_line("pipeline.progress_interval_s", c.progress_interval_s),
           config_line("robot.enabled", c.robot_enabled ? "true (simulated Panda)" : "false"),
           config_line("robot.state_rate_hz", c.robot.state_rate_hz),
           config_line("robot.watchdog_timeout_s", c.robot.watchdog_timeout_s),

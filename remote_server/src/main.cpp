@@ -12,6 +12,7 @@
 #include "fovea/common/daemon.hpp"
 #include "fovea/common/error.hpp"
 #include "fovea/common/profile_io.hpp"
+#include "fovea/common/version.hpp"
 #include "fovea/server/config.hpp"
 #include "fovea/server/net/server.hpp"
 #include "fovea/server/capture/datasets.hpp"
@@ -118,6 +119,10 @@ int serve(const po::variables_map& vm) {
     fovea::setup_logging(cfg.log_level, cfg.log_file);
     spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::server::describe(cfg)) spdlog::info("  {}", line);
+    if (cfg.auth_key_file.empty() && !fovea::server::is_loopback_address(cfg.listen_address))
+      spdlog::warn("{}", fovea::server::security_summary(cfg));
+    else
+      spdlog::info("{}", fovea::server::security_summary(cfg));
     std::shared_ptr<fovea::server::MapSource> map;
     if (cfg.map_path.empty()) {
       // No static map: the live map, fused from the configured capture source.
@@ -170,6 +175,7 @@ int main(int argc, char** argv) {
   // clang-format off
   desc.add_options()
     ("help,h", "show this help")
+    ("version", "print the version and git commit")
     ("config", po::value<std::string>(), "server config YAML (default: none, built-in defaults)")
     ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
     ("port", po::value<int>(), "control port BASE; region streams on BASE+1.. (= --set server.port=BASE)")
@@ -181,7 +187,7 @@ int main(int argc, char** argv) {
     ("dump", po::value<std::string>(), "output directory for region_<k>.bin and stats.json")
     ("dump-pcd", "also write decoded region_<k>.pcd and all.pcd")
     ("codec", po::value<std::string>(), "override the profile's codec: NAME[:key=value,...]")
-    ("gaze-hit-radius", po::value<float>()->default_value(0.005f), "disc radius of map points for the gaze ray cast (m)")
+    ("gaze-hit-radius", po::value<float>()->default_value(0.005f, "0.005"), "disc radius of map points for the gaze ray cast (m)")
     ("source", po::value<std::string>(), "capture source type: synthetic|frames|tum|klg|openni2 (overrides server.yaml)")
     ("path", po::value<std::string>(), "capture source path: dataset directory, .klg file, OpenNI2 URI or .oni")
     ("scene", po::value<std::string>(), "synthetic scene: living_room|office|balloon")
@@ -202,7 +208,15 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (vm.count("help")) {
-    std::cout << desc << "\n";
+    std::cout << "usage: remote_server [--config FILE] [options]   (streams to operators until SIGINT/SIGTERM)\n"
+              << "       remote_server --once --map FILE --profile FILE --eye X,Y,Z --gaze X,Y,Z --dump DIR\n"
+              << "       remote_server --export-map FILE | --export-dataset DIR --frames N | --export-klg FILE --frames N\n"
+              << "exit status: 0 done, 1 runtime failure, 2 bad input (option, config, file, port taken)\n\n"
+              << desc << "\n";
+    return 0;
+  }
+  if (vm.count("version")) {
+    std::cout << FOVEA_VERSION_LINE("remote_server") << "\n";
     return 0;
   }
   spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));

@@ -36,7 +36,7 @@ TARGET=$S_IP:$PORT
 echo "link: $MODE"
 
 ip netns exec "$NS_S" "$BIN/remote_server" --config "$SRC/config/server.yaml" --map "$MAP" --port $PORT \
-  --set server.listen_address=0.0.0.0 --log-level warn >"$T/server.log" 2>&1 &
+  --set server.listen_address=0.0.0.0 --set server.allow_unauthenticated_remote=true --log-level warn >"$T/server.log" 2>&1 &
 sleep 1.5
 
 fails=0

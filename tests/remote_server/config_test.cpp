@@ -35,6 +35,30 @@ TEST(ServerConfig, ShippedFileParsesToTheDefaults) {
   EXPECT_FALSE(describe(c).empty());
 }
 
+TEST(ServerConfig, WithoutAKeyOnlyLoopbackUnlessExplicitlyAllowed) {
+  const ServerConfig shipped = load_server_config(test::source_dir() + "/config/server.yaml", {});
+  EXPECT_EQ(shipped.listen_address, "127.0.0.1");
+  EXPECT_EQ(ServerConfig{}.listen_address, "127.0.0.1");
+  EXPECT_FALSE(shipped.allow_unauthenticated_remote);
+  EXPECT_NE(security_summary(shipped).find("loopback (127.0.0.1) only"), std::string::npos);
+  for (const char* loopback : {"127.0.0.1", "127.1.2.3", "::1", "localhost"}) {
+    EXPECT_TRUE(is_loopback_address(loopback)) << loopback;
+    EXPECT_EQ(error_of("", {std::string("server.listen_address=") + loopback}), "") << loopback;
+  }
+  for (const char* open : {"0.0.0.0", "192.168.1.10", "128.0.0.1", "127.0.0.1.5"}) {
+    EXPECT_FALSE(is_loopback_address(open)) << open;
+    const std::string e = error_of("", {std::string("server.listen_address=") + open});
+    EXPECT_NE(e.find("listen_address"), std::string::npos) << e;
+    EXPECT_NE(e.find("allow_unauthenticated_remote"), std::string::npos) << e;
+  }
+  const ServerConfig allowed = load_server_config("", {"server.listen_address=0.0.0.0", "server.allow_unauthenticated_remote=true"});
+  EXPECT_NE(security_summary(allowed).find("anyone"), std::string::npos);
+  const ServerConfig keyed = load_server_config("", {"server.listen_address=0.0.0.0", "server.auth_key_file=/k"});
+  EXPECT_EQ(keyed.listen_address, "0.0.0.0");
+  EXPECT_NE(security_summary(keyed).find("pre-shared key /k"), std::string::npos);
+  EXPECT_NE(error_of("", {"pipeline.progress_interval_s=-1"}).find("progress_interval_s"), std::string::npos);
+}
+
 TEST(ServerConfig, OverridesWinAndAreValidated) {
   const ServerConfig c = load_server_config("", {"server.port=50000", "pipeline.profile=F3", "pipeline.frame_rate_hz=15"});
   EXPECT_EQ(c.port, 50000);

@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "fovea/client/gaze/gaze_source.hpp"
+#include "../silence_watch.hpp"
 
 namespace fovea::client {
 
@@ -38,7 +39,8 @@ class UdpGaze final : public GazeSource {
       : socket_(ioc_, udp::endpoint(bind_any ? asio::ip::address(asio::ip::address_v4::any())
                                               : asio::ip::address(asio::ip::address_v4::loopback()),
                                     port)),
-        port_(port) {
+        port_(port),
+        silence_("gaze udp:" + std::to_string(port) + " (is the eye tracker sending FVGZ datagrams there?)") {
     receive();
     thread_ = std::thread([this] { ioc_.run(); });
   }
@@ -49,6 +51,7 @@ class UdpGaze final : public GazeSource {
 
   std::optional<Gaze> at(double) override {
     std::lock_guard lk(mutex_);
+    silence_.poll();
     return latest_;
   }
   double rate_hz() const override { return 120.0; }
@@ -84,6 +87,7 @@ class UdpGaze final : public GazeSource {
     g.head_orientation.normalize();
     std::lock_guard lk(mutex_);
     latest_ = g;
+    silence_.sample();
   }
 
   asio::io_context ioc_;
@@ -92,6 +96,7 @@ class UdpGaze final : public GazeSource {
   std::array<std::uint8_t, 512> buf_{};
   unsigned short port_;
   std::mutex mutex_;
+  SilenceWatch silence_;  // under mutex_
   std::optional<Gaze> latest_;
   std::atomic<std::uint64_t> bad_{0};
   std::thread thread_;

@@ -22,6 +22,7 @@
 #include "fovea/common/protocol/socket_counters.hpp"
 #include "fovea/common/robot/panda.hpp"
 #include "fovea/client/handoff/frame_export.hpp"
+#include "fovea/client/progress.hpp"
 #include "fovea/client/teleop/controller.hpp"
 #include "fovea/client/teleop/teleoperator.hpp"
 #include "fovea/client/teleop/udp_controller.hpp"
@@ -125,6 +126,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   Samples i_m2p, i_c2r;
   std::size_t last_points = 0;
   std::ofstream stats_file;
+  ClientProgress progress{cfg.progress_interval_s};  // the line for a person, every few seconds
   std::function<void(const FrameOut&)> on_frame;
   std::vector<float> converted;  // U-frame xyz (cm) of the last frame, reused
   std::uint64_t released = 0;
@@ -170,6 +172,12 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       }
       if (!cfg.teleop_targets.empty()) targets = teleop::load_task_targets(cfg.teleop_targets);
     }
+  }
+
+  /// A connection problem: warned, and kept as the run's last one (why a run got no frame).
+  void problem(const std::string& what) {
+    spdlog::warn("{}", what);
+    sum.last_problem = what;
   }
 
   void send(const std::shared_ptr<Conn>& c, const Message& m) {
@@ -242,14 +250,14 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     boost::system::error_code ec;
     const auto eps = co_await resolver.async_resolve(host, port, asio::redirect_error(use_awaitable, ec));
     if (ec) {
-      spdlog::warn("cannot resolve {}: {}", cfg.server, ec.message());
+      problem(fmt::format("cannot resolve {}: {}", cfg.server, ec.message()));
       co_return;
     }
     auto c = std::make_shared<Conn>(ioc);
     if (conn) socket_bytes_before += conn->socket_bytes();
     conn = c;
     if (!co_await connect(c->control, eps)) {
-      spdlog::warn("cannot connect to {}", cfg.server);
+      problem(fmt::format("cannot connect to {}", cfg.server));
       co_return;
     }
     std::vector<std::uint8_t> buf;
@@ -273,7 +281,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       r = co_await read_control(c, buf);
     }
     if (!r.ok()) {
-      spdlog::warn("handshake with {} failed: {}", cfg.server, r.error());
+      problem(fmt::format("handshake with {} failed: {}", cfg.server, r.error()));
       c->close();
       co_return;
     }
@@ -282,13 +290,13 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       c->close();
       if (e->code == ErrorCode::auth_failed || e->code == ErrorCode::version_mismatch || e->code == ErrorCode::unknown_profile)
         throw Fatal("server refused the connection: " + e->reason);
-      spdlog::warn("server refused the connection: {}", e->reason);
+      problem("server refused the connection: " + e->reason);
       co_return;
     }
     const auto* w = std::get_if<Welcome>(&first);
     if (!w) {
       c->close();
-      spdlog::warn("expected welcome, got {}", to_string(type_of(first)));
+      problem("expected welcome, got " + std::string(to_string(type_of(first))));
       co_return;
     }
     if (w->version != kProtocolVersion) throw Fatal("server speaks protocol " + std::to_string(w->version));
@@ -672,7 +680,11 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       stats_file << j.dump() << "\n";
       stats_file.flush();
     }
-    spdlog::info("{}", summary ? "summary " + j.dump() : j.dump());
+    spdlog::debug("{}", summary ? "summary " + j.dump() : j.dump());
+    if (summary)
+      spdlog::info("{}", summary_line(j));
+    else if (const auto line = progress.add(j, sum.complete_frames))
+      spdlog::info("{}", *line);
     i_frames = i_bytes = 0;
     i_cmd_to_state.clear();
     i_m2p.clear();
@@ -695,6 +707,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   void finish() {
     sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     sum.sync = sync.counters();
+    sum.gaze_samples = gaze_seq;
     write_stats(sum.seconds, true);
     boost::system::error_code ec;
     signals.cancel(ec);

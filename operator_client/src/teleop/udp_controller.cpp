@@ -9,6 +9,7 @@
 #include <cstring>
 #include <mutex>
 
+#include "../silence_watch.hpp"
 #include "fovea/common/error.hpp"
 
 namespace fovea::client::teleop {
@@ -95,6 +96,7 @@ struct UdpControllerReceiver::Impl : std::enable_shared_from_this<Impl> {
   UdpReceiverStats stats;
   std::string last_error;
   std::uint16_t port = 0;
+  std::optional<SilenceWatch> silence;  // set once the port is known; under mutex
 
   void start_receive_locked() {
     socket.async_receive_from(
@@ -128,6 +130,7 @@ struct UdpControllerReceiver::Impl : std::enable_shared_from_this<Impl> {
     d.sample.received_ns = now;
     latest = d.sample;
     ++stats.accepted;
+    if (silence) silence->sample();
   }
 };
 
@@ -145,6 +148,7 @@ UdpControllerReceiver::UdpControllerReceiver(boost::asio::io_context& io, const 
   if (ec) throw_input_error(impl_->where, "cannot bind: " + ec.message());
   impl_->port = impl_->socket.local_endpoint().port();
   std::lock_guard lock(impl_->mutex);
+  impl_->silence.emplace(impl_->where + " (is the motion controller sending FVCT datagrams there?)");
   impl_->start_receive_locked();
 }
 
@@ -160,6 +164,7 @@ void UdpControllerReceiver::close() {
 
 std::optional<ControllerSample> UdpControllerReceiver::poll(std::int64_t /*now_ns*/) {
   std::lock_guard lock(impl_->mutex);
+  impl_->silence->poll();
   return impl_->latest;
 }
 

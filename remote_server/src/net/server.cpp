@@ -28,6 +28,7 @@
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
+#include "fovea/server/progress.hpp"
 #include "fovea/server/robot/arbiter.hpp"
 #include "fovea/server/robot/simulated_panda.hpp"
 
@@ -187,6 +188,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   std::uint64_t next_session = 0;
   bool stopping = false;
   std::atomic<bool> running{false};
+  ServerProgress progress{cfg.progress_interval_s, map};  // the line for a person (stats timer)
 
   Impl(ServerConfig c, std::shared_ptr<MapSource> m) : cfg(std::move(c)), map(std::move(m)), encoders(cfg.encode_threads) {
     if (!cfg.auth_key_file.empty()) key = load_key_file(cfg.auth_key_file);
@@ -702,6 +704,7 @@ void Server::Impl::publish_stats() {
   for (auto& t : finished_pipelines) t.join();  // their operators are gone; they exit within a frame
   finished_pipelines.clear();
   std::erase_if(sessions, [](const auto& w) { return w.expired(); });
+  std::vector<OperatorTally> tallies;
   for (auto& [id, op] : operators) {
     std::uint64_t dropped = 0, bytes = 0, sent = 0;
     for (const auto& s : op->streams)
@@ -726,7 +729,9 @@ void Server::Impl::publish_stats() {
     }
     spdlog::debug("stats {}", j.dump());
     if (auto c = op->control.lock()) c->send(Statistics{j.dump()}, true);
+    tallies.push_back({id, op->name, profile, op->frames.load(), bytes});
   }
+  if (const auto line = progress.add(tallies)) spdlog::info("{}", *line);
   if (stopping) return;
   stats_timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
   stats_timer.async_wait([self = shared_from_this()](boost::system::error_code ec) {

@@ -35,6 +35,7 @@ struct ClientConfig {
   // output:
   std::string stats_out;                   ///< JSON lines, one per interval, the last one the summary
   double stats_interval_s = 1;
+  double progress_interval_s = 5;  ///< the progress line at info level; 0 = none
   std::string dump_pcd_dir;                ///< write every dump_every-th released frame as PCD here
   unsigned dump_every = 30;
   std::string dump_format = "pcd";         ///< pcd (XYZRGB) | ply (XYZRGB + region index)

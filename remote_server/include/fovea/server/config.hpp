@@ -11,7 +11,8 @@ namespace fovea::server {
 struct ServerConfig {
   // server:
   std::string name = "fovea-remote";
-  std::string listen_address = "0.0.0.0";
+  std::string listen_address = "127.0.0.1";  ///< another address needs auth, or allow_unauthenticated_remote
+  bool allow_unauthenticated_remote = false;  ///< listen beyond loopback with no authentication (warned)
   std::uint16_t port = 47800;               ///< control session; region stream k listens on port + 1 + k
   unsigned max_operators = 4;
   unsigned max_regions = 6;                 ///< region streams offered (profiles may use fewer)
@@ -30,6 +31,7 @@ struct ServerConfig {
   unsigned encode_threads = 2;
   float gaze_hit_radius_m = 0.005f;         ///< disc radius of static-map points for the gaze ray cast
   double stats_interval_s = 1.0;
+  double progress_interval_s = 5.0;         ///< the progress line at info level; 0 = none
   // robot:
   bool robot_enabled = true;                ///< drive the simulated Panda (the only driver yet)
   robot::ArbiterConfig robot;               ///< watchdog, command age, state rate, velocity clamp
@@ -42,6 +44,12 @@ struct ServerConfig {
 /// Relative paths in the file are resolved against the file's directory. Throws InputError naming
 /// the file (or "--set") and the key.
 ServerConfig load_server_config(const std::string& path, const std::vector<std::string>& overrides);
+
+/// 127.x.y.z, ::1 or localhost: only this machine can connect.
+bool is_loopback_address(const std::string& address);
+
+/// One line on who may connect: authenticated, loopback only, or open to the network (warned at start).
+std::string security_summary(const ServerConfig& c);
 
 /// Every effective setting as "key: value" lines, for the start-up log.
 std::vector<std::string> describe(const ServerConfig& c);

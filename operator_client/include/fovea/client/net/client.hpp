@@ -46,6 +46,8 @@ struct RunSummary {
   unsigned connects = 0;
   std::string profile;
   std::string fatal_error;  ///< set when the run ended on a version or authentication mismatch
+  std::string last_problem;  ///< the last connection problem (cannot connect, refused, ...); "" = none
+  std::uint64_t gaze_samples = 0;  ///< gaze samples sent to the server
   std::int64_t clock_offset_ns = 0;  ///< server − client
   Samples command_to_state_ms;       ///< robot command sent → joint state reflecting it received
   std::vector<TargetResult> targets;
