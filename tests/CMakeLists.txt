@@ -161,3 +161,8 @@ set_tests_properties(package_deb PROPERTIES TIMEOUT 300)
 add_test(NAME cli_daemons COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/daemon_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${PROJECT_VERSION})
 set_tests_properties(cli_daemons PROPERTIES TIMEOUT 120)
+
+# scripts/demo.sh (port 25600) and scripts/demo_oneshot.sh as a new user runs them.
+add_test(NAME demo_scripts COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/demo_test.sh ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(demo_scripts PROPERTIES TIMEOUT 240 RESOURCE_LOCK loopback_streaming
+                     ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")

@@ -1,13 +1,18 @@
 #!/usr/bin/env bash
-# scripts/pick_and_place.sh end to end: every target reached within 5 mm over real sockets.
+# scripts/pick_and_place.sh end to end: every target reached within 5 mm over real sockets, progress
+# lines while it runs and a PASS/FAIL verdict at the end.
 set -u
 SRC=$1 DATA=$2
 if [[ ! -f $DATA/pcl/office1.pcd ]]; then
   [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]] && { echo "FAIL: required test data missing"; exit 1; }
   echo "SKIP: test data missing"; exit 0
 fi
-out=$("$SRC/scripts/pick_and_place.sh" --port 27960 2>/dev/null | tail -n 1)
+ERR=$(mktemp); trap 'rm -f "$ERR"' EXIT
+out=$("$SRC/scripts/pick_and_place.sh" --port 27960 2>"$ERR" | tail -n 1)
 echo "$out"
+cat "$ERR"
+grep -Eq "^pick_and_place: +[0-9]+ / [0-9.]+ s, [0-9.]+ fps, robot " "$ERR" || { echo "FAIL: no progress line"; exit 1; }
+grep -Eq "^pick_and_place: (PASS|FAIL) \([0-9]/7 targets within 5 mm" "$ERR" || { echo "FAIL: no verdict line"; exit 1; }
 python3 - "$out" <<'PY'
 import json, sys
 r = json.loads(sys.argv[1])
