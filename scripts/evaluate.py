@@ -425,6 +425,29 @@ def report(results, ev):
            if summary["profiles"].get(p, {}).get(k) is None]
     if bad:
         sys.exit("evaluate: no measurement for %s" % ", ".join("%s.%s" % b for b in bad))
+    print(verdict(summary, conds))
+
+
+def verdict(summary, conds):
+    """One line against the main target (docs/RESULTS.md, "Against the expected reductions"): F1-F3
+    at least 60 % fewer bytes per frame than FREF under every condition run. Informational: the exit
+    status says only whether everything was measured."""
+    misses, checked = [], 0
+    for c in conds:
+        P = summary["conditions"][c]["profiles"]
+        fb = P.get("FREF", {}).get("bytes_per_frame")
+        for p in ("F1", "F2", "F3"):
+            b = P.get(p, {}).get("bytes_per_frame")
+            if not fb or b is None:
+                continue
+            checked += 1
+            if 1 - b / fb < 0.6:
+                misses.append("%s %s -%.0f %%" % (c, p, 100 * (1 - b / fb)))
+    if not checked:
+        return "evaluate: no verdict (FREF or F1-F3 bytes per frame missing)"
+    if misses:
+        return "evaluate: FAIL (F1-F3 >= 60 %% fewer bytes per frame than FREF: missed by %s)" % ", ".join(misses)
+    return "evaluate: PASS (F1-F3 >= 60 %% fewer bytes per frame than FREF in all %d profile x condition pairs)" % checked
 
 
 def write_csvs(results, per, live, summary, conds):

@@ -166,3 +166,8 @@ set_tests_properties(cli_daemons PROPERTIES TIMEOUT 120)
 add_test(NAME demo_scripts COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/demo_test.sh ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 set_tests_properties(demo_scripts PROPERTIES TIMEOUT 240 RESOURCE_LOCK loopback_streaming
                      ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
+
+# Every picture in docs/images comes from a script; scripts/snapshots.sh --viewer makes them (port 25700).
+add_test(NAME docs_images COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/docs_images_test.sh ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(docs_images PROPERTIES TIMEOUT 240 SKIP_RETURN_CODE 77 RESOURCE_LOCK loopback_streaming
+                     ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
