@@ -1,11 +1,14 @@
 # The project version and git commit for every tool's --version (fovea/common/version.hpp), rewritten
-# at each build when the commit changes.
+# at each build when the commit changes. Only the tools' main files include it (fovea_version).
 set(FOVEA_GENERATED_INCLUDE_DIR ${CMAKE_BINARY_DIR}/generated/include CACHE INTERNAL "")
 add_custom_target(fovea_version_header
   COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DVERSION=${PROJECT_VERSION}
           -DOUT=${FOVEA_GENERATED_INCLUDE_DIR}/fovea/common/version_generated.hpp -P ${CMAKE_SOURCE_DIR}/cmake/FoveaVersion.cmake
   BYPRODUCTS ${FOVEA_GENERATED_INCLUDE_DIR}/fovea/common/version_generated.hpp
   COMMENT "" VERBATIM)
+add_library(fovea_version INTERFACE)
+target_include_directories(fovea_version INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/include ${FOVEA_GENERATED_INCLUDE_DIR})
+add_dependencies(fovea_version fovea_version_header)
 
 # fovea_common: foveation model, partition, sampling, codecs, metrics, frames, cloud files, Panda kinematics.
 add_library(fovea_common STATIC
@@ -34,8 +37,7 @@ add_library(fovea_common STATIC
   src/codec/draco_codec.cpp
 )
 fovea_target_options(fovea_common)
-target_include_directories(fovea_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include ${FOVEA_GENERATED_INCLUDE_DIR})
-add_dependencies(fovea_common fovea_version_header)
+target_include_directories(fovea_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_common
   PUBLIC Eigen3::Eigen yaml-cpp
   PRIVATE ZLIB::ZLIB OpenSSL::Crypto spdlog::spdlog zstd::libzstd_shared draco::draco Threads::Threads ${PCL_LIBRARIES})

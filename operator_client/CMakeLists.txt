@@ -44,7 +44,7 @@ endif()
 
 add_executable(operator_client src/main.cpp)
 fovea_target_options(operator_client)
-target_link_libraries(operator_client PRIVATE fovea_client_core Boost::program_options spdlog::spdlog)
+target_link_libraries(operator_client PRIVATE fovea_version fovea_client_core Boost::program_options spdlog::spdlog)
 if(FOVEA_WITH_VIEWER)
   target_link_libraries(operator_client PRIVATE fovea_client_viewer)
   target_compile_definitions(operator_client PRIVATE FOVEA_HAVE_VIEWER=1)
@@ -53,6 +53,5 @@ endif()
 # The example handoff reader: only the C layout header and POSIX, like an engine plugin.
 add_executable(fovea_handoff_reader tools/fovea_handoff_reader.cpp)
 fovea_target_options(fovea_handoff_reader)
-target_include_directories(fovea_handoff_reader PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include
-                           ${CMAKE_SOURCE_DIR}/common/include ${FOVEA_GENERATED_INCLUDE_DIR})  # version.hpp: macros only
-add_dependencies(fovea_handoff_reader fovea_version_header)
+target_include_directories(fovea_handoff_reader PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(fovea_handoff_reader PRIVATE fovea_version)  # version.hpp: macros only, no library

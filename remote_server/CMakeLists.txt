@@ -44,4 +44,4 @@ endif()
 
 add_executable(remote_server src/main.cpp)
 fovea_target_options(remote_server)
-target_link_libraries(remote_server PRIVATE fovea_server_core Boost::program_options spdlog::spdlog)
+target_link_libraries(remote_server PRIVATE fovea_version fovea_server_core Boost::program_options spdlog::spdlog)
