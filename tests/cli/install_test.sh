@@ -97,5 +97,16 @@ for c in "/usr/local /etc/fovea" "/opt/fovea-test /opt/fovea-test/etc/fovea"; do
     bad "cmake --install --prefix $prefix: $(tail -5 "$T/install.log")"
   fi
 done
+# FOVEA_CONFIG_INSTALL_DIR (a cache option): the install script run as cmake --install runs it.
+SRC=$(sed -n 's/^CMAKE_HOME_DIRECTORY:INTERNAL=//p' "$BUILD/CMakeCache.txt")
+if DESTDIR=$T/override cmake -DCMAKE_INSTALL_PREFIX=/srv/fovea -DFOVEA_SOURCE_DIR="$SRC" -DFOVEA_BINARY_DIR="$T/override-build" \
+     -DFOVEA_CONFIG_INSTALL_DIR=/etc/fovea-site -DFOVEA_BINDIR_REL=bin -DFOVEA_DOCDIR_REL=share/doc/fovea \
+     -P "$SRC/cmake/FoveaInstall.cmake" >"$T/override.log" 2>&1 \
+   && [[ -f $T/override/etc/fovea-site/server.yaml ]] \
+   && grep -qx "ExecStart=/srv/fovea/bin/remote_server --config /etc/fovea-site/server.yaml" "$T/override/srv/fovea/lib/systemd/system/fovea-remote.service"; then
+  ok "FOVEA_CONFIG_INSTALL_DIR=/etc/fovea-site: configs and units follow it"
+else
+  bad "FOVEA_CONFIG_INSTALL_DIR: $(tail -3 "$T/override.log")"
+fi
 echo "$passes passed, $fails failed"
 [[ $fails -eq 0 ]]
