@@ -2,6 +2,7 @@
 add_library(fovea_client_core STATIC
   src/offline_decode.cpp
   src/config.cpp
+  src/progress.cpp
   src/sync_buffer.cpp
   src/gaze/scripted_gaze.cpp
   src/gaze/trace_gaze.cpp
@@ -43,7 +44,7 @@ endif()
 
 add_executable(operator_client src/main.cpp)
 fovea_target_options(operator_client)
-target_link_libraries(operator_client PRIVATE fovea_client_core Boost::program_options spdlog::spdlog)
+target_link_libraries(operator_client PRIVATE fovea_version fovea_client_core Boost::program_options spdlog::spdlog)
 if(FOVEA_WITH_VIEWER)
   target_link_libraries(operator_client PRIVATE fovea_client_viewer)
   target_compile_definitions(operator_client PRIVATE FOVEA_HAVE_VIEWER=1)
@@ -53,3 +54,4 @@ endif()
 add_executable(fovea_handoff_reader tools/fovea_handoff_reader.cpp)
 fovea_target_options(fovea_handoff_reader)
 target_include_directories(fovea_handoff_reader PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(fovea_handoff_reader PRIVATE fovea_version)  # version.hpp: macros only, no library

@@ -2,6 +2,7 @@
 add_library(fovea_server_core STATIC
   src/oneshot.cpp
   src/config.cpp
+  src/progress.cpp
   src/map_source.cpp
   src/net/server.cpp
   src/gaze/raycaster.cpp
@@ -43,4 +44,4 @@ endif()
 
 add_executable(remote_server src/main.cpp)
 fovea_target_options(remote_server)
-target_link_libraries(remote_server PRIVATE fovea_server_core Boost::program_options spdlog::spdlog)
+target_link_libraries(remote_server PRIVATE fovea_version fovea_server_core Boost::program_options spdlog::spdlog)

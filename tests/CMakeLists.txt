@@ -157,3 +157,27 @@ if(FOVEA_BUILD_BENCHMARKS)
   fovea_target_options(bench_fusion)
   target_link_libraries(bench_fusion PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
 endif()
+
+# Installing and packaging: cmake --install into a temporary DESTDIR for /usr/local and a custom
+# prefix (systemd-analyze verify/security on the installed units, sysusers/tmpfiles applied), and the
+# .deb that CPack builds, checked with dpkg-deb.
+add_test(NAME install_layout COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/install_test.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(install_layout PROPERTIES TIMEOUT 120)
+add_test(NAME package_deb COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/package_test.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(package_deb PROPERTIES TIMEOUT 300)
+
+# The daemons' command line: --help/--version of every tool, loopback-only without a key, exit 1
+# with the reason for a run without frames, silent gaze warned, progress lines (ports 25500-25540).
+add_test(NAME cli_daemons COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/daemon_cli_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${PROJECT_VERSION})
+set_tests_properties(cli_daemons PROPERTIES TIMEOUT 120)
+
+# scripts/demo.sh (port 25600) and scripts/demo_oneshot.sh as a new user runs them.
+add_test(NAME demo_scripts COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/demo_test.sh ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(demo_scripts PROPERTIES TIMEOUT 240 RESOURCE_LOCK loopback_streaming
+                     ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
+
+# Every picture in docs/images comes from a script; scripts/snapshots.sh --viewer makes them (port 25700).
+add_test(NAME docs_images COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/docs_images_test.sh ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(docs_images PROPERTIES TIMEOUT 240 SKIP_RETURN_CODE 77 RESOURCE_LOCK loopback_streaming
+                     ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")

@@ -29,6 +29,7 @@
 #include "fovea/common/protocol/auth.hpp"
 #include "fovea/common/protocol/validate.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
+#include "fovea/server/progress.hpp"
 #include "fovea/server/robot/arbiter.hpp"
 #include "fovea/server/robot/simulated_panda.hpp"
 #include "send_queue.hpp"
@@ -215,6 +216,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
                   idle_disconnects = 0, session_failures = 0;
   } defences;
   std::atomic<bool> running{false};
+  ServerProgress progress{cfg.progress_interval_s, map};  // the line for a person (stats timer)
 
   Impl(ServerConfig c, std::shared_ptr<MapSource> m) : cfg(std::move(c)), map(std::move(m)), encoders(cfg.encode_threads) {
     if (!cfg.auth_key_file.empty()) key = load_key_file(cfg.auth_key_file);
@@ -849,6 +851,7 @@ void Server::Impl::pipeline_frames(const std::shared_ptr<Operator>& op) {
 void Server::Impl::publish_stats() {
   join_finished(false);  // their operators are gone; they exit within a frame
   std::erase_if(sessions, [](const auto& w) { return w.expired(); });
+  std::vector<OperatorTally> tallies;
   for (auto& [id, op] : operators) {
     std::uint64_t dropped = 0, bytes = 0, sent = 0;
     for (const auto& s : op->streams)
@@ -883,7 +886,9 @@ void Server::Impl::publish_stats() {
     }
     spdlog::debug("stats {}", j.dump());
     if (control) control->send(Statistics{j.dump()}, true);
+    tallies.push_back({id, op->name, profile, op->frames.load(), bytes});
   }
+  if (const auto line = progress.add(tallies)) spdlog::info("{}", *line);
   if (stopping) return;
   stats_timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg.stats_interval_s * 1000)));
   stats_timer.async_wait([self = shared_from_this()](boost::system::error_code ec) {
