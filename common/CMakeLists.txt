@@ -11,7 +11,8 @@ add_library(fovea_common STATIC
   src/metrics.cpp
   src/acuity_error.cpp
   src/cloud_io.cpp
-  src/protocol/wire.cpp
+  src/bytes.cpp
+  src/parallel.cpp
   src/protocol/messages.cpp
   src/protocol/auth.cpp
   src/protocol/socket_counters.cpp
@@ -21,7 +22,9 @@ add_library(fovea_common STATIC
   src/codec/raw_codec.cpp
   src/codec/pcl_octree_codec.cpp
   src/codec/entropy.cpp
-  src/codec/fovea_codec.cpp
+  src/codec/fovea_settings.cpp
+  src/codec/fovea_encoder.cpp
+  src/codec/fovea_decoder.cpp
   src/codec/draco_codec.cpp
 )
 fovea_target_options(fovea_common)

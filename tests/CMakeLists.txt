@@ -29,6 +29,9 @@ fovea_add_test(common_tests
   common/robot/dls_test.cpp
   common/codec_fovea_test.cpp
   common/codec_entropy_test.cpp
+  common/codec/radix_sort_test.cpp
+  common/bytes_test.cpp
+  common/parallel_test.cpp
 )
 target_link_libraries(common_tests PRIVATE fovea_common ZLIB::ZLIB ${PCL_LIBRARIES})
 target_include_directories(common_tests PRIVATE ${CMAKE_SOURCE_DIR}/common/src)  # codec internals

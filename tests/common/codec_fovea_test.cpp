@@ -8,7 +8,10 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <functional>
 #include <map>
+#include <mutex>
+#include <thread>
 #include <tuple>
 
 #include "common/codec_test_util.hpp"
@@ -180,6 +183,38 @@ TEST(FoveaCodec, OutputIsTheSameWhateverTheThreadCount) {
   ASSERT_TRUE(one.ok && many.ok);
   ASSERT_EQ(one.points.size(), many.points.size());
   for (std::size_t i = 0; i < one.points.size(); ++i) ASSERT_TRUE(one.points[i] == many.points[i]) << i;
+}
+
+TEST(FoveaCodec, OutputIsTheSameOnEveryExecutor) {
+  // The caller's executor decides where the tasks run, never what is coded: serial, a pool, a pool
+  // whose callers are themselves its tasks (as regions encoded on the server's pool), and posts.
+  const Cloud in = random_cloud(200000, 9);
+  const auto codec = fovea({{"threads", "4"}, {"chunk_points", "16384"}});
+  const auto ref = encode(*codec, in, {0, serial_for()});
+  WorkerPool pool(2);
+  EXPECT_EQ(encode(*codec, in, {0, pool.executor()}), ref) << "pool";
+  EXPECT_EQ(encode(*codec, in), ref) << "shared pool";
+  std::vector<std::vector<std::uint8_t>> nested(3);
+  pool.parallel_for(3, [&](std::size_t k) { nested[k] = encode(*codec, in, {0, pool.executor()}); });
+  for (const auto& b : nested) EXPECT_EQ(b, ref) << "nested on the same pool";
+  std::mutex m;
+  std::vector<std::thread> posted;
+  const ParallelFor on_threads = parallel_for_on(
+      [&](std::function<void()> task) {
+        std::lock_guard lk(m);
+        posted.emplace_back(std::move(task));
+      },
+      2);
+  EXPECT_EQ(encode(*codec, in, {0, on_threads}), ref) << "posted";
+  for (auto& t : posted) t.join();
+  EXPECT_FALSE(posted.empty());
+  DecodeLimits limits{20'000'000, 4, serial_for()};
+  const DecodeResult serial = decode(ref, limits);
+  limits.parallel = pool.executor();
+  const DecodeResult pooled = decode(ref, limits);
+  ASSERT_TRUE(serial.ok && pooled.ok) << serial.error << pooled.error;
+  ASSERT_EQ(serial.points.size(), pooled.points.size());
+  for (std::size_t i = 0; i < serial.points.size(); ++i) ASSERT_TRUE(serial.points[i] == pooled.points[i]) << i;
 }
 
 TEST(FoveaCodec, ManySmallChunksRoundTrip) {

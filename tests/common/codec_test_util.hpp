@@ -2,8 +2,6 @@
 // Helpers shared by the codec tests: synthetic clouds, a nearest-point distance check for codecs
 // that reorder points, and re-sealing an envelope after tampering with its payload (to reach the
 // payload decoder past the checksum, as a hostile sender could).
-#include <zlib.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -11,6 +9,7 @@
 #include <random>
 #include <vector>
 
+#include "fovea/common/bytes.hpp"
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/point.hpp"
 
@@ -67,9 +66,8 @@ inline void reseal(std::vector<std::uint8_t>& bytes) {
   if (bytes.size() < kEnvelopeSize) return;
   const std::uint32_t size = static_cast<std::uint32_t>(bytes.size() - kEnvelopeSize);
   for (int i = 0; i < 4; ++i) bytes[12 + i] = static_cast<std::uint8_t>(size >> (8 * i));
-  uLong c = crc32(0L, Z_NULL, 0);
-  c = crc32(c, bytes.data(), 16);
-  c = crc32(c, bytes.data() + kEnvelopeSize, static_cast<uInt>(size));
+  const std::span<const std::uint8_t> all(bytes);
+  const std::uint32_t c = fovea::bytes::crc32(all.subspan(kEnvelopeSize), fovea::bytes::crc32(all.first(16)));
   for (int i = 0; i < 4; ++i) bytes[16 + i] = static_cast<std::uint8_t>(c >> (8 * i));
 }
 

@@ -18,12 +18,16 @@ find_package(draco REQUIRED)
 find_package(Threads REQUIRED)
 
 set(CODEC_SOURCES
+  ${FOVEA_ROOT}/common/src/bytes.cpp
+  ${FOVEA_ROOT}/common/src/parallel.cpp
   ${FOVEA_ROOT}/common/src/codec/codec.cpp
   ${FOVEA_ROOT}/common/src/codec/raw_codec.cpp
   ${FOVEA_ROOT}/common/src/codec/pcl_octree_codec.cpp
   ${FOVEA_ROOT}/common/src/codec/draco_codec.cpp
   ${FOVEA_ROOT}/common/src/codec/entropy.cpp
-  ${FOVEA_ROOT}/common/src/codec/fovea_codec.cpp)
+  ${FOVEA_ROOT}/common/src/codec/fovea_settings.cpp
+  ${FOVEA_ROOT}/common/src/codec/fovea_encoder.cpp
+  ${FOVEA_ROOT}/common/src/codec/fovea_decoder.cpp)
 
 add_library(fovea_codec_fuzz STATIC ${CODEC_SOURCES})
 target_include_directories(fovea_codec_fuzz PUBLIC ${FOVEA_ROOT}/common/include)

@@ -1,7 +1,5 @@
 #include "fovea/common/codec/codec.hpp"
 
-#include <zlib.h>
-
 #include <cstring>
 
 #include "codec_internal.hpp"
@@ -13,43 +11,38 @@ namespace {
 
 constexpr std::uint8_t kMagic[4] = {'F', 'V', 'C', 'D'};
 
-void put_u32(std::uint8_t* p, std::uint32_t v) {
-  for (int i = 0; i < 4; ++i) p[i] = static_cast<std::uint8_t>(v >> (8 * i));
-}
-std::uint32_t get_u32(const std::uint8_t* p) {
-  return std::uint32_t(p[0]) | std::uint32_t(p[1]) << 8 | std::uint32_t(p[2]) << 16 | std::uint32_t(p[3]) << 24;
+/// The registry: every codec, once. A new codec adds its file and one row here (see README).
+constexpr detail::CodecEntry kCodecs[] = {
+    {CodecId::raw, "raw", detail::make_raw, detail::decode_raw},
+    {CodecId::pcl_octree, "pcl_octree", detail::make_pcl_octree, detail::decode_pcl_octree},
+    {CodecId::draco, "draco", detail::make_draco, detail::decode_draco},
+    {CodecId::fovea, "fovea", detail::make_fovea, detail::decode_fovea},
+};
+
+const detail::CodecEntry* find(std::uint8_t id) {
+  for (const auto& e : kCodecs)
+    if (static_cast<std::uint8_t>(e.id) == id) return &e;
+  return nullptr;
 }
 
 std::uint32_t checksum(std::span<const std::uint8_t> head16, std::span<const std::uint8_t> payload) {
-  uLong c = crc32(0L, Z_NULL, 0);
-  c = crc32(c, head16.data(), static_cast<uInt>(head16.size()));
-  // zlib takes uInt lengths; feed large payloads in pieces.
-  for (std::size_t off = 0; off < payload.size();) {
-    const std::size_t n = std::min<std::size_t>(payload.size() - off, 1u << 30);
-    c = crc32(c, payload.data() + off, static_cast<uInt>(n));
-    off += n;
-  }
-  return static_cast<std::uint32_t>(c);
+  return bytes::crc32(payload, bytes::crc32(head16));
 }
 
 }  // namespace
 
 const char* to_string(CodecId id) {
-  switch (id) {
-    case CodecId::raw: return "raw";
-    case CodecId::pcl_octree: return "pcl_octree";
-    case CodecId::draco: return "draco";
-    case CodecId::fovea: return "fovea";
-  }
-  return "unknown";
+  const detail::CodecEntry* e = find(static_cast<std::uint8_t>(id));
+  return e ? e->name : "unknown";
 }
 
 std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& where) {
-  if (spec.name == "raw") return detail::make_raw(spec.params, where);
-  if (spec.name == "pcl_octree") return detail::make_pcl_octree(spec.params, where);
-  if (spec.name == "draco") return detail::make_draco(spec.params, where);
-  if (spec.name == "fovea") return detail::make_fovea(spec.params, where);
-  throw_input_error(where, "unknown codec '" + spec.name + "' (known: raw, pcl_octree, draco, fovea)");
+  std::string known;
+  for (const auto& e : kCodecs) {
+    if (spec.name == e.name) return e.make(spec.params, where);
+    known += (known.empty() ? "" : ", ") + std::string(e.name);
+  }
+  throw_input_error(where, "unknown codec '" + spec.name + "' (known: " + known + ")");
 }
 
 std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> cloud, const EncodeContext& ctx) {
@@ -58,14 +51,18 @@ std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> clou
   if (!cloud.empty()) codec.append_payload(cloud, ctx, out);
   const std::size_t payload = out.size() - kEnvelopeSize;
   if (payload > UINT32_MAX) throw std::length_error("encode: payload larger than 4 GiB");
-  std::memcpy(out.data(), kMagic, 4);
-  out[4] = kEnvelopeVersion;
-  out[5] = static_cast<std::uint8_t>(codec.id());
-  out[6] = codec.payload_version();
-  out[7] = 0;
-  put_u32(out.data() + 8, static_cast<std::uint32_t>(cloud.size()));
-  put_u32(out.data() + 12, static_cast<std::uint32_t>(payload));
-  put_u32(out.data() + 16, checksum({out.data(), 16}, {out.data() + kEnvelopeSize, payload}));
+  std::vector<std::uint8_t> head;
+  head.reserve(kEnvelopeSize);
+  bytes::ByteWriter w(head);
+  w.bytes(kMagic);
+  w.u8(kEnvelopeVersion);
+  w.u8(static_cast<std::uint8_t>(codec.id()));
+  w.u8(codec.payload_version());
+  w.u8(0);  // flags
+  w.u32(static_cast<std::uint32_t>(cloud.size()));
+  w.u32(static_cast<std::uint32_t>(payload));
+  w.u32(checksum(head, {out.data() + kEnvelopeSize, payload}));
+  std::memcpy(out.data(), head.data(), kEnvelopeSize);
   return out;
 }
 
@@ -90,9 +87,9 @@ void decode_into(std::span<const std::uint8_t> bytes, DecodeResult& r, const Dec
   if (bytes[4] != kEnvelopeVersion)
     return fail("unsupported envelope version " + std::to_string(bytes[4]) + " (expected " +
                 std::to_string(kEnvelopeVersion) + ")");
+  fovea::bytes::ByteReader head(bytes.subspan(8, 12));  // count, size, CRC
   const std::uint8_t id = bytes[5], version = bytes[6];
-  const std::uint32_t count = get_u32(bytes.data() + 8);
-  const std::uint32_t size = get_u32(bytes.data() + 12);
+  const std::uint32_t count = head.u32(), size = head.u32(), crc = head.u32();
   if (bytes[7] != 0) return fail("unknown flags " + std::to_string(bytes[7]));
   if (count > limits.max_points)
     return fail("claims " + std::to_string(count) + " points, more than the limit of " +
@@ -101,21 +98,15 @@ void decode_into(std::span<const std::uint8_t> bytes, DecodeResult& r, const Dec
     return fail("payload size " + std::to_string(size) + " does not match the " +
                 std::to_string(bytes.size() - kEnvelopeSize) + " bytes that follow the header");
   const auto payload = bytes.subspan(kEnvelopeSize);
-  if (checksum(bytes.first(16), payload) != get_u32(bytes.data() + 16)) return fail("checksum mismatch (corrupt data)");
+  if (checksum(bytes.first(16), payload) != crc) return fail("checksum mismatch (corrupt data)");
 
   r.codec = static_cast<CodecId>(id);
   std::string err;
   if (count == 0) {
     if (size != 0) err = "empty cloud with a non-empty payload";
     r.points.clear();
-  } else if (id == static_cast<std::uint8_t>(CodecId::raw)) {
-    err = detail::decode_raw(payload, version, count, r.points);
-  } else if (id == static_cast<std::uint8_t>(CodecId::pcl_octree)) {
-    err = detail::decode_pcl_octree(payload, version, count, r.points);
-  } else if (id == static_cast<std::uint8_t>(CodecId::draco)) {
-    err = detail::decode_draco(payload, version, count, r.points);
-  } else if (id == static_cast<std::uint8_t>(CodecId::fovea)) {
-    err = detail::decode_fovea(payload, version, count, limits, r.points);
+  } else if (const detail::CodecEntry* e = find(id)) {
+    err = e->decode(payload, version, count, limits, r.points);
   } else {
     return fail("unknown codec id " + std::to_string(id));
   }

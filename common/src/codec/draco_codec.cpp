@@ -149,7 +149,7 @@ std::unique_ptr<Codec> make_draco(const Params& params, const std::string& where
 }
 
 std::string decode_draco(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count,
-                         Cloud& out) {
+                         const DecodeLimits&, Cloud& out) {
   if (version != 1) return "unsupported version " + std::to_string(version);
   if (payload.size() < 2) return "truncated";
   const int bits = payload[0];

@@ -32,7 +32,8 @@
 #include <string>
 #include <vector>
 
-#include "byte_io.hpp"
+#include "codec_internal.hpp"
+#include "scratch_buffer.hpp"
 
 namespace fovea::codec::detail {
 

@@ -1,10 +1,8 @@
 #pragma once
-// 3-D Morton (Z-order) codes of up to 21 bits an axis, and an LSD radix sort of 64-bit keys.
+// 3-D Morton (Z-order) codes of up to 21 bits an axis (the radix sort is in radix_sort.hpp).
 // Bit 3k of a code is bit k of x, 3k+1 of y, 3k+2 of z, so the child index of an octree node at
 // any level is (x & 1) | (y & 1) << 1 | (z & 1) << 2 of the coordinates at that level.
-#include <array>
 #include <cstdint>
-#include <vector>
 #if defined(__x86_64__)
 #include <cpuid.h>
 #include <immintrin.h>
@@ -78,46 +76,6 @@ inline bool pdep_is_fast() {
 #else
   return false;
 #endif
-}
-
-/// Stable LSD radix sort of `items` by bits [lo, hi) of key(item) (11-bit digits); `tmp` is
-/// scratch. Digits in which every key agrees are skipped. The sorted items end up in `items`.
-template <class T, class Key>
-void radix_sort_bits(std::vector<T>& items, std::vector<T>& tmp, int lo, int hi, Key key) {
-  constexpr int kBits = 11, kBuckets = 1 << kBits;
-  const std::size_t n = items.size();
-  if (n < 2 || hi <= lo) return;
-  const int passes = (hi - lo + kBits - 1) / kBits;
-  std::vector<std::array<std::uint32_t, kBuckets>> hist(static_cast<std::size_t>(passes));
-  std::array<std::uint64_t, 8> masks{};
-  for (int p = 0; p < passes; ++p) {
-    hist[p].fill(0);
-    masks[p] = (std::uint64_t{1} << std::min(kBits, hi - (lo + p * kBits))) - 1;
-  }
-  for (const T& it : items) {
-    const std::uint64_t k = key(it) >> lo;
-    for (int p = 0; p < passes; ++p) ++hist[p][(k >> (p * kBits)) & masks[p]];
-  }
-  tmp.resize(n);
-  for (int p = 0; p < passes; ++p) {
-    const int shift = lo + p * kBits;
-    const std::uint64_t mask = masks[p];
-    auto& h = hist[p];
-    bool trivial = false;
-    for (std::uint32_t c : h)
-      if (c == n) trivial = true;
-    if (trivial) continue;
-    std::uint32_t sum = 0;
-    for (auto& c : h) {
-      const std::uint32_t v = c;
-      c = sum;
-      sum += v;
-    }
-    const T* src = items.data();
-    T* dst = tmp.data();
-    for (std::size_t i = 0; i < n; ++i) dst[h[(key(src[i]) >> shift) & mask]++] = src[i];
-    items.swap(tmp);
-  }
 }
 
 }  // namespace fovea::codec::detail

@@ -150,7 +150,7 @@ std::unique_ptr<Codec> make_pcl_octree(const Params& params, const std::string& 
 }
 
 std::string decode_pcl_octree(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count,
-                              Cloud& out) {
+                              const DecodeLimits&, Cloud& out) {
   if (version != 1) return "unsupported version " + std::to_string(version);
   try {
     std::istringstream in(std::string(reinterpret_cast<const char*>(payload.data()), payload.size()));

@@ -40,7 +40,8 @@ std::unique_ptr<Codec> make_raw(const Params& params, const std::string& where) 
   return std::make_unique<RawCodec>();
 }
 
-std::string decode_raw(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count, Cloud& out) {
+std::string decode_raw(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count,
+                       const DecodeLimits&, Cloud& out) {
   if (version != 1) return "unsupported version " + std::to_string(version);
   if (payload.size() != std::size_t{count} * kBytesPerPoint)
     return "size " + std::to_string(payload.size()) + " is not " + std::to_string(count) + " points of " +

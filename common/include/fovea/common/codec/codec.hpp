@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "fovea/common/foveation.hpp"
+#include "fovea/common/parallel.hpp"
 #include "fovea/common/point.hpp"
 
 namespace fovea::codec {
@@ -36,12 +37,18 @@ struct EncodeContext {
   /// The region's sampling voxel size, metres; 0 for an unsampled region (the fovea). `fovea` derives
   /// its geometry step from it: max(step_m, voxel_size_m / voxel_divisor).
   double voxel_size_m = 0;
+  /// Where the codec runs its tasks (`fovea`: the sort shares and the chunks, at most its `threads`
+  /// setting at a time). Empty: the process-wide shared pool (fovea/common/parallel.hpp). A caller
+  /// that encodes several regions at once on its own pool passes that pool here (parallel_for_on),
+  /// so the codec adds no threads of its own.
+  ParallelFor parallel = {};
 };
 
 /// What a decoder may spend on one buffer.
 struct DecodeLimits {
   std::uint32_t max_points = 20'000'000;  ///< refuse buffers that claim more points
-  unsigned threads = 1;                   ///< worker threads a codec may use (fovea: one per chunk); 0 = all cores
+  unsigned threads = 1;                   ///< tasks a codec may run at once (fovea: one per chunk); 0 = all cores
+  ParallelFor parallel = {};              ///< where they run; empty: the shared pool (as EncodeContext)
 };
 
 /// Result of decoding: ok, or an error saying what is wrong with the bytes.
