@@ -79,8 +79,9 @@ class Codec {
   }
 };
 
-/// Builds a codec from a spec: `raw`, `pcl_octree` (FREF), `draco` or `fovea` (settings documented in
-/// common/src/codec/<name>_codec.cpp and NOTES/README). Throws InputError naming `where` for an
+/// Builds a codec from a spec: any name of the registry (kCodecs in common/src/codec/codec.cpp): `raw`,
+/// `pcl_octree` (FREF), `draco` or `fovea` (settings documented in common/src/codec/<name>_codec.cpp,
+/// fovea_settings.hpp and docs/CODEC.md). Throws InputError naming `where` for an
 /// unknown codec or setting.
 std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& where);
 
