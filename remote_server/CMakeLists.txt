@@ -4,7 +4,9 @@ add_library(fovea_server_core STATIC
   src/config.cpp
   src/map_source.cpp
   src/net/server.cpp
+  src/gaze/embree_util.cpp
   src/gaze/raycaster.cpp
+  src/gaze/live_raycaster.cpp
   src/robot/simulated_panda.cpp
   src/robot/arbiter.cpp
   src/capture/frame.cpp

@@ -36,6 +36,7 @@ target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 
 fovea_add_test(server_tests
   remote_server/gaze/raycaster_test.cpp
+  remote_server/gaze/live_raycaster_test.cpp
   remote_server/oneshot_test.cpp
   remote_server/config_test.cpp
   remote_server/robot/simulated_panda_test.cpp
@@ -146,4 +147,7 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_fusion bench/fusion_bench.cpp)
   fovea_target_options(bench_fusion)
   target_link_libraries(bench_fusion PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
+  add_executable(bench_raycaster bench/raycaster_bench.cpp)
+  fovea_target_options(bench_raycaster)
+  target_link_libraries(bench_raycaster PRIVATE fovea_server_core benchmark::benchmark)
 endif()

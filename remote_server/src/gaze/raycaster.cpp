@@ -7,7 +7,7 @@
 // span, so surfel_id is always an input index; size() counts the discs actually in the scene.
 #include "fovea/server/gaze/raycaster.hpp"
 
-#include <embree3/rtcore.h>
+#include "embree_util.hpp"
 
 #include <cmath>
 #include <stdexcept>
@@ -17,34 +17,9 @@
 namespace fovea::server {
 namespace {
 
-struct DeviceDeleter {
-  void operator()(RTCDeviceTy* d) const { rtcReleaseDevice(d); }
-};
-struct SceneDeleter {
-  void operator()(RTCSceneTy* s) const { rtcReleaseScene(s); }
-};
-struct GeometryDeleter {
-  void operator()(RTCGeometryTy* g) const { rtcReleaseGeometry(g); }
-};
-using DevicePtr = std::unique_ptr<RTCDeviceTy, DeviceDeleter>;
-using ScenePtr = std::unique_ptr<RTCSceneTy, SceneDeleter>;
-using GeometryPtr = std::unique_ptr<RTCGeometryTy, GeometryDeleter>;
-
-// Embree reports errors per thread, synchronously, on the thread that made the failing call.
-thread_local std::string embree_error_message;
-
-void on_embree_error(void* /*user*/, RTCError /*code*/, const char* str) {
-  embree_error_message = str ? str : "unknown error";
-}
-
-/// Throws std::runtime_error carrying Embree's message if the last call on this thread failed.
-void check(RTCDevice device, const char* what) {
-  if (const RTCError code = rtcGetDeviceError(device); code != RTC_ERROR_NONE) {
-    throw std::runtime_error(std::string("Embree ") + what + " failed (code " +
-                             std::to_string(static_cast<int>(code)) +
-                             "): " + embree_error_message);
-  }
-}
+using embree::check;
+using embree::GeometryPtr;
+using embree::ScenePtr;
 
 /// Disc in Embree's buffer layout, with the index it had in the caller's input.
 struct EmbreeDisc {
@@ -56,7 +31,7 @@ struct EmbreeDisc {
 }  // namespace
 
 struct GazeRaycaster::Impl {
-  DevicePtr device;
+  embree::DevicePtr device;
   ScenePtr scene;
   std::vector<std::uint32_t> ids;  ///< primID → input index
 
@@ -96,12 +71,7 @@ struct GazeRaycaster::Impl {
 };
 
 GazeRaycaster::GazeRaycaster() : impl_(std::make_unique<Impl>()) {
-  impl_->device.reset(rtcNewDevice(nullptr));
-  if (!impl_->device) {
-    throw std::runtime_error("Embree rtcNewDevice failed (code " +
-                             std::to_string(static_cast<int>(rtcGetDeviceError(nullptr))) + ")");
-  }
-  rtcSetDeviceErrorFunction(impl_->device.get(), on_embree_error, nullptr);
+  impl_->device = embree::new_device();
   build({});
 }
 
@@ -112,11 +82,7 @@ void GazeRaycaster::build(std::span<const Disc> discs) {
   valid.reserve(discs.size());
   for (std::size_t i = 0; i < discs.size(); ++i) {
     const Disc& d = discs[i];
-    const float n2 = d.normal.squaredNorm();
-    if (!d.center.allFinite() || !std::isfinite(n2) || n2 <= 0.f || !std::isfinite(d.radius_m) ||
-        d.radius_m <= 0.f) {
-      continue;
-    }
+    if (!embree::valid_disc(d.center.data(), d.normal.data(), d.radius_m)) continue;
     valid.push_back({d.center.x(), d.center.y(), d.center.z(), d.radius_m, d.normal.x(),
                      d.normal.y(), d.normal.z(), static_cast<std::uint32_t>(i)});
   }
@@ -143,33 +109,19 @@ void GazeRaycaster::build_facing(std::span<const Point> cloud, const Eigen::Vect
   impl_->commit(valid);
 }
 
-std::optional<GazeHit> GazeRaycaster::cast(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
-                                           double max_distance_m) const {
-  const double dir_len = dir.norm();
-  if (!eye.allFinite() || !std::isfinite(dir_len) || dir_len <= 0.0 || !(max_distance_m > 0.0)) {
-    return std::nullopt;
-  }
-  const Eigen::Vector3d unit = dir / dir_len;  // t is then in metres
-
+std::optional<GazeHit> GazeRaycaster::cast_ray(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
+                                               double max_distance_m) const {
+  Eigen::Vector3d unit;
+  auto rh = embree::make_ray(eye, dir, max_distance_m, unit);
+  if (!rh) return std::nullopt;
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
-  RTCRayHit rh{};
-  rh.ray.org_x = static_cast<float>(eye.x());
-  rh.ray.org_y = static_cast<float>(eye.y());
-  rh.ray.org_z = static_cast<float>(eye.z());
-  rh.ray.dir_x = static_cast<float>(unit.x());
-  rh.ray.dir_y = static_cast<float>(unit.y());
-  rh.ray.dir_z = static_cast<float>(unit.z());
-  rh.ray.tnear = 1e-6f;  // metres: excludes t = 0 (a disc through the eye)
-  rh.ray.tfar = static_cast<float>(max_distance_m);
-  rh.ray.mask = 0xFFFFFFFFu;
-  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-  rtcIntersect1(impl_->scene.get(), &context, &rh);
-  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return std::nullopt;
+  rtcIntersect1(impl_->scene.get(), &context, &*rh);
+  if (rh->hit.geomID == RTC_INVALID_GEOMETRY_ID) return std::nullopt;
 
-  const double t = rh.ray.tfar;
-  return GazeHit{eye + t * unit, t, impl_->ids[rh.hit.primID]};
+  const double t = rh->ray.tfar;
+  const std::uint32_t id = impl_->ids[rh->hit.primID];
+  return GazeHit{eye + t * unit, t, id, id};
 }
 
 std::size_t GazeRaycaster::size() const { return impl_->ids.size(); }

@@ -9,14 +9,16 @@
 
 namespace fovea::server {
 
-class GazeRaycaster;
+class GazeCaster;
 
 struct MapSnapshot {
   Cloud points;                          ///< map frame O, metres
   std::int64_t capture_time_ns = 0;      ///< system clock of the newest data in it (0 = static map)
   Eigen::Isometry3d camera = Eigen::Isometry3d::Identity();  ///< ᴼP of the newest frame
   std::uint64_t version = 0;
-  std::shared_ptr<const GazeRaycaster> raycaster;  ///< in step with `points` (may be null)
+  /// The gaze ray caster of `points` (may be null): a one-time build for a static map, the live
+  /// caster's view of the same frame for the fused map.
+  std::shared_ptr<const GazeCaster> raycaster;
   Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero(), bounds_max = Eigen::Vector3f::Zero();  ///< of `points`
   float read_ms = 0;    ///< reading the newest frame from its source (0 = static map)
   float fusion_ms = 0;  ///< tracking + fusing it + taking this snapshot (0 = static map)

@@ -36,14 +36,40 @@ struct DiscChanges {
 struct GazeHit {
   Eigen::Vector3d point;      ///< hit G, map frame, metres
   double distance_m;          ///< |H − G|
-  std::uint32_t surfel_id;    ///< index of the disc that was hit
+  /// The disc that was hit. GazeRaycaster: its index in the span given to build()/build_facing().
+  /// A LiveRaycaster view: its DiscChanges key truncated to 32 bits (use `key` for the full key).
+  std::uint32_t surfel_id;
+  /// GazeRaycaster: the same index as surfel_id. A LiveRaycaster view: the disc's DiscChanges key.
+  std::uint64_t key;
 };
 
-/// Not thread-safe for build(); cast() may be called from several threads once built.
-class GazeRaycaster {
+/// What a map snapshot casts the gaze ray into: a one-time build (GazeRaycaster) or one committed
+/// view of the incrementally updated live caster (LiveRaycaster, live_raycaster.hpp). Once
+/// published (held as const) cast() and size() may be called from any number of threads.
+class GazeCaster {
+ public:
+  virtual ~GazeCaster() = default;
+
+  /// Nearest hit along eye + t·dir, t in (0, max_distance_m]; nullopt when nothing is hit or
+  /// dir is zero.
+  std::optional<GazeHit> cast(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
+                              double max_distance_m = 1e4) const {
+    return cast_ray(eye, dir, max_distance_m);
+  }
+  /// Discs in the scene (invalid discs given to a build or commit are not).
+  virtual std::size_t size() const = 0;
+
+ protected:
+  virtual std::optional<GazeHit> cast_ray(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
+                                          double max_distance_m) const = 0;
+};
+
+/// One-time build of a whole disc set. Not thread-safe for build(); cast() may be called from
+/// several threads once built.
+class GazeRaycaster final : public GazeCaster {
  public:
   GazeRaycaster();
-  ~GazeRaycaster();
+  ~GazeRaycaster() override;
   GazeRaycaster(const GazeRaycaster&) = delete;
   GazeRaycaster& operator=(const GazeRaycaster&) = delete;
 
@@ -54,14 +80,12 @@ class GazeRaycaster {
   /// the eye (normal = unit(eye − p)), which is how a static map is ray cast in one-shot mode.
   void build_facing(std::span<const Point> cloud, const Eigen::Vector3d& eye, float radius_m);
 
-  /// Nearest hit along eye + t·dir, t in (0, max_distance_m]; nullopt when nothing is hit or
-  /// dir is zero.
-  std::optional<GazeHit> cast(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
-                              double max_distance_m = 1e4) const;
-
-  std::size_t size() const;
+  std::size_t size() const override;
 
  private:
+  std::optional<GazeHit> cast_ray(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
+                                  double max_distance_m) const override;
+
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

@@ -1,0 +1,69 @@
+#pragma once
+// Incrementally updated gaze ray caster for the live map: it follows a keyed disc set through
+// DiscChanges commits and publishes, per commit, an immutable view (a GazeCaster) that any number
+// of threads cast against while the next commit is built. Readers never block and never see a
+// half-applied commit.
+//
+// Structure (Embree behind a pimpl): the discs are binned into cubic cells of `block_size_m`; each
+// non-empty cell (block) has an Embree scene of its own (oriented disc points), rebuilt only in a
+// commit that changed one of its discs; a view is a top-level scene of one instance per block,
+// built per commit (cheap: a few thousand instances). Block scenes are immutable once built and
+// shared by reference counting, so a view keeps the blocks it was built from alive, however many
+// commits follow.
+//
+// GazeHit of a view: `key` is the disc's DiscChanges key, `surfel_id` that key truncated to 32 bits.
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+
+#include "fovea/server/gaze/raycaster.hpp"
+
+namespace fovea::server {
+
+struct LiveRaycasterConfig {
+  float block_size_m = 0.5f;  ///< edge of a block's cubic cell (metres, > 0)
+  /// Embree build quality of a block scene: false = LOW (Morton builder, fastest build), true =
+  /// MEDIUM (binned SAH, faster rays).
+  bool medium_quality_blocks = false;
+};
+
+/// What the last commit did: counts and wall times (milliseconds).
+struct LiveCommitStats {
+  std::size_t removed = 0, upserted = 0;
+  std::size_t blocks = 0;          ///< non-empty blocks in the view
+  std::size_t blocks_rebuilt = 0;  ///< block scenes built in this commit
+  std::size_t discs_rebuilt = 0;   ///< discs in them
+  std::size_t discs = 0;           ///< discs in the view
+  double apply_ms = 0, blocks_ms = 0, top_ms = 0, total_ms = 0;
+};
+
+/// Not thread-safe itself: one thread commits. The views it returns are (see GazeCaster).
+class LiveRaycaster {
+ public:
+  /// Throws std::invalid_argument for a block size that is not finite and > 0.
+  explicit LiveRaycaster(LiveRaycasterConfig config = {});
+  ~LiveRaycaster();
+  LiveRaycaster(const LiveRaycaster&) = delete;
+  LiveRaycaster& operator=(const LiveRaycaster&) = delete;
+
+  /// Applies one commit's changes and returns the view of the disc set after them (also view()).
+  /// Removals apply before upserts. An upserted disc that Embree cannot take (non-finite centre,
+  /// zero or non-finite normal, radius not > 0) keeps its key in the set but is not in the scene
+  /// (its later removal is valid). Throws std::invalid_argument, with the set unchanged, when a
+  /// removed key is not in the set, a key appears twice in `changes`, or a key is one of the two
+  /// reserved values 2^64 − 1 and 2^64 − 2; std::runtime_error when Embree fails (the caster is then
+  /// unusable).
+  std::shared_ptr<const GazeCaster> commit(const DiscChanges& changes);
+
+  /// The last committed view (a view that never hits before the first commit).
+  std::shared_ptr<const GazeCaster> view() const;
+  /// Keys in the set (including those whose disc is not in the scene).
+  std::size_t keys() const;
+  const LiveCommitStats& last_commit() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace fovea::server
