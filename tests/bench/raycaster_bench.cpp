@@ -153,20 +153,20 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 }
 
 /// Args: discs, changes per frame, patch (0 = spread over the view, 1 = patch), block size (mm),
-/// medium-quality blocks (0/1).
+/// grid cells along a block's edge.
 void BM_LiveCommit(benchmark::State& state) {
   Room room(static_cast<std::size_t>(state.range(0)));
   const auto changes = static_cast<std::size_t>(state.range(1));
   const bool patch = state.range(2) != 0;
   LiveRaycasterConfig config;
   config.block_size_m = static_cast<float>(state.range(3)) * 1e-3f;
-  config.medium_quality_blocks = state.range(4) != 0;
+  config.cells_per_block = static_cast<int>(state.range(4));
   LiveRaycaster live(config);
   const auto t_initial = std::chrono::steady_clock::now();
   live.commit(room.everything());
   state.counters["initial_ms"] = ms_since(t_initial);
   state.counters["blocks"] = static_cast<double>(live.last_commit().blocks);
-  double blocks_rebuilt = 0, discs_rebuilt = 0, apply = 0, build = 0, top = 0, worst = 0;
+  double blocks_rebuilt = 0, discs_rebuilt = 0, validate = 0, apply = 0, build = 0, top = 0, worst = 0;
   for (auto _ : state) {
     const DiscChanges c = room.frame(changes, patch);
     const auto t0 = std::chrono::steady_clock::now();
@@ -177,27 +177,29 @@ void BM_LiveCommit(benchmark::State& state) {
     const auto& st = live.last_commit();
     blocks_rebuilt += static_cast<double>(st.blocks_rebuilt);
     discs_rebuilt += static_cast<double>(st.discs_rebuilt);
-    apply += st.apply_ms, build += st.blocks_ms, top += st.top_ms;
+    validate += st.validate_ms, apply += st.apply_ms, build += st.blocks_ms, top += st.top_ms;
     worst = std::max(worst, ms);
   }
   const double n = static_cast<double>(state.iterations());
   state.counters["blocks_rebuilt"] = blocks_rebuilt / n;
   state.counters["discs_rebuilt"] = discs_rebuilt / n;
+  state.counters["validate_ms"] = validate / n;
   state.counters["apply_ms"] = apply / n;
   state.counters["build_ms"] = build / n;
   state.counters["top_ms"] = top / n;
   state.counters["max_ms"] = worst;
 }
-// Per-frame changes at 200 k and 1 M discs (0.5 m blocks, LOW quality: the defaults).
+// Per-frame changes at 200 k and 1 M discs (0.5 m blocks of 16³ cells: the defaults).
 BENCHMARK(BM_LiveCommit)
-    ->ArgNames({"discs", "changes", "patch", "block_mm", "medium"})
-    ->ArgsProduct({{200'000, 1'000'000}, {2'000, 20'000, 100'000}, {0, 1}, {500}, {0}})
+    ->ArgNames({"discs", "changes", "patch", "block_mm", "cells"})
+    ->ArgsProduct({{200'000, 1'000'000}, {2'000, 20'000, 100'000}, {0, 1}, {500}, {16}})
     ->Iterations(30)->UseManualTime()->Unit(benchmark::kMillisecond);
-// Block size and build quality at 1 M discs, 20 k changes over the view.
+// Block size and grid resolution at 1 M discs, 20 k changes over the view.
 BENCHMARK(BM_LiveCommit)
-    ->ArgNames({"discs", "changes", "patch", "block_mm", "medium"})
-    ->ArgsProduct({{1'000'000}, {20'000}, {0}, {250, 1000}, {0}})
-    ->Args({1'000'000, 20'000, 0, 500, 1})
+    ->ArgNames({"discs", "changes", "patch", "block_mm", "cells"})
+    ->ArgsProduct({{1'000'000}, {20'000}, {0}, {250, 1000}, {16}})
+    ->Args({1'000'000, 20'000, 0, 500, 8})
+    ->Args({1'000'000, 20'000, 0, 500, 32})
     ->Iterations(30)->UseManualTime()->Unit(benchmark::kMillisecond);
 
 void BM_FullRebuild(benchmark::State& state) {

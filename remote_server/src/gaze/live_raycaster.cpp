@@ -14,14 +14,19 @@
 #include "fovea/server/gaze/live_raycaster.hpp"
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <new>
 #include <limits>
 #include <stdexcept>
 #include <string>
 #include <unordered_map>
 #include <vector>
+
+#include <sys/mman.h>
 
 #include "embree_util.hpp"
 
@@ -58,8 +63,8 @@ class KeyTable {
 
   /// Room for `extra` more inserts without a rehash (load ≤ 0.7 counting tombstones).
   void reserve(std::size_t extra) {
-    if ((size_ + tombs_ + extra) * 10 <= entries_.size() * 7) return;
-    std::size_t cap = entries_.size();
+    if ((size_ + tombs_ + extra) * 10 <= capacity_ * 7) return;
+    std::size_t cap = capacity_;
     while ((size_ + extra) * 2 > cap) cap *= 2;  // load ≤ 0.5 right after a rehash
     rehash(cap);
   }
@@ -82,6 +87,7 @@ class KeyTable {
       }
     }
   }
+  void prefetch_at(std::size_t i) const { __builtin_prefetch(&entries_[i], 1); }
   void erase_at(std::size_t i) {
     entries_[i].key = kTombKey;
     --size_;
@@ -92,28 +98,48 @@ class KeyTable {
  private:
   std::size_t home(std::uint64_t key) const { return static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> shift_); }
   void rehash(std::size_t cap) {
-    std::vector<Entry> old = std::move(entries_);
-    entries_.assign(cap, Entry{kEmptyKey, 0, 0});
+    EntryArray old = std::move(entries_);
+    const std::size_t old_cap = capacity_;
+    entries_ = allocate(cap);
+    capacity_ = cap;
+    for (std::size_t i = 0; i < cap; ++i) entries_[i] = Entry{kEmptyKey, 0, 0};
     mask_ = cap - 1;
     shift_ = 64 - static_cast<unsigned>(std::countr_zero(cap));
     size_ = tombs_ = 0;
-    for (const Entry& e : old)
-      if (e.key != kEmptyKey && e.key != kTombKey) insert(e.key, e.block, e.slot);
+    for (std::size_t i = 0; i < old_cap; ++i)
+      if (old[i].key != kEmptyKey && old[i].key != kTombKey) insert(old[i].key, old[i].block, old[i].slot);
+  }
+  struct Free {
+    void operator()(Entry* p) const { std::free(p); }
+  };
+  using EntryArray = std::unique_ptr<Entry[], Free>;
+  /// Large tables on transparent huge pages: the lookups are random, and with 4 KiB pages nearly
+  /// each one also misses the TLB.
+  static EntryArray allocate(std::size_t n) {
+    constexpr std::size_t kHuge = std::size_t{2} << 20;
+    const std::size_t bytes = (n * sizeof(Entry) + kHuge - 1) / kHuge * kHuge;
+    void* p = std::aligned_alloc(kHuge, bytes);
+    if (!p) throw std::bad_alloc();
+    ::madvise(p, bytes, MADV_HUGEPAGE);  // a hint: without it the table works the same, slower
+    return EntryArray(static_cast<Entry*>(p));
   }
 
-  std::vector<Entry> entries_;
-  std::size_t mask_ = 0, size_ = 0, tombs_ = 0;
+  EntryArray entries_;
+  std::size_t capacity_ = 0, mask_ = 0, size_ = 0, tombs_ = 0;
   unsigned shift_ = 64;
 };
 
-/// One block's discs in Embree's buffer layout (slot i: keys[i], verts[4i..4i+3] = centre and
-/// radius, normals[3i..3i+2]).
+/// One block's discs (slot i: keys[i], verts[4i..4i+3] = centre and radius, normals[3i..3i+2]).
+/// A removed disc leaves a hole (key kEmptyKey) that the next disc added to the block fills, so
+/// that no other disc moves and the key table needs no update but the removed key's own.
 struct BlockData {
   std::vector<std::uint64_t> keys;
   std::vector<float> verts;
-  std::vector<float> normals;  ///< + one float of padding once built (Embree reads a float3 as 16 bytes)
+  std::vector<float> normals;
+  std::vector<std::uint32_t> holes;
 
-  std::size_t size() const { return keys.size(); }
+  std::size_t slots() const { return keys.size(); }
+  std::size_t size() const { return keys.size() - holes.size(); }
   void set(std::size_t slot, std::uint64_t key, const Disc& d) {
     keys[slot] = key;
     float* v = &verts[4 * slot];
@@ -122,25 +148,22 @@ struct BlockData {
     n[0] = d.normal.x(), n[1] = d.normal.y(), n[2] = d.normal.z();
   }
   std::uint32_t append(std::uint64_t key, const Disc& d) {
-    keys.push_back(key);
-    verts.resize(verts.size() + 4);
-    normals.resize(normals.size() + 3);
-    set(keys.size() - 1, key, d);
-    return static_cast<std::uint32_t>(keys.size() - 1);
-  }
-  /// Moves the last slot into `slot` and drops the last; returns the key that moved (or kEmptyKey).
-  std::uint64_t remove(std::size_t slot) {
-    const std::size_t last = keys.size() - 1;
-    std::uint64_t moved = kEmptyKey;
-    if (slot != last) {
-      moved = keys[slot] = keys[last];
-      for (int k = 0; k < 4; ++k) verts[4 * slot + k] = verts[4 * last + k];
-      for (int k = 0; k < 3; ++k) normals[3 * slot + k] = normals[3 * last + k];
+    std::size_t slot;
+    if (!holes.empty()) {
+      slot = holes.back();
+      holes.pop_back();
+    } else {
+      slot = keys.size();
+      keys.push_back(key);
+      verts.resize(verts.size() + 4);
+      normals.resize(normals.size() + 3);
     }
-    keys.pop_back();
-    verts.resize(4 * last);
-    normals.resize(3 * last);
-    return moved;
+    set(slot, key, d);
+    return static_cast<std::uint32_t>(slot);
+  }
+  void remove(std::size_t slot) {
+    keys[slot] = kEmptyKey;
+    holes.push_back(static_cast<std::uint32_t>(slot));
   }
 };
 
@@ -148,14 +171,141 @@ struct Device {
   embree::DevicePtr handle;
 };
 
-/// Immutable once built: a block's discs, its Embree scene and the instance of it that top-level
-/// scenes attach.
+/// Immutable once built: a block's discs and a uniform grid over their bounding box (each disc
+/// listed in every cell its own box overlaps; compressed rows: cell c holds items[start[c] ..
+/// start[c + 1])). Building it is a counting sort, linear in the block's discs.
 struct BlockScene {
-  std::shared_ptr<const Device> device;
   BlockData data;
-  ScenePtr scene;
-  GeometryPtr instance;
+  Eigen::Vector3f lo, hi;  ///< bounding box of the discs (padded)
+  int res[3] = {1, 1, 1};
+  Eigen::Vector3f cell_inv;  ///< cells per metre along each axis
+  std::vector<std::uint32_t> start;
+  std::vector<std::uint32_t> items;
 };
+
+/// Half-extent of an oriented disc's bounding box along each axis: r·√(1 − n_a²) for unit n.
+Eigen::Vector3f disc_extent(const float* v, const float* n) {
+  const Eigen::Vector3f unit = Eigen::Vector3f(n[0], n[1], n[2]).normalized();
+  const Eigen::Vector3f e = (Eigen::Vector3f::Ones() - unit.cwiseAbs2()).cwiseMax(0.f).cwiseSqrt() * v[3];
+  return e + Eigen::Vector3f::Constant(1e-5f + 1e-4f * v[3]);  // conservative for rounding
+}
+
+std::shared_ptr<const BlockScene> build_grid(BlockData data, float cell_m) {
+  auto bs = std::make_shared<BlockScene>();
+  const std::size_t n = data.slots();
+  std::vector<Eigen::Vector3f> ext(n);
+  Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::infinity()), hi = -lo;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (data.keys[i] == kEmptyKey) continue;
+    const float* v = &data.verts[4 * i];
+    ext[i] = disc_extent(v, &data.normals[3 * i]);
+    const Eigen::Vector3f c(v[0], v[1], v[2]);
+    lo = lo.cwiseMin(c - ext[i]), hi = hi.cwiseMax(c + ext[i]);
+  }
+  bs->lo = lo, bs->hi = hi;
+  std::size_t cells = 1;
+  for (int a = 0; a < 3; ++a) {
+    const float extent = hi[a] - lo[a];
+    bs->res[a] = std::clamp(static_cast<int>(std::ceil(extent / cell_m)), 1, 64);
+    bs->cell_inv[a] = static_cast<float>(bs->res[a]) / std::max(extent, 1e-6f);
+    cells *= static_cast<std::size_t>(bs->res[a]);
+  }
+  auto index = [&](const Eigen::Vector3f& p, int a) {
+    return std::clamp(static_cast<int>((p[a] - lo[a]) * bs->cell_inv[a]), 0, bs->res[a] - 1);
+  };
+  std::vector<std::array<int, 6>> range(n);  // per disc: first and last cell along x, y, z
+  bs->start.assign(cells + 1, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    auto& r = range[i];
+    if (data.keys[i] == kEmptyKey) {
+      r = {0, -1, 0, -1, 0, -1};  // a hole: in no cell
+      continue;
+    }
+    const float* v = &data.verts[4 * i];
+    const Eigen::Vector3f c(v[0], v[1], v[2]);
+    for (int a = 0; a < 3; ++a) r[2 * a] = index(c - ext[i], a), r[2 * a + 1] = index(c + ext[i], a);
+    for (int z = r[4]; z <= r[5]; ++z)
+      for (int y = r[2]; y <= r[3]; ++y)
+        for (int x = r[0]; x <= r[1]; ++x) ++bs->start[(static_cast<std::size_t>(z) * bs->res[1] + y) * bs->res[0] + x + 1];
+  }
+  for (std::size_t c = 0; c < cells; ++c) bs->start[c + 1] += bs->start[c];
+  bs->items.resize(bs->start[cells]);
+  std::vector<std::uint32_t> fill(bs->start.begin(), bs->start.end() - 1);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto& r = range[i];
+    for (int z = r[4]; z <= r[5]; ++z)
+      for (int y = r[2]; y <= r[3]; ++y)
+        for (int x = r[0]; x <= r[1]; ++x)
+          bs->items[fill[(static_cast<std::size_t>(z) * bs->res[1] + y) * bs->res[0] + x]++] = static_cast<std::uint32_t>(i);
+  }
+  bs->data = std::move(data);
+  return bs;
+}
+
+/// Embree's oriented-disc test (two-sided; t = (c − o)·n / d·n, hit when |o + t·d − c| ≤ r) for a
+/// unit direction d; the nearest hit in (tnear, t_best] replaces t_best.
+inline bool hit_disc(const float* v, const float* n, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float tnear,
+                     float& t_best) {
+  const Eigen::Vector3f c0(v[0] - o.x(), v[1] - o.y(), v[2] - o.z());
+  const float dn = d.x() * n[0] + d.y() * n[1] + d.z() * n[2];
+  if (dn == 0.f) return false;
+  const float t = (c0.x() * n[0] + c0.y() * n[1] + c0.z() * n[2]) / dn;
+  if (!(t >= tnear && t <= t_best)) return false;
+  if ((c0 - t * d).squaredNorm() > v[3] * v[3]) return false;
+  t_best = t;
+  return true;
+}
+
+/// Walks the block's grid along the ray (3D DDA) from where it enters the box, testing each
+/// cell's discs, and stops once the nearest hit so far lies before the current cell's exit.
+/// Returns the slot of the nearest disc hit in (tnear, tfar] (tfar updated), or −1.
+std::int64_t intersect_block(const BlockScene& b, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float tnear,
+                             float& tfar) {
+  float t0 = tnear, t1 = tfar;
+  for (int a = 0; a < 3; ++a) {
+    const float inv = 1.f / d[a];  // ±inf on an axis the ray does not move along
+    float ta = (b.lo[a] - o[a]) * inv, tb = (b.hi[a] - o[a]) * inv;
+    if (ta > tb) std::swap(ta, tb);
+    if (std::isnan(ta) || std::isnan(tb)) {  // d[a] = 0 and o on a face: inside iff within the slab
+      if (o[a] < b.lo[a] || o[a] > b.hi[a]) return -1;
+      continue;
+    }
+    t0 = std::max(t0, ta), t1 = std::min(t1, tb);
+  }
+  if (t0 > t1) return -1;
+  const Eigen::Vector3f p = o + t0 * d;
+  int cell[3], step[3];
+  float t_next[3], t_delta[3];
+  for (int a = 0; a < 3; ++a) {
+    cell[a] = std::clamp(static_cast<int>((p[a] - b.lo[a]) * b.cell_inv[a]), 0, b.res[a] - 1);
+    const float size = 1.f / b.cell_inv[a];
+    if (d[a] > 0) {
+      step[a] = 1, t_delta[a] = size / d[a];
+      t_next[a] = t0 + (b.lo[a] + static_cast<float>(cell[a] + 1) * size - p[a]) / d[a];
+    } else if (d[a] < 0) {
+      step[a] = -1, t_delta[a] = -size / d[a];
+      t_next[a] = t0 + (b.lo[a] + static_cast<float>(cell[a]) * size - p[a]) / d[a];
+    } else {
+      step[a] = 0, t_delta[a] = t_next[a] = std::numeric_limits<float>::infinity();
+    }
+  }
+  std::int64_t best = -1;
+  for (;;) {
+    const std::size_t c = (static_cast<std::size_t>(cell[2]) * b.res[1] + cell[1]) * b.res[0] + cell[0];
+    for (std::uint32_t k = b.start[c]; k < b.start[c + 1]; ++k) {
+      const std::uint32_t i = b.items[k];
+      if (hit_disc(&b.data.verts[4 * i], &b.data.normals[3 * i], o, d, tnear, tfar)) best = i;
+    }
+    const int a = t_next[0] < t_next[1] ? (t_next[0] < t_next[2] ? 0 : 2) : (t_next[1] < t_next[2] ? 1 : 2);
+    const float exit = t_next[a];
+    if (best >= 0 && tfar <= exit) break;  // every later cell is beyond the hit
+    if (exit > t1) break;
+    cell[a] += step[a];
+    if (cell[a] < 0 || cell[a] >= b.res[a]) break;
+    t_next[a] += t_delta[a];
+  }
+  return best;
+}
 
 struct Block {
   std::shared_ptr<const BlockScene> built;  ///< null while empty
@@ -163,16 +313,56 @@ struct Block {
   bool editing = false;
 };
 
-/// One committed disc set. Members are released in reverse order: the top scene before the blocks
-/// it instances, the device last.
+/// Embree's intersect context, extended by the slot that was hit (the callbacks see it).
+struct HitContext {
+  RTCIntersectContext embree;
+  std::uint32_t block = 0, slot = 0;
+};
+
+/// One committed disc set: an Embree scene of one user geometry whose primitives are the blocks.
+/// Members are released in reverse order: the scene before the blocks, the device last.
 class View final : public GazeCaster {
  public:
   std::shared_ptr<const Device> device;
-  std::vector<std::shared_ptr<const BlockScene>> blocks;  ///< index = instance geomID in `top`
+  std::vector<std::shared_ptr<const BlockScene>> blocks;  ///< index = primID in `top`
   ScenePtr top;
   std::size_t discs = 0;
 
   std::size_t size() const override { return discs; }
+
+  static void bounds(const RTCBoundsFunctionArguments* args) {
+    const auto* view = static_cast<const View*>(args->geometryUserPtr);
+    const BlockScene& b = *view->blocks[args->primID];
+    *args->bounds_o = RTCBounds{b.lo.x(), b.lo.y(), b.lo.z(), 0.f, b.hi.x(), b.hi.y(), b.hi.z(), 0.f};
+  }
+  static void intersect(const RTCIntersectFunctionNArguments* args) {
+    if (args->N != 1 || !args->valid[0]) return;
+    const auto* view = static_cast<const View*>(args->geometryUserPtr);
+    auto* rh = reinterpret_cast<RTCRayHit*>(args->rayhit);
+    const Eigen::Vector3f o(rh->ray.org_x, rh->ray.org_y, rh->ray.org_z), d(rh->ray.dir_x, rh->ray.dir_y, rh->ray.dir_z);
+    float tfar = rh->ray.tfar;
+    const std::int64_t slot = intersect_block(*view->blocks[args->primID], o, d, rh->ray.tnear, tfar);
+    if (slot < 0) return;
+    rh->ray.tfar = tfar;
+    rh->hit.geomID = args->geomID;
+    rh->hit.primID = args->primID;
+    rh->hit.instID[0] = args->context->instID[0];
+    rh->hit.u = rh->hit.v = 0.f;
+    const float* n = &view->blocks[args->primID]->data.normals[3 * static_cast<std::size_t>(slot)];
+    rh->hit.Ng_x = n[0], rh->hit.Ng_y = n[1], rh->hit.Ng_z = n[2];
+    auto* context = reinterpret_cast<HitContext*>(args->context);
+    context->block = args->primID;
+    context->slot = static_cast<std::uint32_t>(slot);
+  }
+  static void occluded(const RTCOccludedFunctionNArguments* args) {
+    if (args->N != 1 || !args->valid[0]) return;
+    const auto* view = static_cast<const View*>(args->geometryUserPtr);
+    auto* ray = reinterpret_cast<RTCRay*>(args->ray);
+    const Eigen::Vector3f o(ray->org_x, ray->org_y, ray->org_z), d(ray->dir_x, ray->dir_y, ray->dir_z);
+    float tfar = ray->tfar;
+    if (intersect_block(*view->blocks[args->primID], o, d, ray->tnear, tfar) >= 0)
+      ray->tfar = -std::numeric_limits<float>::infinity();
+  }
 
  private:
   std::optional<GazeHit> cast_ray(const Eigen::Vector3d& eye, const Eigen::Vector3d& dir,
@@ -180,17 +370,15 @@ class View final : public GazeCaster {
     Eigen::Vector3d unit;
     auto rh = embree::make_ray(eye, dir, max_distance_m, unit);
     if (!rh) return std::nullopt;
-    RTCIntersectContext context;
-    rtcInitIntersectContext(&context);
-    rtcIntersect1(top.get(), &context, &*rh);
+    HitContext context;
+    rtcInitIntersectContext(&context.embree);
+    rtcIntersect1(top.get(), &context.embree, &*rh);
     if (rh->hit.geomID == RTC_INVALID_GEOMETRY_ID) return std::nullopt;
-    const std::uint64_t key = blocks[rh->hit.instID[0]]->data.keys[rh->hit.primID];
+    const std::uint64_t key = blocks[context.block]->data.keys[context.slot];
     const double t = rh->ray.tfar;
     return GazeHit{eye + t * unit, t, static_cast<std::uint32_t>(key), key};
   }
 };
-
-constexpr float kIdentity3x4[12] = {1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0};  // column major
 
 }  // namespace
 
@@ -232,21 +420,31 @@ struct LiveRaycaster::Impl {
     Block& block = blocks[b];
     if (!block.editing) {
       block.editing = true;
-      if (block.built) {
-        block.edit = block.built->data;
-        block.edit.normals.resize(3 * block.edit.size());  // without the padding
-      }
+      if (block.built) block.edit = block.built->data;
       dirty.push_back(b);
     }
     return block.edit;
   }
 
-  void remove_slot(std::uint32_t b, std::uint32_t slot) {
-    const std::uint64_t moved = edit(b).remove(slot);
-    if (moved != kEmptyKey) {
-      KeyTable::Entry& e = table.at(table.find(moved));
-      e.slot = (e.slot & kMark) | slot;
+  void remove_slot(std::uint32_t b, std::uint32_t slot) { edit(b).remove(slot); }
+
+  /// A block that is more holes than discs is packed before it is built (the moved discs' table
+  /// entries follow them).
+  void pack(BlockData& data) {
+    if (data.holes.size() <= 64 || data.holes.size() <= data.size()) return;
+    std::size_t to = 0;
+    for (std::size_t from = 0; from < data.slots(); ++from) {
+      if (data.keys[from] == kEmptyKey) continue;
+      if (from != to) {
+        data.keys[to] = data.keys[from];
+        std::copy_n(&data.verts[4 * from], 4, &data.verts[4 * to]);
+        std::copy_n(&data.normals[3 * from], 3, &data.normals[3 * to]);
+        table.at(table.find(data.keys[to])).slot = static_cast<std::uint32_t>(to);
+      }
+      ++to;
     }
+    data.keys.resize(to), data.verts.resize(4 * to), data.normals.resize(3 * to);
+    data.holes.clear();
   }
 
   /// Pass 1: every key looked up once and marked; new keys get a kPending entry. Throws with the
@@ -299,12 +497,16 @@ struct LiveRaycaster::Impl {
 
   /// Pass 2: removals, then upserts, into the blocks' edit arrays.
   void apply(const DiscChanges& changes) {
-    for (std::size_t at : removed_at) {
+    constexpr std::size_t kAhead = 16;  // the entries were looked up in validate() but have left the cache
+    for (std::size_t i = 0; i < removed_at.size(); ++i) {
+      if (i + kAhead < removed_at.size()) table.prefetch_at(removed_at[i + kAhead]);
+      const std::size_t at = removed_at[i];
       const KeyTable::Entry e = table.at(at);
       if (e.block != kNoBlock) remove_slot(e.block, e.slot & ~kMark);
       table.erase_at(at);
     }
     for (std::size_t i = 0; i < changes.upserted.size(); ++i) {
+      if (i + kAhead < upserted_at.size()) table.prefetch_at(upserted_at[i + kAhead]);
       const auto& [key, disc] = changes.upserted[i];
       const std::size_t at = upserted_at[i];
       const bool valid = embree::valid_disc(disc.center.data(), disc.normal.data(), disc.radius_m);
@@ -317,7 +519,6 @@ struct LiveRaycaster::Impl {
         continue;
       }
       if (block != kNoBlock && block != kPending) remove_slot(block, slot);
-      // remove_slot never moves this key (it is the one removed), so `e` is still this key's entry.
       if (target == kNoBlock) {
         e.block = kNoBlock, e.slot = 0;
       } else {
@@ -327,56 +528,31 @@ struct LiveRaycaster::Impl {
     }
   }
 
-  std::shared_ptr<const BlockScene> build_block(BlockData data) {
-    RTCDevice d = dev();
-    auto bs = std::make_shared<BlockScene>();
-    bs->device = device;
-    bs->data = std::move(data);
-    bs->data.normals.push_back(0.f);
-    const std::size_t n = bs->data.size();
-    const RTCBuildQuality quality = config.medium_quality_blocks ? RTC_BUILD_QUALITY_MEDIUM : RTC_BUILD_QUALITY_LOW;
-    bs->scene.reset(rtcNewScene(d));
-    check(d, "rtcNewScene(block)");
-    rtcSetSceneBuildQuality(bs->scene.get(), quality);
-    {
-      GeometryPtr geom(rtcNewGeometry(d, RTC_GEOMETRY_TYPE_ORIENTED_DISC_POINT));
-      check(d, "rtcNewGeometry(discs)");
-      rtcSetGeometryBuildQuality(geom.get(), quality);
-      rtcSetSharedGeometryBuffer(geom.get(), RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT4, bs->data.verts.data(), 0,
-                                 4 * sizeof(float), n);
-      rtcSetSharedGeometryBuffer(geom.get(), RTC_BUFFER_TYPE_NORMAL, 0, RTC_FORMAT_FLOAT3, bs->data.normals.data(),
-                                 0, 3 * sizeof(float), n);
-      check(d, "rtcSetSharedGeometryBuffer");
-      rtcCommitGeometry(geom.get());
-      rtcAttachGeometry(bs->scene.get(), geom.get());
-      check(d, "rtcAttachGeometry(discs)");
-    }
-    rtcCommitScene(bs->scene.get());
-    check(d, "rtcCommitScene(block)");
-    bs->instance.reset(rtcNewGeometry(d, RTC_GEOMETRY_TYPE_INSTANCE));
-    check(d, "rtcNewGeometry(instance)");
-    rtcSetGeometryInstancedScene(bs->instance.get(), bs->scene.get());
-    rtcSetGeometryTransform(bs->instance.get(), 0, RTC_FORMAT_FLOAT3X4_COLUMN_MAJOR, kIdentity3x4);
-    rtcCommitGeometry(bs->instance.get());
-    check(d, "rtcCommitGeometry(instance)");
-    return bs;
-  }
-
   void publish() {
     RTCDevice d = dev();
     auto v = std::make_shared<View>();
     v->device = device;
-    v->top.reset(rtcNewScene(d));
-    check(d, "rtcNewScene(top)");
     for (const Block& b : blocks) {
       if (!b.built) continue;
-      rtcAttachGeometryByID(v->top.get(), b.built->instance.get(), static_cast<unsigned>(v->blocks.size()));
       v->blocks.push_back(b.built);
       v->discs += b.built->data.size();
     }
-    check(d, "rtcAttachGeometryByID(top)");
+    v->top.reset(rtcNewScene(d));
+    check(d, "rtcNewScene");
+    if (!v->blocks.empty()) {
+      GeometryPtr geom(rtcNewGeometry(d, RTC_GEOMETRY_TYPE_USER));
+      check(d, "rtcNewGeometry(user)");
+      rtcSetGeometryUserPrimitiveCount(geom.get(), static_cast<unsigned>(v->blocks.size()));
+      rtcSetGeometryUserData(geom.get(), v.get());
+      rtcSetGeometryBoundsFunction(geom.get(), &View::bounds, nullptr);
+      rtcSetGeometryIntersectFunction(geom.get(), &View::intersect);
+      rtcSetGeometryOccludedFunction(geom.get(), &View::occluded);
+      rtcCommitGeometry(geom.get());
+      rtcAttachGeometry(v->top.get(), geom.get());
+      check(d, "rtcAttachGeometry(user)");
+    }
     rtcCommitScene(v->top.get());
-    check(d, "rtcCommitScene(top)");
+    check(d, "rtcCommitScene");
     view = std::move(v);
   }
 };
@@ -384,6 +560,8 @@ struct LiveRaycaster::Impl {
 LiveRaycaster::LiveRaycaster(LiveRaycasterConfig config) : impl_(std::make_unique<Impl>()) {
   if (!(std::isfinite(config.block_size_m) && config.block_size_m > 0.f))
     throw std::invalid_argument("LiveRaycaster: block_size_m must be finite and > 0");
+  if (config.cells_per_block < 1 || config.cells_per_block > 64)
+    throw std::invalid_argument("LiveRaycaster: cells_per_block must be in 1..64");
   impl_->config = config;
   auto device = std::make_shared<Device>();
   device->handle = embree::new_device();
@@ -406,6 +584,7 @@ std::shared_ptr<const GazeCaster> LiveRaycaster::commit(const DiscChanges& chang
     return m.view;
   }
   m.validate(changes);
+  const auto t_valid = Clock::now();
   m.dirty.clear();
   m.apply(changes);
   const auto t1 = Clock::now();
@@ -417,9 +596,10 @@ std::shared_ptr<const GazeCaster> LiveRaycaster::commit(const DiscChanges& chang
       block.edit = {};
       continue;
     }
+    m.pack(block.edit);
     st.discs_rebuilt += block.edit.size();
     ++st.blocks_rebuilt;
-    block.built = m.build_block(std::move(block.edit));
+    block.built = build_grid(std::move(block.edit), m.config.block_size_m / static_cast<float>(m.config.cells_per_block));
     block.edit = {};
   }
   const auto t2 = Clock::now();
@@ -427,7 +607,8 @@ std::shared_ptr<const GazeCaster> LiveRaycaster::commit(const DiscChanges& chang
   const auto t3 = Clock::now();
   st.blocks = m.view->blocks.size();
   st.discs = m.view->discs;
-  st.apply_ms = ms_between(t0, t1);
+  st.validate_ms = ms_between(t0, t_valid);
+  st.apply_ms = ms_between(t_valid, t1);
   st.blocks_ms = ms_between(t1, t2);
   st.top_ms = ms_between(t2, t3);
   st.total_ms = ms_between(t0, t3);

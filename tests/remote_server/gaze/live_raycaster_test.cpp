@@ -206,6 +206,7 @@ TEST(LiveRaycaster, BadChangesAreRejectedWithTheSetUnchanged) {
 
   EXPECT_THROW(LiveRaycaster({.block_size_m = 0.f}), std::invalid_argument);
   EXPECT_THROW(LiveRaycaster({.block_size_m = std::nanf("")}), std::invalid_argument);
+  EXPECT_THROW(LiveRaycaster({.cells_per_block = 0}), std::invalid_argument);
 }
 
 TEST(LiveRaycaster, EmptyChangesKeepTheView) {
@@ -299,30 +300,49 @@ void check_against_full_rebuild(const LiveRaycasterConfig& config) {
     GazeRaycaster full;
     full.build(discs);
 
-    std::size_t hits = 0;
+    std::size_t hits = 0, rim = 0;
     std::normal_distribution<double> g;
     for (int ray = 0; ray < 3000; ++ray) {
       const Eigen::Vector3d eye(g(rng), 1.5 + 0.5 * g(rng), g(rng));
       Eigen::Vector3d dir(g(rng), g(rng), g(rng));
       if (ray % 3 == 0) dir = Eigen::Vector3d(1, 1, 1) - eye + 0.1 * dir;  // into the cluster
       const auto a = view->cast(eye, dir), b = full.cast(eye, dir);
-      ASSERT_EQ(a.has_value(), b.has_value()) << "round " << round << " ray " << ray;
+      // Float rounding differs between Embree's disc test and the live caster's: a ray through
+      // the very rim of a disc may hit in one and miss in the other. Such a hit is allowed to
+      // differ (its point lies within 0.1 % of the radius from the rim); any other may not.
+      auto disc_of_live = [&](const GazeHit& h) { return set.at(h.key); };
+      auto disc_of_full = [&](const GazeHit& h) { return discs[h.surfel_id]; };
+      auto on_rim = [](const GazeHit& h, const Disc& d) {
+        const double off = (h.point - d.center.cast<double>()).norm();
+        return std::abs(off - d.radius_m) <= 1e-3 * d.radius_m + 1e-6;
+      };
+      const bool a_first = a && (!b || a->distance_m < b->distance_m - 1e-5);
+      const bool b_first = b && (!a || b->distance_m < a->distance_m - 1e-5);
+      if (a_first || b_first) {
+        ++rim;
+        if (a_first) {
+          ASSERT_TRUE(on_rim(*a, disc_of_live(*a))) << "round " << round << " ray " << ray;
+        } else {
+          ASSERT_TRUE(on_rim(*b, disc_of_full(*b))) << "round " << round << " ray " << ray;
+        }
+        continue;
+      }
       if (!a) continue;
       ++hits;
-      ASSERT_NEAR(a->distance_m, b->distance_m, 1e-5) << "round " << round << " ray " << ray;
       if (std::abs(a->distance_m - b->distance_m) > 1e-7) continue;  // not a tie
       EXPECT_EQ(a->key, in_set[b->surfel_id]) << "round " << round << " ray " << ray;
     }
+    EXPECT_LE(rim, 3u) << "round " << round;
     EXPECT_GT(hits, 1000u) << "round " << round;  // the rays do test something
   }
 }
 
-TEST(LiveRaycaster, MatchesAFromScratchBuildOnRandomRaysSmallLowQualityBlocks) {
-  check_against_full_rebuild({.block_size_m = 0.25f, .medium_quality_blocks = false});
+TEST(LiveRaycaster, MatchesAFromScratchBuildOnRandomRaysSmallBlocks) {
+  check_against_full_rebuild({.block_size_m = 0.25f, .cells_per_block = 16});
 }
 
-TEST(LiveRaycaster, MatchesAFromScratchBuildOnRandomRaysLargeMediumQualityBlocks) {
-  check_against_full_rebuild({.block_size_m = 1.f, .medium_quality_blocks = true});
+TEST(LiveRaycaster, MatchesAFromScratchBuildOnRandomRaysLargeCoarseBlocks) {
+  check_against_full_rebuild({.block_size_m = 1.f, .cells_per_block = 4});
 }
 
 // Readers cast against whatever view is current while the writer commits: every view they see

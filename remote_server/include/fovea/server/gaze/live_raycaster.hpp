@@ -5,11 +5,18 @@
 // half-applied commit.
 //
 // Structure (Embree behind a pimpl): the discs are binned into cubic cells of `block_size_m`; each
-// non-empty cell (block) has an Embree scene of its own (oriented disc points), rebuilt only in a
-// commit that changed one of its discs; a view is a top-level scene of one instance per block,
-// built per commit (cheap: a few thousand instances). Block scenes are immutable once built and
-// shared by reference counting, so a view keeps the blocks it was built from alive, however many
-// commits follow.
+// non-empty cell (block) holds its discs and a uniform grid over them (`cells_per_block` cells
+// along an edge, each disc listed in the cells its bounding box overlaps), rebuilt by a counting
+// sort only in a commit that changed one of its discs. A view is an Embree scene with one user
+// geometry whose primitives are the blocks (a BVH over a few thousand boxes, built per commit);
+// a ray walks the grid of each block Embree hands it (3D DDA, nearest disc first, the same
+// oriented-disc test as Embree's). Blocks are immutable once built and shared by reference counting,
+// so a view keeps the blocks it was built from alive, however many commits follow.
+//
+// Why not one Embree scene of oriented discs per block (measured, tests/bench/raycaster_bench.cpp):
+// a frame's changes are spread over the camera's view, so nearly every block in view changes each
+// frame and its BVH build dominates; the grid is built about 4× faster (1 M discs, 20 k changes
+// spread over the view: 115 k discs in 105 blocks rebuilt, 113 ms as Embree scenes, 20–28 ms as grids).
 //
 // GazeHit of a view: `key` is the disc's DiscChanges key, `surfel_id` that key truncated to 32 bits.
 #include <cstddef>
@@ -22,9 +29,8 @@ namespace fovea::server {
 
 struct LiveRaycasterConfig {
   float block_size_m = 0.5f;  ///< edge of a block's cubic cell (metres, > 0)
-  /// Embree build quality of a block scene: false = LOW (Morton builder, fastest build), true =
-  /// MEDIUM (binned SAH, faster rays).
-  bool medium_quality_blocks = false;
+  /// Resolution of a block's uniform grid: cells along its edge (1..64).
+  int cells_per_block = 16;
 };
 
 /// What the last commit did: counts and wall times (milliseconds).
@@ -34,7 +40,11 @@ struct LiveCommitStats {
   std::size_t blocks_rebuilt = 0;  ///< block scenes built in this commit
   std::size_t discs_rebuilt = 0;   ///< discs in them
   std::size_t discs = 0;           ///< discs in the view
-  double apply_ms = 0, blocks_ms = 0, top_ms = 0, total_ms = 0;
+  double validate_ms = 0;  ///< looking every key up, checking the changes
+  double apply_ms = 0;     ///< editing the blocks' discs
+  double blocks_ms = 0;    ///< rebuilding the changed blocks' grids
+  double top_ms = 0;       ///< the view's BVH over the blocks
+  double total_ms = 0;
 };
 
 /// Not thread-safe itself: one thread commits. The views it returns are (see GazeCaster).
