@@ -49,8 +49,8 @@ void BM_Fusion(benchmark::State& state, bool icp) {
   const fus::Tracker tracker(tc);
   std::size_t i = 0;
   Eigen::Isometry3d pose = *frames[0].T_world_camera;
-  double measure = 0, index = 0, associate = 0, update = 0, clean = 0, track = 0;
-  std::size_t surfels = 0;
+  double measure = 0, index = 0, associate = 0, update = 0, clean = 0, track = 0, feed_ms = 0;
+  std::size_t surfels = 0, stable = 0, feed = 0;
   for (auto _ : state) {
     if (i == frames.size()) {  // start again with an empty map
       i = 0;
@@ -69,6 +69,10 @@ void BM_Fusion(benchmark::State& state, bool icp) {
     const auto st = map.fuse(f, pose);
     measure += st.measure_ms, index += st.index_ms, associate += st.associate_ms, update += st.update_ms,
         clean += st.clean_ms;
+    const auto t1 = std::chrono::steady_clock::now();
+    const auto changes = map.take_stable_changes();  // the ray caster's feed, every frame
+    feed_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+    feed += changes.upserted.size() + changes.removed.size();
     surfels += map.size();
     ++i;
   }
@@ -81,6 +85,11 @@ void BM_Fusion(benchmark::State& state, bool icp) {
   state.counters["clean_ms"] = clean / n;
   state.counters["track_ms"] = track / n;
   state.counters["surfels"] = static_cast<double>(surfels) / n;
+  state.counters["feed_changes"] = static_cast<double>(feed) / n;
+  state.counters["feed_ms"] = feed_ms / n;
+  for (const auto& s : map.surfels()) stable += map.stable(s);
+  state.counters["stable_end"] = static_cast<double>(stable);
+  state.counters["surfels_end"] = static_cast<double>(map.size());
 }
 BENCHMARK_CAPTURE(BM_Fusion, gt, false)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();

@@ -94,6 +94,101 @@ FusionConfig load_fusion_config(const std::string& path) {
 SurfelMap::SurfelMap(FusionConfig config) : config_(config) {
   if (config_.threads < 1) throw std::invalid_argument("SurfelMap: threads must be >= 1");
   if (config_.max_surfels < 1) throw std::invalid_argument("SurfelMap: max_surfels must be >= 1");
+  feed_cos_normal_ = static_cast<float>(std::cos(kFeedNormalDeg * kPi / 180.0));
+}
+
+void SurfelMap::add_surfel(const Surfel& s) {
+  surfels_.push_back(s);
+  surfels_.back().key = next_key_++;
+  reported_.emplace_back();
+}
+
+void SurfelMap::feed_check(std::size_t i) {
+  const Surfel& s = surfels_[i];
+  Reported& r = reported_[i];
+  if (!stable(s)) {
+    feed_leave(i);
+    return;
+  }
+  if (r.in_set) {
+    const float lim = kFeedMoveFraction * std::min(s.radius_m, r.disc.radius_m);
+    const bool changed = (s.position - r.disc.center).squaredNorm() > lim * lim ||
+                         s.normal.dot(r.disc.normal) < feed_cos_normal_ ||
+                         std::abs(s.radius_m - r.disc.radius_m) > kFeedRadiusFraction * r.disc.radius_m;
+    if (!changed) return;
+  }
+  r.in_set = true;
+  r.disc = Disc{s.position, s.normal, s.radius_m};
+  if (r.slot >= 0) {
+    pending_[static_cast<std::size_t>(r.slot)].kind = PendingEntry::kUpsert;
+  } else {
+    r.slot = static_cast<std::int32_t>(pending_.size());
+    pending_.push_back({PendingEntry::kUpsert, s.key, static_cast<std::int64_t>(i)});
+  }
+}
+
+void SurfelMap::feed_leave(std::size_t i) {
+  Reported& r = reported_[i];
+  if (!r.in_set) return;
+  r.in_set = false;
+  if (r.known) {  // the consumer holds it: it must hear that it went
+    if (r.slot >= 0) {
+      pending_[static_cast<std::size_t>(r.slot)].kind = PendingEntry::kRemove;
+    } else {
+      r.slot = static_cast<std::int32_t>(pending_.size());
+      pending_.push_back({PendingEntry::kRemove, surfels_[i].key, static_cast<std::int64_t>(i)});
+    }
+  } else if (r.slot >= 0) {  // appeared and went between two takes: nothing to tell
+    PendingEntry& e = pending_[static_cast<std::size_t>(r.slot)];
+    e.kind = PendingEntry::kNone;
+    e.index = -1;
+    r.slot = -1;
+  }
+}
+
+void SurfelMap::feed_moved(std::size_t from, std::size_t to) {
+  reported_[to] = reported_[from];
+  if (reported_[to].slot >= 0) pending_[static_cast<std::size_t>(reported_[to].slot)].index = static_cast<std::int64_t>(to);
+}
+
+void SurfelMap::compact(const std::vector<std::uint8_t>& dead) {
+  std::size_t out = 0;
+  for (std::size_t i = 0; i < surfels_.size(); ++i) {
+    if (dead[i]) {
+      feed_leave(i);
+      if (reported_[i].slot >= 0) pending_[static_cast<std::size_t>(reported_[i].slot)].index = -1;
+      continue;
+    }
+    if (out != i) {
+      surfels_[out] = surfels_[i];
+      feed_moved(i, out);
+    }
+    ++out;
+  }
+  surfels_.resize(out);
+  reported_.resize(out);
+}
+
+void SurfelMap::clear() { compact(std::vector<std::uint8_t>(surfels_.size(), 1)); }
+
+DiscChanges SurfelMap::take_stable_changes() {
+  DiscChanges c;
+  for (const PendingEntry& e : pending_) {
+    if (e.kind == PendingEntry::kUpsert) {
+      Reported& r = reported_[static_cast<std::size_t>(e.index)];
+      c.upserted.emplace_back(e.key, r.disc);
+      r.known = true;
+      r.slot = -1;
+    } else if (e.kind == PendingEntry::kRemove) {
+      c.removed.push_back(e.key);
+      if (e.index >= 0) {
+        reported_[static_cast<std::size_t>(e.index)].known = false;
+        reported_[static_cast<std::size_t>(e.index)].slot = -1;
+      }
+    }
+  }
+  pending_.clear();
+  return c;
 }
 
 std::size_t SurfelMap::stable_count() const {
@@ -279,6 +374,7 @@ FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& 
   // 4./5. Update the matched surfels (once each) and add the unmatched measurements.
   t0 = Clock::now();
   std::vector<std::uint8_t> updated(surfels_.size(), 0);
+  std::vector<std::uint32_t> touched;  // for the change feed (duplicates are harmless)
   const std::size_t before = surfels_.size();
   for (std::size_t pix = 0; pix < P; ++pix) {
     const Measurement& m = meas[pix];
@@ -302,6 +398,7 @@ FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& 
       s.radius_m = (c * s.radius_m + a * m.radius) / w;
       s.confidence = w;
       s.update_time_ns = now;
+      touched.push_back(static_cast<std::uint32_t>(id));
       ++st.associated;
       continue;
     }
@@ -312,7 +409,8 @@ FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& 
     s.confidence = m.alpha;
     s.radius_m = m.radius;
     s.init_time_ns = s.update_time_ns = now;
-    surfels_.push_back(s);
+    touched.push_back(static_cast<std::uint32_t>(surfels_.size()));
+    add_surfel(s);
     ++st.added;
   }
   st.update_ms = ms_since(t0);
@@ -347,6 +445,7 @@ FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& 
         keep.init_time_ns = std::min(keep.init_time_ns, drop.init_time_ns);
         keep.update_time_ns = std::max(keep.update_time_ns, drop.update_time_ns);
         dead[static_cast<std::size_t>(&drop - surfels_.data())] = 1;
+        touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
         ++st.merged;
         if (&drop == &sa) break;
       }
@@ -364,6 +463,7 @@ FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& 
       Surfel& s = surfels_[static_cast<std::size_t>(id)];
       const bool was_stable = s.confidence >= conf_thr;
       s.confidence -= penalty;
+      touched.push_back(static_cast<std::uint32_t>(id));
       if (!was_stable || s.confidence <= 0) {
         dead[static_cast<std::size_t>(id)] = 1;
         ++st.removed_free_space;
@@ -379,10 +479,9 @@ FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& 
       ++st.removed_unstable;
     }
   }
-  std::size_t out = 0;
-  for (std::size_t i = 0; i < surfels_.size(); ++i)
-    if (!dead[i]) surfels_[out++] = surfels_[i];
-  surfels_.resize(out);
+  for (const std::uint32_t i : touched)
+    if (!dead[i]) feed_check(i);
+  compact(dead);
   evict_to_cap(st);
   st.clean_ms = ms_since(t0);
   return st;
@@ -399,8 +498,13 @@ void SurfelMap::evict_to_cap(FuseStats& stats) {
     if (sa != sb) return !sa;
     return a.confidence < b.confidence;
   };
-  std::nth_element(surfels_.begin(), surfels_.begin() + static_cast<std::ptrdiff_t>(excess), surfels_.end(), before);
-  surfels_.erase(surfels_.begin(), surfels_.begin() + static_cast<std::ptrdiff_t>(excess));
+  std::vector<std::uint32_t> order(surfels_.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = static_cast<std::uint32_t>(i);
+  std::nth_element(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(excess), order.end(),
+                   [&](std::uint32_t a, std::uint32_t b) { return before(surfels_[a], surfels_[b]); });
+  std::vector<std::uint8_t> dead(surfels_.size(), 0);
+  for (std::size_t i = 0; i < excess; ++i) dead[order[i]] = 1;
+  compact(dead);
   stats.evicted += excess;
 }
 

@@ -9,8 +9,13 @@
 #include <cmath>
 #include <filesystem>
 
+#include <unordered_map>
+#include <unordered_set>
+
 #include "fovea/common/cloud_io.hpp"
+#include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/capture/synthetic.hpp"
+#include "fovea_test_data.hpp"
 
 namespace fovea::server::fusion {
 namespace {
@@ -277,6 +282,145 @@ TEST(SurfelMap, MovingBalloonsLeaveNoTrailInView) {
   std::printf("balloon: %zu stable surfels in the last view, %zu more than 5 cm off the current scene\n", visible, off);
   ASSERT_GT(visible, 10'000u);
   EXPECT_LT(static_cast<double>(off), 0.01 * static_cast<double>(visible));
+}
+
+/// The consumer's side of the change feed: applies one DiscChanges, checking its contract (a key at
+/// most once, removed keys were reported before), and returns how many changes it carried.
+std::size_t replay(const DiscChanges& c, std::unordered_map<std::uint64_t, Disc>& replica) {
+  std::unordered_set<std::uint64_t> seen;
+  for (const std::uint64_t k : c.removed) {
+    EXPECT_TRUE(seen.insert(k).second) << "key " << k << " twice";
+    EXPECT_EQ(replica.erase(k), 1u) << "removed key " << k << " was never upserted";
+  }
+  for (const auto& [k, d] : c.upserted) {
+    EXPECT_TRUE(seen.insert(k).second) << "key " << k << " twice";
+    EXPECT_GE(k, 1u);
+    replica[k] = d;
+  }
+  return c.removed.size() + c.upserted.size();
+}
+
+/// The replica holds exactly the map's stable surfels, each disc within the feed's tolerances.
+void expect_replica_matches(const SurfelMap& map, const std::unordered_map<std::uint64_t, Disc>& replica) {
+  std::size_t stable = 0, bad = 0;
+  std::unordered_set<std::uint64_t> keys;
+  for (const Surfel& s : map.surfels()) {
+    ASSERT_TRUE(keys.insert(s.key).second) << "duplicate key " << s.key;
+    if (!map.stable(s)) {
+      bad += replica.count(s.key);
+      continue;
+    }
+    ++stable;
+    const auto it = replica.find(s.key);
+    if (it == replica.end()) {
+      ++bad;
+      continue;
+    }
+    const Disc& d = it->second;
+    const float r = std::min(d.radius_m, s.radius_m);
+    bad += (d.center - s.position).norm() > SurfelMap::kFeedMoveFraction * r * 1.0001f ||
+           d.normal.dot(s.normal) < std::cos(SurfelMap::kFeedNormalDeg * 3.14159265f / 180.f) - 1e-5f ||
+           std::abs(d.radius_m - s.radius_m) > SurfelMap::kFeedRadiusFraction * d.radius_m * 1.0001f;
+  }
+  EXPECT_EQ(replica.size(), stable);
+  EXPECT_EQ(bad, 0u);
+}
+
+TEST(SurfelMapFeed, HandMadeFramesReportStableSurfelsOnceAndTheirRemoval) {
+  SurfelMap map;
+  std::unordered_map<std::uint64_t, Disc> replica;
+  EXPECT_TRUE(map.take_stable_changes().empty());
+  capture::Frame f = wall_frame(1.0f, 100, 0);
+  paint(f, 20, 30, 10, 20, 0.6f);
+  for (int i = 0; i < 20; ++i) {
+    f.timestamp_ns = i;
+    map.fuse(f, kIdentity);
+  }
+  // First call: the whole stable set, every key once.
+  const DiscChanges first = map.take_stable_changes();
+  EXPECT_TRUE(first.removed.empty());
+  EXPECT_EQ(first.upserted.size(), map.stable_count());
+  replay(first, replica);
+  expect_replica_matches(map, replica);
+  // Nothing changed since: nothing to tell. The same frame again: the reported surfels have
+  // converged and move too little to be told again; only newly stable ones (image corners, low α)
+  // come.
+  EXPECT_TRUE(map.take_stable_changes().empty());
+  f.timestamp_ns = 20;
+  map.fuse(f, kIdentity);
+  const DiscChanges again = map.take_stable_changes();
+  EXPECT_TRUE(again.removed.empty());
+  for (const auto& [k, d] : again.upserted) EXPECT_EQ(replica.count(k), 0u) << "key " << k << " told again";
+  EXPECT_LT(again.upserted.size(), first.upserted.size() / 10);
+  replay(again, replica);
+  expect_replica_matches(map, replica);
+  // The box goes: its surfels are seen through, lose confidence and leave the set.
+  std::size_t removed = 0;
+  for (int i = 0; i < 10; ++i) {
+    map.fuse(wall_frame(1.0f, 100, 21 + i), kIdentity);
+    const DiscChanges c = map.take_stable_changes();
+    removed += c.removed.size();
+    replay(c, replica);
+    expect_replica_matches(map, replica);
+  }
+  EXPECT_EQ(removed, 36u);
+  // clear(): everything reported goes.
+  map.clear();
+  const DiscChanges gone = map.take_stable_changes();
+  EXPECT_TRUE(gone.upserted.empty());
+  replay(gone, replica);
+  EXPECT_TRUE(replica.empty());
+}
+
+/// Fuses `frames` with ground-truth poses, taking the changes every `take_every` frames, and checks
+/// the replica against the map after each take. Returns the mean changes per take.
+double replay_source(capture::FrameSource& source, FusionConfig cfg, int take_every, std::size_t max_frames,
+                     std::size_t* evicted = nullptr) {
+  SurfelMap map(cfg);
+  std::unordered_map<std::uint64_t, Disc> replica;
+  capture::Frame f;
+  std::size_t changes = 0, takes = 0, frames = 0;
+  while (frames < max_frames && source.read(f)) {
+    const auto st = map.fuse(f, *f.T_world_camera);
+    if (evicted) *evicted += st.evicted;
+    if (++frames % static_cast<std::size_t>(take_every) != 0) continue;
+    changes += replay(map.take_stable_changes(), replica);
+    ++takes;
+    expect_replica_matches(map, replica);
+    if (::testing::Test::HasFailure()) break;
+  }
+  EXPECT_GT(replica.size(), 1000u);
+  return static_cast<double>(changes) / static_cast<double>(std::max<std::size_t>(takes, 1));
+}
+
+TEST(SurfelMapFeed, ReplayedFeedEqualsTheStableSetOnRedkitchen) {
+  FOVEA_REQUIRE_DATA_FILE(dir, "redkitchen/frame-000000.pose.txt");
+  capture::SourceConfig sc;
+  sc.type = "frames";
+  sc.path = fovea::test::data_dir() + "/redkitchen";
+  sc.realtime = false;
+  auto source = capture::make_source(sc);
+  const double per_frame = replay_source(*source, FusionConfig{}, 1, 25);
+  std::printf("redkitchen: %.0f feed changes per frame\n", per_frame);
+  RecordProperty("feed_changes_per_frame", std::to_string(per_frame));
+}
+
+TEST(SurfelMapFeed, ReplayedFeedEqualsTheStableSetUnderEvictionAndMovingObjects) {
+  // Living room with a small memory cap (eviction), changes taken every 3rd frame (coalescing).
+  capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  o.frames = 30;
+  capture::synth::SyntheticSource room(o);
+  FusionConfig cfg;
+  cfg.max_surfels = 150'000;
+  std::size_t evicted = 0;
+  replay_source(room, cfg, 3, 30, &evicted);
+  EXPECT_GT(evicted, 0u);
+  // Balloons: surfels seen through leave the set.
+  o.scene = "balloon";
+  o.frames = 45;
+  capture::synth::SyntheticSource balloon(o);
+  replay_source(balloon, FusionConfig{}, 1, 45);
 }
 
 }  // namespace

@@ -32,6 +32,16 @@
 //     evicted least recently updated first (ties: unstable before stable, then lowest confidence),
 //     so what the camera is looking at now survives and the longest-unseen parts of the map go first.
 //
+// Change feed (take_stable_changes): every surfel has a 64-bit key, unique for the map's lifetime.
+// The map keeps, per surfel, the disc it last put into the feed; after each frame it looks only at
+// the surfels that frame touched (updated, added, merged into, penalized, removed, evicted), so the
+// feed costs O(touched) per frame, never O(map). A touched stable surfel goes into `upserted` when
+// it became stable or its disc moved more than kFeedMoveFraction·radius, turned more than
+// kFeedNormalDeg or changed radius by more than kFeedRadiusFraction since it was last reported; a
+// reported surfel that was removed, merged away, evicted or became unstable goes into `removed`.
+// Changes between two calls are coalesced (a key appears once, in one list; a surfel that appeared
+// and went between two calls does not appear at all).
+//
 // The per-pixel stages (1, 3, 6 free-space test) and the projection (2) run on `threads` threads.
 // Thread-safety: a SurfelMap is not thread-safe; one thread fuses while nobody else reads it (take a
 // copy of surfels() for other threads).
@@ -60,6 +70,7 @@ struct Surfel {
   float radius_m = 0.f;                                ///< disc radius, metres
   std::int64_t init_time_ns = 0;                       ///< timestamp of the frame that created it
   std::int64_t update_time_ns = 0;                     ///< timestamp of the last frame that updated it
+  std::uint64_t key = 0;                               ///< unique for the map's lifetime, never reused (≥ 1)
 };
 
 /// The `fusion:` section of config/server.yaml. Units in the names.
@@ -123,7 +134,15 @@ class SurfelMap {
   std::size_t stable_count() const;
   bool stable(const Surfel& s) const { return s.confidence >= config_.confidence_threshold; }
   const FusionConfig& config() const { return config_; }
-  void clear() { surfels_.clear(); }
+  /// Removes every surfel (reported ones go into the feed's `removed`); keys are not reused.
+  void clear();
+
+  /// The changes of the stable-surfel set since the previous call (the first call: all of it), as
+  /// keyed discs for an incrementally updated gaze ray caster (see the comment at the top).
+  DiscChanges take_stable_changes();
+  static constexpr float kFeedMoveFraction = 0.25f;   ///< of the radius
+  static constexpr float kFeedNormalDeg = 10.0f;
+  static constexpr float kFeedRadiusFraction = 0.25f;
 
   /// Stable surfels (or all) as a coloured cloud, in surfels() order.
   Cloud to_cloud(bool stable_only = true) const;
@@ -137,9 +156,31 @@ class SurfelMap {
   void project(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera, bool stable_only,
                std::vector<std::int32_t>& index, std::vector<float>& zbuf) const;
   void evict_to_cap(FuseStats& stats);
+  /// Feed bookkeeping (see take_stable_changes).
+  struct Reported {
+    Disc disc{Eigen::Vector3f::Zero(), Eigen::Vector3f::UnitZ(), 0.f};  ///< as last put into the feed
+    std::int32_t slot = -1;  ///< its entry in pending_, −1 = none
+    bool in_set = false;     ///< in the stable set as the feed has told it (after the pending entries)
+    bool known = false;      ///< in the set the consumer holds (as of the last take)
+  };
+  struct PendingEntry {
+    enum Kind : std::uint8_t { kNone, kUpsert, kRemove } kind = kNone;
+    std::uint64_t key = 0;
+    std::int64_t index = -1;  ///< the surfel's index, −1 once it is gone
+  };
+  void add_surfel(const Surfel& s);
+  void feed_check(std::size_t i);  ///< after surfel i changed (alive)
+  void feed_leave(std::size_t i);  ///< surfel i leaves the stable set (unstable, or about to die)
+  void feed_moved(std::size_t from, std::size_t to);  ///< surfel data moved from index `from` to `to`
+  /// Drops the surfels with dead[i] != 0 (feed: they leave), keeping the order of the rest.
+  void compact(const std::vector<std::uint8_t>& dead);
 
   FusionConfig config_;
   std::vector<Surfel> surfels_;
+  std::vector<Reported> reported_;  ///< parallel to surfels_
+  std::vector<PendingEntry> pending_;
+  std::uint64_t next_key_ = 1;
+  float feed_cos_normal_ = 0.f;
 };
 
 }  // namespace fovea::server::fusion
