@@ -84,4 +84,3 @@ fusion:
   free_space_margin_m: 0.05      # seen through by more than this times (1 + z): free-space violation
   free_space_penalty: 2          # confidence a stable surfel loses per violation
   depth_edge_jump_m: 0.05        # no normal across depth steps above this times (1 + z)
-  raycaster_rate_hz: 2     # gaze ray-caster rebuilds per second

@@ -3,7 +3,6 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
-#include <condition_variable>
 #include <cstdio>
 #include <fstream>
 #include <limits>
@@ -11,7 +10,7 @@
 
 #include "fovea/common/error.hpp"
 #include "fovea/server/fusion/tracker.hpp"
-#include "fovea/server/gaze/raycaster.hpp"
+#include "fovea/server/gaze/live_raycaster.hpp"
 
 namespace fovea::server::fusion {
 
@@ -122,97 +121,12 @@ std::string FusionMapSource::error() const {
   return error_;
 }
 
-namespace {
-
-/// Builds gaze ray casters on its own thread so that a slow Embree build never holds up fusion.
-/// request() hands over the latest discs (a pending older request is replaced: latest wins);
-/// current() is the last finished build.
-class CasterBuilder {
- public:
-  CasterBuilder() : thread_([this] { loop(); }) {}
-  ~CasterBuilder() {
-    {
-      std::lock_guard<std::mutex> lock(m_);
-      quit_ = true;
-    }
-    cv_.notify_all();
-    thread_.join();
-  }
-  void request(std::vector<Disc> discs) {
-    {
-      std::lock_guard<std::mutex> lock(m_);
-      pending_ = std::move(discs);
-      has_pending_ = true;
-      ++requested_;
-    }
-    cv_.notify_all();
-  }
-  std::shared_ptr<const GazeRaycaster> current() const {
-    std::lock_guard<std::mutex> lock(m_);
-    return built_;
-  }
-  bool busy() const {
-    std::lock_guard<std::mutex> lock(m_);
-    return has_pending_ || building_;
-  }
-  /// Waits until every request so far has been built; returns the result.
-  std::shared_ptr<const GazeRaycaster> wait() {
-    std::unique_lock<std::mutex> lock(m_);
-    cv_.wait(lock, [&] { return finished_ == requested_; });
-    if (!error_.empty()) throw std::runtime_error("gaze ray caster: " + error_);
-    return built_;
-  }
-
- private:
-  void loop() {
-    std::unique_lock<std::mutex> lock(m_);
-    for (;;) {
-      cv_.wait(lock, [&] { return quit_ || has_pending_; });
-      if (!has_pending_) return;
-      std::vector<Disc> discs = std::move(pending_);
-      has_pending_ = false;
-      building_ = true;
-      const std::uint64_t generation = requested_;
-      lock.unlock();
-      std::shared_ptr<GazeRaycaster> next;
-      std::string error;
-      try {
-        next = std::make_shared<GazeRaycaster>();
-        next->build(discs);
-      } catch (const std::exception& e) {
-        error = e.what();
-        next.reset();
-      }
-      lock.lock();
-      building_ = false;
-      if (next) built_ = std::move(next);
-      if (!error.empty()) error_ = error;
-      finished_ = generation;
-      cv_.notify_all();
-    }
-  }
-
-  mutable std::mutex m_;
-  std::condition_variable cv_;
-  std::vector<Disc> pending_;
-  bool has_pending_ = false, building_ = false, quit_ = false;
-  std::uint64_t requested_ = 0, finished_ = 0;
-  std::shared_ptr<const GazeRaycaster> built_;
-  std::string error_;
-  std::thread thread_;
-};
-
-}  // namespace
-
 void FusionMapSource::run() {
   using Clock = std::chrono::steady_clock;
   try {
     SurfelMap map(config_);
     capture::Frame frame;
-    CasterBuilder builder;
-    Clock::time_point last_request{};
-    bool requested_once = false;
-    const auto build_period = std::chrono::duration<double>(1.0 / config_.raycaster_rate_hz);
+    LiveRaycaster caster;
     std::uint64_t version = 0;
     PoseEstimator estimator(config_);
     while (!stop_) {
@@ -224,6 +138,9 @@ void FusionMapSource::run() {
       const FuseStats st = e.fuse ? map.fuse(frame, pose) : FuseStats{};
       auto snap = std::make_shared<MapSnapshot>();
       snap->points = map.to_cloud(true);
+      // The gaze ray caster of this very frame: its stable-set changes committed into the live
+      // caster (a few ms), published with the points.
+      snap->raycaster = caster.commit(map.take_stable_changes());
       snap->read_ms = std::chrono::duration<float, std::milli>(t_fuse - t_read).count();
       snap->fusion_ms = std::chrono::duration<float, std::milli>(Clock::now() - t_fuse).count();
       snap->capture_time_ns =
@@ -238,36 +155,15 @@ void FusionMapSource::run() {
         }
         snap->bounds_min = lo, snap->bounds_max = hi;
       }
-      // A rebuild at the configured rate (sooner while there is none with discs), never queued
-      // behind one still running.
-      const auto now = Clock::now();
-      const auto current = builder.current();
-      const bool empty = !current || current->size() == 0;
-      if (!builder.busy() && (!requested_once || (empty && !snap->points.empty()) || now - last_request >= build_period)) {
-        builder.request(map.to_discs(true));
-        last_request = now;
-        requested_once = true;
-      }
-      snap->raycaster = builder.current();
       {
         std::lock_guard<std::mutex> lock(mutex_);
         snapshot_ = std::move(snap);
       }
       ++frames_;
-      spdlog::debug("fusion: frame {}: {} surfels ({} stable), +{} ~{} merged {} removed {}+{}", frame.index,
-                    map.size(), map.stable_count(), st.added, st.associated, st.merged, st.removed_unstable,
-                    st.removed_free_space);
-    }
-    if (version > 0) {
-      // The source has ended (or we stop): the final map gets a ray caster in step with it (same
-      // points, same version).
-      builder.wait();
-      builder.request(map.to_discs(true));
-      auto caster = builder.wait();
-      auto snap = std::make_shared<MapSnapshot>(*latest());
-      snap->raycaster = std::move(caster);
-      std::lock_guard<std::mutex> lock(mutex_);
-      snapshot_ = std::move(snap);
+      spdlog::debug("fusion: frame {}: {} surfels ({} stable), +{} ~{} merged {} removed {}+{}; ray caster {} -{} +{} in {:.2f} ms",
+                    frame.index, map.size(), map.stable_count(), st.added, st.associated, st.merged,
+                    st.removed_unstable, st.removed_free_space, caster.last_commit().discs,
+                    caster.last_commit().removed, caster.last_commit().upserted, caster.last_commit().total_ms);
     }
   } catch (const std::exception& e) {
     spdlog::error("fusion: {}", e.what());

@@ -1,6 +1,9 @@
 // ElasticFusion-style surfel fusion on the CPU (see surfel_map.hpp for the algorithm).
 #include "fovea/server/fusion/surfel_map.hpp"
 
+#include <spdlog/spdlog.h>
+#include <yaml-cpp/yaml.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -78,7 +81,14 @@ FusionConfig parse_fusion_config(const YAML::Node& node, const std::string& wher
   if (c.association_normal_deg >= 90) s.fail("association_normal_deg", "must be < 90");
   s.get("track", c.track);
   if (c.track != "gt" && c.track != "icp") s.fail("track", "must be gt or icp");
-  positive("raycaster_rate_hz", c.raycaster_rate_hz);
+  // Obsolete: the gaze ray caster follows every fused frame (LiveRaycaster). Still accepted so that
+  // existing configuration files load; a wrong type is still an error.
+  if (s.raw("raycaster_rate_hz")) {
+    double ignored = 0;
+    s.get("raycaster_rate_hz", ignored);
+    spdlog::warn("{}: key 'fusion.raycaster_rate_hz' is obsolete and ignored (the gaze ray caster follows every fused frame)",
+                 where);
+  }
   s.get("on_loss", c.on_loss);
   if (c.on_loss != "relocalize" && c.on_loss != "reset") s.fail("on_loss", "must be relocalize or reset");
   if (c.merge_normal_deg >= 90) s.fail("merge_normal_deg", "must be < 90");

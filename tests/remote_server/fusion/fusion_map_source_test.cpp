@@ -4,12 +4,15 @@
 
 #include <gtest/gtest.h>
 #include <spdlog/spdlog.h>
+#include <yaml-cpp/yaml.h>
 
 #include <filesystem>
+#include <limits>
 #include <fstream>
 #include <thread>
 
 #include "fovea/client/net/client.hpp"
+#include "fovea/common/error.hpp"
 #include "fovea/common/frames.hpp"
 #include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
@@ -57,12 +60,12 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
     EXPECT_GT(s->fusion_ms, 0.f);
     EXPECT_LT(s->read_ms + s->fusion_ms, 60'000.f);
   }
-  // Versions increase; only the final ray-caster republish repeats one, with the same points.
-  for (std::size_t i = 1; i < seen.size(); ++i) {
-    EXPECT_GE(seen[i]->version, seen[i - 1]->version);
-    if (seen[i]->version == seen[i - 1]->version) {
-      EXPECT_EQ(seen[i]->points.size(), seen[i - 1]->points.size());
-    }
+  // Versions strictly increase (every snapshot is a new frame: there is no ray-caster republish).
+  for (std::size_t i = 1; i < seen.size(); ++i) EXPECT_GT(seen[i]->version, seen[i - 1]->version);
+  // Every snapshot's ray caster is of its own frame: the same stable surfels as its points.
+  for (const auto& s : seen) {
+    ASSERT_TRUE(s->raycaster);
+    EXPECT_EQ(s->raycaster->size(), s->points.size()) << "version " << s->version;
   }
   // Snapshots are immutable: an early one still holds what it held.
   for (const auto& s : seen)
@@ -73,7 +76,9 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
       ASSERT_LE(p.y, s->bounds_max.y());
     }
   // Gaze rays from the last camera towards points of the snapshot hit the fused surfels (that
-  // point's disc or something in front of it), and a ray away from the room misses.
+  // point's disc or something in front of it), on a disc around one of the snapshot's points (the
+  // disc's centre is within a quarter radius of its surfel, radii are at most max_radius_m), and a
+  // ray away from the room misses.
   EXPECT_EQ(last->raycaster->size(), last->points.size());
   const Eigen::Vector3d eye = last->camera.translation();
   std::size_t hits = 0;
@@ -85,10 +90,22 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
     if (!hit) continue;
     ++hits;
     EXPECT_LE(hit->distance_m, (target - eye).norm() + 0.01);
-    EXPECT_LT(hit->surfel_id, last->raycaster->size());
+    double nearest = std::numeric_limits<double>::infinity();
+    for (const Point& q : last->points)
+      nearest = std::min(nearest, (Eigen::Vector3d(q.x, q.y, q.z) - hit->point).norm());
+    EXPECT_LE(nearest, 1.25 * fus::FusionConfig{}.max_radius_m + 1e-3);
+    EXPECT_GE(hit->key, 1u);  // surfel keys start at 1
   }
   EXPECT_GE(hits * 10, (last->points.size() / step) * 9);
   EXPECT_FALSE(last->raycaster->cast(Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(0, 1, 0)));
+}
+
+// fusion.raycaster_rate_hz meant "ray-caster rebuilds per second"; the caster now follows every
+// frame, so the key is ignored (existing configuration files still load) but must still be a number.
+TEST(FusionMapSource, ObsoleteRaycasterRateKeyStillLoads) {
+  EXPECT_NO_THROW(fus::parse_fusion_config(YAML::Load("raycaster_rate_hz: 2\ntrack: icp"), "server.yaml"));
+  EXPECT_EQ(fus::parse_fusion_config(YAML::Load("raycaster_rate_hz: 2\ntrack: icp"), "server.yaml").track, "icp");
+  EXPECT_THROW(fus::parse_fusion_config(YAML::Load("raycaster_rate_hz: often"), "server.yaml"), InputError);
 }
 
 TEST(FusionMapSource, UnknownTrackModeEndsWithAClearError) {

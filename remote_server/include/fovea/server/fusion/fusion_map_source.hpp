@@ -4,14 +4,12 @@
 //
 // Threads: the fusion thread reads the source (at its own pace: realtime sources sleep between
 // frames), estimates the pose (ground truth or ICP), fuses, and after every frame builds a new
-// snapshot (stable surfels as points, bounds, camera pose, version) that replaces the previous one
-// with a shared_ptr swap under a mutex (latest wins). A reader of latest() therefore never waits for
-// fusion and never sees a half-updated map. The gaze ray caster is rebuilt from the stable surfels on
-// a builder thread of its own, at most `raycaster_rate_hz` times per second and never queued behind
-// a build still running, so a slow Embree build does not hold up fusion; each snapshot carries the
-// last finished one (older than its points by up to the build time plus 1/raycaster_rate_hz; its
-// surfel ids index that build's discs). When the source ends, a last build in step with the final
-// map is published (same points, same version).
+// snapshot (stable surfels as points, bounds, camera pose, version, gaze ray caster) that replaces
+// the previous one with a shared_ptr swap under a mutex (latest wins). A reader of latest() therefore
+// never waits for fusion and never sees a half-updated map. The gaze ray caster follows the map
+// frame by frame: the frame's changes to the stable set (SurfelMap::take_stable_changes) are
+// committed into a LiveRaycaster on the fusion thread, and the snapshot carries that commit's view,
+// so its hits are those of the same stable surfels as its points (GazeHit::key = the surfel's key).
 #include <atomic>
 #include <memory>
 #include <mutex>

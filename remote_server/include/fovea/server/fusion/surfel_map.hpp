@@ -93,7 +93,6 @@ struct FusionConfig {
   // Live map (FusionMapSource).
   std::string track = "gt";              ///< camera pose: "gt" (the source's ground truth) | "icp"
   std::string on_loss = "relocalize";    ///< icp lost: "relocalize" (skip, retry from the last good pose) | "reset"
-  double raycaster_rate_hz = 2.0;        ///< gaze ray-caster rebuilds per second (≤ one per frame)
 };
 
 /// Parses the `fusion:` mapping (every key optional); throws InputError "<where>: key 'fusion.<key>'
