@@ -153,14 +153,15 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 }
 
 /// Args: discs, changes per frame, patch (0 = spread over the view, 1 = patch), block size (mm),
-/// grid cells along a block's edge.
+/// grid cells along a block's edge (negative: the same on one thread).
 void BM_LiveCommit(benchmark::State& state) {
   Room room(static_cast<std::size_t>(state.range(0)));
   const auto changes = static_cast<std::size_t>(state.range(1));
   const bool patch = state.range(2) != 0;
   LiveRaycasterConfig config;
   config.block_size_m = static_cast<float>(state.range(3)) * 1e-3f;
-  config.cells_per_block = static_cast<int>(state.range(4));
+  config.cells_per_block = static_cast<int>(std::abs(state.range(4)));
+  config.threads = state.range(4) < 0 ? 1 : 2;
   LiveRaycaster live(config);
   const auto t_initial = std::chrono::steady_clock::now();
   live.commit(room.everything());
@@ -200,6 +201,7 @@ BENCHMARK(BM_LiveCommit)
     ->ArgsProduct({{1'000'000}, {20'000}, {0}, {250, 1000}, {16}})
     ->Args({1'000'000, 20'000, 0, 500, 8})
     ->Args({1'000'000, 20'000, 0, 500, 32})
+    ->Args({1'000'000, 20'000, 0, 500, -16})  // one thread
     ->Iterations(30)->UseManualTime()->Unit(benchmark::kMillisecond);
 
 void BM_FullRebuild(benchmark::State& state) {

@@ -23,6 +23,7 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <unordered_map>
 #include <vector>
 
@@ -393,7 +394,7 @@ struct LiveRaycaster::Impl {
 
   // Per-commit scratch (kept to reuse its memory).
   std::vector<std::size_t> removed_at, upserted_at;
-  std::vector<std::uint32_t> dirty;
+  std::vector<std::uint32_t> dirty, to_build;
   std::uint64_t last_cell = kEmptyKey;
   std::uint32_t last_cell_block = kNoBlock;
 
@@ -562,6 +563,7 @@ LiveRaycaster::LiveRaycaster(LiveRaycasterConfig config) : impl_(std::make_uniqu
     throw std::invalid_argument("LiveRaycaster: block_size_m must be finite and > 0");
   if (config.cells_per_block < 1 || config.cells_per_block > 64)
     throw std::invalid_argument("LiveRaycaster: cells_per_block must be in 1..64");
+  if (config.threads < 1 || config.threads > 2) throw std::invalid_argument("LiveRaycaster: threads must be 1 or 2");
   impl_->config = config;
   auto device = std::make_shared<Device>();
   device->handle = embree::new_device();
@@ -588,6 +590,10 @@ std::shared_ptr<const GazeCaster> LiveRaycaster::commit(const DiscChanges& chang
   m.dirty.clear();
   m.apply(changes);
   const auto t1 = Clock::now();
+  // Regrid the changed blocks; with enough discs, a second thread takes every other block (the
+  // grids are independent; packing, which updates the key table, stays on this thread).
+  std::vector<std::uint32_t>& work = m.to_build;
+  work.clear();
   for (std::uint32_t b : m.dirty) {
     Block& block = m.blocks[b];
     block.editing = false;
@@ -599,8 +605,22 @@ std::shared_ptr<const GazeCaster> LiveRaycaster::commit(const DiscChanges& chang
     m.pack(block.edit);
     st.discs_rebuilt += block.edit.size();
     ++st.blocks_rebuilt;
-    block.built = build_grid(std::move(block.edit), m.config.block_size_m / static_cast<float>(m.config.cells_per_block));
-    block.edit = {};
+    work.push_back(b);
+  }
+  const float cell_m = m.config.block_size_m / static_cast<float>(m.config.cells_per_block);
+  auto build_every = [&](std::size_t first, std::size_t stride) {
+    for (std::size_t i = first; i < work.size(); i += stride) {
+      Block& block = m.blocks[work[i]];
+      block.built = build_grid(std::move(block.edit), cell_m);
+      block.edit = {};
+    }
+  };
+  if (m.config.threads > 1 && st.discs_rebuilt >= 20'000 && work.size() > 1) {
+    std::thread helper(build_every, 1, 2);
+    build_every(0, 2);
+    helper.join();
+  } else {
+    build_every(0, 1);
   }
   const auto t2 = Clock::now();
   m.publish();

@@ -207,6 +207,7 @@ TEST(LiveRaycaster, BadChangesAreRejectedWithTheSetUnchanged) {
   EXPECT_THROW(LiveRaycaster({.block_size_m = 0.f}), std::invalid_argument);
   EXPECT_THROW(LiveRaycaster({.block_size_m = std::nanf("")}), std::invalid_argument);
   EXPECT_THROW(LiveRaycaster({.cells_per_block = 0}), std::invalid_argument);
+  EXPECT_THROW(LiveRaycaster({.threads = 0}), std::invalid_argument);
 }
 
 TEST(LiveRaycaster, EmptyChangesKeepTheView) {

@@ -31,6 +31,8 @@ struct LiveRaycasterConfig {
   float block_size_m = 0.5f;  ///< edge of a block's cubic cell (metres, > 0)
   /// Resolution of a block's uniform grid: cells along its edge (1..64).
   int cells_per_block = 16;
+  /// Threads regridding the changed blocks of a commit (1 or 2; the second only from 20 k discs).
+  int threads = 2;
 };
 
 /// What the last commit did: counts and wall times (milliseconds).
