@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <boost/program_options.hpp>
+#include <chrono>
 #include <filesystem>
 #include <iostream>
 #include <sstream>
@@ -87,8 +88,11 @@ int export_fused(const po::variables_map& vm) {
     auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
     fus::SurfelMap map(fcfg);
     const std::uint64_t n = vm.count("frames") ? vm["frames"].as<std::uint64_t>() : 0;
+    const auto t0 = std::chrono::steady_clock::now();
     const auto poses = fus::fuse_source(*source, map, fcfg, n);
-    spdlog::info("fusion: {} frames, {} surfels ({} stable), track {}", poses.size(), map.size(), map.stable_count(),
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    spdlog::info("fusion: {} frames in {:.2f} s ({:.1f} frames/s, reading included), {} surfels ({} stable), track {}",
+                 poses.size(), s, s > 0 ? static_cast<double>(poses.size()) / s : 0.0, map.size(), map.stable_count(),
                  fcfg.track);
     if (vm.count("export-map")) {
       const std::string out = vm["export-map"].as<std::string>();
@@ -127,7 +131,9 @@ int serve(const po::variables_map& vm) {
                    fusion_cfg.max_surfels);
       log_source(source_cfg);
       auto source = fovea::server::capture::make_source(source_cfg, [](std::string_view w) { spdlog::warn("{}", w); });
-      map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg);
+      // A paced or live source never waits for fusion: fusion takes the newest frame, counting skips.
+      const bool skip_when_behind = source_cfg.realtime || source->info().live;
+      map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg, skip_when_behind);
     } else {
       auto file_map = std::make_shared<fovea::server::StaticMapSource>(cfg.map_path, cfg.gaze_hit_radius_m);
       spdlog::info("map {}: {} points", cfg.map_path, file_map->latest()->points.size());

@@ -58,15 +58,16 @@ void BM_Fusion(benchmark::State& state, bool icp) {
       pose = *frames[0].T_world_camera;
     }
     const cap::Frame& f = frames[i];
+    const fus::MeasurementMaps m = map.measure(f);  // shared by tracking and fusion
     if (icp && map.size() > 0) {
       const auto t0 = std::chrono::steady_clock::now();
-      const auto r = tracker.track(f, map, pose);
+      const auto r = tracker.track(m, map, pose);
       track += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       if (!r.lost) pose = r.T_world_camera;
     } else if (!icp) {
       pose = *f.T_world_camera;
     }
-    const auto st = map.fuse(f, pose);
+    const auto st = map.fuse(m, pose);
     measure += st.measure_ms, index += st.index_ms, associate += st.associate_ms, update += st.update_ms,
         clean += st.clean_ms;
     const auto t1 = std::chrono::steady_clock::now();

@@ -135,6 +135,7 @@ class PacedSource final : public FrameSource {
  public:
   explicit PacedSource(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {}
   bool read(Frame& out) override {
+    wait_ms_ = 0;
     if (!inner_->read(out)) return false;
     using clock = std::chrono::steady_clock;
     const auto now = clock::now();
@@ -150,9 +151,11 @@ class PacedSource final : public FrameSource {
       ts0_ = out.timestamp_ns;
     } else if (due > now) {
       std::this_thread::sleep_until(due);
+      wait_ms_ = std::chrono::duration<double, std::milli>(clock::now() - now).count();
     }
     return true;
   }
+  double last_wait_ms() const override { return wait_ms_; }
   void rewind() override {
     inner_->rewind();
     started_ = false;
@@ -162,6 +165,7 @@ class PacedSource final : public FrameSource {
  private:
   std::unique_ptr<FrameSource> inner_;
   bool started_ = false;
+  double wait_ms_ = 0;
   std::chrono::steady_clock::time_point start_;
   std::int64_t ts0_ = 0;
 };

@@ -33,7 +33,9 @@ class PoseEstimator {
     t.on_loss = config_.on_loss;
     tracker_ = Tracker(t);
   }
-  Estimate estimate(const capture::Frame& frame, SurfelMap& map) {
+  /// `m` is map.measure(frame) (tracking and fusion share it).
+  Estimate estimate(const capture::Frame& frame, const MeasurementMaps& m, SurfelMap& map) {
+    track_ms_ = 0;
     if (config_.track == "gt") {
       if (!frame.T_world_camera)
         throw InputError(frame.origin + ": frame " + std::to_string(frame.index) +
@@ -47,25 +49,34 @@ class PoseEstimator {
       started_ = true;
       return {last_good_, true};
     }
-    const TrackResult r = tracker_.track(frame, map, last_good_);
+    const auto t0 = std::chrono::steady_clock::now();
+    const TrackResult r = tracker_.track(m, map, last_good_);
+    track_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     if (!r.lost) {
       last_good_ = r.T_world_camera;
       return {last_good_, true};
     }
     if (config_.on_loss == "reset") {
+      ++lost_;
       spdlog::warn("tracking lost at frame {} ({}): starting a new map at the last good pose", frame.index, r.reason);
       map.clear();
       return {last_good_, true};
     }
+    ++lost_;
     spdlog::warn("tracking lost at frame {} ({}): not fused, relocalizing against the model from the last good pose",
                  frame.index, r.reason);
     return {last_good_, false};
   }
+  /// Milliseconds the last estimate spent tracking (0 under track gt or for a map's first frame).
+  double track_ms() const { return track_ms_; }
+  std::uint64_t lost() const { return lost_; }
 
  private:
   FusionConfig config_;
   Tracker tracker_;
   bool started_ = false;
+  double track_ms_ = 0;
+  std::uint64_t lost_ = 0;
   Eigen::Isometry3d last_good_ = Eigen::Isometry3d::Identity();
 };
 
@@ -77,8 +88,9 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
   std::vector<StampedPose> poses;
   capture::Frame frame;
   while ((max_frames == 0 || poses.size() < max_frames) && source.read(frame)) {
-    const auto e = estimator.estimate(frame, map);
-    if (e.fuse) map.fuse(frame, e.pose);
+    const MeasurementMaps m = map.measure(frame);
+    const auto e = estimator.estimate(frame, m, map);
+    if (e.fuse) map.fuse(m, e.pose);
     poses.push_back({frame.timestamp_ns, e.pose});
   }
   return poses;
@@ -99,8 +111,9 @@ void write_tum_trajectory(const std::string& path, const std::vector<StampedPose
   if (!out) throw std::runtime_error(path + ": write failed");
 }
 
-FusionMapSource::FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config)
-    : source_(std::move(source)), config_(std::move(config)) {
+FusionMapSource::FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config,
+                                 bool skip_when_behind)
+    : source_(std::move(source)), config_(std::move(config)), skip_when_behind_(skip_when_behind) {
   if (!source_) throw std::invalid_argument("FusionMapSource: null source");
   thread_ = std::thread([this] { run(); });
 }
@@ -204,8 +217,58 @@ class CasterBuilder {
 
 }  // namespace
 
+namespace {
+
+/// The one-frame slot between the reader thread and the fusion thread.
+struct FrameSlot {
+  std::mutex m;
+  std::condition_variable cv;
+  capture::Frame frame;
+  bool full = false, ended = false, quit = false;
+  std::string error;
+  double read_ms = 0;  ///< of the frame in the slot, pacing waits excluded
+  std::uint64_t read = 0, skipped = 0;
+};
+
+}  // namespace
+
 void FusionMapSource::run() {
   using Clock = std::chrono::steady_clock;
+  auto ms = [](Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
+  FrameSlot slot;
+  std::thread reader([&] {
+    capture::Frame f;
+    try {
+      for (;;) {
+        const auto t0 = Clock::now();
+        if (!source_->read(f)) break;
+        const double read_ms = std::max(0.0, ms(Clock::now() - t0) - source_->last_wait_ms());
+        std::unique_lock<std::mutex> lock(slot.m);
+        if (!skip_when_behind_) slot.cv.wait(lock, [&] { return !slot.full || slot.quit; });
+        if (slot.quit) break;
+        if (slot.full) ++slot.skipped;  // fusion is behind: the newest frame replaces it
+        std::swap(slot.frame, f);
+        slot.full = true;
+        slot.read_ms = read_ms;
+        ++slot.read;
+        slot.cv.notify_all();
+      }
+    } catch (const std::exception& e) {
+      std::lock_guard<std::mutex> lock(slot.m);
+      slot.error = e.what();
+    }
+    std::lock_guard<std::mutex> lock(slot.m);
+    slot.ended = true;
+    slot.cv.notify_all();
+  });
+  auto stop_reader = [&] {
+    {
+      std::lock_guard<std::mutex> lock(slot.m);
+      slot.quit = true;
+    }
+    slot.cv.notify_all();
+    if (reader.joinable()) reader.join();
+  };
   try {
     SurfelMap map(config_);
     capture::Frame frame;
@@ -215,21 +278,33 @@ void FusionMapSource::run() {
     const auto build_period = std::chrono::duration<double>(1.0 / config_.raycaster_rate_hz);
     std::uint64_t version = 0;
     PoseEstimator estimator(config_);
+    MapSnapshot::LiveStats sums;  // sums over the frames fused (counters as they are)
     while (!stop_) {
-      const auto t_read = Clock::now();
-      if (!source_->read(frame)) break;
+      double read_ms = 0;
+      {
+        std::unique_lock<std::mutex> lock(slot.m);
+        while (!slot.full && !slot.ended && !stop_) slot.cv.wait_for(lock, std::chrono::milliseconds(50));
+        if (stop_) break;
+        if (!slot.full) {
+          if (!slot.error.empty()) throw std::runtime_error(slot.error);
+          break;  // the source has ended
+        }
+        std::swap(frame, slot.frame);
+        slot.full = false;
+        read_ms = slot.read_ms;
+        sums.frames_read = slot.read;
+        sums.frames_skipped = slot.skipped;
+        slot.cv.notify_all();
+      }
+      skipped_ = sums.frames_skipped;
       const auto t_fuse = Clock::now();
-      const auto e = estimator.estimate(frame, map);
+      const MeasurementMaps m = map.measure(frame);
+      const auto e = estimator.estimate(frame, m, map);
       const Eigen::Isometry3d pose = e.pose;
-      const FuseStats st = e.fuse ? map.fuse(frame, pose) : FuseStats{};
+      const FuseStats st = e.fuse ? map.fuse(m, pose) : FuseStats{};
+      const auto t_snap = Clock::now();
       auto snap = std::make_shared<MapSnapshot>();
       snap->points = map.to_cloud(true);
-      snap->read_ms = std::chrono::duration<float, std::milli>(t_fuse - t_read).count();
-      snap->fusion_ms = std::chrono::duration<float, std::milli>(Clock::now() - t_fuse).count();
-      snap->capture_time_ns =
-          std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-      snap->camera = pose;
-      snap->version = ++version;
       if (!snap->points.empty()) {
         Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::infinity()), hi = -lo;
         for (const Point& p : snap->points) {
@@ -238,6 +313,29 @@ void FusionMapSource::run() {
         }
         snap->bounds_min = lo, snap->bounds_max = hi;
       }
+      const auto t_done = Clock::now();
+      snap->read_ms = static_cast<float>(read_ms);
+      snap->fusion_ms = static_cast<float>(ms(t_done - t_fuse));
+      snap->capture_time_ns =
+          std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+      snap->camera = pose;
+      snap->version = ++version;
+      // Counters and per-stage means over the frames fused so far.
+      if (e.fuse) {
+        ++sums.frames_fused;
+        sums.read_ms += read_ms, sums.track_ms += estimator.track_ms(), sums.measure_ms += m.measure_ms;
+        sums.index_ms += st.index_ms, sums.associate_ms += st.associate_ms, sums.update_ms += st.update_ms;
+        sums.clean_ms += st.clean_ms, sums.snapshot_ms += ms(t_done - t_snap), sums.fusion_ms += ms(t_done - t_fuse);
+      }
+      sums.frames_lost = estimator.lost();
+      MapSnapshot::LiveStats& live = snap->live;
+      live = sums;
+      const double n = static_cast<double>(std::max<std::uint64_t>(1, sums.frames_fused));
+      for (double* v : {&live.read_ms, &live.track_ms, &live.measure_ms, &live.index_ms, &live.associate_ms,
+                        &live.update_ms, &live.clean_ms, &live.snapshot_ms, &live.fusion_ms})
+        *v /= n;
+      live.surfels = map.size();
+      live.stable_surfels = snap->points.size();
       // A rebuild at the configured rate (sooner while there is none with discs), never queued
       // behind one still running.
       const auto now = Clock::now();
@@ -254,10 +352,11 @@ void FusionMapSource::run() {
         snapshot_ = std::move(snap);
       }
       ++frames_;
-      spdlog::debug("fusion: frame {}: {} surfels ({} stable), +{} ~{} merged {} removed {}+{}", frame.index,
-                    map.size(), map.stable_count(), st.added, st.associated, st.merged, st.removed_unstable,
-                    st.removed_free_space);
+      spdlog::debug("fusion: frame {}: {} surfels, +{} ~{} merged {} removed {}+{}, {:.1f} ms", frame.index,
+                    map.size(), st.added, st.associated, st.merged, st.removed_unstable, st.removed_free_space,
+                    ms(t_done - t_fuse));
     }
+    stop_reader();
     if (version > 0) {
       // The source has ended (or we stop): the final map gets a ray caster in step with it (same
       // points, same version).
@@ -274,6 +373,7 @@ void FusionMapSource::run() {
     std::lock_guard<std::mutex> lock(mutex_);
     error_ = e.what();
   }
+  stop_reader();
   finished_ = true;
 }
 

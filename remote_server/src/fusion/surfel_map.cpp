@@ -2,48 +2,42 @@
 #include "fovea/server/fusion/surfel_map.hpp"
 
 #include <algorithm>
+#include <atomic>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <limits>
 #include <stdexcept>
-#include <thread>
 
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/error.hpp"
 #include "fovea/common/yaml_config.hpp"
+#include "parallel.hpp"
 
 namespace fovea::server::fusion {
 namespace {
 
+using detail::parallel_chunks;
+using detail::parallel_for;
+using Clock = std::chrono::steady_clock;
+
 constexpr double kPi = 3.14159265358979323846;
+constexpr std::uint64_t kNoCell = ~std::uint64_t{0};
+constexpr int kBlock = 4;  ///< surfels kept per measurement pixel's block (the nearest)
 
-/// Runs fn(begin, end) over [0, n) split into `threads` contiguous chunks (the caller's thread
-/// takes the first chunk).
-template <typename Fn>
-void parallel_for(int threads, std::size_t n, Fn&& fn) {
-  if (threads <= 1 || n < 1024) {
-    fn(std::size_t{0}, n);
-    return;
-  }
-  std::vector<std::thread> workers;
-  const std::size_t t = static_cast<std::size_t>(threads);
-  const std::size_t chunk = (n + t - 1) / t;
-  for (std::size_t i = 1; i < t; ++i) {
-    const std::size_t b = std::min(n, i * chunk), e = std::min(n, (i + 1) * chunk);
-    if (b < e) workers.emplace_back([&fn, b, e] { fn(b, e); });
-  }
-  fn(std::size_t{0}, std::min(n, chunk));
-  for (auto& w : workers) w.join();
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+std::uint32_t cell_id(std::uint64_t c) { return static_cast<std::uint32_t>(c); }
+float cell_z(std::uint64_t c) { return std::bit_cast<float>(static_cast<std::uint32_t>(c >> 32)); }
+
+/// Intrinsics of a map at 1/s of the frame's resolution (pixel centres at integers).
+capture::Intrinsics scaled(const capture::Intrinsics& k, int s) {
+  capture::Intrinsics m = k;
+  m.width = k.width / s, m.height = k.height / s;
+  m.fx = k.fx / s, m.fy = k.fy / s;
+  m.cx = (k.cx - 0.5 * (s - 1)) / s, m.cy = (k.cy - 0.5 * (s - 1)) / s;
+  return m;
 }
-
-struct Measurement {
-  Eigen::Vector3f v_w;  ///< vertex, W
-  Eigen::Vector3f n_w;  ///< normal, W (facing the camera)
-  float z = 0;          ///< depth, metres (0 = none)
-  float radius = 0;
-  float alpha = 0;      ///< measurement confidence
-};
 
 }  // namespace
 
@@ -75,6 +69,10 @@ FusionConfig parse_fusion_config(const YAML::Node& node, const std::string& wher
   positive("depth_edge_jump_m", c.depth_edge_jump_m);
   s.get("normal_radius_px", c.normal_radius_px);
   if (c.normal_radius_px < 1 || c.normal_radius_px > 8) s.fail("normal_radius_px", "must be in 1..8");
+  s.get("scale", c.scale);
+  if (c.scale < 1 || c.scale > 4) s.fail("scale", "must be in 1..4");
+  s.get("index_supersample", c.index_supersample);
+  if (c.index_supersample < 1 || c.index_supersample > 8) s.fail("index_supersample", "must be in 1..8");
   if (c.association_normal_deg >= 90) s.fail("association_normal_deg", "must be < 90");
   s.get("track", c.track);
   if (c.track != "gt" && c.track != "icp") s.fail("track", "must be gt or icp");
@@ -94,6 +92,8 @@ FusionConfig load_fusion_config(const std::string& path) {
 SurfelMap::SurfelMap(FusionConfig config) : config_(config) {
   if (config_.threads < 1) throw std::invalid_argument("SurfelMap: threads must be >= 1");
   if (config_.max_surfels < 1) throw std::invalid_argument("SurfelMap: max_surfels must be >= 1");
+  if (config_.scale < 1 || config_.index_supersample < 1)
+    throw std::invalid_argument("SurfelMap: scale and index_supersample must be >= 1");
   feed_cos_normal_ = static_cast<float>(std::cos(kFeedNormalDeg * kPi / 180.0));
 }
 
@@ -101,6 +101,8 @@ void SurfelMap::add_surfel(const Surfel& s) {
   surfels_.push_back(s);
   surfels_.back().key = next_key_++;
   reported_.emplace_back();
+  dead_.push_back(0);
+  claim_.push_back(0);
 }
 
 void SurfelMap::feed_check(std::size_t i) {
@@ -151,25 +153,35 @@ void SurfelMap::feed_moved(std::size_t from, std::size_t to) {
   if (reported_[to].slot >= 0) pending_[static_cast<std::size_t>(reported_[to].slot)].index = static_cast<std::int64_t>(to);
 }
 
-void SurfelMap::compact(const std::vector<std::uint8_t>& dead) {
-  std::size_t out = 0;
-  for (std::size_t i = 0; i < surfels_.size(); ++i) {
-    if (dead[i]) {
-      feed_leave(i);
-      if (reported_[i].slot >= 0) pending_[static_cast<std::size_t>(reported_[i].slot)].index = -1;
-      continue;
+void SurfelMap::remove_listed(std::vector<std::uint32_t>& list) {
+  std::sort(list.begin(), list.end(), std::greater<>());
+  for (const std::uint32_t i : list) {
+    // Descending: every listed index above i is gone already, so the last surfel is a live one.
+    feed_leave(i);
+    if (reported_[i].slot >= 0) pending_[static_cast<std::size_t>(reported_[i].slot)].index = -1;
+    const std::size_t last = surfels_.size() - 1;
+    if (i != last) {
+      surfels_[i] = surfels_[last];
+      feed_moved(last, i);
     }
-    if (out != i) {
-      surfels_[out] = surfels_[i];
-      feed_moved(i, out);
-    }
-    ++out;
+    dead_[i] = 0;
+    surfels_.pop_back();
+    reported_.pop_back();
+    dead_.pop_back();
+    claim_.pop_back();
   }
-  surfels_.resize(out);
-  reported_.resize(out);
+  list.clear();
 }
 
-void SurfelMap::clear() { compact(std::vector<std::uint8_t>(surfels_.size(), 1)); }
+void SurfelMap::clear() {
+  for (std::size_t i = 0; i < surfels_.size(); ++i) feed_leave(i);
+  for (PendingEntry& e : pending_) e.index = -1;
+  surfels_.clear();
+  reported_.clear();
+  dead_.clear();
+  claim_.clear();
+  view_ = ModelView{};
+}
 
 DiscChanges SurfelMap::take_stable_changes() {
   DiscChanges c;
@@ -196,60 +208,63 @@ std::size_t SurfelMap::stable_count() const {
       std::count_if(surfels_.begin(), surfels_.end(), [&](const Surfel& s) { return stable(s); }));
 }
 
-void SurfelMap::project(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera, bool stable_only,
-                        std::vector<std::int32_t>& index, std::vector<float>& zbuf) const {
-  const int W = k.width, H = k.height;
-  const std::size_t P = static_cast<std::size_t>(W) * static_cast<std::size_t>(H);
+void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
+                        std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired,
+                        std::int64_t now_ns) const {
+  const int Wb = k.width, Hb = k.height;
+  const std::size_t S2 = static_cast<std::size_t>(S) * static_cast<std::size_t>(S);
+  const std::size_t ncells = static_cast<std::size_t>(Wb) * static_cast<std::size_t>(Hb) * S2;
+  const int T = config_.threads;
+  cells.resize(ncells);
+  parallel_for(T, ncells, [&](std::size_t b, std::size_t e) { std::fill(cells.begin() + static_cast<std::ptrdiff_t>(b), cells.begin() + static_cast<std::ptrdiff_t>(e), kNoCell); }, 1 << 16);
   const Eigen::Isometry3f T_cw = T_world_camera.inverse().cast<float>();
   const Eigen::Matrix3f R = T_cw.linear();
   const Eigen::Vector3f t = T_cw.translation();
-  const float fx = static_cast<float>(k.fx), fy = static_cast<float>(k.fy);
-  const float cx = static_cast<float>(k.cx), cy = static_cast<float>(k.cy);
-  // One z-buffer per thread over a share of the surfels, then a per-pixel merge.
+  // Cell column cu = floor((u + 0.5)·S) for the pixel coordinate u = fx·x/z + cx.
+  const float fxs = static_cast<float>(k.fx) * static_cast<float>(S), fys = static_cast<float>(k.fy) * static_cast<float>(S);
+  const float cxs = (static_cast<float>(k.cx) + 0.5f) * static_cast<float>(S);
+  const float cys = (static_cast<float>(k.cy) + 0.5f) * static_cast<float>(S);
+  const float Wc = static_cast<float>(Wb * S), Hc = static_cast<float>(Hb * S);
+  const float thr = static_cast<float>(config_.confidence_threshold);
+  const auto window_ns = static_cast<std::int64_t>(config_.unstable_window_s * 1e9);
   const std::size_t n = surfels_.size();
-  const int T = n < 4096 ? 1 : config_.threads;
-  std::vector<std::vector<std::int32_t>> idx(static_cast<std::size_t>(T));
-  std::vector<std::vector<float>> zb(static_cast<std::size_t>(T));
-  const std::size_t chunk = (n + static_cast<std::size_t>(T) - 1) / static_cast<std::size_t>(T);
-  auto work = [&](int ti) {
-    auto& ix = idx[static_cast<std::size_t>(ti)];
-    auto& z = zb[static_cast<std::size_t>(ti)];
-    ix.assign(P, -1);
-    z.assign(P, std::numeric_limits<float>::infinity());
-    const std::size_t b = std::min(n, static_cast<std::size_t>(ti) * chunk), e = std::min(n, b + chunk);
+  std::vector<std::vector<std::uint32_t>> exp(static_cast<std::size_t>(T));
+  const bool shared = T > 1 && n >= 4096;
+  parallel_chunks(T, n, [&](int ti, std::size_t b, std::size_t e) {
+    auto& ex = exp[static_cast<std::size_t>(ti)];
     for (std::size_t i = b; i < e; ++i) {
       const Surfel& s = surfels_[i];
-      if (stable_only && s.confidence < config_.confidence_threshold) continue;
+      const bool unstable = s.confidence < thr;
+      if (unstable) {
+        if (stable_only) continue;
+        if (expired && now_ns - s.update_time_ns > window_ns) {
+          ex.push_back(static_cast<std::uint32_t>(i));
+          continue;
+        }
+      }
       const Eigen::Vector3f p = R * s.position + t;
-      if (p.z() <= 0.05f) continue;
+      if (!(p.z() > 0.05f)) continue;
       if ((R * s.normal).dot(p) > 0) continue;  // back-facing
       const float inv = 1.f / p.z();
-      const int u = static_cast<int>(std::lround(fx * p.x() * inv + cx));
-      const int v = static_cast<int>(std::lround(fy * p.y() * inv + cy));
-      if (u < 0 || v < 0 || u >= W || v >= H) continue;
-      const std::size_t pix = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
-      if (p.z() < z[pix]) {
-        z[pix] = p.z();
-        ix[pix] = static_cast<std::int32_t>(i);
+      const float fu = fxs * p.x() * inv + cxs, fv = fys * p.y() * inv + cys;
+      if (!(fu >= 0.f && fu < Wc && fv >= 0.f && fv < Hc)) continue;
+      const int cu = static_cast<int>(fu), cv = static_cast<int>(fv);
+      const std::size_t cell =
+          ((static_cast<std::size_t>(cv / S) * static_cast<std::size_t>(Wb) + static_cast<std::size_t>(cu / S)) * S2) +
+          static_cast<std::size_t>(cv % S) * static_cast<std::size_t>(S) + static_cast<std::size_t>(cu % S);
+      const std::uint64_t val = (static_cast<std::uint64_t>(std::bit_cast<std::uint32_t>(p.z())) << 32) | i;
+      if (shared) {
+        std::atomic_ref<std::uint64_t> a(cells[cell]);
+        std::uint64_t cur = a.load(std::memory_order_relaxed);
+        while (val < cur && !a.compare_exchange_weak(cur, val, std::memory_order_relaxed)) {
+        }
+      } else if (val < cells[cell]) {
+        cells[cell] = val;
       }
     }
-  };
-  {
-    std::vector<std::thread> workers;
-    for (int ti = 1; ti < T; ++ti) workers.emplace_back(work, ti);
-    work(0);
-    for (auto& w : workers) w.join();
-  }
-  index = std::move(idx[0]);
-  zbuf = std::move(zb[0]);
-  parallel_for(T, P, [&](std::size_t b, std::size_t e) {
-    for (std::size_t pix = b; pix < e; ++pix)
-      for (int ti = 1; ti < T; ++ti)
-        if (zb[static_cast<std::size_t>(ti)][pix] < zbuf[pix]) {
-          zbuf[pix] = zb[static_cast<std::size_t>(ti)][pix];
-          index[pix] = idx[static_cast<std::size_t>(ti)][pix];
-        }
-  });
+  }, shared ? 4096 : std::numeric_limits<std::size_t>::max());
+  if (expired)
+    for (const auto& ex : exp) expired->insert(expired->end(), ex.begin(), ex.end());
 }
 
 Prediction SurfelMap::predict(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera,
@@ -257,47 +272,102 @@ Prediction SurfelMap::predict(const capture::Intrinsics& k, const Eigen::Isometr
   Prediction p;
   p.width = k.width;
   p.height = k.height;
-  std::vector<float> z;
-  project(k, T_world_camera, stable_only, p.index, z);
+  std::vector<std::uint64_t> cells;
+  project(k, 1, T_world_camera, stable_only, cells, nullptr, 0);
+  p.index.resize(cells.size());
+  for (std::size_t i = 0; i < cells.size(); ++i)
+    p.index[i] = cells[i] == kNoCell ? -1 : static_cast<std::int32_t>(cell_id(cells[i]));
   return p;
 }
 
-FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& T_world_camera) {
-  using Clock = std::chrono::steady_clock;
-  auto ms_since = [](Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); };
-  FuseStats st;
-  const capture::Intrinsics& k = frame.intrinsics;
-  const int W = k.width, H = k.height;
-  const std::size_t P = frame.pixels();
-  if (W <= 0 || H <= 0 || frame.depth_m.size() != P || frame.rgb.size() != 3 * P)
-    throw std::invalid_argument("SurfelMap::fuse: frame buffers do not match the intrinsics");
-  const std::int64_t now = frame.timestamp_ns;
-  const Eigen::Isometry3f T_wc = T_world_camera.cast<float>();
-  const Eigen::Matrix3f R_wc = T_wc.linear();
-  const float fx = static_cast<float>(k.fx), fy = static_cast<float>(k.fy);
-  const float cx = static_cast<float>(k.cx), cy = static_cast<float>(k.cy);
+ModelView SurfelMap::render(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera) const {
+  ModelView v;
+  v.k = k;
+  v.T_world_camera = T_world_camera;
+  std::vector<std::uint64_t> cells;
+  project(k, 1, T_world_camera, false, cells, nullptr, 0);
+  v.vertex.assign(cells.size(), Eigen::Vector3f::Zero());
+  v.normal.assign(cells.size(), Eigen::Vector3f::Zero());
+  for (std::size_t i = 0; i < cells.size(); ++i)
+    if (cells[i] != kNoCell) {
+      const Surfel& s = surfels_[cell_id(cells[i])];
+      v.vertex[i] = s.position, v.normal[i] = s.normal;
+    }
+  return v;
+}
+
+MeasurementMaps SurfelMap::measure(const capture::Frame& frame) const {
+  const auto t0 = Clock::now();
+  const capture::Intrinsics& fk = frame.intrinsics;
+  const std::string where = (frame.origin.empty() ? std::string("frame") : frame.origin) + " (frame " +
+                            std::to_string(frame.index) + ")";
+  if (fk.width <= 0 || fk.height <= 0 || !(fk.fx > 0) || !(fk.fy > 0) || !std::isfinite(fk.fx) ||
+      !std::isfinite(fk.fy) || !std::isfinite(fk.cx) || !std::isfinite(fk.cy))
+    throw std::invalid_argument(where + ": intrinsics do not fit (" + std::to_string(fk.width) + "x" +
+                                std::to_string(fk.height) + ", fx " + std::to_string(fk.fx) + ", fy " +
+                                std::to_string(fk.fy) + ")");
+  const std::size_t FP = frame.pixels();
+  if (frame.depth_m.size() != FP || frame.rgb.size() != 3 * FP)
+    throw std::invalid_argument(where + ": frame buffers do not match the intrinsics (depth " +
+                                std::to_string(frame.depth_m.size()) + " values, colour " +
+                                std::to_string(frame.rgb.size()) + " bytes for " + std::to_string(fk.width) + "x" +
+                                std::to_string(fk.height) + ")");
+  const int s = config_.scale;
+  if (fk.width / s < 8 || fk.height / s < 8)
+    throw std::invalid_argument(where + ": image too small for fusion.scale " + std::to_string(s));
+  MeasurementMaps m;
+  m.k = scaled(fk, s);
+  m.timestamp_ns = frame.timestamp_ns;
+  const int W = m.k.width, H = m.k.height, FW = fk.width;
+  const std::size_t P = static_cast<std::size_t>(W) * static_cast<std::size_t>(H);
+  m.depth.assign(P, 0.f);
+  m.vertex.assign(P, Eigen::Vector3f::Zero());
+  m.normal.assign(P, Eigen::Vector3f::Zero());
+  m.radius.assign(P, 0.f);
+  m.alpha.assign(P, 0.f);
+  m.rgb.resize(P);
   const float zmin = static_cast<float>(config_.min_depth_m), zmax = static_cast<float>(config_.max_depth_m);
   const float jump = static_cast<float>(config_.depth_edge_jump_m);
+  const int T = config_.threads;
+  // Depth (mean of the block's depths within the jump limit of its first valid one) and colour.
+  parallel_for(T, static_cast<std::size_t>(H), [&](std::size_t vb, std::size_t ve) {
+    for (int v = static_cast<int>(vb); v < static_cast<int>(ve); ++v)
+      for (int u = 0; u < W; ++u) {
+        float ref = 0, sum = 0;
+        int n = 0;
+        unsigned rgb[3] = {0, 0, 0};
+        for (int dy = 0; dy < s; ++dy)
+          for (int dx = 0; dx < s; ++dx) {
+            const std::size_t fp = static_cast<std::size_t>(v * s + dy) * static_cast<std::size_t>(FW) +
+                                   static_cast<std::size_t>(u * s + dx);
+            for (int c = 0; c < 3; ++c) rgb[c] += frame.rgb[3 * fp + static_cast<std::size_t>(c)];
+            const float d = frame.depth_m[fp];
+            if (!(d >= zmin && d <= zmax)) continue;
+            if (n == 0) ref = d;
+            if (std::abs(d - ref) > jump * (1.f + ref)) continue;
+            sum += d;
+            ++n;
+          }
+        const std::size_t p = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
+        m.depth[p] = n > 0 ? sum / static_cast<float>(n) : 0.f;
+        const unsigned area = static_cast<unsigned>(s * s);
+        for (int c = 0; c < 3; ++c)
+          m.rgb[p][static_cast<std::size_t>(c)] = static_cast<std::uint8_t>((rgb[c] + area / 2) / area);
+      }
+  });
+  const float fx = static_cast<float>(m.k.fx), fy = static_cast<float>(m.k.fy);
+  const float cx = static_cast<float>(m.k.cx), cy = static_cast<float>(m.k.cy);
   const float max_r = static_cast<float>(config_.max_radius_m);
   const float gamma_norm = 1.f / std::sqrt(cx * cx + cy * cy);
-  const int T = config_.threads;
-  const int kR = config_.normal_radius_px;
-
-  // 1. Measurements.
-  auto t0 = Clock::now();
-  std::vector<Measurement> meas(P);
-  auto depth_at = [&](int u, int v) -> float {
-    const float d = frame.depth_m[static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u)];
-    return (d >= zmin && d <= zmax && std::isfinite(d)) ? d : 0.f;
-  };
+  const int kR = std::max(1, config_.normal_radius_px / s);
+  auto depth_at = [&](int u, int v) { return m.depth[static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u)]; };
   auto vertex = [&](int u, int v, float d) {
     return Eigen::Vector3f((static_cast<float>(u) - cx) * d / fx, (static_cast<float>(v) - cy) * d / fy, d);
   };
   parallel_for(T, static_cast<std::size_t>(H), [&](std::size_t vb, std::size_t ve) {
     for (int v = static_cast<int>(vb); v < static_cast<int>(ve); ++v)
-      for (int u = 0; u < W; ++u) {
-        Measurement& m = meas[static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u)];
-        if (u < kR || v < kR || u >= W - kR || v >= H - kR) continue;
+      for (int u = kR; u < W - kR; ++u) {
+        if (v < kR || v >= H - kR) break;
         const float d = depth_at(u, v);
         if (d == 0) continue;
         const float dl = depth_at(u - kR, v), dr = depth_at(u + kR, v), du = depth_at(u, v - kR), dd = depth_at(u, v + kR);
@@ -315,173 +385,315 @@ FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& 
         if (n.dot(c) > 0) n = -n;
         if (std::abs(n.dot(c.normalized())) < 0.1f) continue;  // grazing: unreliable
         const float cos_view = std::abs(n.z());  // ElasticFusion's radius uses the optical-axis angle
-        m.z = d;
-        m.v_w = T_wc * c;
-        m.n_w = R_wc * n;
-        m.radius = std::min(max_r, 1.41421356f * d / fx / std::max(cos_view, 0.26f));
+        const std::size_t p = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
+        m.vertex[p] = c;
+        m.normal[p] = n;
+        m.radius[p] = std::min(max_r, 1.41421356f * d / fx / std::max(cos_view, 0.26f));
         const float gx = (static_cast<float>(u) - cx) * gamma_norm, gy = (static_cast<float>(v) - cy) * gamma_norm;
-        m.alpha = std::exp(-(gx * gx + gy * gy) / (2.f * 0.36f));
+        m.alpha[p] = std::exp(-(gx * gx + gy * gy) / (2.f * 0.36f));
       }
   });
-  st.measure_ms = ms_since(t0);
+  m.measure_ms = ms_since(t0);
+  return m;
+}
 
-  // 2. Index map of all surfels in the current view.
-  t0 = Clock::now();
-  std::vector<std::int32_t> index;
-  std::vector<float> zbuf;
-  project(k, T_world_camera, false, index, zbuf);
+FuseStats SurfelMap::fuse(const capture::Frame& frame, const Eigen::Isometry3d& T_world_camera) {
+  return fuse(measure(frame), T_world_camera);
+}
+
+FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_world_camera) {
+  FuseStats st;
+  st.measure_ms = m.measure_ms;
+  const int W = m.k.width, H = m.k.height;
+  const std::size_t P = m.pixels();
+  if (W <= 0 || H <= 0 || P != static_cast<std::size_t>(W) * static_cast<std::size_t>(H) || m.vertex.size() != P ||
+      m.normal.size() != P || m.radius.size() != P || m.alpha.size() != P || m.rgb.size() != P)
+    throw std::invalid_argument("SurfelMap::fuse: measurement maps do not match their intrinsics");
+  const int S = config_.index_supersample;
+  const std::size_t S2 = static_cast<std::size_t>(S) * static_cast<std::size_t>(S);
+  const std::int64_t now = m.timestamp_ns;
+  const Eigen::Isometry3f T_wc = T_world_camera.cast<float>();
+  const Eigen::Matrix3f R_wc = T_wc.linear();
+  const int T = config_.threads;
+  const std::size_t rows = static_cast<std::size_t>(H);
+  auto pix_of = [W](int u, int v) { return static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u); };
+
+  // 2. Index map, the unstable surfels past their window leave on the way; then per block the
+  // (at most kBlock) nearest surfels.
+  auto t0 = Clock::now();
+  std::vector<std::uint32_t> dead_list;
+  project(m.k, S, T_world_camera, false, cells_, &dead_list, now);
+  st.removed_unstable = dead_list.size();
+  for (const std::uint32_t i : dead_list) dead_[i] = 1;
+  std::vector<std::uint64_t>& blocks = block_cells_;
+  blocks.resize(P * kBlock);
+  parallel_for(T, P, [&](std::size_t b, std::size_t e) {
+    for (std::size_t p = b; p < e; ++p) {
+      std::uint64_t* out = &blocks[p * kBlock];
+      std::fill(out, out + kBlock, kNoCell);
+      const std::uint64_t* c = &cells_[p * S2];
+      for (std::size_t j = 0; j < S2; ++j) {
+        std::uint64_t v = c[j];
+        if (v >= out[kBlock - 1]) continue;
+        int q = kBlock - 1;  // insertion, nearest first
+        while (q > 0 && out[q - 1] > v) {
+          out[q] = out[q - 1];
+          --q;
+        }
+        out[q] = v;
+      }
+    }
+  }, 4096);
   st.index_ms = ms_since(t0);
 
-  // 3. Association (read-only, parallel).
+  // 3. Association (read-only, parallel): own block first, then the neighbours' for redundancy.
   t0 = Clock::now();
   const float cos_assoc = static_cast<float>(std::cos(config_.association_normal_deg * kPi / 180.0));
   const float assoc_d = static_cast<float>(config_.association_distance_m);
-  const float conf_thr = static_cast<float>(config_.confidence_threshold);
-  std::vector<std::int32_t> match(P, -1);
-  parallel_for(T, static_cast<std::size_t>(H), [&](std::size_t vb, std::size_t ve) {
+  match_.assign(P, -2);  // −2 none or redundant, −1 new surfel, ≥ 0 the associated surfel
+  claim_.resize(surfels_.size(), 0);
+  // Across-distance² of the surfel of cell c to the measurement at pix when it passes the gates,
+  // else −1.
+  auto gate = [&](std::size_t pix, const Eigen::Vector3f& vw, const Eigen::Vector3f& nw, std::uint64_t c) -> float {
+    const Surfel& s = surfels_[cell_id(c)];
+    if (s.normal.dot(nw) < cos_assoc) return -1.f;
+    const Eigen::Vector3f d = vw - s.position;
+    const float along = std::abs(d.dot(s.normal));
+    const float z = m.vertex[pix].z();
+    if (along > assoc_d * (1.f + z * z)) return -1.f;
+    const float across2 = d.squaredNorm() - along * along;
+    const float reach = 2.f * std::max(s.radius_m, m.radius[pix]);
+    return across2 > reach * reach ? -1.f : across2;
+  };
+  // Pass 1: the surfels of the measurement's own block (a surfel is in one block: no conflicts).
+  parallel_for(T, P, [&](std::size_t b, std::size_t e) {
+    for (std::size_t pix = b; pix < e; ++pix) {
+      if (m.alpha[pix] == 0) continue;
+      const Eigen::Vector3f vw = T_wc * m.vertex[pix];
+      const Eigen::Vector3f nw = R_wc * m.normal[pix];
+      std::int32_t best = -3;  // −3: try the neighbours in pass 2
+      float best_dist = std::numeric_limits<float>::infinity(), best_conf = -1;
+      for (int j = 0; j < kBlock; ++j) {
+        const std::uint64_t c = blocks[pix * kBlock + static_cast<std::size_t>(j)];
+        if (c == kNoCell) break;
+        const float dist = gate(pix, vw, nw, c);
+        if (dist < 0) continue;
+        const float conf = surfels_[cell_id(c)].confidence;
+        if (dist < best_dist || (dist == best_dist && conf > best_conf))
+          best = static_cast<std::int32_t>(cell_id(c)), best_dist = dist, best_conf = conf;
+      }
+      match_[pix] = best;
+      if (best >= 0) claim_[static_cast<std::size_t>(best)] = 1;
+    }
+  }, 4096);
+  // Pass 2: a measurement without one takes the nearest unclaimed surfel of the neighbouring blocks
+  // (an atomic claim: each surfel is still updated once); failing that, one within a pixel
+  // footprint (r/√2) across that is claimed makes it redundant; else it becomes a new surfel.
+  parallel_for(T, rows, [&](std::size_t vb, std::size_t ve) {
     for (int v = static_cast<int>(vb); v < static_cast<int>(ve); ++v)
       for (int u = 0; u < W; ++u) {
-        const std::size_t pix = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
-        const Measurement& m = meas[pix];
-        if (m.z == 0) continue;
+        const std::size_t pix = pix_of(u, v);
+        if (match_[pix] != -3) continue;
+        const Eigen::Vector3f vw = T_wc * m.vertex[pix];
+        const Eigen::Vector3f nw = R_wc * m.normal[pix];
+        const float foot2 = 0.5f * m.radius[pix] * m.radius[pix];
         std::int32_t best = -1;
-        float best_conf = -1, best_dist = std::numeric_limits<float>::infinity();
+        float best_dist = std::numeric_limits<float>::infinity();
+        bool covered = false;
         for (int dv = -1; dv <= 1; ++dv)
           for (int du = -1; du <= 1; ++du) {
             const int uu = u + du, vv = v + dv;
-            if (uu < 0 || vv < 0 || uu >= W || vv >= H) continue;
-            const std::int32_t id = index[static_cast<std::size_t>(vv) * static_cast<std::size_t>(W) + static_cast<std::size_t>(uu)];
-            if (id < 0) continue;
-            const Surfel& s = surfels_[static_cast<std::size_t>(id)];
-            const Eigen::Vector3f d = m.v_w - s.position;
-            const float along = std::abs(d.dot(s.normal));
-            if (along > assoc_d * (1.f + m.z * m.z)) continue;
-            const float across2 = d.squaredNorm() - along * along;
-            const float reach = 2.f * std::max(s.radius_m, m.radius);
-            if (across2 > reach * reach) continue;
-            if (s.normal.dot(m.n_w) < cos_assoc) continue;
-            const float conf = s.confidence;
-            const float dist = across2;
-            if (dist < best_dist || (dist == best_dist && conf > best_conf)) {
-              best = id, best_conf = conf, best_dist = dist;
+            if ((du == 0 && dv == 0) || uu < 0 || vv < 0 || uu >= W || vv >= H) continue;
+            const std::size_t q = pix_of(uu, vv);
+            for (int j = 0; j < kBlock; ++j) {
+              const std::uint64_t c = blocks[q * kBlock + static_cast<std::size_t>(j)];
+              if (c == kNoCell) break;
+              const float dist = gate(pix, vw, nw, c);
+              if (dist < 0) continue;
+              covered = covered || dist <= foot2;
+              if (dist < best_dist && std::atomic_ref<std::uint8_t>(claim_[cell_id(c)]).load(std::memory_order_relaxed) == 0)
+                best = static_cast<std::int32_t>(cell_id(c)), best_dist = dist;
             }
           }
-        match[pix] = best;
+        if (best >= 0 && std::atomic_ref<std::uint8_t>(claim_[static_cast<std::size_t>(best)]).exchange(1) == 0) {
+          match_[pix] = best;
+          continue;
+        }
+        match_[pix] = covered ? -2 : -1;
       }
   });
   st.associate_ms = ms_since(t0);
 
-  // 4./5. Update the matched surfels (once each) and add the unmatched measurements.
+  // 4./5. Update the associated surfels (each claimed by one measurement: no two threads touch the
+  // same surfel), then add the unmatched measurements.
   t0 = Clock::now();
-  std::vector<std::uint8_t> updated(surfels_.size(), 0);
-  std::vector<std::uint32_t> touched;  // for the change feed (duplicates are harmless)
-  const std::size_t before = surfels_.size();
-  for (std::size_t pix = 0; pix < P; ++pix) {
-    const Measurement& m = meas[pix];
-    if (m.z == 0) continue;
-    ++st.measurements;
-    const std::uint8_t* rgb = &frame.rgb[3 * pix];
-    const Eigen::Vector3f col(rgb[0], rgb[1], rgb[2]);
-    const std::int32_t id = match[pix];
-    if (id >= 0) {
+  std::vector<std::vector<std::uint32_t>> touched_t(static_cast<std::size_t>(T));
+  std::vector<std::array<std::size_t, 3>> counts(static_cast<std::size_t>(T), {0, 0, 0});
+  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
+    auto& touched = touched_t[static_cast<std::size_t>(ti)];
+    auto& cnt = counts[static_cast<std::size_t>(ti)];
+    for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < ve * static_cast<std::size_t>(W); ++pix) {
+      if (m.alpha[pix] == 0) continue;
+      ++cnt[0];
+      const std::int32_t id = match_[pix];
+      if (id == -2) ++cnt[2];
+      if (id < 0) continue;
       Surfel& s = surfels_[static_cast<std::size_t>(id)];
-      if (updated[static_cast<std::size_t>(id)]) {
-        ++st.redundant;
-        continue;
-      }
-      updated[static_cast<std::size_t>(id)] = 1;
-      const float c = s.confidence, a = m.alpha, w = c + a;
-      s.position = (c * s.position + a * m.v_w) / w;
-      Eigen::Vector3f n = c * s.normal + a * m.n_w;
+      const Eigen::Vector3f vw = T_wc * m.vertex[pix];
+      const Eigen::Vector3f nw = R_wc * m.normal[pix];
+      const Eigen::Vector3f col(m.rgb[pix][0], m.rgb[pix][1], m.rgb[pix][2]);
+      const float c = s.confidence, a = m.alpha[pix], w = c + a;
+      s.position = (c * s.position + a * vw) / w;
+      const Eigen::Vector3f n = c * s.normal + a * nw;
       if (n.squaredNorm() > 0) s.normal = n.normalized();
       s.colour = (c * s.colour + a * col) / w;
-      s.radius_m = (c * s.radius_m + a * m.radius) / w;
+      s.radius_m = (c * s.radius_m + a * m.radius[pix]) / w;
       s.confidence = w;
       s.update_time_ns = now;
       touched.push_back(static_cast<std::uint32_t>(id));
-      ++st.associated;
-      continue;
+      claim_[static_cast<std::size_t>(id)] = 0;
+      ++cnt[1];
     }
+  });
+  for (const auto& c : counts) st.measurements += c[0], st.associated += c[1], st.redundant += c[2];
+  std::vector<std::uint32_t> touched;
+  for (auto& t : touched_t) touched.insert(touched.end(), t.begin(), t.end());
+  surfels_.reserve(surfels_.size() + (st.measurements - st.associated - st.redundant));
+  for (std::size_t pix = 0; pix < P; ++pix) {
+    if (match_[pix] != -1) continue;
     Surfel s;
-    s.position = m.v_w;
-    s.normal = m.n_w;
-    s.colour = col;
-    s.confidence = m.alpha;
-    s.radius_m = m.radius;
+    s.position = T_wc * m.vertex[pix];
+    s.normal = R_wc * m.normal[pix];
+    s.colour = Eigen::Vector3f(m.rgb[pix][0], m.rgb[pix][1], m.rgb[pix][2]);
+    s.confidence = m.alpha[pix];
+    s.radius_m = m.radius[pix];
     s.init_time_ns = s.update_time_ns = now;
+    match_[pix] = static_cast<std::int32_t>(surfels_.size());  // from here on: the surfel of this pixel
     touched.push_back(static_cast<std::uint32_t>(surfels_.size()));
     add_surfel(s);
     ++st.added;
   }
   st.update_ms = ms_since(t0);
 
-  // 6. Cleaning.
+  // 6. Cleaning. Merging of redundant neighbours: within a block and with the adjacent blocks.
   t0 = Clock::now();
-  std::vector<std::uint8_t> dead(surfels_.size(), 0);
-  // Merging of redundant neighbours in the index map (surfels from before this frame).
   const float cos_merge = static_cast<float>(std::cos(config_.merge_normal_deg * kPi / 180.0));
   const float merge_f = static_cast<float>(config_.merge_distance_factor);
-  for (int v = 0; v + 1 < H; ++v)
-    for (int u = 0; u + 1 < W; ++u) {
-      const std::size_t pix = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
-      const std::int32_t a = index[pix];
-      if (a < 0 || dead[static_cast<std::size_t>(a)]) continue;
-      for (const std::size_t q : {pix + 1, pix + static_cast<std::size_t>(W)}) {
-        const std::int32_t b = index[q];
-        if (b < 0 || b == a || dead[static_cast<std::size_t>(b)]) continue;
-        Surfel& sa = surfels_[static_cast<std::size_t>(a)];
-        Surfel& sb = surfels_[static_cast<std::size_t>(b)];
-        const float lim = merge_f * std::min(sa.radius_m, sb.radius_m);
-        if ((sa.position - sb.position).squaredNorm() > lim * lim) continue;
-        if (sa.normal.dot(sb.normal) < cos_merge) continue;
-        Surfel& keep = sa.confidence >= sb.confidence ? sa : sb;
-        Surfel& drop = sa.confidence >= sb.confidence ? sb : sa;
-        const float w = keep.confidence + drop.confidence;
-        keep.position = (keep.confidence * keep.position + drop.confidence * drop.position) / w;
-        keep.normal = (keep.confidence * keep.normal + drop.confidence * drop.normal).normalized();
-        keep.colour = (keep.confidence * keep.colour + drop.confidence * drop.colour) / w;
-        keep.radius_m = std::max(keep.radius_m, drop.radius_m);
-        keep.confidence = w;
-        keep.init_time_ns = std::min(keep.init_time_ns, drop.init_time_ns);
-        keep.update_time_ns = std::max(keep.update_time_ns, drop.update_time_ns);
-        dead[static_cast<std::size_t>(&drop - surfels_.data())] = 1;
-        touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
-        ++st.merged;
-        if (&drop == &sa) break;
+  auto try_merge = [&](std::uint32_t a, std::uint32_t b) -> bool {  // true when a was merged away
+    if (a == b || dead_[b]) return false;
+    Surfel& sa = surfels_[a];
+    Surfel& sb = surfels_[b];
+    const float lim = merge_f * std::min(sa.radius_m, sb.radius_m);
+    if ((sa.position - sb.position).squaredNorm() > lim * lim) return false;
+    if (sa.normal.dot(sb.normal) < cos_merge) return false;
+    Surfel& keep = sa.confidence >= sb.confidence ? sa : sb;
+    Surfel& drop = sa.confidence >= sb.confidence ? sb : sa;
+    const float w = keep.confidence + drop.confidence;
+    keep.position = (keep.confidence * keep.position + drop.confidence * drop.position) / w;
+    keep.normal = (keep.confidence * keep.normal + drop.confidence * drop.normal).normalized();
+    keep.colour = (keep.confidence * keep.colour + drop.confidence * drop.colour) / w;
+    keep.radius_m = std::max(keep.radius_m, drop.radius_m);
+    keep.confidence = std::max(keep.confidence, drop.confidence);  // one surface seen twice: no new evidence
+    keep.init_time_ns = std::min(keep.init_time_ns, drop.init_time_ns);
+    keep.update_time_ns = std::max(keep.update_time_ns, drop.update_time_ns);
+    const auto di = static_cast<std::uint32_t>(&drop - surfels_.data());
+    dead_[di] = 1;
+    dead_list.push_back(di);
+    touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
+    ++st.merged;
+    return &drop == &sa;
+  };
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const std::size_t pix = pix_of(u, v);
+      for (int j = 0; j < kBlock; ++j) {
+        const std::uint64_t ca = blocks[pix * kBlock + static_cast<std::size_t>(j)];
+        if (ca == kNoCell) break;
+        const std::uint32_t a = cell_id(ca);
+        if (dead_[a]) continue;
+        bool gone = false;
+        for (int k2 = j + 1; k2 < kBlock && !gone; ++k2) {  // the same block
+          const std::uint64_t cb = blocks[pix * kBlock + static_cast<std::size_t>(k2)];
+          if (cb == kNoCell) break;
+          gone = try_merge(a, cell_id(cb));
+        }
+        // Right, below-left, below, below-right blocks (each pair of blocks once).
+        const int nb[4][2] = {{1, 0}, {-1, 1}, {0, 1}, {1, 1}};
+        for (int q = 0; q < 4 && !gone; ++q) {
+          const int uu = u + nb[q][0], vv = v + nb[q][1];
+          if (uu < 0 || uu >= W || vv >= H) continue;
+          const std::size_t qp = pix_of(uu, vv);
+          for (int k2 = 0; k2 < kBlock && !gone; ++k2) {
+            const std::uint64_t cb = blocks[qp * kBlock + static_cast<std::size_t>(k2)];
+            if (cb == kNoCell) break;
+            gone = try_merge(a, cell_id(cb));
+          }
+        }
       }
     }
-  // Free-space violations: a surfel of the view well in front of what the camera measures there.
+  // Free-space violations: a surfel of the block well in front of what the camera measures there
+  // (each surfel lies in one block, so the rows work in parallel).
   const float margin = static_cast<float>(config_.free_space_margin_m);
   const float penalty = static_cast<float>(config_.free_space_penalty);
-  for (std::size_t pix = 0; pix < P; ++pix) {
-    const std::int32_t id = index[pix];
-    if (id < 0 || dead[static_cast<std::size_t>(id)]) continue;
-    const float d = frame.depth_m[pix];
-    if (!(d >= zmin && d <= zmax)) continue;
-    if (zbuf[pix] < d - margin * (1.f + d)) {
-      // Unstable ones go at once; stable ones lose confidence (and go once it is used up).
-      Surfel& s = surfels_[static_cast<std::size_t>(id)];
-      const bool was_stable = s.confidence >= conf_thr;
-      s.confidence -= penalty;
-      touched.push_back(static_cast<std::uint32_t>(id));
-      if (!was_stable || s.confidence <= 0) {
-        dead[static_cast<std::size_t>(id)] = 1;
-        ++st.removed_free_space;
+  const float conf_thr = static_cast<float>(config_.confidence_threshold);
+  std::vector<std::vector<std::uint32_t>> penal_t(static_cast<std::size_t>(T)), dead_t(static_cast<std::size_t>(T));
+  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
+    for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < ve * static_cast<std::size_t>(W); ++pix) {
+      const float d = m.depth[pix];
+      if (d == 0) continue;
+      const float lim = d - margin * (1.f + d);
+      for (int j = 0; j < kBlock; ++j) {
+        const std::uint64_t c = blocks[pix * kBlock + static_cast<std::size_t>(j)];
+        if (c == kNoCell || cell_z(c) >= lim) break;  // nearest first
+        const std::uint32_t id = cell_id(c);
+        if (dead_[id]) continue;
+        // Unstable ones go at once; stable ones lose confidence (and go once it is used up).
+        Surfel& s = surfels_[id];
+        const bool was_stable = s.confidence >= conf_thr;
+        s.confidence -= penalty;
+        penal_t[static_cast<std::size_t>(ti)].push_back(id);
+        if (!was_stable || s.confidence <= 0) {
+          dead_[id] = 1;
+          dead_t[static_cast<std::size_t>(ti)].push_back(id);
+        }
       }
     }
+  });
+  for (std::size_t ti = 0; ti < penal_t.size(); ++ti) {
+    touched.insert(touched.end(), penal_t[ti].begin(), penal_t[ti].end());
+    dead_list.insert(dead_list.end(), dead_t[ti].begin(), dead_t[ti].end());
+    st.removed_free_space += dead_t[ti].size();
   }
-  // Unstable and not updated within the time window.
-  const auto window_ns = static_cast<std::int64_t>(config_.unstable_window_s * 1e9);
-  for (std::size_t i = 0; i < before; ++i) {
-    const Surfel& s = surfels_[i];
-    if (!dead[i] && s.confidence < conf_thr && now - s.update_time_ns > window_ns) {
-      dead[i] = 1;
-      ++st.removed_unstable;
+  // The model seen from this pose, for tracking the next frame.
+  view_.k = m.k;
+  view_.T_world_camera = T_world_camera;
+  view_.vertex.resize(P);
+  view_.normal.resize(P);
+  parallel_for(T, P, [&](std::size_t b, std::size_t e) {
+    for (std::size_t pix = b; pix < e; ++pix) {
+      std::int64_t id = match_[pix];
+      if (id < 0 || dead_[static_cast<std::size_t>(id)]) {
+        id = -1;
+        for (int j = 0; j < kBlock; ++j) {
+          const std::uint64_t c = blocks[pix * kBlock + static_cast<std::size_t>(j)];
+          if (c == kNoCell) break;
+          if (!dead_[cell_id(c)]) {
+            id = cell_id(c);
+            break;
+          }
+        }
+      }
+      if (id < 0) {
+        view_.vertex[pix] = view_.normal[pix] = Eigen::Vector3f::Zero();
+      } else {
+        view_.vertex[pix] = surfels_[static_cast<std::size_t>(id)].position;
+        view_.normal[pix] = surfels_[static_cast<std::size_t>(id)].normal;
+      }
     }
-  }
+  }, 4096);
   for (const std::uint32_t i : touched)
-    if (!dead[i]) feed_check(i);
-  compact(dead);
+    if (!dead_[i]) feed_check(i);
+  remove_listed(dead_list);
   evict_to_cap(st);
   st.clean_ms = ms_since(t0);
   return st;
@@ -502,9 +714,8 @@ void SurfelMap::evict_to_cap(FuseStats& stats) {
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = static_cast<std::uint32_t>(i);
   std::nth_element(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(excess), order.end(),
                    [&](std::uint32_t a, std::uint32_t b) { return before(surfels_[a], surfels_[b]); });
-  std::vector<std::uint8_t> dead(surfels_.size(), 0);
-  for (std::size_t i = 0; i < excess; ++i) dead[order[i]] = 1;
-  compact(dead);
+  order.resize(excess);
+  remove_listed(order);
   stats.evicted += excess;
 }
 

@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <thread>
 
+#include "parallel.hpp"
+
 namespace fovea::server::fusion {
 namespace {
 
@@ -40,82 +42,81 @@ Tracker::Tracker(TrackerConfig config) : config_(std::move(config)) {
 }
 
 TrackResult Tracker::track(const capture::Frame& frame, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const {
-  const capture::Intrinsics& k = frame.intrinsics;
-  const int W = k.width, H = k.height;
-  const double zmin = map.config().min_depth_m, zmax = map.config().max_depth_m;
-  const Prediction pred = map.predict(k, T_guess, false);
-  const Eigen::Isometry3d T_model_inv = T_guess.inverse();
-  const auto& surfels = map.surfels();
-  const double cos_gate = std::cos(config_.max_pair_normal_deg * kPi / 180.0);
+  return track(map.measure(frame), map, T_guess);
+}
 
-  // Frame vertices (C) and a validity count for the inlier fraction.
-  std::vector<Eigen::Vector3f> vc(frame.pixels());
-  std::vector<std::uint8_t> ok(frame.pixels(), 0);
-  for (int v = 0; v < H; ++v)
-    for (int u = 0; u < W; ++u) {
-      const std::size_t i = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
-      const float d = frame.depth_m[i];
-      if (!(d >= zmin && d <= zmax)) continue;
-      vc[i] = Eigen::Vector3f(static_cast<float>((u - k.cx) / k.fx) * d, static_cast<float>((v - k.cy) / k.fy) * d, d);
-      ok[i] = 1;
-    }
+TrackResult Tracker::track(const MeasurementMaps& m, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const {
+  const capture::Intrinsics& k = m.k;
+  const int W = k.width, H = k.height;
+  // The model seen from the guess: the view the last fuse() left when it was taken there (the usual
+  // case: the guess is the last fused pose), else rendered now. Either way once per frame.
+  const ModelView& last = map.view();
+  ModelView rendered;
+  const bool reuse = !last.empty() && last.k.width == W && last.k.height == H && last.k.fx == k.fx &&
+                     last.k.fy == k.fy && last.k.cx == k.cx && last.k.cy == k.cy &&
+                     last.T_world_camera.matrix() == T_guess.matrix();
+  if (!reuse) rendered = map.render(k, T_guess);
+  const ModelView& view = reuse ? last : rendered;
+  const Eigen::Isometry3f T_view_inv = view.T_world_camera.inverse().cast<float>();
+  const float fx = static_cast<float>(k.fx), fy = static_cast<float>(k.fy);
+  const float cx = static_cast<float>(k.cx), cy = static_cast<float>(k.cy);
+  const float cos_gate = static_cast<float>(std::cos(config_.max_pair_normal_deg * kPi / 180.0));
+  const float huber = static_cast<float>(config_.huber_m);
 
   TrackResult res;
   Eigen::Isometry3d T = T_guess;
   const int strides[3] = {4, 2, 1};
-  Normal6 last;
+  Normal6 last_eq;
   for (int level = 0; level < 3; ++level) {
     const int s = strides[level];
-    const double gate = config_.max_pair_distance_m / (1 << level);  // halves per finer level
+    const float gate = static_cast<float>(config_.max_pair_distance_m / (1 << level));  // halves per finer level
+    const std::size_t rows = static_cast<std::size_t>((H + s - 1) / s);
     for (int it = 0; it < config_.iterations[level]; ++it) {
-      const Eigen::Matrix3d R = T.linear();
-      const Eigen::Vector3d t = T.translation();
+      const Eigen::Isometry3f Tf = T.cast<float>();
+      const Eigen::Matrix3f R = Tf.linear();
+      const Eigen::Vector3f t = Tf.translation();
+      // Frame C → the view's camera, in one transform.
+      const Eigen::Isometry3f T_vc = T_view_inv * Tf;
       const int nt = config_.threads;
       std::vector<Normal6> parts(static_cast<std::size_t>(nt));
-      auto work = [&](int ti) {
+      detail::parallel_chunks(nt, rows, [&](int ti, std::size_t rb, std::size_t re) {
         Normal6& acc = parts[static_cast<std::size_t>(ti)];
-        for (int v = ti * s; v < H; v += s * nt)
+        for (std::size_t row = rb; row < re; ++row) {
+          const int v = static_cast<int>(row) * s;
           for (int u = 0; u < W; u += s) {
             const std::size_t i = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
-            if (!ok[i]) continue;
-            const Eigen::Vector3d p = R * vc[i].cast<double>() + t;  // W
-            const Eigen::Vector3d pm = T_model_inv * p;            // predicted camera
-            if (pm.z() <= 0) continue;
-            const int pu = static_cast<int>(std::lround(k.fx * pm.x() / pm.z() + k.cx));
-            const int pv = static_cast<int>(std::lround(k.fy * pm.y() / pm.z() + k.cy));
-            if (pu < 0 || pv < 0 || pu >= W || pv >= H) continue;
-            const std::int32_t id = pred.index[static_cast<std::size_t>(pv) * static_cast<std::size_t>(W) + static_cast<std::size_t>(pu)];
-            if (id < 0) continue;
+            if (m.alpha[i] == 0) continue;
+            const Eigen::Vector3f pv = T_vc * m.vertex[i];  // in the view's camera
+            if (!(pv.z() > 0)) continue;
+            const float inv = 1.f / pv.z();
+            const float fu = fx * pv.x() * inv + cx + 0.5f, fv = fy * pv.y() * inv + cy + 0.5f;
+            if (!(fu >= 0.f && fv >= 0.f && fu < static_cast<float>(W) && fv < static_cast<float>(H))) continue;
+            const std::size_t j = static_cast<std::size_t>(fv) * static_cast<std::size_t>(W) + static_cast<std::size_t>(fu);
+            const Eigen::Vector3f& n = view.normal[j];
+            if (n.isZero()) continue;
             ++acc.overlap;
-            const Surfel& sf = surfels[static_cast<std::size_t>(id)];
-            const Eigen::Vector3d q = sf.position.cast<double>(), n = sf.normal.cast<double>();
-            const Eigen::Vector3d diff = p - q;
+            const Eigen::Vector3f p = R * m.vertex[i] + t;  // W
+            const Eigen::Vector3f diff = p - view.vertex[j];
             if (diff.squaredNorm() > gate * gate) continue;
-            // Normal of the frame at this pixel from its neighbours (when they exist) for the gate.
-            const std::size_t o = static_cast<std::size_t>(std::max(s, 3));
-            if (u + static_cast<int>(o) < W && v + static_cast<int>(o) < H && ok[i + o] && ok[i + o * static_cast<std::size_t>(W)]) {
-              const Eigen::Vector3f nf = (vc[i + o] - vc[i]).cross(vc[i + o * static_cast<std::size_t>(W)] - vc[i]);
-              const double nn = nf.norm();
-              if (nn > 0 && std::abs((R * nf.cast<double>()).dot(n)) / nn < cos_gate) continue;
+            if ((R * m.normal[i]).dot(n) < cos_gate) continue;
+            const float r = n.dot(diff);
+            const float w = std::abs(r) <= huber ? 1.f : huber / std::abs(r);
+            const Eigen::Vector3f pxn = p.cross(n);
+            const double J[6] = {pxn.x(), pxn.y(), pxn.z(), n.x(), n.y(), n.z()};
+            for (int a = 0; a < 6; ++a) {  // upper triangle only
+              const double wa = static_cast<double>(w) * J[a];
+              for (int b = a; b < 6; ++b) acc.A(a, b) += wa * J[b];
+              acc.b(a) -= wa * static_cast<double>(r);
             }
-            const double r = n.dot(diff);
-            const double w = std::abs(r) <= config_.huber_m ? 1.0 : config_.huber_m / std::abs(r);
-            Eigen::Matrix<double, 6, 1> J;
-            J.head<3>() = p.cross(n);
-            J.tail<3>() = n;
-            acc.A.noalias() += w * J * J.transpose();
-            acc.b.noalias() -= w * r * J;
-            acc.sum_r2 += r * r;
+            acc.sum_r2 += static_cast<double>(r) * r;
             ++acc.n;
           }
-      };
-      std::vector<std::thread> workers;
-      for (int ti = 1; ti < nt; ++ti) workers.emplace_back(work, ti);
-      work(0);
-      for (auto& th : workers) th.join();
+        }
+      }, 2);
       Normal6 total;
       for (const auto& p : parts) total.add(p);
-      last = total;
+      total.A = total.A.selfadjointView<Eigen::Upper>();
+      last_eq = total;
       if (total.n < 6) break;
       const Eigen::Matrix<double, 6, 1> x = total.A.ldlt().solve(total.b);
       if (!x.allFinite()) break;
@@ -124,9 +125,9 @@ TrackResult Tracker::track(const capture::Frame& frame, const SurfelMap& map, co
     }
   }
   res.T_world_camera = T;
-  res.inliers = last.n;
-  res.inlier_fraction = last.overlap > 0 ? static_cast<double>(last.n) / last.overlap : 0.0;
-  res.rms_m = last.n > 0 ? std::sqrt(last.sum_r2 / last.n) : 0.0;
+  res.inliers = last_eq.n;
+  res.inlier_fraction = last_eq.overlap > 0 ? static_cast<double>(last_eq.n) / last_eq.overlap : 0.0;
+  res.rms_m = last_eq.n > 0 ? std::sqrt(last_eq.sum_r2 / last_eq.n) : 0.0;
   const Eigen::Isometry3d jump = T_guess.inverse() * T;
   const double jump_deg = Eigen::AngleAxisd(jump.linear()).angle() * 180.0 / kPi;
   if (res.inliers < config_.min_inliers)

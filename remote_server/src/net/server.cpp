@@ -724,6 +724,16 @@ void Server::Impl::publish_stats() {
       const double n = std::max<double>(1, op->stages.frames);
       j["stages_ms"] = {{"read", op->stages.read_ms / n}, {"fusion", op->stages.fusion_ms / n}, {"ray_cast", op->stages.ray_cast_ms / n}};
     }
+    if (const auto snap = map->latest(); snap && snap->live.frames_read > 0) {
+      // The live map's own counters and per-stage means since it started (every fused frame).
+      const MapSnapshot::LiveStats& l = snap->live;
+      j["live_map"] = {{"frames_read", l.frames_read},     {"frames_fused", l.frames_fused},
+                       {"frames_skipped", l.frames_skipped}, {"frames_lost", l.frames_lost},
+                       {"surfels", l.surfels},             {"stable_surfels", l.stable_surfels},
+                       {"stages_ms", {{"read", l.read_ms}, {"track", l.track_ms}, {"measure", l.measure_ms},
+                                      {"index", l.index_ms}, {"associate", l.associate_ms}, {"update", l.update_ms},
+                                      {"clean", l.clean_ms}, {"snapshot", l.snapshot_ms}, {"fusion", l.fusion_ms}}}};
+    }
     spdlog::debug("stats {}", j.dump());
     if (auto c = op->control.lock()) c->send(Statistics{j.dump()}, true);
   }

@@ -41,10 +41,17 @@ void paint(capture::Frame& f, int u0, int u1, int v0, int v1, float depth_m) {
 }
 
 constexpr std::size_t kInterior = (kW - 4) * (kH - 4);  // pixels with four neighbours 2 px away
+
+/// Hand-made frames are fused at their own resolution (one measurement per frame pixel).
+FusionConfig pixel_config() {
+  FusionConfig c;
+  c.scale = 1;
+  return c;
+}
 const Eigen::Isometry3d kIdentity = Eigen::Isometry3d::Identity();
 
 TEST(SurfelMap, FirstFrameAddsOneSurfelPerValidPixelWithKnownFields) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   const auto st = map.fuse(wall_frame(1.0f, 100, 5000), kIdentity);
   EXPECT_EQ(st.added, kInterior);
   EXPECT_EQ(st.associated, 0u);
@@ -62,7 +69,7 @@ TEST(SurfelMap, FirstFrameAddsOneSurfelPerValidPixelWithKnownFields) {
 }
 
 TEST(SurfelMap, SecondFrameAssociatesAndAveragesByConfidence) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
   const std::vector<Surfel> first = map.surfels();
   const auto st = map.fuse(wall_frame(1.01f, 200, 33'000'000), kIdentity);
@@ -81,7 +88,7 @@ TEST(SurfelMap, SecondFrameAssociatesAndAveragesByConfidence) {
 }
 
 TEST(SurfelMap, ShiftedCameraAssociatesInsteadOfDuplicating) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
   Eigen::Isometry3d moved = kIdentity;
   moved.translation() = Eigen::Vector3d(0.005, 0.003, 0);  // a quarter pixel at 1 m
@@ -91,7 +98,7 @@ TEST(SurfelMap, ShiftedCameraAssociatesInsteadOfDuplicating) {
 }
 
 TEST(SurfelMap, UnmatchedPixelsBecomeNewSurfels) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
   capture::Frame f = wall_frame(1.0f, 100, 1);
   paint(f, 20, 30, 10, 20, 0.6f);  // a 10×10 box in front of the wall
@@ -104,7 +111,7 @@ TEST(SurfelMap, UnmatchedPixelsBecomeNewSurfels) {
 }
 
 TEST(SurfelMap, SeenThroughSurfelsLeaveSoMovingObjectsLeaveNoTrail) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   capture::Frame f = wall_frame(1.0f, 100, 0);
   paint(f, 20, 30, 10, 20, 0.6f);
   for (int i = 0; i < 3; ++i) {
@@ -123,7 +130,7 @@ TEST(SurfelMap, SeenThroughSurfelsLeaveSoMovingObjectsLeaveNoTrail) {
 }
 
 TEST(SurfelMap, UnstableSurfelsAreRemovedAfterTheWindowStableOnesStay) {
-  FusionConfig cfg;
+  FusionConfig cfg = pixel_config();
   cfg.unstable_window_s = 1.0;
   SurfelMap map(cfg);
   for (int i = 0; i < 30; ++i) {
@@ -146,7 +153,7 @@ TEST(SurfelMap, UnstableSurfelsAreRemovedAfterTheWindowStableOnesStay) {
 }
 
 TEST(SurfelMap, RedundantNeighboursMerge) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
   // The same wall seen from half a pixel aside: many new surfels land next to old ones.
   Eigen::Isometry3d moved = kIdentity;
@@ -161,7 +168,7 @@ TEST(SurfelMap, RedundantNeighboursMerge) {
 }
 
 TEST(SurfelMap, MemoryCapEvictsTheLeastRecentlyUpdated) {
-  FusionConfig cfg;
+  FusionConfig cfg = pixel_config();
   cfg.max_surfels = 4000;
   SurfelMap map(cfg);
   for (int i = 0; i < 5; ++i) map.fuse(wall_frame(1.0f, 100, i), kIdentity);
@@ -181,7 +188,7 @@ TEST(SurfelMap, MemoryCapEvictsTheLeastRecentlyUpdated) {
 }
 
 TEST(SurfelMap, ExportsStableSurfelsToPlyAndPcd) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   for (int i = 0; i < 20; ++i) map.fuse(wall_frame(1.0f, 100, i), kIdentity);
   const auto dir = std::filesystem::temp_directory_path() / ("fovea_fusion_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
@@ -198,6 +205,29 @@ TEST(SurfelMap, ExportsStableSurfelsToPlyAndPcd) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(SurfelMap, BadFramesAreErrorsWithAReason) {
+  SurfelMap map(pixel_config());
+  capture::Frame f = wall_frame(1.0f, 100, 0);
+  f.origin = "wall.png";
+  f.depth_m.resize(f.depth_m.size() - kW);  // one row short
+  try {
+    map.fuse(f, kIdentity);
+    FAIL() << "a short depth image was fused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("wall.png"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("depth"), std::string::npos) << e.what();
+  }
+  f = wall_frame(1.0f, 100, 0);
+  f.intrinsics.fx = 0;
+  try {
+    map.fuse(f, kIdentity);
+    FAIL() << "fx = 0 was fused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("intrinsics"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(map.size(), 0u);
+}
+
 TEST(FusionConfig, ParsesAndRejectsBadKeys) {
   const FusionConfig c = parse_fusion_config(YAML::Load("max_surfels: 1000\nthreads: 1\ntrack: icp"), "server.yaml");
   EXPECT_EQ(c.max_surfels, 1000u);
@@ -207,6 +237,9 @@ TEST(FusionConfig, ParsesAndRejectsBadKeys) {
   EXPECT_THROW(parse_fusion_config(YAML::Load("bogus: 1"), "server.yaml"), InputError);
   EXPECT_THROW(parse_fusion_config(YAML::Load("max_surfels: 0"), "server.yaml"), InputError);
   EXPECT_THROW(parse_fusion_config(YAML::Load("track: magic"), "server.yaml"), InputError);
+  EXPECT_THROW(parse_fusion_config(YAML::Load("scale: 0"), "server.yaml"), InputError);
+  EXPECT_THROW(parse_fusion_config(YAML::Load("index_supersample: 9"), "server.yaml"), InputError);
+  EXPECT_EQ(parse_fusion_config(YAML::Load("scale: 1\nindex_supersample: 2"), "x").index_supersample, 2);
   try {
     parse_fusion_config(YAML::Load("threads: many"), "server.yaml");
     FAIL();
@@ -244,7 +277,10 @@ TEST(SurfelMap, SyntheticLivingRoomWithTruePosesLiesOnTheTrueSurfaces) {
                   st.merged, st.removed_unstable, st.removed_free_space, map.size());
   }
   const Cloud stable = map.to_cloud(true);
-  ASSERT_GT(stable.size(), 50'000u);
+  // Measurement maps at half resolution (fusion.scale 2): about one surfel per 2×2 frame pixels, and
+  // fewer unstable than stable ones.
+  ASSERT_GT(stable.size(), 20'000u);
+  EXPECT_LT(map.size() - stable.size(), stable.size());
   double sum = 0;
   std::size_t far = 0;
   for (const Point& p : stable) {
@@ -270,7 +306,9 @@ TEST(SurfelMap, MovingBalloonsLeaveNoTrailInView) {
   while (source.read(f)) map.fuse(f, *f.T_world_camera);
   // Stable surfels in the last view must lie on the scene as it is now, not where the balloons were.
   const capture::synth::Scene now = source.scene().at(static_cast<double>(f.timestamp_ns) * 1e-9);
-  const Prediction view = map.predict(f.intrinsics, *f.T_world_camera, true);
+  // "In the last view" at the map's own resolution (its measurement maps'): at the frame's finer
+  // one, a surfel occluded in that view would count as seen through.
+  const Prediction view = map.predict(map.measure(f).k, *f.T_world_camera, true);
   std::size_t visible = 0, off = 0;
   std::vector<std::uint8_t> seen(map.size(), 0);
   for (const std::int32_t id : view.index) {
@@ -327,7 +365,7 @@ void expect_replica_matches(const SurfelMap& map, const std::unordered_map<std::
 }
 
 TEST(SurfelMapFeed, HandMadeFramesReportStableSurfelsOnceAndTheirRemoval) {
-  SurfelMap map;
+  SurfelMap map(pixel_config());
   std::unordered_map<std::uint64_t, Disc> replica;
   EXPECT_TRUE(map.take_stable_changes().empty());
   capture::Frame f = wall_frame(1.0f, 100, 0);
@@ -412,7 +450,7 @@ TEST(SurfelMapFeed, ReplayedFeedEqualsTheStableSetUnderEvictionAndMovingObjects)
   o.frames = 30;
   capture::synth::SyntheticSource room(o);
   FusionConfig cfg;
-  cfg.max_surfels = 150'000;
+  cfg.max_surfels = 40'000;
   std::size_t evicted = 0;
   replay_source(room, cfg, 3, 30, &evicted);
   EXPECT_GT(evicted, 0u);

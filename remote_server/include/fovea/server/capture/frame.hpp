@@ -111,6 +111,8 @@ class FrameSource {
   /// cannot rewind and throw InputError).
   virtual void rewind() = 0;
   virtual SourceInfo info() const = 0;
+  /// Milliseconds the last read() slept until the frame was due (realtime pacing); 0 when unpaced.
+  virtual double last_wait_ms() const { return 0; }
 
   /// read() into a fresh frame; nullopt at the end.
   std::optional<Frame> next();

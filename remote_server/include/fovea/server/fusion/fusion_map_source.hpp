@@ -2,9 +2,9 @@
 // The live map M: a capture source fused into a SurfelMap on its own thread, published as immutable
 // MapSnapshots for the foveation pipeline.
 //
-// Threads: the fusion thread reads the source (at its own pace: realtime sources sleep between
-// frames), estimates the pose (ground truth or ICP), fuses, and after every frame builds a new
-// snapshot (stable surfels as points, bounds, camera pose, version) that replaces the previous one
+// Threads: a reader thread reads the source (at its own pace: realtime sources sleep between
+// frames) into a one-frame slot; the fusion thread takes the frame in the slot, estimates the pose
+// (ground truth or ICP), fuses, and after every frame builds a new snapshot (stable surfels as points, bounds, camera pose, version) that replaces the previous one
 // with a shared_ptr swap under a mutex (latest wins). A reader of latest() therefore never waits for
 // fusion and never sees a half-updated map. The gaze ray caster is rebuilt from the stable surfels on
 // a builder thread of its own, at most `raycaster_rate_hz` times per second and never queued behind
@@ -12,6 +12,12 @@
 // last finished one (older than its points by up to the build time plus 1/raycaster_rate_hz; its
 // surfel ids index that build's discs). When the source ends, a last build in step with the final
 // map is published (same points, same version).
+//
+// Never queued: with `skip_when_behind` (realtime and live sources) the reader puts each frame into
+// the slot at once, replacing one that fusion has not taken yet (counted as skipped), so fusion
+// always takes the newest frame and never works through a backlog; without it (offline runs) the
+// reader waits for the slot to be free, so every frame is fused (reading still overlaps fusion).
+// Every snapshot carries the counters and per-stage means (MapSnapshot::live).
 #include <atomic>
 #include <memory>
 #include <mutex>
@@ -45,8 +51,8 @@ void write_tum_trajectory(const std::string& path, const std::vector<StampedPose
 
 class FusionMapSource final : public MapSource {
  public:
-  /// Starts the fusion thread. Throws std::invalid_argument for a null source.
-  FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config);
+  /// Starts the reader and fusion threads. Throws std::invalid_argument for a null source.
+  FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config, bool skip_when_behind = false);
   /// Stops and joins the fusion thread.
   ~FusionMapSource() override;
   FusionMapSource(const FusionMapSource&) = delete;
@@ -62,17 +68,19 @@ class FusionMapSource final : public MapSource {
   /// The error that ended fusion ("" = none or not ended).
   std::string error() const;
   std::uint64_t frames_fused() const { return frames_.load(); }
+  std::uint64_t frames_skipped() const { return skipped_.load(); }
 
  private:
   void run();
 
   std::unique_ptr<capture::FrameSource> source_;
   FusionConfig config_;
+  bool skip_when_behind_ = false;
   mutable std::mutex mutex_;
   std::shared_ptr<const MapSnapshot> snapshot_;
   std::string error_;
   std::atomic<bool> stop_{false}, finished_{false};
-  std::atomic<std::uint64_t> frames_{0};
+  std::atomic<std::uint64_t> frames_{0}, skipped_{0};
   std::thread thread_;
 };
 

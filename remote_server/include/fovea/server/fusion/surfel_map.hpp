@@ -6,28 +6,39 @@
 // normals); the camera frame C and the pose T_world_camera (C → W) follow capture/frame.hpp;
 // timestamps are the frame's timestamp_ns (nanoseconds, source clock).
 //
-// Fusion of one frame (SurfelMap::fuse):
-//  1. Measurement maps: per pixel the camera-frame vertex, normal (central differences over
-//     ±normal_radius_px, none across depth jumps), radius r = √2·z/f / max(|n_z|, 0.26) (the disc covering the pixel
-//     footprint, larger at grazing angles) and the ElasticFusion measurement confidence
-//     α = exp(−γ²/(2·0.6²)), γ = distance of the pixel from the image centre, normalized.
-//  2. Index map: every surfel is projected into the current view; per pixel the nearest one whose
-//     normal faces the camera is kept (z-buffer), at the frame's resolution.
-//  3. Projective data association: a measurement is associated with the surfel of the index map in
-//     its 3×3 pixel window that lies within `association_distance_m`·(1 + z²) of the measured point
-//     along the normal and within 2 radii across it, with normals within `association_normal_deg`,
-//     preferring the one closest to the measurement's ray (then the most confident). (ElasticFusion
-//     prefers confidence first; in a 3×3 window that drags stable surfels towards their neighbours.)
+// Fusion of one frame (SurfelMap::measure, then SurfelMap::fuse):
+//  1. Measurement maps at 1/`scale` of the frame's resolution (a measurement pixel is a scale×scale
+//     block of frame pixels: depth averaged over those within the depth-jump limit of the block's
+//     first pixel, colour averaged): per pixel the camera-frame vertex, normal (central differences
+//     over ±max(1, normal_radius_px/scale) measurement pixels, none across depth jumps), radius
+//     r = √2·z/f / max(|n_z|, 0.26) (f of the measurement maps: the disc covering the pixel footprint,
+//     larger at grazing angles) and the ElasticFusion measurement confidence α = exp(−γ²/(2·0.6²)),
+//     γ = distance of the pixel from the image centre, normalized. The tracker uses the same maps.
+//  2. Index map (ElasticFusion's supersampled one): every surfel is projected into the current view
+//     onto a grid of `index_supersample`² cells per measurement pixel; per cell the nearest one whose
+//     normal faces the camera is kept (a lock-free 64-bit depth|index minimum on all threads). So a
+//     surfel lies in exactly one measurement pixel's block, and surfels hidden at pixel resolution
+//     behind a neighbour still associate instead of being duplicated. Unstable surfels (c <
+//     confidence_threshold) not updated for `unstable_window_s` are removed in the same pass.
+//  3. Projective data association: a measurement is associated with a surfel of its own block that
+//     lies within `association_distance_m`·(1 + z²) of the measured point along the normal and within
+//     2 radii across it, with normals within `association_normal_deg`, preferring the one closest to
+//     the measurement's ray (then the most confident). A measurement without one takes the nearest surfel
+//     of the neighbouring blocks (same gates) that no other measurement claimed (an atomic claim);
+//     when all are claimed and one lies within a pixel footprint (r/√2) across, it is redundant and
+//     dropped.
 //  4. Update: p ← (c·p + α·v)/(c + α), likewise normal (renormalized), colour and radius, c ← c + α,
-//     last-update time ← t. A surfel is updated once per frame (the first measurement to claim it);
-//     other measurements falling onto it within its radius are dropped as redundant.
+//     last-update time ← t. A surfel is claimed by one measurement, so it is updated at most once
+//     per frame, and the measurements update in parallel without locks.
 //  5. Unmatched measurements become new surfels (c = α, init = last-update time = t).
-//  6. Cleaning: neighbouring surfels of the index map closer than `merge_distance_factor`·radius with
-//     normals within `merge_normal_deg` are merged (confidence-weighted) into one; surfels of the view
-//     that the measurement sees through (free-space violation: more than `free_space_margin_m`·(1+z)
-//     in front of the measured surface) go at once when unstable, and lose `free_space_penalty` of
-//     confidence when stable (going when it is used up), so moving objects leave no trails; unstable surfels (c < confidence_threshold) not updated for
-//     `unstable_window_s` are removed.
+//  6. Cleaning: surfels of the same or of adjacent blocks closer than `merge_distance_factor`·radius
+//     with normals within `merge_normal_deg` are merged (confidence-weighted) into one; surfels of the
+//     view that the measurement sees through (free-space violation: more than
+//     `free_space_margin_m`·(1+z) in front of the measured surface) go at once when unstable, and
+//     lose `free_space_penalty` of confidence when stable (going when it is used up), so moving
+//     objects leave no trails. Finally the model as seen from this pose (per measurement pixel the
+//     updated, new or nearest surfel: vertex and normal) is kept as view() for tracking the next
+//     frame (the model is predicted once per frame, never per ICP iteration).
 //  7. Memory cap (eviction policy): when the map exceeds max_surfels after a frame, surfels are
 //     evicted least recently updated first (ties: unstable before stable, then lowest confidence),
 //     so what the camera is looking at now survives and the longest-unseen parts of the map go first.
@@ -42,11 +53,13 @@
 // Changes between two calls are coalesced (a key appears once, in one list; a surfel that appeared
 // and went between two calls does not appear at all).
 //
-// The per-pixel stages (1, 3, 6 free-space test) and the projection (2) run on `threads` threads.
+// The per-pixel stages and the projection run on `threads` threads (removal is O(removed): the
+// last surfel moves into the hole, so surfels() order is not stable across frames).
 // Thread-safety: a SurfelMap is not thread-safe; one thread fuses while nobody else reads it (take a
 // copy of surfels() for other threads).
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -88,7 +101,9 @@ struct FusionConfig {
   double free_space_margin_m = 0.05;     ///< in front of the measurement by more: violation
   double free_space_penalty = 2.0;       ///< confidence lost per violation
   double depth_edge_jump_m = 0.05;       ///< no normal across a depth step larger than this·(1 + z)
-  int normal_radius_px = 2;              ///< normals from the neighbours this many pixels away
+  int normal_radius_px = 2;              ///< normals from the neighbours this many frame pixels away
+  int scale = 2;                         ///< measurement maps at 1/scale of the frame resolution (1..4)
+  int index_supersample = 4;             ///< index-map cells per measurement pixel along each axis (1..8)
 
   // Live map (FusionMapSource).
   std::string track = "gt";              ///< camera pose: "gt" (the source's ground truth) | "icp"
@@ -107,9 +122,32 @@ struct FuseStats {
   std::size_t measurements = 0, associated = 0, added = 0, redundant = 0;
   std::size_t merged = 0, removed_unstable = 0, removed_free_space = 0, evicted = 0;
   double measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0, clean_ms = 0;
+  double total_ms() const { return measure_ms + index_ms + associate_ms + update_ms + clean_ms; }
 };
 
-/// Model prediction for tracking: per pixel of a view, the nearest surfel (−1 = none).
+/// Step 1's output: per measurement pixel (1/scale of the frame's resolution, row-major), camera
+/// frame C. A pixel with alpha > 0 has a vertex and normal; depth alone (> 0) is still used for the
+/// free-space test.
+struct MeasurementMaps {
+  capture::Intrinsics k;            ///< of the maps (the frame's, scaled)
+  std::int64_t timestamp_ns = 0;
+  std::vector<float> depth;         ///< metres, 0 = none
+  std::vector<Eigen::Vector3f> vertex, normal;  ///< C; normal faces the camera
+  std::vector<float> radius, alpha; ///< alpha 0 = no vertex/normal
+  std::vector<std::array<std::uint8_t, 3>> rgb;
+  double measure_ms = 0;
+  std::size_t pixels() const { return depth.size(); }
+};
+
+/// The model as seen from a pose, per pixel of a view: vertex and normal in W (normal zero = none).
+struct ModelView {
+  capture::Intrinsics k;
+  Eigen::Isometry3d T_world_camera = Eigen::Isometry3d::Identity();
+  std::vector<Eigen::Vector3f> vertex, normal;
+  bool empty() const { return vertex.empty(); }
+};
+
+/// Model prediction: per pixel of a view, the nearest surfel (−1 = none).
 struct Prediction {
   int width = 0, height = 0;
   std::vector<std::int32_t> index;  ///< surfel index per pixel, −1 = none
@@ -124,8 +162,17 @@ class SurfelMap {
   /// frame.timestamp_ns. Distortion is ignored (pinhole). Throws std::invalid_argument for buffers
   /// that do not match the intrinsics.
   FuseStats fuse(const capture::Frame& frame, const Eigen::Isometry3d& T_world_camera);
+  /// Step 1 alone (shared by tracking and fusion). Throws std::invalid_argument for buffers that do
+  /// not match the intrinsics or intrinsics that do not fit (non-positive size or focal length).
+  MeasurementMaps measure(const capture::Frame& frame) const;
+  /// Steps 2–7 for measurements of measure().
+  FuseStats fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_world_camera);
 
-  /// Index map of the stable surfels seen from T_world_camera with intrinsics k (for ICP).
+  /// The model seen from the pose of the last fuse() (empty before the first and after clear()).
+  const ModelView& view() const { return view_; }
+  /// The model (all surfels) seen from T_world_camera at the resolution of intrinsics k.
+  ModelView render(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera) const;
+  /// Index map of the stable surfels (or all) seen from T_world_camera with intrinsics k.
   Prediction predict(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera,
                      bool stable_only = true) const;
 
@@ -153,8 +200,13 @@ class SurfelMap {
   void save(const std::string& path, bool stable_only = true) const;
 
  private:
-  void project(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera, bool stable_only,
-               std::vector<std::int32_t>& index, std::vector<float>& zbuf) const;
+  /// Projects the surfels onto `cells` (S² cells per pixel of k, block-major: the S×S cells of a pixel
+  /// are contiguous), each cell the nearest (camera z float bits << 32 | index), ~0 = none. With
+  /// `expired`, unstable surfels not updated within the window at `now_ns` are listed there instead.
+  void project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
+               std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns) const;
+  /// Removes the surfels listed (each once) in O(listed); the feed hears of the reported ones.
+  void remove_listed(std::vector<std::uint32_t>& list);
   void evict_to_cap(FuseStats& stats);
   /// Feed bookkeeping (see take_stable_changes).
   struct Reported {
@@ -172,8 +224,6 @@ class SurfelMap {
   void feed_check(std::size_t i);  ///< after surfel i changed (alive)
   void feed_leave(std::size_t i);  ///< surfel i leaves the stable set (unstable, or about to die)
   void feed_moved(std::size_t from, std::size_t to);  ///< surfel data moved from index `from` to `to`
-  /// Drops the surfels with dead[i] != 0 (feed: they leave), keeping the order of the rest.
-  void compact(const std::vector<std::uint8_t>& dead);
 
   FusionConfig config_;
   std::vector<Surfel> surfels_;
@@ -181,6 +231,12 @@ class SurfelMap {
   std::vector<PendingEntry> pending_;
   std::uint64_t next_key_ = 1;
   float feed_cos_normal_ = 0.f;
+  ModelView view_;
+  // Per-frame scratch, kept to avoid reallocation.
+  std::vector<std::uint8_t> dead_, claim_;  ///< parallel to surfels_, all zero between frames
+  std::vector<std::uint64_t> cells_;
+  std::vector<std::uint64_t> block_cells_;  ///< per measurement pixel its nearest surfels (cells), nearest first
+  std::vector<std::int32_t> match_;
 };
 
 }  // namespace fovea::server::fusion

@@ -1,14 +1,17 @@
 #pragma once
 // Camera tracking for the live map: frame-to-model point-to-plane ICP on the CPU.
 //
-// The model is the surfel map predicted (index map, SurfelMap::predict) from the last tracked pose.
-// Each iteration transforms the frame's vertices (camera frame C, metres) with the current estimate
-// of T_world_camera, finds their model surfel by projecting into the predicted view (projective data
-// association), rejects pairs farther than `max_pair_distance_m` or with normals more than
-// `max_pair_normal_deg` apart, and solves the Gauss–Newton normal equations of the residuals
-// r = n_model·(T·v − p_model) with Huber weights (`huber_m`) for a small left-multiplied twist.
-// Coarse to fine: the vertex maps are sampled every 4th, 2nd and every pixel (iterations per level
-// `iterations`); the normal equations are accumulated on `threads` threads.
+// The model is the surfel map seen from the last tracked pose: the vertex/normal maps that the last
+// SurfelMap::fuse() left there (SurfelMap::view(), predicted once per frame), or rendered once when
+// the guess is another pose. The frame side is SurfelMap::measure()'s maps (vertices and normals in
+// the camera frame C at 1/fusion.scale of the frame's resolution), shared with fusion. Each iteration
+// transforms the frame's vertices with the current estimate of T_world_camera, looks up the model
+// vertex and normal where they project in the predicted view (projective data association), rejects
+// pairs farther than `max_pair_distance_m` or with normals more than `max_pair_normal_deg` apart,
+// and solves the Gauss–Newton normal equations of the residuals r = n_model·(T·v − p_model) with
+// Huber weights (`huber_m`) for a small left-multiplied twist. Coarse to fine: the measurement maps
+// are sampled every 4th, 2nd and every pixel (iterations per level `iterations`); the normal
+// equations are accumulated (float pairs, double sums) on `threads` threads.
 //
 // Tracking loss: when the last level ends with fewer than `min_inliers` pairs, an inlier fraction below
 // `min_inlier_fraction` of the vertices that
@@ -54,6 +57,8 @@ class Tracker {
   explicit Tracker(TrackerConfig config = {});
   /// Aligns `frame` (depth in metres, intrinsics) to `map` predicted from `T_guess`, starting there.
   TrackResult track(const capture::Frame& frame, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const;
+  /// The same for the frame's measurement maps (SurfelMap::measure), which fusion then reuses.
+  TrackResult track(const MeasurementMaps& m, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const;
   const TrackerConfig& config() const { return config_; }
 
  private:
