@@ -11,7 +11,7 @@
 
 #include "fovea/common/error.hpp"
 #include "fovea/server/fusion/tracker.hpp"
-#include "fovea/server/gaze/raycaster.hpp"
+#include "fovea/server/gaze/live_raycaster.hpp"
 
 namespace fovea::server::fusion {
 
@@ -33,7 +33,9 @@ class PoseEstimator {
     t.on_loss = config_.on_loss;
     tracker_ = Tracker(t);
   }
-  Estimate estimate(const capture::Frame& frame, SurfelMap& map) {
+  /// `m` is map.measure(frame) (tracking and fusion share it).
+  Estimate estimate(const capture::Frame& frame, const MeasurementMaps& m, SurfelMap& map) {
+    track_ms_ = 0;
     if (config_.track == "gt") {
       if (!frame.T_world_camera)
         throw InputError(frame.origin + ": frame " + std::to_string(frame.index) +
@@ -47,25 +49,34 @@ class PoseEstimator {
       started_ = true;
       return {last_good_, true};
     }
-    const TrackResult r = tracker_.track(frame, map, last_good_);
+    const auto t0 = std::chrono::steady_clock::now();
+    const TrackResult r = tracker_.track(m, map, last_good_);
+    track_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     if (!r.lost) {
       last_good_ = r.T_world_camera;
       return {last_good_, true};
     }
     if (config_.on_loss == "reset") {
+      ++lost_;
       spdlog::warn("tracking lost at frame {} ({}): starting a new map at the last good pose", frame.index, r.reason);
       map.clear();
       return {last_good_, true};
     }
+    ++lost_;
     spdlog::warn("tracking lost at frame {} ({}): not fused, relocalizing against the model from the last good pose",
                  frame.index, r.reason);
     return {last_good_, false};
   }
+  /// Milliseconds the last estimate spent tracking (0 under track gt or for a map's first frame).
+  double track_ms() const { return track_ms_; }
+  std::uint64_t lost() const { return lost_; }
 
  private:
   FusionConfig config_;
   Tracker tracker_;
   bool started_ = false;
+  double track_ms_ = 0;
+  std::uint64_t lost_ = 0;
   Eigen::Isometry3d last_good_ = Eigen::Isometry3d::Identity();
 };
 
@@ -77,8 +88,9 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
   std::vector<StampedPose> poses;
   capture::Frame frame;
   while ((max_frames == 0 || poses.size() < max_frames) && source.read(frame)) {
-    const auto e = estimator.estimate(frame, map);
-    if (e.fuse) map.fuse(frame, e.pose);
+    const MeasurementMaps m = map.measure(frame);
+    const auto e = estimator.estimate(frame, m, map);
+    if (e.fuse) map.fuse(m, e.pose);
     poses.push_back({frame.timestamp_ns, e.pose});
   }
   return poses;
@@ -99,8 +111,9 @@ void write_tum_trajectory(const std::string& path, const std::vector<StampedPose
   if (!out) throw std::runtime_error(path + ": write failed");
 }
 
-FusionMapSource::FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config)
-    : source_(std::move(source)), config_(std::move(config)) {
+FusionMapSource::FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config,
+                                 bool skip_when_behind)
+    : source_(std::move(source)), config_(std::move(config)), skip_when_behind_(skip_when_behind) {
   if (!source_) throw std::invalid_argument("FusionMapSource: null source");
   thread_ = std::thread([this] { run(); });
 }
@@ -124,112 +137,92 @@ std::string FusionMapSource::error() const {
 
 namespace {
 
-/// Builds gaze ray casters on its own thread so that a slow Embree build never holds up fusion.
-/// request() hands over the latest discs (a pending older request is replaced: latest wins);
-/// current() is the last finished build.
-class CasterBuilder {
- public:
-  CasterBuilder() : thread_([this] { loop(); }) {}
-  ~CasterBuilder() {
-    {
-      std::lock_guard<std::mutex> lock(m_);
-      quit_ = true;
-    }
-    cv_.notify_all();
-    thread_.join();
-  }
-  void request(std::vector<Disc> discs) {
-    {
-      std::lock_guard<std::mutex> lock(m_);
-      pending_ = std::move(discs);
-      has_pending_ = true;
-      ++requested_;
-    }
-    cv_.notify_all();
-  }
-  std::shared_ptr<const GazeRaycaster> current() const {
-    std::lock_guard<std::mutex> lock(m_);
-    return built_;
-  }
-  bool busy() const {
-    std::lock_guard<std::mutex> lock(m_);
-    return has_pending_ || building_;
-  }
-  /// Waits until every request so far has been built; returns the result.
-  std::shared_ptr<const GazeRaycaster> wait() {
-    std::unique_lock<std::mutex> lock(m_);
-    cv_.wait(lock, [&] { return finished_ == requested_; });
-    if (!error_.empty()) throw std::runtime_error("gaze ray caster: " + error_);
-    return built_;
-  }
-
- private:
-  void loop() {
-    std::unique_lock<std::mutex> lock(m_);
-    for (;;) {
-      cv_.wait(lock, [&] { return quit_ || has_pending_; });
-      if (!has_pending_) return;
-      std::vector<Disc> discs = std::move(pending_);
-      has_pending_ = false;
-      building_ = true;
-      const std::uint64_t generation = requested_;
-      lock.unlock();
-      std::shared_ptr<GazeRaycaster> next;
-      std::string error;
-      try {
-        next = std::make_shared<GazeRaycaster>();
-        next->build(discs);
-      } catch (const std::exception& e) {
-        error = e.what();
-        next.reset();
-      }
-      lock.lock();
-      building_ = false;
-      if (next) built_ = std::move(next);
-      if (!error.empty()) error_ = error;
-      finished_ = generation;
-      cv_.notify_all();
-    }
-  }
-
-  mutable std::mutex m_;
-  std::condition_variable cv_;
-  std::vector<Disc> pending_;
-  bool has_pending_ = false, building_ = false, quit_ = false;
-  std::uint64_t requested_ = 0, finished_ = 0;
-  std::shared_ptr<const GazeRaycaster> built_;
-  std::string error_;
-  std::thread thread_;
+/// The one-frame slot between the reader thread and the fusion thread.
+struct FrameSlot {
+  std::mutex m;
+  std::condition_variable cv;
+  capture::Frame frame;
+  bool full = false, ended = false, quit = false;
+  std::string error;
+  double read_ms = 0;  ///< of the frame in the slot, pacing waits excluded
+  std::uint64_t read = 0, skipped = 0;
 };
 
 }  // namespace
 
 void FusionMapSource::run() {
   using Clock = std::chrono::steady_clock;
+  auto ms = [](Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
+  FrameSlot slot;
+  std::thread reader([&] {
+    capture::Frame f;
+    try {
+      for (;;) {
+        const auto t0 = Clock::now();
+        if (!source_->read(f)) break;
+        const double read_ms = std::max(0.0, ms(Clock::now() - t0) - source_->last_wait_ms());
+        std::unique_lock<std::mutex> lock(slot.m);
+        if (!skip_when_behind_) slot.cv.wait(lock, [&] { return !slot.full || slot.quit; });
+        if (slot.quit) break;
+        if (slot.full) ++slot.skipped;  // fusion is behind: the newest frame replaces it
+        std::swap(slot.frame, f);
+        slot.full = true;
+        slot.read_ms = read_ms;
+        ++slot.read;
+        slot.cv.notify_all();
+      }
+    } catch (const std::exception& e) {
+      std::lock_guard<std::mutex> lock(slot.m);
+      slot.error = e.what();
+    }
+    std::lock_guard<std::mutex> lock(slot.m);
+    slot.ended = true;
+    slot.cv.notify_all();
+  });
+  auto stop_reader = [&] {
+    {
+      std::lock_guard<std::mutex> lock(slot.m);
+      slot.quit = true;
+    }
+    slot.cv.notify_all();
+    if (reader.joinable()) reader.join();
+  };
   try {
     SurfelMap map(config_);
     capture::Frame frame;
-    CasterBuilder builder;
-    Clock::time_point last_request{};
-    bool requested_once = false;
-    const auto build_period = std::chrono::duration<double>(1.0 / config_.raycaster_rate_hz);
+    LiveRaycaster caster;
     std::uint64_t version = 0;
     PoseEstimator estimator(config_);
+    MapSnapshot::LiveStats sums;  // sums over the frames fused (counters as they are)
     while (!stop_) {
-      const auto t_read = Clock::now();
-      if (!source_->read(frame)) break;
+      double read_ms = 0;
+      {
+        std::unique_lock<std::mutex> lock(slot.m);
+        while (!slot.full && !slot.ended && !stop_) slot.cv.wait_for(lock, std::chrono::milliseconds(50));
+        if (stop_) break;
+        if (!slot.full) {
+          if (!slot.error.empty()) throw std::runtime_error(slot.error);
+          break;  // the source has ended
+        }
+        std::swap(frame, slot.frame);
+        slot.full = false;
+        read_ms = slot.read_ms;
+        sums.frames_read = slot.read;
+        sums.frames_skipped = slot.skipped;
+        slot.cv.notify_all();
+      }
+      skipped_ = sums.frames_skipped;
       const auto t_fuse = Clock::now();
-      const auto e = estimator.estimate(frame, map);
+      const MeasurementMaps m = map.measure(frame);
+      const auto e = estimator.estimate(frame, m, map);
       const Eigen::Isometry3d pose = e.pose;
-      const FuseStats st = e.fuse ? map.fuse(frame, pose) : FuseStats{};
+      const FuseStats st = e.fuse ? map.fuse(m, pose) : FuseStats{};
+      const auto t_snap = Clock::now();
       auto snap = std::make_shared<MapSnapshot>();
       snap->points = map.to_cloud(true);
-      snap->read_ms = std::chrono::duration<float, std::milli>(t_fuse - t_read).count();
-      snap->fusion_ms = std::chrono::duration<float, std::milli>(Clock::now() - t_fuse).count();
-      snap->capture_time_ns =
-          std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-      snap->camera = pose;
-      snap->version = ++version;
+      // The gaze ray caster of this very frame: its stable-set changes committed into the live
+      // caster, published with the points (part of snapshot_ms).
+      snap->raycaster = caster.commit(map.take_stable_changes());
       if (!snap->points.empty()) {
         Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::infinity()), hi = -lo;
         for (const Point& p : snap->points) {
@@ -238,42 +231,46 @@ void FusionMapSource::run() {
         }
         snap->bounds_min = lo, snap->bounds_max = hi;
       }
-      // A rebuild at the configured rate (sooner while there is none with discs), never queued
-      // behind one still running.
-      const auto now = Clock::now();
-      const auto current = builder.current();
-      const bool empty = !current || current->size() == 0;
-      if (!builder.busy() && (!requested_once || (empty && !snap->points.empty()) || now - last_request >= build_period)) {
-        builder.request(map.to_discs(true));
-        last_request = now;
-        requested_once = true;
+      const auto t_done = Clock::now();
+      snap->read_ms = static_cast<float>(read_ms);
+      snap->fusion_ms = static_cast<float>(ms(t_done - t_fuse));
+      snap->capture_time_ns =
+          std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+      snap->camera = pose;
+      snap->version = ++version;
+      // Counters and per-stage means over the frames fused so far.
+      if (e.fuse) {
+        ++sums.frames_fused;
+        sums.read_ms += read_ms, sums.track_ms += estimator.track_ms(), sums.measure_ms += m.measure_ms;
+        sums.index_ms += st.index_ms, sums.associate_ms += st.associate_ms, sums.update_ms += st.update_ms;
+        sums.clean_ms += st.clean_ms, sums.snapshot_ms += ms(t_done - t_snap), sums.fusion_ms += ms(t_done - t_fuse);
       }
-      snap->raycaster = builder.current();
+      sums.frames_lost = estimator.lost();
+      MapSnapshot::LiveStats& live = snap->live;
+      live = sums;
+      const double n = static_cast<double>(std::max<std::uint64_t>(1, sums.frames_fused));
+      for (double* v : {&live.read_ms, &live.track_ms, &live.measure_ms, &live.index_ms, &live.associate_ms,
+                        &live.update_ms, &live.clean_ms, &live.snapshot_ms, &live.fusion_ms})
+        *v /= n;
+      live.surfels = map.size();
+      live.stable_surfels = snap->points.size();
       {
         std::lock_guard<std::mutex> lock(mutex_);
         snapshot_ = std::move(snap);
       }
       ++frames_;
-      spdlog::debug("fusion: frame {}: {} surfels ({} stable), +{} ~{} merged {} removed {}+{}", frame.index,
-                    map.size(), map.stable_count(), st.added, st.associated, st.merged, st.removed_unstable,
-                    st.removed_free_space);
+      spdlog::debug("fusion: frame {}: {} surfels, +{} ~{} merged {} removed {}+{}, {:.1f} ms; ray caster {} discs -{} +{} in {:.2f} ms",
+                    frame.index, map.size(), st.added, st.associated, st.merged, st.removed_unstable,
+                    st.removed_free_space, ms(t_done - t_fuse), caster.last_commit().discs,
+                    caster.last_commit().removed, caster.last_commit().upserted, caster.last_commit().total_ms);
     }
-    if (version > 0) {
-      // The source has ended (or we stop): the final map gets a ray caster in step with it (same
-      // points, same version).
-      builder.wait();
-      builder.request(map.to_discs(true));
-      auto caster = builder.wait();
-      auto snap = std::make_shared<MapSnapshot>(*latest());
-      snap->raycaster = std::move(caster);
-      std::lock_guard<std::mutex> lock(mutex_);
-      snapshot_ = std::move(snap);
-    }
+    stop_reader();
   } catch (const std::exception& e) {
     spdlog::error("fusion: {}", e.what());
     std::lock_guard<std::mutex> lock(mutex_);
     error_ = e.what();
   }
+  stop_reader();
   finished_ = true;
 }
 

@@ -9,17 +9,29 @@
 
 namespace fovea::server {
 
-class GazeRaycaster;
+class GazeCaster;
 
 struct MapSnapshot {
   Cloud points;                          ///< map frame O, metres
   std::int64_t capture_time_ns = 0;      ///< system clock of the newest data in it (0 = static map)
   Eigen::Isometry3d camera = Eigen::Isometry3d::Identity();  ///< ᴼP of the newest frame
   std::uint64_t version = 0;
-  std::shared_ptr<const GazeRaycaster> raycaster;  ///< in step with `points` (may be null)
+  /// The gaze ray caster of `points` (may be null): a one-time build for a static map, the live
+  /// caster's view of the same frame for the fused map.
+  std::shared_ptr<const GazeCaster> raycaster;
   Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero(), bounds_max = Eigen::Vector3f::Zero();  ///< of `points`
   float read_ms = 0;    ///< reading the newest frame from its source (0 = static map)
   float fusion_ms = 0;  ///< tracking + fusing it + taking this snapshot (0 = static map)
+  /// The live map's counters since it started (all zero for a static map): frames the source gave,
+  /// fused, skipped (a newer frame replaced them while fusion was busy), lost (tracking, not fused),
+  /// and means over the frames fused, milliseconds, of reading (without pacing waits), each fusion
+  /// stage, taking the snapshot, and read → snapshot in all; surfels in the map now.
+  struct LiveStats {
+    std::uint64_t frames_read = 0, frames_fused = 0, frames_skipped = 0, frames_lost = 0;
+    double read_ms = 0, track_ms = 0, measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0;
+    double clean_ms = 0, snapshot_ms = 0, fusion_ms = 0;
+    std::uint64_t surfels = 0, stable_surfels = 0;
+  } live;
 };
 
 /// Thread-safe: latest() may be called from any thread.
