@@ -650,7 +650,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         // Unstable ones go at once; stable ones lose confidence (and go once it is used up).
         Surfel& s = surfels_[id];
         const bool was_stable = s.confidence >= conf_thr;
-        s.confidence -= penalty;
+        s.confidence -= std::max(penalty, 0.25f * s.confidence);
         penal_t[static_cast<std::size_t>(ti)].push_back(id);
         if (!was_stable || s.confidence <= 0) {
           dead_[id] = 1;
