@@ -51,6 +51,13 @@ viewer:                            # desktop window (--viewer) and offscreen sna
   max_splat_px: 64
   snapshot: ""                     # PNG of the operator's view of the last frame, written at exit
   snapshot_regions: false          # the snapshot with regions coloured
+foxglove:                          # Foxglove WebSocket bridge + live web view (README, "Watching the stream")
+  port: 0                          # 0 = off | PORT: ws://ADDRESS:PORT, subprotocol foxglove.websocket.v1; --foxglove PORT
+  address: 127.0.0.1               # no authentication: loopback unless you mean it
+  web_port: 0                      # 0 = off | PORT: http://ADDRESS:PORT/ (needs port); --web PORT
+  web_root: ""                     # the page's files; "" = <bin>/../web (the build tree's web/)
+  max_clients: 16                  # connections beyond this are refused
+  write_timeout_s: 30              # a client that reads nothing for this long is dropped
 logging:
   level: info
   file: ""

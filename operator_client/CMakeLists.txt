@@ -23,6 +23,24 @@ target_link_libraries(fovea_client_core
   PUBLIC fovea_common
   PRIVATE nlohmann_json::nlohmann_json Threads::Threads spdlog::spdlog Boost::boost)
 
+# fovea_client_bridge: the Foxglove WebSocket bridge and the live web view's server (Boost.Beast).
+add_library(fovea_client_bridge STATIC
+  src/bridge/foxglove_messages.cpp
+  src/bridge/foxglove_bridge.cpp
+)
+fovea_target_options(fovea_client_bridge)
+target_link_libraries(fovea_client_bridge
+  PUBLIC fovea_client_core
+  PRIVATE nlohmann_json::nlohmann_json Threads::Threads spdlog::spdlog Boost::boost)
+
+# The web view's files (page + three.js from operator_client/web/node_modules, installed by
+# scripts/setup.sh with npm ci) copied next to the binaries: <build>/web, found as <bin>/../web.
+add_custom_target(fovea_web_view ALL
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_CURRENT_SOURCE_DIR}/web -DDST=${CMAKE_BINARY_DIR}/web
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/web/copy_web_view.cmake
+  COMMENT "web view: copying the page and three.js into ${CMAKE_BINARY_DIR}/web"
+  VERBATIM)
+
 # fovea_client_viewer: the OpenGL side of the viewer (window, renderer, offscreen snapshots).
 option(FOVEA_WITH_VIEWER "Build the desktop viewer and snapshots (GLFW, OpenGL, EGL, libpng)" ON)
 if(FOVEA_WITH_VIEWER)
@@ -43,7 +61,8 @@ endif()
 
 add_executable(operator_client src/main.cpp)
 fovea_target_options(operator_client)
-target_link_libraries(operator_client PRIVATE fovea_client_core Boost::program_options spdlog::spdlog)
+target_link_libraries(operator_client PRIVATE fovea_client_core fovea_client_bridge Boost::program_options spdlog::spdlog)
+add_dependencies(operator_client fovea_web_view)
 if(FOVEA_WITH_VIEWER)
   target_link_libraries(operator_client PRIVATE fovea_client_viewer)
   target_compile_definitions(operator_client PRIVATE FOVEA_HAVE_VIEWER=1)

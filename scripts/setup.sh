@@ -17,6 +17,7 @@ PACKAGES=(
   python3 python3-numpy python3-matplotlib libopenni2-dev
   libglfw3-dev libgl-dev libegl-dev libegl-mesa0 libgl1-mesa-dri libpng-dev
   xvfb xauth imagemagick
+  nodejs chromium
   libnetfilter-queue-dev iptables
 )
 
@@ -32,6 +33,19 @@ if [[ ${FOVEA_SKIP_INSTALL:-0} != 1 && ${#missing[@]} -gt 0 ]]; then
   $SUDO apt-get update -q
   $SUDO apt-get install -y --no-install-recommends "${missing[@]}"
 fi
+
+# npm packages from their lock files: three.js for the web view (operator_client/web), and the
+# test tools (tests/web: @foxglove/ws-protocol's FoxgloveClient, puppeteer-core for chromium).
+for dir in "$ROOT/operator_client/web" "$ROOT/tests/web"; do
+  if [[ ! -f $dir/node_modules/.package-lock.json || $dir/package-lock.json -nt $dir/node_modules/.package-lock.json ]]; then
+    if command -v npm > /dev/null; then
+      echo "setup: npm ci in $dir"
+      (cd "$dir" && npm ci --no-audit --no-fund)
+    else
+      echo "setup: npm is missing; $dir/node_modules not installed (the web view and its tests need it)"
+    fi
+  fi
+done
 
 export CCACHE_DIR=${CCACHE_DIR:-$HOME/.cache/ccache}
 export CCACHE_BASEDIR=$ROOT  # relative paths in the cache key: clones elsewhere reuse it

@@ -107,6 +107,22 @@ add_test(NAME handoff_e2e COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/operator_clie
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 set_tests_properties(handoff_e2e PROPERTIES TIMEOUT 120)
 
+# The Foxglove bridge: its encoding (no network) and the bridge itself over loopback (ports 24000-24099).
+fovea_add_test(bridge_tests
+  operator_client/bridge/foxglove_messages_test.cpp
+  operator_client/bridge/foxglove_bridge_test.cpp
+)
+target_link_libraries(bridge_tests PRIVATE fovea_client_bridge nlohmann_json::nlohmann_json Boost::boost spdlog::spdlog
+                      Threads::Threads)
+
+# The bridge and the web view seen by clients we did not write (Node's FoxgloveClient, headless
+# chromium), on the real daemons (ports 24200-24299); the web view's screenshots go to the build tree.
+foreach(mode client browser stalled)
+  add_test(NAME foxglove_${mode} COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/web/web_e2e_test.sh ${mode}
+           ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR} ${CMAKE_BINARY_DIR}/web_view)
+  set_tests_properties(foxglove_${mode} PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77 RESOURCE_LOCK loopback_streaming)
+endforeach()
+
 # The command-line contract, exit codes included, exercised on the real binaries.
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})

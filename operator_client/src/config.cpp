@@ -124,6 +124,23 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     s.finish();
   }
   {
+    YamlSection s = top.section("foxglove");
+    bridge::BridgeConfig& f = c.foxglove;
+    s.get("port", f.port);
+    if (f.port > 65535) s.fail("port", "must be 0 (off) or 1..65535");
+    s.get("address", f.address);
+    s.get("web_port", f.web_port);
+    if (f.web_port > 65535) s.fail("web_port", "must be 0 (off) or 1..65535");
+    if (f.web_port && !f.port) s.fail("web_port", "the web view needs the WebSocket: set foxglove.port too");
+    if (f.web_port && f.web_port == f.port) s.fail("web_port", "must differ from foxglove.port");
+    s.get("web_root", f.web_root);
+    s.get("max_clients", f.max_clients);
+    if (f.max_clients < 1 || f.max_clients > 1024) s.fail("max_clients", "must be in 1..1024");
+    s.get("write_timeout_s", f.write_timeout_s);
+    if (!(f.write_timeout_s >= 1)) s.fail("write_timeout_s", "must be >= 1");
+    s.finish();
+  }
+  {
     YamlSection s = top.section("logging");
     s.get("level", c.log_level);
     s.get("file", c.log_file);
@@ -139,6 +156,7 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
   }
   resolve(c.log_file);
   resolve(c.viewer.snapshot);
+  resolve(c.foxglove.web_root);
   if (c.gaze.rfind("trace:", 0) == 0) {
     std::string p = c.gaze.substr(6);
     if (!path.empty()) resolve(p);
@@ -197,6 +215,12 @@ std::vector<std::string> describe(const ClientConfig& c) {
           config_line("viewer.splat_px", std::to_string(c.viewer.min_splat_px) + ".." + std::to_string(c.viewer.max_splat_px)),
           config_line("viewer.snapshot", c.viewer.snapshot.empty() ? "(none)" : c.viewer.snapshot),
           config_line("viewer.snapshot_regions", c.viewer.snapshot_regions),
+          config_line("foxglove.port", c.foxglove.port ? std::to_string(c.foxglove.port) : "0 (off)"),
+          config_line("foxglove.address", c.foxglove.address),
+          config_line("foxglove.web_port", c.foxglove.web_port ? std::to_string(c.foxglove.web_port) : "0 (off)"),
+          config_line("foxglove.web_root", c.foxglove.web_root.empty() ? "(<bin>/../web)" : c.foxglove.web_root),
+          config_line("foxglove.max_clients", c.foxglove.max_clients),
+          config_line("foxglove.write_timeout_s", c.foxglove.write_timeout_s),
           config_line("logging.level", c.log_level),
           config_line("logging.file", c.log_file.empty() ? "(console only)" : c.log_file)};
 }

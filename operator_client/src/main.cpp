@@ -8,6 +8,7 @@
 #include <iostream>
 #include <thread>
 
+#include "fovea/client/bridge/foxglove_bridge.hpp"
 #include "fovea/client/config.hpp"
 #include "fovea/client/handoff/shm_handoff.hpp"
 #include "fovea/client/latency_stats.hpp"
@@ -93,6 +94,8 @@ int stream(const po::variables_map& vm) {
     if (vm.count("viewer")) overrides.push_back("viewer.enabled=true");
     if (vm.count("snapshot")) overrides.push_back("viewer.snapshot=" + abs(vm["snapshot"].as<std::string>()));
     if (vm.count("snapshot-regions")) overrides.push_back("viewer.snapshot_regions=true");
+    if (vm.count("foxglove")) overrides.push_back("foxglove.port=" + vm["foxglove"].as<std::string>());
+    if (vm.count("web")) overrides.push_back("foxglove.web_port=" + vm["web"].as<std::string>());
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
     fovea::client::ClientConfig cfg = fovea::client::load_client_config(config_path, overrides);
     if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
@@ -126,12 +129,22 @@ int stream(const po::variables_map& vm) {
     viewer::FrameStore store;
     fovea::client::Samples conversion_ms;
     fovea::client::Client client(cfg, std::move(injected));
+    std::unique_ptr<fovea::client::bridge::FoxgloveBridge> bridge;
+    if (cfg.foxglove.port) {
+      cfg.foxglove.view_eye_m = cfg.viewer.eye_m, cfg.foxglove.view_target_m = cfg.viewer.target_m;
+      cfg.foxglove.view_up = cfg.viewer.up;
+      bridge = std::make_unique<fovea::client::bridge::FoxgloveBridge>(cfg.foxglove);
+      spdlog::info("foxglove: ws://{}:{} ({}){}", cfg.foxglove.address, bridge->port(), "foxglove.websocket.v1",
+                   bridge->web_port() ? fmt::format(", web view http://{}:{}/", cfg.foxglove.address, bridge->web_port()) : "");
+      client.set_stats_callback([&](const std::string& line) { bridge->publish_stats(line); });
+    }
     client.set_frame_callback([&](const fovea::client::FrameOut& f) {
       if (handoff) {
         handoff->publish(f);
         conversion_ms.add(handoff->last_conversion_ms());
       }
       if (view) store.push(f);
+      if (bridge) bridge->publish(f);
     });
     fovea::client::RunSummary sum;
     viewer::ViewCamera final_camera = camera;
@@ -171,6 +184,14 @@ int stream(const po::variables_map& vm) {
                    "p99 {:.3f} ms",
                    handoff->publications(), conversion_ms.mean(), conversion_ms.percentile(50),
                    conversion_ms.percentile(99));
+    if (bridge) {
+      const auto b = bridge->counters();
+      const double s = std::max(sum.seconds, 1e-9);
+      spdlog::info("foxglove: {} clients; {} of {} frames encoded (cloud {:.3f} ms, {:.0f} kB per frame); {} messages, "
+                   "{:.2f} MB sent ({:.1f} messages/s, {:.2f} MB/s); {} replaced by newer ones; {} bad inputs dropped",
+                   b.clients, b.frames_encoded, b.frames_in, b.encode_ms_mean, b.cloud_bytes_mean / 1e3, b.messages_sent,
+                   b.bytes_sent / 1e6, b.messages_sent / s, b.bytes_sent / 1e6 / s, b.messages_replaced, b.bad_input);
+    }
     if (!sum.fatal_error.empty()) {
       std::cerr << "operator_client: error: " << sum.fatal_error << "\n";
       return 2;
@@ -200,6 +221,8 @@ int main(int argc, char** argv) {
     ("dump-pcd", po::value<std::string>(), "write every 30th received frame as PCD (or PLY) into this directory")
     ("dump-format", po::value<std::string>(), "format of --dump-pcd: pcd (XYZRGB) | ply (XYZRGB + region index)")
     ("handoff", po::value<std::string>(), "rendering handoff for a game engine: shm:NAME (POSIX shared memory)")
+    ("foxglove", po::value<std::string>(), "serve the stream to Foxglove/Lichtblick: ws://127.0.0.1:PORT (foxglove.port)")
+    ("web", po::value<std::string>(), "serve the live web view: http://127.0.0.1:PORT/ (foxglove.web_port; needs --foxglove)")
     ("viewer", "open the desktop viewer (mouse as gaze, keys 0-4 switch profile)")
     ("snapshot", po::value<std::string>(), "write the operator's view of the last frame as PNG at exit (offscreen)")
     ("snapshot-regions", "the snapshot with regions coloured")

@@ -121,11 +121,12 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   std::int64_t offset_ns = 0;
 
   // This interval's figures (reset by each stats line).
-  std::uint64_t i_frames = 0, i_bytes = 0;
+  std::uint64_t i_frames = 0, i_bytes = 0, i_complete = 0;
   Samples i_m2p, i_c2r;
   std::size_t last_points = 0;
   std::ofstream stats_file;
   std::function<void(const FrameOut&)> on_frame;
+  std::function<void(const std::string&)> on_stats;
   std::vector<float> converted;  // U-frame xyz (cm) of the last frame, reused
   std::uint64_t released = 0;
 
@@ -446,7 +447,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     ++sum.frames;
     (sum.frames == 1 ? first_frame : last_frame) = std::chrono::steady_clock::now();
     if (cfg.max_frames && sum.frames == cfg.max_frames) asio::post(ioc, [self = shared_from_this()] { self->request_stop(); });
-    if (f.complete) ++sum.complete_frames;
+    if (f.complete) ++sum.complete_frames, ++i_complete;
     ++i_frames;
     sum.motion_to_photon_ms.add(out.motion_to_photon_ms);
     sum.capture_to_ready_ms.add(out.capture_to_ready_ms);
@@ -638,11 +639,11 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     nlohmann::json j = summary ? stats_json(dt, sum.motion_to_photon_ms, sum.capture_to_ready_ms, sum.frames, sum.bytes)
                                : stats_json(dt, i_m2p, i_c2r, i_frames, i_bytes);
     if (teleoperator) j["cmd_to_state_ms"] = pct(summary ? sum.command_to_state_ms : i_cmd_to_state);
+    j["complete_frames"] = summary ? sum.complete_frames : i_complete;
     if (summary) {
       sum.socket_bytes = socket_bytes_before + (conn ? conn->socket_bytes() : 0);
       j["summary"] = true;
       j["socket_bytes"] = sum.socket_bytes;
-      j["complete_frames"] = sum.complete_frames;
       j["decode_ms"] = pct(sum.decode_ms);
       auto mean = [](const Samples& x) { return x.empty() ? nlohmann::json(nullptr) : nlohmann::json(x.mean()); };
       j["components_ms"] = {{"partition", mean(sum.partition_ms)},   {"sampling", mean(sum.sampling_ms)},
@@ -668,12 +669,14 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       }
       if (!sum.fatal_error.empty()) j["error"] = sum.fatal_error;
     }
+    const std::string line = j.dump();
     if (stats_file.is_open()) {
-      stats_file << j.dump() << "\n";
+      stats_file << line << "\n";
       stats_file.flush();
     }
-    spdlog::info("{}", summary ? "summary " + j.dump() : j.dump());
-    i_frames = i_bytes = 0;
+    if (on_stats) on_stats(line);
+    spdlog::info("{}", summary ? "summary " + line : line);
+    i_frames = i_bytes = i_complete = 0;
     i_cmd_to_state.clear();
     i_m2p.clear();
     i_c2r.clear();
@@ -743,5 +746,7 @@ void Client::request_profile(const std::string& name) {
 }
 
 void Client::set_frame_callback(std::function<void(const FrameOut&)> cb) { impl_->on_frame = std::move(cb); }
+
+void Client::set_stats_callback(std::function<void(const std::string&)> cb) { impl_->on_stats = std::move(cb); }
 
 }  // namespace fovea::client

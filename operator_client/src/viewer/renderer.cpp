@@ -182,14 +182,6 @@ struct Renderer::Impl {
   }
 };
 
-Eigen::Vector3f region_color(std::size_t k) {
-  // Fovea warm to periphery cold, distinct on a dark background.
-  static const Eigen::Vector3f palette[] = {{1.00f, 0.25f, 0.20f}, {1.00f, 0.65f, 0.10f}, {0.95f, 0.95f, 0.20f},
-                                            {0.30f, 0.90f, 0.35f}, {0.25f, 0.65f, 1.00f}, {0.70f, 0.40f, 1.00f},
-                                            {0.80f, 0.80f, 0.80f}, {0.50f, 0.50f, 0.50f}};
-  return palette[std::min<std::size_t>(k, 7)];
-}
-
 Renderer::Renderer() : impl_(std::make_unique<Impl>()) {
   Impl& m = *impl_;
   m.points_prog = program(kPointsVs, kColorFs);

@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include "fovea/client/bridge/bridge_config.hpp"
 #include "fovea/client/handoff/handoff_config.hpp"
 #include "fovea/client/viewer/viewer_config.hpp"
 
@@ -42,6 +43,8 @@ struct ClientConfig {
   handoff::HandoffConfig handoff;
   // viewer: (desktop window, snapshots)
   viewer::ViewerConfig viewer;
+  // foxglove: (Foxglove WebSocket bridge and live web view; port 0 = off)
+  bridge::BridgeConfig foxglove;
   // logging:
   std::string log_level = "info";
   std::string log_file;

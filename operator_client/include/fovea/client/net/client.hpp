@@ -71,6 +71,9 @@ class Client {
   void request_profile(const std::string& name);
   /// Called on the client's network thread for every released frame (tests, handoff).
   void set_frame_callback(std::function<void(const FrameOut&)> cb);
+  /// Called on the client's network thread with each statistics line (JSON object, as written to
+  /// stats_out; the last one is the summary).
+  void set_stats_callback(std::function<void(const std::string&)> cb);
 
   struct Impl;
 

@@ -1,0 +1,31 @@
+// A Foxglove client that stops reading for 10 s must not slow the operator: the operator's fps
+// and motion-to-photon p50 while it is stalled (from the client's own --stats-out) against the
+// seconds before, when the same client read everything. Then it reads again and still gets frames.
+//   node stalled_client_test.mjs ws://127.0.0.1:PORT STATS.jsonl
+import { connect, phase, sleep, statsLines, subscribeAll, waitFor } from "./harness.mjs";
+
+const [url, statsPath] = process.argv.slice(2);
+const fail = (m) => { console.error("FAIL: " + m); process.exit(1); };
+const conn = await connect(url);
+const got = subscribeAll(conn);
+await waitFor(() => statsLines(statsPath).length >= 2 && got.messages > 20, 30000, "frames and statistics");
+const b0 = statsLines(statsPath).length;
+await sleep(8000);
+const b1 = statsLines(statsPath).length;
+conn.ws._socket.pause();  // stop reading: the kernel buffers fill, the bridge's writes stall
+const before = got.messages;
+await sleep(10000);
+const s1 = statsLines(statsPath).length;
+const during = got.messages - before;
+conn.ws._socket.resume();
+await waitFor(() => got.messages > before + during + 10, 15000, "messages after resuming");
+const lines = statsLines(statsPath);
+const base = phase(lines, b0 + 1, b1), stall = phase(lines, b1 + 1, s1);
+console.log(`reading: ${JSON.stringify(base)}; stalled 10 s: ${JSON.stringify(stall)}; ` +
+            `${during} messages arrived while stalled (from buffers)`);
+if (base.lines < 5 || stall.lines < 7) fail("too few statistics lines");
+if (!(stall.fps >= 0.85 * base.fps)) fail(`fps fell from ${base.fps} to ${stall.fps} while a client stalled`);
+if (!(stall.m2p_p50_ms <= 1.25 * base.m2p_p50_ms + 5))
+  fail(`motion-to-photon p50 rose from ${base.m2p_p50_ms} to ${stall.m2p_p50_ms} ms while a client stalled`);
+conn.client.close();
+process.exit(0);
