@@ -14,6 +14,7 @@ const state = window.fovea = { connected: false, frames: 0, lastFrameId: null, p
 const hud = document.getElementById("hud"), statusEl = document.getElementById("status");
 
 // --- three.js scene -------------------------------------------------------------------------
+let dirty = true;  // draw only when something changed: software GL has no cycles to spare
 const container = document.getElementById("view");
 const renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
 renderer.setPixelRatio(1);
@@ -22,7 +23,20 @@ const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x111111);
 const camera = new THREE.PerspectiveCamera(60, 1, 0.01, 200);
 const geometry = new THREE.BufferGeometry();
-const material = new THREE.PointsMaterial({ size: 0.012, vertexColors: true, sizeAttenuation: true });
+// Square splats sized by their region's voxel (like the desktop viewer: edge = 1.4 × voxel, at
+// least 5 mm for the unsampled fovea), perspective-correct, clamped to 2..24 px.
+const material = new THREE.ShaderMaterial({
+  uniforms: { focalPx: { value: 600 } },
+  vertexShader: `
+    attribute float splat; attribute vec3 color; uniform float focalPx; varying vec3 vColor;
+    void main() {
+      vec4 mv = modelViewMatrix * vec4(position, 1.0);
+      gl_Position = projectionMatrix * mv;
+      gl_PointSize = clamp(splat * focalPx / max(-mv.z, 1e-3), 2.0, 24.0);
+      vColor = color;
+    }`,
+  fragmentShader: `varying vec3 vColor; void main() { gl_FragColor = vec4(vColor, 1.0); }`,
+});
 const cloud = new THREE.Points(geometry, material);
 cloud.frustumCulled = false;
 scene.add(cloud);
@@ -31,7 +45,7 @@ gazeDot.visible = false;
 scene.add(gazeDot);
 const rings = new THREE.Group();
 scene.add(rings);
-let positions = new Float32Array(0), rgb = new Float32Array(0), regionRgb = new Float32Array(0);
+let positions = new Float32Array(0), rgb = new Float32Array(0), regionRgb = new Float32Array(0), splats = new Float32Array(0);
 
 function resize() {
   const w = container.clientWidth, h = container.clientHeight;
@@ -40,6 +54,8 @@ function resize() {
   renderer.domElement.style.height = h + "px";
   camera.aspect = w / Math.max(1, h);
   camera.updateProjectionMatrix();
+  material.uniforms.focalPx.value = h / (2 * Math.tan((camera.fov * Math.PI) / 360));
+  dirty = true;
 }
 window.addEventListener("resize", resize);
 resize();
@@ -48,6 +64,7 @@ resize();
 const view = { eye: new THREE.Vector3(0, 0, 0), target: new THREE.Vector3(0, 0, 1), up: new THREE.Vector3(0, -1, 0) };
 let home = null;
 function applyView() {
+  dirty = true;
   camera.position.copy(view.eye);
   camera.up.copy(view.up);
   camera.lookAt(view.target);
@@ -92,6 +109,7 @@ window.addEventListener("keydown", (e) => { if (e.key === "r" || e.key === "R") 
 function applyColors() {
   const c = state.colorBy === "rgb" ? rgb : regionRgb;
   if (c.length) geometry.setAttribute("color", new THREE.BufferAttribute(c, 3));
+  dirty = true;
 }
 
 // --- Foxglove messages ----------------------------------------------------------------------
@@ -109,16 +127,20 @@ function onCloud(m) {
   const dv = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
   if (positions.length !== n * 3) {
     positions = new Float32Array(n * 3); rgb = new Float32Array(n * 3); regionRgb = new Float32Array(n * 3);
+    splats = new Float32Array(n);
   }
+  const voxel = m.voxel_size_m || [];
   for (let i = 0, o = 0; i < n; ++i, o += stride) {
     positions[3 * i] = dv.getFloat32(o + off.x, true);
     positions[3 * i + 1] = dv.getFloat32(o + off.y, true);
     positions[3 * i + 2] = dv.getFloat32(o + off.z, true);
     rgb[3 * i] = bytes[o + off.red] / 255; rgb[3 * i + 1] = bytes[o + off.green] / 255; rgb[3 * i + 2] = bytes[o + off.blue] / 255;
-    const rc = REGION_COLORS[Math.min(bytes[o + off.region], 7)];
+    const region = bytes[o + off.region], rc = REGION_COLORS[Math.min(region, 7)];
+    splats[i] = 1.4 * Math.max(voxel[region] || 0, 0.005);
     regionRgb[3 * i] = rc[0]; regionRgb[3 * i + 1] = rc[1]; regionRgb[3 * i + 2] = rc[2];
   }
   geometry.setAttribute("position", new THREE.BufferAttribute(positions, 3));
+  geometry.setAttribute("splat", new THREE.BufferAttribute(splats, 1));
   applyColors();
   geometry.setDrawRange(0, n);
   state.frames += 1;
@@ -127,6 +149,7 @@ function onCloud(m) {
 }
 
 function onScene(m) {
+  dirty = true;
   rings.clear();
   gazeDot.visible = false;
   for (const e of m.entities) {
@@ -225,7 +248,8 @@ async function connect() {
 connect().catch((e) => { state.errors.push(String(e)); hud.textContent = "cannot reach the operator client: " + e; });
 
 function frame() {
-  renderer.render(scene, camera);
+  if (dirty) renderer.render(scene, camera);
+  dirty = false;
   if (state.frames) {
     hud.textContent = `${latest.profile || ""}  frame ${state.lastFrameId} (${state.frames} shown)  ${state.points} points` +
                       `\n${(latest.fps || 0).toFixed(1)} fps  m2p p50 ${latest.motion_to_photon_ms ? (latest.motion_to_photon_ms.p50 || 0).toFixed(1) : "–"} ms` +

@@ -211,6 +211,8 @@ std::string point_cloud_json(const AssembledFrame& f, std::int64_t stamp_ns, std
       o += kPointStride;
     }
   }
+  json voxels = json::array();  // per region (0 = not sampled): what a viewer sizes splats by
+  for (const auto& r : f.regions) voxels.push_back(r ? r->voxel_size_m : 0.0f);
   // The envelope by hand: the data field is the whole message, nlohmann would copy it twice.
   json head = {{"timestamp", stamp(stamp_ns)},
                {"frame_id", "map"},
@@ -224,7 +226,8 @@ std::string point_cloud_json(const AssembledFrame& f, std::int64_t stamp_ns, std
                                        {{"name", "blue"}, {"offset", 14}, {"type", 1}},
                                        {{"name", "region"}, {"offset", 15}, {"type", 1}}})},
                {"frame", f.frame_id},
-               {"complete", f.complete}};
+               {"complete", f.complete},
+               {"voxel_size_m", voxels}};
   std::string s = head.dump();
   s.pop_back();  // the closing brace
   s.reserve(s.size() + scratch.size() / 3 * 4 + 16);

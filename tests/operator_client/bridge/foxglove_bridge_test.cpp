@@ -121,7 +121,9 @@ TEST(FoxgloveBridge, SubscriberReceivesEachChannel) {
   FoxgloveBridge bridge(config(24010));
   WsClient c(24010);
   ASSERT_EQ(c.channels.size(), kChannelCount);
-  for (std::uint32_t ch = 1; ch <= kChannelCount; ++ch) c.subscribe(100 + ch, ch);
+  json sub = {{"op", "subscribe"}, {"subscriptions", json::array()}};  // one op: all at once
+  for (std::uint32_t ch = 1; ch <= kChannelCount; ++ch) sub["subscriptions"].push_back({{"id", 100 + ch}, {"channelId", ch}});
+  c.send(sub.dump());
   ASSERT_TRUE(eventually([&] {
     // Subscriptions are processed on the bridge thread: publish until the cloud arrives.
     FakeFrame f(1001);

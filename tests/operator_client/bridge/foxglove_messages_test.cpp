@@ -40,6 +40,7 @@ AssembledFrame frame_with(std::vector<std::size_t> points_per_region) {
   for (std::size_t k = 0; k < points_per_region.size(); ++k) {
     auto r = std::make_shared<DecodedRegion>();
     r->index = static_cast<std::uint8_t>(k);
+    r->voxel_size_m = 0.01f * k;
     for (std::size_t i = 0; i < points_per_region[k]; ++i)
       r->points.push_back({0.1f * i, -0.5f, 1.0f + k, static_cast<std::uint8_t>(10 + k), 20, 30, 255});
     f.regions.push_back(r);
@@ -97,6 +98,7 @@ TEST(FoxgloveMessages, PointCloudCarriesEveryPointWithColourAndRegion) {
   EXPECT_EQ(j["timestamp"]["nsec"], 123'456'789);
   EXPECT_EQ(j["point_stride"], kPointStride);
   EXPECT_EQ(j["frame"], 42);
+  EXPECT_EQ(j["voxel_size_m"].size(), 3u);
   std::map<std::string, std::pair<int, int>> fields;
   for (const auto& fl : j["fields"]) fields[fl["name"]] = {fl["offset"], fl["type"]};
   EXPECT_EQ(fields["x"], std::make_pair(0, 7));

@@ -58,8 +58,9 @@ struct BridgeFrame {
 };
 
 /// foxglove.PointCloud: per point x, y, z (float32, O, m), red, green, blue (uint8), region
-/// (uint8, the region index, 0 = fovea): kPointStride bytes, data base64. `scratch` is reused
-/// between calls (the packed bytes before base64).
+/// (uint8, the region index, 0 = fovea): kPointStride bytes, data base64. Also (fields Foxglove
+/// ignores) the frame id, whether it is complete, and each region's voxel size in metres (0 = not
+/// sampled). `scratch` is reused between calls (the packed bytes before base64).
 inline constexpr std::size_t kPointStride = 16;
 std::string point_cloud_json(const AssembledFrame& f, std::int64_t stamp_ns, std::vector<std::uint8_t>& scratch);
 /// The number of points of a foxglove.PointCloud message made by point_cloud_json (for tests).
