@@ -45,7 +45,7 @@ args=(--config "$SRC/config/client.yaml" --server 127.0.0.1:$PORT --profile F2 -
 case $MODE in
   client) args+=(--duration 14 --dump-pcd "$WORK/dump" --dump-format ply --set output.dump_every=1) ;;
   browser) args+=(--duration 25 --web $WEB) ;;
-  stalled) args+=(--duration 40) ;;
+  stalled) args+=(--duration 50) ;;
 esac
 mkdir -p "$WORK/dump"
 "$BIN/operator_client" "${args[@]}" > "$WORK/client.log" 2>&1 &
