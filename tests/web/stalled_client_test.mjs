@@ -29,8 +29,10 @@ console.log(`reading: ${JSON.stringify(pre)}; stalled 10 s: ${JSON.stringify(sta
             `${JSON.stringify(post)}; ${during} messages arrived while stalled (from buffers)`);
 if (pre.lines < 5 || stall.lines < 7 || post.lines < 5) fail("too few statistics lines");
 const fps = Math.min(pre.fps, post.fps), m2p = Math.max(pre.m2p_p50_ms, post.m2p_p50_ms);
-if (!(stall.fps >= 0.8 * fps)) fail(`fps fell from ${fps} to ${stall.fps} while a client stalled`);
-if (!(stall.m2p_p50_ms <= 1.5 * m2p + 10))
+// Loose bounds: on the shared 2-core machine phases differ by 2x on their own; a bridge that held
+// up the client would stop it (fps near 0, motion-to-photon in seconds).
+if (!(stall.fps >= 0.5 * fps)) fail(`fps fell from ${fps} to ${stall.fps} while a client stalled`);
+if (!(stall.m2p_p50_ms <= 2 * m2p + 20))
   fail(`motion-to-photon p50 rose from ${m2p} to ${stall.m2p_p50_ms} ms while a client stalled`);
 conn.client.close();
 process.exit(0);

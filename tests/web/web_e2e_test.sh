@@ -44,8 +44,8 @@ args=(--config "$SRC/config/client.yaml" --server 127.0.0.1:$PORT --profile F2 -
       --stats-out "$WORK/stats.jsonl" --log-level info)
 case $MODE in
   client) args+=(--duration 14 --dump-pcd "$WORK/dump" --dump-format ply --set output.dump_every=1) ;;
-  browser) args+=(--duration 25 --web $WEB) ;;
-  stalled) args+=(--duration 50) ;;
+  browser) args+=(--duration 120 --web $WEB) ;;  # stopped by SIGINT once the browser is done
+  stalled) args+=(--duration 120) ;;
 esac
 mkdir -p "$WORK/dump"
 "$BIN/operator_client" "${args[@]}" > "$WORK/client.log" 2>&1 &
@@ -58,6 +58,7 @@ case $MODE in
   browser) node browser_test.mjs http://127.0.0.1:$WEB/ "$OUT" || { tail -20 "$WORK/client.log"; fail "browser"; } ;;
   stalled) node stalled_client_test.mjs ws://127.0.0.1:$FOX "$WORK/stats.jsonl" || { tail -20 "$WORK/client.log"; fail "stalled client"; } ;;
 esac
+[[ $MODE == client ]] || kill -INT $cpid 2>/dev/null
 wait $cpid; rc=$?
 [[ $rc == 0 ]] || { tail -20 "$WORK/client.log"; fail "operator_client exited with $rc"; }
 grep "foxglove:" "$WORK/client.log" | tail -3
