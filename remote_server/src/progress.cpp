@@ -23,6 +23,12 @@ std::string ServerProgress::map_text(double dt_s) {
   } else if (dt_s > 0) {
     s += fmt::format(" ({:.1f}/s)", (fused - std::min(fused, fused_before_)) / dt_s);
   }
+  if (snap) {  // the map's own counters, as of the snapshot being streamed
+    const auto& l = snap->live;
+    const double stable_pct = l.surfels ? 100.0 * static_cast<double>(l.stable_surfels) / static_cast<double>(l.surfels) : 0.0;
+    s += fmt::format("; {} surfels ({:.0f} % stable), {} frames skipped, tracking {}", l.surfels, stable_pct,
+                     l.frames_skipped, l.frames_lost ? fmt::format("lost {} times", l.frames_lost) : std::string("ok"));
+  }
   return s;
 }
 

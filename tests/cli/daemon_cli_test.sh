@@ -102,7 +102,7 @@ kill "${pids[0]}"; wait "${pids[0]}" 2>/dev/null
 pids+=($!)
 wait_port 25500
 "$BIN/operator_client" --server 127.0.0.1:25500 --duration 3 --name op7 --log-level warn >/dev/null 2>&1
-grep -Eq "\[info\] 1 operator \(op7 F2 [0-9.]+ fps\), [0-9.]+ MB/s; map: static, 3000 points" "$T/s_progress.log" \
+grep -Eq "\[info\] 1 operator \('?op7'? F2 [0-9.]+ fps\), [0-9.]+ MB/s; map: static, 3000 points" "$T/s_progress.log" \
   && ok "server: progress line" || bad "server: no progress line: $(tail -3 "$T/s_progress.log")"
 echo "$passes passed, $fails failed"
 [[ $fails -eq 0 ]]

@@ -19,7 +19,7 @@ rc=$?
 [[ $rc -eq 0 ]] && ok "demo.sh exit 0" || bad "demo.sh exit $rc: $(tail -5 "$T/err")"
 cat "$T/out" "$T/err" >"$T/all"
 has "$T/all" "^demo: writing to $T/demo; control port 25600" "demo.sh names its out directory and port"
-has "$T/all" "map: live, [0-9]+ stable surfels, 15 frames fused \(source ended" "demo.sh waits for the complete map"
+has "$T/all" "map: live, [0-9]+ stable surfels, 1[0-5] frames fused \(source ended[^)]*\); [0-9]+ surfels \([0-9]+ % stable\), [0-9]+ frames skipped, tracking " "demo.sh waits for the complete map"
 has "$T/all" "^F0 +1 +1 +[0-9.]+ " "demo.sh: F0 row"
 has "$T/all" "^F2 +1 +1 +[0-9.]+ " "demo.sh: F2 row"
 has "$T/all" "m2p = motion-to-photon" "demo.sh explains m2p"

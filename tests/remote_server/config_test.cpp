@@ -41,11 +41,16 @@ TEST(ServerConfig, WithoutAKeyOnlyLoopbackUnlessExplicitlyAllowed) {
   EXPECT_EQ(ServerConfig{}.listen_address, "127.0.0.1");
   EXPECT_FALSE(shipped.allow_unauthenticated_remote);
   EXPECT_NE(security_summary(shipped).find("loopback (127.0.0.1) only"), std::string::npos);
-  for (const char* loopback : {"127.0.0.1", "127.1.2.3", "::1", "localhost"}) {
+  EXPECT_TRUE(is_loopback_address("localhost"));
+  // A listen address is an IP address (the socket binds to it): a name is refused, naming the key.
+  EXPECT_NE(error_of("", {"server.listen_address=localhost"}).find("server.listen_address"), std::string::npos);
+  EXPECT_NE(error_of("", {"server.listen_address=127.0.0.1.5"}).find("not an IPv4 or IPv6 address"), std::string::npos);
+  EXPECT_FALSE(is_loopback_address("127.0.0.1.5"));
+  for (const char* loopback : {"127.0.0.1", "127.1.2.3", "::1"}) {
     EXPECT_TRUE(is_loopback_address(loopback)) << loopback;
     EXPECT_EQ(error_of("", {std::string("server.listen_address=") + loopback}), "") << loopback;
   }
-  for (const char* open : {"0.0.0.0", "192.168.1.10", "128.0.0.1", "127.0.0.1.5"}) {
+  for (const char* open : {"0.0.0.0", "192.168.1.10", "128.0.0.1"}) {
     EXPECT_FALSE(is_loopback_address(open)) << open;
     const std::string e = error_of("", {std::string("server.listen_address=") + open});
     EXPECT_NE(e.find("listen_address"), std::string::npos) << e;
