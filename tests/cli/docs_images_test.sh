@@ -22,6 +22,10 @@ PROFILES=$(sed -n 's/^PROFILES="\(.*\)"$/\1/p' "$SRC/scripts/snapshots.sh")
 made=(profiles.png profiles_regions.png viewer_points.png viewer_regions.png evaluation_summary.png)
 for p in $PROFILES; do made+=("$p.png" "${p}_regions.png"); done
 grep -q "evaluation_summary.png" "$SRC/scripts/evaluate.py" || bad "evaluate.py does not write evaluation_summary.png"
+# The web view's screenshots come from its browser test (tests/web/browser_test.mjs, run by ctest).
+for n in web_view.png web_view_regions.png; do
+  grep -q "\"$n\"" "$SRC/tests/web/browser_test.mjs" && made+=("$n") || bad "tests/web/browser_test.mjs does not write $n"
+done
 for f in "$SRC"/docs/images/*.png; do
   n=$(basename "$f")
   [[ " ${made[*]} " == *" $n "* ]] && ok "docs/images/$n is made by a script" || bad "docs/images/$n: no script makes it"
