@@ -11,6 +11,7 @@
 #include "fovea/server/fusion/surfel_map.hpp"
 #include "fovea/server/fusion/tracker.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
+#include "bench_room.hpp"
 #include "fovea_test_data.hpp"
 
 namespace {
@@ -99,22 +100,8 @@ BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Arg(1)->Arg(2)->Unit(benchmark::kMillis
 /// 1 M), facing inwards.
 std::vector<fovea::server::Disc> room_discs(std::size_t n) {
   std::mt19937 rng(7);
-  std::uniform_real_distribution<float> x(-3, 3), y(0, 2.7f), z(-2.5f, 2.5f);
-  const float area[6] = {2.7f * 5, 2.7f * 5, 6 * 5, 6 * 5, 6 * 2.7f, 6 * 2.7f};
-  std::discrete_distribution<int> face(std::begin(area), std::end(area));
   std::vector<fovea::server::Disc> d(n);
-  for (auto& disc : d) {
-    Eigen::Vector3f p(x(rng), y(rng), z(rng)), nrm;
-    switch (face(rng)) {
-      case 0: p.x() = -3, nrm = {1, 0, 0}; break;
-      case 1: p.x() = 3, nrm = {-1, 0, 0}; break;
-      case 2: p.y() = 0, nrm = {0, 1, 0}; break;
-      case 3: p.y() = 2.7f, nrm = {0, -1, 0}; break;
-      case 4: p.z() = -2.5f, nrm = {0, 0, 1}; break;
-      default: p.z() = 2.5f, nrm = {0, 0, -1}; break;
-    }
-    disc = {p, nrm, 0.008f};
-  }
+  for (auto& disc : d) disc = fovea::bench::room_disc(rng);
   return d;
 }
 

@@ -25,6 +25,7 @@
 
 #include "fovea/server/gaze/live_raycaster.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
+#include "bench_room.hpp"
 
 namespace {
 
@@ -37,22 +38,7 @@ using fovea::server::LiveRaycasterConfig;
 const Eigen::Vector3f kEye(0.f, 1.5f, 0.f);
 constexpr float kCosHalfFov = 0.8660254f;  // cos 30°
 
-/// A random disc on the room's surfaces.
-Disc room_disc(std::mt19937& rng) {
-  static const float area[6] = {2.7f * 5, 2.7f * 5, 6 * 5, 6 * 5, 6 * 2.7f, 6 * 2.7f};
-  std::uniform_real_distribution<float> x(-3, 3), y(0, 2.7f), z(-2.5f, 2.5f);
-  std::discrete_distribution<int> face(std::begin(area), std::end(area));
-  Eigen::Vector3f p(x(rng), y(rng), z(rng)), nrm;
-  switch (face(rng)) {
-    case 0: p.x() = -3, nrm = {1, 0, 0}; break;
-    case 1: p.x() = 3, nrm = {-1, 0, 0}; break;
-    case 2: p.y() = 0, nrm = {0, 1, 0}; break;
-    case 3: p.y() = 2.7f, nrm = {0, -1, 0}; break;
-    case 4: p.z() = -2.5f, nrm = {0, 0, 1}; break;
-    default: p.z() = 2.5f, nrm = {0, 0, -1}; break;
-  }
-  return {p, nrm, 0.008f};
-}
+using fovea::bench::room_disc;
 
 float cos_to(const Eigen::Vector3f& p, const Eigen::Vector3f& dir) { return (p - kEye).normalized().dot(dir); }
 
