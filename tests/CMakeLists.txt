@@ -200,7 +200,7 @@ add_test(NAME demo_scripts COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/demo_tes
 set_tests_properties(demo_scripts PROPERTIES TIMEOUT 240 RESOURCE_LOCK loopback_streaming
                      ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
 
-# Every picture in docs/images comes from a script; scripts/snapshots.sh --viewer makes them (port 25700).
+# Every picture in docs/images comes from a script; scripts/snapshots.sh makes them (port 25700).
 add_test(NAME docs_images COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/docs_images_test.sh ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 set_tests_properties(docs_images PROPERTIES TIMEOUT 240 SKIP_RETURN_CODE 77 RESOURCE_LOCK loopback_streaming
                      ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")

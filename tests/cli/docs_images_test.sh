@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Every picture in docs/images is made by a script, so that it can be brought up to date: the
-# profile snapshots and the viewer window by scripts/snapshots.sh (run here into a temporary
-# directory, with one profile and --viewer, and checked to produce them), the evaluation plot by
-# scripts/evaluate.py. And every picture the docs show exists.
+# profile snapshots by scripts/snapshots.sh (run here into a temporary directory with one profile
+# and checked to produce them), the viewer window by snapshots.sh --viewer (which runs the viewer
+# test, itself the viewer_xvfb test: not run twice here), the evaluation plot by scripts/evaluate.py.
+# And every picture the docs show exists.
 #   docs_images_test.sh SOURCE_DIR DATA_DIR      (FOVEA_BUILD_DIR: the build to use; exit 77 = skipped)
 set -u
 SRC=$1 DATA=$2
@@ -26,6 +27,9 @@ grep -q "evaluation_summary.png" "$SRC/scripts/evaluate.py" || bad "evaluate.py 
 for n in web_view.png web_view_regions.png; do
   grep -q "\"$n\"" "$SRC/tests/web/browser_test.mjs" && made+=("$n") || bad "tests/web/browser_test.mjs does not write $n"
 done
+for n in viewer_points.png viewer_regions.png; do
+  grep -q "cp .*\$OUT/$n\"" "$SRC/scripts/snapshots.sh" || bad "snapshots.sh --viewer does not write $n"
+done
 for f in "$SRC"/docs/images/*.png; do
   n=$(basename "$f")
   [[ " ${made[*]} " == *" $n "* ]] && ok "docs/images/$n is made by a script" || bad "docs/images/$n: no script makes it"
@@ -34,10 +38,10 @@ for n in $(grep -ho "images/[A-Za-z0-9_]*\.png" "$SRC"/README.md "$SRC"/docs/*.m
   [[ -f $SRC/docs/$n ]] && ok "docs/$n shown and present" || bad "docs/$n shown but missing"
 done
 
-"$SRC/scripts/snapshots.sh" --profiles F2 --out "$T/img" --port 25700 --viewer >"$T/log" 2>&1
+"$SRC/scripts/snapshots.sh" --profiles F2 --out "$T/img" --port 25700 >"$T/log" 2>&1
 rc=$?
-[[ $rc -eq 0 ]] && ok "snapshots.sh --viewer exit 0" || bad "snapshots.sh --viewer exit $rc: $(tail -4 "$T/log")"
-for n in F2.png F2_regions.png profiles.png profiles_regions.png viewer_points.png viewer_regions.png; do
+[[ $rc -eq 0 ]] && ok "snapshots.sh exit 0" || bad "snapshots.sh exit $rc: $(tail -4 "$T/log")"
+for n in F2.png F2_regions.png profiles.png profiles_regions.png; do
   [[ -s $T/img/$n ]] && [[ $(identify -format %w "$T/img/$n" 2>/dev/null) -gt 100 ]] && ok "snapshots.sh made $n" || bad "snapshots.sh did not make $n"
 done
 echo "$passes passed, $fails failed"
