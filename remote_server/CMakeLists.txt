@@ -1,10 +1,15 @@
 # fovea_server_core: everything of the remote site but main(); remote_server: the daemon.
 add_library(fovea_server_core STATIC
   src/oneshot.cpp
+  src/frame_pipeline.cpp
   src/config.cpp
   src/progress.cpp
   src/map_source.cpp
   src/net/server.cpp
+  src/net/operator_registry.cpp
+  src/net/operator_pipeline.cpp
+  src/profile_registry.cpp
+  src/robot/robot_service.cpp
   src/gaze/embree_util.cpp
   src/gaze/raycaster.cpp
   src/gaze/live_raycaster.cpp
@@ -47,3 +52,5 @@ endif()
 add_executable(remote_server src/main.cpp)
 fovea_target_options(remote_server)
 target_link_libraries(remote_server PRIVATE fovea_version fovea_server_core Boost::program_options spdlog::spdlog)
+# Where an installed server looks for its profiles when none are configured (config.cpp).
+set_source_files_properties(src/config.cpp PROPERTIES COMPILE_DEFINITIONS "FOVEA_INSTALL_PREFIX=\"${CMAKE_INSTALL_PREFIX}\"")

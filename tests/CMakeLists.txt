@@ -82,7 +82,8 @@ target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core n
 # Both daemons over real sockets on loopback.
 # One loopback streaming test at a time: two servers and their clients at once on two cores measure
 # the machine, not the code.
-fovea_add_test(streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/streaming_test.cpp)
+fovea_add_test(streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/streaming_test.cpp
+  remote_server/net/pipeline_identity_test.cpp)
 target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog)
 # The server against a hostile peer (issue 13); ports 26000-26199.
 fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
@@ -135,6 +136,10 @@ endforeach()
 # The command-line contract, exit codes included, exercised on the real binaries.
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+
+# One config path: --set in every section, the profiles found without --config (ports 23210-23239).
+add_test(NAME cli_config COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/config_cli_test.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(cli_config PROPERTIES TIMEOUT 120)
 
 # Issue 13's command-line and signal cases on the real binaries.
 add_test(NAME cli_hardening COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/hardening_cli_test.sh

@@ -1,121 +1,177 @@
+// remote_server's config: the key table (each key once: member, unit, range, help) and what is
+// checked across keys. load_server_config(), describe() and config_help() all come from the table;
+// a new key is one add() below.
 #include "fovea/server/config.hpp"
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <algorithm>
 #include <filesystem>
 #include <sstream>
 
+#include "fovea/common/config_table.hpp"
 #include "fovea/common/daemon.hpp"
 #include "fovea/common/yaml_config.hpp"
+
+#ifndef FOVEA_INSTALL_PREFIX
+#define FOVEA_INSTALL_PREFIX "/usr/local"
+#endif
 
 namespace fovea::server {
 
 namespace fs = std::filesystem;
 
 namespace {
+
 std::string resolve(const std::string& p, const fs::path& base) {
   if (p.empty() || fs::path(p).is_absolute()) return p;
   return (base / p).lexically_normal().string();
 }
+
+std::string or_text(const std::string& v, const char* empty) { return v.empty() ? std::string(empty) : v; }
+std::string yes_no(const bool& b) { return b ? "true" : "false"; }
+
+using Table = ConfigTable<ServerConfig>;
+#define FOVEA_MEMBER(m) [](ServerConfig & c) -> auto& { return c.m; }
+
+const Table& table() {
+  static const Table t = [] {
+    Table t;
+    // server:
+    t.add<std::string>("server.name", FOVEA_MEMBER(name), "", any_value<std::string>(), "name sent to operators in the welcome");
+    t.add<std::string>("server.listen_address", FOVEA_MEMBER(listen_address), "", any_value<std::string>(),
+                       "IPv4/IPv6 address to listen on; beyond loopback needs auth_key_file or allow_unauthenticated_remote");
+    t.add<std::uint16_t>("server.port", FOVEA_MEMBER(port), "", in_range<std::uint16_t>(1, 65535 - 17),
+                         "control port; region stream k listens on port + 1 + k");
+    t.add<unsigned>("server.max_operators", FOVEA_MEMBER(max_operators), "", in_range(1u, 64u), "operators served at once");
+    t.add<unsigned>("server.max_regions", FOVEA_MEMBER(max_regions), "", in_range(1u, 16u), "region streams offered");
+    t.add<std::string>("server.auth_key_file", FOVEA_MEMBER(auth_key_file), "path", any_value<std::string>(),
+                       "pre-shared key file; empty = no authentication",
+                       [](const std::string& v) { return or_text(v, "(none: authentication off)"); });
+    t.add<bool>("server.allow_unauthenticated_remote", FOVEA_MEMBER(allow_unauthenticated_remote), "", any_value<bool>(),
+                "listen beyond loopback with no authentication (warned)", yes_no);
+    t.add<int>("server.socket_send_buffer_bytes", FOVEA_MEMBER(socket_send_buffer_bytes), "bytes", at_least(4096),
+               "SO_SNDBUF of every stream (bounds in-kernel lag)");
+    t.add<int>("server.notsent_lowat_bytes", FOVEA_MEMBER(notsent_lowat_bytes), "bytes", at_least(1024),
+               "TCP_NOTSENT_LOWAT: unsent bytes the kernel may hold");
+    t.add<double>("server.handshake_timeout_s", FOVEA_MEMBER(handshake_timeout_s), "s", above(0.0),
+                  "hello and stream hello must arrive within this");
+    t.add<std::uint32_t>("server.max_control_message_bytes", FOVEA_MEMBER(max_control_message_bytes), "bytes",
+                         at_least<std::uint32_t>(1024), "largest control message accepted");
+    t.add<double>("server.idle_timeout_s", FOVEA_MEMBER(idle_timeout_s), "s", above_to(0.0, 3600.0),
+                  "a control session silent this long is closed");
+    t.add<double>("server.max_eye_distance_m", FOVEA_MEMBER(max_eye_distance_m), "m", above_to(0.0, 1e6),
+                  "a head position farther than this from the map's box is refused");
+    // map:
+    t.add<std::string>("map.path", FOVEA_MEMBER(map_path), "path", any_value<std::string>(),
+                       "static map (.pcd/.ply); empty = the live map fused from source:",
+                       [](const std::string& v) { return or_text(v, "(none: live map from source:)"); });
+    // pipeline:
+    t.add<double>("pipeline.frame_rate_hz", FOVEA_MEMBER(frame_rate_hz), "Hz", above_to(0.0, 1000.0),
+                  "frames per operator, upper bound");
+    t.add<std::string>("pipeline.profile", FOVEA_MEMBER(profile), "", any_value<std::string>(),
+                       "default profile of a new operator");
+    t.add<std::string>("pipeline.profiles_dir", FOVEA_MEMBER(profiles_dir), "path", any_value<std::string>(),
+                       "profiles directory; empty = next to the config file, installed, or the source tree's");
+    t.add<std::string>("pipeline.codec", FOVEA_MEMBER(codec), "", any_value<std::string>(),
+                       "NAME[:k=v,...] for every region; empty = each profile's",
+                       [](const std::string& v) { return or_text(v, "(profile's)"); });
+    t.add<unsigned>("pipeline.encode_threads", FOVEA_MEMBER(encode_threads), "threads", in_range(1u, 64u),
+                    "the encoder pool shared by every operator's regions");
+    t.add<float>("pipeline.gaze_hit_radius_m", FOVEA_MEMBER(gaze_hit_radius_m), "m", above(0.0f),
+                 "disc radius of static-map points for the gaze ray cast");
+    t.add<double>("pipeline.stats_interval_s", FOVEA_MEMBER(stats_interval_s), "s", above(0.0),
+                  "statistics to every operator");
+    t.add<double>("pipeline.progress_interval_s", FOVEA_MEMBER(progress_interval_s), "s", at_least(0.0),
+                  "progress line at info level; 0 = none");
+    // robot:
+    t.add<bool>("robot.enabled", FOVEA_MEMBER(robot_enabled), "", any_value<bool>(), "drive the simulated Panda",
+                [](const bool& b) { return b ? std::string("true (simulated Panda)") : std::string("false"); });
+    t.add<double>("robot.state_rate_hz", FOVEA_MEMBER(robot.state_rate_hz), "Hz", any_value<double>(),
+                  "robot state publication rate");
+    t.add<double>("robot.watchdog_timeout_s", FOVEA_MEMBER(robot.watchdog_timeout_s), "s", any_value<double>(),
+                  "stop when the pilot's commands stop this long");
+    t.add<double>("robot.max_command_age_s", FOVEA_MEMBER(robot.max_command_age_s), "s", any_value<double>(),
+                  "drop commands older than this");
+    t.add<double>("robot.max_command_lead_s", FOVEA_MEMBER(robot.max_command_lead_s), "s", any_value<double>(),
+                  "drop commands stamped further in the future");
+    t.add<double>("robot.velocity_limit_fraction", FOVEA_MEMBER(robot.velocity_limit_fraction), "", any_value<double>(),
+                  "clamp commands to this fraction of the joint velocity limits, (0, 1]");
+    // logging:
+    t.add<std::string>("logging.level", FOVEA_MEMBER(log_level), "", one_of({"trace", "debug", "info", "warn", "error", "off"}),
+                       "log level");
+    t.add<std::string>("logging.file", FOVEA_MEMBER(log_file), "path", any_value<std::string>(), "also log here",
+                       [](const std::string& v) { return or_text(v, "(console only)"); });
+    return t;
+  }();
+  return t;
+}
+#undef FOVEA_MEMBER
+
+fs::path exe_dir() {
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? fs::path() : exe.parent_path();
+}
+
 }  // namespace
+
+std::string find_profiles_dir(const std::string& config_path) {
+  std::vector<fs::path> tried;
+  if (!config_path.empty()) tried.push_back(fs::absolute(config_path).parent_path() / "profiles");
+  const std::string prefix = FOVEA_INSTALL_PREFIX;
+  tried.push_back((prefix == "/usr" || prefix == "/usr/local" ? fs::path("/etc/fovea") : fs::path(prefix) / "etc/fovea") /
+                  "profiles");
+  const fs::path bin = exe_dir();
+  if (!bin.empty()) {
+    // Installed under another prefix (cmake --install --prefix P): P/bin/remote_server, P/etc/fovea.
+    tried.push_back((bin.parent_path() / "etc/fovea/profiles").lexically_normal());
+    // The source tree above the build's bin/ (<source>/build/bin/remote_server → <source>/config/profiles).
+    tried.push_back((bin.parent_path().parent_path() / "config/profiles").lexically_normal());
+  }
+  std::string list;
+  for (const auto& p : tried) {
+    std::error_code ec;
+    if (fs::is_directory(p, ec)) return p.lexically_normal().string();
+    list += (list.empty() ? "" : ", ") + p.string();
+  }
+  throw_input_error("pipeline.profiles_dir", "no profiles directory found; looked in " + list +
+                                                 " (set pipeline.profiles_dir)");
+}
 
 ServerConfig load_server_config(const std::string& path, const std::vector<std::string>& overrides) {
   YAML::Node root = path.empty() ? YAML::Node(YAML::NodeType::Map) : load_yaml_file(path);
+  if (root.IsNull()) root = YAML::Node(YAML::NodeType::Map);
   for (const auto& o : overrides) apply_override(root, o, "--set");
   const std::string where = path.empty() ? "--set" : path;
   const fs::path base = path.empty() ? fs::current_path() : fs::absolute(path).parent_path();
 
   ServerConfig c;
-  YamlSection top(root, where);
+  table().load(root, where, c, {"source", "fusion"});
+  // Across keys.
+  YamlSection server(root["server"], where, "server.");
   {
-    YamlSection s = top.section("server");
-    s.get("name", c.name);
-    s.get("listen_address", c.listen_address);
-    {
-      in6_addr a6{};
-      in_addr a4{};
-      if (::inet_pton(AF_INET, c.listen_address.c_str(), &a4) != 1 && ::inet_pton(AF_INET6, c.listen_address.c_str(), &a6) != 1)
-        s.fail("listen_address", "'" + c.listen_address + "' is not an IPv4 or IPv6 address");
-    }
-    int port = c.port;
-    s.get("port", port);
-    if (port < 1 || port > 65535 - 17) s.fail("port", "must be in 1..65518 (region streams use the ports above it)");
-    c.port = static_cast<std::uint16_t>(port);
-    s.get("max_operators", c.max_operators);
-    if (c.max_operators < 1 || c.max_operators > 64) s.fail("max_operators", "must be in 1..64");
-    s.get("max_regions", c.max_regions);
-    if (c.max_regions < 1 || c.max_regions > 16) s.fail("max_regions", "must be in 1..16");
-    s.get("auth_key_file", c.auth_key_file);
-    s.get("allow_unauthenticated_remote", c.allow_unauthenticated_remote);
-    if (c.auth_key_file.empty() && !c.allow_unauthenticated_remote && !is_loopback_address(c.listen_address))
-      s.fail("listen_address", c.listen_address + " is reachable from other machines and server.auth_key_file is empty: "
-             "set a pre-shared key, or server.allow_unauthenticated_remote: true to accept anyone who reaches the port");
-    s.get("socket_send_buffer_bytes", c.socket_send_buffer_bytes);
-    if (c.socket_send_buffer_bytes < 4096) s.fail("socket_send_buffer_bytes", "must be >= 4096");
-    s.get("notsent_lowat_bytes", c.notsent_lowat_bytes);
-    if (c.notsent_lowat_bytes < 1024) s.fail("notsent_lowat_bytes", "must be >= 1024");
-    s.get("handshake_timeout_s", c.handshake_timeout_s);
-    if (!(c.handshake_timeout_s > 0)) s.fail("handshake_timeout_s", "must be > 0");
-    s.get("max_control_message_bytes", c.max_control_message_bytes);
-    if (c.max_control_message_bytes < 1024) s.fail("max_control_message_bytes", "must be >= 1024");
-    s.get("idle_timeout_s", c.idle_timeout_s);
-    if (!(c.idle_timeout_s > 0 && c.idle_timeout_s <= 3600)) s.fail("idle_timeout_s", "must be in (0, 3600]");
-    s.get("max_eye_distance_m", c.max_eye_distance_m);
-    if (!(c.max_eye_distance_m > 0 && c.max_eye_distance_m <= 1e6)) s.fail("max_eye_distance_m", "must be in (0, 1e6]");
-    s.finish();
+    in6_addr a6{};
+    in_addr a4{};
+    if (::inet_pton(AF_INET, c.listen_address.c_str(), &a4) != 1 && ::inet_pton(AF_INET6, c.listen_address.c_str(), &a6) != 1)
+      server.fail("listen_address", "'" + c.listen_address + "' is not an IPv4 or IPv6 address");
   }
-  {
-    YamlSection s = top.section("map");
-    s.get("path", c.map_path);
-    s.finish();
-  }
-  {
-    YamlSection s = top.section("pipeline");
-    s.get("frame_rate_hz", c.frame_rate_hz);
-    if (!(c.frame_rate_hz > 0 && c.frame_rate_hz <= 1000)) s.fail("frame_rate_hz", "must be in (0, 1000]");
-    s.get("profile", c.profile);
-    s.get("profiles_dir", c.profiles_dir);
-    s.get("codec", c.codec);
-    s.get("encode_threads", c.encode_threads);
-    if (c.encode_threads < 1 || c.encode_threads > 64) s.fail("encode_threads", "must be in 1..64");
-    s.get("gaze_hit_radius_m", c.gaze_hit_radius_m);
-    if (!(c.gaze_hit_radius_m > 0)) s.fail("gaze_hit_radius_m", "must be > 0");
-    s.get("stats_interval_s", c.stats_interval_s);
-    if (!(c.stats_interval_s > 0)) s.fail("stats_interval_s", "must be > 0");
-    s.get("progress_interval_s", c.progress_interval_s);
-    if (!(c.progress_interval_s >= 0)) s.fail("progress_interval_s", "must be >= 0 (0 = no progress line)");
-    s.finish();
-  }
-  {
-    YamlSection s = top.section("robot");
-    s.get("enabled", c.robot_enabled);
-    s.get("state_rate_hz", c.robot.state_rate_hz);
-    s.get("watchdog_timeout_s", c.robot.watchdog_timeout_s);
-    s.get("max_command_age_s", c.robot.max_command_age_s);
-    s.get("max_command_lead_s", c.robot.max_command_lead_s);
-    s.get("velocity_limit_fraction", c.robot.velocity_limit_fraction);
-    robot::validate(c.robot, where + ": robot");
-    s.finish();
-  }
-  {
-    YamlSection s = top.section("logging");
-    s.get("level", c.log_level);
-    if (!is_log_level(c.log_level)) s.fail("level", std::string("must be one of ") + kLogLevels);
-    s.get("file", c.log_file);
-    s.finish();
-  }
-  top.raw("source");  // the capture source section, read by the capture module
-  top.raw("fusion");  // the live surfel map section, read by the fusion module
-  top.finish();
+  if (c.auth_key_file.empty() && !c.allow_unauthenticated_remote && !is_loopback_address(c.listen_address))
+    server.fail("listen_address", c.listen_address + " is reachable from other machines and server.auth_key_file is empty: "
+                "set a pre-shared key, or server.allow_unauthenticated_remote: true to accept anyone who reaches the port");
+  robot::validate(c.robot, where + ": robot");
+  // The capture source and the live map, from the same tree (overrides included).
+  c.source = capture::parse_source_config(root["source"], where);
+  c.fusion = fusion::parse_fusion_config(root["fusion"], where);
 
   c.map_path = resolve(c.map_path, base);
   c.auth_key_file = resolve(c.auth_key_file, base);
   c.log_file = resolve(c.log_file, base);
-  c.profiles_dir = c.profiles_dir.empty() ? (base / "profiles").lexically_normal().string() : resolve(c.profiles_dir, base);
+  c.profiles_dir = resolve(c.profiles_dir, base);  // empty: found by find_profiles_dir() when serving
   return c;
 }
 
@@ -138,36 +194,19 @@ std::string security_summary(const ServerConfig& c) {
 }
 
 std::vector<std::string> describe(const ServerConfig& c) {
-  return {config_line("server.name", c.name),
-          config_line("server.listen_address", c.listen_address),
-          config_line("server.port", c.port),
-          config_line("server.max_operators", c.max_operators),
-          config_line("server.max_regions", c.max_regions),
-          config_line("server.auth_key_file", c.auth_key_file.empty() ? "(none: authentication off)" : c.auth_key_file),
-          config_line("server.allow_unauthenticated_remote", c.allow_unauthenticated_remote ? "true" : "false"),
-          config_line("server.socket_send_buffer_bytes", c.socket_send_buffer_bytes),
-          config_line("server.notsent_lowat_bytes", c.notsent_lowat_bytes),
-          config_line("server.handshake_timeout_s", c.handshake_timeout_s),
-          config_line("server.max_control_message_bytes", c.max_control_message_bytes),
-          config_line("server.idle_timeout_s", c.idle_timeout_s),
-          config_line("server.max_eye_distance_m", c.max_eye_distance_m),
-          config_line("map.path", c.map_path),
-          config_line("pipeline.frame_rate_hz", c.frame_rate_hz),
-          config_line("pipeline.profile", c.profile),
-          config_line("pipeline.profiles_dir", c.profiles_dir),
-          config_line("pipeline.codec", c.codec.empty() ? "(profile's)" : c.codec),
-          config_line("pipeline.encode_threads", c.encode_threads),
-          config_line("pipeline.gaze_hit_radius_m", c.gaze_hit_radius_m),
-          config_line("pipeline.stats_interval_s", c.stats_interval_s),
-          config_line("pipeline.progress_interval_s", c.progress_interval_s),
-          config_line("robot.enabled", c.robot_enabled ? "true (simulated Panda)" : "false"),
-          config_line("robot.state_rate_hz", c.robot.state_rate_hz),
-          config_line("robot.watchdog_timeout_s", c.robot.watchdog_timeout_s),
-          config_line("robot.max_command_age_s", c.robot.max_command_age_s),
-          config_line("robot.max_command_lead_s", c.robot.max_command_lead_s),
-          config_line("robot.velocity_limit_fraction", c.robot.velocity_limit_fraction),
-          config_line("logging.level", c.log_level),
-          config_line("logging.file", c.log_file.empty() ? "(console only)" : c.log_file)};
+  std::vector<std::string> lines = table().describe(c);
+  if (c.map_path.empty()) {
+    std::istringstream src(capture::describe(c.source));
+    for (std::string line; std::getline(src, line);) lines.push_back(line);
+    lines.push_back(config_line("fusion.track", c.fusion.track));
+    lines.push_back(config_line("fusion.max_surfels", c.fusion.max_surfels));
+    lines.push_back(config_line("fusion.threads", c.fusion.threads));
+    lines.push_back(config_line("fusion.max_depth_m", c.fusion.max_depth_m));
+    lines.push_back(config_line("fusion.on_loss", c.fusion.on_loss));
+  }
+  return lines;
 }
+
+std::string config_help() { return table().help(); }
 
 }  // namespace fovea::server

@@ -46,28 +46,29 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
   return {v[0], v[1], v[2]};
 }
 
-/// The `source:` section of the config file (defaults without one) with --source/--path/--scene.
-fovea::server::capture::SourceConfig source_config(const po::variables_map& vm) {
+/// The config file (defaults without one) with --set, then the options that stand for keys:
+/// --port, --map, --profile (streaming), --source/--path/--scene (source.*), --track (fusion.track).
+fovea::server::ServerConfig server_config(const po::variables_map& vm, bool streaming) {
   namespace cap = fovea::server::capture;
-  cap::SourceConfig config = vm.count("config") ? cap::load_source_config(vm["config"].as<std::string>()) : cap::SourceConfig{};
+  std::vector<std::string> overrides;
+  if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
+  if (vm.count("port")) overrides.push_back("server.port=" + std::to_string(vm["port"].as<int>()));
+  // Paths on the command line are relative to the working directory, not to the config file.
+  if (vm.count("map")) overrides.push_back("map.path=" + std::filesystem::absolute(vm["map"].as<std::string>()).string());
+  if (streaming && vm.count("profile")) overrides.push_back("pipeline.profile=" + vm["profile"].as<std::string>());
+  const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
+  fovea::server::ServerConfig cfg = fovea::server::load_server_config(config_path, overrides);
   cap::SourceOverrides o;
   if (vm.count("source")) o.type = vm["source"].as<std::string>();
   if (vm.count("path")) o.path = vm["path"].as<std::string>();
   if (vm.count("scene")) o.scene = vm["scene"].as<std::string>();
-  cap::apply_overrides(config, o);
-  return config;
-}
-
-/// The `fusion:` section of the config file with --track.
-fovea::server::fusion::FusionConfig fusion_config(const po::variables_map& vm) {
-  fovea::server::fusion::FusionConfig config =
-      vm.count("config") ? fovea::server::fusion::load_fusion_config(vm["config"].as<std::string>())
-                         : fovea::server::fusion::FusionConfig{};
+  cap::apply_overrides(cfg.source, o);
   if (vm.count("track")) {
-    config.track = vm["track"].as<std::string>();
-    if (config.track != "gt" && config.track != "icp") fovea::throw_input_error("--track", "must be gt or icp, got '" + config.track + "'");
+    cfg.fusion.track = vm["track"].as<std::string>();
+    if (cfg.fusion.track != "gt" && cfg.fusion.track != "icp")
+      fovea::throw_input_error("--track", "must be gt or icp, got '" + cfg.fusion.track + "'");
   }
-  return config;
+  return cfg;
 }
 
 void log_source(const fovea::server::capture::SourceConfig& config) {
@@ -81,10 +82,11 @@ int export_fused(const po::variables_map& vm) {
   namespace cap = fovea::server::capture;
   namespace fus = fovea::server::fusion;
   return fovea::run_guarded("remote_server", [&] {
-    cap::SourceConfig config = source_config(vm);
+    const fovea::server::ServerConfig cfg = server_config(vm, false);
+    cap::SourceConfig config = cfg.source;
     config.realtime = false;
     if (config.loop && !vm.count("frames")) fovea::throw_input_error("source.loop", "a looping source never ends; give --frames N");
-    const fus::FusionConfig fcfg = fusion_config(vm);
+    const fus::FusionConfig& fcfg = cfg.fusion;
     log_source(config);
     auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
     fus::SurfelMap map(fcfg);
@@ -111,14 +113,9 @@ int export_fused(const po::variables_map& vm) {
 
 int serve(const po::variables_map& vm) {
   return fovea::run_guarded("remote_server", [&] {
-    std::vector<std::string> overrides;
-    if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
-    if (vm.count("port")) overrides.push_back("server.port=" + std::to_string(vm["port"].as<int>()));
-    // Paths on the command line are relative to the working directory, not to the config file.
-    if (vm.count("map")) overrides.push_back("map.path=" + std::filesystem::absolute(vm["map"].as<std::string>()).string());
-    if (vm.count("profile")) overrides.push_back("pipeline.profile=" + vm["profile"].as<std::string>());
     const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
-    fovea::server::ServerConfig cfg = fovea::server::load_server_config(config_path, overrides);
+    fovea::server::ServerConfig cfg = server_config(vm, true);
+    if (cfg.profiles_dir.empty()) cfg.profiles_dir = fovea::server::find_profiles_dir(config_path);
     if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
     fovea::setup_logging(cfg.log_level, cfg.log_file, vm["log-level"].defaulted() ? "logging.level" : "--log-level");
     spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
@@ -130,11 +127,10 @@ int serve(const po::variables_map& vm) {
     std::shared_ptr<fovea::server::MapSource> map;
     if (cfg.map_path.empty()) {
       // No static map: the live map, fused from the configured capture source.
-      const auto source_cfg = source_config(vm);
-      const auto fusion_cfg = fusion_config(vm);
-      spdlog::info("live map from the capture source (track {}, at most {} surfels):", fusion_cfg.track,
+      const auto& source_cfg = cfg.source;
+      const auto& fusion_cfg = cfg.fusion;
+      spdlog::info("live map from the capture source (track {}, at most {} surfels)", fusion_cfg.track,
                    fusion_cfg.max_surfels);
-      log_source(source_cfg);
       auto source = fovea::server::capture::make_source(source_cfg, [](std::string_view w) { spdlog::warn("{}", w); });
       // A paced or live source never waits for fusion: fusion takes the newest frame, counting skips.
       const bool skip_when_behind = source_cfg.realtime || source->info().live;
@@ -162,7 +158,7 @@ int export_source(const po::variables_map& vm) {
     if (!vm.count("frames")) fovea::throw_input_error("--frames", "required with " + what);
     const std::uint64_t n = vm["frames"].as<std::uint64_t>();
     if (n == 0) fovea::throw_input_error("--frames", "must be >= 1");
-    cap::SourceConfig config = source_config(vm);
+    cap::SourceConfig config = server_config(vm, false).source;
     config.realtime = false;
     log_source(config);
     auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
@@ -181,6 +177,7 @@ int main(int argc, char** argv) {
   // clang-format off
   desc.add_options()
     ("help,h", "show this help")
+    ("help-config", "list every config key (--set key=value): unit, range, meaning")
     ("version", "print the version and git commit")
     ("config", po::value<std::string>(), "server config YAML (default: none, built-in defaults)")
     ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
@@ -219,6 +216,11 @@ int main(int argc, char** argv) {
               << "       remote_server --export-map FILE | --export-dataset DIR --frames N | --export-klg FILE --frames N\n"
               << "exit status: 0 done, 1 runtime failure, 2 bad input (option, config, file, port taken)\n\n"
               << desc << "\n";
+    return 0;
+  }
+  if (vm.count("help-config")) {
+    std::cout << "remote_server config keys (config/server.yaml, --set key=value); source: and fusion: as documented there\n"
+              << fovea::server::config_help();
     return 0;
   }
   if (vm.count("version")) {

@@ -3,13 +3,12 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
-#include <future>
 #include <nlohmann/json.hpp>
 
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/error.hpp"
-#include "fovea/common/foveate.hpp"
+#include "fovea/server/frame_pipeline.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
 
@@ -18,10 +17,6 @@ namespace fovea::server {
 namespace fs = std::filesystem;
 
 namespace {
-
-double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 void write_file(const fs::path& path, const std::vector<std::uint8_t>& bytes) {
   std::ofstream out(path, std::ios::binary);
@@ -35,40 +30,31 @@ OnceSummary run_once(const OnceOptions& o) {
   // Validate everything before touching the output directory.
   Profile profile = load_profile(o.profile_path);
   if (o.codec_override) profile.codec = *o.codec_override;
-  const auto codec = codec::make_codec(profile.codec, o.codec_override ? "--codec" : o.profile_path);
+  const std::shared_ptr<const codec::Codec> codec = codec::make_codec(profile.codec, o.codec_override ? "--codec" : o.profile_path);
   if (!(o.gaze.norm() > 0) || !o.gaze.allFinite()) throw_input_error("--gaze", "gaze direction must be a non-zero finite vector");
   if (!o.eye_m.allFinite()) throw_input_error("--eye", "eye position must be finite");
   const Cloud map = load_cloud(o.map_path);
   if (map.empty()) throw_input_error(o.map_path, "map has no valid points");
 
   const GazeRay ray{o.eye_m, o.gaze.normalized()};
-  // The gaze hit is needed only when the fovea cone is empty (d0 fallback, Eq. 10): cast it lazily.
-  FoveatedFrame frame = foveate(map, ray, profile);
-  std::optional<GazeHit> hit;
-  if (frame.d0.source != D0Source::fovea_centroid) {
+  // The streaming server's per-frame pipeline. The gaze hit is needed only when the fovea cone is
+  // empty (d0 fallback, Eq. 10): the ray caster is built lazily.
+  const LoadedProfile lp{profile, codec};
+  FrameRequest rq;
+  rq.map = map;
+  rq.ray = ray;
+  rq.profile = &lp;
+  rq.cast_policy = RayCast::when_fovea_empty;
+  rq.cast = [&](const GazeRay& r) {
     GazeRaycaster caster;
-    caster.build_facing(map, o.eye_m, o.gaze_hit_radius_m);
-    hit = caster.cast(o.eye_m, ray.direction);
-    if (hit) frame = foveate(map, ray, profile, &hit->point);
-  }
-
-  // Encode the regions in parallel (one task each, as the daemon's parallel streams do).
-  const auto t_enc = std::chrono::steady_clock::now();
-  std::vector<std::future<std::pair<std::vector<std::uint8_t>, double>>> jobs;
-  for (const FoveatedRegion& r : frame.regions)
-    jobs.push_back(std::async(std::launch::async, [&codec, &r] {
-      const auto t0 = std::chrono::steady_clock::now();
-      auto bytes = codec::encode(*codec, r.points, {r.voxel_size_m});
-      return std::make_pair(std::move(bytes), ms_since(t0));
-    }));
-  std::vector<std::vector<std::uint8_t>> encoded;
-  std::vector<double> encode_ms;
-  for (auto& j : jobs) {
-    auto [bytes, ms] = j.get();
-    encoded.push_back(std::move(bytes));
-    encode_ms.push_back(ms);
-  }
-  const double encoding_ms = ms_since(t_enc);
+    caster.build_facing(map, r.eye, o.gaze_hit_radius_m);
+    return caster.cast(r.eye, r.direction);
+  };
+  FramePipeline pipeline;
+  const PipelineFrame& result = pipeline.run(rq);
+  const FoveatedFrame& frame = *result.foveated;
+  const std::optional<GazeHit>& hit = result.hit;
+  const double encoding_ms = result.encoding_ms;
 
   const fs::path dir(o.dump_dir);
   std::error_code ec;
@@ -88,8 +74,9 @@ OnceSummary run_once(const OnceOptions& o) {
   Cloud all;
   for (std::size_t k = 0; k < frame.regions.size(); ++k) {
     const FoveatedRegion& r = frame.regions[k];
-    write_file(dir / ("region_" + std::to_string(k) + ".bin"), encoded[k]);
-    sum.bytes += encoded[k].size();
+    const std::vector<std::uint8_t>& encoded = *result.regions[k].payload;
+    write_file(dir / ("region_" + std::to_string(k) + ".bin"), encoded);
+    sum.bytes += encoded.size();
     regions.push_back({{"index", k},
                        {"name", r.spec->name},
                        {"eccentricity_deg", {r.spec->inner_deg, r.spec->outer_deg}},
@@ -97,12 +84,12 @@ OnceSummary run_once(const OnceOptions& o) {
                        {"voxel_size_m", r.voxel_size_m},
                        {"points_in", r.points_in},
                        {"points_out", r.points.size()},
-                       {"bytes", encoded[k].size()},
+                       {"bytes", encoded.size()},
                        {"codec", codec::to_string(codec->id())},
                        {"codec_settings", codec->settings()},
-                       {"encode_ms", encode_ms[k]}});
+                       {"encode_ms", result.regions[k].encode_ms}});
     if (o.dump_pcd) {
-      codec::DecodeResult dec = codec::decode(encoded[k]);
+      codec::DecodeResult dec = codec::decode(encoded);
       if (!dec.ok) throw std::runtime_error("region " + std::to_string(k) + " does not decode: " + dec.error);
       save_pcd((dir / ("region_" + std::to_string(k) + ".pcd")).string(), dec.points);
       all.insert(all.end(), dec.points.begin(), dec.points.end());

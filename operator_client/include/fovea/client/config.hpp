@@ -56,4 +56,7 @@ struct ClientConfig {
 ClientConfig load_client_config(const std::string& path, const std::vector<std::string>& overrides);
 std::vector<std::string> describe(const ClientConfig& c);
 
+/// The key table's help: one line per key, "key (unit, range): help".
+std::string config_help();
+
 }  // namespace fovea::client

@@ -1,9 +1,14 @@
 #pragma once
-// remote_server configuration (config/server.yaml), parsed in one place. Units are in the names.
+// remote_server configuration (config/server.yaml), parsed in one place (config.cpp): the key
+// table there (key, member, unit, range, help) gives the loader, the `--set` handling and the
+// start-up log. The `source:` and `fusion:` sections are read from the same tree (with the same
+// overrides) into `source` and `fusion`. Units are in the names.
 #include <cstdint>
 #include <string>
 #include <vector>
 
+#include "fovea/server/capture/source_config.hpp"
+#include "fovea/server/fusion/surfel_map.hpp"
 #include "fovea/server/robot/arbiter.hpp"
 
 namespace fovea::server {
@@ -28,7 +33,7 @@ struct ServerConfig {
   // pipeline:
   double frame_rate_hz = 30.0;              ///< per operator, upper bound
   std::string profile = "F2";               ///< default profile of a new operator
-  std::string profiles_dir;                 ///< default: <config dir>/profiles
+  std::string profiles_dir;                 ///< empty: find_profiles_dir() when serving
   std::string codec;                        ///< "NAME[:k=v,...]" for every region; empty = profile's
   unsigned encode_threads = 2;
   float gaze_hit_radius_m = 0.005f;         ///< disc radius of static-map points for the gaze ray cast
@@ -40,12 +45,25 @@ struct ServerConfig {
   // logging:
   std::string log_level = "info";
   std::string log_file;                     ///< also log here when set
+  // source:, fusion: (the live map, when map.path is empty)
+  capture::SourceConfig source;
+  fusion::FusionConfig fusion;
 };
 
 /// Reads `path` (may be empty: defaults only), applies `--set key.path=value` overrides, validates.
 /// Relative paths in the file are resolved against the file's directory. Throws InputError naming
 /// the file (or "--set") and the key.
 ServerConfig load_server_config(const std::string& path, const std::vector<std::string>& overrides);
+
+/// The profiles directory when pipeline.profiles_dir is not set: `profiles/` next to the config
+/// file (when there is one), else the installed <confdir>/profiles (/etc/fovea for the prefixes /usr
+/// and /usr/local, <prefix>/etc/fovea otherwise, also relative to the binary's prefix), else the
+/// source tree's config/profiles above the binary. Throws InputError "pipeline.profiles_dir: ..."
+/// listing every place it looked when none exists.
+std::string find_profiles_dir(const std::string& config_path);
+
+/// The key table's help: one line per key, "key (unit, range): help".
+std::string config_help();
 
 /// 127.x.y.z, ::1 or localhost: only this machine can connect.
 bool is_loopback_address(const std::string& address);

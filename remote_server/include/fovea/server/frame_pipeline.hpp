@@ -1,0 +1,97 @@
+#pragma once
+// The per-frame pipeline of one operator, with no sockets and no Asio:
+//   gaze ray (map frame O) → ray cast (hit G) → sample (partition Alg. 1 + foveated sampling
+//   Eq. 8–13) → encode every region in parallel → region chunks + the frame manifest.
+// Used by the streaming server (one FramePipeline per operator, on the operator's pipeline thread)
+// and by `--once` (oneshot.cpp): the same map, gaze and profile give byte-identical regions.
+//
+// Owns: the stage order, the timing of each stage, the chunk headers and the manifest of a frame.
+// Does not own: where the map comes from (MapSource), which profile a frame uses (the caller's
+// per-frame quality decision: the server's OperatorPipeline::profile_for_frame), where the chunks go.
+// Threads: encoding runs on the executor given at construction (the server's encoder pool through
+// parallel_for_on; the codec's own loops run on the same executor, so no threads are started per
+// call). Not thread-safe: one FramePipeline per pipeline thread (it reuses its working memory).
+// Extension points: sample() is the one sampling step (exact voxel-centroid sampling today; a
+// multi-resolution mode replaces its body); a codec is chosen by the profile (codec registry).
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <span>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "fovea/common/codec/codec.hpp"
+#include "fovea/common/foveate.hpp"
+#include "fovea/common/parallel.hpp"
+#include "fovea/common/protocol/messages.hpp"
+#include "fovea/server/gaze/raycaster.hpp"
+
+namespace fovea::server {
+
+/// A profile ready to run: the parsed profile and its codec.
+struct LoadedProfile {
+  Profile profile;
+  std::shared_ptr<const codec::Codec> codec;
+};
+
+/// When the gaze ray is cast.
+enum class RayCast {
+  always,            ///< every frame (the stream reports the hit in its manifest)
+  when_fovea_empty,  ///< only when d0 needs it (Eq. 10 fallback); --once, whose caster is built lazily
+};
+
+/// One frame to compute.
+struct FrameRequest {
+  std::span<const Point> map;                        ///< map frame O, metres
+  GazeRay ray;                                       ///< map frame O
+  const LoadedProfile* profile = nullptr;            ///< the quality decided for this frame
+  /// Casts the gaze ray (may be empty: no hit). Called at most once per frame.
+  std::function<std::optional<GazeHit>(const GazeRay&)> cast;
+  RayCast cast_policy = RayCast::always;
+  // Stamps of the chunks and the manifest.
+  std::uint64_t frame_id = 0;
+  std::int64_t capture_time_ns = 0;
+  std::uint64_t gaze_sequence = 0;
+  Eigen::Isometry3d camera = Eigen::Isometry3d::Identity();  ///< ᴼP of the newest frame in the map
+};
+
+/// One encoded region: its chunk header (without `data`), the payload and its encoding time.
+struct EncodedRegion {
+  protocol::RegionChunk header;
+  std::shared_ptr<const std::vector<std::uint8_t>> payload;
+  double encode_ms = 0;
+};
+
+/// A computed frame; valid until the next run() of the same pipeline.
+struct PipelineFrame {
+  const FoveatedFrame* foveated = nullptr;  ///< partition and sampling result
+  std::optional<GazeHit> hit;
+  double ray_cast_ms = 0, encoding_ms = 0;
+  std::vector<EncodedRegion> regions;
+  protocol::FrameManifest manifest;  ///< timings, d0, gaze hit, per-region summary
+};
+
+class FramePipeline {
+ public:
+  /// `encoders`: where the regions (and the codec's inner loops) are encoded; empty = the shared pool.
+  explicit FramePipeline(ParallelFor encoders = {});
+
+  /// Runs every stage for one frame. Throws std::invalid_argument for a zero gaze direction.
+  const PipelineFrame& run(const FrameRequest& request);
+
+  /// The sampling step: partition and foveated sampling of the map around the gaze (exact
+  /// voxel-centroid sampling, Eq. 13). The one place a sampling mode is chosen.
+  const FoveatedFrame& sample(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
+                              const Eigen::Vector3d* gaze_hit);
+
+ private:
+  void encode(const LoadedProfile& lp, const FoveatedFrame& f);
+  void package(const FrameRequest& request, const FoveatedFrame& f);
+
+  ParallelFor encoders_;
+  Foveator foveator_;
+  PipelineFrame frame_;
+};
+
+}  // namespace fovea::server

@@ -1,0 +1,112 @@
+// The per-frame pipeline (frame_pipeline.hpp): ray cast → sample → encode in parallel → package.
+#include "fovea/server/frame_pipeline.hpp"
+
+#include <chrono>
+#include <stdexcept>
+
+namespace fovea::server {
+
+namespace {
+
+using clock_type = std::chrono::steady_clock;
+
+double ms_since(clock_type::time_point t0) {
+  return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
+}
+
+std::int64_t system_now_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+}  // namespace
+
+FramePipeline::FramePipeline(ParallelFor encoders) : encoders_(std::move(encoders)) {}
+
+const FoveatedFrame& FramePipeline::sample(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
+                                           const Eigen::Vector3d* gaze_hit) {
+  return foveator_.run(map, ray, profile, gaze_hit);
+}
+
+const PipelineFrame& FramePipeline::run(const FrameRequest& rq) {
+  if (!rq.profile || !rq.profile->codec) throw std::invalid_argument("FramePipeline::run: no profile");
+  const Profile& profile = rq.profile->profile;
+  frame_.hit.reset();
+  frame_.ray_cast_ms = 0;
+
+  // Ray cast: the hit is d0's fallback when the fovea cone is empty (Eq. 10) and the stream's
+  // reported gaze point. Cast first, or only when the sampling found the fovea empty.
+  const FoveatedFrame* f = nullptr;
+  if (rq.cast && rq.cast_policy == RayCast::always) {
+    const auto t = clock_type::now();
+    frame_.hit = rq.cast(rq.ray);
+    frame_.ray_cast_ms = ms_since(t);
+  }
+  f = &sample(rq.map, rq.ray, profile, frame_.hit ? &frame_.hit->point : nullptr);
+  if (rq.cast && rq.cast_policy == RayCast::when_fovea_empty && f->d0.source != D0Source::fovea_centroid) {
+    const auto t = clock_type::now();
+    frame_.hit = rq.cast(rq.ray);
+    frame_.ray_cast_ms = ms_since(t);
+    if (frame_.hit) f = &sample(rq.map, rq.ray, profile, &frame_.hit->point);
+  }
+  frame_.foveated = f;
+  encode(*rq.profile, *f);
+  package(rq, *f);
+  return frame_;
+}
+
+void FramePipeline::encode(const LoadedProfile& lp, const FoveatedFrame& f) {
+  const auto t_enc = clock_type::now();
+  const std::size_t n = f.regions.size();
+  frame_.regions.assign(n, {});
+  const ParallelFor& parallel = or_shared_pool(encoders_);
+  // One task per region; the codec's own loops run on the same executor (EncodeContext::parallel).
+  parallel(n, [&](std::size_t k) {
+    const auto t0 = clock_type::now();
+    const FoveatedRegion& r = f.regions[k];
+    codec::EncodeContext ctx{r.voxel_size_m};
+    ctx.parallel = parallel;
+    frame_.regions[k].payload = std::make_shared<const std::vector<std::uint8_t>>(codec::encode(*lp.codec, r.points, ctx));
+    frame_.regions[k].encode_ms = ms_since(t0);
+  });
+  frame_.encoding_ms = ms_since(t_enc);
+}
+
+void FramePipeline::package(const FrameRequest& rq, const FoveatedFrame& f) {
+  const LoadedProfile& lp = *rq.profile;
+  protocol::FrameManifest& m = frame_.manifest;
+  m = {};
+  m.frame_id = rq.frame_id;
+  m.capture_time_ns = rq.capture_time_ns;
+  m.gaze_sequence = rq.gaze_sequence;
+  m.profile = lp.profile.name;
+  m.d0_m = static_cast<float>(f.d0.d0_m);
+  if (frame_.hit)
+    m.gaze_hit_m = std::array<float, 3>{float(frame_.hit->point.x()), float(frame_.hit->point.y()), float(frame_.hit->point.z())};
+  m.partition_ms = static_cast<float>(f.partition_ms);
+  m.sampling_ms = static_cast<float>(f.sampling_ms);
+  m.encoding_ms = static_cast<float>(frame_.encoding_ms);
+  const Eigen::Quaterniond q(rq.camera.linear());
+  m.camera = {rq.capture_time_ns,
+              {rq.camera.translation().x(), rq.camera.translation().y(), rq.camera.translation().z()},
+              {q.x(), q.y(), q.z(), q.w()}};
+  const std::size_t n = f.regions.size();
+  for (std::size_t k = 0; k < n; ++k) {
+    const FoveatedRegion& reg = f.regions[k];
+    EncodedRegion& e = frame_.regions[k];
+    protocol::RegionChunk& h = e.header;
+    h.frame_id = rq.frame_id;
+    h.region_index = static_cast<std::uint8_t>(k);
+    h.region_count = static_cast<std::uint8_t>(n);
+    h.capture_time_ns = rq.capture_time_ns;
+    h.gaze_sequence = rq.gaze_sequence;
+    h.codec_id = static_cast<std::uint8_t>(lp.codec->id());
+    h.voxel_size_m = static_cast<float>(reg.voxel_size_m);
+    h.point_count = static_cast<std::uint32_t>(reg.points.size());
+    h.encoded_time_ns = system_now_ns();
+    m.regions.push_back({h.point_count, static_cast<std::uint32_t>(e.payload->size()), h.voxel_size_m,
+                         static_cast<float>(reg.spec->inner_deg), static_cast<float>(reg.spec->outer_deg)});
+  }
+}
+
+}  // namespace fovea::server

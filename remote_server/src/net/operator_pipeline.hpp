@@ -1,0 +1,44 @@
+#pragma once
+// The pipeline thread of one operator: at pipeline.frame_rate_hz, the operator's newest gaze and
+// the map's newest snapshot through the FramePipeline, the chunks and the manifest handed to the
+// io thread. No Asio: `deliver` is how the frame leaves this thread.
+//
+// Owns: the frame clock (never catches up: that is growing lag), frame ids, the skip rule (more
+// than Operator::kMaxFramesInFlight frames not yet delivered: the frame is skipped and counted,
+// not queued), the per-operator per-frame quality decision (profile_for_frame), the stage times.
+// Threads: run() on the operator's own thread; reads the Operator under its mutex.
+#include <functional>
+#include <memory>
+#include <vector>
+
+#include "fovea/server/frame_pipeline.hpp"
+#include "fovea/server/map_source.hpp"
+#include "operator_registry.hpp"
+#include "../profile_registry.hpp"
+
+namespace fovea::server::net {
+
+class OperatorPipeline {
+ public:
+  /// Called on the pipeline thread with a frame's chunks (index = region) and its encoded manifest.
+  using Deliver = std::function<void(std::vector<std::shared_ptr<const OutChunk>> chunks,
+                                     std::shared_ptr<const std::vector<std::uint8_t>> manifest)>;
+
+  OperatorPipeline(double frame_rate_hz, const MapSource& map, const ProfileRegistry& profiles, ParallelFor encoders);
+
+  /// Computes frames until op.stop. Throws what a stage throws (the caller's error boundary).
+  void run(Operator& op, const Deliver& deliver);
+
+ private:
+  /// The quality of this operator's next frame: the profile it asked for (ProfileSwitch or the
+  /// server's default). The one place a per-operator, per-frame rate decision is made; null skips
+  /// the frame (a profile removed by a reload; the next switch fixes it).
+  const LoadedProfile* profile_for_frame(Operator& op, const ProfileSet& profiles, const std::string& requested);
+
+  double frame_rate_hz_;
+  const MapSource& map_;
+  const ProfileRegistry& profiles_;
+  FramePipeline pipeline_;
+};
+
+}  // namespace fovea::server::net

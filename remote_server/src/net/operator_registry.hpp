@@ -1,0 +1,127 @@
+#pragma once
+// The operators being served and what the sessions know of each other through them.
+//
+// Owns: every connected Operator (its gaze, profile, counters, pipeline thread, region streams and a
+// weak link to its control session), the session ids and robot ids, the pipeline threads of removed
+// operators until they have returned. No Asio: the sessions reach an operator's control session and
+// streams through the two small interfaces below, whatever their transport.
+// Threads: OperatorRegistry is io-thread only. In an Operator, `mutex` guards gaze and profile (the
+// control session writes, the pipeline thread reads), the atomics are shared with the pipeline
+// thread, `streams` and `control` are io-thread only.
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "fovea/common/protocol/auth.hpp"
+#include "fovea/common/protocol/messages.hpp"
+#include "fovea/server/robot/arbiter.hpp"
+
+namespace fovea::server::net {
+
+/// One region chunk ready to write: the header prefix and the shared encoded payload.
+struct OutChunk {
+  std::vector<std::uint8_t> prefix;
+  std::shared_ptr<const std::vector<std::uint8_t>> data;
+};
+
+/// A region stream as its operator sees it (RegionStream<Stream> implements it).
+class RegionSink {
+ public:
+  virtual ~RegionSink() = default;
+  /// Latest-wins: replaces a chunk still waiting (counted as dropped).
+  virtual void offer(std::shared_ptr<const OutChunk> chunk) = 0;
+  virtual void close() = 0;
+  virtual std::uint64_t dropped() const = 0;
+  virtual std::uint64_t bytes() const = 0;
+  virtual std::uint64_t sent() const = 0;
+};
+
+/// A control session as the rest of the server sees it (ControlSession<Stream> implements it).
+class ControlLink {
+ public:
+  virtual ~ControlLink() = default;
+  /// Queues framed bytes (droppable: frame manifests, statistics, robot states).
+  virtual void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, bool droppable) = 0;
+  void send(const protocol::Message& m, bool droppable = false) {
+    send_bytes(std::make_shared<std::vector<std::uint8_t>>(protocol::encode(m)), droppable);
+  }
+  /// Ends the session after a failure on the server's side (an Error to the peer, logged).
+  virtual void internal_failure(const std::string& what) = 0;
+  virtual void close() = 0;
+  virtual std::uint64_t dropped() const = 0;
+};
+
+/// One operator: its gaze, its profile, its pipeline thread and its streams.
+struct Operator {
+  std::uint64_t id = 0;
+  fovea::robot::OperatorId robot_id = 0;  ///< small id for the robot arbiter
+  std::string name, peer;                 ///< name as printable() for logs
+  protocol::Nonce auth_nonce{};           ///< the challenge of this session's authentication (zeros without)
+  protocol::Mac stream_secret{};          ///< random per session, sent only in the Welcome
+  std::weak_ptr<ControlLink> control;
+  std::vector<std::shared_ptr<RegionSink>> streams;  // io thread only
+
+  std::mutex mutex;  // guards gaze and profile
+  std::optional<protocol::GazeSample> gaze;
+  std::string profile;
+
+  std::atomic<bool> stop{false};
+  std::atomic<std::uint64_t> frames{0};
+  std::atomic<std::uint64_t> points_out{0};
+  /// Frames handed to the io thread and not yet delivered; beyond kMaxFramesInFlight the pipeline
+  /// skips a frame (counted) instead of queueing it: latest wins there too.
+  std::atomic<int> frames_in_flight{0};
+  std::atomic<std::uint64_t> frames_skipped{0};
+  static constexpr int kMaxFramesInFlight = 2;
+  std::thread pipeline;
+  std::atomic<bool> pipeline_done{false};  ///< set when the pipeline thread's function returns
+
+  /// Table V's server stages not in the manifest, summed over the frames sent (pipeline thread
+  /// writes, the stats timer reads).
+  struct StageTimes {
+    double read_ms = 0, fusion_ms = 0, ray_cast_ms = 0;
+    std::uint64_t frames = 0;
+  };
+  std::mutex stage_mutex;
+  StageTimes stages;
+};
+
+class OperatorRegistry {
+ public:
+  /// Called for every removed operator (after its streams are closed), e.g. to stop its robot.
+  using OnRemove = std::function<void(Operator&)>;
+  explicit OperatorRegistry(OnRemove on_remove = {}) : on_remove_(std::move(on_remove)) {}
+
+  /// A new operator with a fresh session id and robot id, not yet registered.
+  std::shared_ptr<Operator> create();
+  void add(std::shared_ptr<Operator> op) { operators_[op->id] = std::move(op); }
+  std::shared_ptr<Operator> find(std::uint64_t id) const;
+  std::size_t size() const { return operators_.size(); }
+  const std::map<std::uint64_t, std::shared_ptr<Operator>>& all() const { return operators_; }
+
+  /// Unregisters, stops its pipeline and closes its streams; the pipeline thread is joined later
+  /// (join_finished) so that removing never waits for a frame in progress. No-op for unknown ids.
+  void remove(std::uint64_t id, const std::string& why);
+  void remove_all(const std::string& why);
+  /// Joins the pipeline threads of removed operators that have returned (all: every one, waiting).
+  void join_finished(bool all);
+
+ private:
+  OnRemove on_remove_;
+  std::map<std::uint64_t, std::shared_ptr<Operator>> operators_;
+  fovea::robot::OperatorId next_robot_id_ = 0;
+  struct Finished {
+    std::shared_ptr<Operator> op;
+    std::thread thread;
+  };
+  std::vector<Finished> finished_;
+};
+
+}  // namespace fovea::server::net

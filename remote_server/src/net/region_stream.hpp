@@ -1,0 +1,153 @@
+#pragma once
+// One region's stream to one operator, and the stream hello that attaches it to its session.
+//
+// Owns: the connection of one region stream: one write in flight and a latest-wins slot (while a
+// chunk is being written, a newer one replaces the waiting one, counted as dropped), so lag never
+// grows; the watch that ends the stream on any byte or EOF from the client (it sends nothing after
+// its hello); its counters.
+// Transport seam: templated on the Stream (transport.hpp); the logic never names a socket type.
+// Threads: io thread only.
+#include <array>
+#include <memory>
+#include <set>
+#include <string>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+
+#include "fovea/common/protocol/asio_framing.hpp"
+#include "operator_registry.hpp"
+#include "server_context.hpp"
+#include "transport.hpp"
+
+namespace fovea::server::net {
+
+template <class Stream>
+class RegionStream final : public RegionSink, public std::enable_shared_from_this<RegionStream<Stream>> {
+ public:
+  RegionStream(Stream s, std::uint8_t index) : stream_(std::move(s)), index_(index) {}
+
+  void start_watch() {
+    auto self = this->shared_from_this();
+    stream_.async_read_some(asio::buffer(probe_), [self](boost::system::error_code ec, std::size_t) {
+      if (!self->closed_) {
+        if (!ec)
+          spdlog::warn("region stream {} from {}: unexpected bytes, closing", self->index_,
+                       peer_of(lowest_socket(self->stream_)));
+        self->close();
+      }
+    });
+  }
+
+  void offer(std::shared_ptr<const OutChunk> c) override {
+    if (closed_) return;
+    if (writing_) {
+      if (pending_) ++dropped_;
+      pending_ = std::move(c);
+      return;
+    }
+    write(std::move(c));
+  }
+
+  void close() override {
+    if (closed_) return;
+    closed_ = true;
+    close_stream(stream_);
+  }
+  std::uint64_t dropped() const override { return dropped_; }
+  std::uint64_t bytes() const override { return bytes_; }
+  std::uint64_t sent() const override { return sent_; }
+
+ private:
+  void write(std::shared_ptr<const OutChunk> c) {
+    writing_ = true;
+    current_ = std::move(c);
+    const std::array<asio::const_buffer, 2> bufs{asio::buffer(current_->prefix), asio::buffer(*current_->data)};
+    auto self = this->shared_from_this();
+    asio::async_write(stream_, bufs, [self](boost::system::error_code ec, std::size_t n) {
+      self->writing_ = false;
+      self->current_.reset();
+      if (ec) {
+        self->close();
+        return;
+      }
+      self->bytes_ += n;
+      ++self->sent_;
+      if (self->pending_) self->write(std::exchange(self->pending_, nullptr));
+    });
+  }
+
+  Stream stream_;
+  std::uint8_t index_;
+  std::array<std::uint8_t, 1> probe_{};
+  std::shared_ptr<const OutChunk> current_, pending_;
+  bool writing_ = false, closed_ = false;
+  std::uint64_t dropped_ = 0, bytes_ = 0, sent_ = 0;
+};
+
+/// The half-open region connections (for closing them at shutdown), by their TCP socket.
+using Handshaking = std::set<tcp::socket::lowest_layer_type*>;
+
+/// A connection accepted on region k's port: the transport's handshake, then the stream hello
+/// (session id, region index, token) within server.handshake_timeout_s; attaches it as the
+/// session's region stream k, or refuses it (an Error, counted) and closes.
+template <class Stream>
+asio::awaitable<void> attach_region_stream(std::shared_ptr<ServerContext> ctx, Handshaking& handshaking, Stream s,
+                                           std::uint8_t k) {
+  auto& sock = lowest_socket(s);
+  const std::string peer = peer_of(sock);
+  asio::steady_timer timer(s.get_executor());
+  bool done = false;
+  timer.expires_after(std::chrono::milliseconds(static_cast<int>(ctx->cfg.handshake_timeout_s * 1000)));
+  timer.async_wait([&sock, &done](boost::system::error_code ec) {
+    if (!ec && !done) {
+      boost::system::error_code ignored;
+      sock.close(ignored);
+    }
+  });
+  if (ctx->stopping) co_return;
+  handshaking.insert(&sock);
+  struct Untrack {
+    Handshaking& set;
+    tcp::socket::lowest_layer_type* s;
+    ~Untrack() { set.erase(s); }
+  } untrack{handshaking, &sock};
+  if (const auto ec = co_await transport_handshake(s)) {
+    spdlog::warn("region stream {} from {}: transport handshake failed: {}", k, peer, ec.message());
+    co_return close_stream(s);
+  }
+  std::vector<std::uint8_t> buf;
+  protocol::ReadResult r = co_await protocol::async_read_message(s, 1024, buf);
+  done = true;
+  timer.cancel();
+  auto refuse = [&](const std::string& why) {
+    ++ctx->defences.refused_stream_hellos;
+    spdlog::warn("region stream {} from {}: {}", k, peer, why);
+    boost::system::error_code ec;
+    asio::write(s, asio::buffer(protocol::encode(protocol::Error{protocol::ErrorCode::bad_stream, why})), ec);
+    sock.close(ec);
+  };
+  if (!r.ok()) {
+    if (!r.closed) refuse("bad stream hello: " + r.error());
+    co_return;
+  }
+  const auto* h = std::get_if<protocol::StreamHello>(&std::get<protocol::Message>(r.value));
+  if (!h) co_return refuse("expected stream_hello");
+  if (h->region_index != k)
+    co_return refuse("stream hello for region " + std::to_string(h->region_index) + " on region " + std::to_string(k) +
+                     "'s port");
+  // Unknown session and wrong token get the same answer: a guesser learns nothing from it.
+  const auto op = ctx->operators.find(h->session_id);
+  if (!op || !protocol::equal(h->token, protocol::stream_token(ctx->key, op->auth_nonce, op->stream_secret,
+                                                                h->session_id, k)))
+    co_return refuse("unknown session or bad stream token");
+  auto& slot = op->streams[k];
+  // One stream per region and session, for the session's life: a second hello never replaces it.
+  if (slot) co_return refuse("region stream " + std::to_string(k) + " of this session is already attached");
+  auto stream = std::make_shared<RegionStream<Stream>>(std::move(s), k);
+  stream->start_watch();
+  slot = stream;
+  spdlog::debug("operator {}: region stream {} connected", op->name, k);
+}
+
+}  // namespace fovea::server::net

@@ -1,0 +1,100 @@
+// The streaming server and --once run the same FramePipeline: for the same map, gaze and profile,
+// the region payloads a client receives over the region streams are byte-identical to the
+// region_<k>.bin files of the one-shot mode.
+#include <gtest/gtest.h>
+
+#include <boost/asio.hpp>
+#include <filesystem>
+#include <fstream>
+
+#include <spdlog/spdlog.h>
+
+#include "fovea/common/frames.hpp"
+#include "fovea/common/protocol/auth.hpp"
+#include "fovea/common/protocol/messages.hpp"
+#include "fovea/server/net/server.hpp"
+#include "fovea/server/oneshot.hpp"
+#include "fovea_test_data.hpp"
+#include "remote_server/net/loopback_fixture.hpp"
+
+namespace fovea {
+namespace {
+
+namespace fs = std::filesystem;
+using boost::asio::ip::tcp;
+using namespace protocol;
+
+Message read_message(tcp::socket& s) {
+  std::uint8_t head[kHeaderSize];
+  boost::asio::read(s, boost::asio::buffer(head));
+  const auto h = std::get<Header>(parse_header(head, 64u << 20));
+  std::vector<std::uint8_t> payload(h.payload_size);
+  boost::asio::read(s, boost::asio::buffer(payload));
+  return std::get<Message>(decode_payload(h, head, payload));
+}
+
+std::vector<std::uint8_t> read_file(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) {
+  spdlog::set_level(spdlog::level::warn);
+  const std::string map_path = test::data_dir() + "/pcl/office1.pcd";
+  if (!fs::exists(map_path)) {
+    if (test::data_required()) FAIL() << "required test data missing: " << map_path;
+    GTEST_SKIP() << "test data missing: " << map_path;
+  }
+  const Eigen::Vector3d eye_O(0, 0, 0), gaze_O(0, 0, 1);
+
+  // --once: the regions as files.
+  server::OnceOptions o;
+  o.map_path = map_path;
+  o.profile_path = test::source_dir() + "/config/profiles/F2.yaml";
+  o.eye_m = eye_O;
+  o.gaze = gaze_O;
+  o.dump_dir = (fs::temp_directory_path() / ("fovea_identity_" + std::to_string(::getpid()))).string();
+  server::run_once(o);
+  std::vector<std::vector<std::uint8_t>> once;
+  for (int k = 0; fs::exists(fs::path(o.dump_dir) / ("region_" + std::to_string(k) + ".bin")); ++k)
+    once.push_back(read_file(fs::path(o.dump_dir) / ("region_" + std::to_string(k) + ".bin")));
+  ASSERT_GE(once.size(), 4u);  // F2: fovea, parafovea, perifovea, near peripheral + remainder
+  fs::remove_all(o.dump_dir);
+
+  // The streaming server: the same map, profile and gaze (Unreal frame on the wire).
+  const std::uint16_t port = 23200;
+  auto cfg = test::loopback_server_config(port);
+  cfg.profile = "F2";
+  test::RunningServer srv(cfg, std::make_shared<server::StaticMapSource>(map_path, o.gaze_hit_radius_m));
+  boost::asio::io_context ioc;
+  tcp::socket ctl(ioc);
+  ctl.connect({boost::asio::ip::address_v4::loopback(), port});
+  boost::asio::write(ctl, boost::asio::buffer(encode(Hello{kProtocolVersion, "identity", 0, "F2"})));
+  const auto w = std::get<Welcome>(read_message(ctl));
+  ASSERT_GE(w.region_ports.size(), once.size());
+  GazeSample g;
+  g.sequence = 1;
+  const Eigen::Vector3d head_U = frames::point_U_from_O(eye_O), dir_U = frames::dir_U_from_O(gaze_O);
+  g.head_position_cm = {head_U.x(), head_U.y(), head_U.z()};
+  g.gaze_direction = {dir_U.x(), dir_U.y(), dir_U.z()};
+  boost::asio::write(ctl, boost::asio::buffer(encode(g)));
+  std::vector<std::unique_ptr<tcp::socket>> streams;
+  for (std::size_t k = 0; k < once.size(); ++k) {
+    auto s = std::make_unique<tcp::socket>(ioc);
+    s->connect({boost::asio::ip::address_v4::loopback(), w.region_ports[k]});
+    const auto k8 = static_cast<std::uint8_t>(k);
+    boost::asio::write(*s, boost::asio::buffer(encode(StreamHello{w.session_id, k8, stream_token({}, {}, w.stream_secret, w.session_id, k8)})));
+    streams.push_back(std::move(s));
+  }
+  for (std::size_t k = 0; k < once.size(); ++k) {
+    const auto chunk = std::get<RegionChunk>(read_message(*streams[k]));
+    EXPECT_EQ(chunk.region_index, k);
+    EXPECT_EQ(chunk.region_count, once.size());
+    EXPECT_EQ(chunk.gaze_sequence, 1u);
+    EXPECT_EQ(chunk.data.size(), once[k].size()) << "region " << k;
+    EXPECT_TRUE(chunk.data == once[k]) << "region " << k << ": the streamed payload differs from --once's";
+  }
+}
+
+}  // namespace
+}  // namespace fovea
