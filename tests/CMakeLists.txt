@@ -25,6 +25,8 @@ fovea_add_test(common_tests
   common/codec_test.cpp
   common/protocol/messages_test.cpp
   common/protocol/validate_test.cpp
+  common/protocol/clock_offset_test.cpp
+  common/protocol/send_queue_test.cpp
   common/cloud_io_test.cpp
   common/acuity_error_test.cpp
   common/robot/panda_test.cpp

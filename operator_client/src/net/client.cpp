@@ -19,6 +19,8 @@
 #include "fovea/common/frames.hpp"
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
+#include "fovea/common/protocol/clock_offset.hpp"
+#include "fovea/common/protocol/send_queue.hpp"
 #include "fovea/common/protocol/socket_counters.hpp"
 #include "fovea/common/robot/panda.hpp"
 #include "fovea/client/handoff/frame_export.hpp"
@@ -55,7 +57,7 @@ struct Conn {
   explicit Conn(asio::io_context& ioc) : control(ioc) {}
   tcp::socket control;
   std::vector<std::unique_ptr<tcp::socket>> streams;
-  std::deque<std::shared_ptr<const std::vector<std::uint8_t>>> queue;
+  SendQueue queue;  // the control session's writes (one in flight), the protocol's drop rule
   bool writing = false, alive = true;
   /// Chunks handed to the decoders and not yet back; beyond kMaxDecoding a chunk is dropped
   /// (counted): a stream that outruns the decoders must not queue without bound.
@@ -122,8 +124,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   std::array<std::pair<std::uint64_t, std::int64_t>, 4096> gaze_sent{};  // seq → send time, ring
   std::array<Gaze, 4096> gaze_samples{};                                  // seq → the sample, same ring
 
-  std::vector<std::pair<std::int64_t, std::int64_t>> clock_samples;  // (rtt, offset)
-  std::int64_t offset_ns = 0;
+  ClockOffsetEstimator clock;  // operator − server, from this session's ping round trips
 
   // This interval's figures (reset by each stats line).
   std::uint64_t i_frames = 0, i_bytes = 0, i_complete = 0;
@@ -188,17 +189,20 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
 
   void send(const std::shared_ptr<Conn>& c, const Message& m) {
     if (!c->alive) return;
-    c->queue.push_back(std::make_shared<std::vector<std::uint8_t>>(encode(m)));
-    if (c->queue.size() > 256) c->queue.pop_front();  // a stalled control socket must not grow memory
+    // A server that does not read its control session must not grow the client: stale kinds are
+    // dropped, and when even the others pile up the connection is closed (and made again).
+    if (c->queue.push(std::make_shared<std::vector<std::uint8_t>>(encode(m)), droppable(type_of(m))) == SendQueue::Push::overflow) {
+      problem(fmt::format("the server at {} does not read its control session ({} messages queued), reconnecting", cfg.server, c->queue.size()));
+      return c->close();
+    }
     if (!c->writing) write_next(c);
   }
   void write_next(const std::shared_ptr<Conn>& c) {
     if (c->queue.empty() || !c->alive) return;
     c->writing = true;
-    auto bytes = c->queue.front();
-    asio::async_write(c->control, asio::buffer(*bytes), [self = shared_from_this(), c, bytes](boost::system::error_code ec, std::size_t) {
+    asio::async_write(c->control, asio::buffer(*c->queue.front()), [self = shared_from_this(), c](boost::system::error_code ec, std::size_t) {
       c->writing = false;
-      if (!c->queue.empty() && c->queue.front() == bytes) c->queue.pop_front();
+      c->queue.pop_front();
       if (ec) return c->close();
       self->write_next(c);
     });
@@ -446,7 +450,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   /// to the previous one (frames in assembly, the last released id, clock samples, robot state).
   void new_session() {
     sync.reset_session();
-    clock_samples.clear();
+    clock.reset();
     robot_state.reset();
   }
 
@@ -465,7 +469,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     const auto& sent = gaze_sent[f.gaze_sequence % gaze_sent.size()];
     out.motion_to_photon_ms = (sent.first == f.gaze_sequence && f.gaze_sequence) ? (ready - sent.second) / 1e6 : std::nan("");
     if (sent.first == f.gaze_sequence && f.gaze_sequence) out.gaze = gaze_samples[f.gaze_sequence % gaze_samples.size()];
-    out.capture_to_ready_ms = (ready - (f.capture_time_ns - offset_ns)) / 1e6;
+    out.capture_to_ready_ms = (ready - clock.to_operator(f.capture_time_ns)) / 1e6;
     // Eq. 3 for every point: the map frame O (metres) into Unreal's U (centimetres).
     const auto t0 = std::chrono::steady_clock::now();
     const Eigen::Matrix3f M = (frames::basis_U_from_O() * frames::kCentimetresPerMetre).cast<float>();
@@ -627,14 +631,8 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   }
 
   void on_pong(const ClockPong& p) {
-    const std::int64_t t4 = now_ns();
-    const std::int64_t rtt = (t4 - p.t1_ns) - (p.t3_ns - p.t2_ns);
-    const std::int64_t off = ((p.t2_ns - p.t1_ns) + (p.t3_ns - t4)) / 2;
-    clock_samples.emplace_back(rtt, off);
-    if (clock_samples.size() > 8) clock_samples.erase(clock_samples.begin());
-    // The sample with the smallest round trip has the least queueing in it.
-    offset_ns = std::min_element(clock_samples.begin(), clock_samples.end())->second;
-    sum.clock_offset_ns = offset_ns;
+    clock.add_round_trip(p.t1_ns, p.t2_ns, p.t3_ns, now_ns());
+    sum.clock_offset_ns = clock.offset_ns();
   }
 
   nlohmann::json stats_json(double dt, const Samples& m2p, const Samples& c2r, std::uint64_t frames, std::uint64_t bytes) const {
@@ -657,7 +655,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
             {"filled_regions", sc.filled_regions},
             {"decode_dropped", decode_dropped.load()},
             {"profile", conn ? conn->profile : std::string()},
-            {"clock_offset_ms", offset_ns / 1e6},
+            {"clock_offset_ms", clock.offset_ns() / 1e6},
             {"robot", robot_json()},
             {"connects", sum.connects}};
   }

@@ -27,12 +27,13 @@
 #include "fovea/common/profile_io.hpp"
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
+#include "fovea/common/protocol/clock_offset.hpp"
+#include "fovea/common/protocol/send_queue.hpp"
 #include "fovea/common/protocol/validate.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
 #include "fovea/server/progress.hpp"
 #include "fovea/server/robot/arbiter.hpp"
 #include "fovea/server/robot/simulated_panda.hpp"
-#include "send_queue.hpp"
 
 namespace fovea::server {
 
@@ -141,7 +142,7 @@ class RegionStream : public std::enable_shared_from_this<RegionStream> {
 struct Operator {
   std::uint64_t id = 0;
   fovea::robot::OperatorId robot_id = 0;  ///< small id for the robot arbiter
-  std::int64_t clock_offset_ns = INT64_MIN;  ///< operator − server, max over pings of t1 − t2
+  protocol::ClockOffsetEstimator clock;  ///< operator − server, from its clock pings
   std::string name, peer;  ///< name as printable() for logs
   Nonce auth_nonce{};      ///< the challenge of this session's authentication (zeros without)
   Mac stream_secret{};     ///< random per session, sent only in the Welcome
@@ -542,9 +543,8 @@ class ControlSession : public std::enable_shared_from_this<ControlSession> {
     } else if (const auto* ping = std::get_if<ClockPing>(&m)) {
       const std::int64_t t2 = now_ns();
       send(ClockPong{ping->t1_ns, t2, now_ns()});
-      // operator − server = t1 − t2 + one-way delay: the largest t1 − t2 is the closest estimate.
-      op_->clock_offset_ns = std::max(op_->clock_offset_ns, ping->t1_ns - t2);
-      if (srv_->arbiter) srv_->arbiter->set_clock_offset(op_->robot_id, op_->clock_offset_ns);
+      op_->clock.add_ping(ping->t1_ns, t2);
+      if (srv_->arbiter) srv_->arbiter->set_clock_offset(op_->robot_id, op_->clock.offset_ns());
     } else if (std::holds_alternative<Goodbye>(m)) {
       spdlog::info("operator {} said goodbye", log_name_);
       close();

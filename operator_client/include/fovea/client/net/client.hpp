@@ -48,7 +48,7 @@ struct RunSummary {
   std::string fatal_error;  ///< set when the run ended on a version or authentication mismatch
   std::string last_problem;  ///< the last connection problem (cannot connect, refused, ...); "" = none
   std::uint64_t gaze_samples = 0;  ///< gaze samples sent to the server
-  std::int64_t clock_offset_ns = 0;  ///< server − client
+  std::int64_t clock_offset_ns = 0;  ///< operator − server (fovea/common/protocol/clock_offset.hpp)
   Samples command_to_state_ms;       ///< robot command sent → joint state reflecting it received
   std::vector<TargetResult> targets;
   double task_time_s = 0;            ///< first engage → last target (scripted teleoperation)

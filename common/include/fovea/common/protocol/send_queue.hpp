@@ -1,11 +1,15 @@
 #pragma once
-// The bounded queue of framed messages waiting to be written to one peer (one write in flight).
-// Policy, so a peer that does not read cannot grow the server:
-//   - a droppable message (frame manifest, statistics, robot state broadcast) is dropped (and
-//     counted) once `soft_messages` are queued: it is stale by the time the peer would read it;
-//   - any other message (welcome, clock pong, error, goodbye) is queued unless `hard_messages` or
-//     `max_bytes` would be exceeded: then the push reports overflow and the owner disconnects the
-//     peer that does not read (counted by the owner).
+// The bounded queue of framed messages waiting to be written to one peer (one write in flight),
+// used by both daemons for their control sessions. One drop rule, so a peer that does not read
+// cannot grow the other side:
+//   - a droppable message (`droppable(MsgType)`: one that a newer one of its kind replaces: frame
+//     manifest, statistics, robot state broadcast from the server; gaze sample, clock ping, robot
+//     command from the operator) is dropped (and counted) once `soft_messages` are queued: it is
+//     stale by the time the peer would read it;
+//   - any other message (hello, welcome, clock pong, profile switch, error, goodbye) is queued
+//     unless `hard_messages` or `max_bytes` would be exceeded: then the push reports overflow and
+//     the owner closes the connection to the peer that does not read (counted by the owner).
+// The owner writes front() (one write in flight) and pops it when the write completes.
 // Pure logic, no I/O; not thread-safe (one owner, the io thread).
 #include <cstddef>
 #include <cstdint>
@@ -13,7 +17,24 @@
 #include <memory>
 #include <vector>
 
-namespace fovea::server {
+#include "fovea/common/protocol/messages.hpp"
+
+namespace fovea::protocol {
+
+/// The drop rule: messages a newer one of the same kind makes stale.
+inline bool droppable(MsgType t) {
+  switch (t) {
+    case MsgType::frame_manifest:
+    case MsgType::statistics:
+    case MsgType::robot_state:
+    case MsgType::gaze_sample:
+    case MsgType::clock_ping:
+    case MsgType::robot_command:
+      return true;
+    default:
+      return false;
+  }
+}
 
 struct SendQueueLimits {
   std::size_t soft_messages = 64;    ///< droppable messages beyond this are dropped
@@ -55,4 +76,4 @@ class SendQueue {
   std::uint64_t dropped_ = 0;
 };
 
-}  // namespace fovea::server
+}  // namespace fovea::protocol
