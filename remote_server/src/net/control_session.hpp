@@ -22,9 +22,10 @@
 #include <boost/asio/co_spawn.hpp>
 
 #include "fovea/common/protocol/asio_framing.hpp"
+#include "fovea/common/protocol/clock_offset.hpp"
+#include "fovea/common/protocol/send_queue.hpp"
 #include "fovea/common/protocol/validate.hpp"
 #include "operator_registry.hpp"
-#include "send_queue.hpp"
 #include "server_context.hpp"
 #include "transport.hpp"
 
@@ -68,7 +69,7 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
 
   void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, bool droppable) override {
     if (closed_) return;
-    if (queue_.push(std::move(bytes), droppable) == SendQueue::Push::overflow) {
+    if (queue_.push(std::move(bytes), droppable) == protocol::SendQueue::Push::overflow) {
       ++ctx_->defences.slow_peer_disconnects;
       spdlog::warn("control {} ({}): does not read its control session ({} messages, {} bytes queued), disconnecting",
                    peer_, who(), queue_.size(), queue_.bytes());
@@ -268,9 +269,8 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
     } else if (const auto* ping = std::get_if<ClockPing>(&m)) {
       const std::int64_t t2 = system_now_ns();
       send(ClockPong{ping->t1_ns, t2, system_now_ns()});
-      // operator − server = t1 − t2 + one-way delay: the largest t1 − t2 is the closest estimate.
-      clock_offset_ns_ = std::max(clock_offset_ns_, ping->t1_ns - t2);
-      if (auto* a = ctx_->arbiter()) a->set_clock_offset(op_->robot_id, clock_offset_ns_);
+      clock_.add_ping(ping->t1_ns, t2);
+      if (auto* a = ctx_->arbiter()) a->set_clock_offset(op_->robot_id, clock_.offset_ns());
     } else if (std::holds_alternative<Goodbye>(m)) {
       spdlog::info("operator {} said goodbye", log_name_);
       close();
@@ -319,9 +319,9 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
   std::chrono::steady_clock::time_point last_rx_ = std::chrono::steady_clock::now();
   bool ack_pending_ = false;
   std::vector<std::uint8_t> buffer_;
-  SendQueue queue_;
+  protocol::SendQueue queue_;
   bool writing_ = false, closed_ = false, close_after_flush_ = false;
-  std::int64_t clock_offset_ns_ = INT64_MIN;  ///< operator − server, max over pings of t1 − t2
+  protocol::ClockOffsetEstimator clock_;  ///< operator − server, from its clock pings
   std::shared_ptr<Operator> op_;
 };
 
