@@ -4,6 +4,8 @@
 #include <chrono>
 #include <stdexcept>
 
+#include "fovea/common/clock.hpp"
+
 namespace fovea::server {
 
 namespace {
@@ -12,11 +14,6 @@ using clock_type = std::chrono::steady_clock;
 
 double ms_since(clock_type::time_point t0) {
   return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
-}
-
-std::int64_t system_now_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
-      .count();
 }
 
 }  // namespace

@@ -18,7 +18,6 @@ namespace fovea::server::capture {
 
 namespace {
 
-const std::set<std::string> kTypes = {"synthetic", "frames", "tum", "klg", "openni2"};
 
 void check_keys(const YAML::Node& node, const std::set<std::string>& allowed, const std::string& where,
                 const std::string& ctx) {
@@ -60,6 +59,90 @@ void get_opt(const YAML::Node& node, const std::string& key, std::optional<doubl
 
 [[noreturn]] void range_error(const std::string& where, const std::string& key, const std::string& what) {
   throw_input_error(where, "key 'source." + key + "' " + what);
+}
+
+// ---- source types -------------------------------------------------------------------------------
+
+/// source.width x height with the principal point at the image centre (for any size), then the
+/// source.intrinsics given.
+template <class Intrinsics>
+void configured_intrinsics(const SourceConfig& c, Intrinsics& k) {
+  k.width = c.width;
+  k.height = c.height;
+  k.cx = (c.width - 1) / 2.0;
+  k.cy = (c.height - 1) / 2.0;
+  c.intrinsics.apply(k);
+}
+
+std::unique_ptr<FrameSource> make_synthetic(const SourceConfig& c) {
+  synth::SyntheticOptions o;
+  o.scene = c.synthetic.scene;
+  o.seed = c.synthetic.seed;
+  o.noise.enabled = c.synthetic.noise;
+  configured_intrinsics(c, o.intrinsics);
+  o.rate_hz = c.rate_hz;
+  o.frames = c.synthetic.frames;
+  o.threads = c.synthetic.threads;
+  o.trajectory_period_s = c.synthetic.trajectory_period_s;
+  return std::make_unique<synth::SyntheticSource>(o, "source");
+}
+
+std::unique_ptr<FrameSource> make_openni2(const SourceConfig& c) {
+  OpenNI2Options o;
+  o.uri = c.path;
+  o.width = c.width;
+  o.height = c.height;
+  o.rate_hz = c.rate_hz;
+  o.loop = c.loop;
+  o.realtime = c.realtime;
+  if (!c.intrinsics.empty()) {
+    configured_intrinsics(c, o.intrinsics);
+    o.intrinsics_given = true;
+  }
+  return std::make_unique<OpenNI2Source>(o);
+}
+
+/// A recorded dataset (directory or file at source.path).
+template <class Source>
+std::unique_ptr<FrameSource> make_dataset(const SourceConfig& c) {
+  if (c.path.empty()) throw_input_error("source.path", "required for source type '" + c.type + "'");
+  DatasetOptions o;
+  o.depth_scale = c.depth_scale;
+  o.rate_hz = c.rate_hz;
+  o.up_axis = c.dataset_up_axis;
+  o.intrinsics = c.intrinsics;
+  o.width = c.width;
+  o.height = c.height;
+  o.max_time_difference_s = c.tum_max_time_difference_s;
+  o.decode_threads = c.decode_threads;
+  return std::make_unique<Source>(c.path, o);
+}
+
+/// The capture sources: a new one is one row here (its name for source.type, whether it paces and
+/// loops itself, its factory). The type check, the error lists and make_source() come from it.
+struct SourceType {
+  const char* name;
+  bool live;  ///< paces and loops itself (no PacedSource / LoopingSource around it)
+  std::unique_ptr<FrameSource> (*make)(const SourceConfig&);
+};
+const SourceType kSourceTypes[] = {
+    {"synthetic", false, make_synthetic},
+    {"frames", false, make_dataset<FramesSource>},
+    {"tum", false, make_dataset<TumSource>},
+    {"klg", false, make_dataset<KlgSource>},
+    {"openni2", true, make_openni2},
+};
+
+const SourceType* find_type(const std::string& name) {
+  for (const SourceType& t : kSourceTypes)
+    if (name == t.name) return &t;
+  return nullptr;
+}
+
+std::string type_list() {
+  std::string out;
+  for (const SourceType& t : kSourceTypes) out += (out.empty() ? "" : ", ") + std::string(t.name);
+  return out;
 }
 
 // ---- wrappers ----------------------------------------------------------------------------------
@@ -221,8 +304,7 @@ SourceConfig parse_source_config(const YAML::Node& node, const std::string& wher
     get(s, "trajectory_period_s", c.synthetic.trajectory_period_s, where, sc);
   }
   // Ranges.
-  if (!kTypes.count(c.type))
-    range_error(where, "type", "is '" + c.type + "', not one of synthetic, frames, tum, klg, openni2");
+  if (!find_type(c.type)) range_error(where, "type", "is '" + c.type + "', not one of " + type_list());
   if (!(c.rate_hz > 0) || !(c.rate_hz <= 1000)) range_error(where, "rate_hz", "must be in (0, 1000]");
   if (!(c.depth_scale >= 0) || !std::isfinite(c.depth_scale))
     range_error(where, "depth_scale", "must be >= 0 (0 = the format's default)");
@@ -259,8 +341,7 @@ SourceConfig load_source_config(const std::string& path) {
 
 void apply_overrides(SourceConfig& c, const SourceOverrides& o) {
   if (o.type) {
-    if (!kTypes.count(*o.type))
-      throw_input_error("--source", "unknown source type '" + *o.type + "' (synthetic, frames, tum, klg, openni2)");
+    if (!find_type(*o.type)) throw_input_error("--source", "unknown source type '" + *o.type + "' (" + type_list() + ")");
     c.type = *o.type;
   }
   if (o.path) c.path = *o.path;
@@ -274,62 +355,10 @@ void apply_overrides(SourceConfig& c, const SourceOverrides& o) {
 }
 
 std::unique_ptr<FrameSource> make_source(const SourceConfig& c, WarningSink warn) {
-  std::unique_ptr<FrameSource> src;
-  bool live = false;
-  if (c.type == "synthetic") {
-    synth::SyntheticOptions o;
-    o.scene = c.synthetic.scene;
-    o.seed = c.synthetic.seed;
-    o.noise.enabled = c.synthetic.noise;
-    o.intrinsics.width = c.width;
-    o.intrinsics.height = c.height;
-    // Keep the default principal point at the image centre for any size.
-    o.intrinsics.cx = (c.width - 1) / 2.0;
-    o.intrinsics.cy = (c.height - 1) / 2.0;
-    c.intrinsics.apply(o.intrinsics);
-    o.rate_hz = c.rate_hz;
-    o.frames = c.synthetic.frames;
-    o.threads = c.synthetic.threads;
-    o.trajectory_period_s = c.synthetic.trajectory_period_s;
-    src = std::make_unique<synth::SyntheticSource>(o, "source");
-  } else if (c.type == "openni2") {
-    OpenNI2Options o;
-    o.uri = c.path;
-    o.width = c.width;
-    o.height = c.height;
-    o.rate_hz = c.rate_hz;
-    o.loop = c.loop;
-    o.realtime = c.realtime;
-    if (!c.intrinsics.empty()) {
-      o.intrinsics.width = c.width;
-      o.intrinsics.height = c.height;
-      o.intrinsics.cx = (c.width - 1) / 2.0;
-      o.intrinsics.cy = (c.height - 1) / 2.0;
-      c.intrinsics.apply(o.intrinsics);
-      o.intrinsics_given = true;
-    }
-    src = std::make_unique<OpenNI2Source>(o);
-    live = true;  // OpenNI2 paces and loops recordings itself
-  } else {
-    if (c.path.empty()) throw_input_error("source.path", "required for source type '" + c.type + "'");
-    DatasetOptions o;
-    o.depth_scale = c.depth_scale;
-    o.rate_hz = c.rate_hz;
-    o.up_axis = c.dataset_up_axis;
-    o.intrinsics = c.intrinsics;
-    o.width = c.width;
-    o.height = c.height;
-    o.max_time_difference_s = c.tum_max_time_difference_s;
-    o.decode_threads = c.decode_threads;
-    if (c.type == "frames")
-      src = std::make_unique<FramesSource>(c.path, o);
-    else if (c.type == "tum")
-      src = std::make_unique<TumSource>(c.path, o);
-    else if (c.type == "klg")
-      src = std::make_unique<KlgSource>(c.path, o);
-    else
-      throw_input_error("source.type", "unknown source type '" + c.type + "'");
-  }
+  const SourceType* type = find_type(c.type);
+  if (!type) throw_input_error("source.type", "unknown source type '" + c.type + "' (" + type_list() + ")");
+  std::unique_ptr<FrameSource> src = type->make(c);
+  const bool live = type->live;
   if (c.skip_bad_frames) src = std::make_unique<SkippingSource>(std::move(src), warn);
   if (c.loop && !live) src = std::make_unique<LoopingSource>(std::move(src));
   if (c.realtime && !live) src = std::make_unique<PacedSource>(std::move(src));

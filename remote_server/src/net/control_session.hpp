@@ -21,6 +21,7 @@
 #include <spdlog/spdlog.h>
 #include <boost/asio/co_spawn.hpp>
 
+#include "fovea/common/clock.hpp"
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/clock_offset.hpp"
 #include "fovea/common/protocol/send_queue.hpp"
@@ -30,11 +31,6 @@
 #include "transport.hpp"
 
 namespace fovea::server::net {
-
-inline std::int64_t system_now_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
 
 template <class Stream>
 class ControlSession final : public ControlLink, public std::enable_shared_from_this<ControlSession<Stream>> {

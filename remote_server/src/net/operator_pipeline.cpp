@@ -5,15 +5,9 @@
 #include <thread>
 
 #include "fovea/common/frames.hpp"
+#include "fovea/common/clock.hpp"
 
 namespace fovea::server::net {
-
-namespace {
-std::int64_t system_now_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-}  // namespace
 
 OperatorPipeline::OperatorPipeline(double frame_rate_hz, const MapSource& map, const ProfileRegistry& profiles,
                                    ParallelFor encoders)

@@ -4,15 +4,9 @@
 #include <chrono>
 
 #include "fovea/server/robot/simulated_panda.hpp"
+#include "fovea/common/clock.hpp"
 
 namespace fovea::server::robot {
-
-namespace {
-std::int64_t system_now_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-}  // namespace
 
 RobotService::RobotService(std::unique_ptr<RobotDriver> driver, ArbiterConfig config, ControlLoop loop, std::string name)
     : driver_(std::move(driver)),
