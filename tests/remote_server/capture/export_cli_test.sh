@@ -53,7 +53,7 @@ check no-path 2 "source.path: required for source type 'frames'" rs --source fra
 check missing-dir 2 "/nonexistent/ds: no such directory" rs --source tum --path /nonexistent/ds --export-dataset "$T/x6" --frames 1
 printf 'source:\n  type: synthetic\n  colour: red\n' >"$T/bad.yaml"
 check unknown-key 2 "$T/bad.yaml: unknown key 'source.colour'" rs --config "$T/bad.yaml" --export-dataset "$T/x7" --frames 1
-check missing-config 2 "/nonexistent/server.yaml: cannot read file" rs --config /nonexistent/server.yaml --export-dataset "$T/x8" --frames 1
+check missing-config 2 "/nonexistent/server.yaml: config file not found" rs --config /nonexistent/server.yaml --export-dataset "$T/x8" --frames 1
 check existing-dataset 2 "already holds a dataset" rs --config "$T/small.yaml" --export-dataset "$T/ds" --frames 1
 check example-config 0 "" rs --config "$SRC/config/server.yaml" --export-dataset "$T/ex" --frames 1
 
