@@ -7,7 +7,13 @@ add_library(fovea_client_core STATIC
   src/gaze/scripted_gaze.cpp
   src/gaze/trace_gaze.cpp
   src/gaze/udp_gaze.cpp
+  src/gaze/gaze_sources.cpp
   src/net/client.cpp
+  src/net/connection.cpp
+  src/net/frame_assembly.cpp
+  src/net/run_stats.cpp
+  src/net/task_scorer.cpp
+  src/net/frame_dump.cpp
   src/teleop/controller.cpp
   src/teleop/udp_controller.cpp
   src/teleop/teleoperator.cpp

@@ -143,6 +143,11 @@ add_test(NAME cli_hardening COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/hardeni
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 set_tests_properties(cli_hardening PROPERTIES TIMEOUT 120 RESOURCE_LOCK loopback_streaming)
 
+# operator_client's sources and outputs: a bad one exits 2 before streaming (issue 15); port 23500.
+add_test(NAME cli_client_inputs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/client_inputs_cli_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(cli_client_inputs PROPERTIES TIMEOUT 120 RESOURCE_LOCK loopback_streaming)
+
 # The paper's Teleop trial over real sockets (about 110 s).
 add_test(NAME pick_and_place COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pick_and_place_test.sh
          ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})

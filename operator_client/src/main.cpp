@@ -129,7 +129,6 @@ int stream(const po::variables_map& vm) {
     }
     const bool view = cfg.viewer.enabled || !cfg.viewer.snapshot.empty();
     viewer::FrameStore store;
-    fovea::client::Samples conversion_ms;
     fovea::client::Client client(cfg, std::move(injected));
     std::unique_ptr<fovea::client::bridge::FoxgloveBridge> bridge;
     if (cfg.foxglove.port) {
@@ -142,8 +141,8 @@ int stream(const po::variables_map& vm) {
     }
     client.set_frame_callback([&](const fovea::client::FrameOut& f) {
       if (handoff) {
-        handoff->publish(f);
-        conversion_ms.add(handoff->last_conversion_ms());
+        handoff->publish(f);  // Eq. 3 for every point, the one conversion to U
+        client.record_conversion_ms(handoff->last_conversion_ms());
       }
       if (view) store.push(f);
       if (bridge) bridge->publish(f);
@@ -165,6 +164,7 @@ int stream(const po::variables_map& vm) {
       });
       try {
         const auto w = viewer::run_window(cfg.viewer, store, mouse, [&](const std::string& p) { client.request_profile(p); },
+                                          [&] { return client.server_profiles(); },
                                           done);
         final_camera = w.camera;
         if (!vm.count("snapshot-regions") && !cfg.viewer.snapshot_regions) color_regions = w.color_regions;
@@ -184,8 +184,8 @@ int stream(const po::variables_map& vm) {
     if (handoff && handoff->publications())
       spdlog::info("handoff: {} frames published; conversion to textures per frame: mean {:.3f} ms, p50 {:.3f} ms, "
                    "p99 {:.3f} ms",
-                   handoff->publications(), conversion_ms.mean(), conversion_ms.percentile(50),
-                   conversion_ms.percentile(99));
+                   handoff->publications(), sum.conversion_ms.mean(), sum.conversion_ms.percentile(50),
+                   sum.conversion_ms.percentile(99));
     if (bridge) {
       const auto b = bridge->counters();
       const double s = std::max(sum.seconds, 1e-9);
@@ -230,7 +230,7 @@ int main(int argc, char** argv) {
     ("handoff", po::value<std::string>(), "rendering handoff for a game engine: shm:NAME (POSIX shared memory)")
     ("foxglove", po::value<std::string>(), "serve the stream to Foxglove/Lichtblick: ws://127.0.0.1:PORT (foxglove.port)")
     ("web", po::value<std::string>(), "serve the live web view: http://127.0.0.1:PORT/ (foxglove.web_port; needs --foxglove)")
-    ("viewer", "open the desktop viewer (mouse as gaze, keys 0-4 switch profile)")
+    ("viewer", "open the desktop viewer (mouse as gaze, keys 0-9 switch to the server's profiles)")
     ("snapshot", po::value<std::string>(), "write the operator's view of the last frame as PNG at exit (offscreen)")
     ("snapshot-regions", "the snapshot with regions coloured")
     ("controller", po::value<std::string>(), "drive the robot: trace:FILE | udp:PORT (motion-controller input)")

@@ -10,6 +10,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "fovea/common/bytes.hpp"
 #include "fovea/common/error.hpp"
 
 namespace fovea::protocol {
@@ -45,8 +46,7 @@ std::uint64_t random_session_id() {
   for (;;) {
     std::uint8_t b[8];
     if (RAND_bytes(b, sizeof b) != 1) throw std::runtime_error("RAND_bytes failed");
-    std::uint64_t id = 0;
-    for (int i = 0; i < 8; ++i) id |= std::uint64_t(b[i]) << (8 * i);
+    const std::uint64_t id = bytes::ByteReader(b).u64();
     if (id) return id;
   }
 }
@@ -72,13 +72,16 @@ Mac auth_mac(const Key& key, const Nonce& nonce, const std::string& client_name)
 
 Mac stream_token(const Key& key, const Nonce& session_nonce, const Mac& stream_secret, std::uint64_t session_id,
                  std::uint8_t region_index) {
-  std::uint8_t buf[32 + 32 + 9];
-  std::copy(session_nonce.begin(), session_nonce.end(), buf);
-  std::copy(stream_secret.begin(), stream_secret.end(), buf + 32);
-  for (int i = 0; i < 8; ++i) buf[64 + i] = static_cast<std::uint8_t>(session_id >> (8 * i));
-  buf[72] = region_index;
+  // nonce | secret | session id (u64, little-endian) | region index
+  std::vector<std::uint8_t> buf;
+  buf.reserve(32 + 32 + 9);
+  bytes::ByteWriter w(buf);
+  w.bytes(session_nonce);
+  w.bytes(stream_secret);
+  w.u64(session_id);
+  w.u8(region_index);
   const Key k = key.enabled() ? key : Key{std::string(stream_secret.begin(), stream_secret.end())};
-  return hmac(k, "fovea-stream-v2", buf, sizeof buf, "");
+  return hmac(k, "fovea-stream-v2", buf.data(), buf.size(), "");
 }
 
 bool equal(const Mac& a, const Mac& b) { return CRYPTO_memcmp(a.data(), b.data(), a.size()) == 0; }

@@ -1,7 +1,6 @@
 #include "fovea/common/protocol/messages.hpp"
 
-#include <zlib.h>
-
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <type_traits>
@@ -15,13 +14,6 @@ namespace {
 
 constexpr std::uint8_t kMagic0 = 'F', kMagic1 = 'V';
 constexpr std::size_t kMaxListItems = 256;
-
-template <class... Ts>
-struct overloaded : Ts... {
-  using Ts::operator()...;
-};
-template <class... Ts>
-overloaded(Ts...) -> overloaded<Ts...>;
 
 template <std::size_t N>
 void put(ByteWriter& w, const std::array<double, N>& a) {
@@ -47,25 +39,12 @@ void read(ByteReader& r, Hello& m) {
   m.requested_profile = r.str();
 }
 
-void write(ByteWriter& w, const Intrinsics& m) {
-  w.u32(m.width);
-  w.u32(m.height);
-  for (double v : {m.fx, m.fy, m.cx, m.cy, m.k1, m.k2, m.p1, m.p2}) w.f64(v);
-}
-void read(ByteReader& r, Intrinsics& m) {
-  m.width = r.u32();
-  m.height = r.u32();
-  for (double* v : {&m.fx, &m.fy, &m.cx, &m.cy, &m.k1, &m.k2, &m.p1, &m.p2}) *v = r.f64();
-}
-
 void write(ByteWriter& w, const Welcome& m) {
   w.u16(m.version);
   w.u64(m.session_id);
   w.str(m.server_name);
-  w.u32(m.capabilities);
   w.u8(static_cast<std::uint8_t>(m.region_ports.size()));
   for (auto p : m.region_ports) w.u16(p);
-  write(w, m.intrinsics);
   w.str(m.profile);
   w.u8(static_cast<std::uint8_t>(m.profiles.size()));
   for (const auto& p : m.profiles) w.str(p);
@@ -78,11 +57,9 @@ void read(ByteReader& r, Welcome& m) {
   m.version = r.u16();
   m.session_id = r.u64();
   m.server_name = r.str();
-  m.capabilities = r.u32();
   const std::uint8_t n = r.u8();
   if (n > kMaxRegions) r.fail("welcome lists " + std::to_string(n) + " region ports, more than " + std::to_string(kMaxRegions));
   for (std::uint8_t i = 0; i < n && r.ok(); ++i) m.region_ports.push_back(r.u16());
-  read(r, m.intrinsics);
   m.profile = r.str();
   const std::uint8_t np = r.u8();
   for (std::uint8_t i = 0; i < np && r.ok(); ++i) m.profiles.push_back(r.str());
@@ -319,34 +296,28 @@ void read(ByteReader& r, StreamHello& m) {
 
 // ---- framing ----------------------------------------------------------------------------------
 
+/// The header's CRC: header bytes [0, 12), then the payload (in one or two parts).
 std::uint32_t crc_of(std::span<const std::uint8_t> head12, std::span<const std::uint8_t> a,
                      std::span<const std::uint8_t> b = {}) {
-  uLong c = crc32(0L, Z_NULL, 0);
-  c = crc32(c, head12.data(), static_cast<uInt>(head12.size()));
-  for (auto part : {a, b})
-    for (std::size_t off = 0; off < part.size();) {
-      const std::size_t n = std::min<std::size_t>(part.size() - off, 1u << 30);
-      c = crc32(c, part.data() + off, static_cast<uInt>(n));
-      off += n;
-    }
-  return static_cast<std::uint32_t>(c);
-}
-
-void put_u32(std::uint8_t* p, std::uint32_t v) {
-  for (int i = 0; i < 4; ++i) p[i] = static_cast<std::uint8_t>(v >> (8 * i));
+  return bytes::crc32(b, bytes::crc32(a, bytes::crc32(head12)));
 }
 
 /// Writes the header for `type` in front of a payload of `size` bytes already at out[16...].
 void finish_header(std::vector<std::uint8_t>& out, MsgType type, std::size_t payload_size,
                    std::span<const std::uint8_t> extra = {}) {
   if (payload_size > UINT32_MAX) throw std::length_error("protocol payload larger than 4 GiB");
-  out[0] = kMagic0;
-  out[1] = kMagic1;
-  out[2] = kProtocolVersion;
-  out[3] = static_cast<std::uint8_t>(type);
-  out[4] = out[5] = out[6] = out[7] = 0;
-  put_u32(out.data() + 8, static_cast<std::uint32_t>(payload_size));
-  put_u32(out.data() + 12, crc_of({out.data(), 12}, {out.data() + kHeaderSize, out.size() - kHeaderSize}, extra));
+  std::vector<std::uint8_t> head;
+  head.reserve(kHeaderSize);
+  ByteWriter w(head);
+  w.u8(kMagic0);
+  w.u8(kMagic1);
+  w.u8(kProtocolVersion);
+  w.u8(static_cast<std::uint8_t>(type));
+  w.u16(0);  // flags
+  w.u16(0);  // reserved
+  w.u32(static_cast<std::uint32_t>(payload_size));
+  w.u32(crc_of(head, {out.data() + kHeaderSize, out.size() - kHeaderSize}, extra));
+  std::copy(head.begin(), head.end(), out.begin());
 }
 
 template <typename T>
@@ -362,49 +333,15 @@ std::variant<Message, std::string> decode_as(std::span<const std::uint8_t> paylo
 
 }  // namespace
 
-const char* to_string(MsgType t) {
-  switch (t) {
-    case MsgType::hello: return "hello";
-    case MsgType::welcome: return "welcome";
-    case MsgType::auth_challenge: return "auth_challenge";
-    case MsgType::auth_response: return "auth_response";
-    case MsgType::gaze_sample: return "gaze_sample";
-    case MsgType::camera_pose: return "camera_pose";
-    case MsgType::profile_switch: return "profile_switch";
-    case MsgType::clock_ping: return "clock_ping";
-    case MsgType::clock_pong: return "clock_pong";
-    case MsgType::region_chunk: return "region_chunk";
-    case MsgType::frame_manifest: return "frame_manifest";
-    case MsgType::robot_command: return "robot_command";
-    case MsgType::robot_state: return "robot_state";
-    case MsgType::statistics: return "statistics";
-    case MsgType::error: return "error";
-    case MsgType::goodbye: return "goodbye";
-    case MsgType::stream_hello: return "stream_hello";
-    case MsgType::robot_control: return "robot_control";
-  }
-  return "unknown";
+const MsgInfo* message_info(std::uint8_t wire_type) {
+  for (const MsgInfo& i : kMessageTable)
+    if (static_cast<std::uint8_t>(i.type) == wire_type) return &i;
+  return nullptr;
 }
 
-MsgType type_of(const Message& m) {
-  return std::visit(
-      overloaded{[](const Hello&) { return MsgType::hello; }, [](const Welcome&) { return MsgType::welcome; },
-                 [](const AuthChallenge&) { return MsgType::auth_challenge; },
-                 [](const AuthResponse&) { return MsgType::auth_response; },
-                 [](const GazeSample&) { return MsgType::gaze_sample; },
-                 [](const CameraPose&) { return MsgType::camera_pose; },
-                 [](const ProfileSwitch&) { return MsgType::profile_switch; },
-                 [](const ClockPing&) { return MsgType::clock_ping; },
-                 [](const ClockPong&) { return MsgType::clock_pong; },
-                 [](const RegionChunk&) { return MsgType::region_chunk; },
-                 [](const FrameManifest&) { return MsgType::frame_manifest; },
-                 [](const RobotCommandMsg&) { return MsgType::robot_command; },
-                 [](const RobotStateMsg&) { return MsgType::robot_state; },
-                 [](const Statistics&) { return MsgType::statistics; }, [](const Error&) { return MsgType::error; },
-                 [](const Goodbye&) { return MsgType::goodbye; },
-                 [](const StreamHello&) { return MsgType::stream_hello; },
-                 [](const RobotControl&) { return MsgType::robot_control; }},
-      m);
+const char* to_string(MsgType t) {
+  const MsgInfo* i = message_info(static_cast<std::uint8_t>(t));
+  return i ? i->name : "unknown";
 }
 
 std::vector<std::uint8_t> encode(const Message& m) {
@@ -428,14 +365,15 @@ std::variant<Header, std::string> parse_header(std::span<const std::uint8_t> b, 
   if (b[0] != kMagic0 || b[1] != kMagic1) return std::string("bad magic (not a Fovea peer)");
   if (b[2] != kProtocolVersion)
     return "protocol version " + std::to_string(b[2]) + ", this side speaks " + std::to_string(kProtocolVersion);
+  if (!message_info(b[3])) return "unknown message type " + std::to_string(b[3]);
+  ByteReader r(b.subspan(3, kHeaderSize - 3));
   Header h;
-  h.type = static_cast<MsgType>(b[3]);
-  if (b[3] < 1 || b[3] > static_cast<std::uint8_t>(MsgType::robot_control))
-    return "unknown message type " + std::to_string(b[3]);
-  h.flags = static_cast<std::uint16_t>(b[4] | b[5] << 8);
-  if (h.flags != 0 || b[6] != 0 || b[7] != 0) return std::string("unknown flags or reserved bits set");
-  h.payload_size = std::uint32_t(b[8]) | std::uint32_t(b[9]) << 8 | std::uint32_t(b[10]) << 16 | std::uint32_t(b[11]) << 24;
-  h.crc = std::uint32_t(b[12]) | std::uint32_t(b[13]) << 8 | std::uint32_t(b[14]) << 16 | std::uint32_t(b[15]) << 24;
+  h.type = static_cast<MsgType>(r.u8());
+  h.flags = r.u16();
+  const std::uint16_t reserved = r.u16();
+  if (h.flags != 0 || reserved != 0) return std::string("unknown flags or reserved bits set");
+  h.payload_size = r.u32();
+  h.crc = r.u32();
   if (h.payload_size > max_payload)
     return "payload of " + std::to_string(h.payload_size) + " bytes exceeds the maximum of " + std::to_string(max_payload);
   return h;
@@ -446,24 +384,10 @@ std::variant<Message, std::string> decode_payload(const Header& h, std::span<con
   if (payload.size() != h.payload_size) return std::string("payload size does not match the header");
   if (crc_of(header16.first(12), payload) != h.crc) return std::string(to_string(h.type)) + ": checksum mismatch";
   switch (h.type) {
-    case MsgType::hello: return decode_as<Hello>(payload);
-    case MsgType::welcome: return decode_as<Welcome>(payload);
-    case MsgType::auth_challenge: return decode_as<AuthChallenge>(payload);
-    case MsgType::auth_response: return decode_as<AuthResponse>(payload);
-    case MsgType::gaze_sample: return decode_as<GazeSample>(payload);
-    case MsgType::camera_pose: return decode_as<CameraPose>(payload);
-    case MsgType::profile_switch: return decode_as<ProfileSwitch>(payload);
-    case MsgType::clock_ping: return decode_as<ClockPing>(payload);
-    case MsgType::clock_pong: return decode_as<ClockPong>(payload);
-    case MsgType::region_chunk: return decode_as<RegionChunk>(payload);
-    case MsgType::frame_manifest: return decode_as<FrameManifest>(payload);
-    case MsgType::robot_command: return decode_as<RobotCommandMsg>(payload);
-    case MsgType::robot_state: return decode_as<RobotStateMsg>(payload);
-    case MsgType::statistics: return decode_as<Statistics>(payload);
-    case MsgType::error: return decode_as<Error>(payload);
-    case MsgType::goodbye: return decode_as<Goodbye>(payload);
-    case MsgType::stream_hello: return decode_as<StreamHello>(payload);
-    case MsgType::robot_control: return decode_as<RobotControl>(payload);
+#define FOVEA_MSG_DECODE(id, T, name, drop) \
+  case MsgType::name: return decode_as<T>(payload);
+    FOVEA_PROTOCOL_MESSAGES(FOVEA_MSG_DECODE)
+#undef FOVEA_MSG_DECODE
   }
   return std::string("unknown message type");
 }

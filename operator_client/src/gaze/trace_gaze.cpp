@@ -87,19 +87,4 @@ std::unique_ptr<GazeSource> make_trace_gaze(const std::string& path, bool loop) 
   return std::make_unique<TraceGaze>(std::move(rows), loop, path);
 }
 
-std::unique_ptr<GazeSource> make_gaze_source(const std::string& spec, const ScriptedGazeConfig& scripted) {
-  if (spec == "scripted") return make_scripted_gaze(scripted);
-  if (spec.rfind("trace:", 0) == 0) return make_trace_gaze(spec.substr(6), true);
-  if (spec.rfind("udp:", 0) == 0) {
-    int port = 0;
-    try {
-      port = std::stoi(spec.substr(4));
-    } catch (const std::exception&) {
-    }
-    if (port < 1 || port > 65535) throw_input_error("--gaze", "bad UDP port in '" + spec + "'");
-    return make_udp_gaze(static_cast<unsigned short>(port));
-  }
-  throw_input_error("--gaze", "unknown gaze source '" + spec + "' (scripted, trace:FILE, udp:PORT)");
-}
-
 }  // namespace fovea::client

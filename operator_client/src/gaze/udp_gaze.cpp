@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "fovea/client/gaze/gaze_source.hpp"
+#include "fovea/common/bytes.hpp"
 #include "../silence_watch.hpp"
 
 namespace fovea::client {
@@ -24,14 +25,6 @@ namespace asio = boost::asio;
 using udp = asio::ip::udp;
 
 constexpr std::size_t kDatagramSize = 96;
-
-double f64_at(const std::uint8_t* p) {
-  std::uint64_t u = 0;
-  for (int i = 0; i < 8; ++i) u |= std::uint64_t{p[i]} << (8 * i);
-  double d;
-  std::memcpy(&d, &u, 8);
-  return d;
-}
 
 class UdpGaze final : public GazeSource {
  public:
@@ -69,15 +62,19 @@ class UdpGaze final : public GazeSource {
   }
 
   void parse(std::size_t n) {
-    if (n != kDatagramSize || std::memcmp(buf_.data(), "FVGZ", 4) != 0 || buf_[4] != 1 || buf_[5] || buf_[6] || buf_[7]) {
+    bytes::ByteReader r({buf_.data(), n});
+    constexpr std::array<std::uint8_t, 4> kMagic{'F', 'V', 'G', 'Z'};
+    if (n != kDatagramSize || r.fixed<4>() != kMagic || r.u32() != 1) {
       ++bad_;
       return;
     }
-    const std::uint8_t* p = buf_.data();
+    r.i64();  // sender time, informational
     Gaze g;
-    g.head_position_cm = {f64_at(p + 16), f64_at(p + 24), f64_at(p + 32)};
-    g.head_orientation = Eigen::Quaterniond(f64_at(p + 64), f64_at(p + 40), f64_at(p + 48), f64_at(p + 56));
-    g.direction = {f64_at(p + 72), f64_at(p + 80), f64_at(p + 88)};
+    for (int i = 0; i < 3; ++i) g.head_position_cm[i] = r.f64();
+    double xyzw[4];
+    for (double& v : xyzw) v = r.f64();
+    g.head_orientation = Eigen::Quaterniond(xyzw[3], xyzw[0], xyzw[1], xyzw[2]);
+    for (int i = 0; i < 3; ++i) g.direction[i] = r.f64();
     if (!g.head_position_cm.allFinite() || !g.head_orientation.coeffs().allFinite() || !g.direction.allFinite() ||
         g.direction.norm() < 1e-12 || g.head_orientation.norm() < 1e-9) {
       ++bad_;

@@ -10,6 +10,7 @@
 #include <mutex>
 
 #include "../silence_watch.hpp"
+#include "fovea/common/bytes.hpp"
 #include "fovea/common/error.hpp"
 
 namespace fovea::client::teleop {
@@ -18,21 +19,6 @@ namespace {
 constexpr std::array<std::uint8_t, 4> kMagic{'F', 'V', 'C', 'T'};
 constexpr std::uint16_t kKnownButtons = 0x3;
 constexpr std::int64_t kSenderRestartNs = 1'000'000'000;
-
-template <typename T>
-void put_le(std::vector<std::uint8_t>& out, T v) {
-  static_assert(std::is_integral_v<T>);
-  for (std::size_t i = 0; i < sizeof(T); ++i)
-    out.push_back(static_cast<std::uint8_t>(static_cast<std::uint64_t>(v) >> (8 * i)));
-}
-void put_f64(std::vector<std::uint8_t>& out, double v) { put_le(out, std::bit_cast<std::uint64_t>(v)); }
-
-std::uint64_t get_le(const std::uint8_t* p, std::size_t n) {
-  std::uint64_t v = 0;
-  for (std::size_t i = 0; i < n; ++i) v |= static_cast<std::uint64_t>(p[i]) << (8 * i);
-  return v;
-}
-double get_f64(const std::uint8_t* p) { return std::bit_cast<double>(get_le(p, 8)); }
 
 std::int64_t steady_now_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
@@ -44,14 +30,15 @@ std::int64_t steady_now_ns() {
 std::vector<std::uint8_t> encode_controller_datagram(const ControllerDatagram& d) {
   std::vector<std::uint8_t> out;
   out.reserve(kControllerDatagramBytes);
-  out.insert(out.end(), kMagic.begin(), kMagic.end());
-  put_le<std::uint16_t>(out, kControllerDatagramVersion);
-  put_le<std::uint16_t>(out, static_cast<std::uint16_t>((d.sample.engage ? 1u : 0u) | (d.sample.gripper ? 2u : 0u)));
-  put_le<std::uint64_t>(out, d.sequence);
-  put_f64(out, d.sample.time_s);
-  for (int i = 0; i < 3; ++i) put_f64(out, d.sample.position_U_cm[i]);
+  bytes::ByteWriter w(out);
+  w.bytes(kMagic);
+  w.u16(kControllerDatagramVersion);
+  w.u16(static_cast<std::uint16_t>((d.sample.engage ? 1u : 0u) | (d.sample.gripper ? 2u : 0u)));
+  w.u64(d.sequence);
+  w.f64(d.sample.time_s);
+  for (int i = 0; i < 3; ++i) w.f64(d.sample.position_U_cm[i]);
   const Eigen::Quaterniond& q = d.sample.orientation_U;
-  for (double v : {q.x(), q.y(), q.z(), q.w()}) put_f64(out, v);
+  for (double v : {q.x(), q.y(), q.z(), q.w()}) w.f64(v);
   return out;
 }
 
@@ -60,18 +47,21 @@ ControllerDatagram decode_controller_datagram(const std::uint8_t* p, std::size_t
     throw_input_error(where, "controller datagram of " + std::to_string(size) + " bytes, expected " +
                                  std::to_string(kControllerDatagramBytes));
   }
-  if (std::memcmp(p, kMagic.data(), kMagic.size()) != 0) throw_input_error(where, "bad magic (expected 'FVCT')");
-  const auto version = static_cast<std::uint16_t>(get_le(p + 4, 2));
+  bytes::ByteReader r({p, size});
+  if (r.fixed<4>() != kMagic) throw_input_error(where, "bad magic (expected 'FVCT')");
+  const std::uint16_t version = r.u16();
   if (version != kControllerDatagramVersion) {
     throw_input_error(where, "unsupported controller datagram version " + std::to_string(version));
   }
-  const auto buttons = static_cast<std::uint16_t>(get_le(p + 6, 2));
+  const std::uint16_t buttons = r.u16();
   if (buttons & ~kKnownButtons) throw_input_error(where, "reserved button bits set");
   ControllerDatagram d;
-  d.sequence = get_le(p + 8, 8);
-  d.sample.time_s = get_f64(p + 16);
-  d.sample.position_U_cm = {get_f64(p + 24), get_f64(p + 32), get_f64(p + 40)};
-  const Eigen::Quaterniond q(get_f64(p + 72), get_f64(p + 48), get_f64(p + 56), get_f64(p + 64));
+  d.sequence = r.u64();
+  d.sample.time_s = r.f64();
+  for (int i = 0; i < 3; ++i) d.sample.position_U_cm[i] = r.f64();
+  double xyzw[4];
+  for (double& v : xyzw) v = r.f64();
+  const Eigen::Quaterniond q(xyzw[3], xyzw[0], xyzw[1], xyzw[2]);
   if (!std::isfinite(d.sample.time_s) || !d.sample.position_U_cm.allFinite()) {
     throw_input_error(where, "non-finite time or position");
   }

@@ -6,6 +6,7 @@
 #include <GL/gl.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <stdexcept>
@@ -22,6 +23,7 @@ struct State {
   ViewCamera camera, home;
   ViewerGaze* gaze = nullptr;
   const std::function<void(const std::string&)>* request_profile = nullptr;
+  const std::function<std::vector<std::string>()>* profiles = nullptr;
   bool color_regions = false, show_robot = true, show_gaze = true;
   bool dirty = true, screenshot = false, quit = false;
   bool orbiting = false;
@@ -45,10 +47,11 @@ State* state_of(GLFWwindow* w) { return static_cast<State*>(glfwGetWindowUserPoi
 void on_key(GLFWwindow* w, int key, int, int action, int) {
   if (action != GLFW_PRESS) return;
   State& s = *state_of(w);
-  static const char* profiles[] = {"F0", "F1", "F2", "F3", "FREF"};
+  const std::vector<std::string> profiles = (*s.profiles)();  // the server's, from its Welcome
   int p = -1;
-  if (key >= GLFW_KEY_0 && key <= GLFW_KEY_4) p = key - GLFW_KEY_0;
-  if (key >= GLFW_KEY_KP_0 && key <= GLFW_KEY_KP_4) p = key - GLFW_KEY_KP_0;
+  if (key >= GLFW_KEY_0 && key <= GLFW_KEY_9) p = key - GLFW_KEY_0;
+  if (key >= GLFW_KEY_KP_0 && key <= GLFW_KEY_KP_9) p = key - GLFW_KEY_KP_0;
+  if (p >= static_cast<int>(profiles.size())) p = -1;
   if (p >= 0) {
     (*s.request_profile)(profiles[p]);
     s.notice = std::string("requested ") + profiles[p];
@@ -128,12 +131,17 @@ struct GlfwSession {
 
 }  // namespace
 
-std::string key_help() {
-  return "0-4 F0 F1 F2 F3 FREF | R regions | B robot | G gaze | right-drag orbit | wheel zoom | H home | P png | Esc";
+std::string key_help(const std::vector<std::string>& profiles) {
+  std::string keys;
+  const std::size_t n = std::min<std::size_t>(profiles.size(), 10);
+  if (n) keys = (n == 1 ? "0" : "0-" + std::to_string(n - 1));
+  for (std::size_t i = 0; i < n; ++i) keys += " " + profiles[i];
+  return keys + (keys.empty() ? "" : " | ") + "R regions | B robot | G gaze | right-drag orbit | wheel zoom | H home | P png | Esc";
 }
 
 WindowResult run_window(const ViewerConfig& cfg, FrameStore& store, ViewerGaze* gaze,
-                        const std::function<void(const std::string&)>& request_profile, const std::atomic<bool>& done) {
+                        const std::function<void(const std::string&)>& request_profile,
+                        const std::function<std::vector<std::string>()>& profiles, const std::atomic<bool>& done) {
   GlfwSession session;
   glfwWindowHint(GLFW_CONTEXT_VERSION_MAJOR, 3);
   glfwWindowHint(GLFW_CONTEXT_VERSION_MINOR, 3);
@@ -154,6 +162,7 @@ WindowResult run_window(const ViewerConfig& cfg, FrameStore& store, ViewerGaze* 
   s.camera = s.home = camera_from_config(cfg);
   s.gaze = gaze;
   s.request_profile = &request_profile;
+  s.profiles = &profiles;
   s.color_regions = cfg.color_regions;
   s.show_robot = cfg.show_robot;
   s.show_gaze = cfg.show_gaze;
@@ -211,7 +220,7 @@ WindowResult run_window(const ViewerConfig& cfg, FrameStore& store, ViewerGaze* 
       if (s.color_regions) top += "  regions";
       if (!s.notice.empty()) top += "  (" + s.notice + ")";
       opt.top_lines = {top};
-      opt.bottom_lines = {key_help()};
+      opt.bottom_lines = {key_help(profiles())};
       renderer.draw(s.camera, opt);
       ++res.frames_drawn;
       if (s.screenshot) {

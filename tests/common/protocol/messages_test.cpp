@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <random>
+#include <set>
 
 namespace fovea::protocol {
 namespace {
@@ -11,9 +12,7 @@ std::vector<Message> samples() {
   Welcome w;
   w.session_id = 0x1122334455667788ull;
   w.server_name = "remote-1";
-  w.capabilities = 5;
   w.region_ports = {47801, 47802, 47803};
-  w.intrinsics = {640, 480, 585, 585, 320, 240, 0.1, -0.2, 0.001, 0.002};
   w.profile = "F2";
   w.profiles = {"F0", "F1", "F2", "F3", "FREF"};
   w.server_time_ns = 1'700'000'000'000'000'000;
@@ -74,7 +73,6 @@ std::vector<Message> samples() {
           ch,
           ar,
           g,
-          cp,
           ProfileSwitch{"FREF"},
           ClockPing{11},
           ClockPong{11, 12, 13},
@@ -114,13 +112,42 @@ TEST(Protocol, FieldsSurviveExactly) {
   EXPECT_EQ(w.region_ports.size(), 3u);
   EXPECT_EQ(w.region_ports[2], 47803);
   EXPECT_EQ(w.profiles.back(), "FREF");
-  EXPECT_EQ(w.intrinsics.p2, 0.002);
+  EXPECT_EQ(w.profile, "F2");
   EXPECT_EQ(w.stream_secret[31], 0xA0 + 31);
-  EXPECT_EQ(w.version, 2) << "protocol 2: the Welcome carries the stream secret";
+  EXPECT_EQ(w.version, 3) << "protocol 3: no camera pose message, no intrinsics or capabilities in the Welcome";
+  const auto fm = std::get<FrameManifest>(std::get<Message>(decode_frame(encode(samples()[9]))));
+  EXPECT_EQ(fm.camera.time_ns, 77);
+  EXPECT_EQ(fm.camera.orientation_xyzw[1], 1);
+}
+
+TEST(Messages, TheTableNamesEveryTypeOnceAndTheHeaderChecksIt) {
+  std::set<int> seen;
+  for (std::size_t i = 0; i < kMessageTable.size(); ++i) {
+    const MsgInfo& row = kMessageTable[i];
+    EXPECT_TRUE(seen.insert(static_cast<int>(row.type)).second) << row.name;
+    EXPECT_EQ(message_info(static_cast<std::uint8_t>(row.type)), &row);
+    EXPECT_STREQ(to_string(row.type), row.name);
+  }
+  for (const Message& m : samples()) EXPECT_EQ(&kMessageTable[m.index()], message_info(static_cast<std::uint8_t>(type_of(m))));
+  // A type the table lacks (6 was the camera pose) is refused by the header check.
+  std::vector<std::uint8_t> f = encode(ClockPing{1});
+  for (std::uint8_t t : {0, 6, 19, 255}) {
+    f[3] = t;
+    const auto h = parse_header(f);
+    ASSERT_TRUE(std::holds_alternative<std::string>(h)) << int(t);
+    EXPECT_EQ(std::get<std::string>(h), "unknown message type " + std::to_string(t));
+  }
+}
+
+TEST(Messages, HeaderBytesAreTheDocumentedLayout) {
+  // Magic, version, type, flags, reserved, payload size, zlib CRC-32 of header[0,12) + payload.
+  const std::vector<std::uint8_t> want = {0x46, 0x56, 0x03, 0x08, 0x00, 0x00, 0x00, 0x00, 0x08, 0x00, 0x00, 0x00,
+                                          0x31, 0xac, 0xec, 0xb7, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01};
+  EXPECT_EQ(encode(ClockPing{0x0102030405060708}), want);
 }
 
 TEST(Protocol, RegionChunkPrefixMatchesTheWholeFrame) {
-  const RegionChunk rc = std::get<RegionChunk>(samples()[9]);
+  const RegionChunk rc = std::get<RegionChunk>(samples()[8]);
   auto prefix = encode_region_chunk_prefix(rc, rc.data);
   prefix.insert(prefix.end(), rc.data.begin(), rc.data.end());
   EXPECT_EQ(prefix, encode(rc));

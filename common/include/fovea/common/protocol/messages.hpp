@@ -10,9 +10,15 @@
 //        6    2 reserved (0)
 //        8    4 payload length in bytes (checked against a maximum before anything is allocated)
 //       12    4 CRC-32 (zlib) of header bytes [0, 12) and of the payload
-// Frames: head pose and gaze travel in Unreal's frame U (left-handed, z up, centimetres), the
-// camera pose in the remote site's OpenGL world frame O (metres); see fovea/common/frames.hpp.
+// Frames: head pose and gaze travel in Unreal's frame U (left-handed, z up, centimetres), map
+// positions in the remote site's OpenGL world frame O (metres); see fovea/common/frames.hpp.
 // Timestamps are int64 nanoseconds of the sender's system clock (Unix epoch).
+// Bytes: fovea/common/bytes.hpp (the one little-endian layer and CRC-32 of Fovea).
+//
+// Adding a message: its struct below, its write/read in messages.cpp, and one row of
+// FOVEA_PROTOCOL_MESSAGES (wire type, struct, name, droppable). The enum MsgType, the Message
+// variant, to_string, type_of, the decoder's dispatch, the header's check of the type and the write
+// queue's drop rule (send_queue.hpp) all come from that row.
 #include <array>
 #include <cstdint>
 #include <optional>
@@ -26,33 +32,12 @@
 namespace fovea::protocol {
 
 /// Bumped on every change of a message's layout or meaning (2: Welcome carries the per-session
-/// stream secret; stream tokens are derived from it).
-inline constexpr std::uint8_t kProtocolVersion = 2;
+/// stream secret; stream tokens are derived from it. 3: the camera pose message (6, never sent;
+/// the pose travels in the frame manifest), Welcome's never-filled intrinsics and capabilities are gone).
+inline constexpr std::uint8_t kProtocolVersion = 3;
 inline constexpr std::size_t kHeaderSize = 16;
 inline constexpr std::uint32_t kDefaultMaxPayload = 64u << 20;  ///< 64 MiB
 inline constexpr std::size_t kMaxRegions = 16;
-
-enum class MsgType : std::uint8_t {
-  hello = 1,
-  welcome = 2,
-  auth_challenge = 3,
-  auth_response = 4,
-  gaze_sample = 5,
-  camera_pose = 6,
-  profile_switch = 7,
-  clock_ping = 8,
-  clock_pong = 9,
-  region_chunk = 10,
-  frame_manifest = 11,
-  robot_command = 12,
-  robot_state = 13,
-  statistics = 14,
-  error = 15,
-  goodbye = 16,
-  stream_hello = 17,
-  robot_control = 18,
-};
-const char* to_string(MsgType t);
 
 using Nonce = std::array<std::uint8_t, 32>;
 using Mac = std::array<std::uint8_t, 32>;
@@ -65,22 +50,14 @@ struct Hello {
   std::string requested_profile;  ///< empty = the server's default
 };
 
-/// Camera intrinsics (pixels) and distortion (radial k1 k2, tangential p1 p2).
-struct Intrinsics {
-  std::uint32_t width = 0, height = 0;
-  double fx = 0, fy = 0, cx = 0, cy = 0, k1 = 0, k2 = 0, p1 = 0, p2 = 0;
-};
-
 /// Server → client after a successful hello (and authentication).
 struct Welcome {
   std::uint16_t version = kProtocolVersion;
   std::uint64_t session_id = 0;
   std::string server_name;
-  std::uint32_t capabilities = 0;
   std::vector<std::uint16_t> region_ports;  ///< one TCP port per region stream, index = region
-  Intrinsics intrinsics;
   std::string profile;                      ///< profile in force
-  std::vector<std::string> profiles;        ///< profiles the client may switch to
+  std::vector<std::string> profiles;        ///< profiles the client may switch to (the viewer's keys)
   std::int64_t server_time_ns = 0;
   std::array<float, 3> scene_min_m{};       ///< bounding box of the map (O frame), for gaze scripts
   std::array<float, 3> scene_max_m{};
@@ -106,7 +83,8 @@ struct GazeSample {
   std::array<double, 3> gaze_direction{1, 0, 0};
 };
 
-/// Remote camera pose ᴼP (camera-to-world, O frame, metres).
+/// Remote camera pose ᴼP (camera-to-world, O frame, metres) of the map snapshot a frame was cut
+/// from: a field of the frame manifest (no longer a message of its own).
 struct CameraPose {
   std::int64_t time_ns = 0;
   std::array<double, 3> position_m{};
@@ -156,7 +134,7 @@ struct FrameManifest {
   std::optional<std::array<float, 3>> gaze_hit_m;  ///< O frame
   std::vector<RegionSummary> regions;
   float partition_ms = 0, sampling_ms = 0, encoding_ms = 0;
-  CameraPose camera;
+  CameraPose camera;  ///< the snapshot's camera
 };
 
 /// Robot joint-velocity command (operator → server) and joint state (server → every operator):
@@ -202,11 +180,59 @@ struct StreamHello {
   Mac token{};
 };
 
-using Message = std::variant<Hello, Welcome, AuthChallenge, AuthResponse, GazeSample, CameraPose, ProfileSwitch,
-                             ClockPing, ClockPong, RegionChunk, FrameManifest, RobotCommandMsg, RobotStateMsg,
-                             Statistics, Error, Goodbye, StreamHello, RobotControl>;
+/// The message table: X(wire type, struct, name, droppable). `droppable`: a newer message of the
+/// kind makes a queued one stale, so a write queue may drop it (send_queue.hpp). Wire type 6 was
+/// the camera pose (protocol 2) and stays unused.
+#define FOVEA_PROTOCOL_MESSAGES(X)                   \
+  X(1, Hello, hello, false)                          \
+  X(2, Welcome, welcome, false)                      \
+  X(3, AuthChallenge, auth_challenge, false)         \
+  X(4, AuthResponse, auth_response, false)           \
+  X(5, GazeSample, gaze_sample, true)                \
+  X(7, ProfileSwitch, profile_switch, false)         \
+  X(8, ClockPing, clock_ping, true)                  \
+  X(9, ClockPong, clock_pong, false)                 \
+  X(10, RegionChunk, region_chunk, false)            \
+  X(11, FrameManifest, frame_manifest, true)         \
+  X(12, RobotCommandMsg, robot_command, true)        \
+  X(13, RobotStateMsg, robot_state, true)            \
+  X(14, Statistics, statistics, true)                \
+  X(15, Error, error, false)                         \
+  X(16, Goodbye, goodbye, false)                     \
+  X(17, StreamHello, stream_hello, false)            \
+  X(18, RobotControl, robot_control, false)
 
-MsgType type_of(const Message& m);
+enum class MsgType : std::uint8_t {
+#define FOVEA_MSG_ENUM(id, T, name, drop) name = id,
+  FOVEA_PROTOCOL_MESSAGES(FOVEA_MSG_ENUM)
+#undef FOVEA_MSG_ENUM
+};
+
+namespace detail {
+template <class Void, class... Ts>
+struct MessageVariant {
+  using type = std::variant<Ts...>;
+};
+}  // namespace detail
+#define FOVEA_MSG_TYPE(id, T, name, drop) , T
+using Message = detail::MessageVariant<void FOVEA_PROTOCOL_MESSAGES(FOVEA_MSG_TYPE)>::type;
+#undef FOVEA_MSG_TYPE
+
+/// One row of the table.
+struct MsgInfo {
+  MsgType type;
+  const char* name;
+  bool droppable;
+};
+#define FOVEA_MSG_INFO(id, T, name, drop) MsgInfo{MsgType::name, #name, drop},
+/// By the Message variant's index.
+inline constexpr std::array<MsgInfo, std::variant_size_v<Message>> kMessageTable{{FOVEA_PROTOCOL_MESSAGES(FOVEA_MSG_INFO)}};
+#undef FOVEA_MSG_INFO
+
+/// The row of a wire type, or nullptr for a type the table does not have.
+const MsgInfo* message_info(std::uint8_t wire_type);
+const char* to_string(MsgType t);
+inline MsgType type_of(const Message& m) { return kMessageTable[m.index()].type; }
 
 /// Serializes a message into one frame (header + payload).
 std::vector<std::uint8_t> encode(const Message& m);

@@ -2,7 +2,7 @@
 // The bounded queue of framed messages waiting to be written to one peer (one write in flight),
 // used by both daemons for their control sessions. One drop rule, so a peer that does not read
 // cannot grow the other side:
-//   - a droppable message (`droppable(MsgType)`: one that a newer one of its kind replaces: frame
+//   - a droppable message (`droppable()`, from the message table: one a newer one of its kind replaces: frame
 //     manifest, statistics, robot state broadcast from the server; gaze sample, clock ping, robot
 //     command from the operator) is dropped (and counted) once `soft_messages` are queued: it is
 //     stale by the time the peer would read it;
@@ -21,20 +21,12 @@
 
 namespace fovea::protocol {
 
-/// The drop rule: messages a newer one of the same kind makes stale.
+/// The drop rule: messages a newer one of the same kind makes stale (the message table's column).
 inline bool droppable(MsgType t) {
-  switch (t) {
-    case MsgType::frame_manifest:
-    case MsgType::statistics:
-    case MsgType::robot_state:
-    case MsgType::gaze_sample:
-    case MsgType::clock_ping:
-    case MsgType::robot_command:
-      return true;
-    default:
-      return false;
-  }
+  const MsgInfo* i = message_info(static_cast<std::uint8_t>(t));
+  return i && i->droppable;
 }
+inline bool droppable(const Message& m) { return kMessageTable[m.index()].droppable; }
 
 struct SendQueueLimits {
   std::size_t soft_messages = 64;    ///< droppable messages beyond this are dropped

@@ -56,7 +56,14 @@ std::unique_ptr<GazeSource> make_trace_gaze(const std::string& path, bool loop);
 /// The latest valid datagram wins; malformed ones are counted and ignored.
 std::unique_ptr<GazeSource> make_udp_gaze(unsigned short port, bool bind_any = false);
 
-/// "scripted", "trace:FILE", "udp:PORT" → source. Throws InputError for an unknown spec.
-std::unique_ptr<GazeSource> make_gaze_source(const std::string& spec, const ScriptedGazeConfig& scripted);
+/// The gaze sources by name (gaze_sources.cpp holds the table: a new source is one entry there):
+/// "scripted", "trace:FILE", "udp:PORT" → source. Throws InputError naming `where` for an unknown
+/// spec or a source that cannot be made (a missing trace, a bad or busy port).
+std::unique_ptr<GazeSource> make_gaze_source(const std::string& spec, const ScriptedGazeConfig& scripted,
+                                             const std::string& where = "--gaze");
+/// Whether the source `spec` names needs the scene box of the server's welcome (the scripted gaze
+/// does); the others are made before connecting, so that a bad one fails before any streaming.
+/// Throws InputError naming `where` for an unknown spec.
+bool gaze_needs_scene(const std::string& spec, const std::string& where = "--gaze");
 
 }  // namespace fovea::client

@@ -1,11 +1,14 @@
 #pragma once
 // The streaming operator client: control session (hello, authentication, gaze out, clock pings),
-// one TCP stream per region, parallel decoding, the sync buffer, the conversion to Unreal's frame,
-// statistics. Reconnects with backoff when the server goes away. Boost.Asio stays in client.cpp.
+// one TCP stream per region, parallel decoding, the sync buffer, statistics. Reconnects with
+// backoff when the server goes away. Boost.Asio stays in src/net/ (client.cpp lists its parts).
+// Frames leave in the map frame O; the output stage converts them to its own frame (the handoff to
+// Unreal's U, Eq. 3) and reports that time with record_conversion_ms().
 #include <functional>
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "fovea/client/config.hpp"
 #include "fovea/client/gaze/gaze_source.hpp"
@@ -22,7 +25,6 @@ struct FrameOut {
   std::size_t points = 0;
   double motion_to_photon_ms = 0;  ///< gaze sample sent → this frame (built from it) ready; NaN if unknown
   double capture_to_ready_ms = 0;  ///< map snapshot taken (server clock, offset-corrected) → ready
-  double conversion_ms = 0;        ///< conversion of every point to U (Eq. 3)
   std::optional<robot::RobotState> robot;  ///< latest joint state of the remote robot, if any
   std::optional<Gaze> gaze;  ///< head pose and gaze (U) the server cut this frame for, if still known
 };
@@ -39,7 +41,7 @@ struct RunSummary {
   double seconds = 0;
   Samples motion_to_photon_ms, capture_to_ready_ms, decode_ms, points_per_frame;
   Samples partition_ms, sampling_ms, encoding_ms;  ///< server side, from the frame manifests
-  Samples conversion_ms;                           ///< Eq. 3 on every point of a released frame
+  Samples conversion_ms;                           ///< Eq. 3 on a released frame, by the output stage that needs U
   Samples frame_decode_ms;                         ///< decoding CPU time of a frame's own regions
   Samples frame_bytes;                             ///< encoded bytes of a frame (all regions)
   SyncCounters sync;
@@ -57,20 +59,28 @@ struct RunSummary {
 
 class Client {
  public:
-  /// `gaze` overrides cfg.gaze (tests inject their own); with nullptr the source is made from
-  /// cfg.gaze once the server's welcome tells the scene box. Throws InputError for a bad key file.
+  /// `gaze` overrides cfg.gaze (tests inject their own). Every source and output of cfg is made
+  /// here, so that a bad one (gaze, controller, key file, stats output, dump directory) throws
+  /// InputError naming its option before anything connects; only the scripted gaze waits for the
+  /// server's welcome (it needs the scene box).
   explicit Client(ClientConfig cfg, std::unique_ptr<GazeSource> gaze = nullptr);
   ~Client();
   Client(const Client&) = delete;
   Client& operator=(const Client&) = delete;
 
   /// Runs until cfg.duration_s elapses (if > 0), stop(), a fatal error, or SIGINT/SIGTERM (when
-  /// handle_signals). Writes the stats lines and returns the summary of the whole run.
+  /// handle_signals). Writes the stats lines and returns the summary of the whole run. Rethrows
+  /// what escaped the run's coroutines (an InputError of a source, say).
   RunSummary run(bool handle_signals = true);
   /// Thread-safe.
   void stop();
   /// Thread-safe: switches the profile on the current (and every later) connection.
   void request_profile(const std::string& name);
+  /// Thread-safe: the profiles the server offers (its latest Welcome; empty before the first).
+  std::vector<std::string> server_profiles() const;
+  /// From the frame callback: how long the output stage took to convert the frame to its frame
+  /// (Eq. 3 for the handoff); the summary's components_ms.conversion.
+  void record_conversion_ms(double ms);
   /// Called on the client's network thread for every released frame (tests, handoff).
   void set_frame_callback(std::function<void(const FrameOut&)> cb);
   /// Called on the client's network thread with each statistics line (JSON object, as written to

@@ -8,6 +8,7 @@
 #include <atomic>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include "fovea/client/viewer/camera.hpp"
 #include "fovea/client/viewer/frame_store.hpp"
@@ -24,12 +25,14 @@ struct WindowResult {
 
 /// Runs the window on the calling thread (GLFW wants the main thread) until the user closes it or
 /// `done` turns true. Frames come from `store`; `gaze` (may be null when another gaze source is
-/// in use) receives the pointer's gaze; `request_profile` is called for the profile keys.
+/// in use) receives the pointer's gaze; `request_profile` is called for the profile keys: key k
+/// requests the k-th of `profiles()`, the server's profiles (its Welcome; empty before it).
 /// Throws std::runtime_error when no window or OpenGL 3.3 context can be opened (no display).
 WindowResult run_window(const ViewerConfig& cfg, FrameStore& store, ViewerGaze* gaze,
-                        const std::function<void(const std::string&)>& request_profile, const std::atomic<bool>& done);
+                        const std::function<void(const std::string&)>& request_profile,
+                        const std::function<std::vector<std::string>()>& profiles, const std::atomic<bool>& done);
 
-/// The key help line shown at the bottom of the window.
-std::string key_help();
+/// The key help line shown at the bottom of the window, for the server's profiles.
+std::string key_help(const std::vector<std::string>& profiles);
 
 }  // namespace fovea::client::viewer
