@@ -8,6 +8,7 @@
 #include <random>
 
 #include "fovea/server/capture/source_config.hpp"
+#include "fovea/server/capture/synthetic.hpp"
 #include "fovea/server/fusion/surfel_map.hpp"
 #include "fovea/server/fusion/tracker.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
@@ -95,6 +96,44 @@ void BM_Fusion(benchmark::State& state, bool icp) {
 }
 BENCHMARK_CAPTURE(BM_Fusion, gt, false)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
+
+/// Memory bound over a whole loop of the synthetic living room's camera path (900 frames, 30 s, GT
+/// poses, Kinect noise): surfels at the end (stable / unstable), the largest map on the way, and
+/// what the memory cap evicted (argument: max_surfels, 0 = the default) — of that, how many
+/// surfels the frame itself had updated or added (what the camera sees: should be none). One
+/// iteration; the rendering is not timed.
+void BM_LivingRoomMemory(benchmark::State& state) {
+  fovea::server::capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  o.frames = 900;
+  fus::FusionConfig cfg;
+  if (state.range(0) > 0) cfg.max_surfels = static_cast<std::size_t>(state.range(0));
+  std::size_t max_size = 0, evicted = 0, evicted_current = 0, frames = 0, stable = 0;
+  double fuse_ms = 0;
+  fus::SurfelMap map(cfg);
+  for (auto _ : state) {
+    fovea::server::capture::synth::SyntheticSource source(o);
+    map.clear();
+    cap::Frame f;
+    while (source.read(f)) {
+      const auto st = map.fuse(f, *f.T_world_camera);
+      fuse_ms += st.total_ms();
+      evicted += st.evicted, evicted_current += st.evicted_current;
+      max_size = std::max(max_size, map.size());
+      ++frames;
+    }
+  }
+  stable = map.stable_count();
+  state.counters["frames"] = static_cast<double>(frames);
+  state.counters["fuse_ms"] = fuse_ms / static_cast<double>(std::max<std::size_t>(frames, 1));
+  state.counters["stable_end"] = static_cast<double>(stable);
+  state.counters["unstable_end"] = static_cast<double>(map.size() - stable);
+  state.counters["surfels_max"] = static_cast<double>(max_size);
+  state.counters["max_surfels"] = static_cast<double>(cfg.max_surfels);
+  state.counters["evicted"] = static_cast<double>(evicted);
+  state.counters["evicted_current"] = static_cast<double>(evicted_current);
+}
+BENCHMARK(BM_LivingRoomMemory)->Arg(0)->Arg(150'000)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 /// `n` discs of 8 mm on the walls, floor and ceiling of a 6 × 2.7 × 5 m room (about 1 cm apart at
 /// 1 M), facing inwards.

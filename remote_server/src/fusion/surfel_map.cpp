@@ -704,12 +704,12 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   for (const std::uint32_t i : touched)
     if (!dead_[i]) feed_check(i);
   remove_listed(dead_list);
-  evict_to_cap(st);
+  evict_to_cap(st, now);
   st.clean_ms = ms_since(t0);
   return st;
 }
 
-void SurfelMap::evict_to_cap(FuseStats& stats) {
+void SurfelMap::evict_to_cap(FuseStats& stats, std::int64_t now_ns) {
   if (surfels_.size() <= config_.max_surfels) return;
   const std::size_t excess = surfels_.size() - config_.max_surfels;
   const float thr = static_cast<float>(config_.confidence_threshold);
@@ -725,6 +725,7 @@ void SurfelMap::evict_to_cap(FuseStats& stats) {
   std::nth_element(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(excess), order.end(),
                    [&](std::uint32_t a, std::uint32_t b) { return before(surfels_[a], surfels_[b]); });
   order.resize(excess);
+  for (const std::uint32_t i : order) stats.evicted_current += surfels_[i].update_time_ns == now_ns;
   remove_listed(order);
   stats.evicted += excess;
 }

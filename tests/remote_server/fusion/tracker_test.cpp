@@ -10,9 +10,12 @@
 #include "fovea/server/capture/synthetic.hpp"
 #include "fovea/server/fusion/fusion_map_source.hpp"
 #include "fovea_test_data.hpp"
+#include "scene_distance.hpp"
 
 namespace fovea::server::fusion {
 namespace {
+
+using test::distance_to_scene;
 
 double angle_deg(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
   return Eigen::AngleAxisd((a.inverse() * b).linear()).angle() * 180.0 / 3.14159265358979;
@@ -75,6 +78,84 @@ TEST(Tracker, AteOfAKnownRigidOffsetIsZeroAndOfNoiseIsItsSize) {
   EXPECT_NEAR(ate_rmse(moved, truth), 0.0, 1e-9);
   EXPECT_NEAR(ate_rmse(noisy, truth), 0.01, 1e-3);
   EXPECT_THROW(ate_rmse({truth[0]}, {truth[0]}), std::invalid_argument);
+}
+
+/// Every `every`-th frame of another source (a camera whose frames the fusion thread skips).
+class EveryNth final : public capture::FrameSource {
+ public:
+  EveryNth(capture::FrameSource& inner, int every) : inner_(inner), every_(every) {}
+  bool read(capture::Frame& out) override {
+    for (int i = 0; i < every_ - 1; ++i)
+      if (!inner_.read(out)) return false;
+    return inner_.read(out);
+  }
+  void rewind() override { inner_.rewind(); }
+  capture::SourceInfo info() const override { return inner_.info(); }
+
+ private:
+  capture::FrameSource& inner_;
+  int every_;
+};
+
+/// Fuses `source` once with ICP tracking (fuse_source) and returns the ATE RMSE of the estimated
+/// trajectory against the source's ground truth, in metres; `lost_frames` counts the frames that
+/// were not tracked.
+double icp_ate(capture::FrameSource& source, SurfelMap& map, std::size_t* frames = nullptr) {
+  FusionConfig fc = map.config();
+  fc.track = "icp";
+  const auto poses = fuse_source(source, map, fc);
+  source.rewind();
+  std::vector<Eigen::Isometry3d> est, truth;
+  capture::Frame f;
+  for (const auto& p : poses) {
+    EXPECT_TRUE(source.read(f));
+    est.push_back(p.T_world_camera);
+    truth.push_back(*f.T_world_camera);
+  }
+  if (frames) *frames = est.size();
+  return ate_rmse(est, truth);
+}
+
+TEST(Tracker, RedkitchenEveryThirdFrameWithinThreeCentimetresAte) {
+  // A fusion thread that falls behind takes every 3rd frame of a 30 Hz camera: three times the
+  // motion between the frames it tracks.
+  FOVEA_REQUIRE_DATA_FILE(dir, "redkitchen/frame-000000.pose.txt");
+  capture::SourceConfig sc;
+  sc.type = "frames";
+  sc.path = fovea::test::data_dir() + "/redkitchen";
+  sc.realtime = false;
+  auto source = capture::make_source(sc);
+  EveryNth third(*source, 3);
+  SurfelMap map;
+  std::size_t n = 0;
+  const double ate = icp_ate(third, map, &n);
+  std::printf("redkitchen, every 3rd frame: ATE RMSE %.2f mm over %zu frames\n", ate * 1000, n);
+  RecordProperty("ate_rmse_mm", std::to_string(ate * 1000));
+  EXPECT_EQ(n, 33u);
+  EXPECT_LE(ate, 0.03);
+}
+
+TEST(Tracker, SyntheticLivingRoomWithKinectNoiseTracksWithinOneCentimetreAte) {
+  // ICP, not ground truth, on the Kinect noise model: the trajectory and the map it builds.
+  capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  o.frames = 60;  // 2 s of the camera path
+  capture::synth::SyntheticSource source(o);
+  SurfelMap map;
+  std::size_t n = 0;
+  const double ate = icp_ate(source, map, &n);
+  ASSERT_EQ(n, 60u);
+  const Cloud stable = map.to_cloud(true);
+  ASSERT_GT(stable.size(), 20'000u);
+  double sum = 0;
+  for (const Point& p : stable) sum += distance_to_scene(source.scene(), Eigen::Vector3d(p.x, p.y, p.z));
+  const double mean = sum / static_cast<double>(stable.size());
+  std::printf("living room, ICP: ATE RMSE %.2f mm over %zu frames; %zu stable surfels, %.2f mm mean from the true surfaces\n",
+              ate * 1000, n, stable.size(), mean * 1000);
+  RecordProperty("ate_rmse_mm", std::to_string(ate * 1000));
+  RecordProperty("mean_distance_mm", std::to_string(mean * 1000));
+  EXPECT_LE(ate, 0.01);
+  EXPECT_LE(mean, 0.005);
 }
 
 TEST(Tracker, RedkitchenTrajectoryWithinThreeCentimetresAte) {

@@ -120,6 +120,7 @@ FusionConfig load_fusion_config(const std::string& path);
 struct FuseStats {
   std::size_t measurements = 0, associated = 0, added = 0, redundant = 0;
   std::size_t merged = 0, removed_unstable = 0, removed_free_space = 0, evicted = 0;
+  std::size_t evicted_current = 0;  ///< of the evicted: updated or added by this frame (what the camera sees)
   double measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0, clean_ms = 0;
   double total_ms() const { return measure_ms + index_ms + associate_ms + update_ms + clean_ms; }
 };
@@ -206,7 +207,7 @@ class SurfelMap {
                std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns) const;
   /// Removes the surfels listed (each once) in O(listed); the feed hears of the reported ones.
   void remove_listed(std::vector<std::uint32_t>& list);
-  void evict_to_cap(FuseStats& stats);
+  void evict_to_cap(FuseStats& stats, std::int64_t now_ns);
   /// Feed bookkeeping (see take_stable_changes).
   struct Reported {
     Disc disc{Eigen::Vector3f::Zero(), Eigen::Vector3f::UnitZ(), 0.f};  ///< as last put into the feed
