@@ -52,7 +52,8 @@ void BM_Fusion(benchmark::State& state, bool icp) {
   std::size_t i = 0;
   Eigen::Isometry3d pose = *frames[0].T_world_camera;
   double measure = 0, index = 0, associate = 0, update = 0, clean = 0, track = 0, feed_ms = 0;
-  std::size_t surfels = 0, stable = 0, feed = 0;
+  std::size_t surfels = 0, stable = 0, feed = 0, lost = 0, icp_iterations = 0;
+  std::vector<Eigen::Isometry3d> estimate, truth;  // of the last pass over the frames
   for (auto _ : state) {
     if (i == frames.size()) {  // start again with an empty map
       i = 0;
@@ -66,10 +67,13 @@ void BM_Fusion(benchmark::State& state, bool icp) {
       const auto r = tracker.track(m, map, pose);
       track += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       if (!r.lost) pose = r.T_world_camera;
+      lost += r.lost, icp_iterations += static_cast<std::size_t>(r.iterations);
     } else if (!icp) {
       pose = *f.T_world_camera;
     }
     const auto st = map.fuse(m, pose);
+    if (i == 0) estimate.clear(), truth.clear();
+    estimate.push_back(pose), truth.push_back(*f.T_world_camera);
     measure += st.measure_ms, index += st.index_ms, associate += st.associate_ms, update += st.update_ms,
         clean += st.clean_ms;
     const auto t1 = std::chrono::steady_clock::now();
@@ -87,6 +91,11 @@ void BM_Fusion(benchmark::State& state, bool icp) {
   state.counters["update_ms"] = update / n;
   state.counters["clean_ms"] = clean / n;
   state.counters["track_ms"] = track / n;
+  if (icp) {
+    state.counters["icp_iterations"] = static_cast<double>(icp_iterations) / n;
+    state.counters["lost"] = static_cast<double>(lost);
+    if (estimate.size() >= 3) state.counters["ate_mm"] = 1000 * fus::ate_rmse(estimate, truth);
+  }
   state.counters["surfels"] = static_cast<double>(surfels) / n;
   state.counters["feed_changes"] = static_cast<double>(feed) / n;
   state.counters["feed_ms"] = feed_ms / n;

@@ -33,6 +33,9 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 std::uint32_t cell_id(std::uint64_t c) { return static_cast<std::uint32_t>(c); }
 float cell_z(std::uint64_t c) { return std::bit_cast<float>(static_cast<std::uint32_t>(c >> 32)); }
 
+/// A block entry's copy of the fields the gates read.
+SurfelMap::HotSurfel hot_of(const Surfel& s) { return {s.position, s.radius_m, s.normal, s.confidence}; }
+
 /// Intrinsics of a map at 1/s of the frame's resolution (pixel centres at integers).
 capture::Intrinsics scaled(const capture::Intrinsics& k, int s) {
   capture::Intrinsics m = k;
@@ -254,10 +257,10 @@ void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isomet
       }
       const Eigen::Vector3f p = R * s.position + t;
       if (!(p.z() > 0.05f)) continue;
-      if ((R * s.normal).dot(p) > 0) continue;  // back-facing
       const float inv = 1.f / p.z();
       const float fu = fxs * p.x() * inv + cxs, fv = fys * p.y() * inv + cys;
       if (!(fu >= 0.f && fu < Wc && fv >= 0.f && fv < Hc)) continue;
+      if ((R * s.normal).dot(p) > 0) continue;  // back-facing
       const int cu = static_cast<int>(fu), cv = static_cast<int>(fv);
       const std::size_t cell =
           ((static_cast<std::size_t>(cv / S) * static_cast<std::size_t>(Wb) + static_cast<std::size_t>(cu / S)) * S2) +
@@ -437,6 +440,8 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   for (const std::uint32_t i : dead_list) dead_[i] = 1;
   std::vector<std::uint64_t>& blocks = block_cells_;
   blocks.resize(P * kBlock);
+  std::vector<HotSurfel>& hot = block_hot_;
+  hot.resize(P * kBlock);
   parallel_for(T, P, [&](std::size_t b, std::size_t e) {
     for (std::size_t p = b; p < e; ++p) {
       std::uint64_t* out = &blocks[p * kBlock];
@@ -452,6 +457,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         }
         out[q] = v;
       }
+      for (int j = 0; j < kBlock && out[j] != kNoCell; ++j) hot[p * kBlock + static_cast<std::size_t>(j)] = hot_of(surfels_[cell_id(out[j])]);
     }
   }, 4096);
   st.index_ms = ms_since(t0);
@@ -462,10 +468,11 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   const float assoc_d = static_cast<float>(config_.association_distance_m);
   match_.assign(P, -2);  // −2 none or redundant, −1 new surfel, ≥ 0 the associated surfel
   claim_.resize(surfels_.size(), 0);
-  // Across-distance² of the surfel of cell c to the measurement at pix when it passes the gates,
-  // else −1.
-  auto gate = [&](std::size_t pix, const Eigen::Vector3f& vw, const Eigen::Vector3f& nw, std::uint64_t c) -> float {
-    const Surfel& s = surfels_[cell_id(c)];
+  entry_.assign(P, -1);
+  // Across-distance² of the surfel of block entry e to the measurement at pix when it passes the
+  // gates, else −1.
+  auto gate = [&](std::size_t pix, const Eigen::Vector3f& vw, const Eigen::Vector3f& nw, std::size_t e) -> float {
+    const HotSurfel& s = hot[e];
     if (s.normal.dot(nw) < cos_assoc) return -1.f;
     const Eigen::Vector3f d = vw - s.position;
     const float along = std::abs(d.dot(s.normal));
@@ -482,17 +489,20 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       const Eigen::Vector3f vw = T_wc * m.vertex[pix];
       const Eigen::Vector3f nw = R_wc * m.normal[pix];
       std::int32_t best = -3;  // −3: try the neighbours in pass 2
+      std::int32_t best_e = -1;
       float best_dist = std::numeric_limits<float>::infinity(), best_conf = -1;
       for (int j = 0; j < kBlock; ++j) {
-        const std::uint64_t c = blocks[pix * kBlock + static_cast<std::size_t>(j)];
+        const std::size_t e = pix * kBlock + static_cast<std::size_t>(j);
+        const std::uint64_t c = blocks[e];
         if (c == kNoCell) break;
-        const float dist = gate(pix, vw, nw, c);
+        const float dist = gate(pix, vw, nw, e);
         if (dist < 0) continue;
-        const float conf = surfels_[cell_id(c)].confidence;
+        const float conf = hot[e].confidence;
         if (dist < best_dist || (dist == best_dist && conf > best_conf))
-          best = static_cast<std::int32_t>(cell_id(c)), best_dist = dist, best_conf = conf;
+          best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist, best_conf = conf;
       }
       match_[pix] = best;
+      entry_[pix] = best_e;
       if (best >= 0) claim_[static_cast<std::size_t>(best)] = 1;
     }
   }, 4096);
@@ -507,7 +517,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         const Eigen::Vector3f vw = T_wc * m.vertex[pix];
         const Eigen::Vector3f nw = R_wc * m.normal[pix];
         const float foot2 = 0.5f * m.radius[pix] * m.radius[pix];
-        std::int32_t best = -1;
+        std::int32_t best = -1, best_e = -1;
         float best_dist = std::numeric_limits<float>::infinity();
         bool covered = false;
         for (int dv = -1; dv <= 1; ++dv)
@@ -516,17 +526,19 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
             if ((du == 0 && dv == 0) || uu < 0 || vv < 0 || uu >= W || vv >= H) continue;
             const std::size_t q = pix_of(uu, vv);
             for (int j = 0; j < kBlock; ++j) {
-              const std::uint64_t c = blocks[q * kBlock + static_cast<std::size_t>(j)];
+              const std::size_t e = q * kBlock + static_cast<std::size_t>(j);
+              const std::uint64_t c = blocks[e];
               if (c == kNoCell) break;
-              const float dist = gate(pix, vw, nw, c);
+              const float dist = gate(pix, vw, nw, e);
               if (dist < 0) continue;
               covered = covered || dist <= foot2;
               if (dist < best_dist && std::atomic_ref<std::uint8_t>(claim_[cell_id(c)]).load(std::memory_order_relaxed) == 0)
-                best = static_cast<std::int32_t>(cell_id(c)), best_dist = dist;
+                best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist;
             }
           }
         if (best >= 0 && std::atomic_ref<std::uint8_t>(claim_[static_cast<std::size_t>(best)]).exchange(1) == 0) {
           match_[pix] = best;
+          entry_[pix] = best_e;
           continue;
         }
         match_[pix] = covered ? -2 : -1;
@@ -560,6 +572,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       s.radius_m = (c * s.radius_m + a * m.radius[pix]) / w;
       s.confidence = w;
       s.update_time_ns = now;
+      hot[static_cast<std::size_t>(entry_[pix])] = hot_of(s);
       touched.push_back(static_cast<std::uint32_t>(id));
       claim_[static_cast<std::size_t>(id)] = 0;
       ++cnt[1];
@@ -589,13 +602,18 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   t0 = Clock::now();
   const float cos_merge = static_cast<float>(std::cos(config_.merge_normal_deg * kPi / 180.0));
   const float merge_f = static_cast<float>(config_.merge_distance_factor);
-  auto try_merge = [&](std::uint32_t a, std::uint32_t b) -> bool {  // true when a was merged away
+  // The gates on the block entries' copies (in step with the surfels: updates and merges write
+  // them back), the merge itself on the surfels. True when the surfel of entry ea was merged away.
+  auto try_merge = [&](std::size_t ea, std::size_t eb) -> bool {
+    const std::uint32_t a = cell_id(blocks[ea]), b = cell_id(blocks[eb]);
     if (a == b || dead_[b]) return false;
+    const HotSurfel& ha = hot[ea];
+    const HotSurfel& hb = hot[eb];
+    const float lim = merge_f * std::min(ha.radius_m, hb.radius_m);
+    if ((ha.position - hb.position).squaredNorm() > lim * lim) return false;
+    if (ha.normal.dot(hb.normal) < cos_merge) return false;
     Surfel& sa = surfels_[a];
     Surfel& sb = surfels_[b];
-    const float lim = merge_f * std::min(sa.radius_m, sb.radius_m);
-    if ((sa.position - sb.position).squaredNorm() > lim * lim) return false;
-    if (sa.normal.dot(sb.normal) < cos_merge) return false;
     Surfel& keep = sa.confidence >= sb.confidence ? sa : sb;
     Surfel& drop = sa.confidence >= sb.confidence ? sb : sa;
     const float w = keep.confidence + drop.confidence;
@@ -610,6 +628,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     dead_[di] = 1;
     dead_list.push_back(di);
     touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
+    hot[&keep == &sa ? ea : eb] = hot_of(keep);
     ++st.merged;
     return &drop == &sa;
   };
@@ -617,15 +636,15 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     for (int u = 0; u < W; ++u) {
       const std::size_t pix = pix_of(u, v);
       for (int j = 0; j < kBlock; ++j) {
-        const std::uint64_t ca = blocks[pix * kBlock + static_cast<std::size_t>(j)];
+        const std::size_t ea = pix * kBlock + static_cast<std::size_t>(j);
+        const std::uint64_t ca = blocks[ea];
         if (ca == kNoCell) break;
-        const std::uint32_t a = cell_id(ca);
-        if (dead_[a]) continue;
+        if (dead_[cell_id(ca)]) continue;
         bool gone = false;
         for (int k2 = j + 1; k2 < kBlock && !gone; ++k2) {  // the same block
-          const std::uint64_t cb = blocks[pix * kBlock + static_cast<std::size_t>(k2)];
-          if (cb == kNoCell) break;
-          gone = try_merge(a, cell_id(cb));
+          const std::size_t eb = pix * kBlock + static_cast<std::size_t>(k2);
+          if (blocks[eb] == kNoCell) break;
+          gone = try_merge(ea, eb);
         }
         // Right, below-left, below, below-right blocks (each pair of blocks once).
         const int nb[4][2] = {{1, 0}, {-1, 1}, {0, 1}, {1, 1}};
@@ -634,9 +653,9 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
           if (uu < 0 || uu >= W || vv >= H) continue;
           const std::size_t qp = pix_of(uu, vv);
           for (int k2 = 0; k2 < kBlock && !gone; ++k2) {
-            const std::uint64_t cb = blocks[qp * kBlock + static_cast<std::size_t>(k2)];
-            if (cb == kNoCell) break;
-            gone = try_merge(a, cell_id(cb));
+            const std::size_t eb = qp * kBlock + static_cast<std::size_t>(k2);
+            if (blocks[eb] == kNoCell) break;
+            gone = try_merge(ea, eb);
           }
         }
       }
@@ -681,23 +700,25 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   view_.normal.resize(P);
   parallel_for(T, P, [&](std::size_t b, std::size_t e) {
     for (std::size_t pix = b; pix < e; ++pix) {
-      std::int64_t id = match_[pix];
-      if (id < 0 || dead_[static_cast<std::size_t>(id)]) {
-        id = -1;
-        for (int j = 0; j < kBlock; ++j) {
-          const std::uint64_t c = blocks[pix * kBlock + static_cast<std::size_t>(j)];
-          if (c == kNoCell) break;
-          if (!dead_[cell_id(c)]) {
-            id = cell_id(c);
-            break;
-          }
+      const std::int32_t id = match_[pix];
+      if (id >= 0 && !dead_[static_cast<std::size_t>(id)]) {
+        if (entry_[pix] >= 0) {  // associated: its block entry is up to date
+          const HotSurfel& h = hot[static_cast<std::size_t>(entry_[pix])];
+          view_.vertex[pix] = h.position, view_.normal[pix] = h.normal;
+        } else {  // new
+          view_.vertex[pix] = surfels_[static_cast<std::size_t>(id)].position;
+          view_.normal[pix] = surfels_[static_cast<std::size_t>(id)].normal;
         }
+        continue;
       }
-      if (id < 0) {
-        view_.vertex[pix] = view_.normal[pix] = Eigen::Vector3f::Zero();
-      } else {
-        view_.vertex[pix] = surfels_[static_cast<std::size_t>(id)].position;
-        view_.normal[pix] = surfels_[static_cast<std::size_t>(id)].normal;
+      view_.vertex[pix] = view_.normal[pix] = Eigen::Vector3f::Zero();
+      for (int j = 0; j < kBlock; ++j) {
+        const std::size_t e = pix * kBlock + static_cast<std::size_t>(j);
+        if (blocks[e] == kNoCell) break;
+        if (!dead_[cell_id(blocks[e])]) {
+          view_.vertex[pix] = hot[e].position, view_.normal[pix] = hot[e].normal;
+          break;
+        }
       }
     }
   }, 4096);

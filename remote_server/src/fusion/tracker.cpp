@@ -121,7 +121,10 @@ TrackResult Tracker::track(const MeasurementMaps& m, const SurfelMap& map, const
       const Eigen::Matrix<double, 6, 1> x = total.A.ldlt().solve(total.b);
       if (!x.allFinite()) break;
       T = twist_to_pose(x) * T;
-      if (x.norm() < 1e-6) break;
+      ++res.iterations;
+      // Converged at this level: the step is below a micrometre-scale motion (rotation in radians
+      // times a metre, translation in metres).
+      if (x.norm() < config_.converged_step) break;
     }
   }
   res.T_world_camera = T;

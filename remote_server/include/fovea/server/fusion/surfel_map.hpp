@@ -199,6 +199,17 @@ class SurfelMap {
   /// extension, std::runtime_error when the file cannot be written.
   void save(const std::string& path, bool stable_only = true) const;
 
+ public:
+  /// The fields the association and merge gates read, copied per block entry of the index map once
+  /// a frame (32 bytes, contiguous per measurement pixel: the hot loops stream through them instead
+  /// of visiting the surfels).
+  struct HotSurfel {
+    Eigen::Vector3f position;
+    float radius_m;
+    Eigen::Vector3f normal;
+    float confidence;
+  };
+
  private:
   /// Projects the surfels onto `cells` (S² cells per pixel of k, block-major: the S×S cells of a pixel
   /// are contiguous), each cell the nearest (camera z float bits << 32 | index), ~0 = none. With
@@ -236,7 +247,9 @@ class SurfelMap {
   std::vector<std::uint8_t> dead_, claim_;  ///< parallel to surfels_, all zero between frames
   std::vector<std::uint64_t> cells_;
   std::vector<std::uint64_t> block_cells_;  ///< per measurement pixel its nearest surfels (cells), nearest first
+  std::vector<HotSurfel> block_hot_;        ///< parallel to block_cells_: those surfels' gate fields
   std::vector<std::int32_t> match_;
+  std::vector<std::int32_t> entry_;         ///< per measurement pixel the block entry it updates, −1 = none
 };
 
 }  // namespace fovea::server::fusion

@@ -40,6 +40,7 @@ struct TrackerConfig {
   double max_rms_m = 0.02;                 ///< loss: RMS point-to-plane residual of the pairs
   double max_jump_m = 0.3, max_jump_deg = 30.0;  ///< loss: pose change from the previous frame
   std::string on_loss = "relocalize";      ///< "relocalize" | "reset"
+  double converged_step = 5e-4;            ///< a level ends when the step's twist norm is below this
   int threads = 2;
 };
 
@@ -50,6 +51,7 @@ struct TrackResult {
   int inliers = 0;          ///< pairs at the finest level
   double inlier_fraction = 0;  ///< pairs / vertices that found a model surfel
   double rms_m = 0;         ///< RMS point-to-plane residual, metres
+  int iterations = 0;       ///< Gauss–Newton steps taken over all levels
 };
 
 class Tracker {
