@@ -153,6 +153,7 @@ void BM_LiveCommit(benchmark::State& state) {
   live.commit(room.everything());
   state.counters["initial_ms"] = ms_since(t_initial);
   state.counters["blocks"] = static_cast<double>(live.last_commit().blocks);
+  double deltas_rebuilt = 0, delta_discs_rebuilt = 0, delta_discs = 0;
   double blocks_rebuilt = 0, discs_rebuilt = 0, validate = 0, apply = 0, build = 0, top = 0, worst = 0;
   for (auto _ : state) {
     const DiscChanges c = room.frame(changes, patch);
@@ -164,12 +165,18 @@ void BM_LiveCommit(benchmark::State& state) {
     const auto& st = live.last_commit();
     blocks_rebuilt += static_cast<double>(st.blocks_rebuilt);
     discs_rebuilt += static_cast<double>(st.discs_rebuilt);
+    deltas_rebuilt += static_cast<double>(st.deltas_rebuilt);
+    delta_discs_rebuilt += static_cast<double>(st.delta_discs_rebuilt);
+    delta_discs += static_cast<double>(st.delta_discs);
     validate += st.validate_ms, apply += st.apply_ms, build += st.blocks_ms, top += st.top_ms;
     worst = std::max(worst, ms);
   }
   const double n = static_cast<double>(state.iterations());
   state.counters["blocks_rebuilt"] = blocks_rebuilt / n;
   state.counters["discs_rebuilt"] = discs_rebuilt / n;
+  state.counters["deltas_rebuilt"] = deltas_rebuilt / n;
+  state.counters["delta_discs_rebuilt"] = delta_discs_rebuilt / n;
+  state.counters["delta_discs"] = delta_discs / n;
   state.counters["validate_ms"] = validate / n;
   state.counters["apply_ms"] = apply / n;
   state.counters["build_ms"] = build / n;

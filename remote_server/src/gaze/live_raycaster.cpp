@@ -48,6 +48,7 @@ constexpr std::uint64_t kTombKey = kEmptyKey - 1;
 constexpr std::uint32_t kNoBlock = std::numeric_limits<std::uint32_t>::max();  ///< disc not in the scene
 constexpr std::uint32_t kPending = kNoBlock - 1;  ///< new key, placed by the edit pass
 constexpr std::uint32_t kMark = 1u << 31;         ///< in Entry::slot: seen in this commit
+constexpr std::uint32_t kInDelta = 1u << 30;      ///< in Entry::slot and hit slots: the block's delta layer
 constexpr std::size_t kNone = std::numeric_limits<std::size_t>::max();
 
 /// key → (block, slot). Indices of entries stay valid until the next reserve() that rehashes
@@ -261,7 +262,7 @@ inline bool hit_disc(const float* v, const float* n, const Eigen::Vector3f& o, c
 /// cell's discs, and stops once the nearest hit so far lies before the current cell's exit.
 /// Returns the slot of the nearest disc hit in (tnear, tfar] (tfar updated), or −1.
 std::int64_t intersect_block(const BlockScene& b, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float tnear,
-                             float& tfar) {
+                             float& tfar, const std::uint64_t* mask = nullptr) {
   float t0 = tnear, t1 = tfar;
   for (int a = 0; a < 3; ++a) {
     const float inv = 1.f / d[a];  // ±inf on an axis the ray does not move along
@@ -295,6 +296,7 @@ std::int64_t intersect_block(const BlockScene& b, const Eigen::Vector3f& o, cons
     const std::size_t c = (static_cast<std::size_t>(cell[2]) * b.res[1] + cell[1]) * b.res[0] + cell[0];
     for (std::uint32_t k = b.start[c]; k < b.start[c + 1]; ++k) {
       const std::uint32_t i = b.items[k];
+      if (mask && (mask[i >> 6] >> (i & 63) & 1)) continue;  // no longer in the set
       if (hit_disc(&b.data.verts[4 * i], &b.data.normals[3 * i], o, d, tnear, tfar)) best = i;
     }
     const int a = t_next[0] < t_next[1] ? (t_next[0] < t_next[2] ? 0 : 2) : (t_next[1] < t_next[2] ? 1 : 2);
@@ -308,9 +310,24 @@ std::int64_t intersect_block(const BlockScene& b, const Eigen::Vector3f& o, cons
   return best;
 }
 
+/// A block as one view sees it (immutable): the base grid, the base slots that are no longer in
+/// the set (a bit mask, null when none), and a small delta grid of the discs added or changed since
+/// the base was built (null when none). A commit that touches a block copies only its mask and its
+/// delta; the base is rebuilt (the delta folded into it) once the delta outgrows its share.
+struct BlockView {
+  std::shared_ptr<const BlockScene> base, delta;
+  std::shared_ptr<const std::vector<std::uint64_t>> mask;
+  Eigen::Vector3f lo, hi;  ///< bounds of base and delta
+  std::size_t discs = 0;   ///< in the set
+  std::size_t masked = 0;  ///< base slots masked out
+};
+
 struct Block {
-  std::shared_ptr<const BlockScene> built;  ///< null while empty
-  BlockData edit;                           ///< its discs while a commit changes it
+  std::shared_ptr<const BlockView> built;  ///< null while empty
+  // While a commit changes it: its delta discs and its base mask, edited in copies.
+  BlockData delta;
+  std::vector<std::uint64_t> mask;
+  std::size_t masked = 0;
   bool editing = false;
 };
 
@@ -325,7 +342,7 @@ struct HitContext {
 class View final : public GazeCaster {
  public:
   std::shared_ptr<const Device> device;
-  std::vector<std::shared_ptr<const BlockScene>> blocks;  ///< index = primID in `top`
+  std::vector<std::shared_ptr<const BlockView>> blocks;  ///< index = primID in `top`
   ScenePtr top;
   std::size_t discs = 0;
 
@@ -333,8 +350,23 @@ class View final : public GazeCaster {
 
   static void bounds(const RTCBoundsFunctionArguments* args) {
     const auto* view = static_cast<const View*>(args->geometryUserPtr);
-    const BlockScene& b = *view->blocks[args->primID];
+    const BlockView& b = *view->blocks[args->primID];
     *args->bounds_o = RTCBounds{b.lo.x(), b.lo.y(), b.lo.z(), 0.f, b.hi.x(), b.hi.y(), b.hi.z(), 0.f};
+  }
+  /// The nearest disc of block b hit in (tnear, tfar] (tfar updated): its slot, kInDelta set when it
+  /// is in the delta layer; −1 when none.
+  static std::int64_t intersect(const BlockView& b, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float tnear,
+                                float& tfar) {
+    std::int64_t slot = -1;
+    if (b.base) slot = intersect_block(*b.base, o, d, tnear, tfar, b.mask ? b.mask->data() : nullptr);
+    if (b.delta) {
+      const std::int64_t in_delta = intersect_block(*b.delta, o, d, tnear, tfar);
+      if (in_delta >= 0) slot = in_delta | kInDelta;
+    }
+    return slot;
+  }
+  static const BlockData& data_of(const BlockView& b, std::int64_t slot) {
+    return (slot & kInDelta) ? b.delta->data : b.base->data;
   }
   static void intersect(const RTCIntersectFunctionNArguments* args) {
     if (args->N != 1 || !args->valid[0]) return;
@@ -342,14 +374,15 @@ class View final : public GazeCaster {
     auto* rh = reinterpret_cast<RTCRayHit*>(args->rayhit);
     const Eigen::Vector3f o(rh->ray.org_x, rh->ray.org_y, rh->ray.org_z), d(rh->ray.dir_x, rh->ray.dir_y, rh->ray.dir_z);
     float tfar = rh->ray.tfar;
-    const std::int64_t slot = intersect_block(*view->blocks[args->primID], o, d, rh->ray.tnear, tfar);
+    const BlockView& b = *view->blocks[args->primID];
+    const std::int64_t slot = intersect(b, o, d, rh->ray.tnear, tfar);
     if (slot < 0) return;
     rh->ray.tfar = tfar;
     rh->hit.geomID = args->geomID;
     rh->hit.primID = args->primID;
     rh->hit.instID[0] = args->context->instID[0];
     rh->hit.u = rh->hit.v = 0.f;
-    const float* n = &view->blocks[args->primID]->data.normals[3 * static_cast<std::size_t>(slot)];
+    const float* n = &data_of(b, slot).normals[3 * static_cast<std::size_t>(slot & ~std::int64_t{kInDelta})];
     rh->hit.Ng_x = n[0], rh->hit.Ng_y = n[1], rh->hit.Ng_z = n[2];
     auto* context = reinterpret_cast<HitContext*>(args->context);
     context->block = args->primID;
@@ -361,7 +394,7 @@ class View final : public GazeCaster {
     auto* ray = reinterpret_cast<RTCRay*>(args->ray);
     const Eigen::Vector3f o(ray->org_x, ray->org_y, ray->org_z), d(ray->dir_x, ray->dir_y, ray->dir_z);
     float tfar = ray->tfar;
-    if (intersect_block(*view->blocks[args->primID], o, d, ray->tnear, tfar) >= 0)
+    if (intersect(*view->blocks[args->primID], o, d, ray->tnear, tfar) >= 0)
       ray->tfar = -std::numeric_limits<float>::infinity();
   }
 
@@ -375,10 +408,23 @@ class View final : public GazeCaster {
     rtcInitIntersectContext(&context.embree);
     rtcIntersect1(top.get(), &context.embree, &*rh);
     if (rh->hit.geomID == RTC_INVALID_GEOMETRY_ID) return std::nullopt;
-    const std::uint64_t key = blocks[context.block]->data.keys[context.slot];
+    const BlockView& b = *blocks[context.block];
+    const std::uint64_t key = data_of(b, context.slot).keys[context.slot & ~kInDelta];
     const double t = rh->ray.tfar;
     return GazeHit{eye + t * unit, t, static_cast<std::uint32_t>(key), key};
   }
+};
+
+/// A delta holds a few dozen to a few hundred discs: its grid's cells are this many times larger
+/// than a base's (fewer cells to clear and count than discs; measured in raycaster_bench).
+constexpr float kDeltaCoarsening = 4.f;
+
+/// One changed block's grid build in a commit.
+struct BuildWork {
+  std::uint32_t block = 0;
+  BlockData base, delta;  ///< what to build: a folded base, or the delta
+  bool fold = false;
+  std::shared_ptr<const BlockScene> built_base, built_delta;
 };
 
 }  // namespace
@@ -394,7 +440,8 @@ struct LiveRaycaster::Impl {
 
   // Per-commit scratch (kept to reuse its memory).
   std::vector<std::size_t> removed_at, upserted_at;
-  std::vector<std::uint32_t> dirty, to_build;
+  std::vector<std::uint32_t> dirty;
+  std::vector<BuildWork> work;
   std::uint64_t last_cell = kEmptyKey;
   std::uint32_t last_cell_block = kNoBlock;
 
@@ -417,17 +464,69 @@ struct LiveRaycaster::Impl {
     return last_cell_block = it->second;
   }
 
-  BlockData& edit(std::uint32_t b) {
+  /// Block b, ready for edits in this commit (its delta and mask copied once).
+  Block& edit(std::uint32_t b) {
     Block& block = blocks[b];
     if (!block.editing) {
       block.editing = true;
-      if (block.built) block.edit = block.built->data;
+      const BlockView* v = block.built.get();
+      if (v && v->delta) block.delta = v->delta->data;
+      if (v && v->mask) block.mask = *v->mask;
+      else block.mask.assign(v && v->base ? (v->base->data.slots() + 63) / 64 : 0, 0);
+      block.masked = v ? v->masked : 0;
       dirty.push_back(b);
     }
-    return block.edit;
+    return block;
   }
 
-  void remove_slot(std::uint32_t b, std::uint32_t slot) { edit(b).remove(slot); }
+  /// Takes the disc at `code` (a base slot, or a delta slot with kInDelta) out of block b.
+  void remove_slot(std::uint32_t b, std::uint32_t code) {
+    Block& block = edit(b);
+    if (code & kInDelta) {
+      block.delta.remove(code & ~kInDelta);
+    } else {
+      block.mask[code >> 6] |= std::uint64_t{1} << (code & 63);
+      ++block.masked;
+    }
+  }
+  /// Adds a disc to block b's delta; returns its code.
+  std::uint32_t add_disc(std::uint32_t b, std::uint64_t key, const Disc& d) {
+    return edit(b).delta.append(key, d) | kInDelta;
+  }
+  /// A disc that stays in block b changes: in place in the delta, else out of the base into the delta.
+  std::uint32_t change_disc(std::uint32_t b, std::uint32_t code, std::uint64_t key, const Disc& d) {
+    if (code & kInDelta) {
+      edit(b).delta.set(code & ~kInDelta, key, d);
+      return code;
+    }
+    remove_slot(b, code);
+    return add_disc(b, key, d);
+  }
+
+  /// The discs of block b's base and delta as one base (masked slots become holes, delta discs
+  /// fill them or are appended; the moved discs' table entries follow them).
+  BlockData fold(Block& block) {
+    BlockData data;
+    const BlockView* v = block.built.get();
+    if (v && v->base) {
+      data = v->base->data;
+      for (std::size_t w = 0; w < block.mask.size(); ++w)
+        for (std::uint64_t bits = block.mask[w]; bits; bits &= bits - 1) {
+          const std::size_t slot = 64 * w + static_cast<std::size_t>(std::countr_zero(bits));
+          data.remove(slot);
+        }
+    }
+    for (std::size_t i = 0; i < block.delta.slots(); ++i) {
+      const std::uint64_t key = block.delta.keys[i];
+      if (key == kEmptyKey) continue;
+      const float* vt = &block.delta.verts[4 * i];
+      const float* n = &block.delta.normals[3 * i];
+      const Disc d{Eigen::Vector3f(vt[0], vt[1], vt[2]), Eigen::Vector3f(n[0], n[1], n[2]), vt[3]};
+      table.at(table.find(key)).slot = data.append(key, d);
+    }
+    pack(data);
+    return data;
+  }
 
   /// A block that is more holes than discs is packed before it is built (the moved discs' table
   /// entries follow them).
@@ -515,15 +614,14 @@ struct LiveRaycaster::Impl {
       KeyTable::Entry& e = table.at(at);
       const std::uint32_t block = e.block, slot = e.slot & ~kMark;
       if (block == target && target != kNoBlock) {
-        edit(target).set(slot, key, disc);
-        e.slot = slot;
+        e.slot = change_disc(target, slot, key, disc);
         continue;
       }
       if (block != kNoBlock && block != kPending) remove_slot(block, slot);
       if (target == kNoBlock) {
         e.block = kNoBlock, e.slot = 0;
       } else {
-        e.slot = edit(target).append(key, disc);
+        e.slot = add_disc(target, key, disc);
         e.block = target;
       }
     }
@@ -536,7 +634,7 @@ struct LiveRaycaster::Impl {
     for (const Block& b : blocks) {
       if (!b.built) continue;
       v->blocks.push_back(b.built);
-      v->discs += b.built->data.size();
+      v->discs += b.built->discs;
     }
     v->top.reset(rtcNewScene(d));
     check(d, "rtcNewScene");
@@ -564,6 +662,8 @@ LiveRaycaster::LiveRaycaster(LiveRaycasterConfig config) : impl_(std::make_uniqu
   if (config.cells_per_block < 1 || config.cells_per_block > 64)
     throw std::invalid_argument("LiveRaycaster: cells_per_block must be in 1..64");
   if (config.threads < 1 || config.threads > 2) throw std::invalid_argument("LiveRaycaster: threads must be 1 or 2");
+  if (!(std::isfinite(config.delta_fraction) && config.delta_fraction >= 0.f))
+    throw std::invalid_argument("LiveRaycaster: delta_fraction must be finite and >= 0");
   impl_->config = config;
   auto device = std::make_shared<Device>();
   device->handle = embree::new_device();
@@ -590,43 +690,81 @@ std::shared_ptr<const GazeCaster> LiveRaycaster::commit(const DiscChanges& chang
   m.dirty.clear();
   m.apply(changes);
   const auto t1 = Clock::now();
-  // Regrid the changed blocks; with enough discs, a second thread takes every other block (the
-  // grids are independent; packing, which updates the key table, stays on this thread).
-  std::vector<std::uint32_t>& work = m.to_build;
+  // Per changed block: fold its delta into a new base once the delta outgrows its share, else
+  // build only a new delta grid (and keep the base, with an updated mask). The folds' key-table
+  // updates run here; the grids are independent, and with enough discs a second thread takes every
+  // other one.
+  std::vector<BuildWork>& work = m.work;
   work.clear();
+  std::size_t discs_to_build = 0;
   for (std::uint32_t b : m.dirty) {
     Block& block = m.blocks[b];
     block.editing = false;
-    if (block.edit.size() == 0) {
+    const BlockView* v = block.built.get();
+    const std::size_t base_slots = v && v->base ? v->base->data.slots() - v->base->data.holes.size() : 0;
+    const std::size_t base_live = base_slots - block.masked;
+    const std::size_t delta_live = block.delta.size();
+    if (base_live + delta_live == 0) {
       block.built.reset();
-      block.edit = {};
+      block.delta = {}, block.mask = {}, block.masked = 0;
       continue;
     }
-    m.pack(block.edit);
-    st.discs_rebuilt += block.edit.size();
-    ++st.blocks_rebuilt;
-    work.push_back(b);
+    BuildWork w;
+    w.block = b;
+    w.fold = delta_live > m.config.delta_min + static_cast<std::size_t>(m.config.delta_fraction * static_cast<float>(base_live)) ||
+             block.masked > base_live;
+    if (w.fold) {
+      w.base = m.fold(block);
+      discs_to_build += w.base.size();
+      ++st.blocks_rebuilt, st.discs_rebuilt += w.base.size();
+    } else {
+      w.delta = std::move(block.delta);
+      discs_to_build += w.delta.size();
+      ++st.deltas_rebuilt, st.delta_discs_rebuilt += w.delta.size();
+    }
+    block.delta = {};
+    work.push_back(std::move(w));
   }
   const float cell_m = m.config.block_size_m / static_cast<float>(m.config.cells_per_block);
   auto build_every = [&](std::size_t first, std::size_t stride) {
     for (std::size_t i = first; i < work.size(); i += stride) {
-      Block& block = m.blocks[work[i]];
-      block.built = build_grid(std::move(block.edit), cell_m);
-      block.edit = {};
+      BuildWork& w = work[i];
+      if (w.fold) w.built_base = build_grid(std::move(w.base), cell_m);
+      else if (w.delta.size() > 0) w.built_delta = build_grid(std::move(w.delta), kDeltaCoarsening * cell_m);
     }
   };
-  if (m.config.threads > 1 && st.discs_rebuilt >= 20'000 && work.size() > 1) {
+  if (m.config.threads > 1 && discs_to_build >= 20'000 && work.size() > 1) {
     std::thread helper(build_every, 1, 2);
     build_every(0, 2);
     helper.join();
   } else {
     build_every(0, 1);
   }
+  for (BuildWork& w : work) {
+    Block& block = m.blocks[w.block];
+    auto v = std::make_shared<BlockView>();
+    if (w.fold) {
+      v->base = std::move(w.built_base);
+      v->discs = v->base->data.size();
+    } else {
+      v->base = block.built ? block.built->base : nullptr;
+      v->delta = std::move(w.built_delta);
+      v->masked = block.masked;
+      if (block.masked > 0) v->mask = std::make_shared<const std::vector<std::uint64_t>>(std::move(block.mask));
+      v->discs = (v->base ? v->base->data.size() : 0) - block.masked + (v->delta ? v->delta->data.size() : 0);
+    }
+    const BlockScene* first = v->base ? v->base.get() : v->delta.get();
+    v->lo = first->lo, v->hi = first->hi;
+    if (v->base && v->delta) v->lo = v->lo.cwiseMin(v->delta->lo), v->hi = v->hi.cwiseMax(v->delta->hi);
+    block.built = std::move(v);
+    block.mask = {}, block.masked = 0;
+  }
   const auto t2 = Clock::now();
   m.publish();
   const auto t3 = Clock::now();
   st.blocks = m.view->blocks.size();
   st.discs = m.view->discs;
+  for (const auto& b : m.view->blocks) st.delta_discs += b->delta ? b->delta->data.size() : 0;
   st.validate_ms = ms_between(t0, t_valid);
   st.apply_ms = ms_between(t_valid, t1);
   st.blocks_ms = ms_between(t1, t2);

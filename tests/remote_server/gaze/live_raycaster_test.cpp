@@ -82,7 +82,7 @@ TEST(LiveRaycaster, MovedDiscIsHitWhereItMovedWithinAndAcrossBlocks) {
   ASSERT_TRUE(before->cast({0.15, 0.2, 0}, kUp));
   // Within the same cell: refreshed in place.
   auto view = live.commit(upsert(7, facing_down(0.3f, 0.2f, 3.4f)));
-  EXPECT_EQ(live.last_commit().blocks_rebuilt, 1u);
+  EXPECT_EQ(live.last_commit().blocks_rebuilt + live.last_commit().deltas_rebuilt, 1u);
   EXPECT_FALSE(view->cast({0.15, 0.2, 0}, kUp));  // 0.15 m from the new centre, radius 0.1
   auto hit = view->cast({0.3, 0.2, 0}, kUp);
   ASSERT_TRUE(hit);
@@ -258,7 +258,12 @@ Disc random_disc(std::mt19937& rng) {
 
 /// Commits random changes (scattered and clustered: new discs, moves by up to 2 cm and across the
 /// room, removals) and compares each view with a from-scratch build of the same set on random rays.
-void check_against_full_rebuild(const LiveRaycasterConfig& config) {
+/// Sums the commits' base rebuilds (folds) and delta-grid builds into *folds and *deltas.
+void check_against_full_rebuild(const LiveRaycasterConfig& config, std::size_t* folds = nullptr,
+                                std::size_t* deltas = nullptr) {
+  std::size_t folds_sum = 0, deltas_sum = 0;
+  if (!folds) folds = &folds_sum;
+  if (!deltas) deltas = &deltas_sum;
   std::mt19937 rng(42);
   std::mt19937_64 keys(7);
   LiveRaycaster live(config);
@@ -291,13 +296,16 @@ void check_against_full_rebuild(const LiveRaycasterConfig& config) {
       }
     }
     const auto view = live.commit(c);
+    *folds += live.last_commit().blocks_rebuilt, *deltas += live.last_commit().deltas_rebuilt;
+    EXPECT_LE(live.last_commit().delta_discs, live.last_commit().discs);
     for (std::uint64_t k : c.removed) set.erase(k);
     for (const auto& [k, d] : c.upserted) set[k] = d;
     in_set.clear();
     std::vector<Disc> discs;
     for (const auto& [k, d] : set) in_set.push_back(k), discs.push_back(d);
-    ASSERT_EQ(view->size(), set.size());
-    ASSERT_EQ(live.keys(), set.size());
+    EXPECT_EQ(view->size(), set.size());
+    EXPECT_EQ(live.keys(), set.size());
+    if (::testing::Test::HasFailure()) return;
     GazeRaycaster full;
     full.build(discs);
 
@@ -344,6 +352,23 @@ TEST(LiveRaycaster, MatchesAFromScratchBuildOnRandomRaysSmallBlocks) {
 
 TEST(LiveRaycaster, MatchesAFromScratchBuildOnRandomRaysLargeCoarseBlocks) {
   check_against_full_rebuild({.block_size_m = 1.f, .cells_per_block = 4});
+}
+
+TEST(LiveRaycaster, MatchesAFromScratchBuildWhenDeltasFoldOften) {
+  // Small deltas: most changed blocks fold their delta into a new base in the same commit.
+  std::size_t folds = 0, deltas = 0;
+  check_against_full_rebuild({.block_size_m = 0.5f, .cells_per_block = 16, .delta_min = 4, .delta_fraction = 0.02f},
+                             &folds, &deltas);
+  EXPECT_GT(folds, 100u);
+  EXPECT_GT(deltas, 100u);
+}
+
+TEST(LiveRaycaster, MatchesAFromScratchBuildWhenEverythingStaysInDeltas) {
+  // Deltas never fold: every disc lives in a delta grid, every change masks or edits one.
+  std::size_t folds = 0, deltas = 0;
+  check_against_full_rebuild({.block_size_m = 0.5f, .cells_per_block = 16, .delta_min = 1'000'000}, &folds, &deltas);
+  EXPECT_EQ(folds, 0u);
+  EXPECT_GT(deltas, 100u);
 }
 
 // Readers cast against whatever view is current while the writer commits: every view they see

@@ -33,15 +33,23 @@ struct LiveRaycasterConfig {
   int cells_per_block = 16;
   /// Threads regridding the changed blocks of a commit (1 or 2; the second only from 20 k discs).
   int threads = 2;
+  /// Delta layer: a block's changed and new discs go into a small grid of their own (its base's
+  /// old copies masked out) until they number more than delta_min + delta_fraction × the base's
+  /// discs; then the commit folds them into a new base grid.
+  std::size_t delta_min = 64;
+  float delta_fraction = 0.25f;
 };
 
 /// What the last commit did: counts and wall times (milliseconds).
 struct LiveCommitStats {
   std::size_t removed = 0, upserted = 0;
   std::size_t blocks = 0;          ///< non-empty blocks in the view
-  std::size_t blocks_rebuilt = 0;  ///< block scenes built in this commit
+  std::size_t blocks_rebuilt = 0;  ///< base grids built (deltas folded) in this commit
   std::size_t discs_rebuilt = 0;   ///< discs in them
+  std::size_t deltas_rebuilt = 0;  ///< delta grids built in this commit
+  std::size_t delta_discs_rebuilt = 0;  ///< discs in them
   std::size_t discs = 0;           ///< discs in the view
+  std::size_t delta_discs = 0;     ///< of those, in delta layers
   double validate_ms = 0;  ///< looking every key up, checking the changes
   double apply_ms = 0;     ///< editing the blocks' discs
   double blocks_ms = 0;    ///< rebuilding the changed blocks' grids
