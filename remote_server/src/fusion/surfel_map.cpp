@@ -110,14 +110,6 @@ SurfelMap::SurfelMap(FusionConfig config) : config_(config) {
   feed_cos_normal_ = static_cast<float>(std::cos(kFeedNormalDeg * kPi / 180.0));
 }
 
-void SurfelMap::add_surfel(const Surfel& s) {
-  surfels_.push_back(s);
-  surfels_.back().key = next_key_++;
-  reported_.emplace_back();
-  dead_.push_back(0);
-  claim_.push_back(0);
-}
-
 void SurfelMap::feed_check(std::size_t i) {
   const Surfel& s = surfels_[i];
   Reported& r = reported_[i];
@@ -581,30 +573,57 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   for (const auto& c : counts) st.measurements += c[0], st.associated += c[1], st.redundant += c[2];
   std::vector<std::uint32_t> touched;
   for (auto& t : touched_t) touched.insert(touched.end(), t.begin(), t.end());
-  surfels_.reserve(surfels_.size() + (st.measurements - st.associated - st.redundant));
-  for (std::size_t pix = 0; pix < P; ++pix) {
-    if (match_[pix] != -1) continue;
-    Surfel s;
-    s.position = T_wc * m.vertex[pix];
-    s.normal = R_wc * m.normal[pix];
-    s.colour = Eigen::Vector3f(m.rgb[pix][0], m.rgb[pix][1], m.rgb[pix][2]);
-    s.confidence = m.alpha[pix];
-    s.radius_m = m.radius[pix];
-    s.init_time_ns = s.update_time_ns = now;
-    match_[pix] = static_cast<std::int32_t>(surfels_.size());  // from here on: the surfel of this pixel
-    touched.push_back(static_cast<std::uint32_t>(surfels_.size()));
-    add_surfel(s);
-    ++st.added;
-  }
+  // New surfels in pixel order (keys too), written in parallel: per row chunk its count, then
+  // each chunk fills its own range.
+  std::vector<std::size_t> new_at(static_cast<std::size_t>(T) + 1, 0);
+  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
+    std::size_t n = 0;
+    for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < ve * static_cast<std::size_t>(W); ++pix) n += match_[pix] == -1;
+    new_at[static_cast<std::size_t>(ti) + 1] = n;
+  });
+  for (std::size_t i = 0; i < static_cast<std::size_t>(T); ++i) new_at[i + 1] += new_at[i];
+  const std::size_t first_new = surfels_.size(), added = new_at.back();
+  const std::uint64_t first_key = next_key_;
+  next_key_ += added;
+  surfels_.resize(first_new + added);
+  reported_.resize(first_new + added);
+  dead_.resize(first_new + added, 0);
+  claim_.resize(first_new + added, 0);
+  touched.resize(touched.size() + added);
+  const std::size_t touched_new = touched.size() - added;
+  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
+    std::size_t k = new_at[static_cast<std::size_t>(ti)];
+    for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < ve * static_cast<std::size_t>(W); ++pix) {
+      if (match_[pix] != -1) continue;
+      const std::size_t i = first_new + k;
+      Surfel& s = surfels_[i];
+      s.position = T_wc * m.vertex[pix];
+      s.normal = R_wc * m.normal[pix];
+      s.colour = Eigen::Vector3f(m.rgb[pix][0], m.rgb[pix][1], m.rgb[pix][2]);
+      s.confidence = m.alpha[pix];
+      s.radius_m = m.radius[pix];
+      s.init_time_ns = s.update_time_ns = now;
+      s.key = first_key + k;
+      match_[pix] = static_cast<std::int32_t>(i);  // from here on: the surfel of this pixel
+      touched[touched_new + k] = static_cast<std::uint32_t>(i);
+      ++k;
+    }
+  });
+  st.added = added;
   st.update_ms = ms_since(t0);
 
   // 6. Cleaning. Merging of redundant neighbours: within a block and with the adjacent blocks.
   t0 = Clock::now();
   const float cos_merge = static_cast<float>(std::cos(config_.merge_normal_deg * kPi / 180.0));
   const float merge_f = static_cast<float>(config_.merge_distance_factor);
+  // What one band of rows merged: the dropped surfels, the kept ones (touched), how many.
+  struct MergeOut {
+    std::vector<std::uint32_t> dead, touched;
+    std::size_t merged = 0;
+  };
   // The gates on the block entries' copies (in step with the surfels: updates and merges write
   // them back), the merge itself on the surfels. True when the surfel of entry ea was merged away.
-  auto try_merge = [&](std::size_t ea, std::size_t eb) -> bool {
+  auto try_merge = [&](std::size_t ea, std::size_t eb, MergeOut& out) -> bool {
     const std::uint32_t a = cell_id(blocks[ea]), b = cell_id(blocks[eb]);
     if (a == b || dead_[b]) return false;
     const HotSurfel& ha = hot[ea];
@@ -626,13 +645,15 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     keep.update_time_ns = std::max(keep.update_time_ns, drop.update_time_ns);
     const auto di = static_cast<std::uint32_t>(&drop - surfels_.data());
     dead_[di] = 1;
-    dead_list.push_back(di);
-    touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
+    out.dead.push_back(di);
+    out.touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
     hot[&keep == &sa ? ea : eb] = hot_of(keep);
-    ++st.merged;
+    ++out.merged;
     return &drop == &sa;
   };
-  for (int v = 0; v < H; ++v)
+  // A row's blocks merge with their own row's and the next row's: bands of rows run in parallel
+  // without sharing a surfel when each leaves out its last row, merged afterwards on this thread.
+  auto merge_row = [&](int v, MergeOut& out) {
     for (int u = 0; u < W; ++u) {
       const std::size_t pix = pix_of(u, v);
       for (int j = 0; j < kBlock; ++j) {
@@ -644,7 +665,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         for (int k2 = j + 1; k2 < kBlock && !gone; ++k2) {  // the same block
           const std::size_t eb = pix * kBlock + static_cast<std::size_t>(k2);
           if (blocks[eb] == kNoCell) break;
-          gone = try_merge(ea, eb);
+          gone = try_merge(ea, eb, out);
         }
         // Right, below-left, below, below-right blocks (each pair of blocks once).
         const int nb[4][2] = {{1, 0}, {-1, 1}, {0, 1}, {1, 1}};
@@ -655,11 +676,26 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
           for (int k2 = 0; k2 < kBlock && !gone; ++k2) {
             const std::size_t eb = qp * kBlock + static_cast<std::size_t>(k2);
             if (blocks[eb] == kNoCell) break;
-            gone = try_merge(ea, eb);
+            gone = try_merge(ea, eb, out);
           }
         }
       }
     }
+  };
+  std::vector<MergeOut> merge_t(static_cast<std::size_t>(T) + 1);
+  std::vector<int> band_last(static_cast<std::size_t>(T), -1);  // per band: its left-out last row
+  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
+    const bool last_band = ve == rows;
+    for (std::size_t v = vb; v + (last_band ? 0 : 1) < ve; ++v) merge_row(static_cast<int>(v), merge_t[static_cast<std::size_t>(ti)]);
+    if (!last_band) band_last[static_cast<std::size_t>(ti)] = static_cast<int>(ve) - 1;
+  });
+  for (const int v : band_last)
+    if (v >= 0) merge_row(v, merge_t.back());
+  for (const MergeOut& mo : merge_t) {
+    dead_list.insert(dead_list.end(), mo.dead.begin(), mo.dead.end());
+    touched.insert(touched.end(), mo.touched.begin(), mo.touched.end());
+    st.merged += mo.merged;
+  }
   // Free-space violations: a surfel of the block well in front of what the camera measures there
   // (each surfel lies in one block, so the rows work in parallel).
   const float margin = static_cast<float>(config_.free_space_margin_m);

@@ -231,7 +231,6 @@ class SurfelMap {
     std::uint64_t key = 0;
     std::int64_t index = -1;  ///< the surfel's index, −1 once it is gone
   };
-  void add_surfel(const Surfel& s);
   void feed_check(std::size_t i);  ///< after surfel i changed (alive)
   void feed_leave(std::size_t i);  ///< surfel i leaves the stable set (unstable, or about to die)
   void feed_moved(std::size_t from, std::size_t to);  ///< surfel data moved from index `from` to `to`
