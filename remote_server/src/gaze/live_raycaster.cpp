@@ -1,16 +1,19 @@
 // Embree 3 implementation of LiveRaycaster (see the header for the structure).
 //
 // State between commits: a key table (open addressing, linear probing, tombstones: key → block and
-// slot), one Block per cell ever occupied, and the current view. A block's discs live in the
-// immutable BlockScene that was last built from them (Embree reads them in place, shared buffers);
-// a commit that changes a block copies them once into the block's edit arrays, edits them there
-// (removal = swap with the last slot) and builds a new BlockScene from them. The previous
-// BlockScene stays alive as long as a view holds it.
+// slot; a slot with kInDelta is in the block's delta layer), one Block per cell ever occupied, and
+// the current view. A block's discs live in the immutable BlockView that was last built: its base
+// BlockScene, the mask of base slots no longer in the set, and its delta BlockScene (Embree reads
+// them in place). A commit that changes a block copies its mask and its delta discs once into the
+// block's edit arrays, edits them there (removal from the base = a mask bit; from the delta = a
+// hole; a changed base disc is masked and added to the delta) and builds a new BlockView: a new
+// delta grid, or, once the delta outgrows its share, a new base with the delta folded in. The
+// previous BlockView stays alive as long as a view holds it.
 //
 // A commit runs in three passes: (1) validation: every key is looked up once (new keys get a
 // placeholder entry) and marked, so that a bad DiscChanges is rejected before anything changed;
-// (2) edits: removals, then upserts, into the blocks' edit arrays; (3) one new scene per changed
-// block and a new top-level scene of instances.
+// (2) edits: removals, then upserts, into the blocks' masks and deltas; (3) per changed block a new
+// delta grid or a folded base, and a new top-level scene over the blocks.
 #include "fovea/server/gaze/live_raycaster.hpp"
 
 #include <algorithm>

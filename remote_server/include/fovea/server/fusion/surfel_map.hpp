@@ -53,7 +53,8 @@
 // Changes between two calls are coalesced (a key appears once, in one list; a surfel that appeared
 // and went between two calls does not appear at all).
 //
-// The per-pixel stages and the projection run on `threads` threads (removal is O(removed): the
+// The per-pixel stages (merging on bands of rows, each leaving out its last row, which is merged
+// afterwards) and the projection run on `threads` threads (removal is O(removed): the
 // last surfel moves into the hole, so surfels() order is not stable across frames).
 // Thread-safety: a SurfelMap is not thread-safe; one thread fuses while nobody else reads it (take a
 // copy of surfels() for other threads).

@@ -10,7 +10,8 @@
 // pairs farther than `max_pair_distance_m` or with normals more than `max_pair_normal_deg` apart,
 // and solves the Gauss–Newton normal equations of the residuals r = n_model·(T·v − p_model) with
 // Huber weights (`huber_m`) for a small left-multiplied twist. Coarse to fine: the measurement maps
-// are sampled every 4th, 2nd and every pixel (iterations per level `iterations`); the normal
+// are sampled every 4th, 2nd and every pixel (at most `iterations` per level; a level ends once a
+// step's twist norm is below `converged_step`); the normal
 // equations are accumulated (float pairs, double sums) on `threads` threads.
 //
 // Tracking loss: when the last level ends with fewer than `min_inliers` pairs, an inlier fraction below

@@ -5,12 +5,17 @@
 // half-applied commit.
 //
 // Structure (Embree behind a pimpl): the discs are binned into cubic cells of `block_size_m`; each
-// non-empty cell (block) holds its discs and a uniform grid over them (`cells_per_block` cells
-// along an edge, each disc listed in the cells its bounding box overlaps), rebuilt by a counting
-// sort only in a commit that changed one of its discs. A view is an Embree scene with one user
+// non-empty cell (block) holds a base: its discs and a uniform grid over them (`cells_per_block`
+// cells along an edge, each disc listed in the cells its bounding box overlaps, built by a counting
+// sort); a bit mask of the base discs that left the set or changed; and a delta layer, the discs
+// added or changed since the base was built, in a grid of its own with 4× coarser cells. A commit
+// that touches a block copies and rebuilds only its mask and its delta (a few dozen to a few
+// hundred discs), and folds the delta into a new base once it holds more than delta_min +
+// delta_fraction × the base's discs, so the cost of a commit follows its changes, not the discs of
+// the blocks they fall in. A view is an Embree scene with one user
 // geometry whose primitives are the blocks (a BVH over a few thousand boxes, built per commit);
-// a ray walks the grid of each block Embree hands it (3D DDA, nearest disc first, the same
-// oriented-disc test as Embree's). Blocks are immutable once built and shared by reference counting,
+// a ray walks the base grid (skipping masked discs) and the delta grid of each block Embree hands
+// it (3D DDA, nearest disc first, the same oriented-disc test as Embree's). Blocks are immutable once built and shared by reference counting,
 // so a view keeps the blocks it was built from alive, however many commits follow.
 //
 // Why not one Embree scene of oriented discs per block (measured, tests/bench/raycaster_bench.cpp):
