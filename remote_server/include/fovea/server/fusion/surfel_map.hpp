@@ -53,7 +53,8 @@
 // Changes between two calls are coalesced (a key appears once, in one list; a surfel that appeared
 // and went between two calls does not appear at all).
 //
-// The per-pixel stages and the projection run on `threads` threads (removal is O(removed): the
+// The per-pixel stages (merging on bands of rows, each leaving out its last row, which is merged
+// afterwards) and the projection run on `threads` threads (removal is O(removed): the
 // last surfel moves into the hole, so surfels() order is not stable across frames).
 // Thread-safety: a SurfelMap is not thread-safe; one thread fuses while nobody else reads it (take a
 // copy of surfels() for other threads).
@@ -120,6 +121,7 @@ FusionConfig load_fusion_config(const std::string& path);
 struct FuseStats {
   std::size_t measurements = 0, associated = 0, added = 0, redundant = 0;
   std::size_t merged = 0, removed_unstable = 0, removed_free_space = 0, evicted = 0;
+  std::size_t evicted_current = 0;  ///< of the evicted: updated or added by this frame (what the camera sees)
   double measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0, clean_ms = 0;
   double total_ms() const { return measure_ms + index_ms + associate_ms + update_ms + clean_ms; }
 };
@@ -198,6 +200,17 @@ class SurfelMap {
   /// extension, std::runtime_error when the file cannot be written.
   void save(const std::string& path, bool stable_only = true) const;
 
+ public:
+  /// The fields the association and merge gates read, copied per block entry of the index map once
+  /// a frame (32 bytes, contiguous per measurement pixel: the hot loops stream through them instead
+  /// of visiting the surfels).
+  struct HotSurfel {
+    Eigen::Vector3f position;
+    float radius_m;
+    Eigen::Vector3f normal;
+    float confidence;
+  };
+
  private:
   /// Projects the surfels onto `cells` (S² cells per pixel of k, block-major: the S×S cells of a pixel
   /// are contiguous), each cell the nearest (camera z float bits << 32 | index), ~0 = none. With
@@ -206,7 +219,7 @@ class SurfelMap {
                std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns) const;
   /// Removes the surfels listed (each once) in O(listed); the feed hears of the reported ones.
   void remove_listed(std::vector<std::uint32_t>& list);
-  void evict_to_cap(FuseStats& stats);
+  void evict_to_cap(FuseStats& stats, std::int64_t now_ns);
   /// Feed bookkeeping (see take_stable_changes).
   struct Reported {
     Disc disc{Eigen::Vector3f::Zero(), Eigen::Vector3f::UnitZ(), 0.f};  ///< as last put into the feed
@@ -219,7 +232,6 @@ class SurfelMap {
     std::uint64_t key = 0;
     std::int64_t index = -1;  ///< the surfel's index, −1 once it is gone
   };
-  void add_surfel(const Surfel& s);
   void feed_check(std::size_t i);  ///< after surfel i changed (alive)
   void feed_leave(std::size_t i);  ///< surfel i leaves the stable set (unstable, or about to die)
   void feed_moved(std::size_t from, std::size_t to);  ///< surfel data moved from index `from` to `to`
@@ -235,7 +247,9 @@ class SurfelMap {
   std::vector<std::uint8_t> dead_, claim_;  ///< parallel to surfels_, all zero between frames
   std::vector<std::uint64_t> cells_;
   std::vector<std::uint64_t> block_cells_;  ///< per measurement pixel its nearest surfels (cells), nearest first
+  std::vector<HotSurfel> block_hot_;        ///< parallel to block_cells_: those surfels' gate fields
   std::vector<std::int32_t> match_;
+  std::vector<std::int32_t> entry_;         ///< per measurement pixel the block entry it updates, −1 = none
 };
 
 }  // namespace fovea::server::fusion

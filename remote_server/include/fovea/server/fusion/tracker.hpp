@@ -10,7 +10,8 @@
 // pairs farther than `max_pair_distance_m` or with normals more than `max_pair_normal_deg` apart,
 // and solves the Gauss–Newton normal equations of the residuals r = n_model·(T·v − p_model) with
 // Huber weights (`huber_m`) for a small left-multiplied twist. Coarse to fine: the measurement maps
-// are sampled every 4th, 2nd and every pixel (iterations per level `iterations`); the normal
+// are sampled every 4th, 2nd and every pixel (at most `iterations` per level; a level ends once a
+// step's twist norm is below `converged_step`); the normal
 // equations are accumulated (float pairs, double sums) on `threads` threads.
 //
 // Tracking loss: when the last level ends with fewer than `min_inliers` pairs, an inlier fraction below
@@ -40,6 +41,7 @@ struct TrackerConfig {
   double max_rms_m = 0.02;                 ///< loss: RMS point-to-plane residual of the pairs
   double max_jump_m = 0.3, max_jump_deg = 30.0;  ///< loss: pose change from the previous frame
   std::string on_loss = "relocalize";      ///< "relocalize" | "reset"
+  double converged_step = 5e-4;            ///< a level ends when the step's twist norm is below this
   int threads = 2;
 };
 
@@ -50,6 +52,7 @@ struct TrackResult {
   int inliers = 0;          ///< pairs at the finest level
   double inlier_fraction = 0;  ///< pairs / vertices that found a model surfel
   double rms_m = 0;         ///< RMS point-to-plane residual, metres
+  int iterations = 0;       ///< Gauss–Newton steps taken over all levels
 };
 
 class Tracker {

@@ -5,12 +5,17 @@
 // half-applied commit.
 //
 // Structure (Embree behind a pimpl): the discs are binned into cubic cells of `block_size_m`; each
-// non-empty cell (block) holds its discs and a uniform grid over them (`cells_per_block` cells
-// along an edge, each disc listed in the cells its bounding box overlaps), rebuilt by a counting
-// sort only in a commit that changed one of its discs. A view is an Embree scene with one user
+// non-empty cell (block) holds a base: its discs and a uniform grid over them (`cells_per_block`
+// cells along an edge, each disc listed in the cells its bounding box overlaps, built by a counting
+// sort); a bit mask of the base discs that left the set or changed; and a delta layer, the discs
+// added or changed since the base was built, in a grid of its own with 4× coarser cells. A commit
+// that touches a block copies and rebuilds only its mask and its delta (a few dozen to a few
+// hundred discs), and folds the delta into a new base once it holds more than delta_min +
+// delta_fraction × the base's discs, so the cost of a commit follows its changes, not the discs of
+// the blocks they fall in. A view is an Embree scene with one user
 // geometry whose primitives are the blocks (a BVH over a few thousand boxes, built per commit);
-// a ray walks the grid of each block Embree hands it (3D DDA, nearest disc first, the same
-// oriented-disc test as Embree's). Blocks are immutable once built and shared by reference counting,
+// a ray walks the base grid (skipping masked discs) and the delta grid of each block Embree hands
+// it (3D DDA, nearest disc first, the same oriented-disc test as Embree's). Blocks are immutable once built and shared by reference counting,
 // so a view keeps the blocks it was built from alive, however many commits follow.
 //
 // Why not one Embree scene of oriented discs per block (measured, tests/bench/raycaster_bench.cpp):
@@ -33,15 +38,23 @@ struct LiveRaycasterConfig {
   int cells_per_block = 16;
   /// Threads regridding the changed blocks of a commit (1 or 2; the second only from 20 k discs).
   int threads = 2;
+  /// Delta layer: a block's changed and new discs go into a small grid of their own (its base's
+  /// old copies masked out) until they number more than delta_min + delta_fraction × the base's
+  /// discs; then the commit folds them into a new base grid.
+  std::size_t delta_min = 64;
+  float delta_fraction = 0.25f;
 };
 
 /// What the last commit did: counts and wall times (milliseconds).
 struct LiveCommitStats {
   std::size_t removed = 0, upserted = 0;
   std::size_t blocks = 0;          ///< non-empty blocks in the view
-  std::size_t blocks_rebuilt = 0;  ///< block scenes built in this commit
+  std::size_t blocks_rebuilt = 0;  ///< base grids built (deltas folded) in this commit
   std::size_t discs_rebuilt = 0;   ///< discs in them
+  std::size_t deltas_rebuilt = 0;  ///< delta grids built in this commit
+  std::size_t delta_discs_rebuilt = 0;  ///< discs in them
   std::size_t discs = 0;           ///< discs in the view
+  std::size_t delta_discs = 0;     ///< of those, in delta layers
   double validate_ms = 0;  ///< looking every key up, checking the changes
   double apply_ms = 0;     ///< editing the blocks' discs
   double blocks_ms = 0;    ///< rebuilding the changed blocks' grids
