@@ -25,6 +25,8 @@ add_library(fovea_common STATIC
   src/cloud_io.cpp
   src/bytes.cpp
   src/parallel.cpp
+  src/file_checks.cpp
+  src/net/tls_config.cpp
   src/protocol/messages.cpp
   src/protocol/auth.cpp
   src/protocol/validate.cpp
@@ -47,3 +49,9 @@ target_link_libraries(fovea_common
   PRIVATE ZLIB::ZLIB OpenSSL::Crypto spdlog::spdlog zstd::libzstd_shared draco::draco Threads::Threads ${PCL_LIBRARIES})
 target_include_directories(fovea_common SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})
+
+# fovea_tls: TLS 1.3 with mutual authentication over Asio SSL streams (OpenSSL's libssl), linked
+# only by the daemons' network code.
+add_library(fovea_tls STATIC src/net/tls.cpp)
+fovea_target_options(fovea_tls)
+target_link_libraries(fovea_tls PUBLIC fovea_common Boost::boost OpenSSL::SSL OpenSSL::Crypto)

@@ -79,6 +79,11 @@ fovea_add_test(client_tests
 )
 target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
+# TLS 1.3 with mutual authentication: real OpenSSL, certificates from scripts/make_certs.sh, openssl
+# s_client, loopback sockets (ports 22100-22139).
+fovea_add_test(tls_tests common/net/tls_test.cpp)
+target_link_libraries(tls_tests PRIVATE fovea_tls)
+
 # Both daemons over real sockets on loopback.
 # One loopback streaming test at a time: two servers and their clients at once on two cores measure
 # the machine, not the code.
@@ -176,6 +181,9 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_fusion bench/fusion_bench.cpp)
   fovea_target_options(bench_fusion)
   target_link_libraries(bench_fusion PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
+  add_executable(bench_tls bench/tls_bench.cpp)
+  fovea_target_options(bench_tls)
+  target_link_libraries(bench_tls PRIVATE fovea_tls fovea_test_support)
   add_executable(bench_raycaster bench/raycaster_bench.cpp)
   fovea_target_options(bench_raycaster)
   target_link_libraries(bench_raycaster PRIVATE fovea_server_core benchmark::benchmark)
