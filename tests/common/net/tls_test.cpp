@@ -26,6 +26,7 @@
 
 #include "fovea/common/error.hpp"
 #include "fovea/common/protocol/socket_counters.hpp"
+#include "tcp_relay.hpp"
 #include "tls_fixture.hpp"
 
 namespace fovea::net {
@@ -322,6 +323,51 @@ TEST(Tls, ASilentPeerTimesOut) {
   ASSERT_EQ(results.size(), 1u);
   EXPECT_EQ(results[0].error, "timed out: no TLS handshake within 300 ms");
   EXPECT_LT(waited, 5s);
+}
+
+/// An on-path observer (a relay recording every byte) sees none of the plaintext; an on-path
+/// attacker who flips one byte of a record ends the connection (the record fails its integrity
+/// check) instead of changing what the peer reads.
+TEST(Tls, TheWireCarriesNoPlaintextAndATamperedRecordEndsTheConnection) {
+  const auto& c = TestCerts::get();
+  TinyTlsServer server(22110, TlsContext::make(c.server(), TlsSide::server));
+  const auto lo = asio::ip::make_address("127.0.0.1");
+  test::TcpRelay relay({{tcp::endpoint(lo, 22111), tcp::endpoint(lo, 22110)}});
+  const auto ctx = TlsContext::make(c.client(c.site), TlsSide::client);
+  const std::string secret = "gaze 0.25 -0.5 1.0 joint command 7";
+  std::string greeting, echo, after_flip;
+  asio::io_context ioc;
+  asio::co_spawn(
+      ioc,
+      [&]() -> asio::awaitable<void> {
+        TlsSocket s(ioc, ctx->native());
+        co_await s.lowest_layer().async_connect(tcp::endpoint(lo, 22111), asio::use_awaitable);
+        const auto h = co_await tls_connect(s, *ctx, "127.0.0.1", 2000ms);
+        if (!h.ok()) co_return;
+        boost::system::error_code ec;
+        greeting.resize(std::strlen(kGreeting));
+        co_await asio::async_read(s, asio::buffer(greeting), asio::redirect_error(asio::use_awaitable, ec));
+        co_await asio::async_write(s, asio::buffer(secret), asio::redirect_error(asio::use_awaitable, ec));
+        echo.resize(secret.size());
+        co_await asio::async_read(s, asio::buffer(echo), asio::redirect_error(asio::use_awaitable, ec));
+        // The next record from the server gets one bit flipped inside its ciphertext (past the 5-byte header).
+        relay.flip({0, 0, true, 10});
+        co_await asio::async_write(s, asio::buffer(secret), asio::redirect_error(asio::use_awaitable, ec));
+        std::string again(secret.size(), '\0');
+        co_await asio::async_read(s, asio::buffer(again), asio::redirect_error(asio::use_awaitable, ec));
+        after_flip = ec ? describe_tls_error(ec) : "read: " + again;
+      },
+      asio::detached);
+  ioc.run_for(10s);
+  EXPECT_EQ(greeting, kGreeting);
+  EXPECT_EQ(echo, secret);
+  EXPECT_TRUE(relay.flipped());
+  EXPECT_TRUE(starts_with(after_flip, "tampered")) << after_flip;
+  const std::string wire = relay.recording();
+  EXPECT_GT(wire.size(), 2 * secret.size());
+  EXPECT_EQ(wire.find(secret), std::string::npos);
+  EXPECT_EQ(wire.find("fovea-tls-ok"), std::string::npos);
+  EXPECT_EQ(wire.find("joint command"), std::string::npos);
 }
 
 /// TCP_NODELAY, SO_SNDBUF and TCP_NOTSENT_LOWAT set on lowest_layer() hold under TLS, and a large
