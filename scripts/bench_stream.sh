@@ -3,7 +3,12 @@
 # profile, each with the scripted gaze; prints each operator's frame rate, bandwidth and latency,
 # a verdict against the streaming target, and writes OUT/stream_bench.json (+ per-run JSON lines).
 #   scripts/bench_stream.sh [--map FILE | --scene living_room|office|balloon [--scene-frames N]] [--profiles "F0 F1 F2 F3 FREF"]
-#                           [--operators "1 4"] [--duration S] [--port P] [--out DIR] [--set key=value]
+#                           [--operators "1 4"] [--duration S] [--port P] [--out DIR] [--set key=value] [--tls off|on|both]
+# --tls on: both daemons over TLS 1.3 with mutual authentication (certificates made by
+# scripts/make_certs.sh in OUT/certs); --tls both: a plain and a TLS server side by side (ports P and
+# P+100), each run made once plain and once over TLS, one after the other, so that one benchmark
+# compares them on the same machine at the same time. Every row also gives the server's and the
+# client's CPU time per frame (ms; the server's is its whole process over the run / frames of the run).
 # --scene streams the live surfel map fused from the synthetic RGB-D scene instead of a static map;
 # with --scene-frames N the scene ends after N frames and the runs start once the server says the
 # map is complete (its progress lines are shown meanwhile), so that every profile streams the same map.
@@ -24,6 +29,7 @@ DURATION=10
 PORT=47900
 OUTDIR=$ROOT/results
 EXTRA=()
+TLS=off
 while [[ $# -gt 0 ]]; do
   case $1 in
     --map) MAP=$2; shift 2 ;;
@@ -35,12 +41,29 @@ while [[ $# -gt 0 ]]; do
     --port) PORT=$2; shift 2 ;;
     --out) OUTDIR=$2; shift 2 ;;
     --set) EXTRA+=(--set "$2"); shift 2 ;;
+    --tls) TLS=$2; shift 2 ;;
     *) echo "bench_stream: unknown option $1" >&2; exit 2 ;;
   esac
 done
+[[ $TLS == off || $TLS == on || $TLS == both ]] || { echo "bench_stream: --tls $TLS: off, on or both" >&2; exit 2; }
 [[ -x $BIN/remote_server ]] || "$ROOT/scripts/setup.sh"
 OUT=$OUTDIR/stream_bench
 mkdir -p "$OUT"
+rm -f "$OUT"/*.jsonl "$OUT"/*.cpu
+SERVER_TLS=() CLIENT_TLS=()
+if [[ $TLS != off ]]; then
+  rm -rf "$OUT/certs"
+  "$ROOT/scripts/make_certs.sh" "$OUT/certs" 127.0.0.1 >/dev/null
+  C=$OUT/certs
+  SERVER_TLS=(--set "tls.ca_file=$C/ca.pem" --set "tls.cert_file=$C/server.pem" --set "tls.key_file=$C/server.key"
+              --set "tls.allowed_operators=[operator]")
+  CLIENT_TLS=(--set "tls.ca_file=$C/ca.pem" --set "tls.cert_file=$C/operator.pem" --set "tls.key_file=$C/operator.key")
+fi
+case $TLS in
+  off) MODES="plain" ;;
+  on) MODES="tls" ;;
+  both) MODES="plain tls" ;;
+esac
 LEVEL=warn
 CONFIG=$ROOT/config/server.yaml
 if [[ -n $SCENE ]]; then
@@ -57,64 +80,116 @@ if [[ -n $SCENE ]]; then
 else
   SRC_ARGS=(--map "$MAP")
 fi
-"$BIN/remote_server" --config "$CONFIG" "${SRC_ARGS[@]}" --port "$PORT" --log-level $LEVEL \
-  --set server.listen_address=127.0.0.1 "${EXTRA[@]}" >"$OUT/server.log" 2>&1 &
-SRV=$!
-trap 'kill $SRV 2>/dev/null; wait $SRV 2>/dev/null || true' EXIT
-for _ in $(seq 50); do (exec 3<>/dev/tcp/127.0.0.1/$PORT) 2>/dev/null && break; sleep 0.1; done
-kill -0 $SRV 2>/dev/null || { echo "bench_stream: remote_server did not start: $(tail -2 "$OUT/server.log")" >&2; exit 1; }
+# One server per mode: plain on PORT, TLS on PORT (--tls on) or PORT+100 (--tls both).
+declare -A SRV_PID SRV_PORT SRV_LOG
+start_server() {  # MODE PORT
+  local mode=$1 port=$2 tls_args=()
+  [[ $mode == tls ]] && tls_args=("${SERVER_TLS[@]}")
+  SRV_PORT[$mode]=$port SRV_LOG[$mode]=$OUT/server_$mode.log
+  "$BIN/remote_server" --config "$CONFIG" "${SRC_ARGS[@]}" --port "$port" --log-level $LEVEL \
+    --set server.listen_address=127.0.0.1 "${tls_args[@]}" "${EXTRA[@]}" >"${SRV_LOG[$mode]}" 2>&1 &
+  SRV_PID[$mode]=$!
+}
+stop_servers() { for p in "${SRV_PID[@]}"; do kill "$p" 2>/dev/null; wait "$p" 2>/dev/null; done; return 0; }
+trap stop_servers EXIT
+port=$PORT
+for mode in $MODES; do start_server "$mode" "$port"; port=$((port + 100)); done
+for mode in $MODES; do
+  for _ in $(seq 50); do (exec 3<>/dev/tcp/127.0.0.1/${SRV_PORT[$mode]}) 2>/dev/null && break; sleep 0.1; done
+  kill -0 "${SRV_PID[$mode]}" 2>/dev/null ||
+    { echo "bench_stream: remote_server ($mode) did not start: $(tail -2 "${SRV_LOG[$mode]}")" >&2; exit 1; }
+done
+SRV=${SRV_PID[${MODES%% *}]}
+cp "${SRV_LOG[${MODES%% *}]}" "$OUT/server.log" 2>/dev/null || true
+cpu_ticks() { awk '{print $14 + $15}' "/proc/$1/stat"; }
 if [[ $SCENE_FRAMES -gt 0 ]]; then
   echo "bench_stream: fusing $SCENE_FRAMES frames of the synthetic $SCENE into the live map; the runs start when it is complete" >&2
   shown=0
-  until grep -q "source ended" "$OUT/server.log"; do
-    kill -0 $SRV 2>/dev/null || { echo "bench_stream: remote_server exited: $(tail -2 "$OUT/server.log")" >&2; exit 1; }
-    n=$(grep -c "map: live" "$OUT/server.log" || true)
+  for mode in $MODES; do
+  until grep -q "source ended" "${SRV_LOG[$mode]}"; do
+    kill -0 "${SRV_PID[$mode]}" 2>/dev/null || { echo "bench_stream: remote_server exited: $(tail -2 "${SRV_LOG[$mode]}")" >&2; exit 1; }
+    n=$(grep -c "map: live" "${SRV_LOG[$mode]}" || true)
     if [[ $n -ge $((shown + 5)) || ($shown -eq 0 && $n -gt 0) ]]; then  # every 10 s
-      grep "map: live" "$OUT/server.log" | tail -n 1 | sed 's/.*map: /bench_stream:   map: /' >&2; shown=$n
+      grep "map: live" "${SRV_LOG[$mode]}" | tail -n 1 | sed 's/.*map: /bench_stream:   map: /' >&2; shown=$n
     fi
     sleep 0.5
   done
-  grep "source ended" "$OUT/server.log" | head -n 1 | sed 's/.*map: /bench_stream:   map: /' >&2
+  grep "source ended" "${SRV_LOG[$mode]}" | head -n 1 | sed 's/.*map: /bench_stream:   map: /' >&2
+  done
 fi
-runs=$(( $(wc -w <<<"$PROFILES") * $(wc -w <<<"$OPERATORS") )) run=0
+runs=$(( $(wc -w <<<"$PROFILES") * $(wc -w <<<"$OPERATORS") * $(wc -w <<<"$MODES") )) run=0
+TICK=$(getconf CLK_TCK)
 for p in $PROFILES; do
   for n in $OPERATORS; do
-    run=$((run + 1))
-    echo "bench_stream: run $run/$runs: $p, $n operator(s), ${DURATION} s" >&2
-    pids=()
-    for i in $(seq "$n"); do
-      "$BIN/operator_client" --server "127.0.0.1:$PORT" --profile "$p" --duration "$DURATION" --name "op$i" \
-        --set operator.gaze_seed="$i" --stats-out "$OUT/${p}_n${n}_op$i.jsonl" --log-level warn &
-      pids+=($!)
+    for mode in $MODES; do
+      run=$((run + 1))
+      tag=${p}_n${n}; [[ $TLS == both ]] && tag=${tag}_$mode
+      echo "bench_stream: run $run/$runs: $p, $n operator(s), ${DURATION} s$([[ $mode == tls ]] && echo ", TLS")" >&2
+      client_tls=()
+      [[ $mode == tls ]] && client_tls=("${CLIENT_TLS[@]}")
+      srv_before=$(cpu_ticks "${SRV_PID[$mode]}")
+      pids=()
+      for i in $(seq "$n"); do
+        # The client's own CPU time (user + system) from bash's time, into OUT/TAG_opI.cpu.
+        ( TIMEFORMAT='%U %S'
+          { time "$BIN/operator_client" --server "127.0.0.1:${SRV_PORT[$mode]}" --profile "$p" --duration "$DURATION" \
+              --name "op$i" --set operator.gaze_seed="$i" --stats-out "$OUT/${tag}_op$i.jsonl" --log-level warn \
+              "${client_tls[@]}" 2>>"$OUT/client.log"; } 2>"$OUT/${tag}_op$i.cpu" ) &
+        pids+=($!)
+      done
+      for pid in "${pids[@]}"; do wait "$pid" || echo "bench_stream: an operator_client of $p x $n exited $?" >&2; done
+      srv_after=$(cpu_ticks "${SRV_PID[$mode]}")
+      echo "$(( srv_after - srv_before )) $TICK" >"$OUT/${tag}.srvcpu"
     done
-    for pid in "${pids[@]}"; do wait "$pid" || echo "bench_stream: an operator_client of $p x $n exited $?" >&2; done
   done
 done
-python3 - "$OUT" "$PROFILES" "$OPERATORS" "$MAP" <<'PY'
+python3 - "$OUT" "$PROFILES" "$OPERATORS" "$MAP" "$MODES" "$TLS" <<'PY'
 import json, sys, glob, os
-out, profiles, operators, mapfile = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4]
+out, profiles, operators, mapfile, modes, tls = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4], sys.argv[5].split(), sys.argv[6]
 rows, misses = [], []
-print("%-5s %3s %4s %7s %9s %10s %9s %9s %9s %9s %7s" % ("prof", "ops", "op", "fps", "points", "MB/s", "m2p_p50", "m2p_p99", "c2r_p50", "c2r_p99", "drops"))
+print("%-5s %-5s %3s %4s %7s %9s %10s %9s %9s %9s %9s %7s %9s %9s" % ("prof", "tls", "ops", "op", "fps", "points", "MB/s", "m2p_p50", "m2p_p99",
+      "c2r_p50", "c2r_p99", "drops", "srv_cpu/f", "cli_cpu/f"))
 for p in profiles:
-    for n in operators:
-        for f in sorted(glob.glob(os.path.join(out, "%s_n%s_op*.jsonl" % (p, n)))):
-            s = json.loads(open(f).read().strip().splitlines()[-1])
+  for n in operators:
+    for mode in modes:
+        tag = "%s_n%s" % (p, n) + ("_" + mode if tls == "both" else "")
+        summaries = {}
+        for f in sorted(glob.glob(os.path.join(out, tag + "_op*.jsonl"))):
+            summaries[f] = json.loads(open(f).read().strip().splitlines()[-1])
+        run_frames = sum(s["frames"] for s in summaries.values())
+        try:
+            ticks, hz = open(os.path.join(out, tag + ".srvcpu")).read().split()
+            srv_cpu_ms = 1000.0 * int(ticks) / int(hz)
+        except (OSError, ValueError):
+            srv_cpu_ms = float("nan")
+        for f, s in summaries.items():
             op = f.rsplit("_op", 1)[1].split(".")[0]
+            try:
+                user, system = open(f[:-len(".jsonl")] + ".cpu").read().split()[-2:]
+                cli_cpu_ms = 1000.0 * (float(user) + float(system))
+            except (OSError, ValueError):
+                cli_cpu_ms = float("nan")
             g = lambda k, q: s[k][q] if s[k][q] is not None else float("nan")
-            rows.append({"profile": p, "operators": int(n), "operator": int(op), "fps": s["fps"],
+            per = lambda ms, frames: ms / frames if frames else float("nan")
+            rows.append({"profile": p, "tls": mode == "tls", "operators": int(n), "operator": int(op), "fps": s["fps"],
                          "points_per_frame": s["mean_points_per_frame"], "bandwidth_MBps": s["bandwidth_MBps"],
                          "m2p_p50_ms": g("motion_to_photon_ms", "p50"), "m2p_p99_ms": g("motion_to_photon_ms", "p99"),
                          "c2r_p50_ms": g("capture_to_ready_ms", "p50"), "c2r_p99_ms": g("capture_to_ready_ms", "p99"),
-                         "dropped_frames": s["dropped_frames"]})
+                         "dropped_frames": s["dropped_frames"],
+                         "server_cpu_ms_per_frame": per(srv_cpu_ms, run_frames),
+                         "client_cpu_ms_per_frame": per(cli_cpu_ms, s["frames"])})
             r = rows[-1]
-            print("%-5s %3d %4d %7.1f %9.0f %10.2f %9.1f %9.1f %9.1f %9.1f %7d" % (p, r["operators"], r["operator"], r["fps"],
-                  r["points_per_frame"], r["bandwidth_MBps"], r["m2p_p50_ms"], r["m2p_p99_ms"], r["c2r_p50_ms"], r["c2r_p99_ms"], r["dropped_frames"]))
+            print("%-5s %-5s %3d %4d %7.1f %9.0f %10.2f %9.1f %9.1f %9.1f %9.1f %7d %9.2f %9.2f" % (p, "on" if r["tls"] else "off",
+                  r["operators"], r["operator"], r["fps"], r["points_per_frame"], r["bandwidth_MBps"], r["m2p_p50_ms"], r["m2p_p99_ms"],
+                  r["c2r_p50_ms"], r["c2r_p99_ms"], r["dropped_frames"], r["server_cpu_ms_per_frame"], r["client_cpu_ms_per_frame"]))
             if p != "FREF" and not (r["fps"] >= 27 and r["m2p_p50_ms"] <= 50):
-                misses.append("%s x%d op%d %.1f fps, m2p p50 %.1f ms" % (p, r["operators"], r["operator"], r["fps"], r["m2p_p50_ms"]))
+                misses.append("%s%s x%d op%d %.1f fps, m2p p50 %.1f ms" % (p, " TLS" if r["tls"] else "", r["operators"], r["operator"],
+                              r["fps"], r["m2p_p50_ms"]))
 print("columns: fps = frames/s received; points = mean points a frame; MB/s = received; m2p = motion-to-photon (gaze\n"
       "sample sent -> the frame cut for it ready on the client), c2r = capture-to-ready (map snapshot taken on the server\n"
       "-> frame ready; clock offset corrected; on a map that no longer changes it is the age of its newest data), p50/p99\n"
-      "in ms; drops = frames the sync buffer gave up on.")
+      "in ms; drops = frames the sync buffer gave up on; srv_cpu/f = the server's CPU time over the run / the frames\n"
+      "all its operators received, cli_cpu/f = that client's CPU time / its frames (ms).")
 judged = [r for r in rows if r["profile"] != "FREF"]
 if not rows:
     print("bench_stream: FAIL (no results)")
