@@ -6,6 +6,7 @@
 #include <utility>  // Boost 1.74's awaitable.hpp uses std::exchange without including it
 #include <boost/asio/co_spawn.hpp>
 #include <boost/asio/detached.hpp>
+#include <boost/asio/post.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/redirect_error.hpp>
@@ -13,6 +14,7 @@
 #include <boost/asio/write.hpp>
 #include <atomic>
 #include <cstdint>
+#include <future>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -63,9 +65,31 @@ class TcpRelay {
     std::lock_guard lk(mutex_);
     return recording_;
   }
-  std::uint64_t bytes() const {
+  /// The bytes relayed in one direction of one connection, from `from` on.
+  std::string recorded(std::size_t route, std::size_t connection, bool to_client, std::size_t from = 0) const {
     std::lock_guard lk(mutex_);
-    return recording_.size();
+    const auto it = per_direction_.find(key(route, connection, to_client));
+    if (it == per_direction_.end() || from >= it->second.size()) return "";
+    return it->second.substr(from);
+  }
+  /// Writes `bytes` into one direction of one connection, as if its sender had sent them (an
+  /// on-path attacker injecting or replaying). False when there is no such open connection.
+  bool inject(std::size_t route, std::size_t connection, bool to_client, std::string bytes) {
+    std::shared_ptr<boost::asio::ip::tcp::socket> to;
+    {
+      std::lock_guard lk(mutex_);
+      const auto it = sinks_.find(key(route, connection, to_client));
+      if (it == sinks_.end()) return false;
+      to = it->second.lock();
+    }
+    if (!to) return false;
+    std::promise<bool> done;
+    boost::asio::post(ioc_, [&] {
+      boost::system::error_code ec;
+      boost::asio::write(*to, boost::asio::buffer(bytes), ec);
+      done.set_value(!ec);
+    });
+    return done.get_future().get();
   }
 
  private:
@@ -79,6 +103,11 @@ class TcpRelay {
       auto server = std::make_shared<boost::asio::ip::tcp::socket>(ioc_);
       co_await server->async_connect(target, boost::asio::redirect_error(boost::asio::use_awaitable, ec));
       if (ec) continue;  // the client sees its connection closed
+      {
+        std::lock_guard lk(mutex_);
+        sinks_[key(route, n, false)] = server;
+        sinks_[key(route, n, true)] = client;
+      }
       boost::asio::co_spawn(ioc_, pump(client, server, route, n, false), boost::asio::detached);
       boost::asio::co_spawn(ioc_, pump(server, client, route, n, true), boost::asio::detached);
     }
@@ -103,6 +132,7 @@ class TcpRelay {
           flipped_ = true;
         }
         recording_.append(buf.data(), n);
+        per_direction_[key(route, connection, to_client)].append(buf.data(), n);
         offset += n;
       }
       co_await boost::asio::async_write(*to, boost::asio::buffer(buf.data(), n),
@@ -127,6 +157,8 @@ class TcpRelay {
   mutable std::mutex mutex_;
   std::string recording_;
   std::map<std::uint64_t, std::uint64_t> relayed_;  // bytes relayed per (route, connection, direction)
+  std::map<std::uint64_t, std::string> per_direction_;
+  std::map<std::uint64_t, std::weak_ptr<boost::asio::ip::tcp::socket>> sinks_;  // where each direction writes
   Flip flip_;
   bool flip_armed_ = false;
   std::atomic<bool> flipped_{false};

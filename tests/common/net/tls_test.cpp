@@ -370,6 +370,46 @@ TEST(Tls, TheWireCarriesNoPlaintextAndATamperedRecordEndsTheConnection) {
   EXPECT_EQ(wire.find("joint command"), std::string::npos);
 }
 
+/// An on-path attacker who replays a recorded record (a command the peer already acted on) ends the
+/// connection: TLS numbers its records, so the copy fails its integrity check and is never read.
+TEST(Tls, AReplayedRecordIsNeverReadAgain) {
+  const auto& c = TestCerts::get();
+  TinyTlsServer server(22112, TlsContext::make(c.server(), TlsSide::server));
+  const auto lo = asio::ip::make_address("127.0.0.1");
+  test::TcpRelay relay({{tcp::endpoint(lo, 22113), tcp::endpoint(lo, 22112)}});
+  const auto ctx = TlsContext::make(c.client(c.site), TlsSide::client);
+  const std::string command = "move joint 1 by +0.2 rad";
+  std::string echo, after_replay;
+  std::size_t record_bytes = 0;
+  asio::io_context ioc;
+  asio::co_spawn(
+      ioc,
+      [&]() -> asio::awaitable<void> {
+        TlsSocket s(ioc, ctx->native());
+        co_await s.lowest_layer().async_connect(tcp::endpoint(lo, 22113), asio::use_awaitable);
+        if (!(co_await tls_connect(s, *ctx, "127.0.0.1", 2000ms)).ok()) co_return;
+        boost::system::error_code ec;
+        std::string greeting(std::strlen(kGreeting), '\0');
+        co_await asio::async_read(s, asio::buffer(greeting), asio::redirect_error(asio::use_awaitable, ec));
+        const std::size_t mark = relay.recorded(0, 0, false).size();
+        co_await asio::async_write(s, asio::buffer(command), asio::redirect_error(asio::use_awaitable, ec));
+        echo.resize(command.size());
+        co_await asio::async_read(s, asio::buffer(echo), asio::redirect_error(asio::use_awaitable, ec));
+        const std::string record = relay.recorded(0, 0, false, mark);  // the command's record, as sent
+        record_bytes = record.size();
+        relay.inject(0, 0, false, record);
+        std::string again(command.size(), '\0');
+        co_await asio::async_read(s, asio::buffer(again), asio::redirect_error(asio::use_awaitable, ec));
+        after_replay = ec ? describe_tls_error(ec) : "read: " + again;
+      },
+      asio::detached);
+  ioc.run_for(10s);
+  EXPECT_EQ(echo, command);
+  EXPECT_EQ(record_bytes, command.size() + 22) << "one TLS 1.3 record: 5 header + data + 1 type + 16 tag";
+  EXPECT_TRUE(starts_with(after_replay, "refused by the peer") || starts_with(after_replay, "closed")) << after_replay;
+  EXPECT_EQ(after_replay.find(command), std::string::npos) << "the replayed command was read and echoed";
+}
+
 /// TCP_NODELAY, SO_SNDBUF and TCP_NOTSENT_LOWAT set on lowest_layer() hold under TLS, and a large
 /// write to a peer that does not read stays pending with the bytes in the kernel bounded by the
 /// socket buffers plus one TLS record: TLS adds no write queue of its own, so the one-write-in-
