@@ -3,7 +3,8 @@
 // TCP_NOTSENT_LOWAT 128 KiB), one write in flight, plain TCP vs TLS 1.3 with each cipher suite.
 // Sender and receiver run on their own threads; their CPU time is measured per thread
 // (CLOCK_THREAD_CPUTIME_ID). Modes are interleaved round by round (a shared machine's noise hits
-// all of them alike); the medians are printed.
+// all of them alike); the medians are printed. Then the time of one mutual handshake (an operator's
+// connection makes 1 + one per region of them).
 //   bench_tls [--rounds R] [--chunks N] [--chunk-bytes B]   (certificates made with make_certs.sh in a temp dir)
 #include <netinet/tcp.h>
 #include <openssl/ssl.h>
@@ -108,6 +109,34 @@ Result run_mode(const std::string& suite, const std::filesystem::path& certs, st
   return pump(s, c, chunks, chunk_bytes);
 }
 
+/// Wall time of one mutual TLS 1.3 handshake over loopback (both sides on one thread, so it is also
+/// their CPU time together), the median of `n`.
+double handshake_ms(const std::filesystem::path& certs, int n) {
+  TlsConfig sc{(certs / "ca.pem").string(), (certs / "server.pem").string(), (certs / "server.key").string(), {"operator"}, ""};
+  TlsConfig cc{(certs / "ca.pem").string(), (certs / "operator.pem").string(), (certs / "operator.key").string(), {}, ""};
+  const auto sctx = TlsContext::make(sc, TlsSide::server);
+  const auto cctx = TlsContext::make(cc, TlsSide::client);
+  std::vector<double> times;
+  for (int i = 0; i < n; ++i) {
+    asio::io_context ioc;
+    tcp::acceptor acceptor(ioc, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
+    tcp::socket a(ioc), b(ioc);
+    b.connect(acceptor.local_endpoint());
+    acceptor.accept(a);
+    TlsSocket s(std::move(a), sctx->native()), c(std::move(b), cctx->native());
+    TlsHandshake hs, hc;
+    const double t0 = wall_s();
+    asio::co_spawn(ioc, [&]() -> asio::awaitable<void> { hs = co_await tls_accept(s, *sctx, 5000ms); }, asio::detached);
+    asio::co_spawn(ioc, [&]() -> asio::awaitable<void> { hc = co_await tls_connect(c, *cctx, "127.0.0.1", 5000ms); },
+                   asio::detached);
+    ioc.run();
+    times.push_back((wall_s() - t0) * 1e3);
+    if (!hs.ok() || !hc.ok()) std::exit(1);
+  }
+  std::sort(times.begin(), times.end());
+  return times[times.size() / 2];
+}
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v[v.size() / 2];
@@ -137,6 +166,7 @@ int main(int argc, char** argv) {
   std::map<std::string, std::vector<Result>> results;
   for (std::size_t r = 0; r < rounds; ++r)
     for (const auto& m : modes) results[m].push_back(run_mode(m, dir, chunks, chunk_bytes));
+  const double hs_ms = handshake_ms(dir, 50);
   std::filesystem::remove_all(dir);
 
   std::printf("%zu B chunks, %zu per run, %zu rounds interleaved, medians\n", chunk_bytes, chunks, rounds);
@@ -150,5 +180,6 @@ int main(int argc, char** argv) {
     }
     std::printf("%-30s %14.3f %14.3f %14.3f\n", m.c_str(), median(w), median(s), median(rc));
   }
+  std::printf("mutual TLS 1.3 handshake (P-256 certificates, both sides on one thread): %.2f ms (median of 50)\n", hs_ms);
   return 0;
 }
