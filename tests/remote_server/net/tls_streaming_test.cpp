@@ -162,6 +162,29 @@ TEST_F(TlsStreaming, TheClientReconnectsAfterAServerRestart) {
   EXPECT_GT(frames.load(), before_restart + 20) << "no frames after the restart";
 }
 
+TEST_F(TlsStreaming, ThePreSharedKeyCombinesWithTls) {
+  const auto key = test::write_key("tls_combined", "fovea-tls-and-key-0123456789");
+  const auto wrong = test::write_key("tls_combined_wrong", "another-key-0123456789abcdef");
+  auto scfg = server_config(22350);
+  scfg.auth_key_file = key.string();
+  RunningServer s(scfg, map_);
+  auto good = client_config(22350, 2.5);
+  good.auth_key_file = key.string();
+  client::Client c(good, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  const auto sum = c.run(false);
+  EXPECT_TRUE(sum.fatal_error.empty()) << sum.fatal_error;
+  EXPECT_GE(sum.frames, 10u);
+  // A valid certificate is not enough when the server also wants the key.
+  auto bad = client_config(22350, 2.5);
+  bad.auth_key_file = wrong.string();
+  client::Client b(bad, std::make_unique<FixedGaze>(Eigen::Vector3d(0, 0, 1)));
+  const auto bsum = b.run(false);
+  EXPECT_EQ(bsum.frames, 0u);
+  EXPECT_NE(bsum.fatal_error.find("authentication failed"), std::string::npos) << bsum.fatal_error;
+  std::filesystem::remove(key);
+  std::filesystem::remove(wrong);
+}
+
 /// A pilot written by hand over TLS: hello, robot control, commands of its choosing.
 class TlsPilot {
  public:
