@@ -89,7 +89,8 @@ target_link_libraries(tls_tests PRIVATE fovea_tls)
 # Both daemons over real sockets on loopback.
 # One loopback streaming test at a time: two servers and their clients at once on two cores measure
 # the machine, not the code.
-fovea_add_test(streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/streaming_test.cpp)
+fovea_add_test(streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/streaming_test.cpp
+  remote_server/net/pipeline_identity_test.cpp)
 target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog)
 # The server against a hostile peer (issue 13); ports 26000-26199.
 fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
@@ -143,10 +144,19 @@ endforeach()
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
+# One config path: --set in every section, the profiles found without --config (ports 23210-23239).
+add_test(NAME cli_config COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/config_cli_test.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(cli_config PROPERTIES TIMEOUT 120)
+
 # Issue 13's command-line and signal cases on the real binaries.
 add_test(NAME cli_hardening COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/hardening_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 set_tests_properties(cli_hardening PROPERTIES TIMEOUT 120 RESOURCE_LOCK loopback_streaming)
+
+# operator_client's sources and outputs: a bad one exits 2 before streaming (issue 15); port 23500.
+add_test(NAME cli_client_inputs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/client_inputs_cli_test.sh
+         ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+set_tests_properties(cli_client_inputs PROPERTIES TIMEOUT 120 RESOURCE_LOCK loopback_streaming)
 
 # The paper's Teleop trial over real sockets (about 110 s).
 add_test(NAME pick_and_place COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pick_and_place_test.sh
