@@ -32,7 +32,7 @@ fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_server_core
   PUBLIC fovea_common yaml-cpp
-  PRIVATE embree nlohmann_json::nlohmann_json Threads::Threads spdlog::spdlog Boost::boost ZLIB::ZLIB
+  PRIVATE fovea_tls embree nlohmann_json::nlohmann_json Threads::Threads spdlog::spdlog Boost::boost ZLIB::ZLIB
           opencv_core opencv_imgcodecs opencv_imgproc)
 target_include_directories(fovea_server_core SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 

@@ -44,7 +44,7 @@ const Table& table() {
     // server:
     t.add<std::string>("server.name", FOVEA_MEMBER(name), "", any_value<std::string>(), "name sent to operators in the welcome");
     t.add<std::string>("server.listen_address", FOVEA_MEMBER(listen_address), "", any_value<std::string>(),
-                       "IPv4/IPv6 address to listen on; beyond loopback needs auth_key_file or allow_unauthenticated_remote");
+                       "IPv4/IPv6 address to listen on; beyond loopback needs tls.*, auth_key_file or allow_unauthenticated_remote");
     t.add<std::uint16_t>("server.port", FOVEA_MEMBER(port), "", in_range<std::uint16_t>(1, 65535 - 17),
                          "control port; region stream k listens on port + 1 + k");
     t.add<unsigned>("server.max_operators", FOVEA_MEMBER(max_operators), "", in_range(1u, 64u), "operators served at once");
@@ -66,6 +66,22 @@ const Table& table() {
                   "a control session silent this long is closed");
     t.add<double>("server.max_eye_distance_m", FOVEA_MEMBER(max_eye_distance_m), "m", above_to(0.0, 1e6),
                   "a head position farther than this from the map's box is refused");
+    // tls:
+    t.add<std::string>("tls.ca_file", FOVEA_MEMBER(tls.ca_file), "path", any_value<std::string>(),
+                       "site CA (PEM) that signs the operators' certificates; tls.* set = TLS 1.3 on every socket",
+                       [](const std::string& v) { return or_text(v, "(none: TLS off)"); });
+    t.add<std::string>("tls.cert_file", FOVEA_MEMBER(tls.cert_file), "path", any_value<std::string>(),
+                       "the server's certificate (PEM)", [](const std::string& v) { return or_text(v, "(none)"); });
+    t.add<std::string>("tls.key_file", FOVEA_MEMBER(tls.key_file), "path", any_value<std::string>(),
+                       "its private key (PEM, mode 600)", [](const std::string& v) { return or_text(v, "(none)"); });
+    t.add<std::vector<std::string>>("tls.allowed_operators", FOVEA_MEMBER(tls.allowed_operators), "names",
+                                    any_value<std::vector<std::string>>(),
+                                    "operator certificates accepted, by CN or DNS SAN; [\"*\"] = any the CA signed",
+                                    [](const std::vector<std::string>& v) {
+                                      std::string s;
+                                      for (const auto& n : v) s += (s.empty() ? "" : ", ") + n;
+                                      return "[" + s + "]";
+                                    });
     // map:
     t.add<std::string>("map.path", FOVEA_MEMBER(map_path), "path", any_value<std::string>(),
                        "static map (.pcd/.ply); empty = the live map fused from source:",
@@ -160,9 +176,10 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     if (::inet_pton(AF_INET, c.listen_address.c_str(), &a4) != 1 && ::inet_pton(AF_INET6, c.listen_address.c_str(), &a6) != 1)
       server.fail("listen_address", "'" + c.listen_address + "' is not an IPv4 or IPv6 address");
   }
-  if (c.auth_key_file.empty() && !c.allow_unauthenticated_remote && !is_loopback_address(c.listen_address))
+  if (c.auth_key_file.empty() && !c.tls.enabled() && !c.allow_unauthenticated_remote && !is_loopback_address(c.listen_address))
     server.fail("listen_address", c.listen_address + " is reachable from other machines and server.auth_key_file is empty: "
-                "set a pre-shared key, or server.allow_unauthenticated_remote: true to accept anyone who reaches the port");
+                "set tls.* (certificates) or a pre-shared key, or server.allow_unauthenticated_remote: true to accept "
+                "anyone who reaches the port");
   robot::validate(c.robot, where + ": robot");
   // The capture source and the live map, from the same tree (overrides included).
   c.source = capture::parse_source_config(root["source"], where);
@@ -170,6 +187,10 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
 
   c.map_path = resolve(c.map_path, base);
   c.auth_key_file = resolve(c.auth_key_file, base);
+  c.tls.ca_file = resolve(c.tls.ca_file, base);
+  c.tls.cert_file = resolve(c.tls.cert_file, base);
+  c.tls.key_file = resolve(c.tls.key_file, base);
+  ::fovea::net::validate_tls_config(c.tls, ::fovea::net::TlsSide::server);
   c.log_file = resolve(c.log_file, base);
   c.profiles_dir = resolve(c.profiles_dir, base);  // empty: found by find_profiles_dir() when serving
   return c;
@@ -184,8 +205,13 @@ bool is_loopback_address(const std::string& address) {
 }
 
 std::string security_summary(const ServerConfig& c) {
+  if (c.tls.enabled())
+    return "operators authenticate with TLS certificates signed by " + c.tls.ca_file +
+           (c.auth_key_file.empty() ? std::string() : " and the pre-shared key " + c.auth_key_file) +
+           "; every socket is encrypted (listening on " + c.listen_address + ")";
   if (!c.auth_key_file.empty())
-    return "operators authenticate with the pre-shared key " + c.auth_key_file + " (listening on " + c.listen_address + ")";
+    return "operators authenticate with the pre-shared key " + c.auth_key_file + " (listening on " + c.listen_address +
+           "; nothing is encrypted: set tls.* for that)";
   if (is_loopback_address(c.listen_address))
     return "no authentication: listening on loopback (" + c.listen_address + ") only; set server.auth_key_file to "
            "accept operators from other machines";

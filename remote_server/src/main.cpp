@@ -120,7 +120,7 @@ int serve(const po::variables_map& vm) {
     fovea::setup_logging(cfg.log_level, cfg.log_file, vm["log-level"].defaulted() ? "logging.level" : "--log-level");
     spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
     for (const auto& line : fovea::server::describe(cfg)) spdlog::info("  {}", line);
-    if (cfg.auth_key_file.empty() && !fovea::server::is_loopback_address(cfg.listen_address))
+    if (cfg.auth_key_file.empty() && !cfg.tls.enabled() && !fovea::server::is_loopback_address(cfg.listen_address))
       spdlog::warn("{}", fovea::server::security_summary(cfg));
     else
       spdlog::info("{}", fovea::server::security_summary(cfg));

@@ -64,7 +64,7 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
   }
 
   void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, bool droppable) override {
-    if (closed_) return;
+    if (closed_ || !transport_ready_) return;
     if (queue_.push(std::move(bytes), droppable) == protocol::SendQueue::Push::overflow) {
       ++ctx_->defences.slow_peer_disconnects;
       spdlog::warn("control {} ({}): does not read its control session ({} messages, {} bytes queued), disconnecting",
@@ -79,6 +79,7 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
   void fail(protocol::ErrorCode code, const std::string& reason) {
     if (closed_ || close_after_flush_) return;  // one reason per session
     spdlog::warn("control {} ({}): {}", peer_, who(), reason);
+    if (!transport_ready_) return close();  // no writes while the TLS handshake runs
     send(protocol::Error{code, reason});
     close_after_flush_ = true;
     if (!writing_) close();
@@ -132,15 +133,22 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
   asio::awaitable<void> run() {
     using namespace protocol;
     auto self = this->shared_from_this();
-    // The handshake must finish in time, or the connection is dropped.
+    // TLS first (its own time limit, server.handshake_timeout_s): a refused peer never reaches the
+    // protocol. Nothing is written to the stream before it is done (fail() only closes until then).
+    const TransportPeer tp = co_await transport_handshake(stream_, ctx_->transport);
+    if (!tp.ok()) {
+      ++ctx_->defences.tls_refusals;
+      spdlog::warn("tls: refused {} on the control port: {}", peer_, tp.error);
+      co_return close();
+    }
+    if (closed_) co_return;
+    transport_ready_ = true;
+    certificate_ = tp.identity;
+    // The protocol handshake must finish in time, or the connection is dropped.
     timer_.expires_after(std::chrono::milliseconds(static_cast<int>(ctx_->cfg.handshake_timeout_s * 1000)));
     timer_.async_wait([self](boost::system::error_code ec) {
       if (!ec && !self->op_) self->fail(ErrorCode::bad_message, "handshake timed out");
     });
-    if (const auto ec = co_await transport_handshake(stream_)) {
-      spdlog::warn("control {}: transport handshake failed: {}", peer_, ec.message());
-      co_return close();
-    }
 
     ReadResult r = co_await read();
     if (!r.ok()) co_return r.closed ? close() : fail(ErrorCode::bad_message, "bad first message: " + r.error());
@@ -179,6 +187,7 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
     op_ = ctx_->operators.create();
     op_->auth_nonce = nonce;
     op_->name = log_name_;
+    op_->certificate = certificate_;
     op_->peer = peer_;
     op_->control = std::static_pointer_cast<ControlLink>(this->shared_from_this());
     op_->profile = profile;
@@ -202,7 +211,8 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
       }
     }
     send(w);
-    spdlog::info("operator {} from {} connected: session {}, profile {}", log_name_, peer_, op_->id, profile);
+    spdlog::info("operator {} from {} connected: session {}, profile {}{}", log_name_, peer_, op_->id, profile,
+                 certificate_.empty() ? std::string() : ", certificate '" + certificate_ + "'");
     ctx_->start_pipeline(op_);
     arm_idle_timer();
 
@@ -311,6 +321,8 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
   Stream stream_;
   std::shared_ptr<ServerContext> ctx_;
   std::string peer_, name_, log_name_;  // name_ as sent (the auth MAC covers it), log_name_ quoted and escaped
+  std::string certificate_;             ///< the peer certificate's CN (printable) under TLS, else empty
+  bool transport_ready_ = false;        ///< the transport handshake is done: writes may start
   asio::steady_timer timer_, ack_timer_, idle_timer_;
   std::chrono::steady_clock::time_point last_rx_ = std::chrono::steady_clock::now();
   bool ack_pending_ = false;

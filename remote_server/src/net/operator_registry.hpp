@@ -63,6 +63,7 @@ struct Operator {
   std::uint64_t id = 0;
   fovea::robot::OperatorId robot_id = 0;  ///< small id for the robot arbiter
   std::string name, peer;                 ///< name as printable() for logs
+  std::string certificate;                ///< the control session's TLS certificate CN (printable); empty without TLS
   protocol::Nonce auth_nonce{};           ///< the challenge of this session's authentication (zeros without)
   protocol::Mac stream_secret{};          ///< random per session, sent only in the Welcome
   std::weak_ptr<ControlLink> control;

@@ -96,6 +96,20 @@ asio::awaitable<void> attach_region_stream(std::shared_ptr<ServerContext> ctx, H
                                            std::uint8_t k) {
   auto& sock = lowest_socket(s);
   const std::string peer = peer_of(sock);
+  if (ctx->stopping) co_return;
+  handshaking.insert(&sock);
+  struct Untrack {
+    Handshaking& set;
+    tcp::socket::lowest_layer_type* s;
+    ~Untrack() { set.erase(s); }
+  } untrack{handshaking, &sock};
+  // TLS first (its own time limit): a refused peer never reaches the stream hello.
+  const TransportPeer tp = co_await transport_handshake(s, ctx->transport);
+  if (!tp.ok()) {
+    ++ctx->defences.tls_refusals;
+    spdlog::warn("tls: refused {} on region stream {}'s port: {}", peer, k, tp.error);
+    co_return close_stream(s);
+  }
   asio::steady_timer timer(s.get_executor());
   bool done = false;
   timer.expires_after(std::chrono::milliseconds(static_cast<int>(ctx->cfg.handshake_timeout_s * 1000)));
@@ -105,17 +119,6 @@ asio::awaitable<void> attach_region_stream(std::shared_ptr<ServerContext> ctx, H
       sock.close(ignored);
     }
   });
-  if (ctx->stopping) co_return;
-  handshaking.insert(&sock);
-  struct Untrack {
-    Handshaking& set;
-    tcp::socket::lowest_layer_type* s;
-    ~Untrack() { set.erase(s); }
-  } untrack{handshaking, &sock};
-  if (const auto ec = co_await transport_handshake(s)) {
-    spdlog::warn("region stream {} from {}: transport handshake failed: {}", k, peer, ec.message());
-    co_return close_stream(s);
-  }
   std::vector<std::uint8_t> buf;
   protocol::ReadResult r = co_await protocol::async_read_message(s, 1024, buf);
   done = true;
@@ -141,6 +144,9 @@ asio::awaitable<void> attach_region_stream(std::shared_ptr<ServerContext> ctx, H
   if (!op || !protocol::equal(h->token, protocol::stream_token(ctx->key, op->auth_nonce, op->stream_secret,
                                                                 h->session_id, k)))
     co_return refuse("unknown session or bad stream token");
+  // Under TLS a region stream comes from the certificate its control session came with.
+  if (tp.identity != op->certificate)
+    co_return refuse("region stream's certificate '" + tp.identity + "' is not its session's ('" + op->certificate + "')");
   auto& slot = op->streams[k];
   // One stream per region and session, for the session's life: a second hello never replaces it.
   if (slot) co_return refuse("region stream " + std::to_string(k) + " of this session is already attached");

@@ -33,16 +33,19 @@ ServerContext::ServerContext(ServerConfig c, std::shared_ptr<MapSource> m, std::
     : cfg(std::move(c)),
       map(std::move(m)),
       key(cfg.auth_key_file.empty() ? protocol::Key{} : protocol::load_key_file(cfg.auth_key_file)),
+      transport{cfg.tls.enabled() ? ::fovea::net::TlsContext::make(cfg.tls, ::fovea::net::TlsSide::server) : nullptr,
+                std::chrono::milliseconds(static_cast<std::int64_t>(cfg.handshake_timeout_s * 1000))},
       profiles(cfg.profiles_dir, cfg.codec, cfg.max_regions, cfg.profile),
       robot(std::move(r)),
       operators([this](Operator& op) {
         // The watchdog stops a pilot's robot when its session goes.
         if (auto* a = arbiter()) a->operator_disconnected(op.robot_id, system_now_ns());
-      }) {}
+      }) {
+  if (transport.tls) spdlog::info("tls: {}", transport.tls->describe());
+}
 
 struct Server::Impl final : ServerContext, std::enable_shared_from_this<Server::Impl> {
-  /// The transport of every session. An encrypted transport changes this alias and make_stream().
-  using Stream = PlainStream;
+  // The transport of every session: TlsStream when tls.* is set (transport.tls), else PlainStream.
 
   asio::io_context ioc;
   asio::thread_pool encoders;
@@ -76,6 +79,12 @@ struct Server::Impl final : ServerContext, std::enable_shared_from_this<Server::
   }
   SocketOptions socket_options() const { return {cfg.socket_send_buffer_bytes, cfg.notsent_lowat_bytes}; }
 
+  template <class Stream>
+  void start_control(Stream s) {
+    auto session = std::make_shared<ControlSession<Stream>>(std::move(s), shared_from_this());
+    sessions.push_back(session);
+    session->start();
+  }
   void start();
   void arm_signals();
   void accept_control();
@@ -142,9 +151,10 @@ void Server::Impl::accept_control() {
     if (self->control_accept_streak) spdlog::info("accepting on the control port again");
     self->control_accept_streak = 0;
     configure_socket(s, self->socket_options());
-    auto session = std::make_shared<ControlSession<Stream>>(make_stream(std::move(s)), self);
-    self->sessions.push_back(session);
-    session->start();
+    if (self->transport.tls)
+      self->start_control(make_stream(std::move(s), *self->transport.tls));
+    else
+      self->start_control(make_stream(std::move(s)));
     self->accept_control();
   });
 }
@@ -156,8 +166,13 @@ void Server::Impl::accept_region(std::uint8_t k) {
                                        [self, k] { self->accept_region(k); });
     self->region_accept_streak[k] = 0;
     configure_socket(s, self->socket_options());
-    asio::co_spawn(self->ioc, attach_region_stream<Stream>(self, self->handshaking, make_stream(std::move(s)), k),
-                   asio::detached);
+    if (self->transport.tls)
+      asio::co_spawn(self->ioc,
+                     attach_region_stream<TlsStream>(self, self->handshaking, make_stream(std::move(s), *self->transport.tls), k),
+                     asio::detached);
+    else
+      asio::co_spawn(self->ioc, attach_region_stream<PlainStream>(self, self->handshaking, make_stream(std::move(s)), k),
+                     asio::detached);
     self->accept_region(k);
   });
 }
@@ -216,7 +231,8 @@ void Server::Impl::publish_stats() {
                      {"slow_peer_disconnects", defences.slow_peer_disconnects},
                      {"refused_gaze", defences.refused_gaze},
                      {"idle_disconnects", defences.idle_disconnects},
-                     {"session_failures", defences.session_failures}};
+                     {"session_failures", defences.session_failures},
+                     {"tls_refusals", defences.tls_refusals}};
     {
       // Means over the session's frames; read and fusion stay 0 for a static map.
       std::lock_guard lk(op->stage_mutex);

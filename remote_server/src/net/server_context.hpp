@@ -14,6 +14,7 @@
 #include "fovea/server/map_source.hpp"
 #include "fovea/server/robot/robot_service.hpp"
 #include "operator_registry.hpp"
+#include "transport.hpp"
 #include "../profile_registry.hpp"
 
 namespace fovea::server::net {
@@ -21,7 +22,7 @@ namespace fovea::server::net {
 /// Server-wide counters of defended events (io thread), in every operator's statistics.
 struct Defences {
   std::uint64_t accept_errors = 0, refused_stream_hellos = 0, slow_peer_disconnects = 0, refused_gaze = 0,
-                idle_disconnects = 0, session_failures = 0;
+                idle_disconnects = 0, session_failures = 0, tls_refusals = 0;
 };
 
 class ServerContext {
@@ -32,6 +33,7 @@ class ServerContext {
   const ServerConfig cfg;
   const std::shared_ptr<MapSource> map;
   protocol::Key key;
+  TransportSecurity transport;  ///< TLS context (null: plain TCP) and the handshake's time limit
   ProfileRegistry profiles;
   std::unique_ptr<robot::RobotService> robot;  ///< null: this server drives no robot
   OperatorRegistry operators;

@@ -1,16 +1,16 @@
 #pragma once
 // The transport seam of the server's sessions. ControlSession<Stream> and RegionStream<Stream> are
-// written against a stream type, not a socket: today `tcp::socket` (PlainStream); an encrypted
-// transport is `ssl::stream<tcp::socket>`, with no change to the sessions' logic. What a session
+// written against a stream type, not a socket: `tcp::socket` (PlainStream) or, when tls.* is set,
+// `ssl::stream<tcp::socket>` (TlsStream), with no change to the sessions' logic. What a session
 // needs of its Stream, and the only places it touches it:
 //   - asio::async_read / async_write / stream.async_read_some (both types are AsyncStreams);
 //   - lowest_socket(stream): the TCP socket underneath, for TCP_NODELAY, SO_SNDBUF,
 //     TCP_NOTSENT_LOWAT, TCP_INFO, the peer's address, shutdown and close;
-//   - co_await transport_handshake(stream): after accept, before the first protocol byte. A no-op for
-//     plain TCP; an encrypted transport adds an overload (its server-side handshake) here;
+//   - co_await transport_handshake(stream, security): after accept, before the first protocol byte. A
+//     no-op for plain TCP; for TLS (TlsStream) the server side of the TLS 1.3 handshake;
 //   - get_executor() for the session's timers.
 // Accepting yields a tcp::socket; make_stream() turns it into the session's Stream (identity for
-// plain TCP; an ssl::stream adds an overload that takes its context).
+// plain TCP; the TLS overload takes the TLS context).
 //
 // Owns: socket options of every accepted connection, the peer's printable address, closing.
 // Threads: io thread only.
@@ -20,7 +20,11 @@
 #include <netinet/tcp.h>
 #include <sys/socket.h>
 
+#include <chrono>
+#include <memory>
 #include <string>
+
+#include "fovea/common/net/tls.hpp"
 
 namespace fovea::server::net {
 
@@ -36,11 +40,37 @@ auto& lowest_socket(Stream& s) {
   return s.lowest_layer();
 }
 
-/// The transport's own handshake; plain TCP has none. Returns the error that ends the connection.
-inline asio::awaitable<boost::system::error_code> transport_handshake(PlainStream&) { co_return boost::system::error_code{}; }
+/// The TLS transport (tls.* set): TLS 1.3, the operator's certificate required and checked
+/// (common/net/tls.hpp). Socket options still go on lowest_socket(); one record at most is
+/// buffered inside, so one write in flight and latest-wins above it behave as on plain TCP.
+using TlsStream = ::fovea::net::TlsSocket;
+
+/// What the transport handshake needs: the TLS context (null: plain TCP) and its time limit.
+struct TransportSecurity {
+  std::shared_ptr<const ::fovea::net::TlsContext> tls;
+  std::chrono::milliseconds timeout{5000};
+};
+
+/// What the transport handshake found: why the peer is refused (error), or who it is (identity:
+/// its verified certificate's CN under TLS, empty for plain TCP).
+struct TransportPeer {
+  std::string error, identity;
+  bool ok() const { return error.empty(); }
+};
+
+/// The transport's own handshake; plain TCP has none.
+inline asio::awaitable<TransportPeer> transport_handshake(PlainStream&, const TransportSecurity&) { co_return TransportPeer{}; }
+
+/// The server side of the TLS handshake: the refusal's reason (no certificate, untrusted, expired,
+/// not allowed, not TLS, timed out, ...) or the operator certificate's name.
+inline asio::awaitable<TransportPeer> transport_handshake(TlsStream& s, const TransportSecurity& t) {
+  const ::fovea::net::TlsHandshake h = co_await ::fovea::net::tls_accept(s, *t.tls, t.timeout);
+  co_return TransportPeer{h.error, h.peer_name};
+}
 
 /// The accepted socket as the session's stream.
 inline PlainStream make_stream(tcp::socket s) { return s; }
+inline TlsStream make_stream(tcp::socket s, const ::fovea::net::TlsContext& tls) { return TlsStream(std::move(s), tls.native()); }
 
 /// Socket options of every accepted connection (on the lowest layer).
 struct SocketOptions {

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "fovea/common/net/tls_config.hpp"
 #include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/fusion/surfel_map.hpp"
 #include "fovea/server/robot/arbiter.hpp"
@@ -16,7 +17,7 @@ namespace fovea::server {
 struct ServerConfig {
   // server:
   std::string name = "fovea-remote";
-  std::string listen_address = "127.0.0.1";  ///< another address needs auth, or allow_unauthenticated_remote
+  std::string listen_address = "127.0.0.1";  ///< another address needs auth (key or TLS), or allow_unauthenticated_remote
   bool allow_unauthenticated_remote = false;  ///< listen beyond loopback with no authentication (warned)
   std::uint16_t port = 47800;               ///< control session; region stream k listens on port + 1 + k
   unsigned max_operators = 4;
@@ -28,6 +29,8 @@ struct ServerConfig {
   std::uint32_t max_control_message_bytes = 1 << 16;
   double idle_timeout_s = 10.0;             ///< a control session silent this long is closed (clients ping every 1 s)
   double max_eye_distance_m = 1000.0;       ///< a head position farther than this from the map's box is refused
+  // tls: TLS 1.3 with mutual authentication on every socket when the three files are set
+  ::fovea::net::TlsConfig tls;
   // map:
   std::string map_path;                     ///< static map (.pcd/.ply, map frame O, metres)
   // pipeline:
