@@ -28,7 +28,7 @@ fovea_target_options(fovea_client_core)
 target_include_directories(fovea_client_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_client_core
   PUBLIC fovea_common
-  PRIVATE nlohmann_json::nlohmann_json Threads::Threads spdlog::spdlog Boost::boost)
+  PRIVATE fovea_tls nlohmann_json::nlohmann_json Threads::Threads spdlog::spdlog Boost::boost)
 
 # fovea_client_bridge: the Foxglove WebSocket bridge and the live web view's server (Boost.Beast).
 add_library(fovea_client_bridge STATIC

@@ -126,6 +126,17 @@ const Table& table() {
     t.add<unsigned>("foxglove.max_clients", FOVEA_MEMBER(foxglove.max_clients), "", in_range(1u, 1024u), "connections");
     t.add<double>("foxglove.write_timeout_s", FOVEA_MEMBER(foxglove.write_timeout_s), "s", at_least(1.0),
                   "a client that reads nothing this long is dropped");
+    // tls:
+    t.add<std::string>("tls.ca_file", FOVEA_MEMBER(tls.ca_file), "path", str,
+                       "site CA (PEM) that signs the server's certificate; tls.* set = TLS 1.3 on every socket",
+                       or_text("(none: TLS off)"));
+    t.add<std::string>("tls.cert_file", FOVEA_MEMBER(tls.cert_file), "path", str, "this operator's certificate (PEM)",
+                       or_text("(none)"));
+    t.add<std::string>("tls.key_file", FOVEA_MEMBER(tls.key_file), "path", str, "its private key (PEM, mode 600)",
+                       or_text("(none)"));
+    t.add<std::string>("tls.server_name", FOVEA_MEMBER(tls.server_name), "", str,
+                       "name or IP the server's certificate must carry; empty = the host of operator.server",
+                       or_text("(the host of operator.server)"));
     // logging:
     t.add<std::string>("logging.level", FOVEA_MEMBER(log_level), "", one_of({"trace", "debug", "info", "warn", "error", "off"}),
                        "log level");
@@ -183,6 +194,10 @@ ClientConfig load_client_config(const std::string& path, const std::vector<std::
     if (f.web_port && f.web_port == f.port) fail("foxglove.web_port", "must differ from foxglove.port");
   }
   resolve(c.auth_key_file);
+  resolve(c.tls.ca_file);
+  resolve(c.tls.cert_file);
+  resolve(c.tls.key_file);
+  ::fovea::net::validate_tls_config(c.tls, ::fovea::net::TlsSide::client);
   resolve(c.teleop_targets);
   if (c.controller.rfind("trace:", 0) == 0) {
     std::string p = c.controller.substr(6);

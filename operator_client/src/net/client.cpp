@@ -67,6 +67,7 @@ awaitable<void> sleep_until(asio::steady_timer& t, std::chrono::steady_clock::ti
 struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   ClientConfig cfg;
   Key key;
+  std::shared_ptr<const ::fovea::net::TlsContext> tls;  ///< every socket's TLS (null: plain TCP)
   std::unique_ptr<GazeSource> gaze;
   asio::io_context ioc;
   asio::signal_set signals{ioc};
@@ -109,6 +110,10 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
         stats(cfg),
         assembly(ioc, cfg.decode_threads, SyncConfig{cfg.sync_deadline_ms, 16}) {
     if (!cfg.auth_key_file.empty()) key = load_key_file(cfg.auth_key_file);
+    if (cfg.tls.enabled()) {
+      tls = ::fovea::net::TlsContext::make(cfg.tls, ::fovea::net::TlsSide::client);
+      spdlog::info("tls: {}", tls->describe());
+    }
     wanted_profile = cfg.profile;
     if (!gaze && !gaze_needs_scene(cfg.gaze)) {
       gaze = make_gaze_source(cfg.gaze, {});
@@ -178,7 +183,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   awaitable<void> session(bool& welcomed) {
     auto self = shared_from_this();
     if (conn) socket_bytes_before += conn->socket_bytes();
-    auto c = conn = std::make_shared<Connection>(ioc, cfg, key);
+    auto c = conn = std::make_shared<Connection>(ioc, cfg, key, tls);
     c->on_problem = [this](const std::string& what) { problem(what); };
     std::string requested;
     {

@@ -20,10 +20,38 @@ using namespace fovea::protocol;
 using asio::awaitable;
 using asio::use_awaitable;
 
-Connection::Connection(asio::io_context& ioc, const ClientConfig& cfg, const Key& key)
-    : ioc_(ioc), cfg_(cfg), key_(key), control_(ioc) {}
+namespace {
+/// The host part of "HOST:PORT" ("[::1]:47800" → "::1").
+std::string host_of(const std::string& server) {
+  std::string host = server.substr(0, server.rfind(':'));
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  return host;
+}
+/// TLS failures that retrying cannot fix: the server's certificate refused here, a server that
+/// does not speak TLS 1.3, or this operator's certificate refused there (an alert).
+bool tls_hopeless(const std::string& why) {
+  for (const char* p : {"untrusted", "expired", "not yet valid", "wrong name", "not TLS", "TLS version", "refused by the peer"})
+    if (why.rfind(p, 0) == 0) return true;
+  return false;
+}
+}  // namespace
 
-awaitable<bool> Connection::connect(Transport& t, const tcp::resolver::results_type& eps) {
+Connection::Connection(asio::io_context& ioc, const ClientConfig& cfg, const Key& key,
+                       std::shared_ptr<const ::fovea::net::TlsContext> tls)
+    : ioc_(ioc),
+      cfg_(cfg),
+      key_(key),
+      tls_(std::move(tls)),
+      tls_host_(cfg.tls.server_name.empty() ? host_of(cfg.server) : cfg.tls.server_name),
+      control_(make_transport()) {}
+
+std::unique_ptr<Transport> Connection::make_transport() {
+  if (!tls_) return std::make_unique<Transport>(ioc_);
+  return std::make_unique<Transport>(ioc_, tls_, tls_host_,
+                                     std::chrono::milliseconds(static_cast<int>(cfg_.connect_timeout_s * 1000)));
+}
+
+awaitable<std::string> Connection::connect(Transport& t, const tcp::resolver::results_type& eps) {
   asio::steady_timer timer(ioc_);
   timer.expires_after(std::chrono::milliseconds(static_cast<int>(cfg_.connect_timeout_s * 1000)));
   timer.async_wait([&t](boost::system::error_code ec) {
@@ -32,10 +60,17 @@ awaitable<bool> Connection::connect(Transport& t, const tcp::resolver::results_t
   boost::system::error_code ec;
   co_await asio::async_connect(t.socket(), eps, asio::redirect_error(use_awaitable, ec));
   timer.cancel();
-  if (ec) co_return false;
+  std::string why;
+  if (ec) {
+    why = "tcp: " + ec.message();
+    co_return why;
+  }
   t.socket().set_option(tcp::no_delay(true), ec);
-  ec = co_await t.async_handshake();
-  co_return !ec;
+  why = co_await t.async_handshake();
+  if (why.empty()) co_return why;
+  t.close();
+  why = "tls: " + why;
+  co_return why;
 }
 
 awaitable<bool> Connection::write_now(Transport& t, const std::vector<std::uint8_t>& bytes) {
@@ -54,22 +89,30 @@ awaitable<OpenResult> Connection::open(const std::string& profile) {
   boost::system::error_code ec;
   const auto eps = co_await resolver.async_resolve(host, port, asio::redirect_error(use_awaitable, ec));
   if (ec) co_return problem(fmt::format("cannot resolve {}: {}", cfg_.server, ec.message()));
-  if (!co_await connect(control_, eps)) co_return problem(fmt::format("cannot connect to {}", cfg_.server));
+  std::string why = co_await connect(*control_, eps);
+  if (!why.empty()) {
+    if (why.rfind("tls: ", 0) != 0) co_return problem(fmt::format("cannot connect to {}", cfg_.server));
+    if (tls_hopeless(why.substr(5))) co_return fatal(fmt::format("{}: {}", cfg_.server, why));
+    co_return problem(fmt::format("cannot connect to {}: {}", cfg_.server, why));
+  }
 
   // Named buffers, not temporaries or messages by value, across co_await: GCC 12 destroys those wrongly.
   const auto hello = encode(Hello{kProtocolVersion, cfg_.name, 0, profile});
-  co_await write_now(control_, hello);
+  co_await write_now(*control_, hello);
   ReadResult r = co_await read_control();
   Nonce nonce{};  // the session's challenge; zeros without authentication
   if (r.ok() && std::holds_alternative<AuthChallenge>(std::get<Message>(r.value))) {
     if (!key_.enabled()) co_return fatal("the server requires authentication and no auth_key_file is configured");
     nonce = std::get<AuthChallenge>(std::get<Message>(r.value)).nonce;
     const auto response = encode(AuthResponse{auth_mac(key_, nonce, cfg_.name)});
-    co_await write_now(control_, response);
+    co_await write_now(*control_, response);
     r = co_await read_control();
   }
   if (!r.ok()) {
     close();
+    // Under TLS 1.3 the server's verdict on this operator's certificate arrives here, as an alert.
+    if (tls_ && r.error().find("alert") != std::string::npos)
+      co_return fatal(fmt::format("{}: tls: refused by the peer (this operator's certificate): {}", cfg_.server, r.error()));
     co_return problem(fmt::format("handshake with {} failed: {}", cfg_.server, r.error()));
   }
   const Message& first = std::get<Message>(r.value);
@@ -88,12 +131,16 @@ awaitable<OpenResult> Connection::open(const std::string& profile) {
   OpenResult out{OpenResult::Kind::welcomed, "", *w};
 
   for (std::size_t k = 0; k < out.welcome.region_ports.size(); ++k) {
-    auto s = std::make_unique<Transport>(ioc_);
+    auto s = make_transport();
     const std::string region_port = std::to_string(out.welcome.region_ports[k]);
     const auto reps = co_await resolver.async_resolve(host, region_port, asio::redirect_error(use_awaitable, ec));
-    if (ec || !co_await connect(*s, reps)) {
+    // No temporaries in an expression with co_await (GCC 12 destroys them wrongly).
+    std::string why;
+    if (ec) why = "cannot resolve";
+    else why = co_await connect(*s, reps);
+    if (!why.empty()) {
       close();
-      co_return problem(fmt::format("cannot connect region stream {} (port {})", k, out.welcome.region_ports[k]));
+      co_return problem(fmt::format("cannot connect region stream {} (port {}): {}", k, out.welcome.region_ports[k], why));
     }
     const auto k8 = static_cast<std::uint8_t>(k);
     const auto stream_hello =
@@ -105,7 +152,7 @@ awaitable<OpenResult> Connection::open(const std::string& profile) {
   co_return out;
 }
 
-awaitable<ReadResult> Connection::read_control() { return async_read_message(control_, 1u << 20, control_buf_); }
+awaitable<ReadResult> Connection::read_control() { return async_read_message(*control_, 1u << 20, control_buf_); }
 
 awaitable<ReadResult> Connection::read_region(std::size_t k) {
   return async_read_message(*streams_[k], cfg_.max_message_bytes, stream_bufs_[k]);
@@ -128,7 +175,7 @@ void Connection::send(const Message& m) {
 void Connection::write_next() {
   if (queue_.empty() || !alive_) return;
   writing_ = true;
-  asio::async_write(control_, asio::buffer(*queue_.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
+  asio::async_write(*control_, asio::buffer(*queue_.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
     self->writing_ = false;
     self->queue_.pop_front();
     if (ec) return self->close();
@@ -142,7 +189,7 @@ std::uint64_t Connection::socket_bytes() {
   auto add = [&](Transport& t) {
     if (t.is_open()) n += tcp_counters(t.socket().native_handle()).bytes_received;
   };
-  add(control_);
+  add(*control_);
   for (auto& s : streams_) add(*s);
   return n;
 }
@@ -150,7 +197,7 @@ std::uint64_t Connection::socket_bytes() {
 void Connection::close() {
   if (alive_) closed_socket_bytes_ = socket_bytes();
   alive_ = false;
-  control_.close();
+  control_->close();
   for (auto& s : streams_) s->close();
 }
 

@@ -1,6 +1,6 @@
 #pragma once
 // One connection of the operator client to a remote_server: the control session and the region
-// streams of one session, over Transport (transport.hpp, the seam where TLS goes).
+// streams of one session, over Transport (transport.hpp: plain TCP or TLS 1.3).
 //
 // Owns: resolving and connecting (with the connect timeout), the handshake (Hello, the optional
 // authentication challenge, Welcome, one StreamHello per region stream), reading whole protocol
@@ -36,11 +36,14 @@ struct OpenResult {
 
 class Connection : public std::enable_shared_from_this<Connection> {
  public:
-  Connection(boost::asio::io_context& ioc, const ClientConfig& cfg, const protocol::Key& key);
+  /// `tls`: the TLS context for every socket of the connection (null: plain TCP).
+  Connection(boost::asio::io_context& ioc, const ClientConfig& cfg, const protocol::Key& key,
+             std::shared_ptr<const ::fovea::net::TlsContext> tls = nullptr);
 
   /// Resolves cfg.server, connects the control session, says Hello (asking for `profile`),
   /// answers the authentication challenge if any, reads the Welcome, then connects and binds the
-  /// region streams it lists. `fatal` for what retrying cannot fix (version, key, profile).
+  /// region streams it lists. `fatal` for what retrying cannot fix (version, key, profile, a server
+  /// whose TLS certificate is refused or that refuses this operator's).
   boost::asio::awaitable<OpenResult> open(const std::string& profile);
 
   boost::asio::awaitable<protocol::ReadResult> read_control();
@@ -58,14 +61,18 @@ class Connection : public std::enable_shared_from_this<Connection> {
   std::uint64_t socket_bytes();
 
  private:
-  boost::asio::awaitable<bool> connect(Transport& t, const boost::asio::ip::tcp::resolver::results_type& eps);
+  /// "" when connected (and the transport's handshake done), else why not.
+  boost::asio::awaitable<std::string> connect(Transport& t, const boost::asio::ip::tcp::resolver::results_type& eps);
+  std::unique_ptr<Transport> make_transport();
   boost::asio::awaitable<bool> write_now(Transport& t, const std::vector<std::uint8_t>& bytes);
   void write_next();
 
   boost::asio::io_context& ioc_;
   const ClientConfig& cfg_;
   const protocol::Key& key_;
-  Transport control_;
+  std::shared_ptr<const ::fovea::net::TlsContext> tls_;
+  std::string tls_host_;  ///< the name the server's certificate must carry
+  std::unique_ptr<Transport> control_;
   std::vector<std::unique_ptr<Transport>> streams_;
   std::vector<std::uint8_t> control_buf_;
   std::vector<std::vector<std::uint8_t>> stream_bufs_;

@@ -7,6 +7,7 @@
 #include "fovea/client/bridge/bridge_config.hpp"
 #include "fovea/client/handoff/handoff_config.hpp"
 #include "fovea/client/viewer/viewer_config.hpp"
+#include "fovea/common/net/tls_config.hpp"
 
 namespace fovea::client {
 
@@ -40,6 +41,8 @@ struct ClientConfig {
   std::string dump_pcd_dir;                ///< write every dump_every-th released frame as PCD here
   unsigned dump_every = 30;
   std::string dump_format = "pcd";         ///< pcd (XYZRGB) | ply (XYZRGB + region index)
+  // tls: TLS 1.3 with mutual authentication on every socket when the three files are set
+  ::fovea::net::TlsConfig tls;
   // handoff: (shm segment for a game engine; name empty = off)
   handoff::HandoffConfig handoff;
   // viewer: (desktop window, snapshots)
