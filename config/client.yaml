@@ -59,6 +59,11 @@ foxglove:                          # Foxglove WebSocket bridge + live web view (
   web_root: ""                     # the page's files; "" = <bin>/../web (the build tree's web/)
   max_clients: 16                  # connections beyond this are refused
   write_timeout_s: 30              # a client that reads nothing for this long is dropped
+tls:                               # TLS 1.3, mutual authentication, on every socket (docs/SECURITY.md)
+  ca_file: ""                      # the site CA (PEM); empty = TLS off. Installed: /etc/fovea/tls/ca.pem
+  cert_file: ""                    # this operator's certificate, e.g. /etc/fovea/tls/operator.pem
+  key_file: ""                     # its key (mode 600, owned by fovea), e.g. /etc/fovea/tls/operator.key
+  server_name: ""                  # name or IP in the server's certificate; "" = the host of operator.server
 logging:
   level: info
   file: ""

@@ -3,8 +3,9 @@
 # with --set section.key=value (for example --set pipeline.profile=F3).
 server:
   name: fovea-remote
-  # Safe by default: without auth_key_file only this machine (loopback) may connect. Another address
-  # (0.0.0.0 = every interface) needs auth_key_file, or allow_unauthenticated_remote: true (warned).
+  # Safe by default: without tls.* or auth_key_file only this machine (loopback) may connect. Another
+  # address (0.0.0.0 = every interface) needs tls.* (certificates) or auth_key_file, or
+  # allow_unauthenticated_remote: true (warned).
   listen_address: 127.0.0.1
   port: 47800                      # control session; region stream k on port + 1 + k
   max_operators: 4
@@ -17,6 +18,11 @@ server:
   max_control_message_bytes: 65536
   idle_timeout_s: 10               # a control session that sends nothing this long is closed
   max_eye_distance_m: 1000         # gaze samples with the head farther than this from the map are refused
+tls:                               # TLS 1.3, mutual authentication, on every socket (docs/SECURITY.md)
+  ca_file: ""                      # the site CA (PEM); empty = TLS off. Installed: /etc/fovea/tls/ca.pem
+  cert_file: ""                    # the server's certificate, e.g. /etc/fovea/tls/server.pem
+  key_file: ""                     # its key (mode 600, owned by fovea), e.g. /etc/fovea/tls/server.key
+  allowed_operators: []            # operator certificates accepted by CN or DNS SAN, e.g. [operator]; ["*"] = any the CA signed
 map:
   path: ""                         # static map (.pcd/.ply, metres), e.g. ../../shared/data/pcl/office1.pcd
 pipeline:

@@ -96,6 +96,15 @@ target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_cor
 fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
 target_link_libraries(hardening_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto)
 
+# Both daemons over TLS: a recording relay, a flipped byte, a restart, robot command replay and
+# injection (ports 22300-22399).
+fovea_add_test(tls_streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/tls_streaming_test.cpp)
+target_link_libraries(tls_streaming_tests PRIVATE fovea_server_core fovea_client_core fovea_tls Boost::boost spdlog::spdlog)
+# The real daemons with openssl s_client: handshakes on the control and a region port, refusals
+# logged with their reasons, a TLS stream, key file checks (ports 22200-22299).
+add_test(NAME cli_tls COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tls_daemon_test.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(cli_tls PROPERTIES TIMEOUT 180 RESOURCE_LOCK loopback_streaming)
+
 # Rendering handoff (shared memory, textures, exports) and the viewer's pure parts.
 fovea_add_test(handoff_tests
   operator_client/handoff/texture_conversion_test.cpp

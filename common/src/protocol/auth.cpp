@@ -3,7 +3,6 @@
 #include <openssl/crypto.h>
 #include <openssl/hmac.h>
 #include <openssl/rand.h>
-#include <sys/stat.h>
 
 #include <algorithm>
 #include <fstream>
@@ -12,14 +11,12 @@
 
 #include "fovea/common/bytes.hpp"
 #include "fovea/common/error.hpp"
+#include "fovea/common/file_checks.hpp"
 
 namespace fovea::protocol {
 
 Key load_key_file(const std::string& path) {
-  struct stat st {};
-  if (::stat(path.c_str(), &st) != 0) throw_input_error(path, "auth key file not found");
-  if (st.st_mode & (S_IRWXG | S_IRWXO))
-    throw_input_error(path, "auth key file is accessible by group or others (chmod 600 it)");
+  require_private_file(path, "auth key file");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw_input_error(path, "cannot read auth key file");
   std::stringstream ss;

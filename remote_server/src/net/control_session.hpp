@@ -221,7 +221,11 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
       last_rx_ = std::chrono::steady_clock::now();
       if (!r.ok()) {
         if (r.closed) {
-          spdlog::info("operator {} ({}) disconnected", log_name_, peer_);
+          // A TLS record that fails its integrity check (tampered, replayed) ends the session too.
+          if (r.error() == "connection closed" || certificate_.empty())
+            spdlog::info("operator {} ({}) disconnected", log_name_, peer_);
+          else
+            spdlog::warn("operator {} ({}): connection ended: {}", log_name_, peer_, r.error());
           close();
         } else {
           fail(ErrorCode::bad_message, r.error());
