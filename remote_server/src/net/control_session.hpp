@@ -221,11 +221,11 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
       last_rx_ = std::chrono::steady_clock::now();
       if (!r.ok()) {
         if (r.closed) {
-          // A TLS record that fails its integrity check (tampered, replayed) ends the session too.
-          if (r.error() == "connection closed" || certificate_.empty())
-            spdlog::info("operator {} ({}) disconnected", log_name_, peer_);
+          // A TLS record that fails its integrity check (tampered with, replayed) ends the session too.
+          if (r.error().find("bad record mac") != std::string::npos)
+            spdlog::warn("tls: operator {} ({}): a record failed its integrity check ({}), closing", log_name_, peer_, r.error());
           else
-            spdlog::warn("operator {} ({}): connection ended: {}", log_name_, peer_, r.error());
+            spdlog::info("operator {} ({}) disconnected", log_name_, peer_);
           close();
         } else {
           fail(ErrorCode::bad_message, r.error());
