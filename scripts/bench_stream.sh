@@ -147,8 +147,10 @@ python3 - "$OUT" "$PROFILES" "$OPERATORS" "$MAP" "$MODES" "$TLS" <<'PY'
 import json, sys, glob, os
 out, profiles, operators, mapfile, modes, tls = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4], sys.argv[5].split(), sys.argv[6]
 rows, misses = [], []
-print("%-5s %-5s %3s %4s %7s %9s %10s %9s %9s %9s %9s %7s %9s %9s" % ("prof", "tls", "ops", "op", "fps", "points", "MB/s", "m2p_p50", "m2p_p99",
-      "c2r_p50", "c2r_p99", "drops", "srv_cpu/f", "cli_cpu/f"))
+# The tls column only with --tls on/both: without it the rows keep their layout (prof ops op fps ...).
+tls_col = (lambda v: "%-5s " % v) if tls != "off" else (lambda v: "")
+print(("%-5s " + tls_col("tls") + "%3s %4s %7s %9s %10s %9s %9s %9s %9s %7s %9s %9s") % ("prof", "ops", "op", "fps", "points", "MB/s",
+      "m2p_p50", "m2p_p99", "c2r_p50", "c2r_p99", "drops", "srv_cpu/f", "cli_cpu/f"))
 for p in profiles:
   for n in operators:
     for mode in modes:
@@ -179,7 +181,7 @@ for p in profiles:
                          "server_cpu_ms_per_frame": per(srv_cpu_ms, run_frames),
                          "client_cpu_ms_per_frame": per(cli_cpu_ms, s["frames"])})
             r = rows[-1]
-            print("%-5s %-5s %3d %4d %7.1f %9.0f %10.2f %9.1f %9.1f %9.1f %9.1f %7d %9.2f %9.2f" % (p, "on" if r["tls"] else "off",
+            print(("%-5s " + tls_col("on" if r["tls"] else "off") + "%3d %4d %7.1f %9.0f %10.2f %9.1f %9.1f %9.1f %9.1f %7d %9.2f %9.2f") % (p,
                   r["operators"], r["operator"], r["fps"], r["points_per_frame"], r["bandwidth_MBps"], r["m2p_p50_ms"], r["m2p_p99_ms"],
                   r["c2r_p50_ms"], r["c2r_p99_ms"], r["dropped_frames"], r["server_cpu_ms_per_frame"], r["client_cpu_ms_per_frame"]))
             if p != "FREF" and not (r["fps"] >= 27 and r["m2p_p50_ms"] <= 50):
@@ -188,7 +190,7 @@ for p in profiles:
 print("columns: fps = frames/s received; points = mean points a frame; MB/s = received; m2p = motion-to-photon (gaze\n"
       "sample sent -> the frame cut for it ready on the client), c2r = capture-to-ready (map snapshot taken on the server\n"
       "-> frame ready; clock offset corrected; on a map that no longer changes it is the age of its newest data), p50/p99\n"
-      "in ms; drops = frames the sync buffer gave up on; srv_cpu/f = the server's CPU time over the run / the frames\n"
+      "in ms; drops = frames the sync buffer gave up on; tls = the run over TLS (--tls); srv_cpu/f = the server's CPU time over the run / the frames\n"
       "all its operators received, cli_cpu/f = that client's CPU time / its frames (ms).")
 judged = [r for r in rows if r["profile"] != "FREF"]
 if not rows:
