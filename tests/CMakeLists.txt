@@ -81,6 +81,11 @@ fovea_add_test(client_tests
 )
 target_link_libraries(client_tests PRIVATE fovea_client_core fovea_server_core nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
+# TLS 1.3 with mutual authentication: real OpenSSL, certificates from scripts/make_certs.sh, openssl
+# s_client, loopback sockets (ports 22100-22139).
+fovea_add_test(tls_tests common/net/tls_test.cpp)
+target_link_libraries(tls_tests PRIVATE fovea_tls)
+
 # Both daemons over real sockets on loopback.
 # One loopback streaming test at a time: two servers and their clients at once on two cores measure
 # the machine, not the code.
@@ -90,6 +95,15 @@ target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_cor
 # The server against a hostile peer (issue 13); ports 26000-26199.
 fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
 target_link_libraries(hardening_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto)
+
+# Both daemons over TLS: a recording relay, a flipped byte, a restart, robot command replay and
+# injection (ports 22300-22399).
+fovea_add_test(tls_streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/tls_streaming_test.cpp)
+target_link_libraries(tls_streaming_tests PRIVATE fovea_server_core fovea_client_core fovea_tls Boost::boost spdlog::spdlog)
+# The real daemons with openssl s_client: handshakes on the control and a region port, refusals
+# logged with their reasons, a TLS stream, key file checks (ports 22200-22299).
+add_test(NAME cli_tls COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tls_daemon_test.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(cli_tls PROPERTIES TIMEOUT 180 RESOURCE_LOCK loopback_streaming)
 
 # Rendering handoff (shared memory, textures, exports) and the viewer's pure parts.
 fovea_add_test(handoff_tests
@@ -188,6 +202,9 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_fusion bench/fusion_bench.cpp)
   fovea_target_options(bench_fusion)
   target_link_libraries(bench_fusion PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)
+  add_executable(bench_tls bench/tls_bench.cpp)
+  fovea_target_options(bench_tls)
+  target_link_libraries(bench_tls PRIVATE fovea_tls fovea_test_support)
   add_executable(bench_raycaster bench/raycaster_bench.cpp)
   fovea_target_options(bench_raycaster)
   target_link_libraries(bench_raycaster PRIVATE fovea_server_core benchmark::benchmark)
