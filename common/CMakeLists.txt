@@ -19,6 +19,8 @@ add_library(fovea_common STATIC
   src/partition.cpp
   src/foveate.cpp
   src/sampling.cpp
+  src/lod_map.cpp
+  src/cloud_tiles.cpp
   src/frames.cpp
   src/metrics.cpp
   src/acuity_error.cpp

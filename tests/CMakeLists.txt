@@ -34,6 +34,7 @@ fovea_add_test(common_tests
   common/codec/radix_sort_test.cpp
   common/bytes_test.cpp
   common/parallel_test.cpp
+  common/lod_map_test.cpp
 )
 target_link_libraries(common_tests PRIVATE fovea_common ZLIB::ZLIB ${PCL_LIBRARIES})
 target_include_directories(common_tests PRIVATE ${CMAKE_SOURCE_DIR}/common/src)  # codec internals
@@ -161,6 +162,9 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_foveation bench/foveation_bench.cpp)
   fovea_target_options(bench_foveation)
   target_link_libraries(bench_foveation PRIVATE fovea_common fovea_test_support benchmark::benchmark)
+  add_executable(bench_lod bench/lod_bench.cpp)
+  fovea_target_options(bench_lod)
+  target_link_libraries(bench_lod PRIVATE fovea_common fovea_test_support benchmark::benchmark)
   add_executable(bench_handoff bench/handoff_bench.cpp)
   fovea_target_options(bench_handoff)
   target_link_libraries(bench_handoff PRIVATE fovea_client_core fovea_test_support benchmark::benchmark)

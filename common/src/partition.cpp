@@ -20,48 +20,36 @@ double tan2_of_deg(double deg) {
 
 }  // namespace
 
-void partition(std::span<const Point> cloud, const GazeRay& ray, std::span<const double> outer_deg,
-               PartitionResult& out, double fovea_deg) {
+ConeClassifier::ConeClassifier(const GazeRay& ray, std::span<const double> outer_deg, double fovea_deg) {
   const double norm = ray.direction.norm();
   if (!(norm > 0) || !std::isfinite(norm)) throw std::invalid_argument("partition: gaze direction is zero or not finite");
   if (outer_deg.empty()) throw std::invalid_argument("partition: no regions");
   if (outer_deg.size() > 16) throw std::invalid_argument("partition: more than 16 regions");
   const Eigen::Vector3d L = ray.direction / norm;
-  const std::size_t n_regions = outer_deg.size();
-  const auto last = static_cast<std::uint8_t>(n_regions - 1);
+  n_ = outer_deg.size();
+  last_ = static_cast<std::uint8_t>(n_ - 1);
+  for (std::size_t k = 0; k < 16; ++k) t2_[k] = k < n_ ? tan2_of_deg(outer_deg[k]) : 0.0;
+  fovea_t2_ = tan2_of_deg(fovea_deg);
+  hx_ = ray.eye.x(), hy_ = ray.eye.y(), hz_ = ray.eye.z();
+  lx_ = L.x(), ly_ = L.y(), lz_ = L.z();
+}
 
-  double t2[16];
-  for (std::size_t k = 0; k < n_regions; ++k) t2[k] = tan2_of_deg(outer_deg[k]);
-  const double fovea_t2 = tan2_of_deg(fovea_deg);
-
-  out.regions.resize(n_regions);
+void partition(std::span<const Point> cloud, const GazeRay& ray, std::span<const double> outer_deg,
+               PartitionResult& out, double fovea_deg) {
+  const ConeClassifier cone(ray, outer_deg, fovea_deg);
+  out.regions.resize(cone.regions());
   for (Cloud& c : out.regions) c.clear();  // keeps capacity
-  const double hx = ray.eye.x(), hy = ray.eye.y(), hz = ray.eye.z();
-  const double lx = L.x(), ly = L.y(), lz = L.z();
   double sx = 0, sy = 0, sz = 0;
   std::size_t n_fovea = 0;
 
   for (const Point& p : cloud) {
-    const double vx = p.x - hx, vy = p.y - hy, vz = p.z - hz;
-    const double h = vx * lx + vy * ly + vz * lz;  // |HB| signed (HB·L)
-    std::uint8_t k = last;
-    if (h > 0) {
-      // |PB|² = |HP × L|² (Eq. 7 with a unit L).
-      const double cx = vy * lz - vz * ly, cy = vz * lx - vx * lz, cz = vx * ly - vy * lx;
-      const double d2 = cx * cx + cy * cy + cz * cz;
-      const double h2 = h * h;
-      for (std::uint8_t j = 0; j < last; ++j) {
-        if (d2 <= t2[j] * h2) {
-          k = j;
-          break;
-        }
-      }
-      if (d2 <= fovea_t2 * h2) {
-        ++n_fovea;
-        sx += p.x;
-        sy += p.y;
-        sz += p.z;
-      }
+    bool in_fovea;
+    const std::uint8_t k = cone.classify(p, in_fovea);
+    if (in_fovea) {
+      ++n_fovea;
+      sx += p.x;
+      sy += p.y;
+      sz += p.z;
     }
     out.regions[k].push_back(p);
   }

@@ -99,12 +99,7 @@ void VoxelSampler::sample(std::span<const Point> cloud, double voxel_m, Cloud& o
     return;
   }
   const float inv = static_cast<float>(1.0 / voxel_m);
-  if (slots_.empty()) {
-    slots_.assign(1024, Slot{0, 0, 0, kEmpty});
-    mask_ = slots_.size() - 1;
-  }
-  sums_.clear();
-
+  prepare();
   for (const Point& p : cloud) {
     std::int32_t ix, iy, iz;
     cells(p, inv, ix, iy, iz);
@@ -117,7 +112,19 @@ void VoxelSampler::sample(std::span<const Point> cloud, double voxel_m, Cloud& o
     v.sg += p.g;
     v.sb += p.b;
   }
+  emit(out);
+}
 
+void VoxelSampler::prepare() {
+  if (slots_.empty()) {
+    slots_.assign(1024, Slot{0, 0, 0, kEmpty});
+    mask_ = slots_.size() - 1;
+  }
+  sums_.clear();
+}
+
+void VoxelSampler::emit(Cloud& out) {
+  out.clear();
   out.reserve(sums_.size());
   for (const Sums& v : sums_) {
     const double n = v.count;
@@ -125,7 +132,37 @@ void VoxelSampler::sample(std::span<const Point> cloud, double voxel_m, Cloud& o
                    mean8(v.sr, v.count), mean8(v.sg, v.count), mean8(v.sb, v.count), 255});
     slots_[v.slot].idx = kEmpty;  // leave the table empty for the next call, touching only used slots
   }
+  sums_.clear();
 }
+
+void VoxelSampler::begin(double voxel_m) {
+  inv_ = 1.0 / voxel_m;
+  last_ = kEmpty;
+  prepare();
+}
+
+void VoxelSampler::add(double x, double y, double z, double sx, double sy, double sz, std::uint64_t sr,
+                       std::uint64_t sg, std::uint64_t sb, std::uint32_t count) {
+  auto cell = [this](double c) {
+    return static_cast<std::int32_t>(std::floor(std::clamp(c * inv_, -2147483520.0, 2147483520.0)));
+  };
+  const std::int32_t ix = cell(x), iy = cell(y), iz = cell(z);
+  // Callers add in spatial order (an octree walk): the voxel of the previous add comes back often.
+  if (!(last_ != kEmpty && last_cell_[0] == ix && last_cell_[1] == iy && last_cell_[2] == iz)) {
+    last_ = find_or_insert(ix, iy, iz);
+    last_cell_[0] = ix, last_cell_[1] = iy, last_cell_[2] = iz;
+  }
+  Sums& v = sums_[last_];
+  v.count += count;
+  v.sx += sx;
+  v.sy += sy;
+  v.sz += sz;
+  v.sr += sr;
+  v.sg += sg;
+  v.sb += sb;
+}
+
+void VoxelSampler::finish(Cloud& out) { emit(out); }
 
 Cloud voxel_centroids(std::span<const Point> cloud, double voxel_m) {
   VoxelSampler sampler;

@@ -1,6 +1,7 @@
 #pragma once
 // 3D point partitioning (Algorithm 1, Eq. 7): concentric cones around the gaze ray.
 #include <Eigen/Core>
+#include <cstdint>
 #include <span>
 #include <vector>
 
@@ -12,6 +13,45 @@ namespace fovea {
 struct GazeRay {
   Eigen::Vector3d eye = Eigen::Vector3d::Zero();
   Eigen::Vector3d direction = Eigen::Vector3d::UnitZ();
+};
+
+/// The per-point rule of partition() (Algorithm 1, Eq. 7), for every caller that classifies points
+/// one at a time (partition() itself and the multi-resolution selection, lod_map.hpp), so that both
+/// put a point in the same region with the same arithmetic. Construct once per frame; cheap, pure.
+class ConeClassifier {
+ public:
+  /// Throws std::invalid_argument on a zero or non-finite direction, no regions or more than 16.
+  ConeClassifier(const GazeRay& ray, std::span<const double> outer_deg, double fovea_deg = 5.0);
+
+  std::size_t regions() const { return n_; }
+  /// Region of a point (see partition()); `in_fovea` tells whether it is inside the fovea cone.
+  std::uint8_t classify(const Point& p, bool& in_fovea) const {
+    const double vx = p.x - hx_, vy = p.y - hy_, vz = p.z - hz_;
+    const double h = vx * lx_ + vy * ly_ + vz * lz_;  // |HB| signed (HB·L)
+    std::uint8_t k = last_;
+    in_fovea = false;
+    if (h > 0) {
+      // |PB|² = |HP × L|² (Eq. 7 with a unit L).
+      const double cx = vy * lz_ - vz * ly_, cy = vz * lx_ - vx * lz_, cz = vx * ly_ - vy * lx_;
+      const double d2 = cx * cx + cy * cy + cz * cz;
+      const double h2 = h * h;
+      for (std::uint8_t j = 0; j < last_; ++j) {
+        if (d2 <= t2_[j] * h2) {
+          k = j;
+          break;
+        }
+      }
+      in_fovea = d2 <= fovea_t2_ * h2;
+    }
+    return k;
+  }
+
+ private:
+  double hx_, hy_, hz_, lx_, ly_, lz_;
+  double t2_[16];
+  double fovea_t2_;
+  std::size_t n_;
+  std::uint8_t last_;
 };
 
 struct PartitionResult {

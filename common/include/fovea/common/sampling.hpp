@@ -20,6 +20,17 @@ class VoxelSampler {
   /// Replaces `out` with the sampled cloud. voxel_m <= 0 copies the input unchanged.
   void sample(std::span<const Point> cloud, double voxel_m, Cloud& out);
 
+  /// Weighted form, for callers that hand in points already summed per cell (the multi-resolution
+  /// selection, lod_map.hpp): begin() starts an empty grid of edge voxel_m (> 0) anchored at the
+  /// origin; add() puts `count` points with position sums (sx, sy, sz) (metres, map frame) and colour
+  /// sums (sr, sg, sb) into the voxel holding (x, y, z), whose index floor(x / voxel_m) is computed
+  /// in double (the grid stays exact kilometres from the origin); finish() replaces `out` with each
+  /// voxel's centroid and mean colour, in the order of each voxel's first add().
+  void begin(double voxel_m);
+  void add(double x, double y, double z, double sx, double sy, double sz, std::uint64_t sr, std::uint64_t sg,
+           std::uint64_t sb, std::uint32_t count);
+  void finish(Cloud& out);
+
   struct Slot {
     std::int32_t ix, iy, iz;
     std::uint32_t idx;
@@ -34,10 +45,15 @@ class VoxelSampler {
   std::uint32_t find_or_insert(std::int32_t ix, std::int32_t iy, std::int32_t iz);
   std::uint32_t insert(std::size_t slot, std::int32_t ix, std::int32_t iy, std::int32_t iz);
   void grow();
+  void prepare();
+  void emit(Cloud& out);
 
   std::vector<Slot> slots_;
   std::size_t mask_ = 0;
   std::vector<Sums> sums_;
+  double inv_ = 0;
+  std::uint32_t last_ = UINT32_MAX;  ///< add(): index of the previous voxel, and its cell
+  std::int32_t last_cell_[3] = {0, 0, 0};
 };
 
 /// Convenience: one-off sampling with a temporary sampler.

@@ -1,0 +1,218 @@
+#pragma once
+// Multi-resolution map (issue 20): a sparse octree over the map whose every node holds the sums of
+// its points' positions and colours, so that a node stands for the centroid and mean colour of its
+// points (Eq. 13 with the node as the voxel), and a per-frame selection by cone that reads only the
+// nodes the frame needs, so its cost follows the points sent, not the map.
+//
+// Structure. Cells are aligned to an anchor A (a point of the map frame, in double). A node of
+// level l is a cube of edge e·2^l (e = LodMapConfig::leaf_edge_m, a power of two of metres); roots
+// (level root_level) sit in a small sorted table. A node with at most leaf_points points, or of
+// level 0, is a leaf and keeps its points as they are; a fuller one has children. So the tree is
+// as deep as the points are dense, and its shape is a function of the point set alone. Each node
+// sums its points' offsets inside its own cube in fixed point (2^-20 m ≈ 0.95 µm steps) and their
+// colours, in unsigned integers: the sums do not depend
+// on the order points arrived in, so a map updated change by change equals one built at once, bit
+// for bit. Positions are kept relative to A, so centroids keep their precision kilometres away from
+// the map frame's origin (points must lie within 2^17 m = 131 km of A, at most 2^24 points).
+//
+// Memory (bounded, stated by memory()): 32 B per point (the point, its leaf links and its key),
+// 48 B per node and 32 B per inner node (its 8 child links), plus for a keyed map (built from keyed
+// points, or after the first apply()) a key table of 16 B a slot at a load of at most 1/2. Leaves
+// hold on average several points, so there are fewer nodes than points (office1: docs/LOD.md).
+//
+// Thread-safety: a LodMap is not thread-safe for build()/apply(); const members (and LodSelector
+// runs over one const map) may run from any number of threads.
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <vector>
+
+#include "fovea/common/foveate.hpp"
+#include "fovea/common/point.hpp"
+
+namespace fovea {
+
+struct LodMapConfig {
+  /// Edge of the smallest cells (metres), rounded to a power of two (2^-9 m = 1.95 mm by default).
+  double leaf_edge_m = 1.0 / 512;
+  int root_level = 14;       ///< roots are leaf_edge_m·2^root_level (32 m by default), 1..20
+  std::uint32_t leaf_points = 8;  ///< a node with more points than this has children, 1..1024
+  /// Cell anchor A in the map frame (metres). When unset (NaN), build() takes the centre of the
+  /// cloud's bounding box rounded to metres and apply() on an empty map its first point's.
+  Eigen::Vector3d anchor = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+};
+
+/// One point of a keyed map (the live map's surfels: keys unique for the map's lifetime).
+struct KeyedPoint {
+  std::uint64_t key;
+  Point point;
+};
+
+/// A node as seen from outside (tests, tools): its cell at its level, point count, centroid (map
+/// frame, metres) and mean colour.
+struct LodNodeView {
+  std::array<std::int32_t, 3> cell;
+  std::uint32_t count;
+  Eigen::Vector3d centroid;
+  std::array<std::uint8_t, 3> rgb;
+  bool operator==(const LodNodeView&) const = default;
+};
+
+struct LodMemory {
+  std::size_t points = 0, nodes = 0, inner_nodes = 0;
+  std::size_t bytes = 0;  ///< what the structure holds allocated (capacities, not sizes)
+};
+
+class LodMap {
+ public:
+  /// Throws std::invalid_argument for a leaf edge outside [0.1 mm, 1 m] or root_level outside 1..20.
+  explicit LodMap(LodMapConfig config = {});
+
+  /// Replaces the content with `cloud`, point i keyed i. Throws std::invalid_argument for a
+  /// non-finite point, one farther than 131 km from the anchor or more than 2^24 points.
+  void build(std::span<const Point> cloud);
+  /// Replaces the content with keyed points (keys unique, else std::invalid_argument).
+  void build(std::span<const KeyedPoint> points);
+  /// Keyed changes (the live map's change feed): every key of `removed` leaves the map (unknown
+  /// keys are ignored: they may have been dropped before); every upserted key is added or replaces
+  /// its point. Cost O((removed + upserted)·root_level), whatever the map's size.
+  void apply(std::span<const std::uint64_t> removed, std::span<const KeyedPoint> upserted);
+
+  std::size_t size() const { return points_; }
+  const LodMapConfig& config() const { return cfg_; }
+  const Eigen::Vector3d& anchor() const { return anchor_; }
+  double edge_m(int level) const { return leaf_edge_m_ * static_cast<double>(1u << level); }
+  /// Whether a node of `level` keeps its points (no children).
+  bool is_leaf(std::uint32_t count, int level) const { return level == 0 || count <= cfg_.leaf_points; }
+  /// Centroid of the whole map (map frame), zero for an empty map.
+  Eigen::Vector3d centroid() const;
+  /// Nodes of one level (0 = leaves) sorted by cell: two maps with the same points agree exactly.
+  std::vector<LodNodeView> nodes(int level) const;
+  /// Every point, in no particular order.
+  Cloud points() const;
+  LodMemory memory() const;
+
+  // The representation, for LodSelector (lod_map.cpp).
+  struct Node {
+    std::uint64_t sx, sy, sz;  ///< sums of the points' offsets in the node's cube, fixed-point steps
+    std::uint32_t sr, sg, sb;  ///< colour sums
+    std::uint32_t count;       ///< points below (0 = free)
+    std::uint32_t link;        ///< inner node: child block; leaf: first point slot (kNone: none)
+  };
+  struct Slot {
+    Point point;
+    std::uint32_t next, prev;  ///< the leaf's list (kNone at the ends); a free slot: next free
+  };
+  struct Root {
+    std::array<std::int32_t, 3> cell;
+    std::uint32_t node;
+  };
+  static constexpr std::uint32_t kNone = UINT32_MAX;
+  static constexpr double kQuantum = 1.0 / 1048576.0;  ///< fixed-point step of positions, metres (2^-20)
+
+  const std::vector<Root>& roots() const { return roots_; }
+  const Node& node(std::uint32_t i) const { return nodes_[i]; }
+  const std::array<std::uint32_t, 8>& children(const Node& n) const { return blocks_[n.link]; }
+  const Slot& slot(std::uint32_t i) const { return slots_[i]; }
+  int root_level() const { return cfg_.root_level; }
+  /// Centroid of a node of `level` whose cube is `cell`, relative to the anchor (metres).
+  Eigen::Vector3d local_centroid(const Node& n, int level, const std::array<std::int32_t, 3>& cell) const {
+    const double e = edge_m(level), c = n.count;
+    return {cell[0] * e + static_cast<double>(n.sx) / c * kQuantum, cell[1] * e + static_cast<double>(n.sy) / c * kQuantum,
+            cell[2] * e + static_cast<double>(n.sz) / c * kQuantum};
+  }
+
+ private:
+  struct Fixed {
+    std::int64_t x, y, z;
+  };
+  Fixed to_fixed(const Point& p, const char* where) const;
+  std::array<std::int32_t, 3> cell(const Fixed& f, int level) const;
+  unsigned octant(const Fixed& f, int level) const;  ///< child of a level-`level` node holding f
+  void add(Node& n, const Fixed& f, int level, const Point& p, int sign);
+  void clear();
+  void build_points(std::span<const KeyedPoint> points);
+  void set_anchor(const Eigen::Vector3d& a);
+  void insert(const Point& p, std::uint32_t slot);
+  void insert_below(std::uint32_t node, int level, const Fixed& f, const Point& p, std::uint32_t slot);
+  std::uint32_t child(std::uint32_t node, unsigned oct);  ///< creates it when missing
+  void erase(std::uint32_t slot);
+  void collapse(std::uint32_t node, int level);
+  std::uint32_t new_node();
+  std::uint32_t new_block();
+  std::uint32_t new_slot();
+  // Key table (open addressing, linear probing, backward-shift deletion): key -> slot.
+  std::uint32_t* find_key(std::uint64_t key);
+  void put_key(std::uint64_t key, std::uint32_t slot);
+  void erase_key(std::uint64_t key);
+  void ensure_keyed();
+
+  LodMapConfig cfg_;
+  Eigen::Vector3d anchor_ = Eigen::Vector3d::Zero();
+  bool anchored_ = false;
+  double leaf_edge_m_ = 0;
+  int leaf_shift_ = 0;       ///< leaf edge = 2^leaf_shift_ fixed-point steps
+  std::vector<Root> roots_;  ///< sorted by cell
+  std::vector<Node> nodes_;
+  std::vector<std::array<std::uint32_t, 8>> blocks_;
+  std::vector<Slot> slots_;
+  std::vector<std::uint32_t> free_nodes_, free_blocks_;
+  std::uint32_t free_slots_ = kNone;
+  std::size_t points_ = 0;
+  // Keys: slot -> key, and the table key -> slot (built on the first apply()).
+  std::vector<std::uint64_t> slot_key_;
+  struct KeyEntry {
+    std::uint64_t key;
+    std::uint32_t slot;  ///< kNone: empty
+  };
+  std::vector<KeyEntry> key_table_;
+  std::size_t keys_ = 0;
+};
+
+/// How a frame was selected.
+struct LodSelectStats {
+  std::size_t nodes_visited = 0;  ///< nodes whose box was looked at
+  std::size_t nodes_used = 0;     ///< nodes that stood for their points (one centroid each)
+  std::size_t points_read = 0;    ///< leaf points read one by one
+};
+
+struct LodSelectConfig {
+  /// A node stands for its points in a sampled region when its edge <= node_fraction × the region's
+  /// voxel size v (Eq. 12); below, its children (or a leaf's points) are read. The output is then
+  /// resampled on the exact path's grid of edge v, so every region gets voxels of exactly its Eq. 12
+  /// size; smaller fractions read more nodes and follow the exact centroids more closely. (0, 1].
+  double node_fraction = 0.5;
+  /// Angular selection: a node farther from the eye than d0 may be coarser in proportion,
+  /// node_fraction·v·|H − node|/d0, i.e. it subtends no more than the Eq. 12 voxel does at d0.
+  /// The output then no longer grows with the map behind the fixation (cost flat in map size), but
+  /// is coarser than the exact path's far from the eye. Off by default: the exact path's sizes.
+  bool angular = false;
+};
+
+/// Per frame and operator: the same result as Foveator::run() (the exact path: partition, d0,
+/// Eq. 12 voxel sizes, voxel centroids), read from a LodMap by cone. d0 is computed as there from
+/// the points inside the 5° cone. A node is classified by the eccentricity range of its bounding
+/// sphere: one that lies in one region is emitted whole (an unsampled region: its points; a
+/// sampled one: its centroid, or its children when it is coarser than node_fraction·v), one that
+/// straddles a boundary is descended down to its points, which are classified by the exact path's
+/// rule (ConeClassifier), so the partition is the exact one. FoveatedFrame::partition_ms is the
+/// d0 pass, sampling_ms the selection. Not thread-safe: one selector per pipeline thread.
+class LodSelector {
+ public:
+  explicit LodSelector(LodSelectConfig config = {});
+  const FoveatedFrame& run(const LodMap& map, const GazeRay& ray, const Profile& profile,
+                           const Eigen::Vector3d* gaze_hit = nullptr);
+  const LodSelectStats& stats() const { return stats_; }
+
+ private:
+  struct Frame;
+  LodSelectConfig cfg_;
+  FoveatedFrame frame_;
+  LodSelectStats stats_;
+  std::vector<VoxelSampler> samplers_;
+  std::vector<double> outer_;
+};
+
+}  // namespace fovea

@@ -1,0 +1,135 @@
+// The exact foveation path (partition + voxel centroids over the whole map) against the selection
+// from the multi-resolution map (lod_map.hpp) on office1 (254,456 points) and office1 tiled 2×2 and
+// 4×4 (1.0 M, 4.1 M points), F2, one gaze: per-frame partition + selection time, points, encoded
+// bytes, D1 PSNR and acuity error share of the decoded frame against the map (both computed once,
+// after the timed loop). Run: build/bin/bench_lod [--benchmark_filter=4x4].
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <iostream>
+#include <map>
+
+#include "fovea/common/acuity_error.hpp"
+#include "fovea/common/cloud_io.hpp"
+#include "fovea/common/cloud_tiles.hpp"
+#include "fovea/common/codec/codec.hpp"
+#include "fovea/common/foveate.hpp"
+#include "fovea/common/lod_map.hpp"
+#include "fovea/common/metrics.hpp"
+#include "fovea/common/profile_io.hpp"
+#include "fovea_test_data.hpp"
+
+namespace {
+
+const fovea::Cloud& tiled(int n) {
+  static std::map<int, fovea::Cloud> maps;
+  auto it = maps.find(n);
+  if (it != maps.end()) return it->second;
+  const std::string path = fovea::test::data_dir() + "/pcl/office1.pcd";
+  if (!std::filesystem::exists(path)) {
+    std::cerr << "bench_lod: missing " << path << "\n";
+    std::exit(2);
+  }
+  return maps[n] = fovea::tile_cloud(fovea::load_cloud(path), n, n);
+}
+
+const fovea::LodMap& lod_map(int n) {
+  static std::map<int, fovea::LodMap> maps;
+  auto it = maps.find(n);
+  if (it != maps.end()) return it->second;
+  fovea::LodMap& m = maps[n];
+  m.build(tiled(n));
+  return m;
+}
+
+const fovea::Profile& f2() {
+  static const fovea::Profile p = fovea::load_profile(fovea::test::source_dir() + "/config/profiles/F2.yaml");
+  return p;
+}
+
+const fovea::GazeRay kRay{Eigen::Vector3d::Zero(), Eigen::Vector3d(0.1, 0.05, 1.0)};
+
+/// Encoded bytes, D1 PSNR and acuity error share of a frame's decoded regions against the map.
+void quality(benchmark::State& state, const fovea::FoveatedFrame& f, const fovea::Cloud& map) {
+  const auto codec = fovea::codec::make_codec(f2().codec, "F2");
+  std::size_t bytes = 0;
+  fovea::Cloud decoded;
+  for (const fovea::FoveatedRegion& r : f.regions) {
+    if (r.points.empty()) continue;
+    const auto b = fovea::codec::encode(*codec, r.points, fovea::codec::EncodeContext{r.voxel_size_m});
+    bytes += b.size();
+    const fovea::codec::DecodeResult d = fovea::codec::decode(b);
+    decoded.insert(decoded.end(), d.points.begin(), d.points.end());
+  }
+  state.counters["bytes"] = static_cast<double>(bytes);
+  state.counters["d1_db"] = fovea::psnr_d1(map, decoded).psnr_db;
+  state.counters["acuity_err"] = fovea::acuity_error_share(map, decoded, kRay, f2().acuity).share;
+}
+
+void count(benchmark::State& state, const fovea::FoveatedFrame& f, double ms) {
+  state.counters["map_points"] = static_cast<double>(f.points_in);
+  state.counters["points"] = static_cast<double>(f.points_out());
+  state.counters["part_sel_ms"] = ms / static_cast<double>(state.iterations());
+  state.counters["d0_m"] = f.d0.d0_m;
+  for (std::size_t k = 0; k < f.regions.size(); ++k)
+    state.counters["r" + std::to_string(k)] = static_cast<double>(f.regions[k].points.size());
+}
+
+void BM_Exact(benchmark::State& state) {
+  const fovea::Cloud& map = tiled(static_cast<int>(state.range(0)));
+  fovea::Foveator foveator;
+  double ms = 0;
+  for (auto _ : state) {
+    const fovea::FoveatedFrame& f = foveator.run(map, kRay, f2());
+    ms += f.partition_ms + f.sampling_ms;
+    benchmark::DoNotOptimize(f);
+  }
+  const fovea::FoveatedFrame& f = foveator.run(map, kRay, f2());
+  count(state, f, ms);
+  quality(state, f, map);
+}
+
+void BM_Lod(benchmark::State& state) {
+  const int n = static_cast<int>(state.range(0));
+  const fovea::LodMap& lod = lod_map(n);
+  fovea::LodSelector selector(fovea::LodSelectConfig{state.range(1) / 100.0, state.range(2) != 0});
+  double ms = 0;
+  for (auto _ : state) {
+    const fovea::FoveatedFrame& f = selector.run(lod, kRay, f2());
+    ms += f.partition_ms + f.sampling_ms;
+    benchmark::DoNotOptimize(f);
+  }
+  const fovea::FoveatedFrame& f = selector.run(lod, kRay, f2());
+  count(state, f, ms);
+  state.counters["nodes_used"] = static_cast<double>(selector.stats().nodes_used);
+  state.counters["points_read"] = static_cast<double>(selector.stats().points_read);
+  state.counters["visited"] = static_cast<double>(selector.stats().nodes_visited);
+  const fovea::LodMemory mem = lod.memory();
+  state.counters["lod_MB"] = static_cast<double>(mem.bytes) / 1e6;
+  state.counters["nodes"] = static_cast<double>(mem.nodes);
+  state.counters["inner"] = static_cast<double>(mem.inner_nodes);
+  quality(state, f, tiled(n));
+}
+
+// Interleaved so that both see the same machine load. // BM_Lod/tiles/node_fraction·100/angular.
+BENCHMARK(BM_Exact)->Arg(1)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({1, 50, 0})->Args({1, 100, 0})->Args({1, 50, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Exact)->Arg(2)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({2, 50, 0})->Args({2, 100, 0})->Args({2, 50, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Exact)->Arg(4)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({4, 50, 0})->Args({4, 100, 0})->Args({4, 50, 1})->Unit(benchmark::kMillisecond);
+
+/// Building the pyramid of a static map once (what the server does at load).
+void BM_LodBuild(benchmark::State& state) {
+  const fovea::Cloud& map = tiled(static_cast<int>(state.range(0)));
+  for (auto _ : state) {
+    fovea::LodMap m;
+    m.build(map);
+    benchmark::DoNotOptimize(m.size());
+  }
+}
+BENCHMARK(BM_LodBuild)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,295 @@
+// The multi-resolution map and its selection by cone (issue 20) against the exact path
+// (partition + voxel centroids) on a real Kinect cloud, incremental updates against a build from
+// scratch, and a map kilometres from the map frame's origin.
+#include "fovea/common/lod_map.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <map>
+#include <random>
+#include <tuple>
+
+#include "fovea/common/cloud_io.hpp"
+#include "fovea/common/cloud_tiles.hpp"
+#include "fovea/common/codec/codec.hpp"
+#include "fovea/common/metrics.hpp"
+#include "fovea/common/profile_io.hpp"
+#include "fovea_test_data.hpp"
+
+namespace fovea {
+namespace {
+
+Profile profile(const std::string& name) {
+  return load_profile(test::source_dir() + "/config/profiles/" + name + ".yaml");
+}
+
+Cloud sorted(Cloud c) {
+  std::sort(c.begin(), c.end(), [](const Point& a, const Point& b) {
+    return std::tie(a.x, a.y, a.z, a.r, a.g, a.b) < std::tie(b.x, b.y, b.z, b.r, b.g, b.b);
+  });
+  return c;
+}
+
+const std::vector<GazeRay>& gazes() {
+  static const std::vector<GazeRay> g = {
+      {Eigen::Vector3d::Zero(), Eigen::Vector3d(0.1, 0.05, 1.0)},
+      {Eigen::Vector3d::Zero(), Eigen::Vector3d(-0.35, 0.2, 1.0)},
+      {Eigen::Vector3d(0.4, -0.2, -0.5), Eigen::Vector3d(0.2, 0.3, 1.0)},
+      {Eigen::Vector3d(0.0, 0.0, 2.0), Eigen::Vector3d(0.0, 0.0, 1.0)},  // eye inside the room
+  };
+  return g;
+}
+
+/// Compares one frame of the selection with the exact path's: the same d0 and voxel sizes, the
+/// same partition (points per region), the fovea's points themselves, and per sampled region the
+/// output count within `count_tol` and D1 PSNR against the exact output above `min_d1_db`.
+void expect_like_exact(const FoveatedFrame& exact, const FoveatedFrame& lod, double count_tol, double min_d1_db,
+                       const std::string& what) {
+  SCOPED_TRACE(what);
+  EXPECT_EQ(exact.d0.source, lod.d0.source);
+  EXPECT_NEAR(exact.d0.d0_m, lod.d0.d0_m, 1e-6 * exact.d0.d0_m);
+  ASSERT_EQ(exact.regions.size(), lod.regions.size());
+  for (std::size_t k = 0; k < exact.regions.size(); ++k) {
+    const FoveatedRegion& e = exact.regions[k];
+    const FoveatedRegion& l = lod.regions[k];
+    SCOPED_TRACE(e.spec->name);
+    EXPECT_NEAR(e.voxel_size_m, l.voxel_size_m, 1e-6 * e.voxel_size_m);
+    EXPECT_EQ(e.points_in, l.points_in);
+    if (e.voxel_size_m == 0) {
+      EXPECT_EQ(sorted(e.points), sorted(l.points));
+      continue;
+    }
+    if (e.points.empty()) {
+      EXPECT_TRUE(l.points.empty());
+      continue;
+    }
+    const double n_e = static_cast<double>(e.points.size()), n_l = static_cast<double>(l.points.size());
+    // Small regions (a few hundred voxels at their edges) vary more.
+    EXPECT_NEAR(n_l / n_e, 1.0, n_e >= 1000 ? count_tol : 2 * count_tol) << "exact " << n_e << " lod " << n_l;
+    // No voxel coarser than Eq. 12: lod's points are at most one voxel from the exact ones.
+    if (e.points.size() >= 20) {
+      EXPECT_GT(psnr_d1(e.points, l.points).psnr_db, min_d1_db);
+    }
+  }
+}
+
+TEST(LodMap, BuildHoldsEveryPointAndExactCentroids) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap map;
+  map.build(cloud);
+  EXPECT_EQ(map.size(), cloud.size());
+  EXPECT_EQ(map.points().size(), cloud.size());
+  EXPECT_EQ(sorted(map.points()), sorted(cloud));
+  // The roots hold every point; a level holds those below its nodes (leaves above keep the rest).
+  std::size_t prev = cloud.size();
+  for (int l = map.root_level(); l >= 0; --l) {
+    std::size_t total = 0;
+    for (const LodNodeView& n : map.nodes(l)) total += n.count;
+    if (l == map.root_level()) {
+      EXPECT_EQ(total, cloud.size());
+    }
+    EXPECT_LE(total, prev) << "level " << l;
+    prev = total;
+  }
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const Point& p : cloud) mean += Eigen::Vector3d(p.x, p.y, p.z);
+  mean /= static_cast<double>(cloud.size());
+  EXPECT_LT((map.centroid() - mean).norm(), 1e-6);
+  // Memory: nodes bounded by points·(levels), and what it holds per point stated in the header.
+  const LodMemory m = map.memory();
+  EXPECT_LE(m.nodes, cloud.size() * static_cast<std::size_t>(map.root_level() + 1));
+  EXPECT_LT(static_cast<double>(m.bytes) / static_cast<double>(cloud.size()), 160.0);
+}
+
+TEST(LodMap, SelectionMatchesTheExactPathOnOffice1) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap map;
+  map.build(cloud);
+  LodSelector lod;
+  Foveator exact;
+  for (const char* name : {"F0", "F1", "F2", "F3", "FREF"}) {
+    const Profile p = profile(name);
+    for (std::size_t g = 0; g < gazes().size(); ++g) {
+      const FoveatedFrame& e = exact.run(cloud, gazes()[g], p);
+      const FoveatedFrame& l = lod.run(map, gazes()[g], p);
+      EXPECT_EQ(e.points_in, l.points_in);
+      expect_like_exact(e, l, 0.10, 40.0, std::string(name) + " gaze " + std::to_string(g));
+      EXPECT_NEAR(static_cast<double>(l.points_out()) / static_cast<double>(e.points_out()), 1.0, 0.10);
+    }
+  }
+}
+
+TEST(LodMap, FinerNodesFollowTheExactCentroidsCloser) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap map;
+  map.build(cloud);
+  const Profile p = profile("F2");
+  Foveator exact;
+  const FoveatedFrame& e = exact.run(cloud, gazes()[0], p);
+  auto d1 = [&](double fraction) {
+    LodSelector s(LodSelectConfig{fraction});
+    const FoveatedFrame& f = s.run(map, gazes()[0], p);
+    return psnr_d1(e.regions.back().points, f.regions.back().points).psnr_db;
+  };
+  EXPECT_GT(d1(0.25), d1(1.0));
+}
+
+TEST(LodMap, IncrementalUpdatesEqualABuildFromScratch) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMapConfig cfg;
+  cfg.anchor = Eigen::Vector3d(0.3, -0.2, 2.0);
+  // Live map: keys unique for the map's lifetime. Start with every other point, then in batches
+  // remove some, move some (same key, new position and colour) and add the rest.
+  std::vector<KeyedPoint> live;
+  for (std::size_t i = 0; i < cloud.size(); i += 2) live.push_back({i, cloud[i]});
+  LodMap inc(cfg);
+  inc.apply({}, live);
+  std::mt19937 rng(7);
+  std::map<std::uint64_t, Point> truth;
+  for (const KeyedPoint& k : live) truth[k.key] = k.point;
+  for (int batch = 0; batch < 6; ++batch) {
+    std::vector<std::uint64_t> removed;
+    std::vector<KeyedPoint> upserted;
+    std::uniform_int_distribution<std::size_t> pick(0, cloud.size() - 1);
+    for (int i = 0; i < 3000; ++i) {
+      const std::uint64_t key = pick(rng);
+      if (std::find(removed.begin(), removed.end(), key) != removed.end()) continue;
+      if (std::any_of(upserted.begin(), upserted.end(), [&](const KeyedPoint& k) { return k.key == key; })) continue;
+      if (i % 3 == 0) {
+        removed.push_back(key);  // unknown keys are ignored
+        truth.erase(key);
+      } else {
+        Point p = cloud[key];
+        p.x += 0.01f * static_cast<float>(i % 7), p.z -= 0.02f, p.r = static_cast<std::uint8_t>(i);
+        upserted.push_back({key, p});
+        truth[key] = p;
+      }
+    }
+    if (batch == 5)  // the last batch adds every remaining odd point
+      for (std::size_t i = 1; i < cloud.size(); i += 2)
+        if (!truth.count(i) && std::find(removed.begin(), removed.end(), i) == removed.end()) {
+          upserted.push_back({i, cloud[i]});
+          truth[i] = cloud[i];
+        }
+    inc.apply(removed, upserted);
+  }
+  std::vector<KeyedPoint> final_points;
+  for (const auto& [k, p] : truth) final_points.push_back({k, p});
+  LodMap scratch(cfg);
+  scratch.build(final_points);
+  ASSERT_EQ(inc.size(), scratch.size());
+  for (int l = 0; l <= inc.root_level(); ++l) EXPECT_EQ(inc.nodes(l), scratch.nodes(l)) << "level " << l;
+  EXPECT_EQ(sorted(inc.points()), sorted(scratch.points()));
+  // The selections agree as sets (the order of points within a leaf is the order they came in).
+  LodSelector a, b;
+  const Profile p = profile("F3");
+  const FoveatedFrame fa = a.run(inc, gazes()[1], p);
+  const FoveatedFrame& fb = b.run(scratch, gazes()[1], p);
+  for (std::size_t k = 0; k < fa.regions.size(); ++k) {
+    EXPECT_EQ(fa.regions[k].points_in, fb.regions[k].points_in);
+    EXPECT_EQ(sorted(fa.regions[k].points), sorted(fb.regions[k].points));
+  }
+  // Removing everything leaves an empty structure.
+  std::vector<std::uint64_t> all;
+  for (const auto& [k, pt] : truth) all.push_back(k);
+  inc.apply(all, {});
+  EXPECT_EQ(inc.size(), 0u);
+  EXPECT_TRUE(inc.roots().empty());
+  EXPECT_EQ(inc.memory().nodes, 0u);
+}
+
+TEST(LodMap, KilometresFromTheOriginKeepTheFoveasMillimetres) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud near = load_cloud(path);
+  const Eigen::Vector3d offset(2500.0, 40.0, -1800.0);  // a site 3 km from the map frame's origin
+  Cloud far;
+  for (Point p : near) {
+    p.x = static_cast<float>(p.x + offset.x()), p.y = static_cast<float>(p.y + offset.y()),
+    p.z = static_cast<float>(p.z + offset.z());
+    far.push_back(p);
+  }
+  LodMap map;
+  map.build(far);
+  EXPECT_LT((map.anchor() - offset).norm(), 5.0);
+  const Profile p = profile("F2");
+  GazeRay ray = gazes()[0];
+  ray.eye += offset;
+  Foveator exact;
+  LodSelector lod;
+  const FoveatedFrame& e = exact.run(far, ray, p);
+  const FoveatedFrame& l = lod.run(map, ray, p);
+  expect_like_exact(e, l, 0.10, 40.0, "3 km");
+  // The same frame at the origin: d0 and the partition do not move with the site.
+  LodMap near_map;
+  near_map.build(near);
+  LodSelector lod_near;
+  const FoveatedFrame& n = lod_near.run(near_map, gazes()[0], p);
+  EXPECT_NEAR(n.d0.d0_m, l.d0.d0_m, 1e-3);
+  for (std::size_t k = 0; k < n.regions.size(); ++k)
+    EXPECT_NEAR(static_cast<double>(n.regions[k].points_in), static_cast<double>(l.regions[k].points_in),
+                1e-3 * static_cast<double>(near.size()));
+  // The codec quantises on a grid anchored at the origin: 3 km away the fovea still decodes within
+  // 1 mm (its 1 mm step / 2 plus the float spacing of 0.25 mm there).
+  const Cloud& fovea = l.regions[0].points;
+  ASSERT_GT(fovea.size(), 1000u);
+  const auto codec = codec::make_codec(p.codec, "F2");
+  const std::vector<std::uint8_t> bytes = codec::encode(*codec, fovea);
+  const codec::DecodeResult d = codec::decode(bytes, codec::DecodeLimits{});
+  ASSERT_TRUE(d.ok) << d.error;
+  ASSERT_EQ(d.points.size(), fovea.size());
+  const Cloud a = sorted(fovea), b = sorted(d.points);
+  double worst = 0;
+  for (const Point& q : b) {
+    // nearest source point (sorted by x: search a window)
+    auto it = std::lower_bound(a.begin(), a.end(), q.x - 0.002f, [](const Point& s, float x) { return s.x < x; });
+    double best = 1e9;
+    for (; it != a.end() && it->x <= q.x + 0.002f; ++it)
+      best = std::min(best, Eigen::Vector3d(it->x - q.x, it->y - q.y, it->z - q.z).norm());
+    worst = std::max(worst, best);
+  }
+  EXPECT_LT(worst, 1e-3);
+}
+
+TEST(LodMap, BadInputIsRefusedWithAClearError) {
+  LodMapConfig cfg;
+  cfg.anchor = Eigen::Vector3d::Zero();
+  LodMap map(cfg);
+  const std::vector<KeyedPoint> far = {{1, Point{200000.f, 0.f, 0.f}}};
+  try {
+    map.apply({}, far);
+    FAIL() << "expected an error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("131 km from the anchor"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(map.size(), 0u);
+  const std::vector<KeyedPoint> twice = {{5, Point{0.f, 0.f, 1.f}}, {5, Point{0.f, 1.f, 1.f}}};
+  EXPECT_THROW(map.build(twice), std::invalid_argument);
+  EXPECT_THROW(LodMap(LodMapConfig{0.0, 12}), std::invalid_argument);
+  EXPECT_THROW(LodMap(LodMapConfig{0.002, 12, 0}), std::invalid_argument);
+  EXPECT_THROW(LodSelector(LodSelectConfig{0.0}), std::invalid_argument);
+  // An empty map selects nothing, whatever the profile.
+  LodMap empty;
+  LodSelector s;
+  const FoveatedFrame& f = s.run(empty, gazes()[0], profile("F2"));
+  EXPECT_EQ(f.points_out(), 0u);
+  EXPECT_EQ(f.d0.source, D0Source::none);
+}
+
+TEST(LodMap, TiledMapIsTheCloudRepeated) {
+  const Cloud c = {{0, 0, 0, 1, 2, 3, 255}, {1, 2, 3, 4, 5, 6, 255}};
+  const Cloud t = tile_cloud(c, 2, 3);
+  ASSERT_EQ(t.size(), 12u);
+  EXPECT_EQ(t[2].x, 1.f);   // copy (1, 0): x offset by the width 1
+  EXPECT_EQ(t[4].z, 3.f);   // copy (0, 1): z offset by the depth 3
+  EXPECT_EQ(t[11].x, 2.f);  // copy (1, 2), second point: 1 + 1
+  EXPECT_EQ(t[11].z, 9.f);  // 3 + 2·3
+  EXPECT_THROW(tile_cloud(c, 0, 1), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace fovea
