@@ -49,3 +49,8 @@ target_link_libraries(fovea_common
   PRIVATE ZLIB::ZLIB OpenSSL::Crypto spdlog::spdlog zstd::libzstd_shared draco::draco Threads::Threads ${PCL_LIBRARIES})
 target_include_directories(fovea_common SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})
+
+# Large test maps for the benchmarks (scripts/bench_stream.sh --tiles N).
+add_executable(fovea_tile_map tools/fovea_tile_map.cpp)
+fovea_target_options(fovea_tile_map)
+target_link_libraries(fovea_tile_map PRIVATE fovea_common)

@@ -2,8 +2,10 @@
 # Streaming benchmark on loopback: a remote_server with a static map and N operator_clients per
 # profile, each with the scripted gaze; prints each operator's frame rate, bandwidth and latency,
 # a verdict against the streaming target, and writes OUT/stream_bench.json (+ per-run JSON lines).
-#   scripts/bench_stream.sh [--map FILE | --scene living_room|office|balloon [--scene-frames N]] [--profiles "F0 F1 F2 F3 FREF"]
+#   scripts/bench_stream.sh [--map FILE [--tiles N] | --scene living_room|office|balloon [--scene-frames N]] [--profiles "F0 F1 F2 F3 FREF"]
 #                           [--operators "1 4"] [--duration S] [--port P] [--out DIR] [--set key=value]
+# --tiles N streams a larger map made of N x N copies of the map (fovea_tile_map; office1 4 x 4 =
+# 4.1 M points), written to OUT/map_NxN.pcd.
 # --scene streams the live surfel map fused from the synthetic RGB-D scene instead of a static map;
 # with --scene-frames N the scene ends after N frames and the runs start once the server says the
 # map is complete (its progress lines are shown meanwhile), so that every profile streams the same map.
@@ -18,6 +20,7 @@ BIN=${FOVEA_BUILD_DIR:-$ROOT/build}/bin
 MAP=$ROOT/../shared/data/pcl/office1.pcd
 SCENE=""
 SCENE_FRAMES=0
+TILES=1
 PROFILES="F2"
 OPERATORS="1 4"
 DURATION=10
@@ -27,6 +30,7 @@ EXTRA=()
 while [[ $# -gt 0 ]]; do
   case $1 in
     --map) MAP=$2; shift 2 ;;
+    --tiles) TILES=$2; shift 2 ;;
     --scene) SCENE=$2; shift 2 ;;
     --scene-frames) SCENE_FRAMES=$2; shift 2 ;;
     --profiles) PROFILES=$2; shift 2 ;;
@@ -55,6 +59,10 @@ if [[ -n $SCENE ]]; then
     MAP="synthetic:$SCENE (fused live, $SCENE_FRAMES frames)"; LEVEL=info
   fi
 else
+  if [[ $TILES != 1 ]]; then
+    "$BIN/fovea_tile_map" "$MAP" "$TILES" "$OUT/map_${TILES}x${TILES}.pcd" >&2
+    MAP=$OUT/map_${TILES}x${TILES}.pcd
+  fi
   SRC_ARGS=(--map "$MAP")
 fi
 "$BIN/remote_server" --config "$CONFIG" "${SRC_ARGS[@]}" --port "$PORT" --log-level $LEVEL \

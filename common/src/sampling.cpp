@@ -112,7 +112,7 @@ void VoxelSampler::sample(std::span<const Point> cloud, double voxel_m, Cloud& o
     v.sg += p.g;
     v.sb += p.b;
   }
-  emit(out);
+  emit(out, true);
 }
 
 void VoxelSampler::prepare() {
@@ -123,22 +123,52 @@ void VoxelSampler::prepare() {
   sums_.clear();
 }
 
-void VoxelSampler::emit(Cloud& out) {
+void VoxelSampler::emit(Cloud& out, bool clear_slots) {
   out.clear();
   out.reserve(sums_.size());
   for (const Sums& v : sums_) {
     const double n = v.count;
     out.push_back({static_cast<float>(v.sx / n), static_cast<float>(v.sy / n), static_cast<float>(v.sz / n),
                    mean8(v.sr, v.count), mean8(v.sg, v.count), mean8(v.sb, v.count), 255});
-    slots_[v.slot].idx = kEmpty;  // leave the table empty for the next call, touching only used slots
+    if (clear_slots) slots_[v.slot].idx = kEmpty;  // leave the table empty for the next call, touching only used slots
   }
   sums_.clear();
 }
 
 void VoxelSampler::begin(double voxel_m) {
   inv_ = 1.0 / voxel_m;
-  last_ = kEmpty;
-  prepare();
+  sums_.clear();
+  for (const Block& b : blocks_) block_slots_[b.slot] = kEmpty;  // touch only the used entries
+  blocks_.clear();
+  if (block_slots_.empty()) block_slots_.assign(256, kEmpty);
+  last_block_ = kEmpty;
+}
+
+std::uint32_t VoxelSampler::find_block(std::int32_t bx, std::int32_t by, std::int32_t bz) {
+  std::size_t mask = block_slots_.size() - 1;
+  for (std::size_t s = mix(bx, by, bz) & mask;; s = (s + 1) & mask) {
+    const std::uint32_t i = block_slots_[s];
+    if (i == kEmpty) {
+      const auto n = static_cast<std::uint32_t>(blocks_.size());
+      Block& b = blocks_.emplace_back();
+      b.bx = bx, b.by = by, b.bz = bz, b.slot = static_cast<std::uint32_t>(s);
+      std::fill(std::begin(b.idx), std::end(b.idx), kEmpty);
+      block_slots_[s] = n;
+      if (blocks_.size() * 2 > block_slots_.size()) {  // double and re-insert this call's blocks
+        block_slots_.assign(block_slots_.size() * 2, kEmpty);
+        mask = block_slots_.size() - 1;
+        for (std::uint32_t k = 0; k < blocks_.size(); ++k) {
+          std::size_t t = mix(blocks_[k].bx, blocks_[k].by, blocks_[k].bz) & mask;
+          while (block_slots_[t] != kEmpty) t = (t + 1) & mask;
+          block_slots_[t] = k;
+          blocks_[k].slot = static_cast<std::uint32_t>(t);
+        }
+      }
+      return n;
+    }
+    const Block& b = blocks_[i];
+    if (b.bx == bx && b.by == by && b.bz == bz) return i;
+  }
 }
 
 void VoxelSampler::add(double x, double y, double z, double sx, double sy, double sz, std::uint64_t sr,
@@ -147,12 +177,17 @@ void VoxelSampler::add(double x, double y, double z, double sx, double sy, doubl
     return static_cast<std::int32_t>(std::floor(std::clamp(c * inv_, -2147483520.0, 2147483520.0)));
   };
   const std::int32_t ix = cell(x), iy = cell(y), iz = cell(z);
-  // Callers add in spatial order (an octree walk): the voxel of the previous add comes back often.
-  if (!(last_ != kEmpty && last_cell_[0] == ix && last_cell_[1] == iy && last_cell_[2] == iz)) {
-    last_ = find_or_insert(ix, iy, iz);
-    last_cell_[0] = ix, last_cell_[1] = iy, last_cell_[2] = iz;
+  const std::int32_t bx = ix >> 2, by = iy >> 2, bz = iz >> 2;
+  if (!(last_block_ != kEmpty && last_b_[0] == bx && last_b_[1] == by && last_b_[2] == bz)) {
+    last_block_ = find_block(bx, by, bz);
+    last_b_[0] = bx, last_b_[1] = by, last_b_[2] = bz;
   }
-  Sums& v = sums_[last_];
+  std::uint32_t& idx = blocks_[last_block_].idx[(ix & 3) | (iy & 3) << 2 | (iz & 3) << 4];
+  if (idx == kEmpty) {
+    idx = static_cast<std::uint32_t>(sums_.size());
+    sums_.push_back({0, 0, 0, 0, 0, 0, 0, kEmpty});
+  }
+  Sums& v = sums_[idx];
   v.count += count;
   v.sx += sx;
   v.sy += sy;
@@ -162,7 +197,7 @@ void VoxelSampler::add(double x, double y, double z, double sx, double sy, doubl
   v.sb += sb;
 }
 
-void VoxelSampler::finish(Cloud& out) { emit(out); }
+void VoxelSampler::finish(Cloud& out) { emit(out, false); }  // its voxels are in blocks_, not the voxel hash
 
 Cloud voxel_centroids(std::span<const Point> cloud, double voxel_m) {
   VoxelSampler sampler;

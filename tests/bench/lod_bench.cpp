@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <iostream>
 #include <map>
+#include <utility>
 
 #include "fovea/common/acuity_error.hpp"
 #include "fovea/common/cloud_io.hpp"
@@ -33,11 +34,13 @@ const fovea::Cloud& tiled(int n) {
   return maps[n] = fovea::tile_cloud(fovea::load_cloud(path), n, n);
 }
 
-const fovea::LodMap& lod_map(int n) {
-  static std::map<int, fovea::LodMap> maps;
-  auto it = maps.find(n);
+const fovea::LodMap& lod_map(int n, std::uint32_t leaf_points) {
+  static std::map<std::pair<int, std::uint32_t>, fovea::LodMap> maps;
+  auto it = maps.find({n, leaf_points});
   if (it != maps.end()) return it->second;
-  fovea::LodMap& m = maps[n];
+  fovea::LodMapConfig cfg;
+  cfg.leaf_points = leaf_points;
+  fovea::LodMap& m = maps.emplace(std::pair{n, leaf_points}, fovea::LodMap(cfg)).first->second;
   m.build(tiled(n));
   return m;
 }
@@ -91,7 +94,7 @@ void BM_Exact(benchmark::State& state) {
 
 void BM_Lod(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
-  const fovea::LodMap& lod = lod_map(n);
+  const fovea::LodMap& lod = lod_map(n, static_cast<std::uint32_t>(state.range(3)));
   fovea::LodSelector selector(fovea::LodSelectConfig{state.range(1) / 100.0, state.range(2) != 0});
   double ms = 0;
   for (auto _ : state) {
@@ -111,13 +114,14 @@ void BM_Lod(benchmark::State& state) {
   quality(state, f, tiled(n));
 }
 
-// Interleaved so that both see the same machine load. // BM_Lod/tiles/node_fraction·100/angular.
+// Interleaved so that both see the same machine load.
+// BM_Lod/tiles/node_fraction·100/angular/leaf_points; the defaults are 50/0/8.
 BENCHMARK(BM_Exact)->Arg(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({1, 50, 0})->Args({1, 100, 0})->Args({1, 50, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({1, 50, 0, 8})->Args({1, 100, 0, 8})->Args({1, 50, 0, 2})->Args({1, 50, 0, 32})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(2)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({2, 50, 0})->Args({2, 100, 0})->Args({2, 50, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({2, 50, 0, 8})->Args({2, 100, 0, 8})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(4)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({4, 50, 0})->Args({4, 100, 0})->Args({4, 50, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({4, 50, 0, 8})->Args({4, 100, 0, 8})->Args({4, 50, 0, 2})->Unit(benchmark::kMillisecond);
 
 /// Building the pyramid of a static map once (what the server does at load).
 void BM_LodBuild(benchmark::State& state) {

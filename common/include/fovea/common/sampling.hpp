@@ -46,14 +46,25 @@ class VoxelSampler {
   std::uint32_t insert(std::size_t slot, std::int32_t ix, std::int32_t iy, std::int32_t iz);
   void grow();
   void prepare();
-  void emit(Cloud& out);
+  void emit(Cloud& out, bool clear_slots);
 
   std::vector<Slot> slots_;
   std::size_t mask_ = 0;
   std::vector<Sums> sums_;
+  // The weighted form's index: blocks of 4×4×4 voxels, each holding its voxels' indices in sums_,
+  // found through their own small hash. Its callers add in spatial order (an octree walk), so one
+  // block serves many consecutive adds and stays in cache where a voxel hash would miss every time.
+  struct Block {
+    std::int32_t bx, by, bz;
+    std::uint32_t slot;  ///< its entry in block_slots_
+    std::uint32_t idx[64];
+  };
+  std::uint32_t find_block(std::int32_t bx, std::int32_t by, std::int32_t bz);
   double inv_ = 0;
-  std::uint32_t last_ = UINT32_MAX;  ///< add(): index of the previous voxel, and its cell
-  std::int32_t last_cell_[3] = {0, 0, 0};
+  std::vector<Block> blocks_;
+  std::vector<std::uint32_t> block_slots_;  ///< hash of blocks_ (UINT32_MAX: empty), load <= 1/2
+  std::uint32_t last_block_ = UINT32_MAX;
+  std::int32_t last_b_[3] = {0, 0, 0};
 };
 
 /// Convenience: one-off sampling with a temporary sampler.
