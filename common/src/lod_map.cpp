@@ -549,6 +549,7 @@ struct LodSelector::Frame {
         bool in;
         cone.classify(p, in);
         ++stats.points_read;
+        ++stats.points_classified;
         if (in) fx += p.x, fy += p.y, fz += p.z, ++fn;
       }
       return;
@@ -617,6 +618,7 @@ struct LodSelector::Frame {
         add_raw(cone.classify(p, in), p);
       }
       stats.points_read += n.count;
+      stats.points_classified += n.count;
       return;
     }
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { select(ch, level - 1, cc); });

@@ -107,6 +107,7 @@ void BM_Lod(benchmark::State& state) {
   state.counters["nodes_used"] = static_cast<double>(selector.stats().nodes_used);
   state.counters["points_read"] = static_cast<double>(selector.stats().points_read);
   state.counters["visited"] = static_cast<double>(selector.stats().nodes_visited);
+  state.counters["classified"] = static_cast<double>(selector.stats().points_classified);
   const fovea::LodMemory mem = lod.memory();
   state.counters["lod_MB"] = static_cast<double>(mem.bytes) / 1e6;
   state.counters["nodes"] = static_cast<double>(mem.nodes);

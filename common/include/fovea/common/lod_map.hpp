@@ -176,6 +176,7 @@ struct LodSelectStats {
   std::size_t nodes_visited = 0;  ///< nodes whose box was looked at
   std::size_t nodes_used = 0;     ///< nodes that stood for their points (one centroid each)
   std::size_t points_read = 0;    ///< leaf points read one by one
+  std::size_t points_classified = 0;  ///< of those, points of leaves on a region boundary (d0 pass included)
 };
 
 struct LodSelectConfig {
