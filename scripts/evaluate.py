@@ -140,6 +140,59 @@ def quality(tmp, mapfile, eye, gaze):
     return rows
 
 
+def sampling_compare(results, names, n_pos, tiles):
+    """Exact vs lod sampling (pipeline.sampling, docs/LOD.md) in one-shot mode: per map, head position
+    and profile F0-F3 the same eye and gaze through both, decoded against the map: points, bytes, D1
+    PSNR, acuity error share, partition + sampling ms. Maps: the Kinect clouds, and office1 tiled
+    N x N (fovea_tile_map) for each N in `tiles` (F2 at one position: a 4 M-point one-shot takes
+    minutes with its metrics). Writes OUT/sampling_compare.json and .md."""
+    tmp = os.path.join(results, "tmp_sampling")
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    maps = [(n, os.path.join(DATA, KINECT[n])) for n in names]
+    for t in tiles:
+        path = os.path.join(tmp, "office1_%dx%d.pcd" % (t, t))
+        run([exe("fovea_tile_map"), os.path.join(DATA, KINECT["office1"]), str(t), path])
+        maps.append(("office1 %dx%d" % (t, t), path))
+    rows = []
+    for name, path in maps:
+        center, npts = map_stats(path, tmp)
+        tiled = name not in KINECT
+        for k, (eye, gaze) in enumerate(positions(center, 1 if tiled else n_pos, seed=sum(map(ord, name)))):
+            for p in (["F2"] if tiled else ["F0", "F1", "F2", "F3"]):
+                row = {"map": name, "map_points": npts, "position": k, "profile": p}
+                for mode in ("exact", "lod"):
+                    d = os.path.join(tmp, "%s_%d_%s_%s" % (name.replace(" ", "_"), k, p, mode))
+                    run([exe("remote_server"), "--once", "--map", path, "--profile", profile_yaml(p),
+                         "--eye", ",".join("%.6f" % v for v in eye), "--gaze", ",".join("%.6f" % v for v in gaze),
+                         "--dump", d, "--set", "pipeline.sampling=" + mode, "--log-level", "warn"])
+                    run([exe("operator_client"), "--decode", d, "--reference", path, "--metrics-out", os.path.join(d, "vs_map.json"),
+                         "--log-level", "warn"])
+                    st, q = json.load(open(os.path.join(d, "stats.json"))), json.load(open(os.path.join(d, "vs_map.json")))
+                    row[mode] = {"points": st["points_out"], "bytes": st["bytes"], "psnr_d1_db": q["psnr_d1_db"],
+                                 "acuity_error_share": q["acuity_error_share"],
+                                 "part_sel_ms": st["timings_ms"]["partition"] + st["timings_ms"]["sampling"]}
+                rows.append(row)
+                log("%s pos%d %s: exact %d / lod %d points" % (name, k, p, row["exact"]["points"], row["lod"]["points"]))
+    json.dump(rows, open(os.path.join(results, "sampling_compare.json"), "w"), indent=1)
+    L = ["| map (points) | profile | points exact / lod | bytes exact / lod | D1 dB exact / lod | acuity error exact / lod | partition + sampling ms exact / lod |",
+         "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for name, _ in maps:
+        for p in ["F0", "F1", "F2", "F3"]:
+            rs = [r for r in rows if r["map"] == name and r["profile"] == p]
+            if not rs:
+                continue
+            m = lambda mode, key: mean([r[mode][key] for r in rs])
+            L.append("| %s (%s) | %s | %.0f / %.0f | %.0f / %.0f | %.2f / %.2f | %.4f / %.4f | %.1f / %.1f |" % (
+                name, "{:,}".format(rs[0]["map_points"]), p, m("exact", "points"), m("lod", "points"), m("exact", "bytes"),
+                m("lod", "bytes"), m("exact", "psnr_d1_db"), m("lod", "psnr_d1_db"), m("exact", "acuity_error_share"),
+                m("lod", "acuity_error_share"), m("exact", "part_sel_ms"), m("lod", "part_sel_ms")))
+    L += ["", "Means over %d head position(s) per Kinect map, one for the tiled maps (evaluate.py's positions); one-shot "
+              "mode, so the times are one cold frame each and the lod time excludes building the multi-resolution map." % n_pos]
+    open(os.path.join(results, "sampling_compare.md"), "w").write("\n".join(L) + "\n")
+    print("\n".join(L))
+
+
 def free_port(base):
     for p in range(base, base + 400, 10):
         try:
@@ -307,10 +360,20 @@ def main():
                                                       "(default LIV,OFF,BAL,redkitchen,office1; quick LIV)")
     ap.add_argument("--conditions", default=None, help="comma list of: %s (default all; quick loopback,20mbit_20ms_0.1loss)" % ",".join(CONDITIONS))
     ap.add_argument("--out", default=os.path.join(ROOT, "results"), help="results folder (made if missing)")
+    ap.add_argument("--sampling-compare", action="store_true",
+                    help="only exact vs lod sampling (one-shot, F0-F3; --datasets from the Kinect clouds, default office1; "
+                         "plus office1 tiled 2x2 and 4x4): OUT/sampling_compare.{json,md}")
     ap.add_argument("--from-results", action="store_true", help="measure nothing: rewrite the summary, CSVs, plots and page from OUT/evaluation.json")
     a = ap.parse_args()
     if a.from_results:
         return report(os.path.abspath(a.out), json.load(open(os.path.join(os.path.abspath(a.out), "evaluation.json"))))
+    if a.sampling_compare:
+        names = a.datasets.split(",") if a.datasets else ["office1"]
+        for n in names:
+            if n not in KINECT:
+                sys.exit("evaluate: --sampling-compare takes the Kinect clouds (%s), not '%s'" % (", ".join(KINECT), n))
+        os.makedirs(os.path.abspath(a.out), exist_ok=True)
+        return sampling_compare(os.path.abspath(a.out), names, a.positions or 3, [2, 4])
     started = time.time()
     names = a.datasets.split(",") if a.datasets else (["LIV"] if a.quick else ["LIV", "OFF", "BAL", "redkitchen", "office1"])
     conds = a.conditions.split(",") if a.conditions else (["loopback", "20mbit_20ms_0.1loss"] if a.quick else list(CONDITIONS))

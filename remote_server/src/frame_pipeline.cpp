@@ -20,8 +20,9 @@ double ms_since(clock_type::time_point t0) {
 
 FramePipeline::FramePipeline(ParallelFor encoders) : encoders_(std::move(encoders)) {}
 
-const FoveatedFrame& FramePipeline::sample(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
-                                           const Eigen::Vector3d* gaze_hit) {
+const FoveatedFrame& FramePipeline::sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
+                                           const Profile& profile, const Eigen::Vector3d* gaze_hit) {
+  if (lod) return selector_.run(*lod, ray, profile, gaze_hit);
   return foveator_.run(map, ray, profile, gaze_hit);
 }
 
@@ -39,12 +40,12 @@ const PipelineFrame& FramePipeline::run(const FrameRequest& rq) {
     frame_.hit = rq.cast(rq.ray);
     frame_.ray_cast_ms = ms_since(t);
   }
-  f = &sample(rq.map, rq.ray, profile, frame_.hit ? &frame_.hit->point : nullptr);
+  f = &sample(rq.map, rq.lod, rq.ray, profile, frame_.hit ? &frame_.hit->point : nullptr);
   if (rq.cast && rq.cast_policy == RayCast::when_fovea_empty && f->d0.source != D0Source::fovea_centroid) {
     const auto t = clock_type::now();
     frame_.hit = rq.cast(rq.ray);
     frame_.ray_cast_ms = ms_since(t);
-    if (frame_.hit) f = &sample(rq.map, rq.ray, profile, &frame_.hit->point);
+    if (frame_.hit) f = &sample(rq.map, rq.lod, rq.ray, profile, &frame_.hit->point);
   }
   frame_.foveated = f;
   encode(*rq.profile, *f);

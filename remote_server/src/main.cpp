@@ -127,6 +127,8 @@ int serve(const po::variables_map& vm) {
     std::shared_ptr<fovea::server::MapSource> map;
     if (cfg.map_path.empty()) {
       // No static map: the live map, fused from the configured capture source.
+      if (cfg.sampling == "lod")
+        spdlog::warn("pipeline.sampling: lod applies to static maps (map.path); the live map streams with exact sampling");
       const auto& source_cfg = cfg.source;
       const auto& fusion_cfg = cfg.fusion;
       spdlog::info("live map from the capture source (track {}, at most {} surfels)", fusion_cfg.track,
@@ -136,8 +138,16 @@ int serve(const po::variables_map& vm) {
       const bool skip_when_behind = source_cfg.realtime || source->info().live;
       map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg, skip_when_behind);
     } else {
-      auto file_map = std::make_shared<fovea::server::StaticMapSource>(cfg.map_path, cfg.gaze_hit_radius_m);
+      const bool lod = cfg.sampling == "lod";
+      const auto t0 = std::chrono::steady_clock::now();
+      auto file_map = std::make_shared<fovea::server::StaticMapSource>(cfg.map_path, cfg.gaze_hit_radius_m, lod);
       spdlog::info("map {}: {} points", cfg.map_path, file_map->latest()->points.size());
+      if (lod) {
+        const fovea::LodMemory m = file_map->latest()->lod->memory();
+        spdlog::info("sampling: lod, multi-resolution map of {} nodes, {:.1f} MB, built with the map in {:.0f} ms",
+                     m.nodes, static_cast<double>(m.bytes) / 1e6,
+                     std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      }
       map = file_map;
     }
     fovea::server::Server server(cfg, map);
@@ -250,6 +260,15 @@ int main(int argc, char** argv) {
     if (vm.count("codec")) o.codec_override = fovea::parse_codec_spec(vm["codec"].as<std::string>(), "--codec");
     o.gaze_hit_radius_m = vm["gaze-hit-radius"].as<float>();
     if (!(o.gaze_hit_radius_m > 0)) fovea::throw_input_error("--gaze-hit-radius", "must be > 0");
+    // Sampling: exact unless this command line asks (--set pipeline.sampling=lod); the config file's
+    // setting is for streaming. The key table validates the value.
+    {
+      std::vector<std::string> sets;
+      if (vm.count("set"))
+        for (const std::string& s : vm["set"].as<std::vector<std::string>>())
+          if (s.rfind("pipeline.sampling=", 0) == 0) sets.push_back(s);
+      o.sampling = fovea::server::load_server_config("", sets).sampling;
+    }
     const auto s = fovea::server::run_once(o);
     spdlog::info("once: {} -> {} points, {} bytes, d0 = {:.3f} m, written to {}", s.points_in, s.points_out, s.bytes,
                  s.d0_m, o.dump_dir);

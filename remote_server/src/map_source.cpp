@@ -6,13 +6,22 @@
 
 namespace fovea::server {
 
-StaticMapSource::StaticMapSource(const std::string& path, float hit_radius_m) {
+StaticMapSource::StaticMapSource(const std::string& path, float hit_radius_m, bool build_lod) {
   auto snap = std::make_shared<MapSnapshot>();
   snap->points = load_cloud(path);
   if (snap->points.empty()) throw_input_error(path, "map has no valid points");
   auto caster = std::make_shared<GazeRaycaster>();
   caster->build_facing(snap->points, Eigen::Vector3d::Zero(), hit_radius_m);
   snap->raycaster = std::move(caster);
+  if (build_lod) {
+    auto lod = std::make_shared<LodMap>();
+    try {
+      lod->build(snap->points);
+    } catch (const std::invalid_argument& e) {
+      throw_input_error(path, e.what());
+    }
+    snap->lod = std::move(lod);
+  }
   snap->version = 1;
   snap->bounds_min = snap->bounds_max = {snap->points[0].x, snap->points[0].y, snap->points[0].z};
   for (const Point& p : snap->points) {

@@ -50,6 +50,13 @@ OnceSummary run_once(const OnceOptions& o) {
     caster.build_facing(map, r.eye, o.gaze_hit_radius_m);
     return caster.cast(r.eye, r.direction);
   };
+  LodMap lod;
+  if (o.sampling == "lod") {
+    lod.build(map);
+    rq.lod = &lod;
+  } else if (o.sampling != "exact") {
+    throw_input_error("pipeline.sampling", "'" + o.sampling + "' is not one of exact, lod");
+  }
   FramePipeline pipeline;
   const PipelineFrame& result = pipeline.run(rq);
   const FoveatedFrame& frame = *result.foveated;
@@ -108,6 +115,7 @@ OnceSummary run_once(const OnceOptions& o) {
       {"bytes", sum.bytes},
       {"d0_m", sum.d0_m},
       {"d0_source", to_string(frame.d0.source)},
+      {"sampling", o.sampling},
       {"timings_ms", {{"partition", frame.partition_ms}, {"sampling", frame.sampling_ms}, {"encoding", encoding_ms}}},
       {"regions", regions}};
   if (hit) stats["gaze_hit_m"] = {hit->point.x(), hit->point.y(), hit->point.z()};

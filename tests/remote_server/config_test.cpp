@@ -74,6 +74,14 @@ TEST(ServerConfig, OverridesWinAndAreValidated) {
   EXPECT_NE(error_of("", {"port"}).find("--set"), std::string::npos);
 }
 
+// Issue 20: the sampling mode is a key of the table, exact by default.
+TEST(ServerConfig, SamplingIsExactOrLod) {
+  EXPECT_EQ(load_server_config("", {}).sampling, "exact");
+  EXPECT_EQ(load_server_config("", {"pipeline.sampling=lod"}).sampling, "lod");
+  EXPECT_NE(error_of("", {"pipeline.sampling=fast"}).find("'pipeline.sampling' must be one of exact, lod"), std::string::npos)
+      << error_of("", {"pipeline.sampling=fast"});
+}
+
 // Issue 13: a bad listen address used to surface as "internal error: Invalid argument" at bind.
 TEST(ServerConfig, ListenAddressLogLevelAndHardeningKeysAreValidated) {
   EXPECT_NE(error_of("", {"server.listen_address=not-an-ip"}).find("'server.listen_address'"), std::string::npos)

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -63,6 +64,41 @@ TEST(OneShot, EveryProfileOnOffice1OrdersPointsF0F1F2F3Fref) {
   EXPECT_LE(out["F2"], out["F3"]);
   EXPECT_LT(out["F3"], out["FREF"]);
   EXPECT_EQ(out["FREF"], 254456u);
+}
+
+// Issue 20: the same frame through the multi-resolution map: the same partition and d0, points and
+// bytes within 10 %, stats.json says which sampling ran.
+TEST(OneShot, LodSamplingGivesTheExactPartitionAndNearlyTheSameFrame) {
+  FOVEA_REQUIRE_DATA_FILE(map, "pcl/office1.pcd");
+  std::map<std::string, nlohmann::json> stats;
+  std::map<std::string, OnceSummary> sums;
+  for (const char* sampling : {"exact", "lod"}) {
+    OnceOptions o;
+    o.map_path = map;
+    o.profile_path = test::source_dir() + "/config/profiles/F2.yaml";
+    o.gaze = {0.1, 0.05, 1};
+    o.dump_dir = fresh_dir(std::string("sampling_") + sampling).string();
+    o.sampling = sampling;
+    sums[sampling] = run_once(o);
+    stats[sampling] = read_json(fs::path(o.dump_dir) / "stats.json");
+    EXPECT_EQ(stats[sampling]["sampling"], sampling);
+    fs::remove_all(o.dump_dir);
+  }
+  EXPECT_NEAR(stats["lod"]["d0_m"].get<double>(), stats["exact"]["d0_m"].get<double>(), 1e-5);
+  for (std::size_t k = 0; k < stats["exact"]["regions"].size(); ++k) {
+    EXPECT_EQ(stats["lod"]["regions"][k]["points_in"], stats["exact"]["regions"][k]["points_in"]) << "region " << k;
+    const double v = stats["exact"]["regions"][k]["voxel_size_m"].get<double>();
+    EXPECT_NEAR(stats["lod"]["regions"][k]["voxel_size_m"].get<double>(), v, 1e-6 * v);  // d0 to a micrometre
+  }
+  EXPECT_EQ(stats["lod"]["regions"][0]["points_out"], stats["exact"]["regions"][0]["points_out"]);  // the fovea
+  EXPECT_NEAR(double(sums["lod"].points_out) / double(sums["exact"].points_out), 1.0, 0.10);
+  EXPECT_NEAR(double(sums["lod"].bytes) / double(sums["exact"].bytes), 1.0, 0.10);
+  OnceOptions bad;
+  bad.map_path = map;
+  bad.profile_path = test::source_dir() + "/config/profiles/F2.yaml";
+  bad.dump_dir = fresh_dir("sampling_bad").string();
+  bad.sampling = "fast";
+  EXPECT_THROW(run_once(bad), InputError);
 }
 
 TEST(OneShot, DumpPcdWritesDecodedRegionsAndTheMergedCloud) {

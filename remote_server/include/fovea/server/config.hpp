@@ -35,6 +35,10 @@ struct ServerConfig {
   std::string profile = "F2";               ///< default profile of a new operator
   std::string profiles_dir;                 ///< empty: find_profiles_dir() when serving
   std::string codec;                        ///< "NAME[:k=v,...]" for every region; empty = profile's
+  /// "exact" (partition + voxel centroids over the whole map, the paper's method) or "lod" (selection
+  /// by cone from the multi-resolution map, lod_map.hpp; built at load for a static map; the live map
+  /// streams exact).
+  std::string sampling = "exact";
   unsigned encode_threads = 2;
   float gaze_hit_radius_m = 0.005f;         ///< disc radius of static-map points for the gaze ray cast
   double stats_interval_s = 1.0;

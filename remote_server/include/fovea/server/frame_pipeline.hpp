@@ -23,6 +23,7 @@
 
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/foveate.hpp"
+#include "fovea/common/lod_map.hpp"
 #include "fovea/common/parallel.hpp"
 #include "fovea/common/protocol/messages.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
@@ -44,6 +45,9 @@ enum class RayCast {
 /// One frame to compute.
 struct FrameRequest {
   std::span<const Point> map;                        ///< map frame O, metres
+  /// The multi-resolution map of `map` (may be null): when set the sampling step selects from it
+  /// (pipeline.sampling: lod), else it runs the exact path over `map`.
+  const LodMap* lod = nullptr;
   GazeRay ray;                                       ///< map frame O
   const LoadedProfile* profile = nullptr;            ///< the quality decided for this frame
   /// Casts the gaze ray (may be empty: no hit). Called at most once per frame.
@@ -80,10 +84,12 @@ class FramePipeline {
   /// Runs every stage for one frame. Throws std::invalid_argument for a zero gaze direction.
   const PipelineFrame& run(const FrameRequest& request);
 
-  /// The sampling step: partition and foveated sampling of the map around the gaze (exact
-  /// voxel-centroid sampling, Eq. 13). The one place a sampling mode is chosen.
-  const FoveatedFrame& sample(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
-                              const Eigen::Vector3d* gaze_hit);
+  /// The sampling step: partition and foveated sampling of the map around the gaze, exact
+  /// (voxel centroids over `map`, Eq. 13) or, when `lod` is given, selected from the
+  /// multi-resolution map (the same regions, d0 and voxel sizes; docs/LOD.md). The one place a
+  /// sampling mode is chosen.
+  const FoveatedFrame& sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
+                              const Profile& profile, const Eigen::Vector3d* gaze_hit);
 
  private:
   void encode(const LoadedProfile& lp, const FoveatedFrame& f);
@@ -91,6 +97,7 @@ class FramePipeline {
 
   ParallelFor encoders_;
   Foveator foveator_;
+  LodSelector selector_;
   PipelineFrame frame_;
 };
 

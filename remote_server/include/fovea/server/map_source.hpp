@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <memory>
 
+#include "fovea/common/lod_map.hpp"
 #include "fovea/common/point.hpp"
 
 namespace fovea::server {
@@ -19,6 +20,8 @@ struct MapSnapshot {
   /// The gaze ray caster of `points` (may be null): a one-time build for a static map, the live
   /// caster's view of the same frame for the fused map.
   std::shared_ptr<const GazeCaster> raycaster;
+  /// The multi-resolution map of `points` (pipeline.sampling: lod), null otherwise.
+  std::shared_ptr<const LodMap> lod;
   Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero(), bounds_max = Eigen::Vector3f::Zero();  ///< of `points`
   float read_ms = 0;    ///< reading the newest frame from its source (0 = static map)
   float fusion_ms = 0;  ///< tracking + fusing it + taking this snapshot (0 = static map)
@@ -45,8 +48,9 @@ class MapSource {
 class StaticMapSource final : public MapSource {
  public:
   /// Loads the cloud and builds its gaze ray caster (points as discs of `hit_radius_m` facing the
-  /// map origin; Embree's discs are two-sided). Throws InputError for a bad file.
-  StaticMapSource(const std::string& path, float hit_radius_m);
+  /// map origin; Embree's discs are two-sided), and with `build_lod` its multi-resolution map.
+  /// Throws InputError for a bad file.
+  StaticMapSource(const std::string& path, float hit_radius_m, bool build_lod = false);
   std::shared_ptr<const MapSnapshot> latest() const override { return snapshot_; }
 
  private:

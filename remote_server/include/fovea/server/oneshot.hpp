@@ -18,6 +18,9 @@ struct OnceOptions {
   bool dump_pcd = false;                 ///< also region_<k>.pcd (decoded) and all.pcd
   std::optional<CodecSpec> codec_override;  ///< --codec, replaces the profile's codec for every region
   float gaze_hit_radius_m = 0.005f;      ///< disc radius of map points for the gaze ray cast
+  /// "exact" (the reference) or "lod" (--set pipeline.sampling=lod on the command line; the config
+  /// file's pipeline.sampling does not change --once).
+  std::string sampling = "exact";
 };
 
 struct OnceSummary {
