@@ -69,7 +69,8 @@ fi
   --set server.listen_address=127.0.0.1 "${EXTRA[@]}" >"$OUT/server.log" 2>&1 &
 SRV=$!
 trap 'kill $SRV 2>/dev/null; wait $SRV 2>/dev/null || true' EXIT
-for _ in $(seq 50); do (exec 3<>/dev/tcp/127.0.0.1/$PORT) 2>/dev/null && break; sleep 0.1; done
+# A large map (--tiles 4: 4 M points, its ray caster, with lod its octree) takes seconds to load.
+for _ in $(seq 1200); do (exec 3<>/dev/tcp/127.0.0.1/$PORT) 2>/dev/null && break; kill -0 $SRV 2>/dev/null || break; sleep 0.1; done
 kill -0 $SRV 2>/dev/null || { echo "bench_stream: remote_server did not start: $(tail -2 "$OUT/server.log")" >&2; exit 1; }
 if [[ $SCENE_FRAMES -gt 0 ]]; then
   echo "bench_stream: fusing $SCENE_FRAMES frames of the synthetic $SCENE into the live map; the runs start when it is complete" >&2

@@ -654,10 +654,24 @@ def write_results_md(page, summary, per, live, conds, modes, ev):
     L += ["", "The acuity error share counts the map points whose nearest decoded point, seen from the eye, is farther than "
               "MAR(E) at their eccentricity E (common/acuity_error): 0 means nothing the eye could resolve was lost.", "",
           "![summary](%s)" % ("summary.png" if quick else "images/evaluation_summary.png"), ""]
+    L += kept_section(page, "## Exact vs lod sampling")  # written by --sampling-compare, a separate run
     L += targets(summary, conds, per)
     L += EXPLANATION.splitlines()
     os.makedirs(os.path.dirname(page), exist_ok=True)
     open(page, "w").write("\n".join(L) + "\n")
+
+
+def kept_section(page, heading):
+    """The lines of section `heading` of the existing page (up to the next "## "), to carry over."""
+    if not os.path.exists(page):
+        return []
+    lines, out = open(page).read().splitlines(), []
+    for line in lines:
+        if out and line.startswith("## "):
+            break
+        if out or line.startswith(heading):
+            out.append(line)
+    return out
 
 
 def targets(summary, conds, per):
