@@ -88,7 +88,8 @@ class LodMap {
   bool is_leaf(std::uint32_t count, int level) const { return level == 0 || count <= cfg_.leaf_points; }
   /// Centroid of the whole map (map frame), zero for an empty map.
   Eigen::Vector3d centroid() const;
-  /// Nodes of one level (0 = leaves) sorted by cell: two maps with the same points agree exactly.
+  /// Nodes of one level (0 = the smallest cells; leaves may sit at any level) sorted by cell: two maps
+  /// with the same points agree exactly.
   std::vector<LodNodeView> nodes(int level) const;
   /// Every point, in no particular order.
   Cloud points() const;
