@@ -19,6 +19,8 @@ add_library(fovea_common STATIC
   src/partition.cpp
   src/foveate.cpp
   src/sampling.cpp
+  src/lod_map.cpp
+  src/cloud_tiles.cpp
   src/frames.cpp
   src/metrics.cpp
   src/acuity_error.cpp
@@ -55,3 +57,8 @@ target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})
 add_library(fovea_tls STATIC src/net/tls.cpp)
 fovea_target_options(fovea_tls)
 target_link_libraries(fovea_tls PUBLIC fovea_common Boost::boost OpenSSL::SSL OpenSSL::Crypto)
+
+# Large test maps for the benchmarks (scripts/bench_stream.sh --tiles N).
+add_executable(fovea_tile_map tools/fovea_tile_map.cpp)
+fovea_target_options(fovea_tile_map)
+target_link_libraries(fovea_tile_map PRIVATE fovea_common)

@@ -2,13 +2,15 @@
 # Streaming benchmark on loopback: a remote_server with a static map and N operator_clients per
 # profile, each with the scripted gaze; prints each operator's frame rate, bandwidth and latency,
 # a verdict against the streaming target, and writes OUT/stream_bench.json (+ per-run JSON lines).
-#   scripts/bench_stream.sh [--map FILE | --scene living_room|office|balloon [--scene-frames N]] [--profiles "F0 F1 F2 F3 FREF"]
+#   scripts/bench_stream.sh [--map FILE [--tiles N] | --scene living_room|office|balloon [--scene-frames N]] [--profiles "F0 F1 F2 F3 FREF"]
 #                           [--operators "1 4"] [--duration S] [--port P] [--out DIR] [--set key=value] [--tls off|on|both]
 # --tls on: both daemons over TLS 1.3 with mutual authentication (certificates made by
 # scripts/make_certs.sh in OUT/certs); --tls both: a plain and a TLS server side by side (ports P and
 # P+100), each run made once plain and once over TLS, one after the other, so that one benchmark
 # compares them on the same machine at the same time. Every row also gives the server's and the
 # client's CPU time per frame (ms; the server's is its whole process over the run / frames of the run).
+# --tiles N streams a larger map made of N x N copies of the map (fovea_tile_map; office1 4 x 4 =
+# 4.1 M points), written to OUT/map_NxN.pcd.
 # --scene streams the live surfel map fused from the synthetic RGB-D scene instead of a static map;
 # with --scene-frames N the scene ends after N frames and the runs start once the server says the
 # map is complete (its progress lines are shown meanwhile), so that every profile streams the same map.
@@ -23,6 +25,7 @@ BIN=${FOVEA_BUILD_DIR:-$ROOT/build}/bin
 MAP=$ROOT/../shared/data/pcl/office1.pcd
 SCENE=""
 SCENE_FRAMES=0
+TILES=1
 PROFILES="F2"
 OPERATORS="1 4"
 DURATION=10
@@ -33,6 +36,7 @@ TLS=off
 while [[ $# -gt 0 ]]; do
   case $1 in
     --map) MAP=$2; shift 2 ;;
+    --tiles) TILES=$2; shift 2 ;;
     --scene) SCENE=$2; shift 2 ;;
     --scene-frames) SCENE_FRAMES=$2; shift 2 ;;
     --profiles) PROFILES=$2; shift 2 ;;
@@ -78,6 +82,10 @@ if [[ -n $SCENE ]]; then
     MAP="synthetic:$SCENE (fused live, $SCENE_FRAMES frames)"; LEVEL=info
   fi
 else
+  if [[ $TILES != 1 ]]; then
+    "$BIN/fovea_tile_map" "$MAP" "$TILES" "$OUT/map_${TILES}x${TILES}.pcd" >&2
+    MAP=$OUT/map_${TILES}x${TILES}.pcd
+  fi
   SRC_ARGS=(--map "$MAP")
 fi
 # One server per mode: plain on PORT, TLS on PORT (--tls on) or PORT+100 (--tls both).
@@ -95,7 +103,11 @@ trap stop_servers EXIT
 port=$PORT
 for mode in $MODES; do start_server "$mode" "$port"; port=$((port + 100)); done
 for mode in $MODES; do
-  for _ in $(seq 50); do (exec 3<>/dev/tcp/127.0.0.1/${SRV_PORT[$mode]}) 2>/dev/null && break; sleep 0.1; done
+  # A large map (--tiles 4: 4 M points, its ray caster, with lod its octree) takes seconds to load.
+  for _ in $(seq 1200); do
+    (exec 3<>/dev/tcp/127.0.0.1/${SRV_PORT[$mode]}) 2>/dev/null && break
+    kill -0 "${SRV_PID[$mode]}" 2>/dev/null || break; sleep 0.1
+  done
   kill -0 "${SRV_PID[$mode]}" 2>/dev/null ||
     { echo "bench_stream: remote_server ($mode) did not start: $(tail -2 "${SRV_LOG[$mode]}")" >&2; exit 1; }
 done

@@ -20,6 +20,17 @@ class VoxelSampler {
   /// Replaces `out` with the sampled cloud. voxel_m <= 0 copies the input unchanged.
   void sample(std::span<const Point> cloud, double voxel_m, Cloud& out);
 
+  /// Weighted form, for callers that hand in points already summed per cell (the multi-resolution
+  /// selection, lod_map.hpp): begin() starts an empty grid of edge voxel_m (> 0) anchored at the
+  /// origin; add() puts `count` points with position sums (sx, sy, sz) (metres, map frame) and colour
+  /// sums (sr, sg, sb) into the voxel holding (x, y, z), whose index floor(x / voxel_m) is computed
+  /// in double (the grid stays exact kilometres from the origin); finish() replaces `out` with each
+  /// voxel's centroid and mean colour, in the order of each voxel's first add().
+  void begin(double voxel_m);
+  void add(double x, double y, double z, double sx, double sy, double sz, std::uint64_t sr, std::uint64_t sg,
+           std::uint64_t sb, std::uint32_t count);
+  void finish(Cloud& out);
+
   struct Slot {
     std::int32_t ix, iy, iz;
     std::uint32_t idx;
@@ -34,10 +45,26 @@ class VoxelSampler {
   std::uint32_t find_or_insert(std::int32_t ix, std::int32_t iy, std::int32_t iz);
   std::uint32_t insert(std::size_t slot, std::int32_t ix, std::int32_t iy, std::int32_t iz);
   void grow();
+  void prepare();
+  void emit(Cloud& out, bool clear_slots);
 
   std::vector<Slot> slots_;
   std::size_t mask_ = 0;
   std::vector<Sums> sums_;
+  // The weighted form's index: blocks of 4×4×4 voxels, each holding its voxels' indices in sums_,
+  // found through their own small hash. Its callers add in spatial order (an octree walk), so one
+  // block serves many consecutive adds and stays in cache where a voxel hash would miss every time.
+  struct Block {
+    std::int32_t bx, by, bz;
+    std::uint32_t slot;  ///< its entry in block_slots_
+    std::uint32_t idx[64];
+  };
+  std::uint32_t find_block(std::int32_t bx, std::int32_t by, std::int32_t bz);
+  double inv_ = 0;
+  std::vector<Block> blocks_;
+  std::vector<std::uint32_t> block_slots_;  ///< hash of blocks_ (UINT32_MAX: empty), load <= 1/2
+  std::uint32_t last_block_ = UINT32_MAX;
+  std::int32_t last_b_[3] = {0, 0, 0};
 };
 
 /// Convenience: one-off sampling with a temporary sampler.
