@@ -43,7 +43,7 @@ add_library(fovea_common STATIC
 fovea_target_options(fovea_common)
 target_include_directories(fovea_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_common
-  PUBLIC Eigen3::Eigen yaml-cpp
+  PUBLIC Eigen3::Eigen yaml-cpp Boost::program_options
   PRIVATE ZLIB::ZLIB OpenSSL::Crypto spdlog::spdlog zstd::libzstd_shared draco::draco Threads::Threads ${PCL_LIBRARIES})
 target_include_directories(fovea_common SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(fovea_common PRIVATE ${PCL_DEFINITIONS})

@@ -9,6 +9,8 @@
 
 #include "fovea/common/error.hpp"
 
+namespace po = boost::program_options;
+
 namespace fovea {
 
 bool is_log_level(const std::string& level) {
@@ -39,6 +41,70 @@ int run_guarded(const std::string& program, const std::function<int()>& body) {
     std::cerr << program << ": internal error: " << e.what() << "\n";
     return 1;
   }
+}
+
+DaemonCommandLine::DaemonCommandLine(std::string program, std::string usage, std::string version_line)
+    : program_(std::move(program)), usage_(std::move(usage)), version_line_(std::move(version_line)),
+      desc_(program_ + " options") {
+  // clang-format off
+  desc_.add_options()
+    ("help,h", "show this help")
+    ("version", "print the version and git commit")
+    ("config", po::value<std::string>(), "config YAML (default: none, built-in defaults)")
+    ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)");
+  // clang-format on
+}
+
+void DaemonCommandLine::add_info_flag(const char* name, const char* help, std::function<void()> print) {
+  desc_.add_options()(name, help);
+  info_flags_.emplace_back(name, std::move(print));
+}
+
+std::optional<int> DaemonCommandLine::parse(int argc, char** argv) {
+  desc_.add_options()("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
+  try {
+    po::store(po::parse_command_line(argc, argv, desc_), vm_);
+    po::notify(vm_);
+  } catch (const po::error& e) {
+    std::cerr << program_ << ": " << e.what() << "\n";
+    return 2;
+  }
+  if (vm_.count("help")) {
+    std::cout << usage_ << "\n" << desc_ << "\n";
+    return 0;
+  }
+  if (vm_.count("version")) {
+    std::cout << version_line_ << "\n";
+    return 0;
+  }
+  for (const auto& [name, print] : info_flags_)
+    if (vm_.count(name)) {
+      print();
+      return 0;
+    }
+  const std::string level = vm_["log-level"].as<std::string>();
+  if (!is_log_level(level)) {
+    std::cerr << program_ << ": error: --log-level: '" << level << "' is not one of " << kLogLevels << "\n";
+    return 2;
+  }
+  spdlog::set_level(spdlog::level::from_str(level));
+  return std::nullopt;
+}
+
+std::string DaemonCommandLine::config_path() const { return has("config") ? vm_["config"].as<std::string>() : ""; }
+
+std::vector<std::string> DaemonCommandLine::overrides() const {
+  return has("set") ? vm_["set"].as<std::vector<std::string>>() : std::vector<std::string>{};
+}
+
+void DaemonCommandLine::start_logging(std::string& config_level, const std::string& config_file,
+                                      const std::vector<std::string>& describe) const {
+  const bool from_command_line = !vm_["log-level"].defaulted();
+  if (from_command_line) config_level = vm_["log-level"].as<std::string>();
+  setup_logging(config_level, config_file, from_command_line ? "--log-level" : "logging.level");
+  const std::string config = config_path();
+  spdlog::info("{} starting{}", program_, config.empty() ? " (no config file)" : " with " + config);
+  for (const auto& line : describe) spdlog::info("  {}", line);
 }
 
 }  // namespace fovea

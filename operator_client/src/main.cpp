@@ -66,10 +66,10 @@ int write_exit_snapshot(const fovea::client::ClientConfig& cfg, const viewer::Fr
 #endif
 }
 
-int stream(const po::variables_map& vm) {
-  return fovea::run_guarded("operator_client", [&] {
-    std::vector<std::string> overrides;
-    if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
+int stream(const fovea::DaemonCommandLine& cli) {
+  const po::variables_map& vm = cli.vm();
+  return cli.guarded([&] {
+    std::vector<std::string> overrides = cli.overrides();
     const std::pair<const char*, const char*> flags[] = {{"server", "operator.server"}, {"profile", "operator.profile"},
                                                          {"name", "operator.name"}};
     for (const auto& [flag, key] : flags)
@@ -98,12 +98,8 @@ int stream(const po::variables_map& vm) {
     if (vm.count("snapshot-regions")) overrides.push_back("viewer.snapshot_regions=true");
     if (vm.count("foxglove")) overrides.push_back("foxglove.port=" + vm["foxglove"].as<std::string>());
     if (vm.count("web")) overrides.push_back("foxglove.web_port=" + vm["web"].as<std::string>());
-    const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
-    fovea::client::ClientConfig cfg = fovea::client::load_client_config(config_path, overrides);
-    if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
-    fovea::setup_logging(cfg.log_level, cfg.log_file, vm["log-level"].defaulted() ? "logging.level" : "--log-level");
-    spdlog::info("operator_client starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
-    for (const auto& line : fovea::client::describe(cfg)) spdlog::info("  {}", line);
+    fovea::client::ClientConfig cfg = fovea::client::load_client_config(cli.config_path(), overrides);
+    cli.start_logging(cfg.log_level, cfg.log_file, fovea::client::describe(cfg));
 #ifndef FOVEA_HAVE_VIEWER
     if (cfg.viewer.enabled || !cfg.viewer.snapshot.empty())
       fovea::throw_input_error("--viewer/--snapshot", "this build has no viewer (configure with -DFOVEA_WITH_VIEWER=ON)");
@@ -210,13 +206,16 @@ int stream(const po::variables_map& vm) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  po::options_description desc("operator_client options");
+  fovea::DaemonCommandLine cli(
+      "operator_client",
+      "usage: operator_client [--config FILE] [--server HOST:PORT] [options]   (streams until SIGINT/SIGTERM,\n"
+      "       --duration S or --frames N)\n"
+      "       operator_client --decode DIR --metrics-out FILE [--reference CLOUD]\n"
+      "exit status: 0 done, 1 no frame received or runtime failure (one line says why), 2 bad input\n"
+      "(option, config, file) or refused by the server (authentication, version, profile)\n",
+      FOVEA_VERSION_LINE("operator_client"));
   // clang-format off
-  desc.add_options()
-    ("help,h", "show this help")
-    ("version", "print the version and git commit")
-    ("config", po::value<std::string>(), "client config YAML (default: none, built-in defaults)")
-    ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
+  cli.options()
     ("server", po::value<std::string>(), "HOST:PORT of the remote_server control port")
     ("gaze", po::value<std::string>(), "gaze source: scripted | trace:FILE | udp:PORT | viewer (the mouse; default with --viewer)")
     ("profile", po::value<std::string>(), "profile to request (F0..F3, FREF)")
@@ -239,38 +238,12 @@ int main(int argc, char** argv) {
     ("reference", po::value<std::string>(), "reference cloud (.pcd/.ply) for the PSNRs")
     ("psnr-radius", po::value<double>(), "radius R of the volumetric density (m); default from stats.json")
     ("metrics-out", po::value<std::string>(), "metrics JSON output")
-    ("merged-pcd", po::value<std::string>(), "also write the merged decoded cloud as PCD")
-    ("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
+    ("merged-pcd", po::value<std::string>(), "also write the merged decoded cloud as PCD");
   // clang-format on
-  po::variables_map vm;
-  try {
-    po::store(po::parse_command_line(argc, argv, desc), vm);
-    po::notify(vm);
-  } catch (const po::error& e) {
-    std::cerr << "operator_client: " << e.what() << "\n";
-    return 2;
-  }
-  if (vm.count("help")) {
-    std::cout << "usage: operator_client [--config FILE] [--server HOST:PORT] [options]   (streams until SIGINT/SIGTERM,\n"
-              << "       --duration S or --frames N)\n"
-              << "       operator_client --decode DIR --metrics-out FILE [--reference CLOUD]\n"
-              << "exit status: 0 done, 1 no frame received or runtime failure (one line says why), 2 bad input\n"
-              << "(option, config, file) or refused by the server (authentication, version, profile)\n\n"
-              << desc << "\n";
-    return 0;
-  }
-  if (vm.count("version")) {
-    std::cout << FOVEA_VERSION_LINE("operator_client") << "\n";
-    return 0;
-  }
-  if (!fovea::is_log_level(vm["log-level"].as<std::string>())) {
-    std::cerr << "operator_client: error: --log-level: '" << vm["log-level"].as<std::string>() << "' is not one of "
-              << fovea::kLogLevels << "\n";
-    return 2;
-  }
-  if (!vm.count("decode")) return stream(vm);
-  spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
-  return fovea::run_guarded("operator_client", [&] {
+  if (const auto status = cli.parse(argc, argv)) return *status;
+  if (!cli.has("decode")) return stream(cli);
+  const po::variables_map& vm = cli.vm();
+  return cli.guarded([&] {
     fovea::client::DecodeOptions o;
     o.dir = vm["decode"].as<std::string>();
     if (!vm.count("metrics-out")) fovea::throw_input_error("--metrics-out", "required with --decode");

@@ -48,16 +48,15 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
 
 /// The config file (defaults without one) with --set, then the options that stand for keys:
 /// --port, --map, --profile (streaming), --source/--path/--scene (source.*), --track (fusion.track).
-fovea::server::ServerConfig server_config(const po::variables_map& vm, bool streaming) {
+fovea::server::ServerConfig server_config(const fovea::DaemonCommandLine& cli, bool streaming) {
   namespace cap = fovea::server::capture;
-  std::vector<std::string> overrides;
-  if (vm.count("set")) overrides = vm["set"].as<std::vector<std::string>>();
+  const po::variables_map& vm = cli.vm();
+  std::vector<std::string> overrides = cli.overrides();
   if (vm.count("port")) overrides.push_back("server.port=" + std::to_string(vm["port"].as<int>()));
   // Paths on the command line are relative to the working directory, not to the config file.
   if (vm.count("map")) overrides.push_back("map.path=" + std::filesystem::absolute(vm["map"].as<std::string>()).string());
   if (streaming && vm.count("profile")) overrides.push_back("pipeline.profile=" + vm["profile"].as<std::string>());
-  const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
-  fovea::server::ServerConfig cfg = fovea::server::load_server_config(config_path, overrides);
+  fovea::server::ServerConfig cfg = fovea::server::load_server_config(cli.config_path(), overrides);
   cap::SourceOverrides o;
   if (vm.count("source")) o.type = vm["source"].as<std::string>();
   if (vm.count("path")) o.path = vm["path"].as<std::string>();
@@ -78,11 +77,12 @@ void log_source(const fovea::server::capture::SourceConfig& config) {
 
 /// --export-map FILE / --export-trajectory FILE: fuses the source once (as fast as it goes), writes
 /// the stable surfels (.ply/.pcd) and/or the TUM trajectory and exits.
-int export_fused(const po::variables_map& vm) {
+int export_fused(const fovea::DaemonCommandLine& cli) {
   namespace cap = fovea::server::capture;
   namespace fus = fovea::server::fusion;
-  return fovea::run_guarded("remote_server", [&] {
-    const fovea::server::ServerConfig cfg = server_config(vm, false);
+  const po::variables_map& vm = cli.vm();
+  return cli.guarded([&] {
+    const fovea::server::ServerConfig cfg = server_config(cli, false);
     cap::SourceConfig config = cfg.source;
     config.realtime = false;
     if (config.loop && !vm.count("frames")) fovea::throw_input_error("source.loop", "a looping source never ends; give --frames N");
@@ -111,15 +111,11 @@ int export_fused(const po::variables_map& vm) {
   });
 }
 
-int serve(const po::variables_map& vm) {
-  return fovea::run_guarded("remote_server", [&] {
-    const std::string config_path = vm.count("config") ? vm["config"].as<std::string>() : "";
-    fovea::server::ServerConfig cfg = server_config(vm, true);
-    if (cfg.profiles_dir.empty()) cfg.profiles_dir = fovea::server::find_profiles_dir(config_path);
-    if (!vm["log-level"].defaulted()) cfg.log_level = vm["log-level"].as<std::string>();
-    fovea::setup_logging(cfg.log_level, cfg.log_file, vm["log-level"].defaulted() ? "logging.level" : "--log-level");
-    spdlog::info("remote_server starting{}", config_path.empty() ? " (no config file)" : " with " + config_path);
-    for (const auto& line : fovea::server::describe(cfg)) spdlog::info("  {}", line);
+int serve(const fovea::DaemonCommandLine& cli) {
+  return cli.guarded([&] {
+    fovea::server::ServerConfig cfg = server_config(cli, true);
+    if (cfg.profiles_dir.empty()) cfg.profiles_dir = fovea::server::find_profiles_dir(cli.config_path());
+    cli.start_logging(cfg.log_level, cfg.log_file, fovea::server::describe(cfg));
     if (cfg.auth_key_file.empty() && !fovea::server::is_loopback_address(cfg.listen_address))
       spdlog::warn("{}", fovea::server::security_summary(cfg));
     else
@@ -149,16 +145,17 @@ int serve(const po::variables_map& vm) {
 
 /// --export-dataset DIR / --export-klg FILE with --frames N: runs the configured source (as fast as it
 /// goes) into a TUM dataset or a .klg log.
-int export_source(const po::variables_map& vm) {
+int export_source(const fovea::DaemonCommandLine& cli) {
   namespace cap = fovea::server::capture;
-  return fovea::run_guarded("remote_server", [&] {
+  const po::variables_map& vm = cli.vm();
+  return cli.guarded([&] {
     const bool tum = vm.count("export-dataset") > 0;
     if (tum && vm.count("export-klg")) fovea::throw_input_error("--export-klg", "give either --export-dataset or --export-klg");
     const std::string what = tum ? "--export-dataset" : "--export-klg";
     if (!vm.count("frames")) fovea::throw_input_error("--frames", "required with " + what);
     const std::uint64_t n = vm["frames"].as<std::uint64_t>();
     if (n == 0) fovea::throw_input_error("--frames", "must be >= 1");
-    cap::SourceConfig config = server_config(vm, false).source;
+    cap::SourceConfig config = server_config(cli, false).source;
     config.realtime = false;
     log_source(config);
     auto source = cap::make_source(config, [](std::string_view w) { spdlog::warn("{}", w); });
@@ -173,14 +170,19 @@ int export_source(const po::variables_map& vm) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  po::options_description desc("remote_server options");
+  fovea::DaemonCommandLine cli(
+      "remote_server",
+      "usage: remote_server [--config FILE] [options]   (streams to operators until SIGINT/SIGTERM)\n"
+      "       remote_server --once --map FILE --profile FILE --eye X,Y,Z --gaze X,Y,Z --dump DIR\n"
+      "       remote_server --export-map FILE | --export-dataset DIR --frames N | --export-klg FILE --frames N\n"
+      "exit status: 0 done, 1 runtime failure, 2 bad input (option, config, file, port taken)\n",
+      FOVEA_VERSION_LINE("remote_server"));
+  cli.add_info_flag("help-config", "list every config key (--set key=value): unit, range, meaning", [] {
+    std::cout << "remote_server config keys (config/server.yaml, --set key=value); fusion: as documented there\n"
+              << fovea::server::config_help();
+  });
   // clang-format off
-  desc.add_options()
-    ("help,h", "show this help")
-    ("help-config", "list every config key (--set key=value): unit, range, meaning")
-    ("version", "print the version and git commit")
-    ("config", po::value<std::string>(), "server config YAML (default: none, built-in defaults)")
-    ("set", po::value<std::vector<std::string>>()->composing(), "override a config key: key.path=value (repeatable)")
+  cli.options()
     ("port", po::value<int>(), "control port BASE; region streams on BASE+1.. (= --set server.port=BASE)")
     ("once", "one-shot offline mode: foveate a static map for one eye/gaze and dump the regions")
     ("map", po::value<std::string>(), "static map (.pcd or .ply), map frame, metres")
@@ -199,44 +201,14 @@ int main(int argc, char** argv) {
     ("frames", po::value<std::uint64_t>(), "number of frames for --export-dataset / --export-klg (--export-map: at most)")
     ("track", po::value<std::string>(), "live map camera pose: gt (source ground truth) | icp (overrides fusion.track)")
     ("export-map", po::value<std::string>(), "fuse the source once, write the stable surfels to FILE (.ply/.pcd) and exit")
-    ("export-trajectory", po::value<std::string>(), "fuse the source once, write the camera poses to FILE (TUM format) and exit")
-    ("log-level", po::value<std::string>()->default_value("info"), "trace|debug|info|warn|error|off");
+    ("export-trajectory", po::value<std::string>(), "fuse the source once, write the camera poses to FILE (TUM format) and exit");
   // clang-format on
-  po::variables_map vm;
-  try {
-    po::store(po::parse_command_line(argc, argv, desc), vm);
-    po::notify(vm);
-  } catch (const po::error& e) {
-    std::cerr << "remote_server: " << e.what() << "\n";
-    return 2;
-  }
-  if (vm.count("help")) {
-    std::cout << "usage: remote_server [--config FILE] [options]   (streams to operators until SIGINT/SIGTERM)\n"
-              << "       remote_server --once --map FILE --profile FILE --eye X,Y,Z --gaze X,Y,Z --dump DIR\n"
-              << "       remote_server --export-map FILE | --export-dataset DIR --frames N | --export-klg FILE --frames N\n"
-              << "exit status: 0 done, 1 runtime failure, 2 bad input (option, config, file, port taken)\n\n"
-              << desc << "\n";
-    return 0;
-  }
-  if (vm.count("help-config")) {
-    std::cout << "remote_server config keys (config/server.yaml, --set key=value); source: and fusion: as documented there\n"
-              << fovea::server::config_help();
-    return 0;
-  }
-  if (vm.count("version")) {
-    std::cout << FOVEA_VERSION_LINE("remote_server") << "\n";
-    return 0;
-  }
-  if (!fovea::is_log_level(vm["log-level"].as<std::string>())) {
-    std::cerr << "remote_server: error: --log-level: '" << vm["log-level"].as<std::string>() << "' is not one of "
-              << fovea::kLogLevels << "\n";
-    return 2;
-  }
-  spdlog::set_level(spdlog::level::from_str(vm["log-level"].as<std::string>()));
-  if (vm.count("export-dataset") || vm.count("export-klg")) return export_source(vm);
-  if (vm.count("export-map") || vm.count("export-trajectory")) return export_fused(vm);
-  if (!vm.count("once")) return serve(vm);
-  return fovea::run_guarded("remote_server", [&] {
+  if (const auto status = cli.parse(argc, argv)) return *status;
+  if (cli.has("export-dataset") || cli.has("export-klg")) return export_source(cli);
+  if (cli.has("export-map") || cli.has("export-trajectory")) return export_fused(cli);
+  if (!cli.has("once")) return serve(cli);
+  const po::variables_map& vm = cli.vm();
+  return cli.guarded([&] {
     fovea::server::OnceOptions o;
     for (const char* required : {"map", "profile", "eye", "gaze", "dump"})
       if (!vm.count(required)) fovea::throw_input_error(std::string("--") + required, "required with --once");
