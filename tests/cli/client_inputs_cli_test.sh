@@ -4,14 +4,9 @@
 # the option, before streaming (issue 15, defect 1). Port 23500.
 set -u
 BIN=$1 SRC=$2 DATA=$3
+source "$(dirname "$0")/lib.sh"
 MAP=$DATA/pcl/office1.pcd
-if [[ ! -f $MAP ]]; then
-  if [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]]; then echo "FAIL: required test data missing: $MAP"; exit 1; fi
-  echo "SKIP: test data missing: $MAP"; exit 0
-fi
-T=$(mktemp -d); SERVER_PID=""
-trap '[[ -n $SERVER_PID ]] && kill $SERVER_PID 2>/dev/null; rm -rf "$T"' EXIT
-fails=0 passes=0
+need_data "$MAP"
 check() { # name, expected stderr substring, client options...
   local name=$1 needle=$2; shift 2
   local start=$(date +%s%N)
@@ -25,7 +20,7 @@ check() { # name, expected stderr substring, client options...
 }
 
 "$BIN/remote_server" --config "$SRC/config/server.yaml" --map "$MAP" --port 23500 --set server.listen_address=127.0.0.1 --log-level info 2>"$T/server.log" &
-SERVER_PID=$!
+pids+=($!)
 for _ in $(seq 100); do grep -q "serving:" "$T/server.log" && break; sleep 0.1; done
 
 check gaze-unknown "--gaze: unknown gaze source 'bogus:xyz'" --gaze bogus:xyz
@@ -43,5 +38,4 @@ timeout 20 "$BIN/operator_client" --server 127.0.0.1:23500 --duration 2 --stats-
 frames=$(tail -1 "$T/stats.jsonl" 2>/dev/null | python3 -c 'import json,sys; print(json.load(sys.stdin)["frames"])' 2>/dev/null || echo 0)
 (( rc == 0 && frames >= 10 )) && { echo "ok   good-run ($frames frames)"; ((passes++)); } || { echo "FAIL good-run: exit $rc, $frames frames: $(cat "$T/client.err")"; ((fails++)); }
 
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

@@ -9,13 +9,7 @@
 #   config_cli_test.sh BIN_DIR SOURCE_DIR     (ports 23210-23239)
 set -u
 BIN=$1 SRC=$2
-T=$(mktemp -d)
-pids=()
-cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null; done; wait 2>/dev/null; rm -rf "$T"; }
-trap cleanup EXIT
-fails=0 passes=0
-ok() { echo "ok   $*"; passes=$((passes + 1)); }
-bad() { echo "FAIL $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/lib.sh"
 
 # Starts a daemon with its log in $T/$1.log, waits for the line $2 (at most 30 s), then stops it.
 run_until() {
@@ -106,5 +100,4 @@ for line in "operator.gaze_seed: 9" "stream.decode_threads: 3" "teleop.motion_sc
   logged client_out "$line"
 done
 
-echo "config_cli: $passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary config_cli

@@ -11,13 +11,8 @@
 #   daemon_cli_test.sh BIN_DIR SOURCE_DIR VERSION
 set -u
 BIN=$1 SRC=$2 VERSION=$3
-T=$(mktemp -d)
-pids=()
-cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null; done; wait 2>/dev/null; rm -rf "$T"; }
-trap cleanup EXIT
-fails=0 passes=0
-ok() { echo "ok   $*"; passes=$((passes + 1)); }
-bad() { echo "FAIL $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/lib.sh"
+# This test's check (not lib.sh's): log lines are allowed, one line from the program itself says why.
 check() {  # name, expected status, expected stderr substring, command...
   local name=$1 want=$2 needle=$3; shift 3
   "$@" >"$T/out" 2>"$T/err"; local got=$?
@@ -104,5 +99,4 @@ wait_port 25500
 "$BIN/operator_client" --server 127.0.0.1:25500 --duration 3 --name op7 --log-level warn >/dev/null 2>&1
 grep -Eq "\[info\] 1 operator \('?op7'? F2 [0-9.]+ fps\), [0-9.]+ MB/s; map: static, 3000 points" "$T/s_progress.log" \
   && ok "server: progress line" || bad "server: no progress line: $(tail -3 "$T/s_progress.log")"
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

@@ -6,10 +6,7 @@
 #   demo_test.sh SOURCE_DIR DATA_DIR     (FOVEA_BUILD_DIR: the build to use)
 set -u
 SRC=$1 DATA=$2
-T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
-fails=0 passes=0
-ok() { echo "ok   $*"; passes=$((passes + 1)); }
-bad() { echo "FAIL $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/lib.sh"
 has() { grep -qE -- "$2" "$1" && ok "$3" || bad "$3: no '$2' in $(basename "$1"): $(tail -4 "$1")"; }
 tree_state() { git -C "$SRC" status --porcelain --untracked-files=all --ignored 2>/dev/null | grep -v "^!! build" | sort; }
 before=$(tree_state)
@@ -43,5 +40,4 @@ else
 fi
 after=$(tree_state)
 [[ $before == "$after" ]] && ok "nothing written into the source tree" || bad "the source tree changed: $(diff <(echo "$before") <(echo "$after"))"
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

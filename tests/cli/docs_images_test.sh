@@ -7,10 +7,7 @@
 #   docs_images_test.sh SOURCE_DIR DATA_DIR      (FOVEA_BUILD_DIR: the build to use; exit 77 = skipped)
 set -u
 SRC=$1 DATA=$2
-T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
-fails=0 passes=0
-ok() { echo "ok   $*"; passes=$((passes + 1)); }
-bad() { echo "FAIL $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/lib.sh"
 if [[ ! -f $DATA/pcl/office1.pcd ]]; then
   [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]] && { echo "FAIL: required test data missing"; exit 1; }
   echo "SKIP: test data missing"; exit 77
@@ -44,5 +41,4 @@ rc=$?
 for n in F2.png F2_regions.png profiles.png profiles_regions.png; do
   [[ -s $T/img/$n ]] && [[ $(identify -format %w "$T/img/$n" 2>/dev/null) -gt 100 ]] && ok "snapshots.sh made $n" || bad "snapshots.sh did not make $n"
 done
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

@@ -4,22 +4,10 @@
 # the profiles of a serving remote_server without ending it. Ports 26200-26207.
 set -u
 BIN=$1 SRC=$2 DATA=$3
+source "$(dirname "$0")/lib.sh"
 MAP=$DATA/pcl/office1.pcd
-if [[ ! -f $MAP ]]; then
-  if [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]]; then echo "FAIL: required test data missing: $MAP"; exit 1; fi
-  echo "SKIP: test data missing: $MAP"; exit 0
-fi
-T=$(mktemp -d); SERVER_PID=""
-trap '[[ -n $SERVER_PID ]] && kill $SERVER_PID 2>/dev/null; rm -rf "$T"' EXIT
-fails=0 passes=0
-check() { # name, expected status, expected stderr substring, command...
-  local name=$1 want=$2 needle=$3; shift 3
-  timeout 20 "$@" >"$T/out" 2>"$T/err"; local got=$?
-  if [[ $got -ne $want ]]; then echo "FAIL $name: exit $got, want $want; stderr: $(cat "$T/err")"; ((fails++)); return; fi
-  if [[ -n $needle ]] && ! grep -qF -- "$needle" "$T/err"; then echo "FAIL $name: stderr lacks '$needle': $(cat "$T/err")"; ((fails++)); return; fi
-  if [[ $want -eq 2 ]] && [[ $(grep -c . "$T/err") -ne 1 ]]; then echo "FAIL $name: want one error line, got: $(cat "$T/err")"; ((fails++)); return; fi
-  echo "ok   $name"; ((passes++))
-}
+need_data "$MAP"
+CHECK_TIMEOUT=20
 
 check server-log-level 2 "--log-level: 'bogus'" "$BIN/remote_server" --map "$MAP" --port 26200 --log-level bogus
 check client-log-level 2 "--log-level: 'bogus'" "$BIN/operator_client" --server 127.0.0.1:26200 --log-level bogus
@@ -34,7 +22,7 @@ if (( ms > 3000 )); then echo "FAIL huge-ply: took $ms ms"; ((fails++)); fi
 
 # SIGHUP three times: still serving (a client streams after it), then SIGTERM ends it with 0.
 "$BIN/remote_server" --config "$SRC/config/server.yaml" --map "$MAP" --port 26200 --set server.listen_address=127.0.0.1 --log-level info 2>"$T/server.log" &
-SERVER_PID=$!
+SERVER_PID=$!; pids+=("$SERVER_PID")
 for _ in $(seq 50); do grep -q "serving:" "$T/server.log" && break; sleep 0.1; done
 for _ in 1 2 3; do kill -HUP $SERVER_PID; sleep 0.2; done
 if kill -0 $SERVER_PID 2>/dev/null; then echo "ok   sighup-alive"; ((passes++)); else echo "FAIL sighup-alive: the server died: $(tail -3 "$T/server.log")"; ((fails++)); fi
@@ -42,8 +30,7 @@ if kill -0 $SERVER_PID 2>/dev/null; then echo "ok   sighup-alive"; ((passes++));
 timeout 20 "$BIN/operator_client" --server 127.0.0.1:26200 --duration 2 --stats-out "$T/stats.jsonl" --log-level warn 2>"$T/client.err"
 frames=$(tail -1 "$T/stats.jsonl" 2>/dev/null | python3 -c 'import json,sys; print(json.load(sys.stdin)["frames"])' 2>/dev/null || echo 0)
 (( frames >= 10 )) && { echo "ok   sighup-streams ($frames frames)"; ((passes++)); } || { echo "FAIL sighup-streams: $frames frames"; ((fails++)); }
-kill -TERM $SERVER_PID; wait $SERVER_PID; rc=$?; SERVER_PID=""
+kill -TERM $SERVER_PID; wait $SERVER_PID; rc=$?
 [[ $rc -eq 0 ]] && { echo "ok   sigterm-exit-0"; ((passes++)); } || { echo "FAIL sigterm-exit-0: exit $rc"; ((fails++)); }
 
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

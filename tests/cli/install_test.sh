@@ -9,10 +9,7 @@
 #   install_test.sh BUILD_DIR
 set -u
 BUILD=$1
-T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
-fails=0 passes=0
-ok() { echo "ok   $*"; passes=$((passes + 1)); }
-bad() { echo "FAIL $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/lib.sh"
 MAX_EXPOSURE=4.4
 
 check_tree() {  # DESTDIR PREFIX CONFDIR
@@ -108,5 +105,4 @@ if DESTDIR=$T/override cmake -DCMAKE_INSTALL_PREFIX=/srv/fovea -DFOVEA_SOURCE_DI
 else
   bad "FOVEA_CONFIG_INSTALL_DIR: $(tail -3 "$T/override.log")"
 fi
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

@@ -3,21 +3,9 @@
 # input; exit 2 and one error line naming the file/option for bad input, with no stats.json left.
 set -u
 BIN=$1 SRC=$2 DATA=$3
+source "$(dirname "$0")/lib.sh"
 MAP=$DATA/pcl/office1.pcd
-if [[ ! -f $MAP ]]; then
-  if [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]]; then echo "FAIL: required test data missing: $MAP"; exit 1; fi
-  echo "SKIP: test data missing: $MAP"; exit 0
-fi
-T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
-fails=0 passes=0
-check() { # name, expected status, expected stderr substring, command...
-  local name=$1 want=$2 needle=$3; shift 3
-  "$@" >"$T/out" 2>"$T/err"; local got=$?
-  if [[ $got -ne $want ]]; then echo "FAIL $name: exit $got, want $want; stderr: $(cat "$T/err")"; ((fails++)); return; fi
-  if [[ -n $needle ]] && ! grep -qF -- "$needle" "$T/err"; then echo "FAIL $name: stderr lacks '$needle': $(cat "$T/err")"; ((fails++)); return; fi
-  if [[ $want -eq 2 ]] && [[ $(grep -c . "$T/err") -ne 1 ]]; then echo "FAIL $name: want one error line, got: $(cat "$T/err")"; ((fails++)); return; fi
-  echo "ok   $name"; ((passes++))
-}
+need_data "$MAP"
 once() { "$BIN/remote_server" --once --log-level warn "$@"; }
 P=$SRC/config/profiles
 
@@ -69,5 +57,4 @@ done
 check bad-codec-setting 2 "--codec: codec 'fovea' setting 'color_bits'" once --map "$MAP" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b12" --codec fovea:color_bits=9
 [[ -e $T/b12/stats.json ]] && { echo "FAIL: b12 has a stats.json"; ((fails++)); }
 
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

@@ -6,10 +6,7 @@
 #   package_test.sh BUILD_DIR
 set -u
 BUILD=$1
-T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
-fails=0 passes=0
-ok() { echo "ok   $*"; passes=$((passes + 1)); }
-bad() { echo "FAIL $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/lib.sh"
 for tool in cpack dpkg-deb dpkg-shlibdeps; do
   command -v $tool >/dev/null || { echo "SKIP: $tool not installed (Debian: cmake, dpkg-dev)"; exit 0; }
 done
@@ -52,5 +49,4 @@ else
 fi
 "$T/root/usr/bin/operator_client" --version | grep -q "^operator_client [0-9]" && ok "packaged operator_client --version runs" \
   || bad "packaged operator_client --version"
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary

@@ -3,16 +3,7 @@
 # exit 2 and one error line naming the option, file or key for bad input.
 set -u
 BIN=$1 SRC=$2 DATA=$3
-T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
-fails=0 passes=0
-check() { # name, expected status, expected stderr substring, command...
-  local name=$1 want=$2 needle=$3; shift 3
-  "$@" >"$T/out" 2>"$T/err"; local got=$?
-  if [[ $got -ne $want ]]; then echo "FAIL $name: exit $got, want $want; stderr: $(cat "$T/err")"; ((fails++)); return; fi
-  if [[ -n $needle ]] && ! grep -qF -- "$needle" "$T/err"; then echo "FAIL $name: stderr lacks '$needle': $(cat "$T/err")"; ((fails++)); return; fi
-  if [[ $want -eq 2 ]] && [[ $(grep -c . "$T/err") -ne 1 ]]; then echo "FAIL $name: want one error line, got: $(cat "$T/err")"; ((fails++)); return; fi
-  echo "ok   $name"; ((passes++))
-}
+source "$(dirname "$0")/../../cli/lib.sh"
 rs() { "$BIN/remote_server" --log-level warn "$@"; }
 
 printf 'source:\n  width: 160\n  height: 120\n  synthetic: {scene: office, threads: 1}\n' >"$T/small.yaml"
@@ -57,5 +48,4 @@ check missing-config 2 "/nonexistent/server.yaml: config file not found" rs --co
 check existing-dataset 2 "already holds a dataset" rs --config "$T/small.yaml" --export-dataset "$T/ds" --frames 1
 check example-config 0 "" rs --config "$SRC/config/server.yaml" --export-dataset "$T/ex" --frames 1
 
-echo "$passes passed, $fails failed"
-[[ $fails -eq 0 ]]
+summary
