@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "fovea/common/error.hpp"
+#include "pcl_points.hpp"
 
 namespace fovea {
 
@@ -28,23 +29,7 @@ bool has_field(const pcl::PCLPointCloud2& blob, const char* name) {
   return false;
 }
 
-pcl::PointCloud<pcl::PointXYZRGB> to_pcl(const Cloud& cloud) {
-  pcl::PointCloud<pcl::PointXYZRGB> pc;
-  pc.resize(cloud.size());
-  for (std::size_t i = 0; i < cloud.size(); ++i) {
-    auto& q = pc[i];
-    q.x = cloud[i].x;
-    q.y = cloud[i].y;
-    q.z = cloud[i].z;
-    q.r = cloud[i].r;
-    q.g = cloud[i].g;
-    q.b = cloud[i].b;
-  }
-  pc.width = static_cast<std::uint32_t>(cloud.size());
-  pc.height = 1;
-  pc.is_dense = true;
-  return pc;
-}
+pcl::PointCloud<pcl::PointXYZRGB> to_pcl(const Cloud& cloud) { return detail::to_pcl<pcl::PointXYZRGB>(cloud); }
 
 /// PCL's readers trust their input (a header without points or a short data section crashes them),
 /// so check what they will rely on before handing them the file.

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "../pcl_points.hpp"
 #include "codec_internal.hpp"
 #include "fovea/common/error.hpp"
 
@@ -81,18 +82,7 @@ class PclOctreeCodec final : public Codec {
   }
 
   std::vector<std::uint8_t> encode_payload(std::span<const Point> cloud, const EncodeContext&) const override {
-    auto pc = std::make_shared<PclCloud>();
-    pc->resize(cloud.size());
-    for (std::size_t i = 0; i < cloud.size(); ++i) {
-      auto& q = (*pc)[i];
-      q.x = cloud[i].x;
-      q.y = cloud[i].y;
-      q.z = cloud[i].z;
-      q.r = cloud[i].r;
-      q.g = cloud[i].g;
-      q.b = cloud[i].b;
-      q.a = 255;
-    }
+    auto pc = std::make_shared<PclCloud>(fovea::detail::to_pcl<pcl::PointXYZRGBA>(cloud));
     Compression enc = s_.manual ? Compression(pcl::io::MANUAL_CONFIGURATION, false, s_.point_resolution_m,
                                               s_.octree_resolution_m, s_.voxel_grid, 1, s_.color,
                                               static_cast<unsigned char>(s_.color_bits))

@@ -13,13 +13,6 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-std::uint64_t mix64(std::uint64_t z) {
-  z += 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
 /// Hash of a 2D lattice point (and a salt) to [0, 1): a cheap 32-bit integer mix, plenty for textures.
 float hash01(std::int64_t x, std::int64_t y, std::uint64_t salt) {
   std::uint32_t h = static_cast<std::uint32_t>(x) * 0x8da6b343u ^ static_cast<std::uint32_t>(y) * 0xd8163841u ^

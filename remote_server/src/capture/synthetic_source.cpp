@@ -26,13 +26,6 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-std::uint64_t mix64(std::uint64_t z) {
-  z += 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
 /// Approximately N(0, 1): sum of four 16-bit uniforms, centred and scaled (|n| ≤ 2√3).
 float approx_gauss(std::uint64_t h) {
   const float s = static_cast<float>(h & 0xffff) + static_cast<float>((h >> 16) & 0xffff) +

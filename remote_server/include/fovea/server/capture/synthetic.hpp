@@ -18,6 +18,15 @@
 
 namespace fovea::server::capture::synth {
 
+/// SplitMix64's finalizer: the one hash behind the scenes' random layout and the noise model, so
+/// that the same seed gives the same scene and the same frames.
+inline std::uint64_t mix64(std::uint64_t z) {
+  z += 0x9e3779b97f4a7c15ULL;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
 /// The scenes make_scene() knows: two static rooms and a room with moving balloons.
 inline constexpr const char* kSceneNames[] = {"living_room", "office", "balloon"};
 
