@@ -1,95 +1,68 @@
 #include "fovea/common/profile_io.hpp"
 
-#include <yaml-cpp/yaml.h>
-
 #include <fstream>
-#include <set>
 #include <sstream>
 
 #include "fovea/common/error.hpp"
+#include "fovea/common/yaml_config.hpp"
 
 namespace fovea {
 
-namespace {
-
-void check_keys(const YAML::Node& node, const std::set<std::string>& allowed, const std::string& where,
-                const std::string& ctx) {
-  for (const auto& kv : node) {
-    const std::string key = kv.first.as<std::string>();
-    if (!allowed.count(key)) throw_input_error(where, "unknown key '" + ctx + key + "'");
-  }
-}
-
-template <typename T>
-T get(const YAML::Node& node, const std::string& key, const std::string& where, const std::string& ctx) {
-  try {
-    return node[key].as<T>();
-  } catch (const YAML::Exception&) {
-    throw_input_error(where, "key '" + ctx + key + "' has the wrong type");
-  }
-}
-
-}  // namespace
-
 Profile parse_profile(const std::string& text, const std::string& where) {
-  YAML::Node root;
-  try {
-    root = YAML::Load(text);
-  } catch (const YAML::Exception& e) {
-    throw_input_error(where, std::string("invalid YAML: ") + e.what());
-  }
+  const YAML::Node root = parse_yaml_text(text, where);
   if (!root.IsMap()) throw_input_error(where, "a profile must be a YAML mapping");
-  check_keys(root, {"name", "description", "acuity", "regions", "codec"}, where, "");
+  YamlSection top(root, where);
+  top.only({"name", "description", "acuity", "regions", "codec"});
 
   Profile p;
-  if (!root["name"]) throw_input_error(where, "key 'name' is missing");
-  p.name = get<std::string>(root, "name", where, "");
+  if (!root["name"]) top.fail("name", "is missing");
+  top.get("name", p.name);
   if (const YAML::Node a = root["acuity"]) {
-    if (!a.IsMap()) throw_input_error(where, "key 'acuity' must be a mapping");
-    check_keys(a, {"slope_deg_per_deg", "mar0_arcmin"}, where, "acuity.");
-    if (a["slope_deg_per_deg"]) p.acuity.slope_deg_per_deg = get<double>(a, "slope_deg_per_deg", where, "acuity.");
-    if (a["mar0_arcmin"]) p.acuity.mar0_arcmin = get<double>(a, "mar0_arcmin", where, "acuity.");
+    if (!a.IsMap()) top.fail("acuity", "must be a mapping");
+    YamlSection acuity = top.section("acuity");
+    acuity.only({"slope_deg_per_deg", "mar0_arcmin"});
+    acuity.get("slope_deg_per_deg", p.acuity.slope_deg_per_deg);
+    acuity.get("mar0_arcmin", p.acuity.mar0_arcmin);
   }
   const YAML::Node regions = root["regions"];
-  if (!regions || !regions.IsSequence()) throw_input_error(where, "key 'regions' must be a list");
+  if (!regions || !regions.IsSequence()) top.fail("regions", "must be a list");
   for (std::size_t i = 0; i < regions.size(); ++i) {
     const YAML::Node r = regions[i];
-    const std::string ctx = "regions[" + std::to_string(i) + "].";
-    if (!r.IsMap()) throw_input_error(where, "key '" + ctx.substr(0, ctx.size() - 1) + "' must be a mapping");
-    check_keys(r, {"name", "eccentricity_deg", "sampled", "voxel_eccentricity_deg"}, where, ctx);
+    const std::string key = "regions[" + std::to_string(i) + "]";
+    if (!r.IsMap()) top.fail(key, "must be a mapping");
+    YamlSection region(r, where, key + ".");
+    region.only({"name", "eccentricity_deg", "sampled", "voxel_eccentricity_deg"});
     RegionSpec spec;
-    if (!r["name"]) throw_input_error(where, "key '" + ctx + "name' is missing");
-    spec.name = get<std::string>(r, "name", where, ctx);
+    if (!r["name"]) region.fail("name", "is missing");
+    region.get("name", spec.name);
     const YAML::Node e = r["eccentricity_deg"];
-    if (!e || !e.IsSequence() || e.size() != 2)
-      throw_input_error(where, "key '" + ctx + "eccentricity_deg' must be a list [inner, outer]");
+    if (!e || !e.IsSequence() || e.size() != 2) region.fail("eccentricity_deg", "must be a list [inner, outer]");
     try {
       spec.inner_deg = e[0].as<double>();
       spec.outer_deg = e[1].as<double>();
     } catch (const YAML::Exception&) {
-      throw_input_error(where, "key '" + ctx + "eccentricity_deg' must hold two numbers");
+      region.fail("eccentricity_deg", "must hold two numbers");
     }
-    if (r["sampled"]) spec.sampled = get<bool>(r, "sampled", where, ctx);
+    region.get("sampled", spec.sampled);
     if (spec.sampled) {
-      if (!r["voxel_eccentricity_deg"])
-        throw_input_error(where, "key '" + ctx + "voxel_eccentricity_deg' is required for a sampled region");
-      spec.voxel_eccentricity_deg = get<double>(r, "voxel_eccentricity_deg", where, ctx);
+      if (!r["voxel_eccentricity_deg"]) region.fail("voxel_eccentricity_deg", "is required for a sampled region");
+      region.get("voxel_eccentricity_deg", spec.voxel_eccentricity_deg);
     } else if (r["voxel_eccentricity_deg"]) {
-      throw_input_error(where, "key '" + ctx + "voxel_eccentricity_deg' is only valid with sampled: true");
+      region.fail("voxel_eccentricity_deg", "is only valid with sampled: true");
     }
     p.regions.push_back(spec);
   }
   const YAML::Node c = root["codec"];
   if (c) {
-    if (!c.IsMap()) throw_input_error(where, "key 'codec' must be a mapping with a 'name'");
-    if (!c["name"]) throw_input_error(where, "key 'codec.name' is missing");
+    if (!c.IsMap()) top.fail("codec", "must be a mapping with a 'name'");
+    if (!c["name"]) top.fail("codec.name", "is missing");
     for (const auto& kv : c) {
       const std::string key = kv.first.as<std::string>();
       std::string value;
       try {
         value = kv.second.as<std::string>();
       } catch (const YAML::Exception&) {
-        throw_input_error(where, "key 'codec." + key + "' must be a scalar");
+        top.fail("codec." + key, "must be a scalar");
       }
       if (key == "name")
         p.codec.name = value;

@@ -17,6 +17,14 @@ YAML::Node load_yaml_file(const std::string& path) {
   }
 }
 
+YAML::Node parse_yaml_text(const std::string& text, const std::string& where) {
+  try {
+    return YAML::Load(text);
+  } catch (const YAML::Exception& e) {
+    throw_input_error(where, std::string("invalid YAML: ") + e.what());
+  }
+}
+
 void apply_override(YAML::Node& root, const std::string& assignment, const std::string& where) {
   const auto eq = assignment.find('=');
   if (eq == std::string::npos || eq == 0) throw_input_error(where, "'" + assignment + "' is not key.path=value");
@@ -67,6 +75,11 @@ void YamlSection::finish() const {
     const std::string k = kv.first.as<std::string>();
     if (!seen_.count(k)) throw_input_error(where_, "unknown key '" + prefix_ + k + "'");
   }
+}
+
+void YamlSection::only(std::initializer_list<const char*> keys) {
+  for (const char* k : keys) seen_.insert(k);
+  finish();
 }
 
 void YamlSection::fail(const std::string& key, const std::string& what) const {

@@ -3,6 +3,7 @@
 // error, unknown-key detection, and `--set key.path=value` overrides.
 #include <yaml-cpp/yaml.h>
 
+#include <initializer_list>
 #include <set>
 #include <sstream>
 #include <string>
@@ -13,6 +14,9 @@ namespace fovea {
 
 /// Loads a YAML file; throws InputError "<path>: ..." when missing or malformed.
 YAML::Node load_yaml_file(const std::string& path);
+
+/// Parses YAML text; throws InputError "<where>: invalid YAML: ..." when malformed.
+YAML::Node parse_yaml_text(const std::string& text, const std::string& where);
 
 /// Applies "a.b.c=value" to the tree (value parsed as YAML scalar/flow). Throws InputError naming
 /// `where` (e.g. "--set") for a malformed override.
@@ -48,6 +52,8 @@ class YamlSection {
   YAML::Node raw(const std::string& key);
   /// Throws InputError for the first key that was never read.
   void finish() const;
+  /// Declares every key this mapping may hold and rejects any other at once (before reading).
+  void only(std::initializer_list<const char*> keys);
 
   /// InputError naming this file and `key`.
   [[noreturn]] void fail(const std::string& key, const std::string& what) const;
