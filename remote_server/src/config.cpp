@@ -101,6 +101,8 @@ const Table& table() {
                   "drop commands stamped further in the future");
     t.add<double>("robot.velocity_limit_fraction", FOVEA_MEMBER(robot.velocity_limit_fraction), "", any_value<double>(),
                   "clamp commands to this fraction of the joint velocity limits, (0, 1]");
+    // source: (tabled with the capture sources)
+    t.include(capture::source_table(), FOVEA_MEMBER(source));
     // logging:
     t.add<std::string>("logging.level", FOVEA_MEMBER(log_level), "", one_of({"trace", "debug", "info", "warn", "error", "off"}),
                        "log level");
@@ -151,7 +153,7 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
   const fs::path base = path.empty() ? fs::current_path() : fs::absolute(path).parent_path();
 
   ServerConfig c;
-  table().load(root, where, c, {"source", "fusion"});
+  table().load(root, where, c, {"fusion"});
   // Across keys.
   YamlSection server(root["server"], where, "server.");
   {
@@ -164,8 +166,7 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
     server.fail("listen_address", c.listen_address + " is reachable from other machines and server.auth_key_file is empty: "
                 "set a pre-shared key, or server.allow_unauthenticated_remote: true to accept anyone who reaches the port");
   robot::validate(c.robot, where + ": robot");
-  // The capture source and the live map, from the same tree (overrides included).
-  c.source = capture::parse_source_config(root["source"], where);
+  // The live map, from the same tree (overrides included).
   c.fusion = fusion::parse_fusion_config(root["fusion"], where);
 
   c.map_path = resolve(c.map_path, base);
@@ -194,7 +195,7 @@ std::string security_summary(const ServerConfig& c) {
 }
 
 std::vector<std::string> describe(const ServerConfig& c) {
-  std::vector<std::string> lines = table().describe(c);
+  std::vector<std::string> lines = table().describe(c, {"source."});  // source: below, as it applies
   if (c.map_path.empty()) {
     std::istringstream src(capture::describe(c.source));
     for (std::string line; std::getline(src, line);) lines.push_back(line);

@@ -2,14 +2,12 @@
 // realtime pacing to any source.
 #include "fovea/server/capture/source_config.hpp"
 
-#include <yaml-cpp/yaml.h>
-
 #include <chrono>
 #include <cmath>
-#include <set>
 #include <sstream>
 #include <thread>
 
+#include "fovea/common/config_table.hpp"
 #include "fovea/server/capture/datasets.hpp"
 #include "fovea/server/capture/openni2.hpp"
 #include "fovea/server/capture/synthetic.hpp"
@@ -18,48 +16,6 @@ namespace fovea::server::capture {
 
 namespace {
 
-
-void check_keys(const YAML::Node& node, const std::set<std::string>& allowed, const std::string& where,
-                const std::string& ctx) {
-  for (const auto& kv : node) {
-    std::string key;
-    try {
-      key = kv.first.as<std::string>();
-    } catch (const YAML::Exception&) {
-      throw_input_error(where, "a key under '" + ctx + "' is not a string");
-    }
-    if (!allowed.count(key)) {
-      std::string list;
-      for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-      throw_input_error(where, "unknown key '" + ctx + "." + key + "' (known: " + list + ")");
-    }
-  }
-}
-
-template <typename T>
-void get(const YAML::Node& node, const std::string& key, T& out, const std::string& where, const std::string& ctx) {
-  const YAML::Node v = node[key];
-  if (!v) return;
-  try {
-    if (!v.IsScalar()) throw YAML::Exception(YAML::Mark::null_mark(), "not a scalar");
-    out = v.as<T>();
-  } catch (const YAML::Exception&) {
-    throw_input_error(where, "key '" + ctx + "." + key + "' has the wrong type");
-  }
-}
-
-void get_opt(const YAML::Node& node, const std::string& key, std::optional<double>& out, const std::string& where,
-             const std::string& ctx) {
-  if (!node[key]) return;
-  double v = 0;
-  get(node, key, v, where, ctx);
-  if (!std::isfinite(v)) throw_input_error(where, "key '" + ctx + "." + key + "' must be a finite number");
-  out = v;
-}
-
-[[noreturn]] void range_error(const std::string& where, const std::string& key, const std::string& what) {
-  throw_input_error(where, "key 'source." + key + "' " + what);
-}
 
 // ---- source types -------------------------------------------------------------------------------
 
@@ -144,6 +100,97 @@ std::string type_list() {
   for (const SourceType& t : kSourceTypes) out += (out.empty() ? "" : ", ") + std::string(t.name);
   return out;
 }
+
+bool known_scene(const std::string& name) {
+  for (const char* n : synth::kSceneNames)
+    if (name == n) return true;
+  return false;
+}
+
+// ---- the source: keys ---------------------------------------------------------------------------
+
+using Table = ConfigTable<SourceConfig>;
+#define FOVEA_SOURCE(m) [](SourceConfig & c) -> auto& { return c.m; }
+
+/// A name key: one of `list`, reported as "is 'x', not one of ...".
+void name_key(Table& t, const std::string& key, const std::string& help, std::string& (*member)(SourceConfig&),
+              bool (*known)(const std::string&), const std::string& list) {
+  t.custom(key, "", "one of " + list, help,
+           [member, known, list](YamlSection& s, const std::string& leaf, SourceConfig& c) {
+             std::string& v = member(c);
+             s.get(leaf, v);
+             if (!known(v)) s.fail(leaf, "is '" + v + "', not one of " + list);
+           },
+           [member](const SourceConfig& c) { return member(const_cast<SourceConfig&>(c)); });
+}
+
+/// source.intrinsics.<k>: absent = the source's own value; finite, fx and fy > 0.
+void intrinsic(Table& t, const char* k, std::optional<double> IntrinsicsOverride::*member, bool focal) {
+  t.custom(std::string("source.intrinsics.") + k, "px", focal ? "> 0" : "", focal ? "focal length" : k[0] == 'c' ? "principal point" : "distortion",
+           [member, focal](YamlSection& s, const std::string& leaf, SourceConfig& c) {
+             const YAML::Node given = s.raw(leaf);
+             if (!given || given.IsNull()) return;  // absent (or left empty): the source's own
+             double v = 0;
+             s.get(leaf, v);
+             if (!std::isfinite(v)) s.fail(leaf, "must be a finite number");
+             if (focal && !(v > 0)) s.fail(leaf, "must be > 0");
+             c.intrinsics.*member = v;
+           },
+           [member](const SourceConfig& c) {
+             const auto& v = c.intrinsics.*member;
+             return v ? std::to_string(*v) : std::string("(the source's)");
+           });
+}
+
+const Table& table() {
+  static const Table t = [] {
+    Table t;
+    name_key(t, "source.type", "capture source", [](SourceConfig& c) -> std::string& { return c.type; },
+             [](const std::string& n) { return find_type(n) != nullptr; }, type_list());
+    t.add<std::string>("source.path", FOVEA_SOURCE(path), "path", any_value<std::string>(),
+                       "dataset directory, .klg file, OpenNI2 URI or .oni file (\"\" = first device)");
+    t.add<double>("source.rate_hz", FOVEA_SOURCE(rate_hz), "Hz", above_to(0.0, 1000.0),
+                  "synthetic camera, `frames` timestamps, openni2 mode");
+    t.add<bool>("source.realtime", FOVEA_SOURCE(realtime), "", any_value<bool>(), "frames at their timestamps' pace");
+    t.add<bool>("source.loop", FOVEA_SOURCE(loop), "", any_value<bool>(), "start again at the end");
+    t.add<double>("source.depth_scale", FOVEA_SOURCE(depth_scale), "units/m",
+                  {">= 0 (0 = the format's default)", [](const double& v) { return v >= 0 && std::isfinite(v); }},
+                  "raw depth units per metre of a dataset");
+    name_key(t, "source.dataset_up_axis", "dataset world axis that points up (-y: 7-Scenes/KinectFusion style)",
+             [](SourceConfig& c) -> std::string& { return c.dataset_up_axis; },
+             [](const std::string& a) { return a == "y" || a == "-y" || a == "z"; }, "y, -y, z");
+    t.add<int>("source.width", FOVEA_SOURCE(width), "px", in_range(1, 16384), "synthetic renderer, openni2 mode, klg logs");
+    t.add<int>("source.height", FOVEA_SOURCE(height), "px", in_range(1, 16384), "image height, as width");
+    t.add<bool>("source.skip_bad_frames", FOVEA_SOURCE(skip_bad_frames), "", any_value<bool>(),
+                "log a bad frame and go on (false: stop with the error)");
+    t.add<double>("source.tum_max_time_difference_s", FOVEA_SOURCE(tum_max_time_difference_s), "s", in_range(0.0, 10.0),
+                  "tum: colour/depth association tolerance");
+    t.add<int>("source.decode_threads", FOVEA_SOURCE(decode_threads), "threads", in_range(1, 16),
+               "frames/tum: threads decoding images ahead");
+    intrinsic(t, "fx", &IntrinsicsOverride::fx, true);
+    intrinsic(t, "fy", &IntrinsicsOverride::fy, true);
+    intrinsic(t, "cx", &IntrinsicsOverride::cx, false);
+    intrinsic(t, "cy", &IntrinsicsOverride::cy, false);
+    intrinsic(t, "k1", &IntrinsicsOverride::k1, false);
+    intrinsic(t, "k2", &IntrinsicsOverride::k2, false);
+    intrinsic(t, "p1", &IntrinsicsOverride::p1, false);
+    intrinsic(t, "p2", &IntrinsicsOverride::p2, false);
+    name_key(t, "source.synthetic.scene", "synthetic scene", [](SourceConfig& c) -> std::string& { return c.synthetic.scene; },
+             known_scene, "living_room, office, balloon");
+    t.add<std::uint64_t>("source.synthetic.seed", FOVEA_SOURCE(synthetic.seed), "", any_value<std::uint64_t>(),
+                         "same seed, same frames");
+    t.add<bool>("source.synthetic.noise", FOVEA_SOURCE(synthetic.noise), "", any_value<bool>(),
+                "Kinect-like depth noise, quantization and dropouts");
+    t.add<std::uint64_t>("source.synthetic.frames", FOVEA_SOURCE(synthetic.frames), "frames", any_value<std::uint64_t>(),
+                         "sequence length, 0 = unbounded");
+    t.add<int>("source.synthetic.threads", FOVEA_SOURCE(synthetic.threads), "threads", in_range(1, 64), "render threads");
+    t.add<double>("source.synthetic.trajectory_period_s", FOVEA_SOURCE(synthetic.trajectory_period_s), "s", above(0.0),
+                  "the closed camera path repeats with this period");
+    return t;
+  }();
+  return t;
+}
+#undef FOVEA_SOURCE
 
 // ---- wrappers ----------------------------------------------------------------------------------
 
@@ -255,89 +302,17 @@ class PacedSource final : public FrameSource {
 
 }  // namespace
 
+const ConfigTable<SourceConfig>& source_table() { return table(); }
+
 SourceConfig parse_source_config(const YAML::Node& node, const std::string& where) {
   SourceConfig c;
-  if (!node || node.IsNull()) return c;
-  if (!node.IsMap()) throw_input_error(where, "key 'source' must be a mapping");
-  const std::string ctx = "source";
-  check_keys(node,
-             {"type", "path", "rate_hz", "realtime", "loop", "depth_scale", "dataset_up_axis", "width", "height",
-              "intrinsics", "skip_bad_frames", "tum_max_time_difference_s", "decode_threads", "synthetic"},
-             where, ctx);
-  get(node, "type", c.type, where, ctx);
-  get(node, "path", c.path, where, ctx);
-  get(node, "rate_hz", c.rate_hz, where, ctx);
-  get(node, "realtime", c.realtime, where, ctx);
-  get(node, "loop", c.loop, where, ctx);
-  get(node, "depth_scale", c.depth_scale, where, ctx);
-  get(node, "dataset_up_axis", c.dataset_up_axis, where, ctx);
-  get(node, "width", c.width, where, ctx);
-  get(node, "height", c.height, where, ctx);
-  get(node, "skip_bad_frames", c.skip_bad_frames, where, ctx);
-  get(node, "tum_max_time_difference_s", c.tum_max_time_difference_s, where, ctx);
-  get(node, "decode_threads", c.decode_threads, where, ctx);
-  if (const YAML::Node k = node["intrinsics"]) {
-    if (!k.IsMap()) throw_input_error(where, "key 'source.intrinsics' must be a mapping");
-    const std::string kc = "source.intrinsics";
-    check_keys(k, {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"}, where, kc);
-    auto& o = c.intrinsics;
-    get_opt(k, "fx", o.fx, where, kc);
-    get_opt(k, "fy", o.fy, where, kc);
-    get_opt(k, "cx", o.cx, where, kc);
-    get_opt(k, "cy", o.cy, where, kc);
-    get_opt(k, "k1", o.k1, where, kc);
-    get_opt(k, "k2", o.k2, where, kc);
-    get_opt(k, "p1", o.p1, where, kc);
-    get_opt(k, "p2", o.p2, where, kc);
-    if ((o.fx && !(*o.fx > 0)) || (o.fy && !(*o.fy > 0)))
-      throw_input_error(where, "key 'source.intrinsics.fx/fy' must be > 0");
-  }
-  if (const YAML::Node s = node["synthetic"]) {
-    if (!s.IsMap()) throw_input_error(where, "key 'source.synthetic' must be a mapping");
-    const std::string sc = "source.synthetic";
-    check_keys(s, {"scene", "seed", "noise", "frames", "threads", "trajectory_period_s"}, where, sc);
-    get(s, "scene", c.synthetic.scene, where, sc);
-    get(s, "seed", c.synthetic.seed, where, sc);
-    get(s, "noise", c.synthetic.noise, where, sc);
-    get(s, "frames", c.synthetic.frames, where, sc);
-    get(s, "threads", c.synthetic.threads, where, sc);
-    get(s, "trajectory_period_s", c.synthetic.trajectory_period_s, where, sc);
-  }
-  // Ranges.
-  if (!find_type(c.type)) range_error(where, "type", "is '" + c.type + "', not one of " + type_list());
-  if (!(c.rate_hz > 0) || !(c.rate_hz <= 1000)) range_error(where, "rate_hz", "must be in (0, 1000]");
-  if (!(c.depth_scale >= 0) || !std::isfinite(c.depth_scale))
-    range_error(where, "depth_scale", "must be >= 0 (0 = the format's default)");
-  if (c.dataset_up_axis != "y" && c.dataset_up_axis != "-y" && c.dataset_up_axis != "z")
-    range_error(where, "dataset_up_axis", "is '" + c.dataset_up_axis + "', not one of y, -y, z");
-  if (c.width < 1 || c.width > 16384) range_error(where, "width", "must be in 1..16384");
-  if (c.height < 1 || c.height > 16384) range_error(where, "height", "must be in 1..16384");
-  if (!(c.tum_max_time_difference_s >= 0) || !(c.tum_max_time_difference_s <= 10))
-    range_error(where, "tum_max_time_difference_s", "must be in [0, 10]");
-  if (c.decode_threads < 1 || c.decode_threads > 16) range_error(where, "decode_threads", "must be in 1..16");
-  bool known_scene = false;
-  for (const char* n : synth::kSceneNames) known_scene |= c.synthetic.scene == n;
-  if (!known_scene)
-    range_error(where, "synthetic.scene", "is '" + c.synthetic.scene + "', not one of living_room, office, balloon");
-  if (c.synthetic.threads < 1 || c.synthetic.threads > 64) range_error(where, "synthetic.threads", "must be in 1..64");
-  if (!(c.synthetic.trajectory_period_s > 0) || !std::isfinite(c.synthetic.trajectory_period_s))
-    range_error(where, "synthetic.trajectory_period_s", "must be > 0");
+  YAML::Node root(YAML::NodeType::Map);
+  if (node) root["source"] = node;
+  table().load(root, where, c);
   return c;
 }
 
-SourceConfig load_source_config(const std::string& path) {
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw_input_error(path, "cannot read file");
-  } catch (const YAML::Exception& e) {
-    throw_input_error(path, std::string("invalid YAML: ") + e.what());
-  }
-  if (!root || root.IsNull()) return {};
-  if (!root.IsMap()) throw_input_error(path, "must be a YAML mapping");
-  return parse_source_config(root["source"], path);
-}
+SourceConfig load_source_config(const std::string& path) { return parse_source_config(load_yaml_file(path)["source"], path); }
 
 void apply_overrides(SourceConfig& c, const SourceOverrides& o) {
   if (o.type) {
@@ -346,9 +321,7 @@ void apply_overrides(SourceConfig& c, const SourceOverrides& o) {
   }
   if (o.path) c.path = *o.path;
   if (o.scene) {
-    bool known = false;
-    for (const char* n : synth::kSceneNames) known |= *o.scene == n;
-    if (!known)
+    if (!known_scene(*o.scene))
       throw_input_error("--scene", "unknown synthetic scene '" + *o.scene + "' (living_room, office, balloon)");
     c.synthetic.scene = *o.scene;
   }

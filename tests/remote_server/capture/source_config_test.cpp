@@ -103,7 +103,7 @@ TEST(SourceConfig, BadKeysTypesAndRangesNameFileAndKey) {
       {"source: {decode_threads: 0}", "key 'source.decode_threads' must be in 1..16"},
       {"source: {depth_scale: -1000}", "key 'source.depth_scale' must be >= 0"},
       {"source: {dataset_up_axis: x}", "key 'source.dataset_up_axis' is 'x'"},
-      {"source: {intrinsics: {fx: 0}}", "key 'source.intrinsics.fx/fy' must be > 0"},
+      {"source: {intrinsics: {fx: 0}}", "key 'source.intrinsics.fx' must be > 0"},
       {"source: [1, 2]", "server.yaml: key 'source' must be a mapping"},
   };
   for (const Case& c : cases) {
@@ -114,7 +114,7 @@ TEST(SourceConfig, BadKeysTypesAndRangesNameFileAndKey) {
 
 TEST(SourceConfig, FileErrorsNameTheFile) {
   test::TempDir dir;
-  EXPECT_NE(error_of([&] { load_source_config(dir / "none.yaml"); }).find("none.yaml: cannot read file"),
+  EXPECT_NE(error_of([&] { load_source_config(dir / "none.yaml"); }).find("none.yaml: config file not found"),
             std::string::npos);
   test::write_file(dir / "bad.yaml", "source: {type: [\n");
   EXPECT_NE(error_of([&] { load_source_config(dir / "bad.yaml"); }).find("bad.yaml: invalid YAML"), std::string::npos);

@@ -4,9 +4,12 @@
 // checks, the start-up log of every effective value and the `--help-config` text all come from it.
 //
 // Owns: reading and checking every tabled key, unknown-key errors per section, the "key: value"
-// lines. Adding a key is one add() call in the daemon's table (its config.cpp).
+// lines. Adding a key is one add() call in the daemon's table (its config.cpp), or in the table of
+// the component whose section it is (capture/source_config.cpp), which the daemon's includes.
 // Errors: InputError "<file or --set>: key '<section.key>' <what>" (YamlSection's format).
 // Threads: a table is built once and then only read.
+#include <algorithm>
+#include <cctype>
 #include <functional>
 #include <initializer_list>
 #include <limits>
@@ -89,7 +92,7 @@ class ConfigTable {
     r.read = [member, range](YamlSection& s, const std::string& leaf, Config& c) {
       T& v = member(c);
       s.get(leaf, v);
-      if (range.ok && !range.ok(v)) s.fail(leaf, "must be " + (range.text.rfind("one of", 0) == 0 ? range.text : "in " + range.text));
+      if (range.ok && !range.ok(v)) s.fail(leaf, "must be " + (interval(range.text) ? "in " + range.text : range.text));
     };
     const std::string k = r.key;
     r.show = [member, show, k](const Config& c) -> std::string {
@@ -113,31 +116,36 @@ class ConfigTable {
     return *this;
   }
 
-  /// Reads every tabled key of `root` (sections as in the keys) into `c`; other keys of a tabled
-  /// section are errors. Sections in `foreign` are left to their own parsers.
+  /// Rows of another table, for a config held as a member (`member(config)` returns it): a
+  /// component's section (e.g. source:) tabled next to the component and listed here as well.
+  template <typename Sub, typename Member>
+  ConfigTable& include(const ConfigTable<Sub>& sub, Member member) {
+    for (const auto& r : sub.rows())
+      rows_.push_back({r.key, r.unit, r.range, r.help,
+                       [read = r.read, member](YamlSection& s, const std::string& leaf, Config& c) { read(s, leaf, member(c)); },
+                       [show = r.show, member](const Config& c) { return show(member(const_cast<Config&>(c))); }});
+    return *this;
+  }
+
+  /// Reads every tabled key of `root` (sections, nested ones too, as in the keys) into `c`; other
+  /// keys of a tabled section are errors. Sections in `foreign` are left to their own parsers.
   void load(const YAML::Node& root, const std::string& where, Config& c,
             std::initializer_list<const char*> foreign = {}) const {
     YamlSection top(root, where);
-    std::map<std::string, std::vector<const Row*>> by_section;
-    std::vector<std::string> order;
-    for (const Row& r : rows_) {
-      const std::string sec = r.key.substr(0, r.key.find('.'));
-      if (!by_section.count(sec)) order.push_back(sec);
-      by_section[sec].push_back(&r);
-    }
-    for (const std::string& sec : order) {
-      YamlSection s = top.section(sec);
-      for (const Row* r : by_section[sec]) r->read(s, r->key.substr(sec.size() + 1), c);
-      s.finish();
-    }
+    load_section(top, "", c);
     for (const char* f : foreign) top.raw(f);
     top.finish();
   }
 
   /// "key: value" for every key, in table order (the start-up log).
-  std::vector<std::string> describe(const Config& c) const {
+  /// Keys under a prefix in `except` are left out (described by their owner).
+  std::vector<std::string> describe(const Config& c, std::initializer_list<const char*> except = {}) const {
     std::vector<std::string> out;
-    for (const Row& r : rows_) out.push_back(r.show(c));
+    for (const Row& r : rows_) {
+      bool skip = false;
+      for (const char* e : except) skip |= r.key.rfind(e, 0) == 0;
+      if (!skip) out.push_back(r.show(c));
+    }
     return out;
   }
 
@@ -155,6 +163,32 @@ class ConfigTable {
   const std::vector<Row>& rows() const { return rows_; }
 
  private:
+  static bool interval(const std::string& range) {
+    return !range.empty() && (range[0] == '(' || range[0] == '[' || std::isdigit(static_cast<unsigned char>(range[0])));
+  }
+
+  /// The keys below `prefix` ("" or "a.b."): leaves read here, deeper ones in their own section,
+  /// in table order.
+  void load_section(YamlSection& s, const std::string& prefix, Config& c) const {
+    std::vector<std::string> children;
+    for (const Row& r : rows_) {
+      if (r.key.compare(0, prefix.size(), prefix) != 0) continue;
+      const std::string rest = r.key.substr(prefix.size());
+      const auto dot = rest.find('.');
+      if (dot == std::string::npos) {
+        r.read(s, rest, c);
+      } else {
+        const std::string child = rest.substr(0, dot);
+        if (std::find(children.begin(), children.end(), child) == children.end()) children.push_back(child);
+      }
+    }
+    for (const std::string& child : children) {
+      YamlSection sub = s.section(child);
+      load_section(sub, prefix + child + ".", c);
+      sub.finish();
+    }
+  }
+
   std::vector<Row> rows_;
 };
 

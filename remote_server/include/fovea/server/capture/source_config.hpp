@@ -13,6 +13,11 @@ namespace YAML {
 class Node;
 }
 
+namespace fovea {
+template <typename Config>
+class ConfigTable;
+}
+
 namespace fovea::server::capture {
 
 struct SourceConfig {
@@ -57,6 +62,10 @@ struct SourceConfig {
     double trajectory_period_s = 30.0;  ///< the camera path is closed and repeats with this period
   } synthetic;
 };
+
+/// The `source.*` keys (type, range, help): the server's key table includes them, so the loader,
+/// `--set source.*` and `--help-config` all come from here.
+const ConfigTable<SourceConfig>& source_table();
 
 /// Parses the `source:` mapping. Every key is optional (defaults above); unknown keys, wrong types and
 /// out-of-range values throw InputError "<where>: key 'source.<key>' ..." (`where` is the file).
