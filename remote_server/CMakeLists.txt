@@ -23,6 +23,14 @@ add_library(fovea_server_core STATIC
   src/fusion/fusion_map_source.cpp
   src/fusion/tracker.cpp
 )
+# Rate control and region reuse (issue 18): pure, no Asio.
+target_sources(fovea_server_core PRIVATE
+  src/rate/quality.cpp
+  src/rate/path_estimate.cpp
+  src/rate/tcp_info.cpp
+  src/rate/controller.cpp
+  src/rate/reuse.cpp
+)
 fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(fovea_server_core

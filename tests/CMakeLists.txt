@@ -51,6 +51,14 @@ fovea_add_test(server_tests
 )
 target_link_libraries(server_tests PRIVATE fovea_server_core nlohmann_json::nlohmann_json spdlog::spdlog)
 
+fovea_add_test(rate_tests
+  remote_server/rate/quality_test.cpp
+  remote_server/rate/path_estimate_test.cpp
+  remote_server/rate/controller_test.cpp
+  remote_server/rate/reuse_test.cpp
+)
+target_link_libraries(rate_tests PRIVATE fovea_server_core)
+
 fovea_add_test(capture_tests
   remote_server/capture/frame_test.cpp
   remote_server/capture/source_config_test.cpp
@@ -175,6 +183,9 @@ if(FOVEA_BUILD_BENCHMARKS)
   add_executable(bench_codec bench/codec_bench.cpp)
   fovea_target_options(bench_codec)
   target_link_libraries(bench_codec PRIVATE fovea_common fovea_test_support nlohmann_json::nlohmann_json)
+  add_executable(bench_rate_levels bench/rate_levels_bench.cpp)
+  fovea_target_options(bench_rate_levels)
+  target_link_libraries(bench_rate_levels PRIVATE fovea_server_core fovea_test_support)
   add_executable(bench_fusion bench/fusion_bench.cpp)
   fovea_target_options(bench_fusion)
   target_link_libraries(bench_fusion PRIVATE fovea_server_core fovea_test_support benchmark::benchmark)

@@ -1,0 +1,116 @@
+#pragma once
+// What one operator's path delivers, for rate control (issue 18): from the kernel's TCP_INFO of the
+// operator's region sockets and from the operator's own feedback (bytes received, complete share,
+// latency), with every time injected (nanoseconds on the caller's monotonic clock).
+// Owns: the estimate and the policy that makes hostile feedback harmless: feedback is rate-limited
+// (FeedbackGate), must be finite and in range, and can only lower the estimate, which is clamped
+// to [min_rate_Bps, max_rate_Bps]. Not thread-safe: one estimator per operator, on one thread.
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace fovea::rate {
+
+/// The TCP_INFO fields rate control uses, of one socket.
+struct TcpSample {
+  std::uint64_t bytes_acked = 0;        ///< tcpi_bytes_acked: cumulative
+  std::uint64_t delivery_rate_Bps = 0;  ///< tcpi_delivery_rate: the last delivery-rate sample
+  bool app_limited = false;             ///< tcpi_delivery_rate_app_limited
+  std::uint32_t notsent_bytes = 0;      ///< tcpi_notsent_bytes: queued, not yet sent
+  std::uint32_t rtt_us = 0;             ///< tcpi_rtt
+};
+
+/// Reads TCP_INFO of a connected TCP socket; nullopt (with `error` set when given) when the call
+/// fails or the kernel's struct lacks the fields.
+std::optional<TcpSample> read_tcp_info(int fd, std::string* error = nullptr);
+
+/// One feedback report of the operator, as it came off the wire (not trusted).
+struct ClientFeedback {
+  double received_bytes = 0;     ///< cumulative bytes of region chunks received
+  double frames_released = 0;    ///< cumulative frames released by the sync buffer
+  double frames_complete = 0;    ///< cumulative frames with every region new
+  double latency_p50_ms = 0;     ///< motion-to-photon p50 over the last second
+};
+
+/// Accepts at most one feedback per min_interval_ns and only finite, non-negative values; counts
+/// what it refuses. A flood costs one comparison a message.
+class FeedbackGate {
+ public:
+  explicit FeedbackGate(std::int64_t min_interval_ns = 50'000'000) : min_interval_ns_(min_interval_ns) {}
+  /// Whether `f`, arriving at now_ns, should reach the estimator.
+  bool admit(std::int64_t now_ns, const ClientFeedback& f);
+  std::uint64_t admitted() const { return admitted_; }
+  std::uint64_t rate_limited() const { return rate_limited_; }
+  std::uint64_t malformed() const { return malformed_; }
+
+ private:
+  std::int64_t min_interval_ns_;
+  std::optional<std::int64_t> last_ns_;
+  std::uint64_t admitted_ = 0, rate_limited_ = 0, malformed_ = 0;
+};
+
+struct PathEstimatorConfig {
+  double max_rate_Bps = 125e6;       ///< stream.max_rate_MBps: never estimate above it
+  double min_rate_Bps = 64e3;        ///< floor, so that a lying client still gets its fovea
+  double window_s = 0.5;             ///< throughput window over acknowledged bytes
+  double up_time_constant_s = 0.3;   ///< how fast the estimate may rise (exponential)
+  double down_time_constant_s = 1.0; ///< how fast it may fall on an uncongested path
+  double capacity_window_s = 2.0;    ///< the delivery-rate samples' maximum is taken over this
+  std::uint64_t backlog_bytes = 16 * 1024;  ///< unsent bytes over all sockets that mean "queue building"
+  double latency_rise_ms = 60;       ///< operator's latency above its minimum that means congestion
+  double incomplete_share = 0.2;     ///< share of incomplete frames in a feedback interval: congestion
+};
+
+class PathEstimator {
+ public:
+  explicit PathEstimator(PathEstimatorConfig cfg = {});
+
+  /// TCP_INFO of the operator's region sockets at now_ns (one entry per socket, same order each
+  /// call; a socket that could not be read is nullopt).
+  void on_sockets(std::int64_t now_ns, std::span<const std::optional<TcpSample>> sockets);
+  /// Bytes the server dropped for this operator (latest-wins) since the last call: congestion.
+  void on_dropped(std::int64_t now_ns, std::uint64_t bytes);
+  /// Feedback that passed a FeedbackGate. Values are clamped; feedback can only lower the estimate.
+  void on_feedback(std::int64_t now_ns, const ClientFeedback& f);
+
+  /// The path's rate, bytes per second, in [min_rate_Bps, max_rate_Bps].
+  double estimate_Bps() const { return estimate_Bps_; }
+  /// Whether the last interval showed a queue, drops, incomplete frames or rising latency.
+  bool congested() const { return congested_; }
+  /// Throughput over the window (acknowledged bytes per second).
+  double throughput_Bps() const { return throughput_Bps_; }
+  /// Complete share of the frames the operator reported on in its last admitted interval (1 if none).
+  double complete_share() const { return complete_share_; }
+
+ private:
+  void update(std::int64_t now_ns, double capacity_Bps);
+
+  PathEstimatorConfig cfg_;
+  std::vector<std::uint64_t> last_acked_;
+  struct Acked {
+    std::int64_t t_ns;
+    double bytes;
+  };
+  std::vector<Acked> window_;  ///< acknowledged bytes per sample within window_s
+  std::vector<Acked> capacity_;  ///< delivery-rate samples (bytes = rate) within capacity_window_s
+  bool sampled_ = false;
+  std::optional<std::int64_t> last_ns_;
+  double estimate_Bps_;
+  double throughput_Bps_ = 0;
+  bool congested_ = false;
+  bool drops_pending_ = false;
+  std::uint64_t backlog_ = 0;
+  // feedback
+  std::optional<std::int64_t> fb_last_ns_;
+  ClientFeedback fb_last_{};
+  double fb_rate_Bps_ = 0;          ///< operator-reported receive rate (0: none fresh)
+  std::int64_t fb_rate_until_ns_ = 0;
+  bool fb_congested_ = false;
+  std::int64_t fb_congested_until_ns_ = 0;
+  double min_latency_ms_ = 1e300;
+  double complete_share_ = 1;
+};
+
+}  // namespace fovea::rate

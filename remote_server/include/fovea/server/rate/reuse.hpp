@@ -1,0 +1,69 @@
+#pragma once
+// "Do not resend what the operator already has" (issue 18, docs/RATE.md): when may a region the
+// operator decoded at frame N stand for the region of the current frame?
+//
+// A region n built around gaze g_N is reused while
+//   (1) the map did not change since frame N (map version), and
+//   (2) the gaze moved by at most delta_n: delta = angle(g_N, g) + atan(|eye − eye_N| / d0), with
+//         delta_n = eps/(1+eps) · (B_n + MAR0/m),
+//       B_n the region's inner edge (the fovea's: its outer edge). A point of the reused region
+//       comes at most delta_n nearer to the gaze, where the eye resolves MAR(B_n − delta_n) =
+//       MAR(B_n)/(1+eps): the region's voxel, sized for its edge (Eq. 1, 12), is then at most eps
+//       coarser than what the eye resolves there. For the fovea (never sampled) this bounds the
+//       crescent of the new fovea cone that still shows the parafovea's voxels; its interior is
+//       the same points. With m = 0.022, MAR0 = 1', eps = 10 %: fovea and parafovea 0.52°,
+//       perifovea 0.80°, near peripheral 1.71°, mid peripheral 2.80°, far peripheral 5.52°
+//       (docs/RATE.md), and
+//   (3) d0 changed by at most a factor (1 ± eps) (every voxel size is proportional to d0), and
+//   (4) every region outside n is reused too (reused regions are a suffix of the profile).
+// Boundaries: the regions rebuilt (0..k−1) are built from exactly the points the reused regions'
+// anchors left inside (reuse_keep_inner), so the operator's cloud has neither gaps nor doubles.
+// Pure; thread-safe.
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "fovea/common/foveation.hpp"
+#include "fovea/common/partition.hpp"
+
+namespace fovea::rate {
+
+inline constexpr double kReuseTolerance = 0.10;  ///< eps: 10 % of the region's MAR / voxel size
+
+/// What the operator has of one region: the frame it was built at and with what.
+struct RegionAnchor {
+  bool valid = false;
+  std::uint64_t frame_id = 0;
+  std::uint64_t map_version = 0;
+  GazeRay ray;
+  double d0_m = 0;
+};
+
+/// delta_n of the header (degrees) for region `region` of `profile`.
+double reuse_gaze_threshold_deg(const Profile& profile, std::size_t region, double eps = kReuseTolerance);
+
+/// The gaze move between two rays as the header's delta (degrees), with d0 the scale for the eye's
+/// translation.
+double gaze_move_deg(const GazeRay& from, const GazeRay& to, double d0_m);
+
+/// Conditions (1)–(3) for one region.
+bool region_reusable(const Profile& profile, std::size_t region, const RegionAnchor& anchor, std::uint64_t map_version,
+                     const GazeRay& ray, double d0_m, double eps = kReuseTolerance);
+
+/// Condition (4): the first region of the reused suffix (regions.size() when none is reused, 0
+/// when the whole frame is). `anchors` has one entry per region.
+std::size_t first_reused_region(const Profile& profile, std::span<const RegionAnchor> anchors,
+                                std::uint64_t map_version, const GazeRay& ray, double d0_m,
+                                double eps = kReuseTolerance);
+
+/// The points to rebuild regions 0..k−1 from when regions k.. are reused: those inside the inner
+/// cone of every reused region around its own anchor gaze (Alg. 1's test, boundary inner), so that
+/// the rebuilt and the reused regions partition the map. `keep` receives the points.
+void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::span<const RegionAnchor> anchors,
+                      std::size_t first_reused, Cloud& keep);
+
+/// The profile truncated to regions 0..k−1 with region k−1 extended to 180°, for building the
+/// rebuilt part from reuse_keep_inner()'s points (its last region takes every leftover point).
+Profile truncated_profile(const Profile& profile, std::size_t k);
+
+}  // namespace fovea::rate

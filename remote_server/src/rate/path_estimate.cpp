@@ -1,0 +1,124 @@
+#include "fovea/server/rate/path_estimate.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace fovea::rate {
+
+bool FeedbackGate::admit(std::int64_t now_ns, const ClientFeedback& f) {
+  for (double v : {f.received_bytes, f.frames_released, f.frames_complete, f.latency_p50_ms})
+    if (!std::isfinite(v) || v < 0) {
+      ++malformed_;
+      return false;
+    }
+  if (last_ns_ && now_ns - *last_ns_ < min_interval_ns_) {
+    ++rate_limited_;
+    return false;
+  }
+  last_ns_ = now_ns;
+  ++admitted_;
+  return true;
+}
+
+PathEstimator::PathEstimator(PathEstimatorConfig cfg) : cfg_(cfg), estimate_Bps_(cfg.max_rate_Bps) {
+  cfg_.min_rate_Bps = std::min(cfg_.min_rate_Bps, cfg_.max_rate_Bps);
+}
+
+void PathEstimator::on_sockets(std::int64_t now_ns, std::span<const std::optional<TcpSample>> sockets) {
+  if (last_acked_.size() != sockets.size()) last_acked_.assign(sockets.size(), 0);
+  double acked = 0, capacity = 0;
+  backlog_ = 0;
+  for (std::size_t i = 0; i < sockets.size(); ++i) {
+    if (!sockets[i]) continue;
+    const TcpSample& s = *sockets[i];
+    // A counter that went back is a new connection on that index: its bytes start from zero.
+    const std::uint64_t base = s.bytes_acked >= last_acked_[i] ? last_acked_[i] : 0;
+    const std::uint64_t delta = s.bytes_acked - base;
+    last_acked_[i] = s.bytes_acked;
+    acked += static_cast<double>(delta);
+    // The socket that finishes a frame's burst last has the link to itself at the end: its last
+    // delivery-rate sample is the path's rate, while a sum over sockets that took turns would count
+    // the link several times.
+    if (delta > 0) capacity = std::max(capacity, static_cast<double>(s.delivery_rate_Bps));
+    backlog_ += s.notsent_bytes;
+  }
+  window_.push_back({now_ns, acked});
+  const auto window_ns = static_cast<std::int64_t>(cfg_.window_s * 1e9);
+  while (window_.size() > 2 && now_ns - window_[1].t_ns >= window_ns) window_.erase(window_.begin());
+  if (window_.size() >= 2 && now_ns > window_.front().t_ns) {
+    double bytes = 0;
+    for (std::size_t i = 1; i < window_.size(); ++i) bytes += window_[i].bytes;  // after the first sample
+    throughput_Bps_ = bytes / (static_cast<double>(now_ns - window_.front().t_ns) * 1e-9);
+  }
+  update(now_ns, capacity);
+}
+
+void PathEstimator::on_dropped(std::int64_t, std::uint64_t bytes) {
+  if (bytes > 0) drops_pending_ = true;
+}
+
+void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) {
+  ClientFeedback f = raw;
+  auto sane = [](double v) { return std::isfinite(v) && v >= 0 ? v : 0.0; };
+  f.received_bytes = sane(f.received_bytes);
+  f.frames_released = sane(f.frames_released);
+  f.frames_complete = std::min(sane(f.frames_complete), f.frames_released);
+  f.latency_p50_ms = sane(f.latency_p50_ms);
+  const bool counters_went_back = f.received_bytes < fb_last_.received_bytes || f.frames_released < fb_last_.frames_released ||
+                                  f.frames_complete < fb_last_.frames_complete;
+  if (fb_last_ns_ && now_ns > *fb_last_ns_ && !counters_went_back) {
+    const double dt = static_cast<double>(now_ns - *fb_last_ns_) * 1e-9;
+    // Measured against the server's own clock: a client cannot claim a rate by claiming times.
+    fb_rate_Bps_ = std::clamp((f.received_bytes - fb_last_.received_bytes) / dt, 0.0, cfg_.max_rate_Bps);
+    fb_rate_until_ns_ = now_ns + 1'000'000'000;
+    const double released = f.frames_released - fb_last_.frames_released;
+    if (released >= 1) {
+      complete_share_ = std::clamp((f.frames_complete - fb_last_.frames_complete) / released, 0.0, 1.0);
+      if (1.0 - complete_share_ > cfg_.incomplete_share) {
+        fb_congested_ = true;
+        fb_congested_until_ns_ = now_ns + 500'000'000;
+      }
+    }
+  }
+  if (f.latency_p50_ms > 0 && f.latency_p50_ms < 60'000) {
+    min_latency_ms_ = std::min(min_latency_ms_, f.latency_p50_ms);
+    if (f.latency_p50_ms > min_latency_ms_ + cfg_.latency_rise_ms) {
+      fb_congested_ = true;
+      fb_congested_until_ns_ = now_ns + 500'000'000;
+    }
+  }
+  fb_last_ = f;
+  fb_last_ns_ = now_ns;
+}
+
+void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
+  if (fb_congested_ && now_ns >= fb_congested_until_ns_) fb_congested_ = false;
+  congested_ = backlog_ > cfg_.backlog_bytes || drops_pending_ || fb_congested_;
+  drops_pending_ = false;
+  if (capacity_Bps > 0) capacity_.push_back({now_ns, capacity_Bps});
+  const auto cap_ns = static_cast<std::int64_t>(cfg_.capacity_window_s * 1e9);
+  while (!capacity_.empty() && now_ns - capacity_.front().t_ns > cap_ns) capacity_.erase(capacity_.begin());
+  double cap_max = 0;
+  for (const Acked& c : capacity_) cap_max = std::max(cap_max, c.bytes);
+  if (congested_) capacity_.clear();  // samples from before the queue built are no longer the path's
+  double target = congested_ ? (throughput_Bps_ > 0 ? throughput_Bps_ : capacity_Bps)
+                             : std::max(throughput_Bps_, cap_max);
+  // The operator's own receive rate can lower a congested estimate, never raise it.
+  if (congested_ && fb_rate_Bps_ > 0 && now_ns < fb_rate_until_ns_) target = std::min(target, 1.25 * fb_rate_Bps_);
+  const double dt = last_ns_ ? std::max(0.0, static_cast<double>(now_ns - *last_ns_) * 1e-9) : 0.0;
+  last_ns_ = now_ns;
+  if (!(target > 0)) return;  // nothing measured yet: keep the estimate
+  target = std::clamp(target, cfg_.min_rate_Bps, cfg_.max_rate_Bps);
+  if (!sampled_) {
+    estimate_Bps_ = target;  // the first measurement replaces the optimistic start (the cap)
+    sampled_ = true;
+  } else if (congested_ && target < estimate_Bps_) {
+    estimate_Bps_ = target;  // a queue is building now: follow what gets through at once
+  } else {
+    const double tau = target > estimate_Bps_ ? cfg_.up_time_constant_s : cfg_.down_time_constant_s;
+    estimate_Bps_ += (target - estimate_Bps_) * (1.0 - std::exp(-dt / tau));
+  }
+  estimate_Bps_ = std::clamp(estimate_Bps_, cfg_.min_rate_Bps, cfg_.max_rate_Bps);
+}
+
+}  // namespace fovea::rate

@@ -1,0 +1,204 @@
+#include "fovea/server/rate/path_estimate.hpp"
+
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <thread>
+#include <vector>
+
+#include "sim_link.hpp"
+
+namespace fovea::rate {
+namespace {
+
+struct Fd {
+  int fd = -1;
+  explicit Fd(int f) : fd(f) {}
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+
+TEST(TcpInfo, ReadsAckedBytesAndDeliveryRateOfALoopbackSocket) {
+  Fd listener(::socket(AF_INET, SOCK_STREAM, 0));
+  ASSERT_GE(listener.fd, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  addr.sin_port = 0;  // any free port
+  ASSERT_EQ(::bind(listener.fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+  ASSERT_EQ(::listen(listener.fd, 1), 0);
+  socklen_t len = sizeof addr;
+  ASSERT_EQ(::getsockname(listener.fd, reinterpret_cast<sockaddr*>(&addr), &len), 0);
+  Fd sender(::socket(AF_INET, SOCK_STREAM, 0));
+  ASSERT_EQ(::connect(sender.fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+  Fd receiver(::accept(listener.fd, nullptr, nullptr));
+  ASSERT_GE(receiver.fd, 0);
+
+  const auto before = read_tcp_info(sender.fd);
+  ASSERT_TRUE(before);
+  constexpr std::size_t kBytes = 4u << 20;
+  std::thread reader([&] {
+    std::vector<char> buf(1 << 16);
+    std::size_t got = 0;
+    while (got < kBytes) {
+      const ssize_t n = ::read(receiver.fd, buf.data(), buf.size());
+      if (n <= 0) break;
+      got += static_cast<std::size_t>(n);
+    }
+  });
+  std::vector<char> data(kBytes, 'x');
+  std::size_t sent = 0;
+  while (sent < kBytes) {
+    const ssize_t n = ::write(sender.fd, data.data() + sent, kBytes - sent);
+    ASSERT_GT(n, 0);
+    sent += static_cast<std::size_t>(n);
+  }
+  reader.join();
+  std::optional<TcpSample> after;
+  for (int i = 0; i < 200; ++i) {  // the last ACKs may trail the reader by a moment
+    after = read_tcp_info(sender.fd);
+    ASSERT_TRUE(after);
+    if (after->bytes_acked - before->bytes_acked >= kBytes) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_GE(after->bytes_acked - before->bytes_acked, kBytes);
+  EXPECT_GT(after->delivery_rate_Bps, 1'000'000u) << "loopback delivers far more than 1 MB/s";
+  EXPECT_EQ(after->notsent_bytes, 0u);
+  EXPECT_GT(after->rtt_us, 0u);
+
+  // Not a TCP socket: a clear error, no sample.
+  int pipe_fds[2];
+  ASSERT_EQ(::pipe(pipe_fds), 0);
+  std::string error;
+  EXPECT_FALSE(read_tcp_info(pipe_fds[0], &error));
+  EXPECT_NE(error.find("TCP_INFO"), std::string::npos) << error;
+  ::close(pipe_fds[0]);
+  ::close(pipe_fds[1]);
+}
+
+// Frames of `bytes` split over the sockets, at 30 fps, through a SimLink; TCP_INFO is read just
+// before each frame is queued. Returns the estimate after `seconds`.
+double run_frames(PathEstimator& est, sim::SimLink& link, const std::vector<std::uint64_t>& bytes, double seconds) {
+  const int frames = static_cast<int>(seconds * 30);
+  for (int f = 0; f < frames; ++f) {
+    const auto info = link.tcp_info();
+    est.on_sockets(link.now_ns(), info);
+    std::uint64_t dropped = 0;
+    for (std::size_t s = 0; s < bytes.size(); ++s) dropped += link.send(s, bytes[s]);
+    est.on_dropped(link.now_ns(), dropped);
+    link.run_ms(f % 3 == 2 ? 34 : 33);
+  }
+  return est.estimate_Bps();
+}
+
+TEST(PathEstimator, FindsTheRateOfASaturatedLinkAndOfAnIdleOne) {
+  PathEstimatorConfig cfg;
+  cfg.max_rate_Bps = 50e6;
+  {
+    // 10 Mbit/s = 1.25 MB/s, offered 3.5 MB/s (F2 at level 0): saturated.
+    PathEstimator est(cfg);
+    sim::SimLink link(5, 1.25e6);
+    const double e = run_frames(est, link, {30000, 20000, 25000, 20000, 22000}, 3.0);
+    EXPECT_TRUE(est.congested());
+    EXPECT_NEAR(e, 1.25e6, 0.1 * 1.25e6);
+  }
+  {
+    // 100 Mbit/s = 12.5 MB/s, offered 1.2 MB/s: the bursts' delivery rate shows the link's.
+    PathEstimator est(cfg);
+    sim::SimLink link(5, 12.5e6);
+    const double e = run_frames(est, link, {10000, 8000, 8000, 7000, 7000}, 3.0);
+    EXPECT_FALSE(est.congested());
+    EXPECT_GT(e, 0.8 * 12.5e6);
+    EXPECT_LE(e, 12.5e6 * 1.01);
+  }
+  {
+    // The cap holds whatever the link: loopback-fast, cap 2 MB/s.
+    PathEstimatorConfig capped = cfg;
+    capped.max_rate_Bps = 2e6;
+    PathEstimator est(capped);
+    sim::SimLink link(5, 1e9);
+    EXPECT_LE(run_frames(est, link, {30000, 20000, 25000, 20000, 22000}, 2.0), 2e6);
+  }
+}
+
+TEST(PathEstimator, HostileFeedbackCannotRaiseTheEstimateNorFloodIt) {
+  PathEstimatorConfig cfg;
+  cfg.max_rate_Bps = 5e6;
+  PathEstimator est(cfg);
+  FeedbackGate gate;  // one report per 50 ms
+  sim::SimLink link(5, 1.25e6);
+  const std::vector<std::uint64_t> bytes{30000, 20000, 25000, 20000, 22000};
+  run_frames(est, link, bytes, 2.0);
+  const double honest = est.estimate_Bps();
+  ASSERT_NEAR(honest, 1.25e6, 0.15e6);
+
+  const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+  std::int64_t t = link.now_ns();
+  double claimed = 0;
+  // A flood: 1000 reports in 1 s, claiming absurd rates, NaN, infinities, negative counters.
+  for (int i = 0; i < 1000; ++i) {
+    t += 1'000'000;
+    claimed += 1e12;  // a terabyte a millisecond
+    ClientFeedback f{claimed, 30.0 * i, 30.0 * i, 1.0};
+    if (i % 7 == 1) f.received_bytes = nan;
+    if (i % 7 == 2) f.latency_p50_ms = inf;
+    if (i % 7 == 3) f.frames_complete = -5;
+    if (gate.admit(t, f)) est.on_feedback(t, f);
+    if (i % 33 == 0) {
+      link.run_ms(1);
+      est.on_sockets(link.now_ns(), link.tcp_info());
+      for (std::size_t s = 0; s < bytes.size(); ++s) est.on_dropped(link.now_ns(), link.send(s, bytes[s]));
+    }
+  }
+  EXPECT_LE(gate.admitted(), 21u) << "at most one report per 50 ms gets through";
+  EXPECT_GE(gate.rate_limited() + gate.malformed(), 979u);
+  EXPECT_GT(gate.malformed(), 0u);
+  EXPECT_LE(est.estimate_Bps(), 1.1 * honest) << "claims of a huge rate must not raise the estimate";
+  EXPECT_LE(est.estimate_Bps(), cfg.max_rate_Bps);
+  EXPECT_TRUE(std::isfinite(est.estimate_Bps()));
+
+  // A client that claims it received nothing only lowers its own estimate, never below the floor.
+  PathEstimator low(cfg);
+  sim::SimLink link2(5, 1.25e6);
+  run_frames(low, link2, bytes, 1.0);
+  for (int i = 0; i < 20; ++i) {
+    const std::int64_t now = link2.now_ns() + 100'000'000LL * i;
+    low.on_feedback(now, ClientFeedback{0, 0, 0, 0});
+  }
+  run_frames(low, link2, bytes, 0.5);
+  EXPECT_GE(low.estimate_Bps(), cfg.min_rate_Bps);
+  EXPECT_LE(low.estimate_Bps(), 1.25e6 * 1.1);
+}
+
+TEST(PathEstimator, IncompleteFramesAndRisingLatencyReportedByTheOperatorMeanCongestion) {
+  PathEstimator est;
+  std::int64_t t = 0;
+  est.on_feedback(t, {0, 0, 0, 40});
+  t += 200'000'000;
+  est.on_feedback(t, {1e5, 6, 6, 40});
+  EXPECT_DOUBLE_EQ(est.complete_share(), 1.0);
+  est.on_sockets(t, std::vector<std::optional<TcpSample>>{TcpSample{}});
+  EXPECT_FALSE(est.congested());
+  t += 200'000'000;
+  est.on_feedback(t, {2e5, 12, 8, 40});  // 2 of 6 frames complete
+  EXPECT_NEAR(est.complete_share(), 2.0 / 6, 1e-12);
+  est.on_sockets(t, std::vector<std::optional<TcpSample>>{TcpSample{}});
+  EXPECT_TRUE(est.congested());
+  t += 1'000'000'000;
+  est.on_feedback(t, {3e5, 42, 38, 40});
+  est.on_sockets(t, std::vector<std::optional<TcpSample>>{TcpSample{}});
+  EXPECT_FALSE(est.congested()) << "the signal expires";
+  t += 200'000'000;
+  est.on_feedback(t, {4e5, 48, 44, 140});  // latency 100 ms above its minimum
+  est.on_sockets(t, std::vector<std::optional<TcpSample>>{TcpSample{}});
+  EXPECT_TRUE(est.congested());
+}
+
+}  // namespace
+}  // namespace fovea::rate
