@@ -30,6 +30,7 @@ target_sources(fovea_server_core PRIVATE
   src/rate/tcp_info.cpp
   src/rate/controller.cpp
   src/rate/reuse.cpp
+  src/rate/operator_rate.cpp
 )
 fovea_target_options(fovea_server_core)
 target_include_directories(fovea_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -56,6 +56,7 @@ fovea_add_test(rate_tests
   remote_server/rate/path_estimate_test.cpp
   remote_server/rate/controller_test.cpp
   remote_server/rate/reuse_test.cpp
+  remote_server/rate/operator_rate_test.cpp
 )
 target_link_libraries(rate_tests PRIVATE fovea_server_core)
 

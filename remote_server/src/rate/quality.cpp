@@ -65,7 +65,9 @@ bool region_due(const Profile& profile, std::size_t region, int level, std::uint
   const RegionSpec& r = profile.regions[region];
   const auto period = static_cast<std::uint64_t>(kLevels[level].outer_period);
   if (!r.sampled || r.inner_deg < kOuterFromDeg || period <= 1) return true;
-  return (frame_id + region) % period == 0;
+  // All outer regions on the same frames: they are the outermost suffix of the profile, which is
+  // what region reuse keeps consistent (reuse.hpp).
+  return frame_id % period == 0;
 }
 
 }  // namespace fovea::rate

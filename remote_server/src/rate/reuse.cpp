@@ -34,18 +34,19 @@ double gaze_move_deg(const GazeRay& from, const GazeRay& to, double d0_m) {
 }
 
 bool region_reusable(const Profile& profile, std::size_t region, const RegionAnchor& anchor, std::uint64_t map_version,
-                     const GazeRay& ray, double d0_m, double eps) {
+                     const GazeRay& ray, double d0_m, double eps, int level) {
   if (!anchor.valid || anchor.map_version != map_version || region >= profile.regions.size()) return false;
+  if (anchor.level > level) return false;  // built coarser than the level asks for now
   if (!(anchor.d0_m > 0) || !(d0_m > 0) || std::abs(d0_m / anchor.d0_m - 1.0) > eps) return false;
   const double threshold = reuse_gaze_threshold_deg(profile, region, eps);
   return threshold > 0 && gaze_move_deg(anchor.ray, ray, anchor.d0_m) <= threshold;
 }
 
 std::size_t first_reused_region(const Profile& profile, std::span<const RegionAnchor> anchors,
-                                std::uint64_t map_version, const GazeRay& ray, double d0_m, double eps) {
+                                std::uint64_t map_version, const GazeRay& ray, double d0_m, double eps, int level) {
   const std::size_t n = std::min(profile.regions.size(), anchors.size());
   std::size_t k = profile.regions.size();
-  while (k > 0 && k - 1 < n && region_reusable(profile, k - 1, anchors[k - 1], map_version, ray, d0_m, eps)) --k;
+  while (k > 0 && k - 1 < n && region_reusable(profile, k - 1, anchors[k - 1], map_version, ray, d0_m, eps, level)) --k;
   return k;
 }
 

@@ -80,11 +80,11 @@ TEST(QualityLevels, OuterRegionsFollowThePeriodInnerOnesEveryFrame) {
   EXPECT_EQ(sent[3], 10);  // near peripheral and beyond: every 3rd frame
   EXPECT_EQ(sent[4], 10);
   EXPECT_EQ(sent[5], 10);
-  // On different phases, so that a frame does not carry all outer regions at once.
-  int all_outer = 0;
-  for (std::uint64_t frame = 0; frame < 30; ++frame)
-    all_outer += region_due(f3, 3, level, frame) && region_due(f3, 4, level, frame) ? 1 : 0;
-  EXPECT_EQ(all_outer, 0);
+  // On the same frames: the regions kept between are a suffix of the profile (reuse.hpp).
+  for (std::uint64_t frame = 0; frame < 30; ++frame) {
+    EXPECT_EQ(region_due(f3, 3, level, frame), region_due(f3, 5, level, frame));
+    EXPECT_EQ(region_due(f3, 4, level, frame), region_due(f3, 5, level, frame));
+  }
 }
 
 }  // namespace

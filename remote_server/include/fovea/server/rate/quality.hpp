@@ -36,8 +36,9 @@ inline int max_quality_level() { return static_cast<int>(quality_levels().size()
 /// whose acuity slope is 0 (no eccentricity gives a coarser MAR).
 Profile level_profile(const Profile& profile, int level);
 
-/// Whether region `region` is rebuilt at frame `frame_id` at `level` (outer regions every
-/// outer_period-th frame, each outer region on its own phase so that the bytes spread over frames).
+/// Whether region `region` is rebuilt at frame `frame_id` at `level`: outer regions every
+/// outer_period-th frame, all on the same frames (between them the operator keeps its copy, as a
+/// reused suffix of regions: reuse.hpp), every other region every frame.
 bool region_due(const Profile& profile, std::size_t region, int level, std::uint64_t frame_id);
 
 }  // namespace fovea::rate

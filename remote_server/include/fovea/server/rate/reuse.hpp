@@ -37,6 +37,7 @@ struct RegionAnchor {
   std::uint64_t map_version = 0;
   GazeRay ray;
   double d0_m = 0;
+  int level = 0;  ///< quality level it was built at: a better level now means a rebuild
 };
 
 /// delta_n of the header (degrees) for region `region` of `profile`.
@@ -46,15 +47,15 @@ double reuse_gaze_threshold_deg(const Profile& profile, std::size_t region, doub
 /// translation.
 double gaze_move_deg(const GazeRay& from, const GazeRay& to, double d0_m);
 
-/// Conditions (1)–(3) for one region.
+/// Conditions (1)–(3) for one region, and that the region was built at `level` or a better one.
 bool region_reusable(const Profile& profile, std::size_t region, const RegionAnchor& anchor, std::uint64_t map_version,
-                     const GazeRay& ray, double d0_m, double eps = kReuseTolerance);
+                     const GazeRay& ray, double d0_m, double eps = kReuseTolerance, int level = 0);
 
 /// Condition (4): the first region of the reused suffix (regions.size() when none is reused, 0
 /// when the whole frame is). `anchors` has one entry per region.
 std::size_t first_reused_region(const Profile& profile, std::span<const RegionAnchor> anchors,
                                 std::uint64_t map_version, const GazeRay& ray, double d0_m,
-                                double eps = kReuseTolerance);
+                                double eps = kReuseTolerance, int level = 0);
 
 /// The points to rebuild regions 0..k−1 from when regions k.. are reused: those inside the inner
 /// cone of every reused region around its own anchor gaze (Alg. 1's test, boundary inner), so that

@@ -1,0 +1,88 @@
+#pragma once
+// Rate control of one operator, the per-frame step of the server's frame pipeline (issue 18):
+//   choose_level()  → the quality level of the next frame (LevelController on the PathEstimator),
+//   plan_reuse()    → from which region on the operator's copies stand for this frame (reuse.hpp,
+//                     and the outer regions a level updates less often),
+//   on_frame_built()→ what the operator will hold (anchors) and what the frame cost (controller),
+//   admit_frame()   → the hard cap: a frame that would take the last second's bytes over
+//                     stream.max_rate_MBps is not sent.
+// Inputs from the io side: TCP_INFO samples, latest-wins drops, operator feedback (gated).
+// Owns: the estimator, the controller, the anchors, the cap window. Time injected (ns, monotonic).
+// Not thread-safe: the caller serializes (the operator's pipeline thread, feedback under a mutex).
+#include <cstdint>
+#include <deque>
+#include <optional>
+#include <span>
+#include <vector>
+
+#include "fovea/common/foveation.hpp"
+#include "fovea/common/partition.hpp"
+#include "fovea/server/rate/controller.hpp"
+#include "fovea/server/rate/path_estimate.hpp"
+#include "fovea/server/rate/reuse.hpp"
+
+namespace fovea::rate {
+
+struct RateSettings {
+  double max_rate_Bps = 125e6;  ///< stream.max_rate_MBps · 1e6
+  double fps = 30;              ///< pipeline.frame_rate_hz
+  bool reuse = true;            ///< send "unchanged since frame N" for regions the operator holds
+};
+
+class OperatorRate {
+ public:
+  OperatorRate(const Profile& profile, RateSettings settings);
+
+  void on_sockets(std::int64_t now_ns, std::span<const std::optional<TcpSample>> sockets) { est_.on_sockets(now_ns, sockets); }
+  /// A chunk of a frame was dropped by latest-wins: the operator holds an older copy of that region
+  /// than the server's anchors say, so every anchor is dropped (the next frame is rebuilt whole).
+  void on_dropped(std::int64_t now_ns, std::uint64_t bytes);
+  /// Operator feedback; false when the gate refused it (rate-limited or malformed).
+  bool on_feedback(std::int64_t now_ns, const ClientFeedback& f);
+
+  int choose_level(std::int64_t now_ns) { return ctl_.decide(now_ns, est_.estimate_Bps()); }
+  /// The first region of the suffix the operator's copies stand for at this frame (regions.size():
+  /// none). `d0_m` is the current frame's d0.
+  std::size_t plan_reuse(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
+                         double d0_m) const;
+  /// Whether any region could be reused at all, before d0 is known (saves computing d0 when no
+  /// anchor is close): the same checks as plan_reuse with d0 taken from each anchor.
+  bool reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray) const;
+  const RegionAnchor& anchor(std::size_t region) const { return anchors_[region]; }
+  std::span<const RegionAnchor> anchors() const { return anchors_; }
+
+  /// The frame was built and handed to the io side: regions < first_reused were rebuilt (their
+  /// bytes in region_bytes), the others sent as "unchanged".
+  void on_frame_built(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray, double d0_m,
+                      std::size_t first_reused, std::span<const std::uint64_t> region_bytes);
+  /// The hard cap over a sliding second; counts the frames it refuses. Call before on_frame_built.
+  bool admit_frame(std::int64_t now_ns, std::uint64_t bytes);
+
+  double estimate_MBps() const { return est_.estimate_Bps() / 1e6; }
+  int quality_level() const { return ctl_.level(); }
+  double complete_share() const { return est_.complete_share(); }
+  bool congested() const { return est_.congested(); }
+  std::uint64_t frames_over_cap() const { return over_cap_; }
+  std::uint64_t regions_reused() const { return regions_reused_; }
+  std::uint64_t level_changes() const { return ctl_.level_changes(); }
+  const FeedbackGate& feedback_gate() const { return gate_; }
+
+ private:
+  bool reusable(std::size_t r, std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
+                double d0_m) const;
+
+  Profile profile_;
+  RateSettings settings_;
+  PathEstimator est_;
+  LevelController ctl_;
+  FeedbackGate gate_;
+  std::vector<RegionAnchor> anchors_;
+  struct Sent {
+    std::int64_t t_ns;
+    std::uint64_t bytes;
+  };
+  std::deque<Sent> window_;
+  std::uint64_t window_bytes_ = 0, over_cap_ = 0, regions_reused_ = 0;
+};
+
+}  // namespace fovea::rate

@@ -1,0 +1,86 @@
+#include "fovea/server/rate/operator_rate.hpp"
+
+#include "fovea/server/rate/quality.hpp"
+
+namespace fovea::rate {
+
+namespace {
+PathEstimatorConfig estimator_config(const RateSettings& s) {
+  PathEstimatorConfig c;
+  c.max_rate_Bps = s.max_rate_Bps;
+  return c;
+}
+ControllerConfig controller_config(const RateSettings& s) {
+  ControllerConfig c;
+  c.fps = s.fps;
+  return c;
+}
+}  // namespace
+
+OperatorRate::OperatorRate(const Profile& profile, RateSettings settings)
+    : profile_(profile),
+      settings_(settings),
+      est_(estimator_config(settings)),
+      ctl_(profile, controller_config(settings)),
+      anchors_(profile.regions.size()) {}
+
+void OperatorRate::on_dropped(std::int64_t now_ns, std::uint64_t bytes) {
+  est_.on_dropped(now_ns, bytes);
+  if (bytes > 0)
+    for (RegionAnchor& a : anchors_) a.valid = false;
+}
+
+bool OperatorRate::on_feedback(std::int64_t now_ns, const ClientFeedback& f) {
+  if (!gate_.admit(now_ns, f)) return false;
+  est_.on_feedback(now_ns, f);
+  return true;
+}
+
+bool OperatorRate::reusable(std::size_t r, std::uint64_t frame_id, int level, std::uint64_t map_version,
+                            const GazeRay& ray, double d0_m) const {
+  const RegionAnchor& a = anchors_[r];
+  if (!a.valid) return false;
+  if (!region_due(profile_, r, level, frame_id)) return true;  // the level updates it less often
+  return settings_.reuse && region_reusable(profile_, r, a, map_version, ray, d0_m, kReuseTolerance, level);
+}
+
+std::size_t OperatorRate::plan_reuse(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
+                                     double d0_m) const {
+  std::size_t k = anchors_.size();
+  while (k > 0 && reusable(k - 1, frame_id, level, map_version, ray, d0_m)) --k;
+  return k;
+}
+
+bool OperatorRate::reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray) const {
+  if (anchors_.empty()) return false;
+  const std::size_t last = anchors_.size() - 1;  // reuse is a suffix: it starts with the last region
+  return reusable(last, frame_id, level, map_version, ray, anchors_[last].d0_m);
+}
+
+void OperatorRate::on_frame_built(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
+                                  double d0_m, std::size_t first_reused, std::span<const std::uint64_t> region_bytes) {
+  bool sent[16] = {};
+  const std::size_t n = std::min<std::size_t>(anchors_.size(), 16);
+  for (std::size_t r = 0; r < n && r < first_reused; ++r) {
+    anchors_[r] = {true, frame_id, map_version, ray, d0_m, level};
+    sent[r] = true;
+  }
+  regions_reused_ += anchors_.size() - std::min(first_reused, anchors_.size());
+  ctl_.observe(level, region_bytes, std::span<const bool>(sent, n));
+}
+
+bool OperatorRate::admit_frame(std::int64_t now_ns, std::uint64_t bytes) {
+  while (!window_.empty() && now_ns - window_.front().t_ns >= 1'000'000'000) {
+    window_bytes_ -= window_.front().bytes;
+    window_.pop_front();
+  }
+  if (static_cast<double>(window_bytes_ + bytes) > settings_.max_rate_Bps) {
+    ++over_cap_;
+    return false;
+  }
+  window_.push_back({now_ns, bytes});
+  window_bytes_ += bytes;
+  return true;
+}
+
+}  // namespace fovea::rate
