@@ -4,6 +4,9 @@
 #include <stdexcept>
 #include <string>
 
+#include "fovea/common/codec/codec.hpp"
+#include "fovea/server/rate/reuse.hpp"
+
 namespace fovea::rate {
 
 namespace {
@@ -68,6 +71,16 @@ bool region_due(const Profile& profile, std::size_t region, int level, std::uint
   // All outer regions on the same frames: they are the outermost suffix of the profile, which is
   // what region reuse keeps consistent (reuse.hpp).
   return frame_id % period == 0;
+}
+
+LevelSet::LevelSet(const Profile& profile, const std::string& where) {
+  for (int l = 0; l <= max_quality_level(); ++l) {
+    Level lv;
+    lv.full = level_profile(profile, l);
+    for (std::size_t k = 1; k <= lv.full.regions.size(); ++k) lv.truncated.push_back(truncated_profile(lv.full, k));
+    lv.codec = codec::make_codec(lv.full.codec, where + " (quality level " + std::to_string(l) + ")");
+    levels_.push_back(std::move(lv));
+  }
 }
 
 }  // namespace fovea::rate

@@ -67,6 +67,13 @@ void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::s
   }
 }
 
+double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit) {
+  const double bounds[1] = {180.0};
+  PartitionResult part;
+  partition(map, ray, bounds, part, kRetinalRegions[0].outer_deg);  // as Foveator::run
+  return fovea_distance(part, map, ray, gaze_hit).d0_m;
+}
+
 Profile truncated_profile(const Profile& profile, std::size_t k) {
   Profile p = profile;
   k = std::clamp<std::size_t>(k, 1, p.regions.size());

@@ -8,7 +8,9 @@
 #include <random>
 #include <tuple>
 
+#include "fovea/common/codec/codec.hpp"
 #include "fovea/common/foveate.hpp"
+#include "fovea/server/rate/quality.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea_test_data.hpp"
 
@@ -144,6 +146,29 @@ TEST(Reuse, TruncatedProfileExtendsItsLastRegion) {
   EXPECT_EQ(t.regions[2].outer_deg, 180);
   EXPECT_EQ(t.regions[2].voxel_eccentricity_deg, f2.regions[2].voxel_eccentricity_deg);
   EXPECT_NO_THROW(validate_profile(t, "truncated"));
+}
+
+}  // namespace
+}  // namespace fovea::rate
+
+namespace fovea::rate {
+namespace {
+
+TEST(Reuse, FrameD0IsTheFoveatorsAndLevelSetHoldsEveryLevel) {
+  const Profile f2 = load("F2");
+  const Cloud map = random_room(20000, 5);
+  const GazeRay ray{Eigen::Vector3d(0.1, 0.2, 0), Eigen::Vector3d(0.2, 0.1, 1)};
+  EXPECT_DOUBLE_EQ(frame_d0_m(map, ray, nullptr), foveate(map, ray, f2).d0.d0_m);
+  const LevelSet set(f2, "F2");
+  EXPECT_EQ(set.max_level(), max_quality_level());
+  for (int l = 0; l <= set.max_level(); ++l) {
+    ASSERT_TRUE(set.codec(l));
+    EXPECT_EQ(set.truncated(l, 5).regions.size(), 5u);
+    EXPECT_EQ(set.truncated(l, 2).regions.back().outer_deg, 180);
+    EXPECT_EQ(set.truncated(l, 2).regions[1].voxel_eccentricity_deg, set.profile(l).regions[1].voxel_eccentricity_deg);
+  }
+  EXPECT_EQ(set.codec(0)->settings(), codec::make_codec(f2.codec, "F2")->settings());
+  EXPECT_NE(set.codec(3)->settings(), set.codec(0)->settings());
 }
 
 }  // namespace

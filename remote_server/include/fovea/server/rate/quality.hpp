@@ -6,7 +6,10 @@
 // changed and are sent every frame.
 // Owns: the level table and how a level rewrites a profile. Pure; thread-safe.
 #include <cstdint>
+#include <memory>
 #include <span>
+#include <string>
+#include <vector>
 
 #include "fovea/common/foveation.hpp"
 
@@ -40,5 +43,35 @@ Profile level_profile(const Profile& profile, int level);
 /// outer_period-th frame, all on the same frames (between them the operator keeps its copy, as a
 /// reused suffix of regions: reuse.hpp), every other region every frame.
 bool region_due(const Profile& profile, std::size_t region, int level, std::uint64_t frame_id);
+
+}  // namespace fovea::rate
+
+namespace fovea::codec {
+class Codec;
+}
+
+namespace fovea::rate {
+
+/// Every level of one profile ready to run, built once: the level's profile, its codec, and the
+/// profile truncated at each region k for a frame whose regions k.. are reused (reuse.hpp).
+/// Immutable after construction; thread-safe to read.
+class LevelSet {
+ public:
+  /// Throws what level_profile() and the codec registry throw; `where` names the profile in errors.
+  LevelSet(const Profile& profile, const std::string& where);
+  const Profile& profile(int level) const { return levels_.at(static_cast<std::size_t>(level)).full; }
+  /// Regions 0..k−1 of the level's profile, the last one extended to 180° (k in 1..regions).
+  const Profile& truncated(int level, std::size_t k) const { return levels_.at(static_cast<std::size_t>(level)).truncated.at(k - 1); }
+  const std::shared_ptr<const codec::Codec>& codec(int level) const { return levels_.at(static_cast<std::size_t>(level)).codec; }
+  int max_level() const { return static_cast<int>(levels_.size()) - 1; }
+
+ private:
+  struct Level {
+    Profile full;
+    std::vector<Profile> truncated;
+    std::shared_ptr<const codec::Codec> codec;
+  };
+  std::vector<Level> levels_;
+};
 
 }  // namespace fovea::rate

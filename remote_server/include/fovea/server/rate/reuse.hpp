@@ -63,6 +63,10 @@ std::size_t first_reused_region(const Profile& profile, std::span<const RegionAn
 void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::span<const RegionAnchor> anchors,
                       std::size_t first_reused, Cloud& keep);
 
+/// d0 of a frame (Eq. 9–10) as the full build would find it (the fovea cone's centroid, else the
+/// gaze hit, else the map's centroid), for deciding reuse before building: one pass over the map.
+double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit);
+
 /// The profile truncated to regions 0..k−1 with region k−1 extended to 180°, for building the
 /// rebuilt part from reuse_keep_inner()'s points (its last region takes every leftover point).
 Profile truncated_profile(const Profile& profile, std::size_t k);
