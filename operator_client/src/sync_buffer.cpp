@@ -12,24 +12,63 @@ std::vector<AssembledFrame> SyncBuffer::add(std::shared_ptr<const DecodedRegion>
   auto& prev = previous_[key];
   if (!prev || prev->frame_id < r->frame_id) prev = r;
 
-  if (r->frame_id <= last_released_) {
-    ++c_.late_chunks;
-    return out;
+  Pending* p = slot(r->frame_id, r->index, r->count, now_ns);
+  if (!p) return out;
+  if (!p->stamped) {
+    p->capture_time_ns = r->capture_time_ns;
+    p->gaze_sequence = r->gaze_sequence;
+    p->stamped = true;
   }
-  Pending& p = pending_[r->frame_id];
+  if (!p->regions[r->index]) ++p->have;
+  p->regions[r->index] = r;
+  complete_or_bound(r->frame_id, *p, out);
+  return out;
+}
+
+std::vector<AssembledFrame> SyncBuffer::add_unchanged(const UnchangedRegion& u, std::int64_t now_ns) {
+  std::vector<AssembledFrame> out;
+  auto& newest = newest_on_region_[u.index];
+  if (u.frame_id < newest) ++c_.out_of_order_chunks;
+  newest = std::max(newest, u.frame_id);
+  Pending* p = slot(u.frame_id, u.index, u.count, now_ns);
+  if (!p) return out;
+  p->capture_time_ns = u.capture_time_ns;
+  p->gaze_sequence = u.gaze_sequence;
+  p->stamped = true;
+  if (p->regions[u.index]) return out;  // a region already there (a repeated record): keep it
+  const auto it = previous_.find({u.count, u.index});
+  ++p->have;
+  if (it != previous_.end() && it->second->frame_id == u.since_frame_id) {
+    p->regions[u.index] = it->second;
+    ++p->reused;
+  } else {
+    ++p->unresolved;  // shown from the newest copy (if any) at release, and not complete
+    ++c_.reuse_misses;
+  }
+  complete_or_bound(u.frame_id, *p, out);
+  return out;
+}
+
+SyncBuffer::Pending* SyncBuffer::slot(std::uint64_t frame_id, std::uint8_t index, std::uint8_t count, std::int64_t now_ns) {
+  if (frame_id <= last_released_) {
+    ++c_.late_chunks;
+    return nullptr;
+  }
+  Pending& p = pending_[frame_id];
   if (p.regions.empty()) {
-    p.regions.resize(r->count);
+    p.regions.resize(count);
     p.first_arrival_ns = now_ns;
   }
-  if (r->index >= p.regions.size()) return out;  // inconsistent region count for this frame: ignore
-  if (!p.regions[r->index]) ++p.have;
-  p.regions[r->index] = r;
+  if (index >= p.regions.size()) return nullptr;  // inconsistent region count for this frame: ignore
+  return &p;
+}
+
+void SyncBuffer::complete_or_bound(std::uint64_t frame_id, Pending& p, std::vector<AssembledFrame>& out) {
   if (p.have == p.regions.size()) {
-    release_through(r->frame_id, true, out);
+    release_through(frame_id, p.unresolved == 0, out);
   } else if (pending_.size() > cfg_.max_pending) {
     release_through(pending_.begin()->first, false, out);
   }
-  return out;
 }
 
 void SyncBuffer::reset_session() {
@@ -65,6 +104,7 @@ AssembledFrame SyncBuffer::release(std::uint64_t id, Pending& p, bool complete) 
   f.complete = complete;
   f.first_arrival_ns = p.first_arrival_ns;
   f.regions = p.regions;
+  f.reused = p.reused;
   for (std::size_t k = 0; k < f.regions.size(); ++k) {
     if (f.regions[k]) continue;
     const auto it = previous_.find({static_cast<std::uint8_t>(f.regions.size()), static_cast<std::uint8_t>(k)});
@@ -75,12 +115,8 @@ AssembledFrame SyncBuffer::release(std::uint64_t id, Pending& p, bool complete) 
       ++f.missing;
     }
   }
-  for (const auto& r : p.regions)
-    if (r) {
-      f.capture_time_ns = r->capture_time_ns;
-      f.gaze_sequence = r->gaze_sequence;
-      break;
-    }
+  f.capture_time_ns = p.capture_time_ns;
+  f.gaze_sequence = p.gaze_sequence;
   // Every frame id between two released frames is a frame never shown: superseded in assembly, or
   // dropped whole by the server's latest-wins streams.
   if (last_released_ && id > last_released_ + 1) c_.dropped_frames += id - last_released_ - 1;
@@ -88,6 +124,7 @@ AssembledFrame SyncBuffer::release(std::uint64_t id, Pending& p, bool complete) 
   ++c_.frames_released;
   if (complete) ++c_.frames_complete;
   c_.filled_regions += f.filled_from_previous;
+  c_.reused_regions += f.reused;
   return f;
 }
 

@@ -108,5 +108,52 @@ TEST(SyncBuffer, ANewSessionsFrameIdsRestartAfterAReset) {
   EXPECT_EQ(polled[0].missing, 1u);
 }
 
+UnchangedRegion unchanged(std::uint64_t frame, std::uint8_t index, std::uint8_t count, std::uint64_t since) {
+  return {frame, index, count, since, static_cast<std::int64_t>(frame) * 33 * kMs, frame * 4};
+}
+
+TEST(SyncBuffer, UnchangedRecordsShowTheHeldCopyWithTheFramesOwnStamps) {
+  SyncBuffer b;
+  const auto outer = region(1, 1, 2, 50);
+  b.add(region(1, 0, 2, 10), 0);
+  ASSERT_EQ(b.add(outer, 0).size(), 1u);
+  // Frame 2: a new fovea, the outer region unchanged since frame 1 (record first).
+  EXPECT_TRUE(b.add_unchanged(unchanged(2, 1, 2, 1), 30 * kMs).empty());
+  const auto out = b.add(region(2, 0, 2, 12), 31 * kMs);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_TRUE(out[0].complete);
+  EXPECT_EQ(out[0].reused, 1u);
+  EXPECT_EQ(out[0].filled_from_previous, 0u);
+  EXPECT_EQ(out[0].regions[1], outer) << "the very copy decoded at frame 1";
+  EXPECT_EQ(out[0].capture_time_ns, 2 * 33 * kMs) << "the frame's stamps, not the reused region's";
+  EXPECT_EQ(out[0].gaze_sequence, 8u);
+  // Frame 3: both regions unchanged (a fixation): released complete with no chunk at all.
+  b.add_unchanged(unchanged(3, 1, 2, 1), 60 * kMs);
+  const auto whole = b.add_unchanged(unchanged(3, 0, 2, 2), 60 * kMs);
+  ASSERT_EQ(whole.size(), 1u);
+  EXPECT_TRUE(whole[0].complete);
+  EXPECT_EQ(whole[0].reused, 2u);
+  EXPECT_EQ(whole[0].regions[0]->points.size(), 12u);
+  EXPECT_EQ(b.counters().reused_regions, 3u);
+  EXPECT_EQ(b.counters().reuse_misses, 0u);
+}
+
+TEST(SyncBuffer, AnUnchangedRecordForACopyNotHeldMakesTheFrameIncomplete) {
+  SyncBuffer b;
+  b.add(region(1, 0, 2, 10), 0);
+  b.add(region(1, 1, 2, 50), 0);
+  // The server says "unchanged since 5", a frame this client never received.
+  b.add_unchanged(unchanged(6, 1, 2, 5), 10 * kMs);
+  const auto out = b.add(region(6, 0, 2, 10), 11 * kMs);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_FALSE(out[0].complete);
+  EXPECT_EQ(out[0].reused, 0u);
+  EXPECT_EQ(out[0].filled_from_previous, 1u) << "shown from the newest copy held";
+  EXPECT_EQ(b.counters().reuse_misses, 1u);
+  // A record for a frame already released is late.
+  EXPECT_TRUE(b.add_unchanged(unchanged(6, 1, 2, 1), 12 * kMs).empty());
+  EXPECT_EQ(b.counters().late_chunks, 1u);
+}
+
 }  // namespace
 }  // namespace fovea::client
