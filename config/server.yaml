@@ -28,6 +28,12 @@ pipeline:
   gaze_hit_radius_m: 0.005         # disc radius of static-map points for the Embree gaze ray cast
   stats_interval_s: 1
   progress_interval_s: 5           # one human line (operators, fps, MB/s, map) at info level; 0 = none
+stream:
+  # auto: each operator's quality level (coarser sampled regions, fewer colour bits, outer regions
+  # less often; the fovea never changes) follows what its path delivers, and regions the operator
+  # already holds are not resent (docs/RATE.md); off: every region of the profile every frame.
+  rate_control: off
+  max_rate_MBps: 125               # per operator, never exceeded with rate_control auto
 robot:
   enabled: true                    # drive the simulated Panda (1 kHz, datasheet limits)
   state_rate_hz: 100               # joint states to every operator

@@ -88,6 +88,11 @@ const Table& table() {
                   "statistics to every operator");
     t.add<double>("pipeline.progress_interval_s", FOVEA_MEMBER(progress_interval_s), "s", at_least(0.0),
                   "progress line at info level; 0 = none");
+    // stream:
+    t.add<std::string>("stream.rate_control", FOVEA_MEMBER(rate_control), "", one_of({"auto", "off"}),
+                       "auto: per-operator quality level and region reuse fitted to the path (docs/RATE.md); off: every region every frame");
+    t.add<double>("stream.max_rate_MBps", FOVEA_MEMBER(max_rate_MBps), "MB/s", above_to(0.0, 10000.0),
+                  "per operator, never exceeded with rate_control auto (a link known in advance)");
     // robot:
     t.add<bool>("robot.enabled", FOVEA_MEMBER(robot_enabled), "", any_value<bool>(), "drive the simulated Panda",
                 [](const bool& b) { return b ? std::string("true (simulated Panda)") : std::string("false"); });

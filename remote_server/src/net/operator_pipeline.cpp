@@ -10,13 +10,32 @@
 namespace fovea::server::net {
 
 OperatorPipeline::OperatorPipeline(double frame_rate_hz, const MapSource& map, const ProfileRegistry& profiles,
-                                   ParallelFor encoders)
-    : frame_rate_hz_(frame_rate_hz), map_(map), profiles_(profiles), pipeline_(std::move(encoders)) {}
+                                   ParallelFor encoders, std::optional<rate::RateSettings> rate)
+    : frame_rate_hz_(frame_rate_hz), rate_(rate), map_(map), profiles_(profiles), pipeline_(std::move(encoders)) {}
 
-const LoadedProfile* OperatorPipeline::profile_for_frame(Operator&, const ProfileSet& profiles,
-                                                         const std::string& requested) {
+const LoadedProfile* OperatorPipeline::profile_for_frame(Operator& op, const ProfileSet& profiles,
+                                                         const std::string& requested, std::int64_t now_ns) {
+  level_ = 0;
   const auto it = profiles.find(requested);
-  return it == profiles.end() ? nullptr : it->second.get();
+  if (it == profiles.end()) return nullptr;
+  const LoadedProfile* base = it->second.get();
+  if (!rate_) return base;
+  if (base != levels_of_) {
+    // A new profile for this operator: its levels, and a rate state that learns its costs afresh.
+    const rate::LevelSet set(base->profile, "profile " + base->profile.name);
+    levels_.clear();
+    for (int l = 0; l <= set.max_level(); ++l)
+      levels_.push_back(l == 0 ? *base : LoadedProfile{set.profile(l), set.codec(l)});
+    levels_of_ = base;
+    std::lock_guard lk(op.rate_mutex);
+    op.rate = std::make_unique<rate::OperatorRate>(base->profile, *rate_);
+    op.rate_fresh = true;
+  }
+  {
+    std::lock_guard lk(op.rate_mutex);
+    level_ = op.rate->choose_level(now_ns);
+  }
+  return &levels_[static_cast<std::size_t>(level_)];
 }
 
 void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
@@ -37,7 +56,7 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
     }
     if (!gaze) continue;  // nothing to foveate around yet
     const auto profiles = profiles_.current();  // held for the frame: a reload does not pull it away
-    const LoadedProfile* lp = profile_for_frame(op, *profiles, requested);
+    const LoadedProfile* lp = profile_for_frame(op, *profiles, requested, steady_now_ns());
     if (!lp) continue;
     const auto snap = map_.latest();
     if (!snap) continue;
@@ -60,6 +79,23 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
     rq.gaze_sequence = gaze->sequence;
     rq.camera = snap->camera;
     const PipelineFrame& f = pipeline_.run(rq);
+
+    if (rate_) {
+      std::vector<std::uint64_t> region_bytes;
+      std::uint64_t total = 0;
+      for (const EncodedRegion& e : f.regions) {
+        region_bytes.push_back(e.payload->size());
+        total += e.payload->size();
+      }
+      std::lock_guard lk(op.rate_mutex);
+      // The cap holds whatever the estimate: a frame that would exceed it is not sent.
+      if (!op.rate->admit_frame(steady_now_ns(), total)) {
+        ++op.frames_over_cap;
+        continue;
+      }
+      op.rate->on_frame_built(rq.frame_id, level_, snap->version, rq.ray, f.foveated->d0.d0_m, f.regions.size(),
+                              region_bytes);
+    }
 
     std::vector<std::shared_ptr<const OutChunk>> chunks;
     std::size_t points = 0;

@@ -8,6 +8,7 @@
 // not queued), the per-operator per-frame quality decision (profile_for_frame), the stage times.
 // Threads: run() on the operator's own thread; reads the Operator under its mutex.
 #include <functional>
+#include <optional>
 #include <memory>
 #include <vector>
 
@@ -24,18 +25,29 @@ class OperatorPipeline {
   using Deliver = std::function<void(std::vector<std::shared_ptr<const OutChunk>> chunks,
                                      std::shared_ptr<const std::vector<std::uint8_t>> manifest)>;
 
-  OperatorPipeline(double frame_rate_hz, const MapSource& map, const ProfileRegistry& profiles, ParallelFor encoders);
+  /// `rate`: rate control settings (stream.rate_control auto), or nullopt for off (every frame at
+  /// the requested profile, byte-identical to a server without rate control).
+  OperatorPipeline(double frame_rate_hz, const MapSource& map, const ProfileRegistry& profiles, ParallelFor encoders,
+                   std::optional<rate::RateSettings> rate = std::nullopt);
 
   /// Computes frames until op.stop. Throws what a stage throws (the caller's error boundary).
   void run(Operator& op, const Deliver& deliver);
 
  private:
   /// The quality of this operator's next frame: the profile it asked for (ProfileSwitch or the
-  /// server's default). The one place a per-operator, per-frame rate decision is made; null skips
-  /// the frame (a profile removed by a reload; the next switch fixes it).
-  const LoadedProfile* profile_for_frame(Operator& op, const ProfileSet& profiles, const std::string& requested);
+  /// server's default) at the level rate control chooses (level 0 when off). The one place a
+  /// per-operator, per-frame rate decision is made; null skips the frame (a profile removed by a
+  /// reload; the next switch fixes it). Sets level_.
+  const LoadedProfile* profile_for_frame(Operator& op, const ProfileSet& profiles, const std::string& requested,
+                                         std::int64_t now_ns);
 
   double frame_rate_hz_;
+  std::optional<rate::RateSettings> rate_;
+  /// Every quality level of the profile in use (rate control): rebuilt when the operator's profile
+  /// changes (a switch or a reload gives another LoadedProfile).
+  const LoadedProfile* levels_of_ = nullptr;
+  std::vector<LoadedProfile> levels_;
+  int level_ = 0;
   const MapSource& map_;
   const ProfileRegistry& profiles_;
   FramePipeline pipeline_;

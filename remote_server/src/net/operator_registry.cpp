@@ -5,6 +5,21 @@
 
 namespace fovea::server::net {
 
+void Operator::sample_streams(std::int64_t now_ns) {
+  std::lock_guard lk(rate_mutex);
+  if (!rate) return;
+  std::vector<std::optional<rate::TcpSample>> samples;
+  std::uint64_t dropped = 0;
+  for (const auto& s : streams) {
+    samples.push_back(s ? s->tcp_sample() : std::nullopt);
+    if (s) dropped += s->dropped();
+  }
+  rate->on_sockets(now_ns, samples);
+  if (!rate_fresh) rate->on_dropped(now_ns, dropped >= dropped_seen ? dropped - dropped_seen : 0);
+  rate_fresh = false;
+  dropped_seen = dropped;
+}
+
 std::shared_ptr<Operator> OperatorRegistry::create() {
   auto op = std::make_shared<Operator>();
   do op->id = protocol::random_session_id();

@@ -21,6 +21,7 @@
 
 #include "fovea/common/protocol/auth.hpp"
 #include "fovea/common/protocol/messages.hpp"
+#include "fovea/server/rate/operator_rate.hpp"
 #include "fovea/server/robot/arbiter.hpp"
 
 namespace fovea::server::net {
@@ -41,6 +42,8 @@ class RegionSink {
   virtual std::uint64_t dropped() const = 0;
   virtual std::uint64_t bytes() const = 0;
   virtual std::uint64_t sent() const = 0;
+  /// TCP_INFO of the stream's socket (rate control); nullopt when closed or unreadable.
+  virtual std::optional<rate::TcpSample> tcp_sample() = 0;
 };
 
 /// A control session as the rest of the server sees it (ControlSession<Stream> implements it).
@@ -91,6 +94,18 @@ struct Operator {
   };
   std::mutex stage_mutex;
   StageTimes stages;
+
+  /// Rate control (stream.rate_control auto; null when off or before the first frame): the pipeline
+  /// thread creates it for the operator's profile and asks it per frame; the io thread feeds it
+  /// TCP_INFO and latest-wins drops before each frame's chunks are offered, and the operator's
+  /// feedback. Guarded by rate_mutex, as is dropped_seen (the streams' drop count already fed).
+  std::mutex rate_mutex;
+  std::unique_ptr<rate::OperatorRate> rate;
+  std::uint64_t dropped_seen = 0;
+  bool rate_fresh = true;  ///< `rate` was just made: the drops so far are not its
+  std::atomic<std::uint64_t> frames_over_cap{0};
+  /// Feeds `rate` from the streams (io thread).
+  void sample_streams(std::int64_t now_ns);
 };
 
 class OperatorRegistry {

@@ -57,6 +57,10 @@ class RegionStream final : public RegionSink, public std::enable_shared_from_thi
   std::uint64_t dropped() const override { return dropped_; }
   std::uint64_t bytes() const override { return bytes_; }
   std::uint64_t sent() const override { return sent_; }
+  std::optional<rate::TcpSample> tcp_sample() override {
+    if (closed_) return std::nullopt;
+    return rate::read_tcp_info(lowest_socket(stream_).native_handle());
+  }
 
  private:
   void write(std::shared_ptr<const OutChunk> c) {

@@ -18,6 +18,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "fovea/common/clock.hpp"
 #include "control_session.hpp"
 #include "operator_pipeline.hpp"
 #include "region_stream.hpp"
@@ -167,11 +168,14 @@ void Server::Impl::start_pipeline(const std::shared_ptr<Operator>& op) {
     // The error boundary of this operator's pipeline thread: a failure ends this operator's
     // session (logged, an Error to its peer), never the process.
     try {
-      OperatorPipeline pipeline(self->cfg.frame_rate_hz, *self->map, self->profiles, self->encode_on_pool);
+      std::optional<rate::RateSettings> rate;
+      if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true};
+      OperatorPipeline pipeline(self->cfg.frame_rate_hz, *self->map, self->profiles, self->encode_on_pool, rate);
       pipeline.run(*op, [&self, &op](std::vector<std::shared_ptr<const OutChunk>> chunks,
                                      std::shared_ptr<const std::vector<std::uint8_t>> manifest) {
         asio::post(self->ioc, [op, chunks = std::move(chunks), manifest = std::move(manifest)] {
           --op->frames_in_flight;
+          op->sample_streams(steady_now_ns());  // before this frame's chunks: what the last ones did
           if (auto c = op->control.lock()) c->send_bytes(manifest, true);
           for (std::size_t k = 0; k < chunks.size() && k < op->streams.size(); ++k)
             if (op->streams[k]) op->streams[k]->offer(chunks[k]);
@@ -210,6 +214,22 @@ void Server::Impl::publish_stats() {
                         {"bytes_sent", bytes}, {"points_per_frame", op->points_out.load()},
                         {"frames_skipped", op->frames_skipped.load()},
                         {"control_dropped", control ? control->dropped() : 0}};
+    {
+      std::lock_guard lk(op->rate_mutex);
+      if (op->rate) {
+        j["rate_control"] = "auto";
+        j["rate_estimate_MBps"] = op->rate->estimate_MBps();
+        j["quality_level"] = op->rate->quality_level();
+        j["complete_share"] = op->rate->complete_share();
+        j["rate"] = {{"congested", op->rate->congested()},
+                     {"level_changes", op->rate->level_changes()},
+                     {"regions_reused", op->rate->regions_reused()},
+                     {"frames_over_cap", op->frames_over_cap.load()},
+                     {"feedback_admitted", op->rate->feedback_gate().admitted()},
+                     {"feedback_rate_limited", op->rate->feedback_gate().rate_limited()},
+                     {"feedback_malformed", op->rate->feedback_gate().malformed()}};
+      }
+    }
     // What the server refused or cut off since it started, over all peers.
     j["defences"] = {{"accept_errors", defences.accept_errors},
                      {"refused_stream_hellos", defences.refused_stream_hellos},

@@ -24,9 +24,9 @@ OperatorRate::OperatorRate(const Profile& profile, RateSettings settings)
       ctl_(profile, controller_config(settings)),
       anchors_(profile.regions.size()) {}
 
-void OperatorRate::on_dropped(std::int64_t now_ns, std::uint64_t bytes) {
-  est_.on_dropped(now_ns, bytes);
-  if (bytes > 0)
+void OperatorRate::on_dropped(std::int64_t now_ns, std::uint64_t chunks) {
+  est_.on_dropped(now_ns, chunks);
+  if (chunks > 0)
     for (RegionAnchor& a : anchors_) a.valid = false;
 }
 

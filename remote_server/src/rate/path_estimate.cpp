@@ -39,7 +39,9 @@ void PathEstimator::on_sockets(std::int64_t now_ns, std::span<const std::optiona
     // The socket that finishes a frame's burst last has the link to itself at the end: its last
     // delivery-rate sample is the path's rate, while a sum over sockets that took turns would count
     // the link several times.
-    if (delta > 0) capacity = std::max(capacity, static_cast<double>(s.delivery_rate_Bps));
+    // An app-limited sample (the socket ran out of data: a frame smaller than the path's
+    // bandwidth-delay product) measures the flight over a round trip, not the path: left out.
+    if (delta > 0 && !s.app_limited) capacity = std::max(capacity, static_cast<double>(s.delivery_rate_Bps));
     backlog_ += s.notsent_bytes;
   }
   window_.push_back({now_ns, acked});
@@ -53,8 +55,8 @@ void PathEstimator::on_sockets(std::int64_t now_ns, std::span<const std::optiona
   update(now_ns, capacity);
 }
 
-void PathEstimator::on_dropped(std::int64_t, std::uint64_t bytes) {
-  if (bytes > 0) drops_pending_ = true;
+void PathEstimator::on_dropped(std::int64_t, std::uint64_t chunks) {
+  if (chunks > 0) drops_pending_ = true;
 }
 
 void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) {
@@ -114,10 +116,12 @@ void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
     sampled_ = true;
   } else if (congested_ && target < estimate_Bps_) {
     estimate_Bps_ = target;  // a queue is building now: follow what gets through at once
-  } else {
-    const double tau = target > estimate_Bps_ ? cfg_.up_time_constant_s : cfg_.down_time_constant_s;
-    estimate_Bps_ += (target - estimate_Bps_) * (1.0 - std::exp(-dt / tau));
+  } else if (target > estimate_Bps_) {
+    estimate_Bps_ += (target - estimate_Bps_) * (1.0 - std::exp(-dt / cfg_.up_time_constant_s));
   }
+  // Uncongested and below the estimate: the path carried all that was sent, which says nothing
+  // about what more it could carry; the estimate stays (following the sending rate down would
+  // talk the controller into ever lower levels).
   estimate_Bps_ = std::clamp(estimate_Bps_, cfg_.min_rate_Bps, cfg_.max_rate_Bps);
 }
 

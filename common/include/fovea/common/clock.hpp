@@ -11,4 +11,11 @@ inline std::int64_t system_now_ns() {
       .count();
 }
 
+/// A monotonic clock in nanoseconds, for durations measured in one process (rate control); never
+/// on the wire.
+inline std::int64_t steady_now_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
 }  // namespace fovea

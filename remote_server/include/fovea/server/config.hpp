@@ -39,6 +39,9 @@ struct ServerConfig {
   float gaze_hit_radius_m = 0.005f;         ///< disc radius of static-map points for the gaze ray cast
   double stats_interval_s = 1.0;
   double progress_interval_s = 5.0;         ///< the progress line at info level; 0 = none
+  // stream: (rate control, docs/RATE.md)
+  std::string rate_control = "off";         ///< auto: per-operator quality levels and region reuse; off: level 0, every region every frame
+  double max_rate_MBps = 125.0;             ///< per operator, hard cap (auto only)
   // robot:
   bool robot_enabled = true;                ///< drive the simulated Panda (the only driver yet)
   robot::ArbiterConfig robot;               ///< watchdog, command age, state rate, velocity clamp

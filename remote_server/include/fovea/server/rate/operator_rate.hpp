@@ -36,7 +36,7 @@ class OperatorRate {
   void on_sockets(std::int64_t now_ns, std::span<const std::optional<TcpSample>> sockets) { est_.on_sockets(now_ns, sockets); }
   /// A chunk of a frame was dropped by latest-wins: the operator holds an older copy of that region
   /// than the server's anchors say, so every anchor is dropped (the next frame is rebuilt whole).
-  void on_dropped(std::int64_t now_ns, std::uint64_t bytes);
+  void on_dropped(std::int64_t now_ns, std::uint64_t chunks);
   /// Operator feedback; false when the gate refused it (rate-limited or malformed).
   bool on_feedback(std::int64_t now_ns, const ClientFeedback& f);
 

@@ -56,7 +56,6 @@ struct PathEstimatorConfig {
   double min_rate_Bps = 64e3;        ///< floor, so that a lying client still gets its fovea
   double window_s = 0.5;             ///< throughput window over acknowledged bytes
   double up_time_constant_s = 0.3;   ///< how fast the estimate may rise (exponential)
-  double down_time_constant_s = 1.0; ///< how fast it may fall on an uncongested path
   double capacity_window_s = 2.0;    ///< the delivery-rate samples' maximum is taken over this
   std::uint64_t backlog_bytes = 16 * 1024;  ///< unsent bytes over all sockets that mean "queue building"
   double latency_rise_ms = 60;       ///< operator's latency above its minimum that means congestion
@@ -70,8 +69,8 @@ class PathEstimator {
   /// TCP_INFO of the operator's region sockets at now_ns (one entry per socket, same order each
   /// call; a socket that could not be read is nullopt).
   void on_sockets(std::int64_t now_ns, std::span<const std::optional<TcpSample>> sockets);
-  /// Bytes the server dropped for this operator (latest-wins) since the last call: congestion.
-  void on_dropped(std::int64_t now_ns, std::uint64_t bytes);
+  /// Chunks the server dropped for this operator (latest-wins) since the last call: congestion.
+  void on_dropped(std::int64_t now_ns, std::uint64_t chunks);
   /// Feedback that passed a FeedbackGate. Values are clamped; feedback can only lower the estimate.
   void on_feedback(std::int64_t now_ns, const ClientFeedback& f);
 
