@@ -94,7 +94,7 @@ void FramePipeline::package(const FrameRequest& rq, const FoveatedFrame& f) {
     protocol::RegionChunk& h = e.header;
     h.frame_id = rq.frame_id;
     h.region_index = static_cast<std::uint8_t>(k);
-    h.region_count = static_cast<std::uint8_t>(n);
+    h.region_count = static_cast<std::uint8_t>(rq.region_count ? rq.region_count : n);
     h.capture_time_ns = rq.capture_time_ns;
     h.gaze_sequence = rq.gaze_sequence;
     h.codec_id = static_cast<std::uint8_t>(lp.codec->id());

@@ -168,11 +168,14 @@ void write(ByteWriter& w, const FrameManifest& m) {
     w.f32(r.voxel_size_m);
     w.f32(r.inner_deg);
     w.f32(r.outer_deg);
+    w.u64(r.unchanged_since);
   }
   w.f32(m.partition_ms);
   w.f32(m.sampling_ms);
   w.f32(m.encoding_ms);
   write(w, m.camera);
+  w.u8(m.quality_level);
+  w.f32(m.rate_estimate_MBps);
 }
 void read(ByteReader& r, FrameManifest& m) {
   m.frame_id = r.u64();
@@ -194,12 +197,53 @@ void read(ByteReader& r, FrameManifest& m) {
     s.voxel_size_m = r.f32();
     s.inner_deg = r.f32();
     s.outer_deg = r.f32();
+    s.unchanged_since = r.u64();
     m.regions.push_back(s);
   }
   m.partition_ms = r.f32();
   m.sampling_ms = r.f32();
   m.encoding_ms = r.f32();
   read(r, m.camera);
+  m.quality_level = r.u8();
+  m.rate_estimate_MBps = r.f32();
+}
+
+void write(ByteWriter& w, const RegionUnchanged& m) {
+  w.u64(m.frame_id);
+  w.u8(m.region_index);
+  w.u8(m.region_count);
+  w.i64(m.capture_time_ns);
+  w.i64(m.encoded_time_ns);
+  w.u64(m.gaze_sequence);
+  w.u64(m.since_frame_id);
+}
+void read(ByteReader& r, RegionUnchanged& m) {
+  m.frame_id = r.u64();
+  m.region_index = r.u8();
+  m.region_count = r.u8();
+  m.capture_time_ns = r.i64();
+  m.encoded_time_ns = r.i64();
+  m.gaze_sequence = r.u64();
+  m.since_frame_id = r.u64();
+  if (!r.ok()) return;
+  if (m.region_count == 0 || m.region_count > kMaxRegions || m.region_index >= m.region_count)
+    r.fail("region unchanged: region " + std::to_string(m.region_index) + " of " + std::to_string(m.region_count));
+  else if (m.since_frame_id == 0 || m.since_frame_id >= m.frame_id)
+    r.fail("region unchanged: frame " + std::to_string(m.frame_id) + " unchanged since frame " +
+           std::to_string(m.since_frame_id));
+}
+
+void write(ByteWriter& w, const RateFeedback& m) {
+  w.u64(m.received_bytes);
+  w.u64(m.frames_released);
+  w.u64(m.frames_complete);
+  w.f32(m.m2p_p50_ms);
+}
+void read(ByteReader& r, RateFeedback& m) {
+  m.received_bytes = r.u64();
+  m.frames_released = r.u64();
+  m.frames_complete = r.u64();
+  m.m2p_p50_ms = r.f32();
 }
 
 void write(ByteWriter& w, const RobotCommandMsg& m) {

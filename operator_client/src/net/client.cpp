@@ -83,6 +83,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   // This session's view of the server.
   std::string profile;
   std::vector<RegionSummary> last_regions;
+  Samples feedback_m2p;  ///< motion-to-photon since the last rate feedback
   ClockOffsetEstimator clock;  ///< operator − server, from this session's ping round trips
   std::optional<robot::RobotState> robot_state;
 
@@ -226,6 +227,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     }
     spawn(gaze_loop(c));
     spawn(ping_loop(c));
+    spawn(feedback_loop(c));
     spawn(poll_loop(c));
 
     while (c->alive()) {
@@ -281,7 +283,13 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
         }
         co_return;
       }
-      auto* chunk = std::get_if<RegionChunk>(&std::get<Message>(r.value));
+      Message& msg = std::get<Message>(r.value);
+      if (const auto* u = std::get_if<RegionUnchanged>(&msg)) {
+        stats.add_bytes(r.bytes);
+        if (c == conn) assembly.add_unchanged(*u);
+        continue;
+      }
+      auto* chunk = std::get_if<RegionChunk>(&msg);
       if (!chunk) continue;
       stats.add_bytes(r.bytes);
       if (c == conn) assembly.add_chunk(std::move(*chunk), r.bytes);
@@ -314,6 +322,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       out.points += reg->points.size();
     }
     stats.frame(out, decode_ms, f.complete);
+    feedback_m2p.add(out.motion_to_photon_ms);
     if (cfg.max_frames && stats.sum.frames == cfg.max_frames) asio::post(ioc, [self = shared_from_this()] { self->request_stop(); });
     // The output stage (handoff, viewer, bridge) converts to its own frame, and says how long Eq. 3 took.
     if (on_frame) on_frame(out);
@@ -386,6 +395,21 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     while (c->alive()) {
       c->send(ClockPing{now_ns()});
       co_await sleep_until(t, std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<int>(cfg.clock_ping_interval_s * 1000)));
+    }
+  }
+
+  /// Rate control's feedback, five times a second: what arrived and the latency since the last one
+  /// (a server without rate control ignores it).
+  awaitable<void> feedback_loop(std::shared_ptr<Connection> c) {
+    auto self = shared_from_this();
+    asio::steady_timer t(ioc);
+    while (c->alive()) {
+      co_await sleep_until(t, std::chrono::steady_clock::now() + std::chrono::milliseconds(200));
+      if (!c->alive()) break;
+      const double p50 = feedback_m2p.empty() ? 0.0 : feedback_m2p.percentile(50);
+      feedback_m2p.clear();
+      const auto& sync = assembly.counters();
+      c->send(RateFeedback{stats.sum.bytes, sync.frames_released, sync.frames_complete, static_cast<float>(p50)});
     }
   }
 

@@ -29,6 +29,7 @@ void FrameAssembly::add_chunk(protocol::RegionChunk&& chunk, std::size_t wire_by
     return;
   }
   ++decoding_;
+  at_decoders_.insert({chunk.region_index, chunk.frame_id});
   auto region = std::make_shared<DecodedRegion>();
   region->frame_id = chunk.frame_id;
   region->index = chunk.region_index;
@@ -53,7 +54,10 @@ void FrameAssembly::add_chunk(protocol::RegionChunk&& chunk, std::size_t wire_by
     }
     region->decode_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     if (!d.ok) {
-      asio::post(ioc_, [e = d.error, i = region->index] { spdlog::warn("region {}: undecodable chunk: {}", i, e); });
+      asio::post(ioc_, [this, e = d.error, i = region->index, id = region->frame_id, session] {
+        spdlog::warn("region {}: undecodable chunk: {}", i, e);
+        if (session == session_) decode_done(i, id);
+      });
       return;
     }
     region->points = std::move(d.points);
@@ -64,7 +68,36 @@ void FrameAssembly::add_chunk(protocol::RegionChunk&& chunk, std::size_t wire_by
 void FrameAssembly::on_decoded(std::shared_ptr<const DecodedRegion> r, std::uint64_t session) {
   if (session != session_) return;  // a region of the previous session
   if (on_region) on_region(*r);
+  const std::uint8_t index = r->index;
+  const std::uint64_t id = r->frame_id;
   for (const auto& f : sync_.add(std::move(r), now_ns()))
+    if (on_frame) on_frame(f);
+  decode_done(index, id);
+}
+
+void FrameAssembly::add_unchanged(const protocol::RegionUnchanged& u) {
+  const UnchangedRegion r{u.frame_id, u.region_index, u.region_count, u.since_frame_id, u.capture_time_ns, u.gaze_sequence};
+  if (at_decoders_.count({u.region_index, u.since_frame_id})) {
+    if (waiting_.size() < kMaxDecoding) waiting_.push_back(r);  // bounded as the decoders are
+    return;
+  }
+  resolve(r);
+}
+
+void FrameAssembly::decode_done(std::uint8_t index, std::uint64_t frame_id) {
+  if (const auto it = at_decoders_.find({index, frame_id}); it != at_decoders_.end()) at_decoders_.erase(it);
+  if (at_decoders_.count({index, frame_id})) return;
+  std::vector<UnchangedRegion> ready;
+  std::erase_if(waiting_, [&](const UnchangedRegion& w) {
+    if (w.index != index || w.since_frame_id != frame_id) return false;
+    ready.push_back(w);
+    return true;
+  });
+  for (const auto& w : ready) resolve(w);
+}
+
+void FrameAssembly::resolve(const UnchangedRegion& u) {
+  for (const auto& f : sync_.add_unchanged(u, now_ns()))
     if (on_frame) on_frame(f);
 }
 
@@ -75,6 +108,8 @@ void FrameAssembly::poll(std::int64_t now) {
 
 void FrameAssembly::new_session() {
   ++session_;
+  at_decoders_.clear();
+  waiting_.clear();
   sync_.reset_session();
 }
 

@@ -16,6 +16,8 @@
 #include <atomic>
 #include <functional>
 #include <memory>
+#include <set>
+#include <vector>
 
 #include "fovea/client/sync_buffer.hpp"
 #include "fovea/common/protocol/messages.hpp"
@@ -36,6 +38,10 @@ class FrameAssembly {
 
   /// One chunk read from a region stream (`wire_bytes` with its header), io thread.
   void add_chunk(protocol::RegionChunk&& chunk, std::size_t wire_bytes);
+  /// A region record "unchanged since frame N" (rate control), io thread: the region decoded at
+  /// frame N stands for this frame. If frame N's chunk of that region is still at the decoders, the
+  /// record waits for it.
+  void add_unchanged(const protocol::RegionUnchanged& u);
   /// Releases the frames whose deadline passed.
   void poll(std::int64_t now_ns);
   /// A new session: frame ids restart, the frames in assembly and the regions at the decoders are
@@ -50,11 +56,16 @@ class FrameAssembly {
 
  private:
   void on_decoded(std::shared_ptr<const DecodedRegion> r, std::uint64_t session);
+  /// A chunk left the decoders (decoded or not): records waiting for it go on.
+  void decode_done(std::uint8_t index, std::uint64_t frame_id);
+  void resolve(const UnchangedRegion& u);
 
   boost::asio::io_context& ioc_;
   boost::asio::thread_pool decoders_;
   SyncBuffer sync_;
   std::uint64_t session_ = 0;  // io thread
+  std::multiset<std::pair<std::uint8_t, std::uint64_t>> at_decoders_;  // (region, frame), io thread
+  std::vector<UnchangedRegion> waiting_;  // records whose chunk is at the decoders, io thread
   std::atomic<int> decoding_{0};
   std::atomic<std::uint64_t> decode_dropped_{0};
 };

@@ -48,8 +48,15 @@ void RunStats::manifest(const protocol::FrameManifest& fm) {
   sum.sampling_ms.add(fm.sampling_ms);
   sum.encoding_ms.add(fm.encoding_ms);
   double bytes = 0;
-  for (const auto& reg : fm.regions) bytes += reg.bytes;
+  for (const auto& reg : fm.regions) {
+    bytes += reg.bytes;
+    if (reg.unchanged_since) ++sum.regions_reused, ++i_reused_;
+  }
   sum.frame_bytes.add(bytes);
+  quality_level_ = fm.quality_level;
+  rate_estimate_MBps_ = fm.rate_estimate_MBps;
+  sum.quality_level.add(fm.quality_level);
+  i_level_.add(fm.quality_level);
 }
 
 void RunStats::server_statistics(const std::string& json) {
@@ -100,6 +107,14 @@ nlohmann::json RunStats::line(double dt, bool summary, const StatsContext& ctx) 
                       {"connects", sum.connects}};
   if (ctx.teleop) j["cmd_to_state_ms"] = pct(summary ? sum.command_to_state_ms : i_cmd_to_state_);
   j["complete_frames"] = summary ? sum.complete_frames : i_complete_;
+  // Rate control (docs/RATE.md): the level and the server's estimate of the newest manifest, the
+  // mean level and the regions sent as "unchanged" over the line's frames, the share of complete frames.
+  j["quality_level"] = quality_level_;
+  j["rate_estimate_MBps"] = rate_estimate_MBps_;
+  const Samples& levels = summary ? sum.quality_level : i_level_;
+  j["mean_quality_level"] = levels.empty() ? 0.0 : levels.mean();
+  j["regions_reused"] = summary ? sum.regions_reused : i_reused_;
+  j["complete_share"] = frames ? static_cast<double>(summary ? sum.complete_frames : i_complete_) / static_cast<double>(frames) : 0.0;
   if (!summary) return j;
   sum.socket_bytes = ctx.socket_bytes;
   j["summary"] = true;
@@ -143,7 +158,8 @@ void RunStats::write(double dt, bool summary, const StatsContext& ctx) {
     spdlog::info("{}", summary_line(j));
   else if (const auto human = progress_.add(j, sum.complete_frames))
     spdlog::info("{}", *human);
-  i_frames_ = i_bytes_ = i_complete_ = 0;
+  i_frames_ = i_bytes_ = i_complete_ = i_reused_ = 0;
+  i_level_.clear();
   i_cmd_to_state_.clear();
   i_m2p_.clear();
   i_c2r_.clear();

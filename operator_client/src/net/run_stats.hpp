@@ -63,7 +63,10 @@ class RunStats {
   ClientProgress progress_;
   nlohmann::json server_stages_;  ///< the server's latest read / fusion / ray-cast means (ms)
   std::chrono::steady_clock::time_point first_frame_, last_frame_;
-  std::uint64_t i_frames_ = 0, i_bytes_ = 0, i_complete_ = 0;
+  std::uint64_t i_frames_ = 0, i_bytes_ = 0, i_complete_ = 0, i_reused_ = 0;
+  Samples i_level_;
+  int quality_level_ = 0;
+  double rate_estimate_MBps_ = 0;
   Samples i_m2p_, i_c2r_, i_cmd_to_state_;
   std::size_t last_points_ = 0;
 };

@@ -267,6 +267,15 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
       send(ClockPong{ping->t1_ns, t2, system_now_ns()});
       clock_.add_ping(ping->t1_ns, t2);
       if (auto* a = ctx_->arbiter()) a->set_clock_offset(op_->robot_id, clock_.offset_ns());
+    } else if (const auto* fb = std::get_if<RateFeedback>(&m)) {
+      // Untrusted: the gate in OperatorRate rate-limits and checks it; without rate control it is
+      // ignored (a client may send it to any server).
+      std::lock_guard lk(op_->rate_mutex);
+      if (op_->rate)
+        op_->rate->on_feedback(steady_now_ns(), {static_cast<double>(fb->received_bytes),
+                                                 static_cast<double>(fb->frames_released),
+                                                 static_cast<double>(fb->frames_complete),
+                                                 static_cast<double>(fb->m2p_p50_ms)});
     } else if (std::holds_alternative<Goodbye>(m)) {
       spdlog::info("operator {} said goodbye", log_name_);
       close();

@@ -6,6 +6,7 @@
 
 #include "fovea/common/frames.hpp"
 #include "fovea/common/clock.hpp"
+#include "fovea/server/rate/reuse.hpp"
 
 namespace fovea::server::net {
 
@@ -27,6 +28,8 @@ const LoadedProfile* OperatorPipeline::profile_for_frame(Operator& op, const Pro
     for (int l = 0; l <= set.max_level(); ++l)
       levels_.push_back(l == 0 ? *base : LoadedProfile{set.profile(l), set.codec(l)});
     levels_of_ = base;
+    level_set_.emplace(set);
+    held_.clear();
     std::lock_guard lk(op.rate_mutex);
     op.rate = std::make_unique<rate::OperatorRate>(base->profile, *rate_);
     op.rate_fresh = true;
@@ -78,33 +81,103 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
     rq.capture_time_ns = snap->capture_time_ns ? snap->capture_time_ns : system_now_ns();
     rq.gaze_sequence = gaze->sequence;
     rq.camera = snap->camera;
-    const PipelineFrame& f = pipeline_.run(rq);
-
+    const std::size_t n = lp->profile.regions.size();
+    const auto now = steady_now_ns();
+    // Region reuse (rate control): from which region on the operator's copies stand for this frame.
+    std::size_t k = n;
+    std::vector<rate::RegionAnchor> anchors;
+    double estimate_MBps = 0;
     if (rate_) {
-      std::vector<std::uint64_t> region_bytes;
-      std::uint64_t total = 0;
-      for (const EncodedRegion& e : f.regions) {
-        region_bytes.push_back(e.payload->size());
-        total += e.payload->size();
+      bool possible;
+      {
+        std::lock_guard lk(op.rate_mutex);
+        possible = op.rate->reuse_possible(rq.frame_id, level_, snap->version, rq.ray);
+        if (possible) anchors.assign(op.rate->anchors().begin(), op.rate->anchors().end());
+        estimate_MBps = op.rate->estimate_MBps();
       }
-      std::lock_guard lk(op.rate_mutex);
-      // The cap holds whatever the estimate: a frame that would exceed it is not sent.
-      if (!op.rate->admit_frame(steady_now_ns(), total)) {
-        ++op.frames_over_cap;
-        continue;
+      if (possible) {
+        const double d0 = rate::frame_d0_m(snap->points, rq.ray, nullptr);  // one pass, only when a copy may stand
+        std::lock_guard lk(op.rate_mutex);
+        k = op.rate->plan_reuse(rq.frame_id, level_, snap->version, rq.ray, d0);
       }
-      op.rate->on_frame_built(rq.frame_id, level_, snap->version, rq.ray, f.foveated->d0.d0_m, f.regions.size(),
-                              region_bytes);
+    }
+    const PipelineFrame* f = nullptr;
+    if (k > 0) {
+      if (k < n) {
+        // Rebuild regions 0..k−1 from exactly the points the kept regions leave inside (no gap, no
+        // double density where a fresh region meets a kept one).
+        rate::reuse_keep_inner(snap->points, lp->profile, anchors, k, keep_);
+        rq.map = keep_;
+        truncated_ = LoadedProfile{level_set_->truncated(level_, k), lp->codec};
+        rq.profile = &truncated_;
+        rq.region_count = n;
+      }
+      f = &pipeline_.run(rq);
+    }
+
+    protocol::FrameManifest m;
+    if (f) {
+      m = f->manifest;
+      m.profile = lp->profile.name;
+      if (k < n) m.regions.back().outer_deg = static_cast<float>(lp->profile.regions[k - 1].outer_deg);
+    } else {
+      m.frame_id = rq.frame_id;
+      m.capture_time_ns = rq.capture_time_ns;
+      m.gaze_sequence = rq.gaze_sequence;
+      m.profile = lp->profile.name;
+      m.d0_m = static_cast<float>(anchors.empty() ? 0.0 : anchors.front().d0_m);
+      const Eigen::Quaterniond q(rq.camera.linear());
+      m.camera = {rq.capture_time_ns,
+                  {rq.camera.translation().x(), rq.camera.translation().y(), rq.camera.translation().z()},
+                  {q.x(), q.y(), q.z(), q.w()}};
+    }
+    held_.resize(n);
+    for (std::size_t r = 0; r < k; ++r) held_[r] = m.regions[r];
+    for (std::size_t r = k; r < n; ++r) {
+      protocol::RegionSummary s = held_[r];
+      s.bytes = 0;
+      s.unchanged_since = anchors[r].frame_id;
+      m.regions.push_back(s);
+    }
+    if (rate_) {
+      m.quality_level = static_cast<std::uint8_t>(level_);
+      m.rate_estimate_MBps = static_cast<float>(estimate_MBps);
     }
 
     std::vector<std::shared_ptr<const OutChunk>> chunks;
+    std::vector<std::uint64_t> region_bytes(n, 0);
+    std::uint64_t total = 0;
     std::size_t points = 0;
-    for (const EncodedRegion& e : f.regions) {
+    for (std::size_t r = 0; r < k; ++r) {
+      const EncodedRegion& e = f->regions[r];
       auto c = std::make_shared<OutChunk>();
       c->prefix = protocol::encode_region_chunk_prefix(e.header, *e.payload);
       c->data = e.payload;
-      points += e.header.point_count;
+      c->frame_id = rq.frame_id;
+      region_bytes[r] = e.payload->size();
+      total += c->prefix.size() + e.payload->size();
       chunks.push_back(std::move(c));
+    }
+    for (std::size_t r = k; r < n; ++r) {
+      auto c = std::make_shared<OutChunk>();
+      c->prefix = protocol::encode(protocol::RegionUnchanged{rq.frame_id, static_cast<std::uint8_t>(r),
+                                                             static_cast<std::uint8_t>(n), rq.capture_time_ns,
+                                                             system_now_ns(), rq.gaze_sequence, anchors[r].frame_id});
+      c->frame_id = rq.frame_id;
+      c->unchanged_since = anchors[r].frame_id;
+      total += c->prefix.size();
+      chunks.push_back(std::move(c));
+    }
+    for (const auto& s : m.regions) points += s.points;
+    if (rate_) {
+      std::lock_guard lk(op.rate_mutex);
+      // The cap holds whatever the estimate: a frame that would exceed it is not sent.
+      if (!op.rate->admit_frame(now, total)) {
+        ++op.frames_over_cap;
+        continue;
+      }
+      op.rate->on_frame_built(rq.frame_id, level_, snap->version, rq.ray, f ? f->foveated->d0.d0_m : 0.0, k,
+                              region_bytes);
     }
     op.frames++;
     op.points_out = points;
@@ -112,11 +185,11 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
       std::lock_guard lk(op.stage_mutex);
       op.stages.read_ms += snap->read_ms;
       op.stages.fusion_ms += snap->fusion_ms;
-      op.stages.ray_cast_ms += f.ray_cast_ms;
+      op.stages.ray_cast_ms += f ? f->ray_cast_ms : 0.0;
       op.stages.frames++;
     }
     ++op.frames_in_flight;
-    deliver(std::move(chunks), std::make_shared<const std::vector<std::uint8_t>>(protocol::encode(f.manifest)));
+    deliver(std::move(chunks), std::make_shared<const std::vector<std::uint8_t>>(protocol::encode(m)));
   }
 }
 

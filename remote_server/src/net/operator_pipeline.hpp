@@ -47,7 +47,13 @@ class OperatorPipeline {
   /// changes (a switch or a reload gives another LoadedProfile).
   const LoadedProfile* levels_of_ = nullptr;
   std::vector<LoadedProfile> levels_;
+  std::optional<rate::LevelSet> level_set_;
   int level_ = 0;
+  // Region reuse: the points the rebuilt regions come from, their truncated profile, and what the
+  // operator holds of each region (the manifest's summary of the copy that stands).
+  Cloud keep_;
+  LoadedProfile truncated_;
+  std::vector<protocol::RegionSummary> held_;
   const MapSource& map_;
   const ProfileRegistry& profiles_;
   FramePipeline pipeline_;

@@ -29,14 +29,18 @@ namespace fovea::server::net {
 /// One region chunk ready to write: the header prefix and the shared encoded payload.
 struct OutChunk {
   std::vector<std::uint8_t> prefix;
-  std::shared_ptr<const std::vector<std::uint8_t>> data;
+  std::shared_ptr<const std::vector<std::uint8_t>> data;  ///< empty for a record
+  std::uint64_t frame_id = 0;
+  /// 0: a region chunk; N: a RegionUnchanged record (in `prefix`) pointing at frame N's chunk.
+  std::uint64_t unchanged_since = 0;
 };
 
 /// A region stream as its operator sees it (RegionStream<Stream> implements it).
 class RegionSink {
  public:
   virtual ~RegionSink() = default;
-  /// Latest-wins: replaces a chunk still waiting (counted as dropped).
+  /// Latest-wins: replaces a chunk still waiting (counted as dropped). A record never displaces the
+  /// chunk it points at: it waits behind it.
   virtual void offer(std::shared_ptr<const OutChunk> chunk) = 0;
   virtual void close() = 0;
   virtual std::uint64_t dropped() const = 0;

@@ -41,12 +41,17 @@ class RegionStream final : public RegionSink, public std::enable_shared_from_thi
 
   void offer(std::shared_ptr<const OutChunk> c) override {
     if (closed_) return;
-    if (writing_) {
-      if (pending_) ++dropped_;
-      pending_ = std::move(c);
+    if (!writing_) return write(std::move(c));
+    if (c->unchanged_since && pending_ && !pending_->unchanged_since && pending_->frame_id == c->unchanged_since) {
+      // "Unchanged since N" behind the waiting chunk of frame N: both go (a record is ~50 bytes).
+      pending_record_ = std::move(c);
       return;
     }
-    write(std::move(c));
+    // Latest wins. A waiting record replaced by a newer one loses nothing the operator needs; a
+    // waiting chunk does (counted: rate control then rebuilds every region).
+    if (pending_ && !pending_->unchanged_since) ++dropped_;
+    pending_ = std::move(c);
+    pending_record_.reset();
   }
 
   void close() override {
@@ -66,7 +71,9 @@ class RegionStream final : public RegionSink, public std::enable_shared_from_thi
   void write(std::shared_ptr<const OutChunk> c) {
     writing_ = true;
     current_ = std::move(c);
-    const std::array<asio::const_buffer, 2> bufs{asio::buffer(current_->prefix), asio::buffer(*current_->data)};
+    static const std::vector<std::uint8_t> kNone;
+    const std::array<asio::const_buffer, 2> bufs{asio::buffer(current_->prefix),
+                                                 asio::buffer(current_->data ? *current_->data : kNone)};
     auto self = this->shared_from_this();
     asio::async_write(stream_, bufs, [self](boost::system::error_code ec, std::size_t n) {
       self->writing_ = false;
@@ -77,14 +84,17 @@ class RegionStream final : public RegionSink, public std::enable_shared_from_thi
       }
       self->bytes_ += n;
       ++self->sent_;
-      if (self->pending_) self->write(std::exchange(self->pending_, nullptr));
+      if (self->pending_) {
+        self->write(std::exchange(self->pending_, nullptr));
+        self->pending_ = std::exchange(self->pending_record_, nullptr);  // a record waiting behind it
+      }
     });
   }
 
   Stream stream_;
   std::uint8_t index_;
   std::array<std::uint8_t, 1> probe_{};
-  std::shared_ptr<const OutChunk> current_, pending_;
+  std::shared_ptr<const OutChunk> current_, pending_, pending_record_;
   bool writing_ = false, closed_ = false;
   std::uint64_t dropped_ = 0, bytes_ = 0, sent_ = 0;
 };

@@ -43,7 +43,9 @@ std::vector<Message> samples() {
   fm.profile = "F3";
   fm.d0_m = 2.5f;
   fm.gaze_hit_m = std::array<float, 3>{0.1f, 0.2f, 2.5f};
-  fm.regions = {{100, 2000, 0, 0, 5}, {50, 700, 0.004f, 5, 8}};
+  fm.regions = {{100, 2000, 0, 0, 5, 0}, {50, 0, 0.004f, 5, 8, 7}};
+  fm.quality_level = 3;
+  fm.rate_estimate_MBps = 2.25f;
   fm.partition_ms = 1;
   fm.sampling_ms = 3;
   fm.encoding_ms = 2;
@@ -84,7 +86,9 @@ std::vector<Message> samples() {
           Error{ErrorCode::auth_failed, "bad key"},
           Goodbye{"bye"},
           sh,
-          RobotControl{false}};
+          RobotControl{false},
+          RegionUnchanged{9, 3, 5, 123, 456, 41, 7},
+          RateFeedback{123456789, 300, 290, 42.5f}};
 }
 
 TEST(Protocol, EveryMessageRoundTrips) {
@@ -114,10 +118,28 @@ TEST(Protocol, FieldsSurviveExactly) {
   EXPECT_EQ(w.profiles.back(), "FREF");
   EXPECT_EQ(w.profile, "F2");
   EXPECT_EQ(w.stream_secret[31], 0xA0 + 31);
-  EXPECT_EQ(w.version, 3) << "protocol 3: no camera pose message, no intrinsics or capabilities in the Welcome";
+  EXPECT_EQ(w.version, 4) << "protocol 4: rate control's manifest fields and messages";
   const auto fm = std::get<FrameManifest>(std::get<Message>(decode_frame(encode(samples()[9]))));
   EXPECT_EQ(fm.camera.time_ns, 77);
   EXPECT_EQ(fm.camera.orientation_xyzw[1], 1);
+  EXPECT_EQ(fm.quality_level, 3);
+  EXPECT_EQ(fm.rate_estimate_MBps, 2.25f);
+  EXPECT_EQ(fm.regions[1].unchanged_since, 7u);
+  const auto ru = std::get<RegionUnchanged>(std::get<Message>(decode_frame(encode(samples()[17]))));
+  EXPECT_EQ(ru.since_frame_id, 7u);
+  EXPECT_EQ(ru.region_index, 3);
+  const auto fb = std::get<RateFeedback>(std::get<Message>(decode_frame(encode(samples()[18]))));
+  EXPECT_EQ(fb.received_bytes, 123456789u);
+  EXPECT_EQ(fb.m2p_p50_ms, 42.5f);
+}
+
+TEST(Protocol, AnUnchangedRecordMustPointBackAndFitItsRegions) {
+  for (const RegionUnchanged& bad : {RegionUnchanged{9, 5, 5, 0, 0, 0, 7}, RegionUnchanged{9, 0, 0, 0, 0, 0, 7},
+                                     RegionUnchanged{9, 1, 5, 0, 0, 0, 9}, RegionUnchanged{9, 1, 5, 0, 0, 0, 0}}) {
+    const auto d = decode_frame(encode(bad));
+    ASSERT_TRUE(std::holds_alternative<std::string>(d));
+    EXPECT_NE(std::get<std::string>(d).find("region unchanged"), std::string::npos) << std::get<std::string>(d);
+  }
 }
 
 TEST(Messages, TheTableNamesEveryTypeOnceAndTheHeaderChecksIt) {
@@ -131,7 +153,7 @@ TEST(Messages, TheTableNamesEveryTypeOnceAndTheHeaderChecksIt) {
   for (const Message& m : samples()) EXPECT_EQ(&kMessageTable[m.index()], message_info(static_cast<std::uint8_t>(type_of(m))));
   // A type the table lacks (6 was the camera pose) is refused by the header check.
   std::vector<std::uint8_t> f = encode(ClockPing{1});
-  for (std::uint8_t t : {0, 6, 19, 255}) {
+  for (std::uint8_t t : {0, 6, 21, 255}) {
     f[3] = t;
     const auto h = parse_header(f);
     ASSERT_TRUE(std::holds_alternative<std::string>(h)) << int(t);

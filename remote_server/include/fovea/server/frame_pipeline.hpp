@@ -54,6 +54,9 @@ struct FrameRequest {
   std::int64_t capture_time_ns = 0;
   std::uint64_t gaze_sequence = 0;
   Eigen::Isometry3d camera = Eigen::Isometry3d::Identity();  ///< ᴼP of the newest frame in the map
+  /// The frame's region count on the wire when `profile` is a truncation (rate control rebuilds
+  /// regions 0..k−1 and reuses the rest, fovea/server/rate/reuse.hpp); 0: the profile's own.
+  std::size_t region_count = 0;
 };
 
 /// One encoded region: its chunk header (without `data`), the payload and its encoding time.

@@ -33,8 +33,10 @@ namespace fovea::protocol {
 
 /// Bumped on every change of a message's layout or meaning (2: Welcome carries the per-session
 /// stream secret; stream tokens are derived from it. 3: the camera pose message (6, never sent;
-/// the pose travels in the frame manifest), Welcome's never-filled intrinsics and capabilities are gone).
-inline constexpr std::uint8_t kProtocolVersion = 3;
+/// the pose travels in the frame manifest), Welcome's never-filled intrinsics and capabilities are gone.
+/// 4: rate control: the manifest's quality level, rate estimate and per-region "unchanged since",
+/// the region_unchanged record and the operator's rate_feedback).
+inline constexpr std::uint8_t kProtocolVersion = 4;
 inline constexpr std::size_t kHeaderSize = 16;
 inline constexpr std::uint32_t kDefaultMaxPayload = 64u << 20;  ///< 64 MiB
 inline constexpr std::size_t kMaxRegions = 16;
@@ -122,6 +124,29 @@ struct RegionSummary {
   std::uint32_t bytes = 0;
   float voxel_size_m = 0;
   float inner_deg = 0, outer_deg = 0;
+  std::uint64_t unchanged_since = 0;  ///< 0: new this frame; N: the operator's copy from frame N stands (RegionUnchanged)
+};
+
+/// Server → client on a region stream, instead of a chunk: the region of frame `since_frame_id` the
+/// operator decoded stands for this frame (rate control's region reuse, docs/RATE.md).
+struct RegionUnchanged {
+  std::uint64_t frame_id = 0;
+  std::uint8_t region_index = 0;
+  std::uint8_t region_count = 0;
+  std::int64_t capture_time_ns = 0;
+  std::int64_t encoded_time_ns = 0;
+  std::uint64_t gaze_sequence = 0;
+  std::uint64_t since_frame_id = 0;
+};
+
+/// Operator → server on the control session, a few times a second: what arrived (rate control).
+/// Cumulative counters since the session started; the server trusts none of it beyond lowering
+/// its estimate (fovea/server/rate/path_estimate.hpp).
+struct RateFeedback {
+  std::uint64_t received_bytes = 0;   ///< region messages, header included
+  std::uint64_t frames_released = 0;
+  std::uint64_t frames_complete = 0;
+  float m2p_p50_ms = 0;               ///< motion-to-photon p50 since the last feedback; 0: none
 };
 
 /// Server → client on the control session for every frame: what the region streams will carry.
@@ -135,6 +160,8 @@ struct FrameManifest {
   std::vector<RegionSummary> regions;
   float partition_ms = 0, sampling_ms = 0, encoding_ms = 0;
   CameraPose camera;  ///< the snapshot's camera
+  std::uint8_t quality_level = 0;   ///< rate control's level of this frame (0: the profile exactly)
+  float rate_estimate_MBps = 0;     ///< the operator's path estimate; 0: rate control off
 };
 
 /// Robot joint-velocity command (operator → server) and joint state (server → every operator):
@@ -200,7 +227,9 @@ struct StreamHello {
   X(15, Error, error, false)                         \
   X(16, Goodbye, goodbye, false)                     \
   X(17, StreamHello, stream_hello, false)            \
-  X(18, RobotControl, robot_control, false)
+  X(18, RobotControl, robot_control, false)          \
+  X(19, RegionUnchanged, region_unchanged, false)    \
+  X(20, RateFeedback, rate_feedback, true)
 
 enum class MsgType : std::uint8_t {
 #define FOVEA_MSG_ENUM(id, T, name, drop) name = id,

@@ -44,6 +44,8 @@ struct RunSummary {
   Samples conversion_ms;                           ///< Eq. 3 on a released frame, by the output stage that needs U
   Samples frame_decode_ms;                         ///< decoding CPU time of a frame's own regions
   Samples frame_bytes;                             ///< encoded bytes of a frame (all regions)
+  Samples quality_level;                           ///< rate control's level of each manifest
+  std::uint64_t regions_reused = 0;                ///< regions the manifests marked "unchanged since"
   SyncCounters sync;
   unsigned connects = 0;
   std::string profile;
