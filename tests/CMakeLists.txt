@@ -99,6 +99,8 @@ target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_cor
 # The server against a hostile peer (issue 13); ports 26000-26199.
 fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
 target_link_libraries(hardening_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto)
+fovea_add_test(rate_streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/rate_streaming_test.cpp)
+target_link_libraries(rate_streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto nlohmann_json::nlohmann_json)
 
 # Rendering handoff (shared memory, textures, exports) and the viewer's pure parts.
 fovea_add_test(handoff_tests

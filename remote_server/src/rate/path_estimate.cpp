@@ -71,22 +71,24 @@ void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) 
   if (fb_last_ns_ && now_ns > *fb_last_ns_ && !counters_went_back) {
     const double dt = static_cast<double>(now_ns - *fb_last_ns_) * 1e-9;
     // Measured against the server's own clock: a client cannot claim a rate by claiming times.
+    // Reported only (statistics): it is the sending rate, which says nothing of the path's.
     fb_rate_Bps_ = std::clamp((f.received_bytes - fb_last_.received_bytes) / dt, 0.0, cfg_.max_rate_Bps);
-    fb_rate_until_ns_ = now_ns + 1'000'000'000;
     const double released = f.frames_released - fb_last_.frames_released;
+    bool report = false;
     if (released >= 1) {
       complete_share_ = std::clamp((f.frames_complete - fb_last_.frames_complete) / released, 0.0, 1.0);
-      if (1.0 - complete_share_ > cfg_.incomplete_share) {
-        fb_congested_ = true;
-        fb_congested_until_ns_ = now_ns + 500'000'000;
-      }
+      report = 1.0 - complete_share_ > cfg_.incomplete_share;
     }
-  }
-  if (f.latency_p50_ms > 0 && f.latency_p50_ms < 60'000) {
-    min_latency_ms_ = std::min(min_latency_ms_, f.latency_p50_ms);
-    if (f.latency_p50_ms > min_latency_ms_ + cfg_.latency_rise_ms) {
+    if (f.latency_p50_ms > 0 && f.latency_p50_ms < 60'000) {
+      min_latency_ms_ = std::min(min_latency_ms_, f.latency_p50_ms);
+      report = report || f.latency_p50_ms > min_latency_ms_ + cfg_.latency_rise_ms;
+    }
+    if (report) {
+      // The operator sees incomplete frames or a rising latency: a gentle step down (at most five
+      // a second: the gate), and no probing upwards for a while. It can only lower its own rate.
       fb_congested_ = true;
       fb_congested_until_ns_ = now_ns + 500'000'000;
+      estimate_Bps_ = std::max(cfg_.min_rate_Bps, cfg_.feedback_decrease * estimate_Bps_);
     }
   }
   fb_last_ = f;
@@ -95,33 +97,37 @@ void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) 
 
 void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
   if (fb_congested_ && now_ns >= fb_congested_until_ns_) fb_congested_ = false;
-  congested_ = backlog_ > cfg_.backlog_bytes || drops_pending_ || fb_congested_;
+  const bool queue = backlog_ > cfg_.backlog_bytes || drops_pending_;
+  congested_ = queue || fb_congested_;
   drops_pending_ = false;
   if (capacity_Bps > 0) capacity_.push_back({now_ns, capacity_Bps});
   const auto cap_ns = static_cast<std::int64_t>(cfg_.capacity_window_s * 1e9);
   while (!capacity_.empty() && now_ns - capacity_.front().t_ns > cap_ns) capacity_.erase(capacity_.begin());
   double cap_max = 0;
   for (const Acked& c : capacity_) cap_max = std::max(cap_max, c.bytes);
-  if (congested_) capacity_.clear();  // samples from before the queue built are no longer the path's
-  double target = congested_ ? (throughput_Bps_ > 0 ? throughput_Bps_ : capacity_Bps)
-                             : std::max(throughput_Bps_, cap_max);
-  // The operator's own receive rate can lower a congested estimate, never raise it.
-  if (congested_ && fb_rate_Bps_ > 0 && now_ns < fb_rate_until_ns_) target = std::min(target, 1.25 * fb_rate_Bps_);
+  if (queue) capacity_.clear();  // samples from before the queue built are no longer the path's
   const double dt = last_ns_ ? std::max(0.0, static_cast<double>(now_ns - *last_ns_) * 1e-9) : 0.0;
   last_ns_ = now_ns;
-  if (!(target > 0)) return;  // nothing measured yet: keep the estimate
-  target = std::clamp(target, cfg_.min_rate_Bps, cfg_.max_rate_Bps);
-  if (!sampled_) {
-    estimate_Bps_ = target;  // the first measurement replaces the optimistic start (the cap)
+  if (!congested_) uncongested_s_ += dt;
+  else uncongested_s_ = 0;
+  if (queue) {
+    // A queue is building: down to what gets through, by at most 15 % a sample (frames come at
+    // 30 Hz: 100 → 10 Mbit/s takes half a second), never below the throughput measured.
+    const double target = std::max(throughput_Bps_, cfg_.congestion_decrease * estimate_Bps_);
+    if (!sampled_ || target < estimate_Bps_) estimate_Bps_ = target;
     sampled_ = true;
-  } else if (congested_ && target < estimate_Bps_) {
-    estimate_Bps_ = target;  // a queue is building now: follow what gets through at once
-  } else if (target > estimate_Bps_) {
-    estimate_Bps_ += (target - estimate_Bps_) * (1.0 - std::exp(-dt / cfg_.up_time_constant_s));
+  } else {
+    const double target = std::max(throughput_Bps_, cap_max);
+    if (!sampled_ && target > 0) {
+      estimate_Bps_ = target;  // the first measurement replaces the optimistic start (the cap)
+      sampled_ = true;
+    } else if (target > estimate_Bps_) {
+      estimate_Bps_ += (target - estimate_Bps_) * (1.0 - std::exp(-dt / cfg_.up_time_constant_s));
+    }
+    // Frames smaller than the path's bandwidth-delay product leave the sockets app-limited: they
+    // show no capacity beyond what is sent. A path quiet for a while is probed slowly upwards.
+    if (!fb_congested_ && uncongested_s_ > cfg_.probe_after_s) estimate_Bps_ *= 1.0 + cfg_.probe_per_s * dt;
   }
-  // Uncongested and below the estimate: the path carried all that was sent, which says nothing
-  // about what more it could carry; the estimate stays (following the sending rate down would
-  // talk the controller into ever lower levels).
   estimate_Bps_ = std::clamp(estimate_Bps_, cfg_.min_rate_Bps, cfg_.max_rate_Bps);
 }
 

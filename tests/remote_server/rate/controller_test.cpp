@@ -99,8 +99,10 @@ TEST(LevelController, LinkBetweenTwoLevelsDoesNotMakeItOscillate) {
   probe.observe(0, b0, all);
   const double mid = 0.5 * (probe.expected_Bps(1) + probe.expected_Bps(2)) / 0.8;
   const SimRun run = simulate(f2, {{12, mid}});
-  EXPECT_LE(changes(run, 90, run.level.size()), 0) << "after 3 s, one level";
-  EXPECT_LE(changes(run, 0, run.level.size()), 4);
+  // After 3 s: one level, but for at most one probe of the better one (up, and back down at the
+  // first queue) in 9 s: the estimator probes an uncongested path by 4 % a second.
+  EXPECT_LE(changes(run, 90, run.level.size()), 2);
+  EXPECT_LE(changes(run, 0, run.level.size()), 6);
 }
 
 TEST(LevelController, ProfilesWithoutSampledRegionsStayAtLevelZero) {

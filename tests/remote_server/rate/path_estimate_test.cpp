@@ -115,7 +115,7 @@ TEST(PathEstimator, FindsTheRateOfASaturatedLinkAndOfAnIdleOne) {
     const double e = run_frames(est, link, {10000, 8000, 8000, 7000, 7000}, 3.0);
     EXPECT_FALSE(est.congested());
     EXPECT_GT(e, 0.8 * 12.5e6);
-    EXPECT_LE(e, 12.5e6 * 1.01);
+    EXPECT_LE(e, 12.5e6 * 1.1) << "the link's rate, and at most the slow probe above it";
   }
   {
     // The cap holds whatever the link: loopback-fast, cap 2 MB/s.

@@ -57,6 +57,10 @@ struct PathEstimatorConfig {
   double window_s = 0.5;             ///< throughput window over acknowledged bytes
   double up_time_constant_s = 0.3;   ///< how fast the estimate may rise (exponential)
   double capacity_window_s = 2.0;    ///< the delivery-rate samples' maximum is taken over this
+  double congestion_decrease = 0.85; ///< a sample with a queue: at most this factor down
+  double feedback_decrease = 0.9;    ///< an operator report of incomplete frames or rising latency
+  double probe_after_s = 1.0;        ///< uncongested this long: probe upwards ...
+  double probe_per_s = 0.04;         ///< ... by this share a second
   std::uint64_t backlog_bytes = 16 * 1024;  ///< unsent bytes over all sockets that mean "queue building"
   double latency_rise_ms = 60;       ///< operator's latency above its minimum that means congestion
   double incomplete_share = 0.2;     ///< share of incomplete frames in a feedback interval: congestion
@@ -71,7 +75,8 @@ class PathEstimator {
   void on_sockets(std::int64_t now_ns, std::span<const std::optional<TcpSample>> sockets);
   /// Chunks the server dropped for this operator (latest-wins) since the last call: congestion.
   void on_dropped(std::int64_t now_ns, std::uint64_t chunks);
-  /// Feedback that passed a FeedbackGate. Values are clamped; feedback can only lower the estimate.
+  /// Feedback that passed a FeedbackGate. Values are clamped; feedback can only lower the estimate
+  /// (a report of incomplete frames or rising latency: one step down) and pause the probing.
   void on_feedback(std::int64_t now_ns, const ClientFeedback& f);
 
   /// The path's rate, bytes per second, in [min_rate_Bps, max_rate_Bps].
@@ -80,6 +85,8 @@ class PathEstimator {
   bool congested() const { return congested_; }
   /// Throughput over the window (acknowledged bytes per second).
   double throughput_Bps() const { return throughput_Bps_; }
+  /// What the operator says it received per second (on the server's clock; reported, not used).
+  double operator_rate_Bps() const { return fb_rate_Bps_; }
   /// Complete share of the frames the operator reported on in its last admitted interval (1 if none).
   double complete_share() const { return complete_share_; }
 
@@ -104,8 +111,8 @@ class PathEstimator {
   // feedback
   std::optional<std::int64_t> fb_last_ns_;
   ClientFeedback fb_last_{};
-  double fb_rate_Bps_ = 0;          ///< operator-reported receive rate (0: none fresh)
-  std::int64_t fb_rate_until_ns_ = 0;
+  double fb_rate_Bps_ = 0;          ///< operator-reported receive rate (statistics only)
+  double uncongested_s_ = 0;
   bool fb_congested_ = false;
   std::int64_t fb_congested_until_ns_ = 0;
   double min_latency_ms_ = 1e300;
