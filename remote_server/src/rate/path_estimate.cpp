@@ -83,7 +83,9 @@ void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) 
       min_latency_ms_ = std::min(min_latency_ms_, f.latency_p50_ms);
       report = report || f.latency_p50_ms > min_latency_ms_ + cfg_.latency_rise_ms;
     }
-    if (report) {
+    // Only while the stream uses a fair share of the estimate: on a path far faster than the stream
+    // (loopback) a late frame is the machine's (CPU), not the path's.
+    if (report && throughput_Bps_ >= cfg_.feedback_load_share * estimate_Bps_) {
       // The operator sees incomplete frames or a rising latency: a gentle step down (at most five
       // a second: the gate), and no probing upwards for a while. It can only lower its own rate.
       fb_congested_ = true;
@@ -117,11 +119,10 @@ void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
     if (!sampled_ || target < estimate_Bps_) estimate_Bps_ = target;
     sampled_ = true;
   } else {
+    // Until a queue says otherwise the estimate stays at its optimistic start (the cap): what an
+    // uncongested path carries says nothing of what more it could.
     const double target = std::max(throughput_Bps_, cap_max);
-    if (!sampled_ && target > 0) {
-      estimate_Bps_ = target;  // the first measurement replaces the optimistic start (the cap)
-      sampled_ = true;
-    } else if (target > estimate_Bps_) {
+    if (target > estimate_Bps_) {
       estimate_Bps_ += (target - estimate_Bps_) * (1.0 - std::exp(-dt / cfg_.up_time_constant_s));
     }
     // Frames smaller than the path's bandwidth-delay product leave the sockets app-limited: they

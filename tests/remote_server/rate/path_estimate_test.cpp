@@ -109,13 +109,13 @@ TEST(PathEstimator, FindsTheRateOfASaturatedLinkAndOfAnIdleOne) {
     EXPECT_NEAR(e, 1.25e6, 0.1 * 1.25e6);
   }
   {
-    // 100 Mbit/s = 12.5 MB/s, offered 1.2 MB/s: the bursts' delivery rate shows the link's.
+    // 100 Mbit/s = 12.5 MB/s, offered 1.2 MB/s: never congested, so nothing lowers the optimistic
+    // start (the cap); in particular not the sending rate.
     PathEstimator est(cfg);
     sim::SimLink link(5, 12.5e6);
     const double e = run_frames(est, link, {10000, 8000, 8000, 7000, 7000}, 3.0);
     EXPECT_FALSE(est.congested());
-    EXPECT_GT(e, 0.8 * 12.5e6);
-    EXPECT_LE(e, 12.5e6 * 1.1) << "the link's rate, and at most the slow probe above it";
+    EXPECT_GE(e, 12.5e6) << "at least what the link carries, never the 1.2 MB/s sent";
   }
   {
     // The cap holds whatever the link: loopback-fast, cap 2 MB/s.
@@ -177,7 +177,17 @@ TEST(PathEstimator, HostileFeedbackCannotRaiseTheEstimateNorFloodIt) {
 }
 
 TEST(PathEstimator, IncompleteFramesAndRisingLatencyReportedByTheOperatorMeanCongestion) {
-  PathEstimator est;
+  {
+    // A stream far below the estimate (loopback): a late frame is the machine's, not the path's.
+    PathEstimator idle;
+    idle.on_feedback(0, {0, 0, 0, 40});
+    idle.on_feedback(200'000'000, {1e5, 6, 1, 400});
+    idle.on_sockets(200'000'000, std::vector<std::optional<TcpSample>>{TcpSample{}});
+    EXPECT_FALSE(idle.congested());
+  }
+  PathEstimatorConfig cfg;
+  cfg.feedback_load_share = 0;  // the reports themselves
+  PathEstimator est(cfg);
   std::int64_t t = 0;
   est.on_feedback(t, {0, 0, 0, 40});
   t += 200'000'000;

@@ -58,7 +58,8 @@ struct PathEstimatorConfig {
   double up_time_constant_s = 0.3;   ///< how fast the estimate may rise (exponential)
   double capacity_window_s = 2.0;    ///< the delivery-rate samples' maximum is taken over this
   double congestion_decrease = 0.85; ///< a sample with a queue: at most this factor down
-  double feedback_decrease = 0.9;    ///< an operator report of incomplete frames or rising latency
+  double feedback_decrease = 0.9;    ///< an operator report of incomplete frames or rising latency ...
+  double feedback_load_share = 0.5;  ///< ... counts while the throughput is at least this share of the estimate
   double probe_after_s = 1.0;        ///< uncongested this long: probe upwards ...
   double probe_per_s = 0.04;         ///< ... by this share a second
   std::uint64_t backlog_bytes = 16 * 1024;  ///< unsent bytes over all sockets that mean "queue building"
