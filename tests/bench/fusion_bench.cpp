@@ -4,6 +4,7 @@
 // Run: build/bin/bench_fusion [--benchmark_filter=Fusion]
 #include <benchmark/benchmark.h>
 
+#include <ctime>
 #include <filesystem>
 #include <random>
 
@@ -143,6 +144,49 @@ void BM_LivingRoomMemory(benchmark::State& state) {
   state.counters["evicted_current"] = static_cast<double>(evicted_current);
 }
 BENCHMARK(BM_LivingRoomMemory)->Arg(0)->Arg(150'000)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+/// CPU time of this thread (with fusion.threads 1 all of fusion's work runs here), milliseconds.
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
+
+/// Fusion cost as the map grows: the synthetic living room (GT poses, Kinect noise), argument 0 the
+/// frames, argument 1 fusion.threads. CPU time of measure + fuse per frame on this thread (the
+/// rendering of the frames is left out), over the first and the last 100 frames and in all, and the
+/// map's size at the end.
+void BM_LivingRoomFusion(benchmark::State& state) {
+  fovea::server::capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  o.frames = static_cast<std::uint64_t>(state.range(0));
+  fus::FusionConfig cfg;
+  cfg.threads = static_cast<int>(state.range(1));
+  fus::SurfelMap map(cfg);
+  double cpu = 0, cpu_first = 0, cpu_last = 0;
+  std::size_t frames = 0;
+  const std::size_t n = static_cast<std::size_t>(o.frames);
+  for (auto _ : state) {
+    fovea::server::capture::synth::SyntheticSource source(o);
+    map.clear();
+    cap::Frame f;
+    for (std::size_t k = 0; source.read(f); ++k) {
+      const double c0 = thread_cpu_ms();
+      map.fuse(f, *f.T_world_camera);
+      const double dc = thread_cpu_ms() - c0;
+      cpu += dc;
+      if (k < 100) cpu_first += dc;
+      if (k + 100 >= n) cpu_last += dc;
+      ++frames;
+    }
+  }
+  const double it = static_cast<double>(state.iterations());
+  state.counters["cpu_ms"] = cpu / static_cast<double>(std::max<std::size_t>(frames, 1));
+  state.counters["cpu_ms_first100"] = cpu_first / (100 * it);
+  state.counters["cpu_ms_last100"] = cpu_last / (100 * it);
+  state.counters["surfels_end"] = static_cast<double>(map.size());
+}
+BENCHMARK(BM_LivingRoomFusion)->Args({900, 1})->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 /// `n` discs of 8 mm on the walls, floor and ceiling of a 6 × 2.7 × 5 m room (about 1 cm apart at
 /// 1 M), facing inwards.

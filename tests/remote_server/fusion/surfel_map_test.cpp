@@ -6,6 +6,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <filesystem>
 
@@ -151,6 +152,96 @@ TEST(SurfelMap, UnstableSurfelsAreRemovedAfterTheWindowStableOnesStay) {
   EXPECT_EQ(map.size(), stable);
   EXPECT_EQ(map.stable_count(), stable);
   EXPECT_EQ(st.removed_unstable, kInterior - stable);
+}
+
+TEST(SurfelMap, UnstableSurfelsOutOfViewStillExpireStableOnesStay) {
+  // The camera turns away from the wall: its unstable surfels must still leave once the window has
+  // passed (what any culling of the projection to the view has to keep).
+  FusionConfig cfg = pixel_config();
+  cfg.unstable_window_s = 1.0;
+  SurfelMap map(cfg);
+  for (int i = 0; i < 30; ++i) map.fuse(wall_frame(1.0f, 100, i * 1'000'000), kIdentity);
+  const std::size_t stable = map.stable_count();
+  ASSERT_GT(stable, 0u);
+  ASSERT_LT(stable, map.size());
+  Eigen::Isometry3d away = Eigen::Isometry3d::Identity();
+  away.rotate(Eigen::AngleAxisd(3.14159265358979323846, Eigen::Vector3d::UnitY()));
+  const Prediction none = map.predict(wall_frame(0.f, 0, 0).intrinsics, away, false);
+  EXPECT_TRUE(std::all_of(none.index.begin(), none.index.end(), [](std::int32_t i) { return i < 0; }));
+  capture::Frame empty = wall_frame(0.0f, 0, 500'000'000);
+  EXPECT_EQ(map.fuse(empty, away).removed_unstable, 0u);  // within the window
+  EXPECT_EQ(map.size(), kInterior);
+  empty.timestamp_ns = 1'100'000'000;
+  const auto st = map.fuse(empty, away);
+  EXPECT_EQ(st.removed_unstable, kInterior - stable);
+  EXPECT_EQ(map.size(), stable);
+  EXPECT_EQ(map.stable_count(), stable);
+  // Looking back: the stable wall is there, as before.
+  const Prediction back = map.predict(wall_frame(0.f, 0, 0).intrinsics, kIdentity, true);
+  EXPECT_EQ(static_cast<std::size_t>(std::count_if(back.index.begin(), back.index.end(), [](std::int32_t i) { return i >= 0; })),
+            stable);
+}
+
+/// The projection without culling: per pixel the nearest front-facing surfel (z bits, then index),
+/// the same arithmetic as SurfelMap::project.
+std::vector<std::int32_t> predict_every_surfel(const SurfelMap& map, const capture::Intrinsics& k,
+                                               const Eigen::Isometry3d& T_world_camera) {
+  std::vector<std::uint64_t> cells(static_cast<std::size_t>(k.width) * static_cast<std::size_t>(k.height), ~std::uint64_t{0});
+  const Eigen::Isometry3f T_cw = T_world_camera.inverse().cast<float>();
+  const Eigen::Matrix3f R = T_cw.linear();
+  const Eigen::Vector3f t = T_cw.translation();
+  const float fxs = static_cast<float>(k.fx), fys = static_cast<float>(k.fy);
+  const float cxs = static_cast<float>(k.cx) + 0.5f, cys = static_cast<float>(k.cy) + 0.5f;
+  const float Wc = static_cast<float>(k.width), Hc = static_cast<float>(k.height);
+  for (std::size_t i = 0; i < map.size(); ++i) {
+    const Surfel& s = map.surfels()[i];
+    const Eigen::Vector3f p = R * s.position + t;
+    if (!(p.z() > 0.05f)) continue;
+    const float inv = 1.f / p.z();
+    const float fu = fxs * p.x() * inv + cxs, fv = fys * p.y() * inv + cys;
+    if (!(fu >= 0.f && fu < Wc && fv >= 0.f && fv < Hc)) continue;
+    if ((R * s.normal).dot(p) > 0) continue;
+    const std::size_t cell = static_cast<std::size_t>(static_cast<int>(fv)) * static_cast<std::size_t>(k.width) +
+                             static_cast<std::size_t>(static_cast<int>(fu));
+    cells[cell] = std::min(cells[cell], (static_cast<std::uint64_t>(std::bit_cast<std::uint32_t>(p.z())) << 32) | i);
+  }
+  std::vector<std::int32_t> out(cells.size());
+  for (std::size_t i = 0; i < cells.size(); ++i)
+    out[i] = cells[i] == ~std::uint64_t{0} ? -1 : static_cast<std::int32_t>(static_cast<std::uint32_t>(cells[i]));
+  return out;
+}
+
+TEST(SurfelMap, PredictionFromTurnedPosesIsTheProjectionOfEverySurfel) {
+  // A living-room map of 40 frames, seen from its camera poses turned by 0–180° and moved: the
+  // prediction equals the projection of every surfel, pixel for pixel (a guard for culling the
+  // projection to the view).
+  capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  o.frames = 40;
+  capture::synth::SyntheticSource room(o);
+  SurfelMap map(FusionConfig{});
+  capture::Frame f;
+  std::vector<Eigen::Isometry3d> poses;
+  while (room.read(f)) {
+    map.fuse(f, *f.T_world_camera);
+    poses.push_back(*f.T_world_camera);
+  }
+  ASSERT_GT(map.size(), 20'000u);
+  const capture::Intrinsics k = f.intrinsics;
+  std::size_t seen = 0, views = 0;
+  for (std::size_t i = 0; i < poses.size(); i += 13)
+    for (const double deg : {0.0, 25.0, 60.0, 120.0, 180.0})
+      for (const double back_m : {0.0, 1.5}) {
+        Eigen::Isometry3d T = poses[i];
+        T.rotate(Eigen::AngleAxisd(deg * 3.14159265358979323846 / 180.0, Eigen::Vector3d::UnitY()));
+        T.translate(Eigen::Vector3d(0, 0, -back_m));
+        const Prediction p = map.predict(k, T, false);
+        const std::vector<std::int32_t> want = predict_every_surfel(map, k, T);
+        ASSERT_EQ(p.index, want) << "pose " << i << " turned " << deg << " deg, " << back_m << " m back";
+        seen += static_cast<std::size_t>(std::count_if(want.begin(), want.end(), [](std::int32_t x) { return x >= 0; }));
+        ++views;
+      }
+  EXPECT_GT(seen, views * 1000);  // most views see part of the map
 }
 
 TEST(SurfelMap, RedundantNeighboursMerge) {
