@@ -63,9 +63,9 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
     fail(protocol::ErrorCode::internal, "internal error, session closed: " + what);
   }
 
-  void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, bool droppable) override {
+  void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, protocol::MsgType type) override {
     if (closed_ || !transport_ready_) return;
-    if (queue_.push(std::move(bytes), droppable) == protocol::SendQueue::Push::overflow) {
+    if (queue_.push(std::move(bytes), protocol::droppable(type)) == protocol::SendQueue::Push::overflow) {
       ++ctx_->defences.slow_peer_disconnects;
       spdlog::warn("control {} ({}): does not read its control session ({} messages, {} bytes queued), disconnecting",
                    peer_, who(), queue_.size(), queue_.bytes());
@@ -325,8 +325,7 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
       ack_timer_.async_wait([self = this->shared_from_this()](boost::system::error_code ec) {
         self->ack_pending_ = false;
         if (ec || self->closed_ || !self->op_) return;
-        self->send(fovea::robot::state_for_recipient(self->ctx_->arbiter()->snapshot(system_now_ns()), self->op_->robot_id),
-                   true);
+        self->send(fovea::robot::state_for_recipient(self->ctx_->arbiter()->snapshot(system_now_ns()), self->op_->robot_id));
       });
     }
   }

@@ -54,10 +54,11 @@ class RegionSink {
 class ControlLink {
  public:
   virtual ~ControlLink() = default;
-  /// Queues framed bytes (droppable: frame manifests, statistics, robot states).
-  virtual void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, bool droppable) = 0;
-  void send(const protocol::Message& m, bool droppable = false) {
-    send_bytes(std::make_shared<std::vector<std::uint8_t>>(protocol::encode(m)), droppable);
+  /// Queues one encoded message of type `type`. Whether a newer one of its kind may replace it is
+  /// the protocol's one drop rule (protocol::droppable, the message table's column).
+  virtual void send_bytes(std::shared_ptr<const std::vector<std::uint8_t>> bytes, protocol::MsgType type) = 0;
+  void send(const protocol::Message& m) {
+    send_bytes(std::make_shared<std::vector<std::uint8_t>>(protocol::encode(m)), protocol::type_of(m));
   }
   /// Ends the session after a failure on the server's side (an Error to the peer, logged).
   virtual void internal_failure(const std::string& what) = 0;

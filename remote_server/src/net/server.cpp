@@ -121,7 +121,7 @@ void Server::Impl::publish_robot_state() {
   // Poll faster than the publication rate; the arbiter hands out a state when one is due.
   if (auto st = arbiter()->poll_state(system_now_ns())) {
     for (auto& [id, op] : operators.all())
-      if (auto c = op->control.lock()) c->send(fovea::robot::state_for_recipient(*st, op->robot_id), true);
+      if (auto c = op->control.lock()) c->send(fovea::robot::state_for_recipient(*st, op->robot_id));
   }
   if (stopping) return;
   robot_timer.expires_after(std::chrono::microseconds(static_cast<int>(250'000 / cfg.robot.state_rate_hz)));
@@ -191,7 +191,7 @@ void Server::Impl::start_pipeline(const std::shared_ptr<Operator>& op) {
         asio::post(self->ioc, [op, chunks = std::move(chunks), manifest = std::move(manifest)] {
           --op->frames_in_flight;
           op->sample_streams(steady_now_ns());  // before this frame's chunks: what the last ones did
-          if (auto c = op->control.lock()) c->send_bytes(manifest, true);
+          if (auto c = op->control.lock()) c->send_bytes(manifest, protocol::MsgType::frame_manifest);
           for (std::size_t k = 0; k < chunks.size() && k < op->streams.size(); ++k)
             if (op->streams[k]) op->streams[k]->offer(chunks[k]);
         });
@@ -270,7 +270,7 @@ void Server::Impl::publish_stats() {
                                       {"clean", l.clean_ms}, {"snapshot", l.snapshot_ms}, {"fusion", l.fusion_ms}}}};
     }
     spdlog::debug("stats {}", j.dump());
-    if (control) control->send(protocol::Statistics{j.dump()}, true);
+    if (control) control->send(protocol::Statistics{j.dump()});
     tallies.push_back({id, op->name, profile, op->frames.load(), bytes});
   }
   if (const auto line = progress.add(tallies)) spdlog::info("{}", *line);
