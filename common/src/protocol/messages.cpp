@@ -26,6 +26,14 @@ void get(ByteReader& r, std::array<double, N>& a) {
 
 // ---- per-message payloads -------------------------------------------------------------------
 
+/// A region chunk's or record's place in its frame: 1..kMaxRegions regions, the index one of them.
+template <class M>
+bool check_region_of(ByteReader& r, const M& m, const char* what) {
+  if (m.region_count != 0 && m.region_count <= kMaxRegions && m.region_index < m.region_count) return true;
+  r.fail(std::string(what) + ": region " + std::to_string(m.region_index) + " of " + std::to_string(m.region_count));
+  return false;
+}
+
 void write(ByteWriter& w, const Hello& m) {
   w.u16(m.version);
   w.str(m.client_name);
@@ -146,8 +154,7 @@ void read(ByteReader& r, RegionChunk& m) {
   m.point_count = r.u32();
   const std::uint32_t n = r.u32();
   if (!r.ok()) return;
-  if (m.region_count == 0 || m.region_count > kMaxRegions || m.region_index >= m.region_count)
-    r.fail("region chunk: region " + std::to_string(m.region_index) + " of " + std::to_string(m.region_count));
+  check_region_of(r, m, "region chunk");
   const auto b = r.bytes(n);
   m.data.assign(b.begin(), b.end());
 }
@@ -226,9 +233,8 @@ void read(ByteReader& r, RegionUnchanged& m) {
   m.gaze_sequence = r.u64();
   m.since_frame_id = r.u64();
   if (!r.ok()) return;
-  if (m.region_count == 0 || m.region_count > kMaxRegions || m.region_index >= m.region_count)
-    r.fail("region unchanged: region " + std::to_string(m.region_index) + " of " + std::to_string(m.region_count));
-  else if (m.since_frame_id == 0 || m.since_frame_id >= m.frame_id)
+  if (!check_region_of(r, m, "region unchanged")) return;
+  if (m.since_frame_id == 0 || m.since_frame_id >= m.frame_id)
     r.fail("region unchanged: frame " + std::to_string(m.frame_id) + " unchanged since frame " +
            std::to_string(m.since_frame_id));
 }

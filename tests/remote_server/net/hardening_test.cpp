@@ -25,16 +25,8 @@ using test::FixedGaze;
 using test::HostileClient;
 using test::RunningServer;
 
-class Hardening : public ::testing::Test {
+class Hardening : public test::OfficeMapTest {
  protected:
-  void SetUp() override {
-    spdlog::set_level(spdlog::level::warn);
-    map_ = test::office_map();
-    if (!map_) {
-      if (test::data_required()) FAIL() << "required test data missing: office1.pcd";
-      GTEST_SKIP() << "test data missing: office1.pcd";
-    }
-  }
   server::ServerConfig server_config(std::uint16_t port) const {
     server::ServerConfig c = test::loopback_server_config(port);
     c.robot_enabled = false;
@@ -59,7 +51,6 @@ class Hardening : public ::testing::Test {
     client::RunSummary summary;
     std::thread thread;
   };
-  std::shared_ptr<server::MapSource> map_;
 };
 
 using test::write_key;

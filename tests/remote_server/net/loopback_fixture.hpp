@@ -10,6 +10,8 @@
 #include <memory>
 #include <thread>
 
+#include <spdlog/spdlog.h>
+
 #include "fovea/client/net/client.hpp"
 #include "fovea/common/frames.hpp"
 #include "fovea/server/net/server.hpp"
@@ -75,5 +77,20 @@ inline std::shared_ptr<server::MapSource> office_map() {
   static std::shared_ptr<server::MapSource> map = std::make_shared<server::StaticMapSource>(path, 0.005f);
   return map;
 }
+
+/// A loopback test over the office1 map (map_): skipped without the data, failed when
+/// FOVEA_REQUIRE_DATA is set.
+class OfficeMapTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    spdlog::set_level(spdlog::level::warn);
+    map_ = office_map();
+    if (!map_) {
+      if (data_required()) FAIL() << "required test data missing: office1.pcd";
+      GTEST_SKIP() << "test data missing: office1.pcd";
+    }
+  }
+  std::shared_ptr<server::MapSource> map_;
+};
 
 }  // namespace fovea::test

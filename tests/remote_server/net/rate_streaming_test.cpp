@@ -51,17 +51,8 @@ class FixateAndSaccade final : public client::GazeSource {
   std::string describe() const override { return "fixate-and-saccade"; }
 };
 
-class RateStreaming : public ::testing::Test {
+class RateStreaming : public test::OfficeMapTest {
  protected:
-  void SetUp() override {
-    spdlog::set_level(spdlog::level::warn);
-    map_ = test::office_map();
-    if (!map_) {
-      if (test::data_required()) FAIL() << "required test data missing: office1.pcd";
-      GTEST_SKIP() << "test data missing: office1.pcd";
-    }
-  }
-  std::shared_ptr<server::MapSource> map_;
 };
 
 struct Kept {

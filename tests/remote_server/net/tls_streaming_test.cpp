@@ -33,16 +33,8 @@ using test::TestCerts;
 
 constexpr unsigned kRegions = 6;
 
-class TlsStreaming : public ::testing::Test {
+class TlsStreaming : public test::OfficeMapTest {
  protected:
-  void SetUp() override {
-    spdlog::set_level(spdlog::level::warn);
-    map_ = test::office_map();
-    if (!map_) {
-      if (test::data_required()) FAIL() << "required test data missing: office1.pcd";
-      GTEST_SKIP() << "test data missing: office1.pcd";
-    }
-  }
   /// A TLS server on `address`:`port` (the site's server certificate is for 127.0.0.1).
   static server::ServerConfig server_config(std::uint16_t port, bool tls = true, const std::string& address = "127.0.0.1") {
     server::ServerConfig c = test::loopback_server_config(port);
@@ -71,7 +63,6 @@ class TlsStreaming : public ::testing::Test {
     return r;
   }
 
-  std::shared_ptr<server::MapSource> map_;
 };
 
 /// Protocol headers in `wire`: "FV", the version, any type, then four zero bytes (flags, reserved).
