@@ -49,6 +49,7 @@ void BM_Fusion(benchmark::State& state, bool icp) {
   fus::SurfelMap map(cfg);
   fus::TrackerConfig tc;
   tc.threads = cfg.threads;
+  if (state.range(1) > 0) tc.converged_step = static_cast<double>(state.range(1)) * 1e-6;  // µm-scale twist
   const fus::Tracker tracker(tc);
   std::size_t i = 0;
   Eigen::Isometry3d pose = *frames[0].T_world_camera;
@@ -104,8 +105,10 @@ void BM_Fusion(benchmark::State& state, bool icp) {
   state.counters["stable_end"] = static_cast<double>(stable);
   state.counters["surfels_end"] = static_cast<double>(map.size());
 }
-BENCHMARK_CAPTURE(BM_Fusion, gt, false)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
-BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Fusion, gt, false)->Args({1, 0})->Args({2, 0})->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
+// icp/T/S: T threads, S the tracker's converged_step in 1e-6 (0: its default; 500 was the default
+// before the living-room sweep showed its drift).
+BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Args({1, 0})->Args({2, 0})->Args({2, 500})->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
 
 /// Memory bound over a whole loop of the synthetic living room's camera path (900 frames, 30 s, GT
 /// poses, Kinect noise): surfels at the end (stable / unstable), the largest map on the way, and

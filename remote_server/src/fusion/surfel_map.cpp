@@ -499,43 +499,55 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     }
   }, 4096);
   // Pass 2: a measurement without one takes the nearest unclaimed surfel of the neighbouring blocks
-  // (an atomic claim: each surfel is still updated once); failing that, one within a pixel
-  // footprint (r/√2) across that is claimed makes it redundant; else it becomes a new surfel.
-  parallel_for(T, rows, [&](std::size_t vb, std::size_t ve) {
-    for (int v = static_cast<int>(vb); v < static_cast<int>(ve); ++v)
-      for (int u = 0; u < W; ++u) {
-        const std::size_t pix = pix_of(u, v);
-        if (match_[pix] != -3) continue;
-        const Eigen::Vector3f vw = T_wc * m.vertex[pix];
-        const Eigen::Vector3f nw = R_wc * m.normal[pix];
-        const float foot2 = 0.5f * m.radius[pix] * m.radius[pix];
-        std::int32_t best = -1, best_e = -1;
-        float best_dist = std::numeric_limits<float>::infinity();
-        bool covered = false;
-        for (int dv = -1; dv <= 1; ++dv)
-          for (int du = -1; du <= 1; ++du) {
-            const int uu = u + du, vv = v + dv;
-            if ((du == 0 && dv == 0) || uu < 0 || vv < 0 || uu >= W || vv >= H) continue;
-            const std::size_t q = pix_of(uu, vv);
-            for (int j = 0; j < kBlock; ++j) {
-              const std::size_t e = q * kBlock + static_cast<std::size_t>(j);
-              const std::uint64_t c = blocks[e];
-              if (c == kNoCell) break;
-              const float dist = gate(pix, vw, nw, e);
-              if (dist < 0) continue;
-              covered = covered || dist <= foot2;
-              if (dist < best_dist && std::atomic_ref<std::uint8_t>(claim_[cell_id(c)]).load(std::memory_order_relaxed) == 0)
-                best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist;
-            }
+  // (a claim: each surfel is still updated once); failing that, one within a pixel footprint (r/√2)
+  // across that is claimed makes it redundant; else it becomes a new surfel. A row reads and claims
+  // the surfels of its own and the two adjacent rows, so bands of rows run in parallel without
+  // sharing a surfel when each leaves out its last two rows, done afterwards on this thread in band
+  // order: the result does not depend on which thread runs first (it did with racing claims at the
+  // band borders, and ICP's trajectory with it).
+  auto claim_row = [&](int v) {
+    for (int u = 0; u < W; ++u) {
+      const std::size_t pix = pix_of(u, v);
+      if (match_[pix] != -3) continue;
+      const Eigen::Vector3f vw = T_wc * m.vertex[pix];
+      const Eigen::Vector3f nw = R_wc * m.normal[pix];
+      const float foot2 = 0.5f * m.radius[pix] * m.radius[pix];
+      std::int32_t best = -1, best_e = -1;
+      float best_dist = std::numeric_limits<float>::infinity();
+      bool covered = false;
+      for (int dv = -1; dv <= 1; ++dv)
+        for (int du = -1; du <= 1; ++du) {
+          const int uu = u + du, vv = v + dv;
+          if ((du == 0 && dv == 0) || uu < 0 || vv < 0 || uu >= W || vv >= H) continue;
+          const std::size_t q = pix_of(uu, vv);
+          for (int j = 0; j < kBlock; ++j) {
+            const std::size_t e = q * kBlock + static_cast<std::size_t>(j);
+            const std::uint64_t c = blocks[e];
+            if (c == kNoCell) break;
+            const float dist = gate(pix, vw, nw, e);
+            if (dist < 0) continue;
+            covered = covered || dist <= foot2;
+            if (dist < best_dist && claim_[cell_id(c)] == 0)
+              best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist;
           }
-        if (best >= 0 && std::atomic_ref<std::uint8_t>(claim_[static_cast<std::size_t>(best)]).exchange(1) == 0) {
-          match_[pix] = best;
-          entry_[pix] = best_e;
-          continue;
         }
-        match_[pix] = covered ? -2 : -1;
+      if (best >= 0) {
+        claim_[static_cast<std::size_t>(best)] = 1;
+        match_[pix] = best;
+        entry_[pix] = best_e;
+        continue;
       }
+      match_[pix] = covered ? -2 : -1;
+    }
+  };
+  std::vector<std::array<std::size_t, 2>> claim_left(static_cast<std::size_t>(T), {0, 0});  // per band: its left-out rows
+  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
+    const std::size_t end = ve == rows ? ve : std::max(vb, ve - std::min<std::size_t>(ve, 2));
+    for (std::size_t v = vb; v < end; ++v) claim_row(static_cast<int>(v));
+    claim_left[static_cast<std::size_t>(ti)] = {end, ve};
   });
+  for (const auto& [b, e] : claim_left)
+    for (std::size_t v = b; v < e; ++v) claim_row(static_cast<int>(v));
   st.associate_ms = ms_since(t0);
 
   // 4./5. Update the associated surfels (each claimed by one measurement: no two threads touch the

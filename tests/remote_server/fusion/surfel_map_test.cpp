@@ -376,6 +376,36 @@ TEST(SurfelMap, SyntheticLivingRoomWithTruePosesLiesOnTheTrueSurfaces) {
   EXPECT_LT(static_cast<double>(far), 0.01 * static_cast<double>(stable.size()));
 }
 
+TEST(SurfelMap, SeveralThreadsGiveTheSameMapEveryRun) {
+  // Bands of rows share no surfel in any stage (association claims, merging), so the result of a
+  // given thread count does not depend on the scheduling. Four bands on two cores: their borders
+  // are where racing claims once made runs (and ICP trajectories after them) differ.
+  auto fuse_room = [] {
+    capture::synth::SyntheticOptions o;
+    o.scene = "living_room";
+    o.frames = 40;
+    capture::synth::SyntheticSource source(o);
+    FusionConfig fc;
+    fc.threads = 4;
+    SurfelMap map(fc);
+    capture::Frame f;
+    while (source.read(f)) map.fuse(f, *f.T_world_camera);
+    return map.surfels();
+  };
+  const std::vector<Surfel> first = fuse_room();
+  ASSERT_GT(first.size(), 10'000u);
+  for (int run = 1; run < 3; ++run) {
+    const std::vector<Surfel> again = fuse_room();
+    ASSERT_EQ(again.size(), first.size()) << "run " << run;
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < first.size(); ++i)
+      differ += again[i].key != first[i].key || again[i].position != first[i].position ||
+                again[i].normal != first[i].normal || again[i].confidence != first[i].confidence ||
+                again[i].radius_m != first[i].radius_m;
+    EXPECT_EQ(differ, 0u) << "run " << run << ": surfels that differ from the first run";
+  }
+}
+
 TEST(SurfelMap, MovingBalloonsLeaveNoTrailInView) {
   capture::synth::SyntheticOptions o;
   o.scene = "balloon";

@@ -41,7 +41,7 @@ struct TrackerConfig {
   double max_rms_m = 0.02;                 ///< loss: RMS point-to-plane residual of the pairs
   double max_jump_m = 0.3, max_jump_deg = 30.0;  ///< loss: pose change from the previous frame
   std::string on_loss = "relocalize";      ///< "relocalize" | "reset"
-  double converged_step = 5e-4;            ///< a level ends when the step's twist norm is below this
+  double converged_step = 1e-5;            ///< a level ends when the step's twist norm is below this
   int threads = 2;
 };
 
