@@ -46,8 +46,8 @@ import json, sys
 try: s = json.loads(sys.stdin.read())
 except ValueError: sys.exit()
 r = s.get("robot") or {}
-state = "no robot state" if not r else ("held" if r.get("holding_control") else "not held") + (", watchdog stop" if r.get("watchdog_tripped") else "")
-print("pick_and_place: %3.0f / %s s, %.1f fps, robot %s" % (s["t_s"], sys.argv[1], s["fps"], state), file=sys.stderr)' "$DURATION"
+state = "no robot state" if not r else ("control held by this operator" if r.get("holding_control") else "control not held") + (", watchdog stop" if r.get("watchdog_tripped") else "")
+print("pick_and_place: %3.0f / %s s, %.1f fps, robot: %s" % (s["t_s"], sys.argv[1], s["fps"], state), file=sys.stderr)' "$DURATION"
 done
 wait $CLI || { echo "pick_and_place: FAIL (operator_client exited $?; server log: $(tail -2 "$OUT/server.log"))" >&2; exit 1; }
 python3 - "$OUT/stats.jsonl" "$MAX_ERROR_MM" <<'PY'
