@@ -165,7 +165,7 @@ endforeach()
 add_test(NAME cli_oneshot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/oneshot_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
-# One config path: --set in every section, the profiles found without --config (ports 23210-23239).
+# One config path: --set in every section, the profiles found without --config (ports 23100, 23210-23239).
 add_test(NAME cli_config COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/config_cli_test.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(cli_config PROPERTIES TIMEOUT 120)
 

@@ -1,6 +1,7 @@
 // remote_server's config: the key table (each key once: member, unit, range, help) and what is
 // checked across keys. load_server_config(), describe() and config_help() all come from the table;
-// a new key is one add() below.
+// a new key is one add() below (source.* keys: capture/source_config.cpp). The fusion: keys are
+// tabled here too, so that the fusion code (an algorithm library) reads no files.
 #include "fovea/server/config.hpp"
 
 #include <arpa/inet.h>
@@ -12,6 +13,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <sstream>
+
+#include <spdlog/spdlog.h>
 
 #include "fovea/common/config_table.hpp"
 #include "fovea/common/daemon.hpp"
@@ -34,6 +37,78 @@ std::string resolve(const std::string& p, const fs::path& base) {
 
 std::string or_text(const std::string& v, const char* empty) { return v.empty() ? std::string(empty) : v; }
 std::string yes_no(const bool& b) { return b ? "true" : "false"; }
+std::string number(double v) {
+  std::ostringstream o;
+  o << v;
+  return o.str();
+}
+
+// ---- fusion: (the live map, when map.path is empty) -------------------------------------------
+
+using FusionTable = ConfigTable<fusion::FusionConfig>;
+#define FOVEA_FUSION(m) [](fusion::FusionConfig & c) -> auto& { return c.m; }
+
+/// An angle between normals: 0 < v < 90.
+KeyRange<double> acute_deg() { return {"(0, 90)", [](const double& v) { return v > 0 && v < 90; }}; }
+
+const FusionTable& fusion_table() {
+  static const FusionTable t = [] {
+    FusionTable t;
+    t.add<std::string>("fusion.track", FOVEA_FUSION(track), "", one_of({"gt", "icp"}),
+                       "camera pose: gt (the source's ground truth) | icp (frame-to-model tracking)");
+    t.add<std::string>("fusion.on_loss", FOVEA_FUSION(on_loss), "", one_of({"relocalize", "reset"}),
+                       "icp tracking lost: relocalize (do not fuse, retry from the last good pose) | reset (a new map)");
+    t.add<std::size_t>("fusion.max_surfels", FOVEA_FUSION(max_surfels), "surfels", in_range<std::size_t>(1, 100'000'000),
+                       "memory cap; the least recently updated surfels are evicted first");
+    t.add<int>("fusion.threads", FOVEA_FUSION(threads), "threads", in_range(1, 64), "per-pixel worker threads");
+    t.add<double>("fusion.min_depth_m", FOVEA_FUSION(min_depth_m), "m", at_least(0.0), "nearer measurements are ignored");
+    // After min_depth_m (rows are read in table order), so the pair is checked whichever is set.
+    t.custom("fusion.max_depth_m", "m", "> min_depth_m", "farther measurements are ignored",
+             [](YamlSection& s, const std::string& leaf, fusion::FusionConfig& c) {
+               s.get(leaf, c.max_depth_m);
+               if (!(c.max_depth_m > c.min_depth_m))
+                 s.fail(leaf, "must be > fusion.min_depth_m (" + number(c.min_depth_m) + ")");
+             },
+             [](const fusion::FusionConfig& c) { return number(c.max_depth_m); });
+    t.add<double>("fusion.association_distance_m", FOVEA_FUSION(association_distance_m), "m", above(0.0),
+                  "association gate along the normal, times (1 + z²)");
+    t.add<double>("fusion.association_normal_deg", FOVEA_FUSION(association_normal_deg), "deg", acute_deg(),
+                  "association gate between normals");
+    t.add<int>("fusion.normal_radius_px", FOVEA_FUSION(normal_radius_px), "px", in_range(1, 8),
+               "normals from the neighbours this many frame pixels away");
+    t.add<double>("fusion.max_radius_m", FOVEA_FUSION(max_radius_m), "m", above(0.0), "surfel radius cap (grazing measurements)");
+    t.add<double>("fusion.confidence_threshold", FOVEA_FUSION(confidence_threshold), "", above(0.0),
+                  "stable surfels (streamed, ray cast, exported) have at least this weight");
+    t.add<double>("fusion.unstable_window_s", FOVEA_FUSION(unstable_window_s), "s", above(0.0),
+                  "unstable surfels not updated for this long are removed");
+    t.add<double>("fusion.merge_distance_factor", FOVEA_FUSION(merge_distance_factor), "", above(0.0),
+                  "merge neighbours closer than this times the smaller radius");
+    t.add<double>("fusion.merge_normal_deg", FOVEA_FUSION(merge_normal_deg), "deg", acute_deg(), "merge gate between normals");
+    t.add<double>("fusion.free_space_margin_m", FOVEA_FUSION(free_space_margin_m), "m", above(0.0),
+                  "seen through by more than this times (1 + z): a free-space violation");
+    t.add<double>("fusion.free_space_penalty", FOVEA_FUSION(free_space_penalty), "", above(0.0),
+                  "confidence a stable surfel loses per violation");
+    t.add<double>("fusion.depth_edge_jump_m", FOVEA_FUSION(depth_edge_jump_m), "m", above(0.0),
+                  "no normal across a depth step larger than this times (1 + z)");
+    t.add<int>("fusion.scale", FOVEA_FUSION(scale), "", in_range(1, 4), "measurement maps at 1/scale of the frame resolution");
+    t.add<int>("fusion.index_supersample", FOVEA_FUSION(index_supersample), "cells", in_range(1, 8),
+               "index-map cells per measurement pixel along each axis");
+    // The gaze ray caster now follows every fused frame (LiveRaycaster); a wrong type is still an error.
+    t.obsolete("fusion.raycaster_rate_hz", [](YamlSection& s, const std::string& leaf, fusion::FusionConfig&) {
+      const YAML::Node given = s.raw(leaf);
+      if (!given || given.IsNull()) return;  // absent (an absent fusion: section reads as null)
+      double ignored = 0;
+      s.get(leaf, ignored);
+      spdlog::warn("{}: key 'fusion.raycaster_rate_hz' is obsolete and ignored (the gaze ray caster follows every fused frame)",
+                   s.where());
+    });
+    return t;
+  }();
+  return t;
+}
+#undef FOVEA_FUSION
+
+// ---- the server's table ------------------------------------------------------------------------
 
 using Table = ConfigTable<ServerConfig>;
 #define FOVEA_MEMBER(m) [](ServerConfig & c) -> auto& { return c.m; }
@@ -126,6 +201,8 @@ const Table& table() {
                   "clamp commands to this fraction of the joint velocity limits, (0, 1]");
     // source: (tabled with the capture sources)
     t.include(capture::source_table(), FOVEA_MEMBER(source));
+    // fusion: (above)
+    t.include(fusion_table(), FOVEA_MEMBER(fusion));
     // logging:
     t.add<std::string>("logging.level", FOVEA_MEMBER(log_level), "", one_of({"trace", "debug", "info", "warn", "error", "off"}),
                        "log level");
@@ -176,7 +253,7 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
   const fs::path base = path.empty() ? fs::current_path() : fs::absolute(path).parent_path();
 
   ServerConfig c;
-  table().load(root, where, c, {"fusion"});
+  table().load(root, where, c);
   // Across keys.
   YamlSection server(root["server"], where, "server.");
   {
@@ -190,8 +267,6 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
                 "set tls.* (certificates) or a pre-shared key, or server.allow_unauthenticated_remote: true to accept "
                 "anyone who reaches the port");
   robot::validate(c.robot, where + ": robot");
-  // The live map, from the same tree (overrides included).
-  c.fusion = fusion::parse_fusion_config(root["fusion"], where);
 
   c.map_path = resolve(c.map_path, base);
   c.auth_key_file = resolve(c.auth_key_file, base);
@@ -228,17 +303,19 @@ std::string security_summary(const ServerConfig& c) {
 }
 
 std::vector<std::string> describe(const ServerConfig& c) {
-  std::vector<std::string> lines = table().describe(c, {"source."});  // source: below, as it applies
+  // source: and fusion: only for the live map (source: as it applies).
+  std::vector<std::string> lines = table().describe(c, {"source.", "fusion."});
   if (c.map_path.empty()) {
     std::istringstream src(capture::describe(c.source));
     for (std::string line; std::getline(src, line);) lines.push_back(line);
-    lines.push_back(config_line("fusion.track", c.fusion.track));
-    lines.push_back(config_line("fusion.max_surfels", c.fusion.max_surfels));
-    lines.push_back(config_line("fusion.threads", c.fusion.threads));
-    lines.push_back(config_line("fusion.max_depth_m", c.fusion.max_depth_m));
-    lines.push_back(config_line("fusion.on_loss", c.fusion.on_loss));
+    for (std::string& line : fusion_table().describe(c.fusion)) lines.push_back(std::move(line));
   }
   return lines;
+}
+
+std::vector<std::string> describe_once(const ServerConfig& c) {
+  return table().describe_only(c, {"map.", "pipeline.codec", "pipeline.sampling", "pipeline.encode_threads",
+                                   "pipeline.gaze_hit_radius_m", "logging."});
 }
 
 std::string config_help() { return table().help(); }

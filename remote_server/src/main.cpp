@@ -47,7 +47,8 @@ Eigen::Vector3d parse_vec3(const std::string& text, const std::string& what) {
 }
 
 /// The config file (defaults without one) with --set, then the options that stand for keys:
-/// --port, --map, --profile (streaming), --source/--path/--scene (source.*), --track (fusion.track).
+/// --port, --map, --profile (streaming), --track (fusion.track), --source/--path/--scene (source.*).
+/// Every mode reads its settings from here (--once too).
 fovea::server::ServerConfig server_config(const fovea::DaemonCommandLine& cli, bool streaming) {
   namespace cap = fovea::server::capture;
   const po::variables_map& vm = cli.vm();
@@ -56,17 +57,13 @@ fovea::server::ServerConfig server_config(const fovea::DaemonCommandLine& cli, b
   // Paths on the command line are relative to the working directory, not to the config file.
   if (vm.count("map")) overrides.push_back("map.path=" + std::filesystem::absolute(vm["map"].as<std::string>()).string());
   if (streaming && vm.count("profile")) overrides.push_back("pipeline.profile=" + vm["profile"].as<std::string>());
+  if (vm.count("track")) overrides.push_back("fusion.track=" + vm["track"].as<std::string>());
   fovea::server::ServerConfig cfg = fovea::server::load_server_config(cli.config_path(), overrides);
   cap::SourceOverrides o;
   if (vm.count("source")) o.type = vm["source"].as<std::string>();
   if (vm.count("path")) o.path = vm["path"].as<std::string>();
   if (vm.count("scene")) o.scene = vm["scene"].as<std::string>();
   cap::apply_overrides(cfg.source, o);
-  if (vm.count("track")) {
-    cfg.fusion.track = vm["track"].as<std::string>();
-    if (cfg.fusion.track != "gt" && cfg.fusion.track != "icp")
-      fovea::throw_input_error("--track", "must be gt or icp, got '" + cfg.fusion.track + "'");
-  }
   return cfg;
 }
 
@@ -177,18 +174,54 @@ int export_source(const fovea::DaemonCommandLine& cli) {
   });
 }
 
+/// --once: the regions of one eye/gaze on a static map, as files. Its settings come from the same
+/// config path as the daemon's (file, --set, --map = map.path); the options --codec and
+/// --gaze-hit-radius, when given, win over pipeline.codec and pipeline.gaze_hit_radius_m.
+int once(const fovea::DaemonCommandLine& cli) {
+  const po::variables_map& vm = cli.vm();
+  fovea::server::ServerConfig cfg = server_config(cli, false);
+  cli.start_logging(cfg.log_level, cfg.log_file, fovea::server::describe_once(cfg));
+  fovea::server::OnceOptions o;
+  if (cfg.map_path.empty()) fovea::throw_input_error("--map", "required with --once (or map.path)");
+  for (const char* required : {"profile", "eye", "gaze", "dump"})
+    if (!vm.count(required)) fovea::throw_input_error(std::string("--") + required, "required with --once");
+  o.map_path = cfg.map_path;
+  o.profile_path = vm["profile"].as<std::string>();
+  o.eye_m = parse_vec3(vm["eye"].as<std::string>(), "--eye");
+  o.gaze = parse_vec3(vm["gaze"].as<std::string>(), "--gaze");
+  if (o.gaze.norm() == 0) fovea::throw_input_error("--gaze", "gaze direction is the zero vector");
+  o.dump_dir = vm["dump"].as<std::string>();
+  o.dump_pcd = vm.count("dump-pcd") > 0;
+  if (vm.count("codec")) o.codec_override = fovea::parse_codec_spec(vm["codec"].as<std::string>(), "--codec");
+  else if (!cfg.codec.empty()) {
+    o.codec_override = fovea::parse_codec_spec(cfg.codec, "pipeline.codec");
+    o.codec_origin = "pipeline.codec";
+  }
+  o.gaze_hit_radius_m = cfg.gaze_hit_radius_m;
+  if (!vm["gaze-hit-radius"].defaulted()) {
+    o.gaze_hit_radius_m = vm["gaze-hit-radius"].as<float>();
+    if (!(o.gaze_hit_radius_m > 0)) fovea::throw_input_error("--gaze-hit-radius", "must be > 0");
+  }
+  o.sampling = cfg.sampling;
+  o.encode_threads = cfg.encode_threads;
+  const auto s = fovea::server::run_once(o);
+  spdlog::info("once: {} -> {} points, {} bytes, d0 = {:.3f} m, written to {}", s.points_in, s.points_out, s.bytes, s.d0_m,
+               o.dump_dir);
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   fovea::DaemonCommandLine cli(
       "remote_server",
       "usage: remote_server [--config FILE] [options]   (streams to operators until SIGINT/SIGTERM)\n"
-      "       remote_server --once --map FILE --profile FILE --eye X,Y,Z --gaze X,Y,Z --dump DIR\n"
+      "       remote_server --once --map FILE --profile FILE --eye X,Y,Z --gaze X,Y,Z --dump DIR [--set key=value]\n"
       "       remote_server --export-map FILE | --export-dataset DIR --frames N | --export-klg FILE --frames N\n"
       "exit status: 0 done, 1 runtime failure, 2 bad input (option, config, file, port taken)\n",
       FOVEA_VERSION_LINE("remote_server"));
   cli.add_info_flag("help-config", "list every config key (--set key=value): unit, range, meaning", [] {
-    std::cout << "remote_server config keys (config/server.yaml, --set key=value); fusion: as documented there\n"
+    std::cout << "remote_server config keys (config/server.yaml, --set key=value)\n"
               << fovea::server::config_help();
   });
   // clang-format off
@@ -201,8 +234,9 @@ int main(int argc, char** argv) {
     ("gaze", po::value<std::string>(), "gaze direction L as DX,DY,DZ (map frame)")
     ("dump", po::value<std::string>(), "output directory for region_<k>.bin and stats.json")
     ("dump-pcd", "also write decoded region_<k>.pcd and all.pcd")
-    ("codec", po::value<std::string>(), "override the profile's codec: NAME[:key=value,...]")
-    ("gaze-hit-radius", po::value<float>()->default_value(0.005f, "0.005"), "disc radius of map points for the gaze ray cast (m)")
+    ("codec", po::value<std::string>(), "--once: override the profile's codec: NAME[:key=value,...] (wins over pipeline.codec)")
+    ("gaze-hit-radius", po::value<float>()->default_value(0.005f, "0.005"),
+     "--once: disc radius of map points for the gaze ray cast (m); not given: pipeline.gaze_hit_radius_m")
     ("source", po::value<std::string>(), "capture source type: synthetic|frames|tum|klg|openni2 (overrides server.yaml)")
     ("path", po::value<std::string>(), "capture source path: dataset directory, .klg file, OpenNI2 URI or .oni")
     ("scene", po::value<std::string>(), "synthetic scene: living_room|office|balloon")
@@ -217,33 +251,5 @@ int main(int argc, char** argv) {
   if (cli.has("export-dataset") || cli.has("export-klg")) return export_source(cli);
   if (cli.has("export-map") || cli.has("export-trajectory")) return export_fused(cli);
   if (!cli.has("once")) return serve(cli);
-  const po::variables_map& vm = cli.vm();
-  return cli.guarded([&] {
-    fovea::server::OnceOptions o;
-    for (const char* required : {"map", "profile", "eye", "gaze", "dump"})
-      if (!vm.count(required)) fovea::throw_input_error(std::string("--") + required, "required with --once");
-    o.map_path = vm["map"].as<std::string>();
-    o.profile_path = vm["profile"].as<std::string>();
-    o.eye_m = parse_vec3(vm["eye"].as<std::string>(), "--eye");
-    o.gaze = parse_vec3(vm["gaze"].as<std::string>(), "--gaze");
-    if (o.gaze.norm() == 0) fovea::throw_input_error("--gaze", "gaze direction is the zero vector");
-    o.dump_dir = vm["dump"].as<std::string>();
-    o.dump_pcd = vm.count("dump-pcd") > 0;
-    if (vm.count("codec")) o.codec_override = fovea::parse_codec_spec(vm["codec"].as<std::string>(), "--codec");
-    o.gaze_hit_radius_m = vm["gaze-hit-radius"].as<float>();
-    if (!(o.gaze_hit_radius_m > 0)) fovea::throw_input_error("--gaze-hit-radius", "must be > 0");
-    // Sampling: exact unless this command line asks (--set pipeline.sampling=lod); the config file's
-    // setting is for streaming. The key table validates the value.
-    {
-      std::vector<std::string> sets;
-      if (vm.count("set"))
-        for (const std::string& s : vm["set"].as<std::vector<std::string>>())
-          if (s.rfind("pipeline.sampling=", 0) == 0) sets.push_back(s);
-      o.sampling = fovea::server::load_server_config("", sets).sampling;
-    }
-    const auto s = fovea::server::run_once(o);
-    spdlog::info("once: {} -> {} points, {} bytes, d0 = {:.3f} m, written to {}", s.points_in, s.points_out, s.bytes,
-                 s.d0_m, o.dump_dir);
-    return 0;
-  });
+  return cli.guarded([&] { return once(cli); });
 }

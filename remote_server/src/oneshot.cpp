@@ -8,6 +8,7 @@
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/error.hpp"
+#include "fovea/common/parallel.hpp"
 #include "fovea/server/frame_pipeline.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
@@ -30,7 +31,7 @@ OnceSummary run_once(const OnceOptions& o) {
   // Validate everything before touching the output directory.
   Profile profile = load_profile(o.profile_path);
   if (o.codec_override) profile.codec = *o.codec_override;
-  const std::shared_ptr<const codec::Codec> codec = codec::make_codec(profile.codec, o.codec_override ? "--codec" : o.profile_path);
+  const std::shared_ptr<const codec::Codec> codec = codec::make_codec(profile.codec, o.codec_override ? o.codec_origin : o.profile_path);
   if (!(o.gaze.norm() > 0) || !o.gaze.allFinite()) throw_input_error("--gaze", "gaze direction must be a non-zero finite vector");
   if (!o.eye_m.allFinite()) throw_input_error("--eye", "eye position must be finite");
   const Cloud map = load_cloud(o.map_path);
@@ -57,7 +58,9 @@ OnceSummary run_once(const OnceOptions& o) {
   } else if (o.sampling != "exact") {
     throw_input_error("pipeline.sampling", "'" + o.sampling + "' is not one of exact, lod");
   }
-  FramePipeline pipeline;
+  std::optional<WorkerPool> encoders;
+  if (o.encode_threads > 0) encoders.emplace(o.encode_threads);
+  FramePipeline pipeline(encoders ? encoders->executor() : ParallelFor{});
   const PipelineFrame& result = pipeline.run(rq);
   const FoveatedFrame& frame = *result.foveated;
   const std::optional<GazeHit>& hit = result.hit;

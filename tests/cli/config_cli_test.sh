@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # One config path (issue 15, defects 2 and 3), on the real binaries:
 #  - `--set` reaches every section of server.yaml, source.* and fusion.* included: each value set is
-#    the one in the start-up log (a few keys per section);
+#    the one in the start-up log (a few keys per section); --help-config lists fusion.* too;
 #  - without --config the profiles are found (next to the config file, installed, or the source
 #    tree's config/profiles above the binary); with none anywhere: exit 2 and one line listing
 #    where it looked.
 #  - the same for operator_client's sections.
-#   config_cli_test.sh BIN_DIR SOURCE_DIR     (ports 23210-23239)
+#   config_cli_test.sh BIN_DIR SOURCE_DIR     (ports 23100, 23210-23239)
 set -u
 BIN=$1 SRC=$2
 source "$(dirname "$0")/lib.sh"
@@ -36,6 +36,7 @@ run_until live "serving" "$BIN/remote_server" --port 23210 --log-level info \
   --set source.type=synthetic --set source.rate_hz=12 --set source.width=320 --set source.height=240 \
   --set source.synthetic.scene=office --set source.synthetic.seed=7 \
   --set fusion.max_surfels=123456 --set fusion.track=icp --set fusion.max_depth_m=3.5 \
+  --set fusion.scale=3 --set fusion.merge_normal_deg=20 --set fusion.index_supersample=2 \
   --set server.max_operators=3 --set server.name=cfgtest --set pipeline.frame_rate_hz=20 \
   --set pipeline.encode_threads=1 --set robot.enabled=false --set robot.state_rate_hz=50
 logged live "source.rate_hz = 12"
@@ -44,6 +45,9 @@ logged live "source.synthetic = scene office, seed 7"
 logged live "fusion.max_surfels: 123456"
 logged live "fusion.track: icp"
 logged live "fusion.max_depth_m: 3.5"
+logged live "fusion.scale: 3"
+logged live "fusion.merge_normal_deg: 20"
+logged live "fusion.index_supersample: 2"
 logged live "server.max_operators: 3"
 logged live "server.name: cfgtest"
 logged live "pipeline.frame_rate_hz: 20"
@@ -56,7 +60,7 @@ cat >"$T/server.yaml" <<YAML
 server: {port: 23220, max_operators: 2}
 pipeline: {profiles_dir: $SRC/config/profiles}
 source: {type: synthetic, rate_hz: 9, synthetic: {scene: balloon}}
-fusion: {max_surfels: 5000, track: gt}
+fusion: {max_surfels: 5000, track: gt, raycaster_rate_hz: 2}
 robot: {enabled: false}
 YAML
 run_until file "serving" "$BIN/remote_server" --config "$T/server.yaml" --log-level info --set fusion.max_surfels=7000 --set source.rate_hz=11
@@ -64,6 +68,9 @@ logged file "source.rate_hz = 11"
 logged file "source.synthetic = scene balloon"
 logged file "fusion.max_surfels: 7000"
 logged file "server.max_operators: 2"
+# The obsolete fusion.raycaster_rate_hz still loads, with a warning, and only where it is given.
+logged file "$T/server.yaml: key 'fusion.raycaster_rate_hz' is obsolete and ignored"
+grep -q "raycaster_rate_hz" "$T/live.log" && bad "live: warns of raycaster_rate_hz, which it was not given" || ok "live: no obsolete-key warning"
 
 # Defect 2: no --config: the source tree's profiles, found from the binary's location.
 logged live "pipeline.profiles_dir: $SRC/config/profiles"
@@ -89,6 +96,20 @@ if [[ $st -eq 2 ]] && grep -q "pipeline.profiles_dir: no profiles directory foun
 else
   bad "no profiles anywhere: exit $st: $(cat "$T/lone.err")"
 fi
+
+# fusion: in the key table too: --help-config lists its keys with unit and range; a bad value is one
+# error naming the key (exit 2), --track included (it stands for fusion.track).
+"$BIN/remote_server" --help-config >"$T/help_config.txt" 2>&1
+for line in "  fusion.threads (threads, 1..64): per-pixel worker threads" "  fusion.scale (1..4): " \
+            "  fusion.track (one of gt, icp): " "  fusion.max_depth_m (m, > min_depth_m): " \
+            "  fusion.association_normal_deg (deg, (0, 90)): "; do
+  grep -qF -- "$line" "$T/help_config.txt" && ok "help-config: '$line'" || bad "help-config lacks '$line'"
+done
+CHECK_TIMEOUT=20 check bad-fusion-threads 2 "--set: key 'fusion.threads' must be in 1..64" \
+  "$BIN/remote_server" --port 23100 --set fusion.threads=0
+CHECK_TIMEOUT=20 check bad-fusion-depth 2 "--set: key 'fusion.max_depth_m' must be > fusion.min_depth_m (4)" \
+  "$BIN/remote_server" --port 23100 --set fusion.min_depth_m=4
+CHECK_TIMEOUT=20 check bad-track 2 "key 'fusion.track' must be one of gt, icp" "$BIN/remote_server" --port 23100 --track magic
 
 # operator_client: a key per section through --set, in its start-up log (no server: it exits 1).
 "$BIN/operator_client" --server 127.0.0.1:23239 --duration 1 --set operator.gaze_seed=9 --set stream.decode_threads=3 \

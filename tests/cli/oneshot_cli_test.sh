@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The one-shot command-line contract on the real binaries: exit 0 and complete output for good
-# input; exit 2 and one error line naming the file/option for bad input, with no stats.json left.
+# input; exit 2 and one error line naming the file/option for bad input, with no stats.json left;
+# the settings from the daemon's config path (--config, --set).
 set -u
 BIN=$1 SRC=$2 DATA=$3
 source "$(dirname "$0")/lib.sh"
@@ -56,5 +57,30 @@ for spec in raw fovea:step_m=0.001,color_bits=8 fovea:step_m=0.005,color_bits=5,
 done
 check bad-codec-setting 2 "--codec: codec 'fovea' setting 'color_bits'" once --map "$MAP" --profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1 --dump "$T/b12" --codec fovea:color_bits=9
 [[ -e $T/b12/stats.json ]] && { echo "FAIL: b12 has a stats.json"; ((fails++)); }
+
+# --once reads the daemon's config path: the file (--config), every --set key it uses, --map = map.path;
+# --codec and --gaze-hit-radius, when given, win over pipeline.codec and pipeline.gaze_hit_radius_m.
+named() {  # name, dump directory, what stats.json must hold
+  if grep -qF -- "$3" "$2/stats.json" 2>/dev/null; then ok "$1: $3"; else bad "$1: stats.json lacks '$3'"; fi
+}
+args=(--profile "$P/F2.yaml" --eye 0,0,0 --gaze 0,0,1)
+check set-codec 0 "" once --map "$MAP" "${args[@]}" --dump "$T/s1" --set pipeline.codec=raw
+named set-codec "$T/s1" '"codec": "raw"'
+check set-map 0 "" once --set "map.path=$MAP" "${args[@]}" --dump "$T/s2" --set pipeline.sampling=lod
+named set-map "$T/s2" "\"map\": \"$MAP\""
+named set-map "$T/s2" '"sampling": "lod"'
+printf 'pipeline: {codec: "raw", sampling: lod, encode_threads: 1}\n' >"$T/once.yaml"
+check config-file 0 "" once --config "$T/once.yaml" --map "$MAP" "${args[@]}" --dump "$T/s3" --codec draco
+named config-file "$T/s3" '"codec": "draco"'
+named config-file "$T/s3" '"sampling": "lod"'
+check set-log-level 0 "" "$BIN/remote_server" --once --map "$MAP" "${args[@]}" --dump "$T/s4" --set logging.level=warn
+grep -q "once:" "$T/out" "$T/err" && bad "set-log-level: logging.level=warn still logs at info: $(cat "$T/err")" || ok "set-log-level: quiet"
+check info-log 0 "" "$BIN/remote_server" --once --map "$MAP" "${args[@]}" --dump "$T/s5" --set pipeline.encode_threads=3
+grep -qF "pipeline.encode_threads: 3" "$T/err" "$T/out" && ok "info-log: the keys --once uses" || bad "info-log: no 'pipeline.encode_threads: 3': $(cat "$T/err")"
+check bad-set-threads 2 "--set: key 'pipeline.encode_threads' must be in 1..64" once --map "$MAP" "${args[@]}" --dump "$T/b13" --set pipeline.encode_threads=0
+check bad-set-radius 2 "--set: key 'pipeline.gaze_hit_radius_m' must be > 0" once --map "$MAP" "${args[@]}" --dump "$T/b14" --set pipeline.gaze_hit_radius_m=0
+check bad-set-codec 2 "pipeline.codec: unknown codec 'zip'" once --map "$MAP" "${args[@]}" --dump "$T/b15" --set pipeline.codec=zip
+check no-map 2 "--map: required with --once" once "${args[@]}" --dump "$T/b16"
+for d in b13 b14 b15 b16; do [[ -e $T/$d/stats.json ]] && { echo "FAIL: $d has a stats.json"; ((fails++)); }; done
 
 summary

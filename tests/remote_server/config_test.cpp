@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -91,6 +92,79 @@ TEST(ServerConfig, ListenAddressLogLevelAndHardeningKeysAreValidated) {
   EXPECT_NE(error_of("", {"server.max_eye_distance_m=0"}).find("max_eye_distance_m"), std::string::npos);
   EXPECT_NE(error_of("", {"server.idle_timeout_s=-1"}).find("idle_timeout_s"), std::string::npos);
   EXPECT_EQ(load_server_config("", {}).max_eye_distance_m, 1000.0);
+}
+
+bool has_line(const std::vector<std::string>& lines, const std::string& line) {
+  return std::find(lines.begin(), lines.end(), line) != lines.end();
+}
+
+// Issue 15: the fusion: keys are rows of the key table: read from the file and --set alike, every one
+// in the start-up log of a live map and in --help-config, with the ranges the fusion code relies on.
+TEST(ServerConfig, FusionKeysAreInTheTable) {
+  const ServerConfig c = load_server_config(
+      "", {"fusion.scale=3", "fusion.index_supersample=2", "fusion.threads=1", "fusion.track=icp", "fusion.max_surfels=1000",
+           "fusion.merge_normal_deg=20", "fusion.on_loss=reset", "fusion.depth_edge_jump_m=0.07"});
+  EXPECT_EQ(c.fusion.scale, 3);
+  EXPECT_EQ(c.fusion.index_supersample, 2);
+  EXPECT_EQ(c.fusion.threads, 1);
+  EXPECT_EQ(c.fusion.track, "icp");
+  EXPECT_EQ(c.fusion.max_surfels, 1000u);
+  EXPECT_EQ(c.fusion.merge_normal_deg, 20);
+  EXPECT_EQ(c.fusion.on_loss, "reset");
+  EXPECT_EQ(load_server_config("", {}).fusion.max_surfels, fusion::FusionConfig{}.max_surfels);
+  const std::vector<std::string> live = describe(c);
+  for (const char* line : {"fusion.scale: 3", "fusion.index_supersample: 2", "fusion.merge_normal_deg: 20",
+                           "fusion.depth_edge_jump_m: 0.07", "fusion.on_loss: reset", "fusion.max_depth_m: 3.5"})
+    EXPECT_TRUE(has_line(live, line)) << line;
+  // A static map: no live map, no fusion: lines.
+  for (const std::string& line : describe(load_server_config("", {"map.path=/m.pcd", "fusion.scale=3"})))
+    EXPECT_NE(line.rfind("fusion.", 0), 0u) << line;
+  const std::string help = config_help();
+  for (const char* line : {"  fusion.threads (threads, 1..64): ", "  fusion.scale (1..4): ", "  fusion.track (one of gt, icp): ",
+                           "  fusion.max_depth_m (m, > min_depth_m): ", "  fusion.association_normal_deg (deg, (0, 90)): ",
+                           "  fusion.max_surfels (surfels, 1..100000000): "})
+    EXPECT_NE(help.find(line), std::string::npos) << line;
+  EXPECT_EQ(help.find("raycaster_rate_hz"), std::string::npos);
+}
+
+TEST(ServerConfig, BadFusionKeysNameTheKey) {
+  struct Case {
+    const char* set;
+    const char* error;
+  };
+  const Case cases[] = {
+      {"fusion.threads=0", "--set: key 'fusion.threads' must be in 1..64"},
+      {"fusion.threads=many", "--set: key 'fusion.threads' has the wrong type"},
+      {"fusion.max_surfels=0", "--set: key 'fusion.max_surfels' must be in 1..100000000"},
+      {"fusion.scale=5", "--set: key 'fusion.scale' must be in 1..4"},
+      {"fusion.index_supersample=9", "--set: key 'fusion.index_supersample' must be in 1..8"},
+      {"fusion.normal_radius_px=0", "--set: key 'fusion.normal_radius_px' must be in 1..8"},
+      {"fusion.track=magic", "--set: key 'fusion.track' must be one of gt, icp"},
+      {"fusion.on_loss=panic", "--set: key 'fusion.on_loss' must be one of relocalize, reset"},
+      {"fusion.association_distance_m=0", "--set: key 'fusion.association_distance_m' must be > 0"},
+      {"fusion.free_space_penalty=-1", "--set: key 'fusion.free_space_penalty' must be > 0"},
+      {"fusion.association_normal_deg=90", "--set: key 'fusion.association_normal_deg' must be in (0, 90)"},
+      {"fusion.merge_normal_deg=0", "--set: key 'fusion.merge_normal_deg' must be in (0, 90)"},
+      {"fusion.min_depth_m=-0.1", "--set: key 'fusion.min_depth_m' must be >= 0"},
+      {"fusion.max_depth_m=0.2", "--set: key 'fusion.max_depth_m' must be > fusion.min_depth_m (0.3)"},
+      {"fusion.min_depth_m=4", "--set: key 'fusion.max_depth_m' must be > fusion.min_depth_m (4)"},
+      {"fusion.bogus=1", "--set: unknown key 'fusion.bogus'"},
+  };
+  for (const Case& c : cases) EXPECT_EQ(error_of("", {c.set}), c.error) << c.set;
+  EXPECT_EQ(error_of("", {"fusion.min_depth_m=4", "fusion.max_depth_m=5"}), "");
+}
+
+// fusion.raycaster_rate_hz meant "ray-caster rebuilds per second"; the caster now follows every
+// frame, so the key is ignored (existing configuration files still load) but must still be a number.
+TEST(ServerConfig, ObsoleteRaycasterRateKeyStillLoads) {
+  const fs::path p = fs::temp_directory_path() / ("server_fusion_" + std::to_string(::getpid()) + ".yaml");
+  std::ofstream(p) << "fusion:\n  raycaster_rate_hz: 2\n  track: icp\n";
+  EXPECT_EQ(load_server_config(p.string(), {}).fusion.track, "icp");
+  for (const std::string& line : describe(load_server_config(p.string(), {})))
+    EXPECT_EQ(line.find("raycaster_rate_hz"), std::string::npos) << line;
+  std::ofstream(p) << "fusion:\n  raycaster_rate_hz: often\n";
+  EXPECT_EQ(error_of(p.string()), p.string() + ": key 'fusion.raycaster_rate_hz' has the wrong type");
+  fs::remove(p);
 }
 
 TEST(ServerConfig, UnknownKeysAndWrongTypesNameTheFileAndKey) {

@@ -1,9 +1,6 @@
 // ElasticFusion-style surfel fusion on the CPU (see surfel_map.hpp for the algorithm).
 #include "fovea/server/fusion/surfel_map.hpp"
 
-#include <spdlog/spdlog.h>
-#include <yaml-cpp/yaml.h>
-
 #include <algorithm>
 #include <atomic>
 #include <bit>
@@ -15,7 +12,6 @@
 
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/error.hpp"
-#include "fovea/common/yaml_config.hpp"
 #include "parallel.hpp"
 
 namespace fovea::server::fusion {
@@ -46,61 +42,6 @@ capture::Intrinsics scaled(const capture::Intrinsics& k, int s) {
 }
 
 }  // namespace
-
-FusionConfig parse_fusion_config(const YAML::Node& node, const std::string& where) {
-  FusionConfig c;
-  YamlSection s(node, where, "fusion.");
-  std::uint64_t max_surfels = c.max_surfels;
-  s.get("max_surfels", max_surfels);
-  if (max_surfels < 1 || max_surfels > 100'000'000) s.fail("max_surfels", "must be in 1..100000000");
-  c.max_surfels = static_cast<std::size_t>(max_surfels);
-  s.get("threads", c.threads);
-  if (c.threads < 1 || c.threads > 64) s.fail("threads", "must be in 1..64");
-  s.get("min_depth_m", c.min_depth_m);
-  s.get("max_depth_m", c.max_depth_m);
-  if (!(c.min_depth_m >= 0 && c.max_depth_m > c.min_depth_m)) s.fail("max_depth_m", "need 0 <= min_depth_m < max_depth_m");
-  auto positive = [&](const char* key, double& v) {
-    s.get(key, v);
-    if (!(v > 0 && std::isfinite(v))) s.fail(key, "must be a finite number > 0");
-  };
-  positive("association_distance_m", c.association_distance_m);
-  positive("association_normal_deg", c.association_normal_deg);
-  positive("max_radius_m", c.max_radius_m);
-  positive("confidence_threshold", c.confidence_threshold);
-  positive("unstable_window_s", c.unstable_window_s);
-  positive("merge_distance_factor", c.merge_distance_factor);
-  positive("merge_normal_deg", c.merge_normal_deg);
-  positive("free_space_margin_m", c.free_space_margin_m);
-  positive("free_space_penalty", c.free_space_penalty);
-  positive("depth_edge_jump_m", c.depth_edge_jump_m);
-  s.get("normal_radius_px", c.normal_radius_px);
-  if (c.normal_radius_px < 1 || c.normal_radius_px > 8) s.fail("normal_radius_px", "must be in 1..8");
-  s.get("scale", c.scale);
-  if (c.scale < 1 || c.scale > 4) s.fail("scale", "must be in 1..4");
-  s.get("index_supersample", c.index_supersample);
-  if (c.index_supersample < 1 || c.index_supersample > 8) s.fail("index_supersample", "must be in 1..8");
-  if (c.association_normal_deg >= 90) s.fail("association_normal_deg", "must be < 90");
-  s.get("track", c.track);
-  if (c.track != "gt" && c.track != "icp") s.fail("track", "must be gt or icp");
-  // Obsolete: the gaze ray caster follows every fused frame (LiveRaycaster). Still accepted so that
-  // existing configuration files load; a wrong type is still an error.
-  if (s.raw("raycaster_rate_hz")) {
-    double ignored = 0;
-    s.get("raycaster_rate_hz", ignored);
-    spdlog::warn("{}: key 'fusion.raycaster_rate_hz' is obsolete and ignored (the gaze ray caster follows every fused frame)",
-                 where);
-  }
-  s.get("on_loss", c.on_loss);
-  if (c.on_loss != "relocalize" && c.on_loss != "reset") s.fail("on_loss", "must be relocalize or reset");
-  if (c.merge_normal_deg >= 90) s.fail("merge_normal_deg", "must be < 90");
-  s.finish();
-  return c;
-}
-
-FusionConfig load_fusion_config(const std::string& path) {
-  const YAML::Node root = load_yaml_file(path);
-  return parse_fusion_config(root["fusion"], path);
-}
 
 SurfelMap::SurfelMap(FusionConfig config) : config_(config) {
   if (config_.threads < 1) throw std::invalid_argument("SurfelMap: threads must be >= 1");

@@ -4,7 +4,6 @@
 
 #include <gtest/gtest.h>
 #include <spdlog/spdlog.h>
-#include <yaml-cpp/yaml.h>
 
 #include <filesystem>
 #include <limits>
@@ -98,14 +97,6 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
   }
   EXPECT_GE(hits * 10, (last->points.size() / step) * 9);
   EXPECT_FALSE(last->raycaster->cast(Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(0, 1, 0)));
-}
-
-// fusion.raycaster_rate_hz meant "ray-caster rebuilds per second"; the caster now follows every
-// frame, so the key is ignored (existing configuration files still load) but must still be a number.
-TEST(FusionMapSource, ObsoleteRaycasterRateKeyStillLoads) {
-  EXPECT_NO_THROW(fus::parse_fusion_config(YAML::Load("raycaster_rate_hz: 2\ntrack: icp"), "server.yaml"));
-  EXPECT_EQ(fus::parse_fusion_config(YAML::Load("raycaster_rate_hz: 2\ntrack: icp"), "server.yaml").track, "icp");
-  EXPECT_THROW(fus::parse_fusion_config(YAML::Load("raycaster_rate_hz: often"), "server.yaml"), InputError);
 }
 
 TEST(FusionMapSource, UnknownTrackModeEndsWithAClearError) {

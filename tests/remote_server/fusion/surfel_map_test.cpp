@@ -3,7 +3,6 @@
 #include "fovea/server/fusion/surfel_map.hpp"
 
 #include <gtest/gtest.h>
-#include <yaml-cpp/yaml.h>
 
 #include <algorithm>
 #include <bit>
@@ -318,26 +317,6 @@ TEST(SurfelMap, BadFramesAreErrorsWithAReason) {
     EXPECT_NE(std::string(e.what()).find("intrinsics"), std::string::npos) << e.what();
   }
   EXPECT_EQ(map.size(), 0u);
-}
-
-TEST(FusionConfig, ParsesAndRejectsBadKeys) {
-  const FusionConfig c = parse_fusion_config(YAML::Load("max_surfels: 1000\nthreads: 1\ntrack: icp"), "server.yaml");
-  EXPECT_EQ(c.max_surfels, 1000u);
-  EXPECT_EQ(c.threads, 1);
-  EXPECT_EQ(c.track, "icp");
-  EXPECT_EQ(parse_fusion_config(YAML::Node(), "x").max_surfels, 2'000'000u);
-  EXPECT_THROW(parse_fusion_config(YAML::Load("bogus: 1"), "server.yaml"), InputError);
-  EXPECT_THROW(parse_fusion_config(YAML::Load("max_surfels: 0"), "server.yaml"), InputError);
-  EXPECT_THROW(parse_fusion_config(YAML::Load("track: magic"), "server.yaml"), InputError);
-  EXPECT_THROW(parse_fusion_config(YAML::Load("scale: 0"), "server.yaml"), InputError);
-  EXPECT_THROW(parse_fusion_config(YAML::Load("index_supersample: 9"), "server.yaml"), InputError);
-  EXPECT_EQ(parse_fusion_config(YAML::Load("scale: 1\nindex_supersample: 2"), "x").index_supersample, 2);
-  try {
-    parse_fusion_config(YAML::Load("threads: many"), "server.yaml");
-    FAIL();
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("fusion.threads"), std::string::npos) << e.what();
-  }
 }
 
 using test::distance_to_scene;

@@ -81,6 +81,7 @@ class ConfigTable {
     std::string unit, range, help;
     std::function<void(YamlSection&, const std::string& leaf, Config&)> read;
     std::function<std::string(const Config&)> show;
+    bool listed = true;  ///< false: an obsolete key, still read (so older files load), never logged or listed
   };
 
   /// One key. `member(config)` returns the field (T&). `show` formats it for the log (default: the
@@ -116,6 +117,13 @@ class ConfigTable {
     return *this;
   }
 
+  /// A key no longer used, still accepted so that older files load: `read` checks it (and warns);
+  /// it is neither in the start-up log nor in the help.
+  ConfigTable& obsolete(std::string key, std::function<void(YamlSection&, const std::string&, Config&)> read) {
+    rows_.push_back({std::move(key), "", "", "", std::move(read), {}, false});
+    return *this;
+  }
+
   /// Rows of another table, for a config held as a member (`member(config)` returns it): a
   /// component's section (e.g. source:) tabled next to the component and listed here as well.
   template <typename Sub, typename Member>
@@ -123,7 +131,8 @@ class ConfigTable {
     for (const auto& r : sub.rows())
       rows_.push_back({r.key, r.unit, r.range, r.help,
                        [read = r.read, member](YamlSection& s, const std::string& leaf, Config& c) { read(s, leaf, member(c)); },
-                       [show = r.show, member](const Config& c) { return show(member(const_cast<Config&>(c))); }});
+                       [show = r.show, member](const Config& c) { return show(member(const_cast<Config&>(c))); },
+                       r.listed});
     return *this;
   }
 
@@ -141,11 +150,15 @@ class ConfigTable {
   /// Keys under a prefix in `except` are left out (described by their owner).
   std::vector<std::string> describe(const Config& c, std::initializer_list<const char*> except = {}) const {
     std::vector<std::string> out;
-    for (const Row& r : rows_) {
-      bool skip = false;
-      for (const char* e : except) skip |= r.key.rfind(e, 0) == 0;
-      if (!skip) out.push_back(r.show(c));
-    }
+    for (const Row& r : rows_)
+      if (r.listed && !under(r.key, except)) out.push_back(r.show(c));
+    return out;
+  }
+  /// The same for the keys under a prefix in `only` (a mode that uses a few sections).
+  std::vector<std::string> describe_only(const Config& c, std::initializer_list<const char*> only) const {
+    std::vector<std::string> out;
+    for (const Row& r : rows_)
+      if (r.listed && under(r.key, only)) out.push_back(r.show(c));
     return out;
   }
 
@@ -153,6 +166,7 @@ class ConfigTable {
   std::string help() const {
     std::string out;
     for (const Row& r : rows_) {
+      if (!r.listed) continue;
       std::string meta = r.unit;
       if (!r.range.empty()) meta += (meta.empty() ? "" : ", ") + r.range;
       out += "  " + r.key + (meta.empty() ? "" : " (" + meta + ")") + ": " + r.help + "\n";
@@ -163,6 +177,11 @@ class ConfigTable {
   const std::vector<Row>& rows() const { return rows_; }
 
  private:
+  static bool under(const std::string& key, std::initializer_list<const char*> prefixes) {
+    for (const char* p : prefixes)
+      if (key.rfind(p, 0) == 0) return true;
+    return false;
+  }
   static bool interval(const std::string& range) {
     return !range.empty() && (range[0] == '(' || range[0] == '[' || std::isdigit(static_cast<unsigned char>(range[0])));
   }

@@ -1,8 +1,8 @@
 #pragma once
 // remote_server configuration (config/server.yaml), parsed in one place (config.cpp): the key
 // table there (key, member, unit, range, help) gives the loader, the `--set` handling and the
-// start-up log. The `source:` and `fusion:` sections are read from the same tree (with the same
-// overrides) into `source` and `fusion`. Units are in the names.
+// start-up log, the `source:` and `fusion:` sections included (into `source` and `fusion`). Units
+// are in the names.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -83,5 +83,8 @@ std::string security_summary(const ServerConfig& c);
 
 /// Every effective setting as "key: value" lines, for the start-up log.
 std::vector<std::string> describe(const ServerConfig& c);
+/// The settings `--once` uses (map.path, pipeline.codec/sampling/encode_threads/gaze_hit_radius_m,
+/// logging.*), the same lines.
+std::vector<std::string> describe_once(const ServerConfig& c);
 
 }  // namespace fovea::server

@@ -1,6 +1,7 @@
 #pragma once
 // One-shot offline mode: static map + profile + eye/gaze → encoded region files and stats.json.
-// The contract other tools rely on (see README "One-shot mode").
+// The contract other tools rely on (see README "One-shot mode"). remote_server --once fills the
+// options from the server's config path (config file, --set, options), as the daemon does.
 #include <Eigen/Core>
 #include <optional>
 #include <string>
@@ -16,11 +17,13 @@ struct OnceOptions {
   Eigen::Vector3d gaze = Eigen::Vector3d::UnitZ();   ///< L, map frame, any length > 0
   std::string dump_dir;                  ///< created if missing
   bool dump_pcd = false;                 ///< also region_<k>.pcd (decoded) and all.pcd
-  std::optional<CodecSpec> codec_override;  ///< --codec, replaces the profile's codec for every region
+  std::optional<CodecSpec> codec_override;  ///< replaces the profile's codec for every region
+  std::string codec_origin = "--codec";      ///< where codec_override came from, for its errors (or pipeline.codec)
   float gaze_hit_radius_m = 0.005f;      ///< disc radius of map points for the gaze ray cast
-  /// "exact" (the reference) or "lod" (--set pipeline.sampling=lod on the command line; the config
-  /// file's pipeline.sampling does not change --once).
+  /// "exact" (the reference) or "lod" (pipeline.sampling).
   std::string sampling = "exact";
+  /// Threads of the encoder pool (pipeline.encode_threads; the caller works too); 0: the shared pool.
+  unsigned encode_threads = 0;
 };
 
 struct OnceSummary {

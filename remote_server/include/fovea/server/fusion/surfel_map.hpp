@@ -69,10 +69,6 @@
 #include "fovea/server/capture/frame.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
 
-namespace YAML {
-class Node;
-}
-
 namespace fovea::server::fusion {
 
 /// One surfel: every field of §3.2.2.
@@ -87,7 +83,8 @@ struct Surfel {
   std::uint64_t key = 0;                               ///< unique for the map's lifetime, never reused (≥ 1)
 };
 
-/// The `fusion:` section of config/server.yaml. Units in the names.
+/// The `fusion:` section of config/server.yaml (read, with its ranges, by the server's key table in
+/// config.cpp: `--set fusion.*`, `--help-config`). Units in the names.
 struct FusionConfig {
   std::size_t max_surfels = 2'000'000;   ///< memory cap (eviction policy above)
   int threads = 2;                       ///< per-pixel worker threads (≥ 1)
@@ -110,12 +107,6 @@ struct FusionConfig {
   std::string track = "gt";              ///< camera pose: "gt" (the source's ground truth) | "icp"
   std::string on_loss = "relocalize";    ///< icp lost: "relocalize" (skip, retry from the last good pose) | "reset"
 };
-
-/// Parses the `fusion:` mapping (every key optional); throws InputError "<where>: key 'fusion.<key>'
-/// ..." for unknown keys, wrong types and out-of-range values.
-FusionConfig parse_fusion_config(const YAML::Node& node, const std::string& where);
-/// Reads the `fusion:` section of a server.yaml (defaults when absent).
-FusionConfig load_fusion_config(const std::string& path);
 
 /// What one fuse() did (counts and per-stage wall times, milliseconds).
 struct FuseStats {
