@@ -98,13 +98,14 @@ std::vector<std::string> DaemonCommandLine::overrides() const {
 }
 
 void DaemonCommandLine::start_logging(std::string& config_level, const std::string& config_file,
-                                      const std::vector<std::string>& describe) const {
+                                      const std::vector<std::string>& describe, bool one_shot) const {
   const bool from_command_line = !vm_["log-level"].defaulted();
   if (from_command_line) config_level = vm_["log-level"].as<std::string>();
   setup_logging(config_level, config_file, from_command_line ? "--log-level" : "logging.level");
   const std::string config = config_path();
-  spdlog::info("{} starting{}", program_, config.empty() ? " (no config file)" : " with " + config);
-  for (const auto& line : describe) spdlog::info("  {}", line);
+  const auto level = one_shot ? spdlog::level::debug : spdlog::level::info;
+  spdlog::log(level, "{} starting{}", program_, config.empty() ? " (no config file)" : " with " + config);
+  for (const auto& line : describe) spdlog::log(level, "  {}", line);
 }
 
 }  // namespace fovea

@@ -180,7 +180,7 @@ int export_source(const fovea::DaemonCommandLine& cli) {
 int once(const fovea::DaemonCommandLine& cli) {
   const po::variables_map& vm = cli.vm();
   fovea::server::ServerConfig cfg = server_config(cli, false);
-  cli.start_logging(cfg.log_level, cfg.log_file, fovea::server::describe_once(cfg));
+  cli.start_logging(cfg.log_level, cfg.log_file, fovea::server::describe_once(cfg), /*one_shot=*/true);
   fovea::server::OnceOptions o;
   if (cfg.map_path.empty()) fovea::throw_input_error("--map", "required with --once (or map.path)");
   for (const char* required : {"profile", "eye", "gaze", "dump"})

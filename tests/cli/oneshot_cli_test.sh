@@ -75,8 +75,10 @@ named config-file "$T/s3" '"codec": "draco"'
 named config-file "$T/s3" '"sampling": "lod"'
 check set-log-level 0 "" "$BIN/remote_server" --once --map "$MAP" "${args[@]}" --dump "$T/s4" --set logging.level=warn
 grep -q "once:" "$T/out" "$T/err" && bad "set-log-level: logging.level=warn still logs at info: $(cat "$T/err")" || ok "set-log-level: quiet"
-check info-log 0 "" "$BIN/remote_server" --once --map "$MAP" "${args[@]}" --dump "$T/s5" --set pipeline.encode_threads=3
-grep -qF "pipeline.encode_threads: 3" "$T/err" "$T/out" && ok "info-log: the keys --once uses" || bad "info-log: no 'pipeline.encode_threads: 3': $(cat "$T/err")"
+check debug-log 0 "" "$BIN/remote_server" --once --map "$MAP" "${args[@]}" --dump "$T/s5" --set pipeline.encode_threads=3 --log-level debug
+grep -qF "pipeline.encode_threads: 3" "$T/err" "$T/out" && ok "debug-log: the keys --once uses" || bad "debug-log: no 'pipeline.encode_threads: 3': $(cat "$T/err")"
+check info-log 0 "" "$BIN/remote_server" --once --map "$MAP" "${args[@]}" --dump "$T/s6"
+[[ $(grep -c . "$T/err") -eq 1 ]] && grep -q "once:" "$T/err" && ok "info-log: the result line only" || bad "info-log: $(cat "$T/err")"
 check bad-set-threads 2 "--set: key 'pipeline.encode_threads' must be in 1..64" once --map "$MAP" "${args[@]}" --dump "$T/b13" --set pipeline.encode_threads=0
 check bad-set-radius 2 "--set: key 'pipeline.gaze_hit_radius_m' must be > 0" once --map "$MAP" "${args[@]}" --dump "$T/b14" --set pipeline.gaze_hit_radius_m=0
 check bad-set-codec 2 "pipeline.codec: unknown codec 'zip'" once --map "$MAP" "${args[@]}" --dump "$T/b15" --set pipeline.codec=zip

@@ -48,9 +48,10 @@ class DaemonCommandLine {
   std::vector<std::string> overrides() const;
 
   /// The config's logging, --log-level given on the command line winning over `config_level`;
-  /// then "<program> starting with <config>" and `describe` (every effective setting) in the log.
+  /// then "<program> starting with <config>" and `describe` (every effective setting) in the log,
+  /// at info level (`one_shot`: at debug, for a mode whose output is its result and one error line).
   void start_logging(std::string& config_level, const std::string& config_file,
-                     const std::vector<std::string>& describe) const;
+                     const std::vector<std::string>& describe, bool one_shot = false) const;
 
   /// run_guarded under this program's name.
   int guarded(const std::function<int()>& body) const { return run_guarded(program_, body); }
