@@ -39,6 +39,12 @@ find_package(Threads REQUIRED)
 # Where the real test data lives: ../shared/data next to the project root (overridable).
 set(FOVEA_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Real RGB-D frames and point clouds")
 
+# The install directories (GNUInstallDirs) before the targets: the operator's web view is found in
+# FOVEA_WEB_INSTALL_REL (relative to the prefix) when installed.
+set(CMAKE_INSTALL_DOCDIR share/doc/fovea CACHE PATH "Documentation root")
+include(GNUInstallDirs)
+set(FOVEA_WEB_INSTALL_REL ${CMAKE_INSTALL_DATADIR}/fovea/web)
+
 add_subdirectory(common)
 add_subdirectory(remote_server)
 add_subdirectory(operator_client)
@@ -50,9 +56,8 @@ if(FOVEA_BUILD_TESTS)
 endif()
 
 # cmake --install [--prefix P]: the three tools, configs, systemd units (paths from the install
-# dirs), sysusers.d and tmpfiles.d; the prefix given at install time decides (cmake/FoveaInstall.cmake).
-set(CMAKE_INSTALL_DOCDIR share/doc/fovea CACHE PATH "Documentation root")
-include(GNUInstallDirs)
+# dirs), sysusers.d and tmpfiles.d (the prefix given at install time decides: cmake/FoveaInstall.cmake),
+# the docs and the web view (<prefix>/share/fovea/web).
 install(TARGETS remote_server operator_client fovea_handoff_reader RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 set(FOVEA_CONFIG_INSTALL_DIR "" CACHE STRING
     "Config directory for cmake --install (absolute, or relative to the prefix); empty = /etc/fovea for the prefixes /usr and /usr/local, <prefix>/etc/fovea otherwise")
@@ -64,4 +69,6 @@ set(FOVEA_DOCDIR_REL \"${CMAKE_INSTALL_DOCDIR}\")")
 install(SCRIPT cmake/FoveaInstall.cmake)
 install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
 install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR}/docs)
+# The web view as the build assembled it (<build>/web: the page and npm's three.js, its licence).
+install(DIRECTORY ${CMAKE_BINARY_DIR}/web/ DESTINATION ${FOVEA_WEB_INSTALL_REL})
 include(FoveaPackage)

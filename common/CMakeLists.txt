@@ -28,6 +28,7 @@ add_library(fovea_common STATIC
   src/bytes.cpp
   src/parallel.cpp
   src/file_checks.cpp
+  src/install_paths.cpp
   src/net/tls_config.cpp
   src/protocol/messages.cpp
   src/protocol/auth.cpp

@@ -56,7 +56,7 @@ foxglove:                          # Foxglove WebSocket bridge + live web view (
   port: 0                          # 0 = off | PORT: ws://ADDRESS:PORT, subprotocol foxglove.websocket.v1; --foxglove PORT
   address: 127.0.0.1               # no authentication: loopback unless you mean it
   web_port: 0                      # 0 = off | PORT: http://ADDRESS:PORT/ (needs port); --web PORT
-  web_root: ""                     # the page's files; "" = <bin>/../web (the build tree's web/)
+  web_root: ""                     # the page's files; "" = installed <bin>/../share/fovea/web, else the build/source tree
   max_clients: 16                  # connections beyond this are refused
   write_timeout_s: 30              # a client that reads nothing for this long is dropped
 tls:                               # TLS 1.3, mutual authentication, on every socket (docs/SECURITY.md)

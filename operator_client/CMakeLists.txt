@@ -36,12 +36,17 @@ add_library(fovea_client_bridge STATIC
   src/bridge/foxglove_bridge.cpp
 )
 fovea_target_options(fovea_client_bridge)
+# find_web_root(): the web view installed with the binary (<bin>/../share/fovea/web), and where
+# this build installs it.
+set_source_files_properties(src/bridge/foxglove_bridge.cpp PROPERTIES COMPILE_DEFINITIONS
+  "FOVEA_WEB_INSTALL_DIR=\"${CMAKE_INSTALL_PREFIX}/${FOVEA_WEB_INSTALL_REL}\";FOVEA_WEB_INSTALL_REL=\"${FOVEA_WEB_INSTALL_REL}\"")
 target_link_libraries(fovea_client_bridge
   PUBLIC fovea_client_core
   PRIVATE nlohmann_json::nlohmann_json Threads::Threads spdlog::spdlog Boost::boost)
 
 # The web view's files (page + three.js from operator_client/web/node_modules, installed by
-# scripts/setup.sh with npm ci) copied next to the binaries: <build>/web, found as <bin>/../web.
+# scripts/setup.sh with npm ci) copied next to the binaries: <build>/web, found as <bin>/../web,
+# and installed from there to <prefix>/share/fovea/web (CMakeLists.txt at the top).
 add_custom_target(fovea_web_view ALL
   COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_CURRENT_SOURCE_DIR}/web -DDST=${CMAKE_BINARY_DIR}/web
           -P ${CMAKE_CURRENT_SOURCE_DIR}/web/copy_web_view.cmake

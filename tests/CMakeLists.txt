@@ -154,8 +154,9 @@ target_link_libraries(bridge_tests PRIVATE fovea_client_bridge nlohmann_json::nl
                       Threads::Threads)
 
 # The bridge and the web view seen by clients we did not write (Node's FoxgloveClient, headless
-# chromium), on the real daemons (ports 24200-24299); the web view's screenshots go to the build tree.
-foreach(mode client browser stalled)
+# chromium), on the real daemons (ports 24200-24299, the live fused room 24330-24351); the web view's
+# screenshots go to the build tree.
+foreach(mode client browser stalled live)
   add_test(NAME foxglove_${mode} COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/web/web_e2e_test.sh ${mode}
            ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR} ${CMAKE_BINARY_DIR}/web_view)
   set_tests_properties(foxglove_${mode} PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77 RESOURCE_LOCK loopback_streaming)

@@ -122,7 +122,7 @@ const Table& table() {
     t.add<unsigned>("foxglove.web_port", FOVEA_MEMBER(foxglove.web_port), "", in_range(0u, 65535u),
                     "HTTP port of the live web view; 0 = off (needs foxglove.port)", port_or_off);
     t.add<std::string>("foxglove.web_root", FOVEA_MEMBER(foxglove.web_root), "path", str, "the page's files",
-                       or_text("(<bin>/../web)"));
+                       or_text("(installed: <bin>/../share/fovea/web; else the build or source tree above the binary)"));
     t.add<unsigned>("foxglove.max_clients", FOVEA_MEMBER(foxglove.max_clients), "", in_range(1u, 1024u), "connections");
     t.add<double>("foxglove.write_timeout_s", FOVEA_MEMBER(foxglove.write_timeout_s), "s", at_least(1.0),
                   "a client that reads nothing this long is dropped");

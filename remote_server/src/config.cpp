@@ -15,6 +15,7 @@
 
 #include "fovea/common/config_table.hpp"
 #include "fovea/common/daemon.hpp"
+#include "fovea/common/install_paths.hpp"
 #include "fovea/common/yaml_config.hpp"
 
 #ifndef FOVEA_INSTALL_PREFIX
@@ -137,12 +138,6 @@ const Table& table() {
 }
 #undef FOVEA_MEMBER
 
-fs::path exe_dir() {
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? fs::path() : exe.parent_path();
-}
-
 }  // namespace
 
 std::string find_profiles_dir(const std::string& config_path) {
@@ -151,21 +146,18 @@ std::string find_profiles_dir(const std::string& config_path) {
   const std::string prefix = FOVEA_INSTALL_PREFIX;
   tried.push_back((prefix == "/usr" || prefix == "/usr/local" ? fs::path("/etc/fovea") : fs::path(prefix) / "etc/fovea") /
                   "profiles");
-  const fs::path bin = exe_dir();
+  const fs::path bin = executable_dir();
   if (!bin.empty()) {
     // Installed under another prefix (cmake --install --prefix P): P/bin/remote_server, P/etc/fovea.
-    tried.push_back((bin.parent_path() / "etc/fovea/profiles").lexically_normal());
+    tried.push_back(bin.parent_path() / "etc/fovea/profiles");
     // The source tree above the build's bin/ (<source>/build/bin/remote_server → <source>/config/profiles).
-    tried.push_back((bin.parent_path().parent_path() / "config/profiles").lexically_normal());
+    tried.push_back(bin.parent_path().parent_path() / "config/profiles");
   }
-  std::string list;
-  for (const auto& p : tried) {
+  const auto is_directory = [](const fs::path& p) {
     std::error_code ec;
-    if (fs::is_directory(p, ec)) return p.lexically_normal().string();
-    list += (list.empty() ? "" : ", ") + p.string();
-  }
-  throw_input_error("pipeline.profiles_dir", "no profiles directory found; looked in " + list +
-                                                 " (set pipeline.profiles_dir)");
+    return fs::is_directory(p, ec);
+  };
+  return first_place_holding(tried, is_directory, "pipeline.profiles_dir", "profiles directory", "set pipeline.profiles_dir");
 }
 
 ServerConfig load_server_config(const std::string& path, const std::vector<std::string>& overrides) {

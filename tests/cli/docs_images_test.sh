@@ -20,9 +20,10 @@ PROFILES=$(sed -n 's/^PROFILES="\(.*\)"$/\1/p' "$SRC/scripts/snapshots.sh")
 made=(profiles.png profiles_regions.png viewer_points.png viewer_regions.png evaluation_summary.png)
 for p in $PROFILES; do made+=("$p.png" "${p}_regions.png"); done
 grep -q "evaluation_summary.png" "$SRC/scripts/evaluate.py" || bad "evaluate.py does not write evaluation_summary.png"
-# The web view's screenshots come from its browser test (tests/web/browser_test.mjs, run by ctest).
-for n in web_view.png web_view_regions.png; do
-  grep -q "\"$n\"" "$SRC/tests/web/browser_test.mjs" && made+=("$n") || bad "tests/web/browser_test.mjs does not write $n"
+# The web view's screenshots come from its browser tests (tests/web/*_test.mjs, run by ctest).
+for c in "web_view.png browser_test.mjs" "web_view_regions.png browser_test.mjs" "web_view_live_room.png live_room_test.mjs"; do
+  read -r n script <<<"$c"
+  grep -q "\"$n\"" "$SRC/tests/web/$script" && made+=("$n") || bad "tests/web/$script does not write $n"
 done
 for n in viewer_points.png viewer_regions.png; do
   grep -q "cp .*\$OUT/$n\"" "$SRC/scripts/snapshots.sh" || bad "snapshots.sh --viewer does not write $n"

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # cmake --install into a temporary DESTDIR, for the prefix /usr/local and for a custom prefix: every
 # tool, the configs where they belong (/etc/fovea, or <prefix>/etc/fovea), units whose ExecStart and
-# config paths follow the prefix, sysusers.d and tmpfiles.d, nothing anywhere else. Then, with
+# config paths follow the prefix, sysusers.d and tmpfiles.d, the web view in <prefix>/share/fovea/web
+# (served from there by the installed operator_client, one error naming it when it is missing;
+# ports 24400-24403), nothing anywhere else. Then, with
 # systemd's tools when present (else a SKIP line for that part): `systemd-analyze verify` on the
 # installed units, their `systemd-analyze security` exposure no worse than 4.4 (the shipped units'
 # before), and systemd-sysusers / systemd-tmpfiles applied to the tree create the fovea user and
@@ -12,7 +14,7 @@ BUILD=$1
 source "$(dirname "$0")/lib.sh"
 MAX_EXPOSURE=4.4
 
-check_tree() {  # DESTDIR PREFIX CONFDIR
+check_tree() {  # DESTDIR PREFIX CONFDIR PORT
   local D=$1 prefix=$2 conf=$3 name=$2
   for f in remote_server operator_client fovea_handoff_reader; do
     [[ -x $D$prefix/bin/$f ]] && ok "$name: bin/$f" || bad "$name: bin/$f not installed"
@@ -37,6 +39,7 @@ check_tree() {  # DESTDIR PREFIX CONFDIR
   done
   grep -q "^u fovea " "$D$prefix/lib/sysusers.d/fovea.conf" && ok "$name: sysusers.d/fovea.conf" || bad "$name: no sysusers.d/fovea.conf"
   grep -q "^d /var/lib/fovea " "$D$prefix/lib/tmpfiles.d/fovea.conf" && ok "$name: tmpfiles.d/fovea.conf" || bad "$name: no tmpfiles.d/fovea.conf"
+  web_view_served "$name" "$D$prefix/bin" "$D$prefix/share/fovea/web" "$4" "$BUILD"
   local stray
   stray=$(cd "$D" && find . \( -type f -o -type l \) | sed 's|^\.||' | grep -v "^$prefix/" | grep -v "^$conf/")
   [[ -z $stray ]] && ok "$name: nothing outside $prefix and $conf" || bad "$name: installed outside the prefix: $stray"
@@ -85,11 +88,11 @@ systemd_checks() {  # DESTDIR PREFIX NAME
   fi
 }
 
-for c in "/usr/local /etc/fovea" "/opt/fovea-test /opt/fovea-test/etc/fovea"; do
-  read -r prefix conf <<<"$c"
+for c in "/usr/local /etc/fovea 24400" "/opt/fovea-test /opt/fovea-test/etc/fovea 24402"; do
+  read -r prefix conf port <<<"$c"
   D=$T/root$(echo "$prefix" | tr / _)
   if DESTDIR=$D cmake --install "$BUILD" --prefix "$prefix" >"$T/install.log" 2>&1; then
-    check_tree "$D" "$prefix" "$conf"
+    check_tree "$D" "$prefix" "$conf" "$port"
   else
     bad "cmake --install --prefix $prefix: $(tail -5 "$T/install.log")"
   fi

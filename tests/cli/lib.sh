@@ -29,3 +29,40 @@ check() {
   if [[ $want -eq 2 ]] && [[ $(grep -c . "$T/err") -ne 1 ]]; then bad "$name: want one error line, got: $(cat "$T/err")"; return; fi
   ok "$name"
 }
+
+# web_view_served NAME BIN_DIR WEB_DIR PORT BUILD_DIR: the web view's files are in WEB_DIR, and
+# BIN_DIR/operator_client with --foxglove PORT --web PORT+1 and its default foxglove.web_root (no
+# server needed: it serves while it reconnects) finds them there and serves each byte for byte;
+# without WEB_DIR it exits 2 with one line naming WEB_DIR among the places it looked. Skipped when
+# the build has no three.js (BUILD_DIR/web: npm ci not run), unless FOVEA_REQUIRE_DATA=1.
+web_view_served() {
+  local name=$1 bin=$2 web=$3 port=$4 f files=(index.html app.js three.module.js three.core.js three.LICENSE)
+  if [[ ! -f $5/web/three.module.js && ${FOVEA_REQUIRE_DATA:-0} != 1 ]]; then
+    echo "SKIP $name: the build has no three.js ($5/web: npm ci in operator_client/web): the web view is not checked"; return
+  fi
+  for f in "${files[@]}"; do [[ -f $web/$f ]] && ok "$name: $web/$f" || bad "$name: $web/$f not installed"; done
+  "$bin/operator_client" --server 127.0.0.1:1 --foxglove "$port" --web $((port + 1)) --duration 30 --log-level info \
+    >"$T/web.log" 2>&1 &
+  local cpid=$!
+  pids+=($cpid)
+  for _ in $(seq 100); do (exec 3<>/dev/tcp/127.0.0.1/$((port + 1))) 2>/dev/null && break; sleep 0.1; done
+  grep -qF "foxglove: web view from $web" "$T/web.log" && ok "$name: the client finds the web view in $web" \
+    || bad "$name: the client does not serve $web: $(grep -i "web" "$T/web.log" | head -3)"
+  for f in index.html app.js three.module.js three.core.js; do
+    if curl -sf "http://127.0.0.1:$((port + 1))/$f" -o "$T/got" && cmp -s "$T/got" "$web/$f"; then
+      ok "$name: GET /$f is the installed file"
+    else
+      bad "$name: GET /$f is not $web/$f"
+    fi
+  done
+  kill -INT $cpid 2>/dev/null; wait $cpid 2>/dev/null
+  local configured
+  configured=$(sed -n 's/^CMAKE_INSTALL_PREFIX:PATH=//p' "$5/CMakeCache.txt")/share/fovea/web
+  if [[ -d $configured ]]; then
+    echo "SKIP $name: $configured exists on this machine: the client without $web is not checked"; return
+  fi
+  mv "$web" "$web.away"
+  check "$name: --web without the page: one error naming $web" 2 "foxglove.web_root: no web view found; looked in $web" \
+    "$bin/operator_client" --server 127.0.0.1:1 --foxglove "$port" --web $((port + 1)) --duration 5 --log-level warn
+  mv "$web.away" "$web"
+}

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The Debian package: cpack -G DEB from the build tree, then what dpkg-deb says of it — the three
 # tools, the units, sysusers.d and tmpfiles.d under /usr, the configs under /etc/fovea and marked as
-# conffiles, a postinst that creates the user, shared-library dependencies — and the units it ships
-# verified by systemd-analyze inside the unpacked tree (when systemd-analyze exists).
+# conffiles, a postinst that creates the user, shared-library dependencies, the web view in
+# /usr/share/fovea/web — and the units it ships verified by systemd-analyze inside the unpacked tree
+# (when systemd-analyze exists), the web view served by the unpacked operator_client (ports 24404-24405).
 #   package_test.sh BUILD_DIR
 set -u
 BUILD=$1
@@ -10,11 +11,11 @@ source "$(dirname "$0")/lib.sh"
 for tool in cpack dpkg-deb dpkg-shlibdeps; do
   command -v $tool >/dev/null || { echo "SKIP: $tool not installed (Debian: cmake, dpkg-dev)"; exit 0; }
 done
-if ! cpack -G DEB -B "$T/out" --config "$BUILD/CPackConfig.cmake" >"$T/cpack.log" 2>&1; then
+if ! cpack -G DEB -B "$T/deb" --config "$BUILD/CPackConfig.cmake" >"$T/cpack.log" 2>&1; then
   echo "FAIL cpack: $(tail -5 "$T/cpack.log")"; exit 1
 fi
-DEB=$(ls "$T"/out/fovea_*.deb 2>/dev/null | head -1)
-[[ -f $DEB ]] || { echo "FAIL: no fovea_*.deb in $T/out: $(ls "$T/out")"; exit 1; }
+DEB=$(ls "$T"/deb/fovea_*.deb 2>/dev/null | head -1)
+[[ -f $DEB ]] || { echo "FAIL: no fovea_*.deb in $T/deb: $(ls "$T/deb")"; exit 1; }
 ok "cpack: $(basename "$DEB"), $(du -h "$DEB" | cut -f1)"
 dpkg-deb --info "$DEB" >"$T/info"
 dpkg-deb --contents "$DEB" | awk '{ print $NF }' >"$T/contents"
@@ -23,7 +24,8 @@ grep -q "^ Depends: .*libc6" "$T/info" && ok "control: shared-library Depends" |
 for f in ./usr/bin/remote_server ./usr/bin/operator_client ./usr/bin/fovea_handoff_reader \
          ./usr/lib/systemd/system/fovea-remote.service ./usr/lib/systemd/system/fovea-operator.service \
          ./usr/lib/sysusers.d/fovea.conf ./usr/lib/tmpfiles.d/fovea.conf \
-         ./etc/fovea/server.yaml ./etc/fovea/client.yaml ./etc/fovea/profiles/F2.yaml ./usr/share/doc/fovea/README.md; do
+         ./etc/fovea/server.yaml ./etc/fovea/client.yaml ./etc/fovea/profiles/F2.yaml ./usr/share/doc/fovea/README.md \
+         ./usr/share/fovea/web/index.html ./usr/share/fovea/web/app.js; do
   grep -qx -- "$f" "$T/contents" && ok "contents: $f" || bad "contents: $f missing"
 done
 mkdir "$T/ctrl" && dpkg-deb --control "$DEB" "$T/ctrl"
@@ -49,4 +51,5 @@ else
 fi
 "$T/root/usr/bin/operator_client" --version | grep -q "^operator_client [0-9]" && ok "packaged operator_client --version runs" \
   || bad "packaged operator_client --version"
+web_view_served "packaged" "$T/root/usr/bin" "$T/root/usr/share/fovea/web" 24404 "$BUILD"
 summary

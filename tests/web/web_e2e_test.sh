@@ -6,6 +6,8 @@
 #            counts equal the client's own dumps of the same frames, a joint state, a statistics line
 #   browser  Debian's chromium (headless, puppeteer-core) on --web: frames, pixels, plots, screenshots
 #   stalled  a Foxglove client that stops reading for 10 s: the operator's fps and m2p unchanged
+#   live     the live fused room (remote_server --source synthetic --scene living_room): clouds from
+#            the first fused frames on, growing with the map, and chromium's screenshot not blank
 #   web_e2e_test.sh MODE BIN_DIR SOURCE_DIR DATA_DIR OUT_DIR        (exit 77 = skipped)
 # Missing tools (tests/web/node_modules, chromium) fail under FOVEA_REQUIRE_DATA=1: setup.sh installs them.
 set -uo pipefail
@@ -15,10 +17,10 @@ skip() {
   [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]] && { echo "FAIL: $* (required: run scripts/setup.sh)"; exit 1; }
   echo "SKIP: $*"; exit 77
 }
-[[ -f $MAP ]] || skip "test data missing: $MAP"
+[[ $MODE == live || -f $MAP ]] || skip "test data missing: $MAP"
 command -v node > /dev/null || skip "node is missing (Debian's nodejs)"
 [[ -d $SRC/tests/web/node_modules/@foxglove/ws-protocol ]] || skip "tests/web/node_modules missing (npm ci in tests/web)"
-if [[ $MODE == browser ]]; then
+if [[ $MODE == browser || $MODE == live ]]; then
   [[ -x ${CHROMIUM:-/usr/bin/chromium} ]] || skip "chromium is missing (Debian's chromium)"
   [[ -f $BIN/../web/three.module.js ]] || skip "the web view is not built ($BIN/../web: npm ci in operator_client/web)"
 fi
@@ -26,6 +28,7 @@ case $MODE in
   client) PORT=24200 ;;  # +1..+6 region streams, +20 foxglove, +21 web
   browser) PORT=24230 ;;
   stalled) PORT=24260 ;;
+  live) PORT=24330 ;;
   *) echo "unknown mode $MODE"; exit 2 ;;
 esac
 FOX=$((PORT + 20)) WEB=$((PORT + 21))  # the server uses PORT+1.. for its region streams
@@ -35,7 +38,9 @@ cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null; done; wait 2>/dev/n
 trap cleanup EXIT
 fail() { echo "FAIL: $*"; exit 1; }
 
-"$BIN/remote_server" --config "$SRC/config/server.yaml" --map "$MAP" --port $PORT --log-level warn \
+map_args=(--map "$MAP")
+[[ $MODE == live ]] && map_args=(--source synthetic --scene living_room)  # fused as it streams
+"$BIN/remote_server" --config "$SRC/config/server.yaml" "${map_args[@]}" --port $PORT --log-level warn \
   --set server.listen_address=127.0.0.1 > "$WORK/server.log" 2>&1 &
 pids+=($!)
 for _ in $(seq 100); do (exec 3<>/dev/tcp/127.0.0.1/$PORT) 2>/dev/null && break; sleep 0.1; done
@@ -45,6 +50,10 @@ args=(--config "$SRC/config/client.yaml" --server 127.0.0.1:$PORT --profile F2 -
 case $MODE in
   client) args+=(--duration 14 --dump-pcd "$WORK/dump" --dump-format ply --set output.dump_every=1) ;;
   browser) args+=(--duration 120 --web $WEB) ;;  # stopped by SIGINT once the browser is done
+  # The synthetic world is y up (docs/CAPTURE.md), the room in front of the origin along -z: the web
+  # view's first camera (viewer.*) at eye height looking into it, as for any y-up map (docs/VIEWER.md).
+  live) args+=(--duration 120 --web $WEB --set "viewer.eye_m=[0,1.5,1.2]" --set "viewer.target_m=[0,0.6,-1.8]"
+              --set "viewer.up=[0,1,0]") ;;
   stalled) args+=(--duration 120) ;;
 esac
 mkdir -p "$WORK/dump"
@@ -56,6 +65,7 @@ cd "$SRC/tests/web"
 case $MODE in
   client) node foxglove_client_test.mjs ws://127.0.0.1:$FOX "$WORK/received.json" || { tail -20 "$WORK/client.log"; fail "foxglove client"; } ;;
   browser) node browser_test.mjs http://127.0.0.1:$WEB/ "$OUT" || { tail -20 "$WORK/client.log"; fail "browser"; } ;;
+  live) node live_room_test.mjs ws://127.0.0.1:$FOX http://127.0.0.1:$WEB/ "$OUT" || { tail -20 "$WORK/client.log"; fail "live room"; } ;;
   stalled) node stalled_client_test.mjs ws://127.0.0.1:$FOX "$WORK/stats.jsonl" || { tail -20 "$WORK/client.log"; fail "stalled client"; } ;;
 esac
 [[ $MODE == client ]] || kill -INT $cpid 2>/dev/null

@@ -21,6 +21,12 @@
 #include "fovea/client/bridge/foxglove_messages.hpp"
 #include "fovea/client/net/client.hpp"
 #include "fovea/common/error.hpp"
+#include "fovea/common/install_paths.hpp"
+
+#ifndef FOVEA_WEB_INSTALL_DIR  // set by operator_client/CMakeLists.txt from the install prefix
+#define FOVEA_WEB_INSTALL_DIR "/usr/local/share/fovea/web"
+#define FOVEA_WEB_INSTALL_REL "share/fovea/web"
+#endif
 
 namespace fovea::client::bridge {
 
@@ -36,6 +42,17 @@ std::int64_t now_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
+
+// The web view's files, the only ones the HTTP side serves.
+struct WebFile {
+  const char* name;
+  const char* type;
+};
+constexpr WebFile kWebFiles[] = {{"index.html", "text/html; charset=utf-8"},
+                                 {"app.js", "text/javascript"},
+                                 {"three.module.js", "text/javascript"},
+                                 {"three.core.js", "text/javascript"}};
+constexpr const char* kWebViewFiles = "index.html, app.js, three.module.js, three.core.js";
 
 constexpr std::size_t kMaxClientMessageBytes = 64 * 1024;  // subscribe ops are tiny
 constexpr std::size_t kMaxQueuedTextOps = 32;              // serverInfo, advertise, status replies
@@ -420,21 +437,18 @@ void FoxgloveBridge::Impl::serve_file(std::shared_ptr<beast::tcp_stream> stream,
     return reply(stream, http::status::ok, "application/json", j.dump(), req.version());
   }
   // A fixed list: nothing else under web_root is served, no path is built from the request.
-  static const std::pair<const char*, const char*> files[] = {{"/index.html", "text/html; charset=utf-8"},
-                                                              {"/app.js", "text/javascript"},
-                                                              {"/three.module.js", "text/javascript"},
-                                                              {"/three.core.js", "text/javascript"}};
   if (target == "/") target = "/index.html";
-  for (const auto& [name, type] : files) {
-    if (target != name) continue;
-    std::ifstream in(web_root + name, std::ios::binary);
+  for (const auto& f : kWebFiles) {
+    if (target.size() < 2 || target.substr(1) != f.name) continue;
+    const std::string path = web_file(web_root, f.name);
+    std::ifstream in(path, std::ios::binary);
     if (!in) {
-      spdlog::warn("foxglove: web file {}{} is missing", web_root, name);
+      spdlog::warn("foxglove: web file {} is missing", path);
       return reply(stream, http::status::not_found, "text/plain", "missing on the server\n", req.version());
     }
     std::ostringstream body;
     body << in.rdbuf();
-    return reply(stream, http::status::ok, type, body.str(), req.version());
+    return reply(stream, http::status::ok, f.type, body.str(), req.version());
   }
   reply(stream, http::status::not_found, "text/plain", "not found\n", req.version());
 }
@@ -464,11 +478,15 @@ FoxgloveBridge::FoxgloveBridge(BridgeConfig cfg) : impl_(std::make_shared<Impl>(
   b.listen(b.ws_acceptor, b.cfg.port, "foxglove.port");
   b.accept(b.ws_acceptor, true);
   if (b.cfg.web_port) {
-    b.web_root = b.cfg.web_root.empty() ? default_web_root() : b.cfg.web_root;
-    if (!std::filesystem::exists(b.web_root + "/index.html") || !std::filesystem::exists(b.web_root + "/three.module.js"))
-      throw_input_error("foxglove.web_root", "no web view in '" + b.web_root +
-                                                 "' (index.html, three.module.js: run scripts/setup.sh, which installs "
-                                                 "three.js and builds the page)");
+    if (b.cfg.web_root.empty()) {
+      b.web_root = find_web_root();
+    } else if (holds_web_view(b.cfg.web_root)) {
+      b.web_root = b.cfg.web_root;
+    } else {
+      throw_input_error("foxglove.web_root", "no web view in '" + b.cfg.web_root + "' (" + kWebViewFiles +
+                                                 "; scripts/setup.sh installs three.js, the build copies the page)");
+    }
+    spdlog::info("foxglove: web view from {}", b.web_root);
     b.listen(b.web_acceptor, b.cfg.web_port, "foxglove.web_port");
     b.accept(b.web_acceptor, false);
   }
@@ -538,11 +556,35 @@ BridgeCounters FoxgloveBridge::counters() const {
   return impl_->counters;
 }
 
-std::string default_web_root() {
+std::string web_file(const std::string& root, const std::string& name) {
+  const std::filesystem::path beside = std::filesystem::path(root) / name;
+  if (name.rfind("three.", 0) != 0) return beside.string();
   std::error_code ec;
-  const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
-  if (ec) return "web";
-  return (exe.parent_path().parent_path() / "web").lexically_normal().string();
+  if (std::filesystem::is_regular_file(beside, ec)) return beside.string();
+  return (std::filesystem::path(root) / "node_modules/three/build" / name).string();
+}
+
+bool holds_web_view(const std::string& root) {
+  for (const auto& f : kWebFiles) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(web_file(root, f.name), ec)) return false;
+  }
+  return true;
+}
+
+std::string find_web_root() {
+  // The binary's own tree first, so that a build never serves an older installed page.
+  std::vector<std::filesystem::path> places;
+  const std::filesystem::path bin = executable_dir();
+  if (!bin.empty()) {
+    places.push_back(bin.parent_path() / FOVEA_WEB_INSTALL_REL);                // installed: P/bin -> P/share/fovea/web
+    places.push_back(bin.parent_path() / "web");                                // the build tree: <build>/bin -> <build>/web
+    places.push_back(bin.parent_path().parent_path() / "operator_client/web");  // the source tree above <source>/build/bin
+  }
+  places.push_back(FOVEA_WEB_INSTALL_DIR);  // the configured install location
+  return first_place_holding(
+      places, [](const std::filesystem::path& p) { return holds_web_view(p.string()); }, "foxglove.web_root", "web view",
+      std::string(kWebViewFiles) + "; install Fovea, or run scripts/setup.sh in the source tree, or set foxglove.web_root");
 }
 
 }  // namespace fovea::client::bridge

@@ -7,7 +7,11 @@
 #include <boost/asio.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
+#include <unistd.h>
+
 #include <chrono>
+#include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -242,8 +246,40 @@ TEST(FoxgloveBridge, RefusesAPortInUseAndMissingWebFiles) {
     FoxgloveBridge b(w);
     FAIL() << "no web files";
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("foxglove.web_root"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("foxglove.web_root: no web view in '/nonexistent'"), std::string::npos) << e.what();
   }
+}
+
+// A web root holds all four files: beside the page (installed and build trees), or three.js where npm
+// put it (the source tree). The tests' own binary (<build>/bin) finds the build tree's copy.
+TEST(FoxgloveBridge, FindsTheWebViewInTheInstalledBuildAndSourceLayouts) {
+  namespace fs = std::filesystem;
+  const fs::path root = fs::temp_directory_path() / ("fovea_web_root_" + std::to_string(::getpid()));
+  fs::remove_all(root);
+  const auto touch = [](const fs::path& p) {
+    fs::create_directories(p.parent_path());
+    std::ofstream(p) << "x";
+  };
+  touch(root / "installed/index.html");
+  touch(root / "installed/app.js");
+  touch(root / "installed/three.module.js");
+  EXPECT_FALSE(holds_web_view((root / "installed").string())) << "three.core.js is missing";
+  touch(root / "installed/three.core.js");
+  EXPECT_TRUE(holds_web_view((root / "installed").string()));
+  touch(root / "source/index.html");
+  touch(root / "source/app.js");
+  touch(root / "source/node_modules/three/build/three.module.js");
+  touch(root / "source/node_modules/three/build/three.core.js");
+  EXPECT_TRUE(holds_web_view((root / "source").string()));
+  EXPECT_EQ(web_file((root / "source").string(), "three.core.js"),
+            (root / "source/node_modules/three/build/three.core.js").string());
+  EXPECT_EQ(web_file((root / "source").string(), "app.js"), (root / "source/app.js").string());
+  fs::remove_all(root);
+
+  std::error_code ec;
+  const fs::path build_web = fs::read_symlink("/proc/self/exe", ec).parent_path().parent_path() / "web";
+  if (!holds_web_view(build_web.string())) GTEST_SKIP() << build_web << " not built (npm ci in operator_client/web)";
+  EXPECT_EQ(fs::path(find_web_root()), build_web.lexically_normal());
 }
 
 }  // namespace

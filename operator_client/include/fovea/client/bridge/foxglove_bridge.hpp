@@ -58,7 +58,16 @@ class FoxgloveBridge {
   std::shared_ptr<Impl> impl_;
 };
 
-/// The default web root: <directory of the running executable>/../web.
-std::string default_web_root();
+/// Where a web view file is under `root`: beside the page (the installed and build trees); three.js's
+/// modules, when not there, where npm put them (node_modules/three/build: the source tree).
+std::string web_file(const std::string& root, const std::string& name);
+/// True when every file of the web view (index.html, app.js, three.module.js, three.core.js) is under `root`.
+bool holds_web_view(const std::string& root);
+/// The web root when foxglove.web_root is empty: the first that holds the web view of
+/// <bin>/../share/fovea/web (installed with this binary: /usr/share/fovea/web for the .deb),
+/// <bin>/../web (the build tree's copy), <bin>/../../operator_client/web (the source tree), and the
+/// configured install location (<prefix>/share/fovea/web). Throws InputError "foxglove.web_root: no
+/// web view found; looked in ..." naming each.
+std::string find_web_root();
 
 }  // namespace fovea::client::bridge
