@@ -1,7 +1,7 @@
 // The live fused room through the bridge and the web view: remote_server fuses the synthetic living
-// room as it streams it, so the clouds a Foxglove client receives must arrive from the first frames
-// on and grow as the room is fused; meanwhile chromium opens --web and its screenshot of the live
-// room must not be blank.
+// room as it streams it (started once this client watches), so the clouds a Foxglove client receives
+// must arrive from the first fused frames on and grow as the room is fused; meanwhile chromium opens
+// --web and its screenshot of the live room must not be blank.
 //   node live_room_test.mjs ws://127.0.0.1:PORT http://127.0.0.1:WEB_PORT/ OUT_DIR
 import fs from "node:fs";
 import path from "node:path";
@@ -16,7 +16,7 @@ const clouds = [];  // { t (s since connecting), frame, points }
 subscribeAll(conn, (topic, m) => {
   if (topic === "/fovea/cloud") clouds.push({ t: (Date.now() - t0) / 1000, frame: m.frame, points: cloudPoints(m) });
 });
-await waitFor(() => clouds.some((c) => c.points > 0), 15000, "a cloud with points");
+await waitFor(() => clouds.some((c) => c.points > 0), 20000, "a cloud with points");
 const first = clouds.find((c) => c.points > 0).t;
 
 // The browser on the room while it is being fused.
@@ -40,8 +40,9 @@ await waitFor(() => clouds.length && clouds[clouds.length - 1].t >= first + 12, 
 conn.client.close();
 
 // Growth: the first ten clouds with points against those of the last 3 s (medians: a frame whose
-// regions were superseded on the way may be smaller). Surfels are streamed once stable (seen in a
-// few frames), so the first clouds hold little of the room whenever the client joins.
+// regions were superseded on the way may be smaller). The server starts once this client has
+// subscribed (web_e2e_test.sh), so the first clouds are of the first fused frames, when few surfels
+// are stable yet (only stable ones are streamed) and the camera has seen little of the room.
 const last = clouds[clouds.length - 1].t;
 const early = clouds.filter((c) => c.points > 0).slice(0, 10).map((c) => c.points);
 const late = clouds.filter((c) => c.t >= last - 3).map((c) => c.points);

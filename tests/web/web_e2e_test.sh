@@ -6,12 +6,13 @@
 #            counts equal the client's own dumps of the same frames, a joint state, a statistics line
 #   browser  Debian's chromium (headless, puppeteer-core) on --web: frames, pixels, plots, screenshots
 #   stalled  a Foxglove client that stops reading for 10 s: the operator's fps and m2p unchanged
-#   live     the live fused room (remote_server --source synthetic --scene living_room): clouds from
-#            the first fused frames on, growing with the map, and chromium's screenshot not blank
+#   live     the live fused room (remote_server --source synthetic --scene living_room, started once
+#            the Foxglove client watches): clouds from the first fused frames on, growing with the
+#            map, and chromium's screenshot not blank
 #   web_e2e_test.sh MODE BIN_DIR SOURCE_DIR DATA_DIR OUT_DIR        (exit 77 = skipped)
 # Missing tools (tests/web/node_modules, chromium) fail under FOVEA_REQUIRE_DATA=1: setup.sh installs them.
 set -uo pipefail
-MODE=$1 BIN=$2 SRC=$3 DATA=$4 OUT=$5
+MODE=$1 BIN=$(realpath -m "$2") SRC=$(realpath -m "$3") DATA=$(realpath -m "$4") OUT=$(realpath -m "$5")
 MAP=$DATA/pcl/office1.pcd
 skip() {
   [[ ${FOVEA_REQUIRE_DATA:-0} == 1 ]] && { echo "FAIL: $* (required: run scripts/setup.sh)"; exit 1; }
@@ -40,10 +41,15 @@ fail() { echo "FAIL: $*"; exit 1; }
 
 map_args=(--map "$MAP")
 [[ $MODE == live ]] && map_args=(--source synthetic --scene living_room)  # fused as it streams
-"$BIN/remote_server" --config "$SRC/config/server.yaml" "${map_args[@]}" --port $PORT --log-level warn \
-  --set server.listen_address=127.0.0.1 > "$WORK/server.log" 2>&1 &
-pids+=($!)
-for _ in $(seq 100); do (exec 3<>/dev/tcp/127.0.0.1/$PORT) 2>/dev/null && break; sleep 0.1; done
+start_server() {
+  "$BIN/remote_server" --config "$SRC/config/server.yaml" "${map_args[@]}" --port $PORT --log-level warn \
+    --set server.listen_address=127.0.0.1 > "$WORK/server.log" 2>&1 &
+  pids+=($!)
+  for _ in $(seq 100); do (exec 3<>/dev/tcp/127.0.0.1/$PORT) 2>/dev/null && break; sleep 0.1; done
+}
+# The live room is watched from its first fused frame: the server starts once the Foxglove client
+# has subscribed (the operator_client retries until then), not before the client is up.
+[[ $MODE == live ]] || start_server
 
 args=(--config "$SRC/config/client.yaml" --server 127.0.0.1:$PORT --profile F2 --foxglove $FOX
       --stats-out "$WORK/stats.jsonl" --log-level info)
@@ -65,7 +71,13 @@ cd "$SRC/tests/web"
 case $MODE in
   client) node foxglove_client_test.mjs ws://127.0.0.1:$FOX "$WORK/received.json" || { tail -20 "$WORK/client.log"; fail "foxglove client"; } ;;
   browser) node browser_test.mjs http://127.0.0.1:$WEB/ "$OUT" || { tail -20 "$WORK/client.log"; fail "browser"; } ;;
-  live) node live_room_test.mjs ws://127.0.0.1:$FOX http://127.0.0.1:$WEB/ "$OUT" || { tail -20 "$WORK/client.log"; fail "live room"; } ;;
+  live)
+    node live_room_test.mjs ws://127.0.0.1:$FOX http://127.0.0.1:$WEB/ "$OUT" &
+    npid=$!
+    pids+=($npid)
+    for _ in $(seq 100); do grep -q "subscribed to /fovea/cloud" "$WORK/client.log" && break; sleep 0.1; done
+    start_server
+    wait $npid || { tail -20 "$WORK/client.log"; fail "live room"; } ;;
   stalled) node stalled_client_test.mjs ws://127.0.0.1:$FOX "$WORK/stats.jsonl" || { tail -20 "$WORK/client.log"; fail "stalled client"; } ;;
 esac
 [[ $MODE == client ]] || kill -INT $cpid 2>/dev/null
