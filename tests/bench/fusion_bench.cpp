@@ -4,9 +4,12 @@
 // Run: build/bin/bench_fusion [--benchmark_filter=Fusion]
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+#include <chrono>
 #include <ctime>
 #include <filesystem>
 #include <random>
+#include <string>
 
 #include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/capture/synthetic.hpp"
@@ -109,6 +112,67 @@ BENCHMARK_CAPTURE(BM_Fusion, gt, false)->Args({1, 0})->Args({2, 0})->Unit(benchm
 // icp/T/S: T threads, S the tracker's converged_step in 1e-6 (0: its default; 500 was the default
 // before the living-room sweep showed its drift).
 BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Args({1, 0})->Args({2, 0})->Args({2, 500})->Unit(benchmark::kMillisecond)->Iterations(100)->UseRealTime();
+
+/// ICP accuracy guard on the synthetic living room (Kinect noise, ICP, not ground truth): noise
+/// seeds 1–6, 60 frames each, two threads, tracked like fuse_source (a lost frame is not fused and
+/// the next one is tracked from the last good pose). Arguments: converged_step in 1e-6 (0 = the
+/// default); the start of the iterations: 0 the last pose, 1 a constant-velocity prediction with the
+/// model rendered there, 2 the same prediction against the view the last fuse left at the last pose;
+/// the threads of fusion and tracking (the sums' order, so a small perturbation of the numbers).
+/// ATE RMSE per seed, mean and worst; track time and Gauss–Newton steps per tracked frame. One
+/// iteration; the rendering is not timed.
+void BM_LivingRoomIcpSeeds(benchmark::State& state) {
+  fus::FusionConfig cfg;
+  cfg.threads = static_cast<int>(state.range(2));
+  fus::TrackerConfig tc;
+  tc.threads = cfg.threads;
+  if (state.range(0) > 0) tc.converged_step = static_cast<double>(state.range(0)) * 1e-6;
+  const fus::Tracker tracker(tc);
+  double track = 0, sum_ate = 0, worst = 0;
+  std::size_t tracked = 0, steps = 0, lost = 0;
+  for (auto _ : state) {
+    for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+      fovea::server::capture::synth::SyntheticOptions o;
+      o.scene = "living_room";
+      o.frames = 60;
+      o.seed = seed;
+      fovea::server::capture::synth::SyntheticSource source(o);
+      fus::SurfelMap map(cfg);
+      std::vector<Eigen::Isometry3d> estimate, truth;
+      Eigen::Isometry3d pose = Eigen::Isometry3d::Identity(), motion = Eigen::Isometry3d::Identity();
+      cap::Frame f;
+      while (source.read(f)) {
+        const fus::MeasurementMaps m = map.measure(f);
+        bool fuse = true;
+        if (estimate.empty()) {
+          pose = *f.T_world_camera;
+        } else {
+          const auto t0 = std::chrono::steady_clock::now();
+          const Eigen::Isometry3d predicted = pose * motion;
+          const auto r = state.range(1) == 0   ? tracker.track(m, map, pose)
+                         : state.range(1) == 1 ? tracker.track(m, map, predicted)
+                                               : tracker.track(m, map, pose, predicted);
+          track += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+          ++tracked, steps += static_cast<std::size_t>(r.iterations), lost += r.lost;
+          if (r.lost) fuse = false;
+          else motion = pose.inverse() * r.T_world_camera, pose = r.T_world_camera;
+        }
+        if (fuse) map.fuse(m, pose);
+        estimate.push_back(pose), truth.push_back(*f.T_world_camera);
+      }
+      const double ate = 1000 * fus::ate_rmse(estimate, truth);
+      state.counters["ate_mm_seed" + std::to_string(seed)] = ate;
+      sum_ate += ate, worst = std::max(worst, ate);
+    }
+  }
+  const double runs = 6.0 * static_cast<double>(state.iterations());
+  state.counters["ate_mm_mean"] = sum_ate / runs;
+  state.counters["ate_mm_worst"] = worst;
+  state.counters["track_ms"] = track / static_cast<double>(std::max<std::size_t>(tracked, 1));
+  state.counters["icp_iterations"] = static_cast<double>(steps) / static_cast<double>(std::max<std::size_t>(tracked, 1));
+  state.counters["lost"] = static_cast<double>(lost);
+}
+BENCHMARK(BM_LivingRoomIcpSeeds)->Args({0, 0, 2})->Args({0, 1, 2})->Args({0, 2, 2})->Args({0, 0, 1})->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 /// Memory bound over a whole loop of the synthetic living room's camera path (900 frames, 30 s, GT
 /// poses, Kinect noise): surfels at the end (stable / unstable), the largest map on the way, and

@@ -21,19 +21,25 @@ double angle_deg(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
   return Eigen::AngleAxisd((a.inverse() * b).linear()).angle() * 180.0 / 3.14159265358979;
 }
 
-TEST(Tracker, RecoversAKnownRigidMotionOfASyntheticFramePair) {
+/// Frames 0 and 3 (0.1 s later along the camera path) of the living room with exact depth, and a
+/// map of frame 0 fused at its pose. Exact depth: the motion is the only difference between the
+/// frames. (With the Kinect noise model the pose is still found, but the disparity steps far away
+/// make frame normals, and so the normal gate's inlier fraction, poor; the real-data check is the
+/// redkitchen ATE below.)
+void exact_pair(capture::Frame& f0, capture::Frame& f1, SurfelMap& map) {
   capture::synth::SyntheticOptions o;
   o.scene = "living_room";
-  // Exact depth: the motion is the only difference between the frames. (With the Kinect noise model
-  // the pose is still found, but the disparity steps far away make frame normals, and so the
-  // normal gate's inlier fraction, poor; the real-data check is the redkitchen ATE below.)
   o.noise.enabled = false;
   capture::synth::SyntheticSource source(o);
-  capture::Frame f0, f1;
   source.render(0, f0);
-  source.render(3, f1);  // 0.1 s later along the camera path
-  SurfelMap map;
+  source.render(3, f1);
   map.fuse(f0, *f0.T_world_camera);
+}
+
+TEST(Tracker, RecoversAKnownRigidMotionOfASyntheticFramePair) {
+  capture::Frame f0, f1;
+  SurfelMap map;
+  exact_pair(f0, f1, map);
   const Eigen::Isometry3d truth = *f1.T_world_camera;
   const double moved = (truth.translation() - f0.T_world_camera->translation()).norm();
   ASSERT_GT(moved, 0.01) << "the pair should differ by a real motion";
@@ -42,6 +48,32 @@ TEST(Tracker, RecoversAKnownRigidMotionOfASyntheticFramePair) {
   EXPECT_LT((r.T_world_camera.translation() - truth.translation()).norm(), 0.01);
   EXPECT_LT(angle_deg(r.T_world_camera, truth), 0.5);
   EXPECT_GT(r.inlier_fraction, 0.5);
+}
+
+TEST(Tracker, StartsAtTheStartPoseAgainstTheViewOfTheGuess) {
+  // The model is the view the last fuse left at f0's pose; the iterations start elsewhere. From the
+  // true pose the same exact-depth pair needs fewer steps than from the guess, and both land on it.
+  capture::Frame f0, f1;
+  SurfelMap map;
+  exact_pair(f0, f1, map);
+  const Eigen::Isometry3d truth = *f1.T_world_camera;
+  const Tracker tracker;
+  const MeasurementMaps m = map.measure(f1);
+  const TrackResult from_guess = tracker.track(m, map, *f0.T_world_camera);
+  const TrackResult from_truth = tracker.track(m, map, *f0.T_world_camera, truth);
+  for (const TrackResult* r : {&from_guess, &from_truth}) {
+    EXPECT_FALSE(r->lost) << r->reason;
+    EXPECT_LT((r->T_world_camera.translation() - truth.translation()).norm(), 0.005);
+    EXPECT_LT(angle_deg(r->T_world_camera, truth), 0.25);
+  }
+  EXPECT_LT(from_truth.iterations, from_guess.iterations);
+  // The sums in float blocks (folded into double) on one thread and on two agree to well under a
+  // micrometre on this pair.
+  TrackerConfig one;
+  one.threads = 1;
+  const TrackResult single = Tracker(one).track(m, map, *f0.T_world_camera);
+  EXPECT_LT((single.T_world_camera.translation() - from_guess.T_world_camera.translation()).norm(), 1e-6);
+  EXPECT_EQ(single.inliers, from_guess.inliers);
 }
 
 TEST(Tracker, FrameOfAnotherPlaceIsReportedLost) {

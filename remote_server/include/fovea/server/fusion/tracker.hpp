@@ -11,8 +11,10 @@
 // and solves the Gauss–Newton normal equations of the residuals r = n_model·(T·v − p_model) with
 // Huber weights (`huber_m`) for a small left-multiplied twist. Coarse to fine: the measurement maps
 // are sampled every 4th, 2nd and every pixel (at most `iterations` per level; a level ends once a
-// step's twist norm is below `converged_step`); the normal
-// equations are accumulated (float pairs, double sums) on `threads` threads.
+// step's twist norm is below `converged_step`). Each level's valid measurement pixels are listed
+// once per frame (structure of arrays); an iteration runs over that list 8 pairs at a time in float
+// (AVX2 where the CPU has it, same bits as the baseline SSE path), each lane's sums over 32 pairs
+// folded into double, on `threads` threads (contiguous parts of the list).
 //
 // Tracking loss: when the last level ends with fewer than `min_inliers` pairs, an inlier fraction below
 // `min_inlier_fraction` of the vertices that
@@ -62,6 +64,11 @@ class Tracker {
   TrackResult track(const capture::Frame& frame, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const;
   /// The same for the frame's measurement maps (SurfelMap::measure), which fusion then reuses.
   TrackResult track(const MeasurementMaps& m, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const;
+  /// The same with the model predicted from `T_guess` (normally the last tracked pose, whose view
+  /// the last fuse left) and the iterations starting at `T_start` (e.g. a motion prior's
+  /// prediction); the pose jump is measured from T_guess.
+  TrackResult track(const MeasurementMaps& m, const SurfelMap& map, const Eigen::Isometry3d& T_guess,
+                    const Eigen::Isometry3d& T_start) const;
   const TrackerConfig& config() const { return config_; }
 
  private:
