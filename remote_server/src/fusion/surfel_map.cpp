@@ -17,6 +17,7 @@
 #include "fovea/common/error.hpp"
 #include "fovea/common/yaml_config.hpp"
 #include "parallel.hpp"
+#include "voxel_index.hpp"
 
 namespace fovea::server::fusion {
 namespace {
@@ -102,13 +103,17 @@ FusionConfig load_fusion_config(const std::string& path) {
   return parse_fusion_config(root["fusion"], path);
 }
 
-SurfelMap::SurfelMap(FusionConfig config) : config_(config) {
+SurfelMap::SurfelMap(FusionConfig config) : config_(config), voxels_(std::make_unique<detail::VoxelIndex>()) {
   if (config_.threads < 1) throw std::invalid_argument("SurfelMap: threads must be >= 1");
   if (config_.max_surfels < 1) throw std::invalid_argument("SurfelMap: max_surfels must be >= 1");
   if (config_.scale < 1 || config_.index_supersample < 1)
     throw std::invalid_argument("SurfelMap: scale and index_supersample must be >= 1");
   feed_cos_normal_ = static_cast<float>(std::cos(kFeedNormalDeg * kPi / 180.0));
 }
+
+SurfelMap::~SurfelMap() = default;
+SurfelMap::SurfelMap(SurfelMap&&) noexcept = default;
+SurfelMap& SurfelMap::operator=(SurfelMap&&) noexcept = default;
 
 void SurfelMap::feed_check(std::size_t i) {
   const Surfel& s = surfels_[i];
@@ -169,6 +174,7 @@ void SurfelMap::remove_listed(std::vector<std::uint32_t>& list) {
       surfels_[i] = surfels_[last];
       feed_moved(last, i);
     }
+    voxels_->remove_swap(i, static_cast<std::uint32_t>(last));
     dead_[i] = 0;
     surfels_.pop_back();
     reported_.pop_back();
@@ -185,6 +191,7 @@ void SurfelMap::clear() {
   reported_.clear();
   dead_.clear();
   claim_.clear();
+  voxels_->clear();
   view_ = ModelView{};
 }
 
@@ -214,8 +221,8 @@ std::size_t SurfelMap::stable_count() const {
 }
 
 void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
-                        std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired,
-                        std::int64_t now_ns) const {
+                        std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns,
+                        double far_m) const {
   const int Wb = k.width, Hb = k.height;
   const std::size_t S2 = static_cast<std::size_t>(S) * static_cast<std::size_t>(S);
   const std::size_t ncells = static_cast<std::size_t>(Wb) * static_cast<std::size_t>(Hb) * S2;
@@ -232,40 +239,97 @@ void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isomet
   const float Wc = static_cast<float>(Wb * S), Hc = static_cast<float>(Hb * S);
   const float thr = static_cast<float>(config_.confidence_threshold);
   const auto window_ns = static_cast<std::int64_t>(config_.unstable_window_s * 1e9);
-  const std::size_t n = surfels_.size();
+  constexpr float kNear = 0.05f;
+
+  // The voxels to visit: those whose box (grown by 1 cm, far more than any rounding of the per-surfel
+  // test below) meets the frustum, i.e. lies on the inner side of none of its planes wholly outside;
+  // with `expired` also those out of view whose bound says an unstable surfel may be past its window.
+  // A plane g(p_c) = a·p_c + d ≥ 0 in camera coordinates is, in the world, (Rᵀa)·p + (a·t + d); its
+  // largest value over a box of centre c and half-edge h is (Rᵀa)·c + a·t + d + h·|Rᵀa|₁.
+  const detail::VoxelIndex& vx = *voxels_;
+  const Eigen::Matrix3d Rd = T_world_camera.inverse().linear();
+  const Eigen::Vector3d td = T_world_camera.inverse().translation();
+  struct Plane {
+    Eigen::Vector3d n;
+    double d, l1;
+  };
+  std::vector<Plane> planes;
+  auto add_plane = [&](const Eigen::Vector3d& a, double d) {
+    const Eigen::Vector3d n = Rd.transpose() * a;
+    planes.push_back({n, a.dot(td) + d, n.cwiseAbs().sum()});
+  };
+  add_plane({0, 0, 1}, -kNear);                                           // z > near
+  add_plane({fxs, 0, cxs}, 0);                                            // u ≥ 0
+  add_plane({-fxs, 0, static_cast<double>(Wc) - cxs}, 0);                 // u < W
+  add_plane({0, fys, cys}, 0);                                            // v ≥ 0
+  add_plane({0, -fys, static_cast<double>(Hc) - cys}, 0);                 // v < H
+  if (std::isfinite(far_m)) add_plane({0, 0, -1}, far_m);                 // z < far
+  const double half = 0.5 * detail::VoxelIndex::kVoxelM + 0.01;
+  constexpr std::uint32_t kOutOfView = 1u << 31;
+  std::vector<std::uint32_t> visit;  // voxel ids, | kOutOfView: visited for expiry only
+  std::vector<std::size_t> start{0};  // prefix sums of the visited voxels' sizes
+  for (std::uint32_t b = 0; b < static_cast<std::uint32_t>(vx.voxels()); ++b) {
+    const std::size_t nb = vx.ids(b).size();
+    if (nb == 0) continue;
+    const Eigen::Vector3d c = (vx.coords(b).cast<double>() + Eigen::Vector3d::Constant(0.5)) * detail::VoxelIndex::kVoxelM;
+    bool in_view = true;
+    for (const Plane& pl : planes)
+      if (pl.n.dot(c) + pl.d + half * pl.l1 < 0) {
+        in_view = false;
+        break;
+      }
+    if (!in_view && !(expired && vx.unstable_bound(b) != detail::VoxelIndex::kNoBound && now_ns - vx.unstable_bound(b) > window_ns))
+      continue;
+    visit.push_back(in_view ? b : b | kOutOfView);
+    start.push_back(start.back() + nb);
+  }
+  const std::size_t n = start.back();
   std::vector<std::vector<std::uint32_t>> exp(static_cast<std::size_t>(T));
+  std::vector<std::int64_t>* bounds = expired ? &voxels_->bounds() : nullptr;  // each voxel visited by one chunk
   const bool shared = T > 1 && n >= 4096;
+  // Chunks of the visited surfels; a chunk takes the voxels that start in it (whole voxels).
   parallel_chunks(T, n, [&](int ti, std::size_t b, std::size_t e) {
     auto& ex = exp[static_cast<std::size_t>(ti)];
-    for (std::size_t i = b; i < e; ++i) {
-      const Surfel& s = surfels_[i];
-      const bool unstable = s.confidence < thr;
-      if (unstable) {
-        if (stable_only) continue;
-        if (expired && now_ns - s.update_time_ns > window_ns) {
-          ex.push_back(static_cast<std::uint32_t>(i));
-          continue;
+    const std::size_t vb = static_cast<std::size_t>(std::lower_bound(start.begin(), start.end() - 1, b) - start.begin());
+    for (std::size_t q = vb; q < visit.size() && start[q] < e; ++q) {
+      const std::uint32_t vox = visit[q] & ~kOutOfView;
+      const bool in_view = (visit[q] & kOutOfView) == 0;
+      std::int64_t bound = detail::VoxelIndex::kNoBound;
+      for (const std::uint32_t i : vx.ids(vox)) {
+        const Surfel& s = surfels_[i];
+        const bool unstable = s.confidence < thr;
+        if (unstable) {
+          if (stable_only) continue;
+          if (expired) {
+            if (now_ns - s.update_time_ns > window_ns) {
+              ex.push_back(i);
+              continue;
+            }
+            bound = std::min(bound, s.update_time_ns);
+          }
+        }
+        if (!in_view) continue;
+        const Eigen::Vector3f p = R * s.position + t;
+        if (!(p.z() > kNear)) continue;
+        const float inv = 1.f / p.z();
+        const float fu = fxs * p.x() * inv + cxs, fv = fys * p.y() * inv + cys;
+        if (!(fu >= 0.f && fu < Wc && fv >= 0.f && fv < Hc)) continue;
+        if ((R * s.normal).dot(p) > 0) continue;  // back-facing
+        const int cu = static_cast<int>(fu), cv = static_cast<int>(fv);
+        const std::size_t cell =
+            ((static_cast<std::size_t>(cv / S) * static_cast<std::size_t>(Wb) + static_cast<std::size_t>(cu / S)) * S2) +
+            static_cast<std::size_t>(cv % S) * static_cast<std::size_t>(S) + static_cast<std::size_t>(cu % S);
+        const std::uint64_t val = (static_cast<std::uint64_t>(std::bit_cast<std::uint32_t>(p.z())) << 32) | i;
+        if (shared) {
+          std::atomic_ref<std::uint64_t> a(cells[cell]);
+          std::uint64_t cur = a.load(std::memory_order_relaxed);
+          while (val < cur && !a.compare_exchange_weak(cur, val, std::memory_order_relaxed)) {
+          }
+        } else if (val < cells[cell]) {
+          cells[cell] = val;
         }
       }
-      const Eigen::Vector3f p = R * s.position + t;
-      if (!(p.z() > 0.05f)) continue;
-      const float inv = 1.f / p.z();
-      const float fu = fxs * p.x() * inv + cxs, fv = fys * p.y() * inv + cys;
-      if (!(fu >= 0.f && fu < Wc && fv >= 0.f && fv < Hc)) continue;
-      if ((R * s.normal).dot(p) > 0) continue;  // back-facing
-      const int cu = static_cast<int>(fu), cv = static_cast<int>(fv);
-      const std::size_t cell =
-          ((static_cast<std::size_t>(cv / S) * static_cast<std::size_t>(Wb) + static_cast<std::size_t>(cu / S)) * S2) +
-          static_cast<std::size_t>(cv % S) * static_cast<std::size_t>(S) + static_cast<std::size_t>(cu % S);
-      const std::uint64_t val = (static_cast<std::uint64_t>(std::bit_cast<std::uint32_t>(p.z())) << 32) | i;
-      if (shared) {
-        std::atomic_ref<std::uint64_t> a(cells[cell]);
-        std::uint64_t cur = a.load(std::memory_order_relaxed);
-        while (val < cur && !a.compare_exchange_weak(cur, val, std::memory_order_relaxed)) {
-        }
-      } else if (val < cells[cell]) {
-        cells[cell] = val;
-      }
+      if (bounds) (*bounds)[vox] = bound;
     }
   }, shared ? 4096 : std::numeric_limits<std::size_t>::max());
   if (expired)
@@ -598,6 +662,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   const std::uint64_t first_key = next_key_;
   next_key_ += added;
   surfels_.resize(first_new + added);
+  voxels_->grow(first_new + added);
   reported_.resize(first_new + added);
   dead_.resize(first_new + added, 0);
   claim_.resize(first_new + added, 0);
@@ -771,7 +836,11 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     }
   }, 4096);
   for (const std::uint32_t i : touched)
-    if (!dead_[i]) feed_check(i);
+    if (!dead_[i]) {
+      feed_check(i);
+      const Surfel& s = surfels_[i];
+      voxels_->place(i, s.position, !stable(s), s.update_time_ns);
+    }
   remove_listed(dead_list);
   evict_to_cap(st, now);
   st.clean_ms = ms_since(t0);

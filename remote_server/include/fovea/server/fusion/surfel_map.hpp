@@ -62,6 +62,8 @@
 #include <Eigen/Geometry>
 #include <array>
 #include <cstdint>
+#include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -74,6 +76,10 @@ class Node;
 }
 
 namespace fovea::server::fusion {
+
+namespace detail {
+class VoxelIndex;
+}
 
 /// One surfel: every field of §3.2.2.
 struct Surfel {
@@ -158,6 +164,9 @@ class SurfelMap {
  public:
   /// Throws std::invalid_argument for threads < 1 or non-positive limits.
   explicit SurfelMap(FusionConfig config = {});
+  ~SurfelMap();
+  SurfelMap(SurfelMap&&) noexcept;
+  SurfelMap& operator=(SurfelMap&&) noexcept;
 
   /// Fuses a frame (depth in metres, colour, intrinsics) seen from T_world_camera (C → W) at
   /// frame.timestamp_ns. Distortion is ignored (pinhole). Throws std::invalid_argument for buffers
@@ -213,10 +222,14 @@ class SurfelMap {
 
  private:
   /// Projects the surfels onto `cells` (S² cells per pixel of k, block-major: the S×S cells of a pixel
-  /// are contiguous), each cell the nearest (camera z float bits << 32 | index), ~0 = none. With
-  /// `expired`, unstable surfels not updated within the window at `now_ns` are listed there instead.
+  /// are contiguous), each cell the nearest (camera z float bits << 32 | index), ~0 = none. Only the
+  /// surfels of the voxels that meet the view's frustum (nearer than `far_m`) are visited. With
+  /// `expired` (from fuse() only), unstable surfels not updated within the window at `now_ns` are
+  /// listed there instead, from every voxel whose bound says one may be due (in view or not), and
+  /// the bounds of the voxels visited are made exact.
   void project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
-               std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns) const;
+               std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns,
+               double far_m = std::numeric_limits<double>::infinity()) const;
   /// Removes the surfels listed (each once) in O(listed); the feed hears of the reported ones.
   void remove_listed(std::vector<std::uint32_t>& list);
   void evict_to_cap(FuseStats& stats, std::int64_t now_ns);
@@ -250,6 +263,7 @@ class SurfelMap {
   std::vector<HotSurfel> block_hot_;        ///< parallel to block_cells_: those surfels' gate fields
   std::vector<std::int32_t> match_;
   std::vector<std::int32_t> entry_;         ///< per measurement pixel the block entry it updates, −1 = none
+  std::unique_ptr<detail::VoxelIndex> voxels_;  ///< the surfels per voxel (voxel_index.hpp)
 };
 
 }  // namespace fovea::server::fusion
