@@ -167,7 +167,7 @@ void BM_LivingRoomFusion(benchmark::State& state) {
   cfg.threads = static_cast<int>(state.range(1));
   fus::SurfelMap map(cfg);
   double cpu = 0, cpu_first = 0, cpu_last = 0;
-  std::size_t frames = 0;
+  std::size_t frames = 0, projected_last = 0, size_last = 0;
   const std::size_t n = static_cast<std::size_t>(o.frames);
   for (auto _ : state) {
     fovea::server::capture::synth::SyntheticSource source(o);
@@ -175,8 +175,9 @@ void BM_LivingRoomFusion(benchmark::State& state) {
     cap::Frame f;
     for (std::size_t k = 0; source.read(f); ++k) {
       const double c0 = thread_cpu_ms();
-      map.fuse(f, *f.T_world_camera);
+      const fus::FuseStats st = map.fuse(f, *f.T_world_camera);
       const double dc = thread_cpu_ms() - c0;
+      if (k + 100 >= n) projected_last += st.projected, size_last += map.size();
       cpu += dc;
       if (k < 100) cpu_first += dc;
       if (k + 100 >= n) cpu_last += dc;
@@ -188,6 +189,8 @@ void BM_LivingRoomFusion(benchmark::State& state) {
   state.counters["cpu_ms_first100"] = cpu_first / (100 * it);
   state.counters["cpu_ms_last100"] = cpu_last / (100 * it);
   state.counters["surfels_end"] = static_cast<double>(map.size());
+  // Of the map, the share the projection visited in the last 100 frames (the voxels in view).
+  state.counters["projected_last100"] = static_cast<double>(projected_last) / static_cast<double>(std::max<std::size_t>(size_last, 1));
 }
 BENCHMARK(BM_LivingRoomFusion)->Args({900, 1})->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 

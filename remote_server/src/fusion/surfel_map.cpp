@@ -29,6 +29,7 @@ using Clock = std::chrono::steady_clock;
 constexpr double kPi = 3.14159265358979323846;
 constexpr std::uint64_t kNoCell = ~std::uint64_t{0};
 constexpr int kBlock = 4;  ///< surfels kept per measurement pixel's block (the nearest)
+constexpr double kFarMarginM = 0.25;  ///< of the index map's far plane beyond what can associate
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 std::uint32_t cell_id(std::uint64_t c) { return static_cast<std::uint32_t>(c); }
@@ -220,7 +221,7 @@ std::size_t SurfelMap::stable_count() const {
       std::count_if(surfels_.begin(), surfels_.end(), [&](const Surfel& s) { return stable(s); }));
 }
 
-void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
+std::size_t SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
                         std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns,
                         double far_m) const {
   const int Wb = k.width, Hb = k.height;
@@ -287,6 +288,8 @@ void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isomet
   std::vector<std::vector<std::uint32_t>> exp(static_cast<std::size_t>(T));
   std::vector<std::int64_t>* bounds = expired ? &voxels_->bounds() : nullptr;  // each voxel visited by one chunk
   const bool shared = T > 1 && n >= 4096;
+  constexpr std::size_t kAhead = 8;  // surfel records prefetched this many ahead
+  std::vector<std::vector<std::pair<std::size_t, std::uint64_t>>> splat(static_cast<std::size_t>(T));  // per chunk: cell, value
   // Chunks of the visited surfels; a chunk takes the voxels that start in it (whole voxels).
   parallel_chunks(T, n, [&](int ti, std::size_t b, std::size_t e) {
     auto& ex = exp[static_cast<std::size_t>(ti)];
@@ -295,7 +298,19 @@ void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isomet
       const std::uint32_t vox = visit[q] & ~kOutOfView;
       const bool in_view = (visit[q] & kOutOfView) == 0;
       std::int64_t bound = detail::VoxelIndex::kNoBound;
-      for (const std::uint32_t i : vx.ids(vox)) {
+      // Two passes over the voxel's surfels, so that the memory latency of their scattered records
+      // and of their cells overlaps: the projection (records prefetched a few ahead) lists the cells
+      // and prefetches them, then the minimum is taken.
+      const std::vector<std::uint32_t>& ids = vx.ids(vox);
+      auto& out = splat[static_cast<std::size_t>(ti)];
+      out.clear();
+      for (std::size_t j = 0; j < ids.size(); ++j) {
+        if (j + kAhead < ids.size()) {
+          const char* ahead = reinterpret_cast<const char*>(&surfels_[ids[j + kAhead]]);
+          __builtin_prefetch(ahead);
+          __builtin_prefetch(ahead + sizeof(Surfel) - 1);
+        }
+        const std::uint32_t i = ids[j];
         const Surfel& s = surfels_[i];
         const bool unstable = s.confidence < thr;
         if (unstable) {
@@ -319,7 +334,10 @@ void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isomet
         const std::size_t cell =
             ((static_cast<std::size_t>(cv / S) * static_cast<std::size_t>(Wb) + static_cast<std::size_t>(cu / S)) * S2) +
             static_cast<std::size_t>(cv % S) * static_cast<std::size_t>(S) + static_cast<std::size_t>(cu % S);
-        const std::uint64_t val = (static_cast<std::uint64_t>(std::bit_cast<std::uint32_t>(p.z())) << 32) | i;
+        __builtin_prefetch(&cells[cell], 1);
+        out.push_back({cell, (static_cast<std::uint64_t>(std::bit_cast<std::uint32_t>(p.z())) << 32) | i});
+      }
+      for (const auto& [cell, val] : out) {
         if (shared) {
           std::atomic_ref<std::uint64_t> a(cells[cell]);
           std::uint64_t cur = a.load(std::memory_order_relaxed);
@@ -334,6 +352,7 @@ void SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isomet
   }, shared ? 4096 : std::numeric_limits<std::size_t>::max());
   if (expired)
     for (const auto& ex : exp) expired->insert(expired->end(), ex.begin(), ex.end());
+  return n;
 }
 
 Prediction SurfelMap::predict(const capture::Intrinsics& k, const Eigen::Isometry3d& T_world_camera,
@@ -491,7 +510,13 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   // (at most kBlock) nearest surfels.
   auto t0 = Clock::now();
   std::vector<std::uint32_t> dead_list;
-  project(m.k, S, T_world_camera, false, cells_, &dead_list, now);
+  // Only surfels nearer than `far` enter it: a measurement is no deeper than max_depth_m, and a
+  // surfel passes its association gates only within assoc_d·(1 + z²) along and 2·max_radius_m
+  // across of one (together 0.23 m at 3.5 m with the defaults); beyond that a margin of kFarMarginM (the
+  // tracker pairs model points within 0.1 m, merging needs two surfels within half a radius).
+  const double zmax = config_.max_depth_m;
+  const double far = zmax + config_.association_distance_m * (1 + zmax * zmax) + 2 * config_.max_radius_m + kFarMarginM;
+  st.projected = project(m.k, S, T_world_camera, false, cells_, &dead_list, now, far);
   st.removed_unstable = dead_list.size();
   for (const std::uint32_t i : dead_list) dead_[i] = 1;
   std::vector<std::uint64_t>& blocks = block_cells_;

@@ -244,6 +244,48 @@ TEST(SurfelMap, PredictionFromTurnedPosesIsTheProjectionOfEverySurfel) {
   EXPECT_GT(seen, views * 1000);  // most views see part of the map
 }
 
+TEST(SurfelMap, VoxelCullAndExpiryFollowEverySurfelUnderEvictionMergingAndMovingObjects) {
+  // The projection visits only the voxels in view and the expiry only the voxels whose bound says an
+  // unstable surfel may be due; both must still see every surfel while surfels move, merge, are seen
+  // through, evicted and swap-removed. Balloons (moving objects) under a small memory cap and a short
+  // window; from frame 30 on the camera is turned away, so what it fused first expires out of view.
+  capture::synth::SyntheticOptions o;
+  o.scene = "balloon";
+  o.frames = 45;
+  capture::synth::SyntheticSource source(o);
+  FusionConfig cfg;
+  cfg.max_surfels = 40'000;
+  cfg.unstable_window_s = 0.3;
+  SurfelMap map(cfg);
+  const auto window_ns = static_cast<std::int64_t>(cfg.unstable_window_s * 1e9);
+  capture::Frame f;
+  std::size_t expired = 0, expired_turned = 0, evicted = 0, merged = 0, seen_through = 0, frames = 0;
+  while (source.read(f)) {
+    Eigen::Isometry3d T = *f.T_world_camera;
+    const bool turned = frames >= 30;
+    if (turned) T.rotate(Eigen::AngleAxisd(3.14159265358979323846, Eigen::Vector3d::UnitY()));
+    std::size_t due = 0;  // every unstable surfel past its window, wherever it is
+    for (const Surfel& s : map.surfels()) due += !map.stable(s) && f.timestamp_ns - s.update_time_ns > window_ns;
+    const FuseStats st = map.fuse(f, T);
+    ASSERT_EQ(st.removed_unstable, due) << "frame " << frames;
+    expired += due, expired_turned += turned ? due : 0;
+    evicted += st.evicted, merged += st.merged, seen_through += st.removed_free_space;
+    const capture::Intrinsics k = map.view().k;
+    for (const double deg : {0.0, 90.0, 180.0}) {
+      Eigen::Isometry3d V = T;
+      V.rotate(Eigen::AngleAxisd(deg * 3.14159265358979323846 / 180.0, Eigen::Vector3d::UnitY()));
+      ASSERT_EQ(map.predict(k, V, false).index, predict_every_surfel(map, k, V)) << "frame " << frames << ", " << deg << " deg";
+    }
+    ++frames;
+  }
+  std::printf("voxel cull: %zu expired (%zu with the camera turned away), %zu evicted, %zu merged, %zu seen through\n",
+              expired, expired_turned, evicted, merged, seen_through);
+  EXPECT_GT(expired_turned, 500u);
+  EXPECT_GT(evicted, 0u);
+  EXPECT_GT(merged, 0u);
+  EXPECT_GT(seen_through, 0u);
+}
+
 TEST(SurfelMap, RedundantNeighboursMerge) {
   SurfelMap map(pixel_config());
   map.fuse(wall_frame(1.0f, 100, 0), kIdentity);

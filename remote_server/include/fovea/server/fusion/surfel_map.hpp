@@ -128,6 +128,7 @@ struct FuseStats {
   std::size_t measurements = 0, associated = 0, added = 0, redundant = 0;
   std::size_t merged = 0, removed_unstable = 0, removed_free_space = 0, evicted = 0;
   std::size_t evicted_current = 0;  ///< of the evicted: updated or added by this frame (what the camera sees)
+  std::size_t projected = 0;  ///< surfels the index map's projection visited (those of the voxels in view or due to expire)
   double measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0, clean_ms = 0;
   double total_ms() const { return measure_ms + index_ms + associate_ms + update_ms + clean_ms; }
 };
@@ -226,8 +227,8 @@ class SurfelMap {
   /// surfels of the voxels that meet the view's frustum (nearer than `far_m`) are visited. With
   /// `expired` (from fuse() only), unstable surfels not updated within the window at `now_ns` are
   /// listed there instead, from every voxel whose bound says one may be due (in view or not), and
-  /// the bounds of the voxels visited are made exact.
-  void project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
+  /// the bounds of the voxels visited are made exact. Returns how many surfels it visited.
+  std::size_t project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
                std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns,
                double far_m = std::numeric_limits<double>::infinity()) const;
   /// Removes the surfels listed (each once) in O(listed); the feed hears of the reported ones.
