@@ -14,12 +14,15 @@
 //     r = √2·z/f / max(|n_z|, 0.26) (f of the measurement maps: the disc covering the pixel footprint,
 //     larger at grazing angles) and the ElasticFusion measurement confidence α = exp(−γ²/(2·0.6²)),
 //     γ = distance of the pixel from the image centre, normalized. The tracker uses the same maps.
-//  2. Index map (ElasticFusion's supersampled one): every surfel is projected into the current view
-//     onto a grid of `index_supersample`² cells per measurement pixel; per cell the nearest one whose
-//     normal faces the camera is kept (a lock-free 64-bit depth|index minimum on all threads). So a
-//     surfel lies in exactly one measurement pixel's block, and surfels hidden at pixel resolution
-//     behind a neighbour still associate instead of being duplicated. Unstable surfels (c <
-//     confidence_threshold) not updated for `unstable_window_s` are removed in the same pass.
+//  2. Index map (ElasticFusion's supersampled one): every surfel nearer than a far plane (max_depth_m
+//     + the association reach + 0.25 m) is projected into the current view onto a grid of
+//     `index_supersample`² cells per measurement pixel; per cell the nearest one whose normal faces
+//     the camera is kept (a lock-free 64-bit depth|index minimum on all threads). So a surfel lies in
+//     exactly one measurement pixel's block, and surfels hidden at pixel resolution behind a neighbour
+//     still associate instead of being duplicated. Unstable surfels (c < confidence_threshold) not
+//     updated for `unstable_window_s` are removed in the same pass. Only the surfels of the 0.25 m
+//     voxels that meet the view's frustum are visited, and out of view only those of voxels whose
+//     bound on their unstable surfels' update time says one may be due (voxel_index.hpp).
 //  3. Projective data association: a measurement is associated with a surfel of its own block that
 //     lies within `association_distance_m`·(1 + z²) of the measured point along the normal and within
 //     2 radii across it, with normals within `association_normal_deg`, preferring the one closest to
