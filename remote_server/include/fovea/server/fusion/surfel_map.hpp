@@ -14,12 +14,15 @@
 //     r = √2·z/f / max(|n_z|, 0.26) (f of the measurement maps: the disc covering the pixel footprint,
 //     larger at grazing angles) and the ElasticFusion measurement confidence α = exp(−γ²/(2·0.6²)),
 //     γ = distance of the pixel from the image centre, normalized. The tracker uses the same maps.
-//  2. Index map (ElasticFusion's supersampled one): every surfel is projected into the current view
-//     onto a grid of `index_supersample`² cells per measurement pixel; per cell the nearest one whose
-//     normal faces the camera is kept (a lock-free 64-bit depth|index minimum on all threads). So a
-//     surfel lies in exactly one measurement pixel's block, and surfels hidden at pixel resolution
-//     behind a neighbour still associate instead of being duplicated. Unstable surfels (c <
-//     confidence_threshold) not updated for `unstable_window_s` are removed in the same pass.
+//  2. Index map (ElasticFusion's supersampled one): every surfel nearer than a far plane (max_depth_m
+//     + the association reach + 0.25 m) is projected into the current view onto a grid of
+//     `index_supersample`² cells per measurement pixel; per cell the nearest one whose normal faces
+//     the camera is kept (a lock-free 64-bit depth|index minimum on all threads). So a surfel lies in
+//     exactly one measurement pixel's block, and surfels hidden at pixel resolution behind a neighbour
+//     still associate instead of being duplicated. Unstable surfels (c < confidence_threshold) not
+//     updated for `unstable_window_s` are removed in the same pass. Only the surfels of the 0.25 m
+//     voxels that meet the view's frustum are visited, and out of view only those of voxels whose
+//     bound on their unstable surfels' update time says one may be due (voxel_index.hpp).
 //  3. Projective data association: a measurement is associated with a surfel of its own block that
 //     lies within `association_distance_m`·(1 + z²) of the measured point along the normal and within
 //     2 radii across it, with normals within `association_normal_deg`, preferring the one closest to
@@ -62,6 +65,8 @@
 #include <Eigen/Geometry>
 #include <array>
 #include <cstdint>
+#include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -70,6 +75,10 @@
 #include "fovea/server/gaze/raycaster.hpp"
 
 namespace fovea::server::fusion {
+
+namespace detail {
+class VoxelIndex;
+}
 
 /// One surfel: every field of §3.2.2.
 struct Surfel {
@@ -113,6 +122,7 @@ struct FuseStats {
   std::size_t measurements = 0, associated = 0, added = 0, redundant = 0;
   std::size_t merged = 0, removed_unstable = 0, removed_free_space = 0, evicted = 0;
   std::size_t evicted_current = 0;  ///< of the evicted: updated or added by this frame (what the camera sees)
+  std::size_t projected = 0;  ///< surfels the index map's projection visited (those of the voxels in view or due to expire)
   double measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0, clean_ms = 0;
   double total_ms() const { return measure_ms + index_ms + associate_ms + update_ms + clean_ms; }
 };
@@ -149,6 +159,9 @@ class SurfelMap {
  public:
   /// Throws std::invalid_argument for threads < 1 or non-positive limits.
   explicit SurfelMap(FusionConfig config = {});
+  ~SurfelMap();
+  SurfelMap(SurfelMap&&) noexcept;
+  SurfelMap& operator=(SurfelMap&&) noexcept;
 
   /// Fuses a frame (depth in metres, colour, intrinsics) seen from T_world_camera (C → W) at
   /// frame.timestamp_ns. Distortion is ignored (pinhole). Throws std::invalid_argument for buffers
@@ -204,10 +217,14 @@ class SurfelMap {
 
  private:
   /// Projects the surfels onto `cells` (S² cells per pixel of k, block-major: the S×S cells of a pixel
-  /// are contiguous), each cell the nearest (camera z float bits << 32 | index), ~0 = none. With
-  /// `expired`, unstable surfels not updated within the window at `now_ns` are listed there instead.
-  void project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
-               std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns) const;
+  /// are contiguous), each cell the nearest (camera z float bits << 32 | index), ~0 = none. Only the
+  /// surfels of the voxels that meet the view's frustum (nearer than `far_m`) are visited. With
+  /// `expired` (from fuse() only), unstable surfels not updated within the window at `now_ns` are
+  /// listed there instead, from every voxel whose bound says one may be due (in view or not), and
+  /// the bounds of the voxels visited are made exact. Returns how many surfels it visited.
+  std::size_t project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
+               std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns,
+               double far_m = std::numeric_limits<double>::infinity()) const;
   /// Removes the surfels listed (each once) in O(listed); the feed hears of the reported ones.
   void remove_listed(std::vector<std::uint32_t>& list);
   void evict_to_cap(FuseStats& stats, std::int64_t now_ns);
@@ -241,6 +258,7 @@ class SurfelMap {
   std::vector<HotSurfel> block_hot_;        ///< parallel to block_cells_: those surfels' gate fields
   std::vector<std::int32_t> match_;
   std::vector<std::int32_t> entry_;         ///< per measurement pixel the block entry it updates, −1 = none
+  std::unique_ptr<detail::VoxelIndex> voxels_;  ///< the surfels per voxel (voxel_index.hpp)
 };
 
 }  // namespace fovea::server::fusion
