@@ -11,7 +11,7 @@ ERR=$(mktemp); trap 'rm -f "$ERR"' EXIT
 out=$("$SRC/scripts/pick_and_place.sh" --port 27960 2>"$ERR" | tail -n 1)
 echo "$out"
 cat "$ERR"
-grep -Eq "^pick_and_place: +[0-9]+ / [0-9.]+ s, [0-9.]+ fps, robot " "$ERR" || { echo "FAIL: no progress line"; exit 1; }
+grep -Eq "^pick_and_place: +[0-9]+ / [0-9.]+ s, [0-9.]+ fps, robot: (control held by this operator|control not held|no robot state)" "$ERR" || { echo "FAIL: no progress line"; exit 1; }
 grep -Eq "^pick_and_place: (PASS|FAIL) \([0-9]/7 targets within 5 mm" "$ERR" || { echo "FAIL: no verdict line"; exit 1; }
 python3 - "$out" <<'PY'
 import json, sys
