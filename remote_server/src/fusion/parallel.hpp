@@ -4,6 +4,8 @@
 // loop, and the caller works on its own chunks too.
 #include <algorithm>
 #include <cstddef>
+#include <utility>
+#include <vector>
 
 #include "fovea/common/parallel.hpp"
 
@@ -25,6 +27,24 @@ void parallel_chunks(int threads, std::size_t n, Fn&& fn, std::size_t min_n = 16
     const std::size_t b = std::min(n, i * chunk), e = std::min(n, (i + 1) * chunk);
     if (b < e) fn(static_cast<int>(i), b, e);
   });
+}
+
+/// Runs fn(slot, row) once for every row in [0, rows) on `threads` bands of contiguous rows, for work
+/// where row v reads and writes the data of rows v − a … v + b, with gap = a + b. Each band but the
+/// last leaves out its last `gap` rows, so no two bands touch the same rows' data; those rows run
+/// afterwards on the calling thread in band order with slot == threads (a band's own rows have slot
+/// = its number). So the result does not depend on which thread runs first. fn must not throw.
+template <typename Fn>
+void parallel_bands(int threads, std::size_t rows, std::size_t gap, Fn&& fn) {
+  const std::size_t t = static_cast<std::size_t>(std::max(threads, 1));
+  std::vector<std::pair<std::size_t, std::size_t>> left(t, {0, 0});  // per band: its left-out rows
+  parallel_chunks(threads, rows, [&](int ti, std::size_t b, std::size_t e) {
+    const std::size_t end = e == rows ? e : std::max(b, e - std::min(e, gap));
+    for (std::size_t v = b; v < end; ++v) fn(ti, v);
+    left[static_cast<std::size_t>(ti)] = {end, e};
+  });
+  for (const auto& [b, e] : left)
+    for (std::size_t v = b; v < e; ++v) fn(static_cast<int>(t), v);
 }
 
 /// parallel_chunks without the chunk number: fn(begin, end).

@@ -18,6 +18,7 @@
 namespace fovea::server::fusion {
 namespace {
 
+using detail::parallel_bands;
 using detail::parallel_chunks;
 using detail::parallel_for;
 using Clock = std::chrono::steady_clock;
@@ -570,14 +571,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       match_[pix] = covered ? -2 : -1;
     }
   };
-  std::vector<std::array<std::size_t, 2>> claim_left(static_cast<std::size_t>(T), {0, 0});  // per band: its left-out rows
-  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
-    const std::size_t end = ve == rows ? ve : std::max(vb, ve - std::min<std::size_t>(ve, 2));
-    for (std::size_t v = vb; v < end; ++v) claim_row(static_cast<int>(v));
-    claim_left[static_cast<std::size_t>(ti)] = {end, ve};
-  });
-  for (const auto& [b, e] : claim_left)
-    for (std::size_t v = b; v < e; ++v) claim_row(static_cast<int>(v));
+  parallel_bands(T, rows, 2, [&](int, std::size_t v) { claim_row(static_cast<int>(v)); });
   st.associate_ms = ms_since(t0);
 
   // 4./5. Update the associated surfels (each claimed by one measurement: no two threads touch the
@@ -726,14 +720,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     }
   };
   std::vector<MergeOut> merge_t(static_cast<std::size_t>(T) + 1);
-  std::vector<int> band_last(static_cast<std::size_t>(T), -1);  // per band: its left-out last row
-  parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
-    const bool last_band = ve == rows;
-    for (std::size_t v = vb; v + (last_band ? 0 : 1) < ve; ++v) merge_row(static_cast<int>(v), merge_t[static_cast<std::size_t>(ti)]);
-    if (!last_band) band_last[static_cast<std::size_t>(ti)] = static_cast<int>(ve) - 1;
-  });
-  for (const int v : band_last)
-    if (v >= 0) merge_row(v, merge_t.back());
+  parallel_bands(T, rows, 1, [&](int slot, std::size_t v) { merge_row(static_cast<int>(v), merge_t[static_cast<std::size_t>(slot)]); });
   for (const MergeOut& mo : merge_t) {
     dead_list.insert(dead_list.end(), mo.dead.begin(), mo.dead.end());
     touched.insert(touched.end(), mo.touched.begin(), mo.touched.end());
