@@ -52,7 +52,12 @@ constexpr WebFile kWebFiles[] = {{"index.html", "text/html; charset=utf-8"},
                                  {"app.js", "text/javascript"},
                                  {"three.module.js", "text/javascript"},
                                  {"three.core.js", "text/javascript"}};
-constexpr const char* kWebViewFiles = "index.html, app.js, three.module.js, three.core.js";
+/// "index.html, app.js, ..." for the error messages.
+std::string web_view_files() {
+  std::string list;
+  for (const auto& f : kWebFiles) list += (list.empty() ? "" : ", ") + std::string(f.name);
+  return list;
+}
 
 constexpr std::size_t kMaxClientMessageBytes = 64 * 1024;  // subscribe ops are tiny
 constexpr std::size_t kMaxQueuedTextOps = 32;              // serverInfo, advertise, status replies
@@ -483,7 +488,7 @@ FoxgloveBridge::FoxgloveBridge(BridgeConfig cfg) : impl_(std::make_shared<Impl>(
     } else if (holds_web_view(b.cfg.web_root)) {
       b.web_root = b.cfg.web_root;
     } else {
-      throw_input_error("foxglove.web_root", "no web view in '" + b.cfg.web_root + "' (" + kWebViewFiles +
+      throw_input_error("foxglove.web_root", "no web view in '" + b.cfg.web_root + "' (" + web_view_files() +
                                                  "; scripts/setup.sh installs three.js, the build copies the page)");
     }
     spdlog::info("foxglove: web view from {}", b.web_root);
@@ -584,7 +589,7 @@ std::string find_web_root() {
   places.push_back(FOVEA_WEB_INSTALL_DIR);  // the configured install location
   return first_place_holding(
       places, [](const std::filesystem::path& p) { return holds_web_view(p.string()); }, "foxglove.web_root", "web view",
-      std::string(kWebViewFiles) + "; install Fovea, or run scripts/setup.sh in the source tree, or set foxglove.web_root");
+      web_view_files() + "; install Fovea, or run scripts/setup.sh in the source tree, or set foxglove.web_root");
 }
 
 }  // namespace fovea::client::bridge
