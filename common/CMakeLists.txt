@@ -34,6 +34,7 @@ add_library(fovea_common STATIC
   src/protocol/auth.cpp
   src/protocol/validate.cpp
   src/protocol/socket_counters.cpp
+  src/protocol/dispersion.cpp
   src/robot/panda.cpp
   src/robot/dls.cpp
   src/codec/codec.cpp

@@ -18,6 +18,7 @@ stream:
   reconnect_initial_s: 0.25        # backoff doubles up to reconnect_max_s
   reconnect_max_s: 0.5             # short: frames resume within a second of a server restart
   clock_ping_interval_s: 1
+  dispersion_feedback: true        # rate feedback carries the frames' arrival rate (docs/RATE.md)
 teleop:
   controller: ""                   # "" = no robot control | trace:FILE | udp:PORT (FVCT datagrams)
   targets: ""                      # CSV of task targets to score a scripted run (name,time_s,x_m,y_m,z_m)

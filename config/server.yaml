@@ -14,6 +14,7 @@ server:
   allow_unauthenticated_remote: false  # true: listen beyond loopback with no authentication
   socket_send_buffer_bytes: 1048576
   notsent_lowat_bytes: 131072      # TCP_NOTSENT_LOWAT: keeps stale frames out of the kernel queue
+  tcp_congestion: ""               # TCP congestion control of every stream, e.g. reno; "" = the system's default (docs/RATE.md)
   handshake_timeout_s: 5
   max_control_message_bytes: 65536
   idle_timeout_s: 10               # a control session that sends nothing this long is closed

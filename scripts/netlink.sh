@@ -5,13 +5,15 @@
 #   scripts/netlink.sh up NAME RATE_MBIT DELAY_MS LOSS_PCT
 #   scripts/netlink.sh down NAME
 #   scripts/netlink.sh stats NAME
+#   scripts/netlink.sh rate NAME RATE_MBIT
 #
 # `up` creates the namespaces ${NAME}_s (server) and ${NAME}_c (operator) joined by a veth pair,
 # limits the rate with tbf on both egresses and adds DELAY_MS of delay and LOSS_PCT % of random
 # loss to each direction (RTT = 2 x DELAY_MS) with one fovea_linkem per namespace; it prints
 # shell-evaluable lines (NS_S= NS_C= S_IP= C_IP= MODE=) and exits 0 once the link is ready.
 # RATE_MBIT 0 means no rate limit. `down` stops the emulators, prints their counters and deletes
-# the namespaces; it is idempotent. `stats` prints the emulators' counters so far.
+# the namespaces; it is idempotent. `stats` prints the emulators' counters so far. `rate` re-shapes
+# a link that is up to another rate (both ways, at once; 0: no limit), delay and loss unchanged.
 # Needs root. Environment: FOVEA_BUILD_DIR (default $ROOT/build; fovea_linkem is in its bin/),
 # FOVEA_NETLINK_SEED (loss PRNG seed, default 1).
 set -euo pipefail
@@ -20,7 +22,7 @@ LINKEM=${FOVEA_BUILD_DIR:-$ROOT/build}/bin/fovea_linkem
 DEV=fovea0  # the veth end's name inside each namespace
 
 die() { echo "netlink.sh: $*" >&2; exit 2; }
-usage() { die "usage: netlink.sh up NAME RATE_MBIT DELAY_MS LOSS_PCT | down NAME | stats NAME"; }
+usage() { die "usage: netlink.sh up NAME RATE_MBIT DELAY_MS LOSS_PCT | down NAME | stats NAME | rate NAME RATE_MBIT"; }
 is_number() { [[ $1 =~ ^[0-9]+([.][0-9]+)?$ ]]; }
 
 [[ $# -ge 2 ]] || usage
@@ -71,6 +73,9 @@ print_counters() {  # the last counters line of each emulator, tagged with its n
   return 0
 }
 
+# tbf: a token bucket of ~1 ms of the rate (at least two MTU packets).
+tbf_burst() { awk -v r="$1" 'BEGIN { b = r * 1e6 / 8 / 1000; if (b < 3028) b = 3028; printf "%d", b }'; }
+
 down() {
   stop_emulators
   print_counters
@@ -89,6 +94,19 @@ case $CMD in
     signal_emulators USR1
     sleep 0.2
     print_counters
+    exit 0 ;;
+  rate)
+    [[ $# -eq 3 ]] || usage
+    RATE=$3
+    is_number "$RATE" || die "RATE_MBIT must be a number, got '$RATE'"
+    [[ -d $RUN ]] || die "link '$NAME' is not up"
+    for ns in "$NS_S" "$NS_C"; do
+      if [[ $RATE == 0 || $RATE == 0.0 ]]; then
+        tc -n "$ns" qdisc del dev "$DEV" root 2>/dev/null || true
+      else
+        tc -n "$ns" qdisc replace dev "$DEV" root tbf rate "${RATE}mbit" burst "$(tbf_burst "$RATE")" latency 100ms
+      fi
+    done
     exit 0 ;;
   up) [[ $# -eq 5 ]] || usage ;;
   *) usage ;;
@@ -116,8 +134,8 @@ ip -n "$NS_S" addr add "$S_IP/24" dev "$DEV"
 ip -n "$NS_C" addr add "$C_IP/24" dev "$DEV"
 
 loss_p=$(awk -v l="$LOSS" 'BEGIN { printf "%.6f", l / 100 }')
-# tbf: a token bucket of ~1 ms of the rate (at least two MTU packets) and a queue of 100 ms.
-burst=$(awk -v r="$RATE" 'BEGIN { b = r * 1e6 / 8 / 1000; if (b < 3028) b = 3028; printf "%d", b }')
+# tbf: a queue of 100 ms.
+burst=$(tbf_burst "$RATE")
 # The emulator runs real-time (as netem runs in the kernel's timer context), so that busy daemons on
 # the same cores do not add their scheduling delays to the link's.
 RT=()

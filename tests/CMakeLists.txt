@@ -24,6 +24,7 @@ fovea_add_test(common_tests
   common/frames_test.cpp
   common/codec_test.cpp
   common/protocol/messages_test.cpp
+  common/protocol/dispersion_test.cpp
   common/protocol/validate_test.cpp
   common/protocol/clock_offset_test.cpp
   common/protocol/send_queue_test.cpp

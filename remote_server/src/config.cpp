@@ -6,6 +6,8 @@
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -134,6 +136,9 @@ const Table& table() {
                "SO_SNDBUF of every stream (bounds in-kernel lag)");
     t.add<int>("server.notsent_lowat_bytes", FOVEA_MEMBER(notsent_lowat_bytes), "bytes", at_least(1024),
                "TCP_NOTSENT_LOWAT: unsent bytes the kernel may hold");
+    t.add<std::string>("server.tcp_congestion", FOVEA_MEMBER(tcp_congestion), "", any_value<std::string>(),
+                       "TCP congestion control of every stream (e.g. reno); empty = the system's default",
+                       [](const std::string& v) { return or_text(v, "(the system's default)"); });
     t.add<double>("server.handshake_timeout_s", FOVEA_MEMBER(handshake_timeout_s), "s", above(0.0),
                   "hello and stream hello must arrive within this");
     t.add<std::uint32_t>("server.max_control_message_bytes", FOVEA_MEMBER(max_control_message_bytes), "bytes",
@@ -259,6 +264,17 @@ ServerConfig load_server_config(const std::string& path, const std::vector<std::
                 "set tls.* (certificates) or a pre-shared key, or server.allow_unauthenticated_remote: true to accept "
                 "anyone who reaches the port");
   robot::validate(c.robot, where + ": robot");
+  if (!c.tcp_congestion.empty()) {
+    // Tried on a socket now, so that a name the kernel refuses is one error at start, not a
+    // warning a connection.
+    const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    const bool ok = fd >= 0 && ::setsockopt(fd, IPPROTO_TCP, TCP_CONGESTION, c.tcp_congestion.data(),
+                                            static_cast<socklen_t>(c.tcp_congestion.size())) == 0;
+    if (fd >= 0) ::close(fd);
+    if (!ok)
+      server.fail("tcp_congestion", "'" + c.tcp_congestion + "' is not a congestion control this process may use (see "
+                  "/proc/sys/net/ipv4/tcp_allowed_congestion_control; reno always is)");
+  }
 
   c.map_path = resolve(c.map_path, base);
   c.auth_key_file = resolve(c.auth_key_file, base);

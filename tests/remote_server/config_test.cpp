@@ -94,6 +94,16 @@ TEST(ServerConfig, ListenAddressLogLevelAndHardeningKeysAreValidated) {
   EXPECT_EQ(load_server_config("", {}).max_eye_distance_m, 1000.0);
 }
 
+// The streams' congestion control is tried at start: a name the kernel refuses is one error naming
+// the key; reno is always allowed.
+TEST(ServerConfig, TcpCongestionIsOneTheKernelAllows) {
+  const std::string e = error_of("", {"server.tcp_congestion=no-such-cc"});
+  EXPECT_NE(e.find("'server.tcp_congestion'"), std::string::npos) << e;
+  EXPECT_NE(e.find("no-such-cc"), std::string::npos) << e;
+  EXPECT_EQ(load_server_config("", {"server.tcp_congestion=reno"}).tcp_congestion, "reno");
+  EXPECT_EQ(load_server_config("", {}).tcp_congestion, "");
+}
+
 bool has_line(const std::vector<std::string>& lines, const std::string& line) {
   return std::find(lines.begin(), lines.end(), line) != lines.end();
 }

@@ -244,12 +244,14 @@ void write(ByteWriter& w, const RateFeedback& m) {
   w.u64(m.frames_released);
   w.u64(m.frames_complete);
   w.f32(m.m2p_p50_ms);
+  w.f32(m.dispersion_MBps);
 }
 void read(ByteReader& r, RateFeedback& m) {
   m.received_bytes = r.u64();
   m.frames_released = r.u64();
   m.frames_complete = r.u64();
   m.m2p_p50_ms = r.f32();
+  if (r.remaining() > 0) m.dispersion_MBps = r.f32();
 }
 
 void write(ByteWriter& w, const RobotCommandMsg& m) {

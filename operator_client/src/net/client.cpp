@@ -31,6 +31,7 @@
 #include "fovea/client/teleop/udp_controller.hpp"
 #include "fovea/common/error.hpp"
 #include "fovea/common/protocol/clock_offset.hpp"
+#include "fovea/common/protocol/dispersion.hpp"
 #include "frame_assembly.hpp"
 #include "frame_dump.hpp"
 #include "run_stats.hpp"
@@ -49,6 +50,11 @@ namespace {
 std::int64_t now_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
       .count();
+}
+
+/// Monotonic, for intervals measured on this machine only (the dispersion measure).
+std::int64_t steady_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
 /// A problem retrying cannot fix (version, key, profile): the run ends with it.
@@ -85,6 +91,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   std::string profile;
   std::vector<RegionSummary> last_regions;
   Samples feedback_m2p;  ///< motion-to-photon since the last rate feedback
+  protocol::DispersionMeter dispersion;  ///< the frames' arrival rate, for the rate feedback
   ClockOffsetEstimator clock;  ///< operator − server, from this session's ping round trips
   std::optional<robot::RobotState> robot_state;
 
@@ -244,6 +251,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       stats.add_bytes(r.bytes);
       const Message& m = std::get<Message>(r.value);
       if (const auto* fm = std::get_if<FrameManifest>(&m)) {
+        if (c == conn) dispersion.on_manifest(fm->frame_id, steady_ns());
         profile = fm->profile;
         last_regions = fm->regions;
         stats.manifest(*fm);
@@ -291,12 +299,14 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       Message& msg = std::get<Message>(r.value);
       if (const auto* u = std::get_if<RegionUnchanged>(&msg)) {
         stats.add_bytes(r.bytes);
+        if (c == conn) dispersion.on_message(u->frame_id, r.bytes, steady_ns());
         if (c == conn) assembly.add_unchanged(*u);
         continue;
       }
       auto* chunk = std::get_if<RegionChunk>(&msg);
       if (!chunk) continue;
       stats.add_bytes(r.bytes);
+      if (c == conn) dispersion.on_message(chunk->frame_id, r.bytes, steady_ns());
       if (c == conn) assembly.add_chunk(std::move(*chunk), r.bytes);
     }
   }
@@ -305,6 +315,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
   /// to the previous one (frames in assembly, the last released id, clock samples, robot state).
   void new_session() {
     assembly.new_session();
+    dispersion.reset();
     clock.reset();
     robot_state.reset();
   }
@@ -414,7 +425,10 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       const double p50 = feedback_m2p.empty() ? 0.0 : feedback_m2p.percentile(50);
       feedback_m2p.clear();
       const auto& sync = assembly.counters();
-      c->send(RateFeedback{stats.sum.bytes, sync.frames_released, sync.frames_complete, static_cast<float>(p50)});
+      const double dispersion_Bps = cfg.dispersion_feedback ? dispersion.take_Bps() : 0.0;
+      stats.dispersion(dispersion_Bps);
+      c->send(RateFeedback{stats.sum.bytes, sync.frames_released, sync.frames_complete, static_cast<float>(p50),
+                           static_cast<float>(dispersion_Bps / 1e6)});
     }
   }
 

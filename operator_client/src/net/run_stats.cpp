@@ -3,6 +3,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "fovea/common/error.hpp"
@@ -68,7 +69,13 @@ void RunStats::server_statistics(const std::string& json) {
 void RunStats::frame(const FrameOut& out, double decode_ms, bool complete) {
   sum.frame_decode_ms.add(decode_ms);
   ++sum.frames;
-  (sum.frames == 1 ? first_frame_ : last_frame_) = std::chrono::steady_clock::now();
+  const auto now = std::chrono::steady_clock::now();
+  if (sum.frames > 1) {
+    const double gap_ms = std::chrono::duration<double, std::milli>(now - (sum.frames == 2 ? first_frame_ : last_frame_)).count();
+    i_max_gap_ms_ = std::max(i_max_gap_ms_, gap_ms);
+    max_gap_ms_ = std::max(max_gap_ms_, gap_ms);
+  }
+  (sum.frames == 1 ? first_frame_ : last_frame_) = now;
   if (complete) ++sum.complete_frames, ++i_complete_;
   ++i_frames_;
   sum.motion_to_photon_ms.add(out.motion_to_photon_ms);
@@ -111,6 +118,9 @@ nlohmann::json RunStats::line(double dt, bool summary, const StatsContext& ctx) 
   // mean level and the regions sent as "unchanged" over the line's frames, the share of complete frames.
   j["quality_level"] = quality_level_;
   j["rate_estimate_MBps"] = rate_estimate_MBps_;
+  j["dispersion_MBps"] = dispersion_MBps_;
+  // The longest stall: time between two released frames over the line (the run for the summary).
+  j["max_frame_gap_ms"] = summary ? max_gap_ms_ : i_max_gap_ms_;
   const Samples& levels = summary ? sum.quality_level : i_level_;
   j["mean_quality_level"] = levels.empty() ? 0.0 : levels.mean();
   j["regions_reused"] = summary ? sum.regions_reused : i_reused_;
@@ -159,6 +169,7 @@ void RunStats::write(double dt, bool summary, const StatsContext& ctx) {
   else if (const auto human = progress_.add(j, sum.complete_frames))
     spdlog::info("{}", *human);
   i_frames_ = i_bytes_ = i_complete_ = i_reused_ = 0;
+  i_max_gap_ms_ = 0;
   i_level_.clear();
   i_cmd_to_state_.clear();
   i_m2p_.clear();

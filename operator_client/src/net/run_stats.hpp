@@ -51,6 +51,10 @@ class RunStats {
     sum.command_to_state_ms.add(ms);
     i_cmd_to_state_.add(ms);
   }
+  /// The dispersion measure sent with a rate feedback (bytes per second; 0: none).
+  void dispersion(double Bps) {
+    if (Bps > 0) dispersion_MBps_ = Bps / 1e6;
+  }
   /// A released frame; `decode_ms` is the CPU time of its own regions.
   void frame(const FrameOut& out, double decode_ms, bool complete);
   /// One line: this interval's figures (then reset), or the run's summary.
@@ -67,6 +71,8 @@ class RunStats {
   Samples i_level_;
   int quality_level_ = 0;
   double rate_estimate_MBps_ = 0;
+  double dispersion_MBps_ = 0;                   ///< the newest measure sent
+  double i_max_gap_ms_ = 0, max_gap_ms_ = 0;     ///< longest time between two released frames
   Samples i_m2p_, i_c2r_, i_cmd_to_state_;
   std::size_t last_points_ = 0;
 };

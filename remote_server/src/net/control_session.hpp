@@ -289,7 +289,8 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
         op_->rate->on_feedback(steady_now_ns(), {static_cast<double>(fb->received_bytes),
                                                  static_cast<double>(fb->frames_released),
                                                  static_cast<double>(fb->frames_complete),
-                                                 static_cast<double>(fb->m2p_p50_ms)});
+                                                 static_cast<double>(fb->m2p_p50_ms),
+                                                 static_cast<double>(fb->dispersion_MBps) * 1e6});
     } else if (std::holds_alternative<Goodbye>(m)) {
       spdlog::info("operator {} said goodbye", log_name_);
       close();

@@ -78,7 +78,7 @@ struct Server::Impl final : ServerContext, std::enable_shared_from_this<Server::
     a.bind(ep);
     a.listen();
   }
-  SocketOptions socket_options() const { return {cfg.socket_send_buffer_bytes, cfg.notsent_lowat_bytes}; }
+  SocketOptions socket_options() const { return {cfg.socket_send_buffer_bytes, cfg.notsent_lowat_bytes, cfg.tcp_congestion}; }
 
   template <class Stream>
   void start_control(Stream s) {
@@ -238,6 +238,7 @@ void Server::Impl::publish_stats() {
         j["complete_share"] = op->rate->complete_share();
         j["rate"] = {{"congested", op->rate->congested()},
                      {"level_changes", op->rate->level_changes()},
+                     {"dispersion_MBps", op->rate->dispersion_MBps()},
                      {"regions_reused", op->rate->regions_reused()},
                      {"frames_over_cap", op->frames_over_cap.load()},
                      {"feedback_admitted", op->rate->feedback_gate().admitted()},

@@ -76,6 +76,7 @@ inline TlsStream make_stream(tcp::socket s, const ::fovea::net::TlsContext& tls)
 struct SocketOptions {
   int send_buffer_bytes = 1 << 20;
   int notsent_lowat_bytes = 128 << 10;
+  std::string congestion;  ///< TCP_CONGESTION; "" = the system's default (checked at start: config.cpp)
 };
 
 template <class Socket>
@@ -87,6 +88,8 @@ void configure_socket(Socket& s, const SocketOptions& o) {
   // latest-wins slot (where a newer one can replace it) instead of in the kernel's queue.
   const int lowat = o.notsent_lowat_bytes;
   ::setsockopt(s.native_handle(), IPPROTO_TCP, TCP_NOTSENT_LOWAT, &lowat, sizeof lowat);
+  if (!o.congestion.empty())
+    ::setsockopt(s.native_handle(), IPPROTO_TCP, TCP_CONGESTION, o.congestion.data(), static_cast<socklen_t>(o.congestion.size()));
 }
 
 /// "address:port" of the peer, "?" when the socket has none.

@@ -6,7 +6,7 @@
 namespace fovea::rate {
 
 bool FeedbackGate::admit(std::int64_t now_ns, const ClientFeedback& f) {
-  for (double v : {f.received_bytes, f.frames_released, f.frames_complete, f.latency_p50_ms})
+  for (double v : {f.received_bytes, f.frames_released, f.frames_complete, f.latency_p50_ms, f.dispersion_Bps})
     if (!std::isfinite(v) || v < 0) {
       ++malformed_;
       return false;
@@ -66,6 +66,14 @@ void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) 
   f.frames_released = sane(f.frames_released);
   f.frames_complete = std::min(sane(f.frames_complete), f.frames_released);
   f.latency_p50_ms = sane(f.latency_p50_ms);
+  f.dispersion_Bps = std::min(sane(f.dispersion_Bps), cfg_.max_rate_Bps);
+  if (f.dispersion_Bps > 0) {
+    // The operator timed a frame's bytes arriving back to back: the path's rate, even while the
+    // server sends less (app-limited sockets show TCP no capacity). A capacity sample like TCP's,
+    // forgotten at the next queue; it can lift the estimate to the cap and no further.
+    dispersion_Bps_ = f.dispersion_Bps;
+    capacity_.push_back({now_ns, f.dispersion_Bps});
+  }
   const bool counters_went_back = f.received_bytes < fb_last_.received_bytes || f.frames_released < fb_last_.frames_released ||
                                   f.frames_complete < fb_last_.frames_complete;
   if (fb_last_ns_ && now_ns > *fb_last_ns_ && !counters_went_back) {

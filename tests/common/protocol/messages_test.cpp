@@ -5,6 +5,8 @@
 #include <random>
 #include <set>
 
+#include "fovea/common/bytes.hpp"
+
 namespace fovea::protocol {
 namespace {
 
@@ -88,7 +90,7 @@ std::vector<Message> samples() {
           sh,
           RobotControl{false},
           RegionUnchanged{9, 3, 5, 123, 456, 41, 7},
-          RateFeedback{123456789, 300, 290, 42.5f}};
+          RateFeedback{123456789, 300, 290, 42.5f, 7.25f}};
 }
 
 TEST(Protocol, EveryMessageRoundTrips) {
@@ -131,6 +133,29 @@ TEST(Protocol, FieldsSurviveExactly) {
   const auto fb = std::get<RateFeedback>(std::get<Message>(decode_frame(encode(samples()[18]))));
   EXPECT_EQ(fb.received_bytes, 123456789u);
   EXPECT_EQ(fb.m2p_p50_ms, 42.5f);
+  EXPECT_EQ(fb.dispersion_MBps, 7.25f);
+}
+
+// A client that predates the dispersion measure ends rate_feedback after the latency: it decodes
+// with no measure; a message cut inside the measure is refused.
+TEST(Protocol, RateFeedbackWithoutTheDispersionMeasureDecodes) {
+  auto frame_without = [](std::size_t cut) {
+    auto b = encode(RateFeedback{5, 4, 3, 2.5f, 9.0f});
+    b.resize(b.size() - cut);
+    const auto len = static_cast<std::uint32_t>(b.size() - 16);
+    for (int i = 0; i < 4; ++i) b[8 + i] = static_cast<std::uint8_t>(len >> (8 * i));
+    std::vector<std::uint8_t> covered(b.begin(), b.begin() + 12);
+    covered.insert(covered.end(), b.begin() + 16, b.end());
+    const std::uint32_t crc = bytes::crc32(covered);
+    for (int i = 0; i < 4; ++i) b[12 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
+    return decode_frame(b);
+  };
+  const auto old = frame_without(4);
+  ASSERT_TRUE(std::holds_alternative<Message>(old)) << std::get<std::string>(old);
+  const auto fb = std::get<RateFeedback>(std::get<Message>(old));
+  EXPECT_EQ(fb.frames_complete, 3u);
+  EXPECT_EQ(fb.dispersion_MBps, 0.0f);
+  EXPECT_TRUE(std::holds_alternative<std::string>(frame_without(2)));
 }
 
 TEST(Protocol, AnUnchangedRecordMustPointBackAndFitItsRegions) {

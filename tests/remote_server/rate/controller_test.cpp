@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "fovea/common/profile_io.hpp"
+#include "fovea/common/protocol/dispersion.hpp"
 #include "fovea/server/rate/path_estimate.hpp"
 #include "fovea_test_data.hpp"
 #include "sim_link.hpp"
@@ -25,19 +26,35 @@ struct SimRun {
   std::vector<std::uint64_t> dropped;  // per frame
 };
 
+// How the path shows its capacity: TCP's delivery-rate samples (a path the frames fill), or, on
+// an app-limited path that gives TCP no sample, nothing but the probe, or the operator's dispersion
+// measure in its feedback, five times a second.
+enum class Path { kTcpSamples, kAppLimited, kAppLimitedWithDispersion };
+
 SimRun simulate(const Profile& profile, const std::vector<std::pair<double, double>>& phases /* seconds, rate_Bps */,
-             double model_error = 1.1) {
+             double model_error = 1.1, Path path = Path::kTcpSamples) {
   PathEstimatorConfig ecfg;
   ecfg.max_rate_Bps = 50e6;
   PathEstimator est(ecfg);
   LevelController ctl(profile);
-  sim::SimLink link(profile.regions.size(), phases.front().second);
+  sim::SimLink link(profile.regions.size(), phases.front().second, path != Path::kTcpSamples);
+  protocol::DispersionMeter meter;
+  FeedbackGate gate;
   SimRun run;
-  std::uint64_t frame = 0;
+  std::uint64_t frame = 0, incomplete = 0, received = 0;
   for (const auto& [seconds, rate] : phases) {
     link.set_rate(rate);
     const int frames = static_cast<int>(seconds * 30 + 0.5);
     for (int i = 0; i < frames; ++i, ++frame) {
+      for (const auto& a : link.take_arrivals()) {
+        meter.on_message(a.frame_id, a.bytes, a.t_ns);
+        received += a.bytes;
+      }
+      if (path == Path::kAppLimitedWithDispersion && frame % 6 == 0) {
+        const ClientFeedback fb{static_cast<double>(received), static_cast<double>(frame),
+                                static_cast<double>(frame - incomplete), 0, meter.take_Bps()};
+        if (gate.admit(link.now_ns(), fb)) est.on_feedback(link.now_ns(), fb);
+      }
       est.on_sockets(link.now_ns(), link.tcp_info());
       const int level = ctl.decide(link.now_ns(), est.estimate_Bps());
       std::vector<std::uint64_t> bytes(profile.regions.size(), 0);
@@ -48,8 +65,10 @@ SimRun simulate(const Profile& profile, const std::vector<std::pair<double, doub
         const double share = profile.regions[r].sampled ? quality_levels()[level].sampled_bytes_share * (level ? model_error : 1.0) : 1.0;
         bytes[r] = static_cast<std::uint64_t>(kF2Bytes[r] * share);
         sent[r] = true;
-        dropped += link.send(r, bytes[r]);
+        dropped += link.send(r, bytes[r], frame + 1);
       }
+      meter.on_manifest(frame + 1, link.now_ns());  // sent with the chunks (the same delay: left out)
+      incomplete += dropped > 0;
       est.on_dropped(link.now_ns(), dropped);
       ctl.observe(level, bytes, std::span<const bool>(sent, profile.regions.size()));
       run.level.push_back(level);
@@ -66,10 +85,9 @@ int changes(const SimRun& r, std::size_t from, std::size_t to) {
   return c;
 }
 
-TEST(LevelController, AdaptsWithinTwoSecondsEachWayOn100To10To100Mbit) {
-  const Profile f2 = load("F2");
-  // 100 Mbit/s for 4 s, 10 Mbit/s for 6 s, 100 Mbit/s for 4 s (bytes per second: /8).
-  const SimRun run = simulate(f2, {{4, 12.5e6}, {6, 1.25e6}, {4, 12.5e6}});
+// 100 Mbit/s for 4 s, 10 Mbit/s for 6 s, 100 Mbit/s for 4 s (bytes per second: /8): the level
+// fits the slow link within 2 s and holds, and is back at 0 within 2 s of the recovery.
+void expect_adapts_within_two_seconds_each_way(const SimRun& run) {
   ASSERT_EQ(run.level.size(), 14u * 30);
   // 100 Mbit/s: F2's ~3.5 MB/s fits, level 0 all along.
   for (std::size_t i = 0; i < 120; ++i) ASSERT_EQ(run.level[i], 0) << "frame " << i;
@@ -88,6 +106,22 @@ TEST(LevelController, AdaptsWithinTwoSecondsEachWayOn100To10To100Mbit) {
   // Each transition goes one way: down only while the link is slow, up only once it is fast.
   for (std::size_t i = 121; i < 300; ++i) EXPECT_GE(run.level[i], run.level[i - 1]) << "frame " << i;
   for (std::size_t i = 301; i < run.level.size(); ++i) EXPECT_LE(run.level[i], run.level[i - 1]) << "frame " << i;
+}
+
+const std::vector<std::pair<double, double>> k100To10To100{{4, 12.5e6}, {6, 1.25e6}, {4, 12.5e6}};
+
+TEST(LevelController, AdaptsWithinTwoSecondsEachWayOn100To10To100Mbit) {
+  expect_adapts_within_two_seconds_each_way(simulate(load("F2"), k100To10To100));
+}
+
+// An app-limited path gives TCP no capacity sample: only the operator's dispersion measure shows
+// that the link got faster again. Without it the level stays up for more than 2 s.
+TEST(LevelController, AdaptsWithinTwoSecondsEachWayOnAnAppLimitedPathWithTheDispersionMeasure) {
+  const Profile f2 = load("F2");
+  expect_adapts_within_two_seconds_each_way(simulate(f2, k100To10To100, 1.1, Path::kAppLimitedWithDispersion));
+  const SimRun probe_only = simulate(f2, k100To10To100, 1.1, Path::kAppLimited);
+  ASSERT_EQ(probe_only.level.size(), 14u * 30);
+  EXPECT_GT(probe_only.level[300 + 60], 0) << "the probe alone would recover within 2 s: the test shows nothing";
 }
 
 TEST(LevelController, LinkBetweenTwoLevelsDoesNotMakeItOscillate) {

@@ -25,6 +25,7 @@ struct ServerConfig {
   std::string auth_key_file;                ///< pre-shared key; empty = no authentication
   int socket_send_buffer_bytes = 1 << 20;   ///< SO_SNDBUF of every stream (bounds in-kernel lag)
   int notsent_lowat_bytes = 128 << 10;      ///< TCP_NOTSENT_LOWAT: unsent bytes the kernel may hold
+  std::string tcp_congestion;               ///< TCP_CONGESTION of every stream; "" = the system's default
   double handshake_timeout_s = 5.0;
   std::uint32_t max_control_message_bytes = 1 << 16;
   double idle_timeout_s = 10.0;             ///< a control session silent this long is closed (clients ping every 1 s)

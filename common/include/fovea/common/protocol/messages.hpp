@@ -147,6 +147,9 @@ struct RateFeedback {
   std::uint64_t frames_released = 0;
   std::uint64_t frames_complete = 0;
   float m2p_p50_ms = 0;               ///< motion-to-photon p50 since the last feedback; 0: none
+  /// The path's capacity from the frames' arrival since the last feedback (DispersionMeter); 0:
+  /// none. Optional on the wire (a client that predates it ends the message before it).
+  float dispersion_MBps = 0;
 };
 
 /// Server → client on the control session for every frame: what the region streams will carry.

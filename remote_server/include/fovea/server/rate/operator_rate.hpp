@@ -61,6 +61,7 @@ class OperatorRate {
   double estimate_MBps() const { return est_.estimate_Bps() / 1e6; }
   int quality_level() const { return ctl_.level(); }
   double complete_share() const { return est_.complete_share(); }
+  double dispersion_MBps() const { return est_.dispersion_Bps() / 1e6; }
   bool congested() const { return est_.congested(); }
   std::uint64_t frames_over_cap() const { return over_cap_; }
   std::uint64_t regions_reused() const { return regions_reused_; }

@@ -3,8 +3,8 @@
 // operator's region sockets and from the operator's own feedback (bytes received, complete share,
 // latency), with every time injected (nanoseconds on the caller's monotonic clock).
 // Owns: the estimate and the policy that makes hostile feedback harmless: feedback is rate-limited
-// (FeedbackGate), must be finite and in range, and can only lower the estimate, which is clamped
-// to [min_rate_Bps, max_rate_Bps]. Not thread-safe: one estimator per operator, on one thread.
+// (FeedbackGate), must be finite and in range, and its one upward claim (the dispersion measure)
+// is clamped to max_rate_Bps and dropped at the next queue, as is the estimate. Not thread-safe: one estimator per operator, on one thread.
 #include <cstdint>
 #include <optional>
 #include <span>
@@ -32,6 +32,7 @@ struct ClientFeedback {
   double frames_released = 0;    ///< cumulative frames released by the sync buffer
   double frames_complete = 0;    ///< cumulative frames with every region new
   double latency_p50_ms = 0;     ///< motion-to-photon p50 over the last second
+  double dispersion_Bps = 0;     ///< the frames' arrival rate (DispersionMeter); 0: none
 };
 
 /// Accepts at most one feedback per min_interval_ns and only finite, non-negative values; counts
@@ -76,8 +77,9 @@ class PathEstimator {
   void on_sockets(std::int64_t now_ns, std::span<const std::optional<TcpSample>> sockets);
   /// Chunks the server dropped for this operator (latest-wins) since the last call: congestion.
   void on_dropped(std::int64_t now_ns, std::uint64_t chunks);
-  /// Feedback that passed a FeedbackGate. Values are clamped; feedback can only lower the estimate
-  /// (a report of incomplete frames or rising latency: one step down) and pause the probing.
+  /// Feedback that passed a FeedbackGate. Values are clamped. A report of incomplete frames or rising
+  /// latency lowers the estimate one step and pauses the probing; the dispersion measure is a
+  /// capacity sample, clamped to max_rate_Bps, that counts like TCP's own until the next queue.
   void on_feedback(std::int64_t now_ns, const ClientFeedback& f);
 
   /// The path's rate, bytes per second, in [min_rate_Bps, max_rate_Bps].
@@ -90,6 +92,8 @@ class PathEstimator {
   double operator_rate_Bps() const { return fb_rate_Bps_; }
   /// Complete share of the frames the operator reported on in its last admitted interval (1 if none).
   double complete_share() const { return complete_share_; }
+  /// The operator's last dispersion measure (clamped to max_rate_Bps; 0: none yet).
+  double dispersion_Bps() const { return dispersion_Bps_; }
 
  private:
   void update(std::int64_t now_ns, double capacity_Bps);
@@ -113,6 +117,7 @@ class PathEstimator {
   std::optional<std::int64_t> fb_last_ns_;
   ClientFeedback fb_last_{};
   double fb_rate_Bps_ = 0;          ///< operator-reported receive rate (statistics only)
+  double dispersion_Bps_ = 0;       ///< operator-reported dispersion measure, clamped
   double uncongested_s_ = 0;
   bool fb_congested_ = false;
   std::int64_t fb_congested_until_ns_ = 0;
