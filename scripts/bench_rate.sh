@@ -11,9 +11,9 @@
 # run: fps (while frames flow), complete share, bytes per frame, MB/s, motion-to-photon p50/p99,
 # the mean quality level and the regions sent as "unchanged".
 # --change: two auto runs per profile (the operator's dispersion measure off, then on) on one link re-shaped to each rate in turn (netlink.sh rate),
-# statistics every 0.2 s; per phase: the time from the change until the level reached the phase's
-# settled level (the level of its last second), the complete share and the longest time between
-# two frames (stall).
+# statistics every 0.2 s; per phase, from the change: until when the operator was disturbed (the
+# last 0.2 s with fewer than half of its frames complete), when the level was first 0, the settled
+# level (the phase's last second), the complete share and the longest time between two frames.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 BIN=${FOVEA_BUILD_DIR:-$ROOT/build}/bin
@@ -76,8 +76,8 @@ PY
 if [[ -n $CHANGE ]]; then
   [[ $(id -u) -eq 0 ]] || { echo "bench_rate: --change needs root (netlink.sh)" >&2; exit 2; }
   read -r -a rates <<<"$CHANGE"
-  echo "| profile | dispersion | phase | Mbit/s | adapted after s | settled level | complete | longest stall ms |"
-  echo "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
+  echo "| profile | dispersion | phase | Mbit/s | disturbed until s | level 0 after s | settled level | complete | longest stall ms |"
+  echo "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
   for prof in $PROFILES; do
    for disp in false true; do
     eval "$("$ROOT/scripts/netlink.sh" up $LINK "${rates[0]}" "$DELAY_MS" "$LOSS_PCT" | sed 's/ MODE=.*//')"
@@ -120,13 +120,15 @@ for i, r in enumerate(rates):
     ph = [l for l in lines if t0 <= l["t_s"] < t1]
     if not ph:
         print(f"| {prof} | {i} | {r} | no statistics | | | |"); continue
-    settled = round(sum(l["quality_level"] for l in ph if l["t_s"] >= ph[-1]["t_s"] - 1.0) /
-                    max(1, len([l for l in ph if l["t_s"] >= ph[-1]["t_s"] - 1.0])))
-    adapted = next((l["t_s"] - t0 for l in ph if l["quality_level"] == settled), None)
+    last = [l for l in ph if l["t_s"] >= ph[-1]["t_s"] - 1.0]
+    settled = round(sum(l["quality_level"] for l in last) / len(last))
+    # Disturbed: the last 0.2 s line of the phase with fewer than half of its frames complete.
+    bad = [l["t_s"] - t0 for l in ph if l["frames"] and l["complete_frames"] < 0.5 * l["frames"]]
+    level0 = next((l["t_s"] - t0 for l in ph if l["quality_level"] == 0), None)
     frames = sum(l["frames"] for l in ph); complete = sum(l["complete_frames"] for l in ph)
     stall = max(l.get("max_frame_gap_ms", 0) for l in ph)
-    a = f"{adapted:.1f}" if adapted is not None else "never"
-    print(f"| {prof} | {i} | {r} | {a} | {settled} | {100*complete/max(1,frames):.0f} % | {stall:.0f} |")
+    f = lambda v: "–" if v is None else f"{v:.1f}"
+    print(f"| {prof} | {i} | {r} | {f(bad[-1] if bad else 0.0)} | {f(level0)} | {settled} | {100*complete/max(1,frames):.0f} % | {stall:.0f} |")
 PY
     PORT=$((PORT + 10))
    done

@@ -10,7 +10,8 @@ every profile F0-F3/FREF:
     condition: loopback, and links between two network namespaces emulated by scripts/netlink.sh
     (rate, one-way delay, loss): points and bytes per frame, bandwidth (the client's count checked
     against the kernel's socket counters and, on emulated links, the interface counters),
-    motion-to-photon and capture-to-ready latency;
+    motion-to-photon and capture-to-ready latency; F2 and F3 once more with rate control
+    (stream.rate_control: auto, docs/RATE.md): the quality level and the share of complete frames;
   * a live pass (loopback) for datasets the server can capture and fuse itself: every profile
     streamed from the live surfel map, for Table V's per-component times (read, fusion, ray cast,
     partition, sampling, encoding, decoding, conversion).
@@ -40,6 +41,9 @@ LIVE = {"LIV": ["--source", "synthetic", "--scene", "living_room"],
         "redkitchen": ["--source", "frames", "--path", os.path.join(DATA, "redkitchen")]}
 KINECT = {"office1": "pcl/office1.pcd", "five_people": "pcl/five_people.pcd",
           "table_mug": "pcl/table_scene_mug_stereo_textured.pcd", "milk": "pcl/milk_cartoon_all_small_clorox.pcd"}
+# Streamed a second time under every condition with stream.rate_control: auto (row "F2 auto", ...).
+RATE_PROFILES = ["F2", "F3"]
+RATE_ROWS = [p + " auto" for p in RATE_PROFILES]
 COMPONENTS = ["read", "fusion", "ray_cast", "partition", "sampling", "encoding", "decoding", "conversion"]
 
 
@@ -311,7 +315,8 @@ def stream(link, port, profile, trace, frames, seconds, out):
             "link_bytes": None if rx0 is None else rx1 - rx0,
             "m2p_mean_ms": m2p.get("mean"), "m2p_p50_ms": m2p["p50"], "m2p_p99_ms": m2p["p99"],
             "c2r_mean_ms": c2r.get("mean"), "c2r_p50_ms": c2r["p50"], "c2r_p99_ms": c2r["p99"],
-            "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"], "late_chunks": s["late_chunks"]}
+            "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"], "late_chunks": s["late_chunks"],
+            "quality_level": s.get("mean_quality_level", 0.0), "regions_reused": s.get("regions_reused", 0)}
 
 
 def derive(r):
@@ -330,7 +335,7 @@ def mean(xs):
 
 
 STREAM_KEYS = ["points_per_frame", "bytes_per_frame", "bandwidth_MBps", "fps", "m2p_mean_ms", "m2p_p50_ms", "m2p_p99_ms",
-               "c2r_mean_ms", "c2r_p50_ms", "c2r_p99_ms", "complete_share"]
+               "c2r_mean_ms", "c2r_p50_ms", "c2r_p99_ms", "complete_share", "quality_level"]
 
 
 def aggregate(per, cond):
@@ -347,6 +352,19 @@ def aggregate(per, cond):
         # Interface bytes (with TCP/IP headers, both directions' ACKs excluded: receive side only).
         row["link_to_socket_bytes"] = mean([x["link_bytes"] / x["socket_bytes"] for x in st if x.get("link_bytes") and x.get("socket_bytes")])
         out[p] = row
+    return out
+
+
+def aggregate_rate(per, cond):
+    """Per profile of RATE_PROFILES: the streaming means without (off) and with rate control (auto)."""
+    out = {}
+    for p in RATE_PROFILES:
+        out[p] = {}
+        for mode, key in (("off", p), ("auto", p + " auto")):
+            st = [pos["stream"][cond][key] for d in per.values() for pos in d["positions"] if key in pos["stream"].get(cond, {})]
+            if st:
+                out[p][mode] = {k: mean([x.get(k) for x in st]) for k in STREAM_KEYS}
+                out[p][mode]["runs"] = len(st)
     return out
 
 
@@ -433,6 +451,15 @@ def main():
                             log("%s position %d, %s: streaming" % (name, k, cond))
                             pos["stream"][cond] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds,
                                                              os.path.join(d, "%s_%s.jsonl" % (p, cond))) for p in PROFILES}
+                    # Rate control: one more server, the same positions, the level and complete share.
+                    with Server(link, ["--map", per[name]["map"], "--set", "stream.rate_control=auto"], port,
+                                os.path.join(tmp, "server_%s_%s_auto.log" % (name, cond))):
+                        for k, pos in enumerate(per[name]["positions"]):
+                            d = os.path.join(tmp, name, "pos%d" % k)
+                            log("%s position %d, %s: streaming with rate control" % (name, k, cond))
+                            for p in RATE_PROFILES:
+                                pos["stream"][cond][p + " auto"] = stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds,
+                                                                          os.path.join(d, "%s_%s_auto.jsonl" % (p, cond)))
         except Unavailable as e:
             notes.append("condition %s not run: %s" % (cond, e))
             log("condition %s not run: %s" % (cond, e))
@@ -464,11 +491,11 @@ def main():
 def report(results, ev):
     """summary.json, the CSVs, the plots and the results page from a run's evaluation.json."""
     per, live, notes, modes, conds = ev["datasets"], ev["live"], ev["notes"], ev["modes"], ev["conditions"]
-    for r in [pos["stream"][c][p] for d in per.values() for pos in d["positions"] for c in pos["stream"] for p in PROFILES] + \
+    for r in [pos["stream"][c][p] for d in per.values() for pos in d["positions"] for c in pos["stream"] for p in pos["stream"][c]] + \
              [live[n][p] for n in live for p in PROFILES]:
         derive(r)
     summary = {"profiles": aggregate(per, conds[0]) if conds else {}, "condition": conds[0] if conds else None,
-               "conditions": {c: {"mode": modes[c], "profiles": aggregate(per, c)} for c in conds},
+               "conditions": {c: {"mode": modes[c], "profiles": aggregate(per, c), "rate_control": aggregate_rate(per, c)} for c in conds},
                "components_ms": {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES} if live else {},
                "datasets": {n: {"map_points": per[n]["map_points"], "positions": len(per[n]["positions"])} for n in per},
                "frames_per_run": ev["frames"], "max_seconds_per_run": ev["seconds"], "duration_s": ev["duration_s"], "notes": notes}
@@ -519,7 +546,7 @@ def write_csvs(results, per, live, summary, conds):
         keys = STREAM_KEYS + ["frames", "client_bytes", "socket_bytes", "link_bytes", "dropped_frames", "late_chunks"]
         w.writerow(["dataset", "position", "distance_m", "condition", "profile"] + keys + ["comp_" + c for c in COMPONENTS])
         rows = [(n, k, pos["distance_m"], c, p, pos["stream"][c][p]) for n in per for k, pos in enumerate(per[n]["positions"])
-                for c in pos["stream"] for p in PROFILES]
+                for c in pos["stream"] for p in PROFILES + RATE_ROWS if p in pos["stream"][c]]
         rows += [(n, 0, per[n]["positions"][0]["distance_m"], "live_loopback", p, live[n][p]) for n in live for p in PROFILES]
         for n, k, dist, c, p, r in rows:
             w.writerow([n, k, "%.3f" % dist, c, p] + [r.get(x) for x in keys] + [r["components_ms"].get(x) for x in COMPONENTS])
@@ -616,6 +643,22 @@ def write_results_md(page, summary, per, live, conds, modes, ev):
                 "–" if r["complete_share"] is None else "%.0f %%" % (100 * r["complete_share"]), fmt(r["bandwidth_MBps"], "%.2f"), fmt(r["m2p_mean_ms"]), fmt(r["m2p_p50_ms"]),
                 fmt(r["m2p_p99_ms"]), fmt(r["c2r_mean_ms"]), fmt(r["c2r_p50_ms"]), fmt(r["c2r_p99_ms"]), fmt(r["socket_to_client_bytes"], "%.4f")) +
                 (" %s |" % fmt(r["link_to_socket_bytes"], "%.3f") if c != "loopback" else ""))
+        R = summary["conditions"][c].get("rate_control") or {}
+        if any(R.get(p) for p in RATE_PROFILES):
+            L += ["", "Rate control (`stream.rate_control`, docs/RATE.md) — %s: the same runs of F2 and F3 without (off) and with it "
+                  "(auto); level = the mean quality level of the frames (0 = the profile exactly), complete = the share of frames "
+                  "with every region new." % c, "",
+                  "| profile | rate_control | fps | complete | level | bytes/frame | MB/s | m2p p50 / p99 ms |",
+                  "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+            for p in RATE_PROFILES:
+                for mode in ("off", "auto"):
+                    r = R.get(p, {}).get(mode)
+                    if not r:
+                        continue
+                    L.append("| %s | %s | %s | %s | %s | %s | %s | %s / %s |" % (
+                        p, mode, fmt(r["fps"]), "–" if r["complete_share"] is None else "%.0f %%" % (100 * r["complete_share"]),
+                        fmt(r["quality_level"], "%.2f"), fmt(r["bytes_per_frame"], "%.0f"), fmt(r["bandwidth_MBps"], "%.2f"),
+                        fmt(r["m2p_p50_ms"]), fmt(r["m2p_p99_ms"])))
     L += ["", "Paper (BAL / OFF / LIV, GTX 1080, Wi-Fi): points/frame, MB/s and latency ms:", "",
           "| profile | points | MB/s | latency ms |", "| --- | --- | --- | --- |"]
     for p in PROFILES:
