@@ -145,8 +145,9 @@ TEST(PathEstimator, HostileFeedbackCannotRaiseTheEstimateNorFloodIt) {
   for (int i = 0; i < 1000; ++i) {
     t += 1'000'000;
     claimed += 1e12;  // a terabyte a millisecond
-    ClientFeedback f{claimed, 30.0 * i, 30.0 * i, 1.0};
+    ClientFeedback f{claimed, 30.0 * i, 30.0 * i, 1.0, 1e15};  // and a petabyte a second of dispersion
     if (i % 7 == 1) f.received_bytes = nan;
+    if (i % 7 == 4) f.dispersion_Bps = i % 2 ? nan : -inf;
     if (i % 7 == 2) f.latency_p50_ms = inf;
     if (i % 7 == 3) f.frames_complete = -5;
     if (gate.admit(t, f)) est.on_feedback(t, f);
@@ -159,9 +160,30 @@ TEST(PathEstimator, HostileFeedbackCannotRaiseTheEstimateNorFloodIt) {
   EXPECT_LE(gate.admitted(), 21u) << "at most one report per 50 ms gets through";
   EXPECT_GE(gate.rate_limited() + gate.malformed(), 979u);
   EXPECT_GT(gate.malformed(), 0u);
-  EXPECT_LE(est.estimate_Bps(), 1.1 * honest) << "claims of a huge rate must not raise the estimate";
+  EXPECT_LE(est.estimate_Bps(), 1.1 * honest) << "claims of a huge rate must not raise the estimate while the path queues";
   EXPECT_LE(est.estimate_Bps(), cfg.max_rate_Bps);
   EXPECT_TRUE(std::isfinite(est.estimate_Bps()));
+
+  // Where the path does not queue, the dispersion claim lifts the estimate to the cap, not beyond,
+  // and the first queue takes it down again to what gets through.
+  PathEstimator lifted(cfg);
+  FeedbackGate gate2;
+  sim::SimLink link3(5, 1.25e6);
+  run_frames(lifted, link3, bytes, 2.0);
+  link3.run_ms(2000);  // drained: no queue from here
+  const double before = lifted.estimate_Bps();
+  for (int i = 0; i < 40; ++i) {
+    link3.run_ms(50);
+    const std::int64_t now = link3.now_ns();
+    const ClientFeedback f{0, 0, 0, 0, 1e15};
+    if (gate2.admit(now, f)) lifted.on_feedback(now, f);
+    lifted.on_sockets(now, link3.tcp_info());
+    EXPECT_LE(lifted.estimate_Bps(), cfg.max_rate_Bps);
+  }
+  EXPECT_EQ(lifted.dispersion_Bps(), cfg.max_rate_Bps) << "the claim is clamped to the cap";
+  EXPECT_GT(lifted.estimate_Bps(), 2 * before) << "an uncongested path: the claim counts, up to the cap";
+  run_frames(lifted, link3, bytes, 2.0);
+  EXPECT_LE(lifted.estimate_Bps(), 1.1 * 1.25e6) << "the queue wins over the claim: no more than the link carries";
 
   // A client that claims it received nothing only lowers its own estimate, never below the floor.
   PathEstimator low(cfg);
