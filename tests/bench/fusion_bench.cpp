@@ -8,11 +8,14 @@
 #include <chrono>
 #include <ctime>
 #include <filesystem>
+#include <limits>
+#include <map>
 #include <random>
 #include <string>
 
 #include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/capture/synthetic.hpp"
+#include "fovea/server/fusion/fusion_map_source.hpp"
 #include "fovea/server/fusion/surfel_map.hpp"
 #include "fovea/server/fusion/tracker.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
@@ -118,16 +121,21 @@ BENCHMARK_CAPTURE(BM_Fusion, icp, true)->Args({1, 0})->Args({2, 0})->Args({2, 50
 /// the next one is tracked from the last good pose). Arguments: converged_step in 1e-6 (0 = the
 /// default); the start of the iterations: 0 the last pose, 1 a constant-velocity prediction with the
 /// model rendered there, 2 the same prediction against the view the last fuse left at the last pose;
-/// the threads of fusion and tracking (the sums' order, so a small perturbation of the numbers).
-/// ATE RMSE per seed, mean and worst; track time and Gauss–Newton steps per tracked frame. One
-/// iteration; the rendering is not timed.
+/// the threads of fusion and tracking (the sums' order, so a small perturbation of the numbers);
+/// the weak-direction prior: TrackerConfig::weak_ratio in 1e-3 (-1 = the default, 0 = off) and its
+/// pull (0 toward the last pose, 1 toward the start pose).
+/// ATE RMSE per seed, mean and worst; track time and Gauss–Newton steps per tracked frame; the
+/// smallest conditioning (λmin/λmax) of a frame's last step. One iteration; the rendering is not timed.
 void BM_LivingRoomIcpSeeds(benchmark::State& state) {
   fus::FusionConfig cfg;
   cfg.threads = static_cast<int>(state.range(2));
   fus::TrackerConfig tc;
   tc.threads = cfg.threads;
   if (state.range(0) > 0) tc.converged_step = static_cast<double>(state.range(0)) * 1e-6;
+  if (state.range(3) >= 0) tc.weak_ratio = static_cast<double>(state.range(3)) * 1e-3;
+  tc.weak_prior = state.range(4) == 1 ? "start" : "guess";
   const fus::Tracker tracker(tc);
+  double min_conditioning = 1;
   double track = 0, sum_ate = 0, worst = 0;
   std::size_t tracked = 0, steps = 0, lost = 0;
   for (auto _ : state) {
@@ -154,6 +162,7 @@ void BM_LivingRoomIcpSeeds(benchmark::State& state) {
                                                : tracker.track(m, map, pose, predicted);
           track += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
           ++tracked, steps += static_cast<std::size_t>(r.iterations), lost += r.lost;
+          min_conditioning = std::min(min_conditioning, r.conditioning);
           if (r.lost) fuse = false;
           else motion = pose.inverse() * r.T_world_camera, pose = r.T_world_camera;
         }
@@ -171,8 +180,112 @@ void BM_LivingRoomIcpSeeds(benchmark::State& state) {
   state.counters["track_ms"] = track / static_cast<double>(std::max<std::size_t>(tracked, 1));
   state.counters["icp_iterations"] = static_cast<double>(steps) / static_cast<double>(std::max<std::size_t>(tracked, 1));
   state.counters["lost"] = static_cast<double>(lost);
+  state.counters["conditioning_min"] = min_conditioning;
 }
-BENCHMARK(BM_LivingRoomIcpSeeds)->Args({0, 0, 2})->Args({0, 1, 2})->Args({0, 2, 2})->Args({0, 0, 1})->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+BENCHMARK(BM_LivingRoomIcpSeeds)
+    ->ArgNames({"step", "start", "threads", "weak", "pull"})
+    ->ArgsProduct({{0}, {0}, {1, 2}, {0, 10, 20, 50, 100}, {0}})
+    ->ArgsProduct({{0}, {2}, {2}, {0, 50}, {0, 1}})
+    ->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+/// ICP accuracy on the real redkitchen frames 0–99 (fuse_source's tracking: a lost frame is not
+/// fused), every frame or only every `every`-th (a fusion thread that falls behind a 30 Hz camera):
+/// ATE RMSE, track time per frame, frames lost. Arguments: every; weak_ratio in 1e-3 (-1 = the
+/// default, 0 = off); threads. One iteration; decoding is not timed.
+void BM_RedkitchenIcp(benchmark::State& state) {
+  const auto& frames = redkitchen();
+  if (frames.empty()) {
+    state.SkipWithError("redkitchen data missing (set FOVEA_DATA_DIR)");
+    return;
+  }
+  const std::size_t every = static_cast<std::size_t>(state.range(0));
+  fus::FusionConfig cfg;
+  cfg.threads = static_cast<int>(state.range(2));
+  fus::TrackerConfig tc;
+  tc.threads = cfg.threads;
+  if (state.range(1) >= 0) tc.weak_ratio = static_cast<double>(state.range(1)) * 1e-3;
+  const fus::Tracker tracker(tc);
+  double track = 0, ate = 0, min_conditioning = 1;
+  std::size_t tracked = 0, lost = 0;
+  for (auto _ : state) {
+    fus::SurfelMap map(cfg);
+    std::vector<Eigen::Isometry3d> estimate, truth;
+    Eigen::Isometry3d pose = *frames[every - 1].T_world_camera;
+    for (std::size_t i = every - 1; i < frames.size(); i += every) {
+      const fus::MeasurementMaps m = map.measure(frames[i]);
+      bool fuse = true;
+      if (!estimate.empty()) {
+        const auto t0 = std::chrono::steady_clock::now();
+        const auto r = tracker.track(m, map, pose);
+        track += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        ++tracked, lost += r.lost;
+        min_conditioning = std::min(min_conditioning, r.conditioning);
+        if (r.lost) fuse = false;
+        else pose = r.T_world_camera;
+      }
+      if (fuse) map.fuse(m, pose);
+      estimate.push_back(pose), truth.push_back(*frames[i].T_world_camera);
+    }
+    ate = 1000 * fus::ate_rmse(estimate, truth);
+  }
+  state.counters["ate_mm"] = ate;
+  state.counters["track_ms"] = track / static_cast<double>(std::max<std::size_t>(tracked, 1));
+  state.counters["lost"] = static_cast<double>(lost);
+  state.counters["conditioning_min"] = min_conditioning;
+}
+BENCHMARK(BM_RedkitchenIcp)
+    ->ArgNames({"every", "weak", "threads"})
+    ->ArgsProduct({{1, 3}, {0, 10, 20, 50, 100}, {2}})
+    ->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+/// The live map's snapshot of the stable cloud and its bounds (FusionMapSource, every frame), on the
+/// map of redkitchen 0–99 fused with ground-truth poses (argument 1: the frames fused 4 times over
+/// with the poses shifted by 2 m each time, a map 4× larger). Argument 0: 0 the previous code
+/// (map.to_cloud(true) into a fresh vector, then a loop over it for the bounds), 1 stable_points into
+/// a buffer reused from frame to frame (one pass for both). Milliseconds per snapshot; the map
+/// building is not timed.
+void BM_LiveSnapshot(benchmark::State& state) {
+  const auto& frames = redkitchen();
+  if (frames.empty()) {
+    state.SkipWithError("redkitchen data missing (set FOVEA_DATA_DIR)");
+    return;
+  }
+  static std::map<int, fus::SurfelMap> maps;  // built once per size
+  const int copies = static_cast<int>(state.range(1));
+  if (!maps.count(copies)) {
+    fus::SurfelMap map;
+    for (int c = 0; c < copies; ++c)
+      for (const cap::Frame& f : frames) {
+        Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+        T.translation().x() = 2.0 * c;
+        map.fuse(f, T * *f.T_world_camera);
+      }
+    maps.emplace(copies, std::move(map));
+  }
+  const fus::SurfelMap& map = maps.at(copies);
+  fovea::Cloud reused;
+  std::size_t points = 0;
+  for (auto _ : state) {
+    if (state.range(0) == 0) {
+      fovea::Cloud c = map.to_cloud(true);
+      Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::infinity()), hi = -lo;
+      for (const fovea::Point& p : c) {
+        const Eigen::Vector3f q(p.x, p.y, p.z);
+        lo = lo.cwiseMin(q), hi = hi.cwiseMax(q);
+      }
+      benchmark::DoNotOptimize(lo), benchmark::DoNotOptimize(hi);
+      points = c.size();
+    } else {
+      Eigen::Vector3f lo, hi;
+      fus::stable_points(map, reused, lo, hi);
+      benchmark::DoNotOptimize(lo), benchmark::DoNotOptimize(hi);
+      points = reused.size();
+    }
+  }
+  state.counters["surfels"] = static_cast<double>(map.size());
+  state.counters["stable"] = static_cast<double>(points);
+}
+BENCHMARK(BM_LiveSnapshot)->ArgNames({"reuse", "copies"})->ArgsProduct({{0, 1}, {1, 4}})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 /// Memory bound over a whole loop of the synthetic living room's camera path (900 frames, 30 s, GT
 /// poses, Kinect noise): surfels at the end (stable / unstable), the largest map on the way, and

@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
@@ -96,6 +97,29 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
   return poses;
 }
 
+void stable_points(const SurfelMap& map, Cloud& out, Eigen::Vector3f& lo, Eigen::Vector3f& hi) {
+  out.clear();
+  const std::vector<Surfel>& surfels = map.surfels();
+  float l[3] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity(),
+                std::numeric_limits<float>::infinity()};
+  float h[3] = {-l[0], -l[1], -l[2]};
+  const auto q = [](float v) { return static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L)); };
+  for (const Surfel& s : surfels) {
+    if (!map.stable(s)) continue;
+    Point p;
+    p.x = s.position.x(), p.y = s.position.y(), p.z = s.position.z();
+    p.r = q(s.colour.x()), p.g = q(s.colour.y()), p.b = q(s.colour.z());
+    out.push_back(p);
+    l[0] = std::min(l[0], p.x), l[1] = std::min(l[1], p.y), l[2] = std::min(l[2], p.z);
+    h[0] = std::max(h[0], p.x), h[1] = std::max(h[1], p.y), h[2] = std::max(h[2], p.z);
+  }
+  if (out.empty()) {
+    lo = hi = Eigen::Vector3f::Zero();
+    return;
+  }
+  lo = Eigen::Vector3f(l[0], l[1], l[2]), hi = Eigen::Vector3f(h[0], h[1], h[2]);
+}
+
 void write_tum_trajectory(const std::string& path, const std::vector<StampedPose>& poses) {
   std::ofstream out(path);
   if (!out) throw std::runtime_error(path + ": cannot open for writing");
@@ -136,6 +160,39 @@ std::string FusionMapSource::error() const {
 }
 
 namespace {
+
+/// The snapshots the fusion thread has published, so that one no reader holds any more is rebuilt
+/// in place: its point buffer is reused (a fresh multi-megabyte vector a frame costs its page
+/// faults and zeroing, as much as the copy itself). A snapshot is only reused once this pool holds
+/// the only reference: it is no longer the latest (snapshot_ holds that) and no pipeline frame
+/// still reads it, and as it is no longer published nobody can take a new reference to it.
+class SnapshotPool {
+ public:
+  std::shared_ptr<MapSnapshot> next() {
+    std::shared_ptr<MapSnapshot>* free = nullptr;
+    for (auto& p : pool_) {
+      if (p.use_count() != 1) continue;
+      std::atomic_thread_fence(std::memory_order_acquire);  // the last reader's accesses come before ours
+      p->raycaster.reset();  // an unused view keeps no blocks alive
+      if (!free) free = &p;
+    }
+    if (!free) {
+      auto fresh = std::make_shared<MapSnapshot>();
+      if (pool_.size() < kSize) pool_.push_back(fresh);
+      else pool_[next_evict_++ % kSize] = fresh;  // all held: let one go to its readers
+      return fresh;
+    }
+    Cloud keep = std::move((*free)->points);
+    **free = MapSnapshot{};
+    (*free)->points = std::move(keep);
+    return *free;
+  }
+
+ private:
+  static constexpr std::size_t kSize = 4;
+  std::vector<std::shared_ptr<MapSnapshot>> pool_;
+  std::size_t next_evict_ = 0;
+};
 
 /// The one-frame slot between the reader thread and the fusion thread.
 struct FrameSlot {
@@ -191,6 +248,7 @@ void FusionMapSource::run() {
     SurfelMap map(config_);
     capture::Frame frame;
     LiveRaycaster caster;
+    SnapshotPool pool;
     std::uint64_t version = 0;
     PoseEstimator estimator(config_);
     MapSnapshot::LiveStats sums;  // sums over the frames fused (counters as they are)
@@ -218,19 +276,11 @@ void FusionMapSource::run() {
       const Eigen::Isometry3d pose = e.pose;
       const FuseStats st = e.fuse ? map.fuse(m, pose) : FuseStats{};
       const auto t_snap = Clock::now();
-      auto snap = std::make_shared<MapSnapshot>();
-      snap->points = map.to_cloud(true);
+      std::shared_ptr<MapSnapshot> snap = pool.next();
+      stable_points(map, snap->points, snap->bounds_min, snap->bounds_max);
       // The gaze ray caster of this very frame: its stable-set changes committed into the live
       // caster, published with the points (part of snapshot_ms).
       snap->raycaster = caster.commit(map.take_stable_changes());
-      if (!snap->points.empty()) {
-        Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::infinity()), hi = -lo;
-        for (const Point& p : snap->points) {
-          const Eigen::Vector3f q(p.x, p.y, p.z);
-          lo = lo.cwiseMin(q), hi = hi.cwiseMax(q);
-        }
-        snap->bounds_min = lo, snap->bounds_max = hi;
-      }
       const auto t_done = Clock::now();
       snap->read_ms = static_cast<float>(read_ms);
       snap->fusion_ms = static_cast<float>(ms(t_done - t_fuse));

@@ -2,11 +2,13 @@
 #include "fovea/server/fusion/tracker.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <thread>
 
@@ -180,10 +182,64 @@ void to_rows(const Eigen::Isometry3f& T, float R[9], float t[3]) {
   }
 }
 
+/// The left twist x (twist_to_pose) with twist_to_pose(x) * from == to.
+Eigen::Matrix<double, 6, 1> pose_to_twist(const Eigen::Isometry3d& from, const Eigen::Isometry3d& to) {
+  const Eigen::Isometry3d d = to * from.inverse();
+  const Eigen::AngleAxisd aa(d.linear());
+  Eigen::Matrix<double, 6, 1> x;
+  x.head<3>() = aa.angle() * aa.axis();
+  x.tail<3>() = d.translation();
+  return x;
+}
+
+Eigen::Matrix3d skew(const Eigen::Vector3d& c) {
+  Eigen::Matrix3d S;
+  S << 0, -c.z(), c.y(), c.z(), 0, -c.x(), -c.y(), c.x(), 0;
+  return S;
+}
+
 }  // namespace
+
+Eigen::Matrix<double, 6, 1> Tracker::solve_step(const Eigen::Matrix<double, 6, 6>& A, const Eigen::Matrix<double, 6, 1>& b,
+                                                const Eigen::Isometry3d& T, const Eigen::Isometry3d& T_prior,
+                                                TrackResult& res) const {
+  // The twist x = [w; t] turns about the world origin; y = [w; t'] turns about the camera centre c
+  // (t = t' + c × w, x = M y), where the conditioning of the normal equations means something: a
+  // weak direction there is a motion the frame's geometry hardly constrains (e.g. sliding along a
+  // wall), whatever the map's origin.
+  Eigen::Matrix<double, 6, 6> M = Eigen::Matrix<double, 6, 6>::Identity();
+  M.block<3, 3>(3, 0) = skew(T.translation());
+  Eigen::Matrix<double, 6, 6> Ay = M.transpose() * A * M;
+  Eigen::Matrix<double, 6, 1> by = M.transpose() * b;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> es(Ay);
+  if (es.info() != Eigen::Success) return Eigen::Matrix<double, 6, 1>::Constant(std::numeric_limits<double>::quiet_NaN());
+  const auto& lambda = es.eigenvalues();  // ascending
+  res.conditioning = lambda(5) > 0 ? lambda(0) / lambda(5) : 0.0;
+  if (config_.weak_ratio > 0 && lambda(5) > 0) {
+    // A prior on the weak directions only: each eigenvalue below weak_ratio·λmax is raised to it,
+    // the added information pulling toward the prior pose, so the step there is the
+    // information-weighted mean of what the pairs say and the prior; well-constrained directions
+    // are left exactly as the pairs say.
+    Eigen::Matrix<double, 6, 1> prior_y = M.inverse() * pose_to_twist(T, T_prior);
+    const double floor = config_.weak_ratio * lambda(5);
+    for (int i = 0; i < 6; ++i) {
+      const double add = floor - std::max(lambda(i), 0.0);
+      if (add <= 0) break;
+      const Eigen::Matrix<double, 6, 1> v = es.eigenvectors().col(i);
+      Ay += add * v * v.transpose();
+      by += add * v * v.dot(prior_y);
+      ++res.weak_directions;
+    }
+  }
+  return M * Ay.ldlt().solve(by);
+}
 
 Tracker::Tracker(TrackerConfig config) : config_(std::move(config)) {
   if (config_.threads < 1) throw std::invalid_argument("Tracker: threads must be >= 1");
+  if (!(config_.weak_ratio >= 0 && config_.weak_ratio < 1))
+    throw std::invalid_argument("Tracker: weak_ratio must be in [0, 1)");
+  if (config_.weak_prior != "guess" && config_.weak_prior != "start")
+    throw std::invalid_argument("Tracker: weak_prior '" + config_.weak_prior + "' is not guess or start");
 }
 
 TrackResult Tracker::track(const capture::Frame& frame, const SurfelMap& map, const Eigen::Isometry3d& T_guess) const {
@@ -217,6 +273,7 @@ TrackResult Tracker::track(const MeasurementMaps& m, const SurfelMap& map, const
 
   TrackResult res;
   Eigen::Isometry3d T = T_start;
+  const Eigen::Isometry3d& T_prior = config_.weak_prior == "start" ? T_start : T_guess;
   const int strides[3] = {4, 2, 1};
   Normal6 last_eq;
   for (int level = 0; level < 3; ++level) {
@@ -243,7 +300,7 @@ TrackResult Tracker::track(const MeasurementMaps& m, const SurfelMap& map, const
       for (int a = 0; a < 6; ++a)
         for (int c = a; c < 6; ++c) A(a, c) = A(c, a) = total.sums[q++];
       for (int a = 0; a < 6; ++a) b(a) = total.sums[21 + a];
-      const Eigen::Matrix<double, 6, 1> x = A.ldlt().solve(b);
+      const Eigen::Matrix<double, 6, 1> x = solve_step(A, b, T, T_prior, res);
       if (!x.allFinite()) break;
       T = twist_to_pose(x) * T;
       ++res.iterations;

@@ -36,6 +36,23 @@ printf 'source:\n  type: klg\n  path: %s\n  width: 160\n  height: 120\n' "$T/s.k
 check klg-to-tum 0 "" rs --config "$T/klg.yaml" --export-dataset "$T/fromklg" --frames 10
 [[ $(ls "$T/fromklg/depth" | wc -l) -eq 4 ]] || { echo "FAIL klg-to-tum: want 4 depth images"; ((fails++)); }
 check klg-wrong-size 2 "is source.width x height = 640x480 right?" rs --source klg --path "$T/s.klg" --export-dataset "$T/x0" --frames 1
+# --export-trajectory with ICP tracking: fuses the source once as fast as it goes, writes one TUM
+# pose ("t tx ty tz qx qy qz qw") per frame, exits 0 and says how many frames a second it processed.
+printf 'source:\n  width: 320\n  height: 240\n  synthetic: {scene: living_room, threads: 1}\n' >"$T/traj.yaml"
+"$BIN/remote_server" --config "$T/traj.yaml" --track icp --export-trajectory "$T/traj.txt" --frames 6 >"$T/traj.out" 2>&1
+rc=$?
+if [[ $rc -ne 0 ]]; then
+  bad "export-trajectory: exit $rc: $(tail -3 "$T/traj.out")"
+else
+  poses=$(grep -vc '^#' "$T/traj.txt")
+  well=$(grep -v '^#' "$T/traj.txt" | awk 'NF == 8 && ($5*$5 + $6*$6 + $7*$7 + $8*$8 - 1)^2 < 1e-8' | wc -l)
+  [[ $poses -eq 6 && $well -eq 6 ]] && ok "export-trajectory: 6 TUM poses" \
+    || bad "export-trajectory: $poses poses, $well of them 8 fields with a unit quaternion, want 6"
+  grep -Eq "fusion: 6 frames in [0-9.]+ s \([0-9]+\.[0-9] frames/s[^)]*\).*track icp" "$T/traj.out" \
+    && ok "export-trajectory: frames per second printed" \
+    || bad "export-trajectory: no 'fusion: 6 frames in S s (F frames/s ...) ... track icp' line: $(grep fusion "$T/traj.out")"
+fi
+
 check no-frames 2 "--frames: required with --export-dataset" rs --export-dataset "$T/x1"
 check zero-frames 2 "--frames: must be >= 1" rs --export-dataset "$T/x2" --frames 0
 check bad-source 2 "--source: unknown source type 'webcam'" rs --source webcam --export-dataset "$T/x3" --frames 1

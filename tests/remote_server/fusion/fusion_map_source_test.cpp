@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <limits>
+#include <set>
 #include <fstream>
 #include <thread>
 
@@ -97,6 +98,77 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
   }
   EXPECT_GE(hits * 10, (last->points.size() / step) * 9);
   EXPECT_FALSE(last->raycaster->cast(Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(0, 1, 0)));
+}
+
+TEST(FusionMapSource, StablePointsAreTheStableCloudAndItsBoundsInAReusedBuffer) {
+  auto source = cap::make_source(synthetic(20, false));
+  fus::SurfelMap map;
+  cap::Frame f;
+  Cloud buffer(100'000, Point{9.f, 9.f, 9.f, 1, 2, 3, 4});  // stale contents, more than the map holds stable
+  const Point* data = buffer.data();
+  Eigen::Vector3f lo, hi;
+  fus::stable_points(map, buffer, lo, hi);
+  EXPECT_TRUE(buffer.empty());
+  EXPECT_EQ(lo, Eigen::Vector3f::Zero());
+  EXPECT_EQ(hi, Eigen::Vector3f::Zero());
+  while (source->read(f)) map.fuse(f, *f.T_world_camera);
+  ASSERT_GT(map.stable_count(), 1000u);
+  ASSERT_LT(map.stable_count(), map.size());  // unstable surfels are left out
+  fus::stable_points(map, buffer, lo, hi);
+  EXPECT_TRUE(buffer == map.to_cloud(true)) << "not the stable cloud";
+  EXPECT_EQ(buffer.data(), data);  // no new allocation
+  Eigen::Vector3f l = Eigen::Vector3f::Constant(1e9f), h = -l;
+  for (const Point& p : buffer) l = l.cwiseMin(Eigen::Vector3f(p.x, p.y, p.z)), h = h.cwiseMax(Eigen::Vector3f(p.x, p.y, p.z));
+  EXPECT_EQ(lo, l);
+  EXPECT_EQ(hi, h);
+}
+
+TEST(FusionMapSource, ReusedSnapshotsStayImmutableWhileHeldAndEndAsTheFusedMap) {
+  // A reader keeps every 3rd snapshot it sees and lets the others go, so the fusion thread rebuilds
+  // released ones in place; what a reader holds never changes under it, and the last snapshot is the
+  // stable cloud of the same frames fused offline.
+  const fus::FusionConfig config;
+  fus::FusionMapSource live(cap::make_source(synthetic(20, false)), config);
+  struct Held {
+    std::shared_ptr<const server::MapSnapshot> snap;
+    Cloud copy;
+    std::uint64_t version;
+  };
+  std::vector<Held> held;
+  std::set<const Point*> released;
+  std::size_t reused = 0, seen = 0;
+  std::uint64_t last_version = 0;
+  while (!live.finished()) {
+    auto s = live.latest();
+    if (s && s->version != last_version) {
+      last_version = s->version;
+      if (released.count(s->points.data())) ++reused;
+      if (++seen % 3 == 0) held.push_back({s, s->points, s->version});
+      else if (!s->points.empty()) released.insert(s->points.data());
+    }
+    s.reset();
+    std::this_thread::sleep_for(1ms);
+  }
+  ASSERT_TRUE(live.error().empty()) << live.error();
+  ASSERT_GE(held.size(), 2u);
+  EXPECT_GT(reused, 0u) << "no released snapshot was rebuilt in place";
+  for (const Held& h : held) {
+    EXPECT_EQ(h.snap->version, h.version);
+    EXPECT_TRUE(h.snap->points == h.copy) << "snapshot " << h.version << " changed while held";
+    ASSERT_TRUE(h.snap->raycaster);
+    EXPECT_EQ(h.snap->raycaster->size(), h.snap->points.size());
+  }
+  const auto last = live.latest();
+  ASSERT_TRUE(last);
+  EXPECT_EQ(last->version, 20u);
+  auto source = cap::make_source(synthetic(20, false));
+  fus::SurfelMap map(config);
+  fus::fuse_source(*source, map, config);
+  const Cloud want = map.to_cloud(true);
+  ASSERT_FALSE(want.empty());
+  EXPECT_TRUE(last->points == want) << last->points.size() << " points, want " << want.size();
+  EXPECT_EQ(last->live.stable_surfels, want.size());
+  EXPECT_EQ(last->raycaster->size(), want.size());
 }
 
 TEST(FusionMapSource, UnknownTrackModeEndsWithAClearError) {

@@ -48,6 +48,11 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
 /// quaternion of the rotation C → W). Throws std::runtime_error when the file cannot be written.
 void write_tum_trajectory(const std::string& path, const std::vector<StampedPose>& poses);
 
+/// The stable surfels of `map` as points, exactly map.to_cloud(true) (same order and values), into
+/// `out` (replacing what it held, its capacity reused: no allocation once it is large enough), in
+/// one pass that also gives their bounds (lo = hi = 0 for none).
+void stable_points(const SurfelMap& map, Cloud& out, Eigen::Vector3f& lo, Eigen::Vector3f& hi);
+
 class FusionMapSource final : public MapSource {
  public:
   /// Starts the reader and fusion threads. Throws std::invalid_argument for a null source.

@@ -44,6 +44,11 @@ struct TrackerConfig {
   double max_jump_m = 0.3, max_jump_deg = 30.0;  ///< loss: pose change from the previous frame
   std::string on_loss = "relocalize";      ///< "relocalize" | "reset"
   double converged_step = 1e-5;            ///< a level ends when the step's twist norm is below this
+  /// Weak-direction prior: an eigen-direction of a step's normal equations (twist about the camera
+  /// centre) whose eigenvalue is below weak_ratio × the largest gets its eigenvalue raised to that
+  /// much, the added information pulling toward `weak_prior` (0 = none).
+  double weak_ratio = 0.0;
+  std::string weak_prior = "guess";        ///< "guess" (the last pose: no motion) | "start" (the start pose)
   int threads = 2;
 };
 
@@ -55,6 +60,8 @@ struct TrackResult {
   double inlier_fraction = 0;  ///< pairs / vertices that found a model surfel
   double rms_m = 0;         ///< RMS point-to-plane residual, metres
   int iterations = 0;       ///< Gauss–Newton steps taken over all levels
+  double conditioning = 0;  ///< smallest / largest eigenvalue of the last step's normal equations
+  int weak_directions = 0;  ///< eigen-directions the weak-direction prior held, summed over the steps
 };
 
 class Tracker {
@@ -72,6 +79,11 @@ class Tracker {
   const TrackerConfig& config() const { return config_; }
 
  private:
+  /// One Gauss–Newton step from the normal equations A x = b at estimate T (the weak-direction prior
+  /// toward T_prior; records the conditioning in res).
+  Eigen::Matrix<double, 6, 1> solve_step(const Eigen::Matrix<double, 6, 6>& A, const Eigen::Matrix<double, 6, 1>& b,
+                                         const Eigen::Isometry3d& T, const Eigen::Isometry3d& T_prior,
+                                         TrackResult& res) const;
   TrackerConfig config_;
 };
 
