@@ -38,6 +38,10 @@ LIVE = {"LIV": ["--source", "synthetic", "--scene", "living_room"],
         "OFF": ["--source", "synthetic", "--scene", "office"],
         "BAL": ["--source", "synthetic", "--scene", "balloon"],
         "redkitchen": ["--source", "frames", "--path", os.path.join(DATA, "redkitchen")]}
+# The live pass's own arguments: the real frames are tracked (ICP), the synthetic scenes take the
+# renderer's poses; every source is paced at its frame rate (source.realtime), so the server skips
+# frames when fusion falls behind.
+LIVE_PASS = {"redkitchen": ["--track", "icp"]}
 KINECT = {"office1": "pcl/office1.pcd", "five_people": "pcl/five_people.pcd",
           "table_mug": "pcl/table_scene_mug_stereo_textured.pcd", "milk": "pcl/milk_cartoon_all_small_clorox.pcd"}
 COMPONENTS = ["read", "fusion", "ray_cast", "partition", "sampling", "encoding", "decoding", "conversion"]
@@ -311,7 +315,8 @@ def stream(link, port, profile, trace, frames, seconds, out):
             "link_bytes": None if rx0 is None else rx1 - rx0,
             "m2p_mean_ms": m2p.get("mean"), "m2p_p50_ms": m2p["p50"], "m2p_p99_ms": m2p["p99"],
             "c2r_mean_ms": c2r.get("mean"), "c2r_p50_ms": c2r["p50"], "c2r_p99_ms": c2r["p99"],
-            "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"], "late_chunks": s["late_chunks"]}
+            "components_ms": s["components_ms"], "dropped_frames": s["dropped_frames"], "late_chunks": s["late_chunks"],
+            "live_map": s.get("live_map")}
 
 
 def derive(r):
@@ -363,6 +368,8 @@ def main():
     ap.add_argument("--sampling-compare", action="store_true",
                     help="only exact vs lod sampling (one-shot, F0-F3; --datasets from the Kinect clouds, default office1; "
                          "plus office1 tiled 2x2 and 4x4): OUT/sampling_compare.{json,md}")
+    ap.add_argument("--live-only", action="store_true", help="only the live pass (Table V and the live map's figures) of the datasets "
+                    "the server captures itself, written into the Table V section of docs/RESULTS.md in place")
     ap.add_argument("--from-results", action="store_true", help="measure nothing: rewrite the summary, CSVs, plots and page from OUT/evaluation.json")
     a = ap.parse_args()
     if a.from_results:
@@ -376,6 +383,8 @@ def main():
         return sampling_compare(os.path.abspath(a.out), names, a.positions or 3, [2, 4])
     started = time.time()
     names = a.datasets.split(",") if a.datasets else (["LIV"] if a.quick else ["LIV", "OFF", "BAL", "redkitchen", "office1"])
+    if a.live_only:
+        return live_only(a, names)
     conds = a.conditions.split(",") if a.conditions else (["loopback", "20mbit_20ms_0.1loss"] if a.quick else list(CONDITIONS))
     for c in conds:
         if c not in CONDITIONS:
@@ -438,27 +447,139 @@ def main():
             log("condition %s not run: %s" % (cond, e))
     conds = [c for c in conds if c in modes]
 
-    # Live pass: capture + fusion + foveation + streaming in one server, loopback, gaze of position 0.
-    live = {}
-    with Link("loopback", None) as link:
-        port = free_port(29400)
-        for name in names:
-            if name not in LIVE:
-                continue
-            args = LIVE[name] + (["--set", "source.loop=true"] if LIVE[name][1] == "frames" else [])
-            log("%s: live pass" % name)
-            with Server(link, args, port, os.path.join(tmp, "server_%s_live.log" % name)):
-                time.sleep(1.0)  # a few frames fused before the first operator
-                d = os.path.join(tmp, name, "pos0")
-                live[name] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds, os.path.join(d, "%s_live.jsonl" % p)) for p in PROFILES}
+    load0 = os.getloadavg()[0]
+    live = live_pass(names, tmp, frames, seconds)
+    load = load_text(load0, os.getloadavg()[0])
 
-    ev = {"datasets": per, "live": live, "notes": notes, "modes": modes, "conditions": conds, "frames": frames,
+    ev = {"datasets": per, "live": live, "load": load, "notes": notes, "modes": modes, "conditions": conds, "frames": frames,
           "seconds": seconds, "positions": n_pos, "quick": a.quick, "duration_s": time.time() - started,
           "commit": subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip(),
           "date": time.strftime("%Y-%m-%d")}
     json.dump(ev, open(os.path.join(results, "evaluation.json"), "w"), indent=1)
     shutil.rmtree(tmp, ignore_errors=True)
     report(results, ev)
+
+
+def live_pass(names, tmp, frames, seconds, profiles=PROFILES):
+    """Capture + fusion + foveation + streaming in one server per dataset, loopback, gaze of position 0
+    (tmp/NAME/pos0/gaze.csv): each profile streamed in turn. Returns {name: {profile: run}}."""
+    live = {}
+    with Link("loopback", None) as link:
+        port = free_port(29400)
+        for name in names:
+            if name not in LIVE:
+                continue
+            args = LIVE[name] + LIVE_PASS.get(name, []) + (["--set", "source.loop=true"] if LIVE[name][1] == "frames" else [])
+            log("%s: live pass (%s)" % (name, " ".join(args[2:] if LIVE[name][1] == "frames" else args)))
+            with Server(link, args, port, os.path.join(tmp, "server_%s_live.log" % name)):
+                time.sleep(1.0)  # a few frames fused before the first operator
+                d = os.path.join(tmp, name, "pos0")
+                live[name] = {p: stream(link, port, p, os.path.join(d, "gaze.csv"), frames, seconds, os.path.join(d, "%s_live.jsonl" % p)) for p in profiles}
+    return live
+
+
+def live_map_lines(live, load):
+    """The live map's own figures per dataset, as the server reported them to the F2 operator (or
+    the first profile streamed): frames fused and skipped since the server started, read + fusion
+    per fused frame and its stages, and the operator's frame rate."""
+    fmt = lambda v, f="%.1f": "–" if v is None else f % v
+    L = ["Live map (the server's statistics at the end of the %s run: since it started, all profiles streamed before it included); "
+         "%s." % ("F2", load), "",
+         "| dataset | track | frames read / fused / skipped / lost | skipped | read + fusion ms | read | track | measure | index | associate | update | clean | snapshot | surfels (stable) | operator fps |",
+         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for n in live:
+        runs = live[n]
+        r = runs.get("F2") or next(iter(runs.values()))
+        m = r.get("live_map")
+        if not m:
+            L.append("| %s | – | no live-map statistics reached the operator | | | | | | | | | | | | %s |" % (n, fmt(r["fps"])))
+            continue
+        st = m["stages_ms"]
+        track = "icp" if "--track" in LIVE_PASS.get(n, []) else "gt"
+        L.append("| %s | %s | %d / %d / %d / %d | %.1f %% | %s | %s | %s | %s | %s | %s | %s | %s | %s | %dk (%dk) | %s |" % (
+            n, track, m["frames_read"], m["frames_fused"], m["frames_skipped"], m["frames_lost"],
+            100.0 * m["frames_skipped"] / max(1, m["frames_read"]), fmt(st["read"] + st["fusion"]),
+            *(fmt(st[k]) for k in ("read", "track", "measure", "index", "associate", "update", "clean", "snapshot")),
+            m["surfels"] / 1e3, m["stable_surfels"] / 1e3, fmt(r["fps"])))
+    return L
+
+
+def load_text(before, after):
+    return "load average %.1f before, %.1f after (1 min; %d cores)" % (before, after, os.cpu_count() or 0)
+
+
+def live_only(a, names):
+    """--live-only: the live pass alone (Table V's per-component times and the live map's own
+    figures), written into the Table V section of the page in place; the other sections stay."""
+    names = [n for n in names if n in LIVE]
+    if not names:
+        sys.exit("evaluate: --live-only needs a dataset the server captures itself (%s)" % ", ".join(LIVE))
+    frames, seconds = a.frames or 90, a.seconds or 12
+    results = os.path.abspath(a.out)
+    tmp = os.path.join(results, "tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    started = time.time()
+    for name in names:  # position 0 of the full run: the map's centre, the same seed
+        path = os.path.join(tmp, "%s_map.ply" % name)
+        extra = ["--frames", "120"] if LIVE[name][1] == "synthetic" else []
+        log("%s: fusing a map for the head position" % name)
+        run([exe("remote_server"), "--config", os.path.join(ROOT, "config/server.yaml")] + LIVE[name] + extra +
+            ["--export-map", path, "--log-level", "warn"], timeout=900)
+        center, _ = map_stats(path, tmp)
+        eye, gaze = positions(center, a.positions or 5, seed=sum(map(ord, name)))[0]
+        os.makedirs(os.path.join(tmp, name, "pos0"))
+        write_trace(os.path.join(tmp, name, "pos0", "gaze.csv"), eye, gaze)
+    load0 = os.getloadavg()[0]
+    live = live_pass(names, tmp, frames, seconds)
+    load = load_text(load0, os.getloadavg()[0])
+    for n in live:
+        for p in PROFILES:
+            derive(live[n][p])
+    commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    ev = {"live": live, "frames": frames, "seconds": seconds, "commit": commit, "date": time.strftime("%Y-%m-%d"),
+          "load": load, "duration_s": time.time() - started}
+    json.dump(ev, open(os.path.join(results, "live.json"), "w"), indent=1)
+    shutil.rmtree(tmp, ignore_errors=True)
+    components = {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES}
+    section = table_v_lines(components, live, load) + ["", "Table V and the live map from `scripts/evaluate.sh --live-only` at commit `%s`, %s (%.0f min)." % (
+        commit, ev["date"], ev["duration_s"] / 60)]
+    page = os.path.join(ROOT, "docs", "RESULTS.md")
+    if not os.path.exists(page):
+        sys.exit("evaluate: --live-only rewrites the Table V section of %s, which is missing (run the full evaluation)" % page)
+    replace_section(page, "## Per-component times, ms per frame (Table V)", section)
+    log("live pass written to %s (Table V section) and %s" % (page, os.path.join(results, "live.json")))
+    for line in section:
+        print(line)
+
+
+def replace_section(page, heading, lines):
+    """Replaces section `heading` of the page (up to the next "## ") with `lines` (heading first)."""
+    old = open(page).read().splitlines()
+    start = next((i for i, l in enumerate(old) if l.startswith(heading)), None)
+    if start is None:
+        sys.exit("evaluate: %s has no section '%s'" % (page, heading))
+    end = next((i for i in range(start + 1, len(old)) if old[i].startswith("## ")), len(old))
+    open(page, "w").write("\n".join(old[:start] + lines + [""] + old[end:]) + "\n")
+
+
+def table_v_lines(components, live, load=None):
+    """The Table V section: per-component means over the live datasets, then the live map's figures."""
+    fmt = lambda v, f="%.1f": "–" if v is None else f % v
+    L = ["## Per-component times, ms per frame (Table V)", ""]
+    if not components:
+        return L + ["No live pass in this run (the datasets were clouds the server cannot capture itself)."]
+    L += ["Live pass: the server captures, fuses and streams %s itself (loopback, gaze of position 0, sources paced at their "
+          "frame rate; %s); means over %s." % (", ".join("%s (%s)" % (n, "icp" if "--track" in LIVE_PASS.get(n, []) else "gt") for n in live),
+                                                "tracking in brackets", "the frames each profile received"), "",
+          "| profile | " + " | ".join(COMPONENTS) + " |", "| --- |" + " ---: |" * len(COMPONENTS)]
+    for p in PROFILES:
+        L.append("| %s | %s |" % (p, " | ".join(fmt(components[p][c], "%.2f") for c in COMPONENTS)))
+    L += ["", "read = the source's frame (for the synthetic scenes that is rendering the simulated camera with Embree; "
+              "for redkitchen decoding its PNG files); fusion = tracking + surfel fusion + the map snapshot; "
+              "ray cast = the gaze ray into the map (Embree); decoding and conversion are the operator's.", ""]
+    L += live_map_lines(live, load or "machine load not recorded")
+    return L
 
 
 def report(results, ev):
@@ -621,18 +742,7 @@ def write_results_md(page, summary, per, live, conds, modes, ev):
     for p in PROFILES:
         L.append("| %s | %s | %s | %s |" % (p, " / ".join("%dk" % (v / 1e3) for v in PAPER["points"][p]),
                                            " / ".join("%.2f" % v for v in PAPER["MBps"][p]), " / ".join("%d" % v for v in PAPER["latency_ms"][p])))
-    L += ["", "## Per-component times, ms per frame (Table V)", ""]
-    if summary["components_ms"]:
-        L += ["Live pass: the server captures, fuses and streams %s itself (loopback, gaze of position 0); means over %s." % (
-                  ", ".join(live), "the frames each profile received"), "",
-              "| profile | " + " | ".join(COMPONENTS) + " |", "| --- |" + " ---: |" * len(COMPONENTS)]
-        for p in PROFILES:
-            L.append("| %s | %s |" % (p, " | ".join(fmt(summary["components_ms"][p][c], "%.2f") for c in COMPONENTS)))
-        L += ["", "read = the source's frame (for the synthetic scenes that is rendering the simulated camera with Embree; "
-                  "for redkitchen decoding its PNG files); fusion = tracking + surfel fusion + the map snapshot; "
-                  "ray cast = the gaze ray into the map (Embree); decoding and conversion are the operator's."]
-    else:
-        L.append("No live pass in this run (the datasets were clouds the server cannot capture itself).")
+    L += [""] + table_v_lines(summary["components_ms"], live, ev.get("load"))
     L += ["", "Paper (OFF, GTX 1080): partitioning 0.3, sampling 21–25, encoding 60–114 (FREF 319), decoding 25–47 (FREF 121), conversion 0.7–2 (FREF 7).", "",
           "## Quality (Figure 10) and the acuity-weighted error", "",
           "Identical eye and gaze for every profile (one-shot mode); PSNR of each profile's decoded cloud against FREF's decoded cloud; "

@@ -77,7 +77,7 @@ fovea_add_test(fusion_tests
   remote_server/fusion/fusion_map_source_test.cpp
   remote_server/fusion/tracker_test.cpp
 )
-target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog)
+target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json)
 
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp

@@ -184,8 +184,8 @@ void BM_LivingRoomIcpSeeds(benchmark::State& state) {
 }
 BENCHMARK(BM_LivingRoomIcpSeeds)
     ->ArgNames({"step", "start", "threads", "weak", "pull"})
-    ->ArgsProduct({{0}, {0}, {1, 2}, {0, 10, 20, 50, 100}, {0}})
-    ->ArgsProduct({{0}, {2}, {2}, {0, 50}, {0, 1}})
+    ->ArgsProduct({{0}, {0}, {1, 2}, {0, 2, 5, 10, 20}, {0}})
+    ->ArgsProduct({{0}, {2}, {1, 2}, {5, 10}, {1}})
     ->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 /// ICP accuracy on the real redkitchen frames 0–99 (fuse_source's tracking: a lost frame is not
@@ -235,7 +235,7 @@ void BM_RedkitchenIcp(benchmark::State& state) {
 }
 BENCHMARK(BM_RedkitchenIcp)
     ->ArgNames({"every", "weak", "threads"})
-    ->ArgsProduct({{1, 3}, {0, 10, 20, 50, 100}, {2}})
+    ->ArgsProduct({{1, 3}, {0, 2, 5, 10}, {2}})
     ->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 /// The live map's snapshot of the stable cloud and its bounds (FusionMapSource, every frame), on the

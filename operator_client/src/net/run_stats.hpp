@@ -45,7 +45,8 @@ class RunStats {
     i_bytes_ += n;
   }
   void manifest(const protocol::FrameManifest& fm);
-  /// The server's once-a-second Statistics: its stage means go into the summary's components.
+  /// The server's once-a-second Statistics: its stage means go into the summary's components, its
+  /// live map's counters and stage means (when it streams a live map) into the summary's live_map.
   void server_statistics(const std::string& json);
   void command_round_trip(double ms) {
     sum.command_to_state_ms.add(ms);
@@ -62,6 +63,7 @@ class RunStats {
   std::ofstream file_;
   ClientProgress progress_;
   nlohmann::json server_stages_;  ///< the server's latest read / fusion / ray-cast means (ms)
+  nlohmann::json server_live_map_;  ///< the server's latest live_map object (null: a static map)
   std::chrono::steady_clock::time_point first_frame_, last_frame_;
   std::uint64_t i_frames_ = 0, i_bytes_ = 0, i_complete_ = 0, i_reused_ = 0;
   Samples i_level_;

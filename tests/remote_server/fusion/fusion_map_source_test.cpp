@@ -3,6 +3,7 @@
 #include "fovea/server/fusion/fusion_map_source.hpp"
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
 #include <filesystem>
@@ -243,10 +244,16 @@ TEST(FusionMapSource, ClientReceivesTheGrowingFusedRoomOverLoopback) {
   std::vector<std::size_t> points;
   bool done_seen = false;
   std::size_t after_done = 0;
+  std::vector<nlohmann::json> live_maps;  // the server's live-map statistics, as each run's summary has them
   // Keep a client connected until the source has ended and a second more.
   for (int round = 0; round < 60 && after_done < 2; ++round) {
     client::Client c(cc, std::make_unique<FixedGaze>(Eigen::Vector3d(0, -0.3, -1)));
     c.set_frame_callback([&](const client::FrameOut& f) { points.push_back(f.points); });
+    c.set_stats_callback([&](const std::string& line) {
+      const auto j = nlohmann::json::parse(line, nullptr, false);
+      if (j.is_object() && j.value("summary", false) && j.contains("live_map") && j["live_map"].is_object())
+        live_maps.push_back(j["live_map"]);
+    });
     const auto sum = c.run(false);
     EXPECT_TRUE(sum.fatal_error.empty()) << sum.fatal_error;
     if (done_seen) ++after_done;
@@ -263,6 +270,18 @@ TEST(FusionMapSource, ClientReceivesTheGrowingFusedRoomOverLoopback) {
   EXPECT_GT(last, 1000u);
   const std::size_t tail = std::min<std::size_t>(10, points.size() / 4);
   for (std::size_t i = points.size() - tail; i < points.size(); ++i) EXPECT_EQ(points[i], last) << "frame " << i;
+  // The client's summary carries the server's live-map counters and per-stage fusion means.
+  ASSERT_FALSE(live_maps.empty()) << "no run summary had the server's live_map statistics";
+  const nlohmann::json& lm = live_maps.back();
+  const auto fused = lm.at("frames_fused").get<std::uint64_t>(), read = lm.at("frames_read").get<std::uint64_t>();
+  EXPECT_GT(fused, 0u);
+  EXPECT_LE(fused + lm.at("frames_skipped").get<std::uint64_t>() + lm.at("frames_lost").get<std::uint64_t>(), read);
+  EXPECT_LE(read, 40u);
+  for (const char* k : {"read", "track", "measure", "index", "associate", "update", "clean", "snapshot", "fusion"})
+    EXPECT_TRUE(lm.at("stages_ms").contains(k)) << k;
+  EXPECT_GT(lm["stages_ms"]["fusion"].get<double>(), 0.0);
+  EXPECT_GT(lm["stages_ms"]["snapshot"].get<double>(), 0.0);
+  EXPECT_GT(lm.at("stable_surfels").get<std::uint64_t>(), 0u);
 }
 
 }  // namespace
