@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "fovea/server/capture/source_config.hpp"
@@ -74,6 +75,43 @@ TEST(Tracker, StartsAtTheStartPoseAgainstTheViewOfTheGuess) {
   const TrackResult single = Tracker(one).track(m, map, *f0.T_world_camera);
   EXPECT_LT((single.T_world_camera.translation() - from_guess.T_world_camera.translation()).norm(), 1e-6);
   EXPECT_EQ(single.inliers, from_guess.inliers);
+}
+
+/// A flat wall `depth_m` in front of a 320×240 camera (textureless, so only its geometry constrains).
+capture::Frame wall(float depth_m, std::int64_t t_ns) {
+  capture::Frame f;
+  f.intrinsics.width = 320, f.intrinsics.height = 240;
+  f.intrinsics.fx = f.intrinsics.fy = 262.5;
+  f.intrinsics.cx = 159.5, f.intrinsics.cy = 119.5;
+  f.resize_buffers();
+  std::fill(f.depth_m.begin(), f.depth_m.end(), depth_m);
+  std::fill(f.rgb.begin(), f.rgb.end(), std::uint8_t{128});
+  f.timestamp_ns = t_ns;
+  return f;
+}
+
+TEST(Tracker, WeakDirectionsOfAFlatWallStayAtTheGuessAndTheConstrainedOnesMove) {
+  // A wall constrains only the motion along its normal and the two tilts; sliding along it and
+  // turning about its normal leave the residuals unchanged (eigenvalues ~0). The weak-direction
+  // prior holds those at the guess, and the motion the wall does show is recovered in full.
+  SurfelMap map;
+  map.fuse(wall(1.5f, 0), Eigen::Isometry3d::Identity());
+  const capture::Frame moved = wall(1.48f, 33'000'000);  // the camera 2 cm closer
+  TrackerConfig with;
+  with.weak_ratio = 5e-3;
+  const TrackResult r = Tracker(with).track(moved, map, Eigen::Isometry3d::Identity());
+  EXPECT_FALSE(r.lost) << r.reason;
+  EXPECT_LT(r.conditioning, 1e-3);
+  EXPECT_GE(r.weak_directions, 3 * r.iterations);  // slide x, slide y, turn about z: every step
+  const Eigen::Vector3d t = r.T_world_camera.translation();
+  EXPECT_NEAR(t.z(), 0.02, 1e-3);
+  EXPECT_LT(std::hypot(t.x(), t.y()), 1e-4);
+  EXPECT_LT(angle_deg(r.T_world_camera, Eigen::Isometry3d::Identity()), 0.05);
+  TrackerConfig bad;
+  bad.weak_ratio = 1.5;
+  EXPECT_THROW(Tracker{bad}, std::invalid_argument);
+  bad.weak_ratio = 0.01, bad.weak_prior = "sideways";
+  EXPECT_THROW(Tracker{bad}, std::invalid_argument);
 }
 
 TEST(Tracker, FrameOfAnotherPlaceIsReportedLost) {

@@ -16,6 +16,15 @@
 // (AVX2 where the CPU has it, same bits as the baseline SSE path), each lane's sums over 32 pairs
 // folded into double, on `threads` threads (contiguous parts of the list).
 //
+// Weak directions: each step is solved for a twist about the camera centre (rotation about the
+// camera, then translation), whose normal matrix has the frame geometry's own conditioning. A scene
+// that hardly constrains one motion (sliding along a wall, a corridor) leaves an eigenvalue far
+// below the largest; noise then moves the estimate freely along it and the trajectory drifts. Every
+// eigenvalue below `weak_ratio` × the largest is raised to that much, the added information pulling
+// toward the prior pose (`weak_prior`: the guess, i.e. no motion, by default), so along that direction
+// the step is the information-weighted mean of what the pairs say and the prior, and the
+// well-constrained directions are exactly as the pairs say.
+//
 // Tracking loss: when the last level ends with fewer than `min_inliers` pairs, an inlier fraction below
 // `min_inlier_fraction` of the vertices that
 // found a model surfel in the predicted view (the overlap), an RMS residual above `max_rms_m`, or a jump from
@@ -46,8 +55,9 @@ struct TrackerConfig {
   double converged_step = 1e-5;            ///< a level ends when the step's twist norm is below this
   /// Weak-direction prior: an eigen-direction of a step's normal equations (twist about the camera
   /// centre) whose eigenvalue is below weak_ratio × the largest gets its eigenvalue raised to that
-  /// much, the added information pulling toward `weak_prior` (0 = none).
-  double weak_ratio = 0.0;
+  /// much, the added information pulling toward `weak_prior` (0 = none). 5e-3 from the living-room
+  /// seed sweep (docs/FUSION.md): no run above 10 mm, where without it 3 of 12 were.
+  double weak_ratio = 5e-3;
   std::string weak_prior = "guess";        ///< "guess" (the last pose: no motion) | "start" (the start pose)
   int threads = 2;
 };
