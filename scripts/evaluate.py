@@ -38,10 +38,12 @@ LIVE = {"LIV": ["--source", "synthetic", "--scene", "living_room"],
         "OFF": ["--source", "synthetic", "--scene", "office"],
         "BAL": ["--source", "synthetic", "--scene", "balloon"],
         "redkitchen": ["--source", "frames", "--path", os.path.join(DATA, "redkitchen")]}
-# The live pass's own arguments: the real frames are tracked (ICP), the synthetic scenes take the
-# renderer's poses; every source is paced at its frame rate (source.realtime), so the server skips
-# frames when fusion falls behind.
+# The live pass's own arguments: the real frames are tracked (ICP) and played once (a loop would
+# move the camera from the last frame back to the first in one step, which tracking loses: there is
+# no global relocalizer), the synthetic scenes take the renderer's poses; every source is paced at
+# its frame rate (source.realtime), so the server skips frames when fusion falls behind.
 LIVE_PASS = {"redkitchen": ["--track", "icp"]}
+PAPER_TABLE_V = "Paper (OFF, GTX 1080): partitioning 0.3, sampling 21–25, encoding 60–114 (FREF 319), decoding 25–47 (FREF 121), conversion 0.7–2 (FREF 7)."
 KINECT = {"office1": "pcl/office1.pcd", "five_people": "pcl/five_people.pcd",
           "table_mug": "pcl/table_scene_mug_stereo_textured.pcd", "milk": "pcl/milk_cartoon_all_small_clorox.pcd"}
 COMPONENTS = ["read", "fusion", "ray_cast", "partition", "sampling", "encoding", "decoding", "conversion"]
@@ -469,7 +471,8 @@ def live_pass(names, tmp, frames, seconds, profiles=PROFILES):
         for name in names:
             if name not in LIVE:
                 continue
-            args = LIVE[name] + LIVE_PASS.get(name, []) + (["--set", "source.loop=true"] if LIVE[name][1] == "frames" else [])
+            icp = "--track" in LIVE_PASS.get(name, [])
+            args = LIVE[name] + LIVE_PASS.get(name, []) + (["--set", "source.loop=true"] if LIVE[name][1] == "frames" and not icp else [])
             log("%s: live pass (%s)" % (name, " ".join(args[2:] if LIVE[name][1] == "frames" else args)))
             with Server(link, args, port, os.path.join(tmp, "server_%s_live.log" % name)):
                 time.sleep(1.0)  # a few frames fused before the first operator
@@ -579,6 +582,7 @@ def table_v_lines(components, live, load=None):
               "for redkitchen decoding its PNG files); fusion = tracking + surfel fusion + the map snapshot; "
               "ray cast = the gaze ray into the map (Embree); decoding and conversion are the operator's.", ""]
     L += live_map_lines(live, load or "machine load not recorded")
+    L += ["", PAPER_TABLE_V]
     return L
 
 
@@ -743,8 +747,7 @@ def write_results_md(page, summary, per, live, conds, modes, ev):
         L.append("| %s | %s | %s | %s |" % (p, " / ".join("%dk" % (v / 1e3) for v in PAPER["points"][p]),
                                            " / ".join("%.2f" % v for v in PAPER["MBps"][p]), " / ".join("%d" % v for v in PAPER["latency_ms"][p])))
     L += [""] + table_v_lines(summary["components_ms"], live, ev.get("load"))
-    L += ["", "Paper (OFF, GTX 1080): partitioning 0.3, sampling 21–25, encoding 60–114 (FREF 319), decoding 25–47 (FREF 121), conversion 0.7–2 (FREF 7).", "",
-          "## Quality (Figure 10) and the acuity-weighted error", "",
+    L += ["", "## Quality (Figure 10) and the acuity-weighted error", "",
           "Identical eye and gaze for every profile (one-shot mode); PSNR of each profile's decoded cloud against FREF's decoded cloud; "
           "the acuity error share against the map.", "",
           "| profile | PSNR_vd dB vs FREF | PSNR_D1 dB vs FREF | acuity error share | paper PSNR_vd dB |", "| --- | ---: | ---: | ---: | ---: |"]

@@ -190,6 +190,9 @@ add_subdirectory(net)
 add_test(NAME cli_export_dataset COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/remote_server/capture/export_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
 
+# evaluate.py --live-only's Table V section and its in-place page update (no daemons).
+add_test(NAME evaluate_live_section COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/scripts/evaluate_live_test.py ${CMAKE_SOURCE_DIR})
+
 # The contact sheet script end to end (renders one frame per scene, composes the PNG).
 add_test(NAME contact_sheet COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/contact_sheet.sh
          ${CMAKE_BINARY_DIR}/contact_sheet_test.png 1)
