@@ -7,7 +7,9 @@
 // (ground truth or ICP), fuses, and after every frame builds a new snapshot (stable surfels as
 // points, bounds, camera pose, version, gaze ray caster) that replaces the previous one with a
 // shared_ptr swap under a mutex (latest wins). A reader of latest() therefore never waits for fusion
-// and never sees a half-updated map. The gaze ray caster follows the map frame by frame: the frame's
+// and never sees a half-updated map. The stable points are written in one pass (stable_points) into
+// the buffer of an earlier snapshot that nobody holds any more (the fusion thread keeps the last four
+// it published; one still held by a reader is never touched), so a frame allocates no new cloud. The gaze ray caster follows the map frame by frame: the frame's
 // changes to the stable set (SurfelMap::take_stable_changes) are committed into a LiveRaycaster on
 // the fusion thread, and the snapshot carries that commit's view, so its hits are those of the same
 // stable surfels as its points (GazeHit::key = the surfel's key).
