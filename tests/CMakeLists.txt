@@ -78,7 +78,7 @@ fovea_add_test(fusion_tests
   remote_server/fusion/fusion_map_source_test.cpp
   remote_server/fusion/tracker_test.cpp
 )
-target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog)
+target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json)
 
 fovea_add_test(client_tests
   operator_client/offline_decode_test.cpp
@@ -190,6 +190,9 @@ set_tests_properties(pick_and_place PROPERTIES TIMEOUT 300 ENVIRONMENT "FOVEA_BU
 add_subdirectory(net)
 add_test(NAME cli_export_dataset COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/remote_server/capture/export_cli_test.sh
          ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
+
+# evaluate.py --live-only's Table V section and its in-place page update (no daemons).
+add_test(NAME evaluate_live_section COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/scripts/evaluate_live_test.py ${CMAKE_SOURCE_DIR})
 
 # The contact sheet script end to end (renders one frame per scene, composes the PNG).
 add_test(NAME contact_sheet COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/contact_sheet.sh
