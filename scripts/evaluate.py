@@ -307,7 +307,8 @@ def stream(link, port, profile, trace, frames, seconds, out):
     rx0 = link.client_rx_bytes()
     run(link.client_prefix() + [exe("operator_client"), "--server", "%s:%d" % (link.server_ip, port), "--profile", profile,
                                 "--gaze", "trace:" + trace, "--frames", str(frames), "--duration", str(seconds), "--stats-out", out,
-                                "--log-level", "warn"])
+                                # The handoff to a game engine is on, so Table V's conversion (Eq. 3 into its textures) is measured.
+                                "--handoff", "shm:fovea_eval_%d_%d" % (os.getpid(), port), "--log-level", "warn"])
     rx1 = link.client_rx_bytes()
     s = json.loads(open(out).read().strip().splitlines()[-1])
     if not s.get("summary") or s["frames"] == 0:
