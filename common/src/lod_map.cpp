@@ -59,7 +59,9 @@ void LodMap::clear() {
   roots_.clear();
   nodes_.clear();
   blocks_.clear();
-  slots_.clear();
+  pts_.clear();
+  links_.clear();
+  ranges_ = false;
   free_nodes_.clear();
   free_blocks_.clear();
   free_slots_ = kNone;
@@ -110,7 +112,7 @@ std::uint32_t LodMap::new_node() {
     i = static_cast<std::uint32_t>(nodes_.size());
     nodes_.emplace_back();
   }
-  nodes_[i] = Node{0, 0, 0, 0, 0, 0, 0, kNone};
+  nodes_[i] = Node{0, 0, 0, 0, 0, 0, 0, kNone, kNone};
   return i;
 }
 
@@ -130,12 +132,13 @@ std::uint32_t LodMap::new_block() {
 std::uint32_t LodMap::new_slot() {
   if (free_slots_ != kNone) {
     const std::uint32_t i = free_slots_;
-    free_slots_ = slots_[i].next;
+    free_slots_ = links_[i].next;
     return i;
   }
-  slots_.emplace_back();
+  pts_.emplace_back();
+  links_.emplace_back();
   slot_key_.push_back(0);
-  return static_cast<std::uint32_t>(slots_.size() - 1);
+  return static_cast<std::uint32_t>(links_.size() - 1);
 }
 
 std::uint32_t LodMap::child(std::uint32_t n, unsigned oct) {
@@ -158,7 +161,7 @@ void LodMap::insert(const Point& p, std::uint32_t s) {
   } else {
     n = it->node;
   }
-  slots_[s].point = p;
+  pts_[s] = p;
   insert_below(n, cfg_.root_level, f, p, s);
   ++points_;
 }
@@ -168,10 +171,10 @@ void LodMap::insert_below(std::uint32_t n, int level, const Fixed& f, const Poin
     add(nodes_[n], f, level, p, +1);
     const std::uint32_t count = nodes_[n].count;
     if (is_leaf(count, level)) {
-      Slot& sl = slots_[s];
+      Link& sl = links_[s];
       sl.prev = kNone;
       sl.next = nodes_[n].link;
-      if (sl.next != kNone) slots_[sl.next].prev = s;
+      if (sl.next != kNone) links_[sl.next].prev = s;
       nodes_[n].link = s;
       return;
     }
@@ -182,8 +185,8 @@ void LodMap::insert_below(std::uint32_t n, int level, const Fixed& f, const Poin
       std::uint32_t c = child(n, octant(f, level));
       insert_below(c, level - 1, f, p, s);
       while (list != kNone) {
-        const std::uint32_t next = slots_[list].next;
-        const Point& q = slots_[list].point;
+        const std::uint32_t next = links_[list].next;
+        const Point& q = pts_[list];
         const Fixed fq = to_fixed(q, "insert");
         c = child(n, octant(fq, level));
         insert_below(c, level - 1, fq, q, list);
@@ -204,10 +207,10 @@ void LodMap::collapse(std::uint32_t n, int level) {
     Node& nd = nodes_[i];
     if (is_leaf(nd.count, l)) {
       for (std::uint32_t s = nd.link; s != kNone;) {
-        const std::uint32_t next = slots_[s].next;
-        slots_[s].prev = kNone;
-        slots_[s].next = head;
-        if (head != kNone) slots_[head].prev = s;
+        const std::uint32_t next = links_[s].next;
+        links_[s].prev = kNone;
+        links_[s].next = head;
+        if (head != kNone) links_[head].prev = s;
         head = s;
         s = next;
       }
@@ -228,7 +231,7 @@ void LodMap::collapse(std::uint32_t n, int level) {
 }
 
 void LodMap::erase(std::uint32_t s) {
-  const Point p = slots_[s].point;
+  const Point p = pts_[s];
   const Fixed f = to_fixed(p, "erase");
   const std::array<std::int32_t, 3> rc = cell(f, cfg_.root_level);
   auto it = std::lower_bound(roots_.begin(), roots_.end(), rc, [](const Root& r, const auto& c) { return cell_less(r.cell, c); });
@@ -245,10 +248,10 @@ void LodMap::erase(std::uint32_t s) {
     path[++depth] = n;
     --level;
   }
-  Slot& sl = slots_[s];
-  if (sl.prev != kNone) slots_[sl.prev].next = sl.next;
+  Link& sl = links_[s];
+  if (sl.prev != kNone) links_[sl.prev].next = sl.next;
   else nodes_[n].link = sl.next;
-  if (sl.next != kNone) slots_[sl.next].prev = sl.prev;
+  if (sl.next != kNone) links_[sl.next].prev = sl.prev;
   sl.next = free_slots_;
   free_slots_ = s;
   --points_;
@@ -317,16 +320,43 @@ void LodMap::build_points(std::span<const KeyedPoint> pts) {
   std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
     return a.root != b.root ? a.root < b.root : a.morton != b.morton ? a.morton < b.morton : a.index < b.index;
   });
-  slots_.reserve(pts.size());
+  pts_.reserve(pts.size());
+  links_.reserve(pts.size());
   slot_key_.reserve(pts.size());
   for (const Item& it : items) {
-    const std::uint32_t s = static_cast<std::uint32_t>(slots_.size());
-    slots_.emplace_back();
+    const std::uint32_t s = static_cast<std::uint32_t>(links_.size());
+    pts_.emplace_back();
+    links_.emplace_back();
     slot_key_.push_back(pts[it.index].key);
     insert(pts[it.index].point, s);
   }
   nodes_.shrink_to_fit();
   blocks_.shrink_to_fit();
+  set_ranges();
+}
+
+void LodMap::set_ranges() {
+  // Slots were filled in the Morton order of the points' cells, so a node's points are one run:
+  // a leaf's run starts at its smallest slot, an inner node's at its first child's, and the
+  // children's runs follow each other in octant order (the Morton digit). Checked as it goes.
+  const int K = cfg_.root_level;
+  std::uint32_t expect = 0;
+  auto walk = [&](auto&& self, std::uint32_t i, int l) -> void {
+    Node& n = nodes_[i];
+    n.first = expect;
+    if (is_leaf(n.count, l)) {
+      std::uint32_t lo = kNone, hi = 0;
+      for (std::uint32_t s = n.link; s != kNone; s = links_[s].next) lo = std::min(lo, s), hi = std::max(hi, s);
+      if (n.count > 0 && (lo != expect || hi + 1 - lo != n.count)) throw std::logic_error("lod map: a leaf's points are not one run");
+      expect += n.count;
+      return;
+    }
+    for (std::uint32_t c : blocks_[n.link])
+      if (c != kNone) self(self, c, l - 1);
+    if (expect - n.first != n.count) throw std::logic_error("lod map: a node's points are not one run");
+  };
+  for (const Root& r : roots_) walk(walk, r.node, K);
+  ranges_ = true;
 }
 
 void LodMap::ensure_keyed() {
@@ -336,9 +366,9 @@ void LodMap::ensure_keyed() {
   key_table_.assign(cap, KeyEntry{0, kNone});
   keys_ = 0;
   // Every live slot: free slots are those on the free list.
-  std::vector<bool> is_free(slots_.size(), false);
-  for (std::uint32_t f = free_slots_; f != kNone; f = slots_[f].next) is_free[f] = true;
-  for (std::uint32_t s = 0; s < slots_.size(); ++s) {
+  std::vector<bool> is_free(links_.size(), false);
+  for (std::uint32_t f = free_slots_; f != kNone; f = links_[f].next) is_free[f] = true;
+  for (std::uint32_t s = 0; s < links_.size(); ++s) {
     if (is_free[s]) continue;
     if (find_key(slot_key_[s])) throw std::invalid_argument("lod map: key " + std::to_string(slot_key_[s]) + " appears twice");
     put_key(slot_key_[s], s);
@@ -390,6 +420,7 @@ void LodMap::erase_key(std::uint64_t key) {
 
 void LodMap::apply(std::span<const std::uint64_t> removed, std::span<const KeyedPoint> upserted) {
   ensure_keyed();
+  if (!removed.empty() || !upserted.empty()) ranges_ = false;
   if (!anchored_ && !upserted.empty()) {
     const Point& p = upserted.front().point;
     const Eigen::Vector3d a(p.x, p.y, p.z);
@@ -408,7 +439,7 @@ void LodMap::apply(std::span<const std::uint64_t> removed, std::span<const Keyed
     if (const std::uint32_t* s = find_key(k.key)) {
       const std::uint32_t slot = *s;
       erase(slot);
-      free_slots_ = slots_[slot].next;  // erase() put the slot at the head of the free list: take it back
+      free_slots_ = links_[slot].next;  // erase() put the slot at the head of the free list: take it back
       insert(k.point, slot);
       continue;
     }
@@ -456,10 +487,10 @@ std::vector<LodNodeView> LodMap::nodes(int level) const {
 Cloud LodMap::points() const {
   Cloud out;
   out.reserve(points_);
-  std::vector<bool> is_free(slots_.size(), false);
-  for (std::uint32_t f = free_slots_; f != kNone; f = slots_[f].next) is_free[f] = true;
-  for (std::uint32_t s = 0; s < slots_.size(); ++s)
-    if (!is_free[s]) out.push_back(slots_[s].point);
+  std::vector<bool> is_free(links_.size(), false);
+  for (std::uint32_t f = free_slots_; f != kNone; f = links_[f].next) is_free[f] = true;
+  for (std::uint32_t s = 0; s < links_.size(); ++s)
+    if (!is_free[s]) out.push_back(pts_[s]);
   return out;
 }
 
@@ -469,7 +500,7 @@ LodMemory LodMap::memory() const {
   m.nodes = nodes_.size() - free_nodes_.size();
   m.inner_nodes = blocks_.size() - free_blocks_.size();
   m.bytes = nodes_.capacity() * sizeof(Node) + blocks_.capacity() * sizeof(blocks_[0]) +
-            slots_.capacity() * sizeof(Slot) + slot_key_.capacity() * sizeof(std::uint64_t) +
+            pts_.capacity() * sizeof(Point) + links_.capacity() * sizeof(Link) + slot_key_.capacity() * sizeof(std::uint64_t) +
             key_table_.capacity() * sizeof(KeyEntry) + roots_.capacity() * sizeof(Root) +
             (free_nodes_.capacity() + free_blocks_.capacity()) * sizeof(std::uint32_t);
   return m;
@@ -494,7 +525,8 @@ struct LodSelector::Frame {
   std::size_t last = 0;
   double outer[16] = {};
   double voxel[16] = {};       ///< Eq. 12 size per region, 0 = unsampled
-  double use_edge[16] = {};    ///< largest edge of a node that stands for its points
+  double use_edge[16] = {};    ///< largest edge of a node across voxels that stands for its points
+  double inv_voxel[16] = {};   ///< 1 / voxel
   FoveatedFrame& out;
   std::vector<VoxelSampler>& samplers;
   LodSelectStats& stats;
@@ -544,17 +576,38 @@ struct LodSelector::Frame {
       return;
     }
     if (map.is_leaf(n.count, level)) {
-      for (std::uint32_t s = n.link; s != LodMap::kNone; s = map.slot(s).next) {
-        const Point& p = map.slot(s).point;
+      for_points(n, [&](const Point& p) {
         bool in;
         cone.classify(p, in);
-        ++stats.points_read;
-        ++stats.points_classified;
         if (in) fx += p.x, fy += p.y, fz += p.z, ++fn;
-      }
+      });
+      stats.points_read += n.count;
+      stats.points_classified += n.count;
       return;
     }
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { fovea_pass(ch, level - 1, cc); });
+  }
+
+  /// A leaf's points: its run of slots when the map has ranges, else its list.
+  template <class F>
+  void for_points(const LodMap::Node& n, F&& f) const {
+    if (map.ranges()) {
+      for (const Point& p : map.range(n)) f(p);
+    } else {
+      for (std::uint32_t s = n.link; s != LodMap::kNone; s = map.next(s)) f(map.point(s));
+    }
+  }
+
+  /// Whether all of a node's points fall into one voxel of region k's grid (edge v anchored at the
+  /// origin, the index floor(x / v) as VoxelSampler computes it): then its sums are that voxel's
+  /// share exactly, whatever the node's size. The cube is widened by the fixed-point rounding.
+  bool in_one_voxel(std::size_t k, int level, const std::array<std::int32_t, 3>& c) const {
+    const double e = map.edge_m(level), m = 2 * LodMap::kQuantum, inv = inv_voxel[k];
+    for (int a = 0; a < 3; ++a) {
+      const double lo = map.anchor()[a] + c[a] * e;
+      if (std::floor((lo - m) * inv) != std::floor((lo + e + m) * inv)) return false;
+    }
+    return true;
   }
 
   template <class F>
@@ -592,12 +645,19 @@ struct LodSelector::Frame {
   void inside(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c, std::size_t k) {
     const LodMap::Node& n = map.node(i);
     ++stats.nodes_visited;
-    if (voxel[k] > 0 && map.edge_m(level) <= use_edge[k] * scale(level, c)) {
+    if (voxel[k] == 0 && map.ranges()) {  // an unsampled region takes the node's run at once
+      const std::span<const Point> run = map.range(n);
+      out.regions[k].points.insert(out.regions[k].points.end(), run.begin(), run.end());
+      out.regions[k].points_in += n.count;
+      stats.points_read += n.count;
+      return;
+    }
+    if (voxel[k] > 0 && (in_one_voxel(k, level, c) || map.edge_m(level) <= use_edge[k] * scale(level, c))) {
       add_node(k, n, level, c);
       return;
     }
     if (map.is_leaf(n.count, level)) {
-      for (std::uint32_t s = n.link; s != LodMap::kNone; s = map.slot(s).next) add_raw(k, map.slot(s).point);
+      for_points(n, [&](const Point& p) { add_raw(k, p); });
       stats.points_read += n.count;
       return;
     }
@@ -612,11 +672,10 @@ struct LodSelector::Frame {
     const LodMap::Node& n = map.node(i);
     ++stats.nodes_visited;
     if (map.is_leaf(n.count, level)) {
-      for (std::uint32_t s = n.link; s != LodMap::kNone; s = map.slot(s).next) {
-        const Point& p = map.slot(s).point;
+      for_points(n, [&](const Point& p) {
         bool in;
         add_raw(cone.classify(p, in), p);
-      }
+      });
       stats.points_read += n.count;
       stats.points_classified += n.count;
       return;
@@ -640,7 +699,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   for (const auto& r : profile.regions) outer_.push_back(r.outer_deg);
   const double fovea_deg = kRetinalRegions[0].outer_deg;
   const ConeClassifier cone(ray, outer_, fovea_deg);  // validates the ray and the regions
-  Frame fr{map, cone, ray.eye - map.anchor(), ray.direction.normalized(), outer_.size() - 1, {}, {}, {}, f, samplers_, stats_};
+  Frame fr{map, cone, ray.eye - map.anchor(), ray.direction.normalized(), outer_.size() - 1, {}, {}, {}, {}, f, samplers_, stats_};
   for (std::size_t k = 0; k < outer_.size(); ++k) fr.outer[k] = outer_[k];
   fr.fovea_deg = fovea_deg;
   const int K = map.root_level();
@@ -670,6 +729,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
     out.points.clear();
     fr.voxel[k] = out.voxel_size_m > 0 ? out.voxel_size_m : 0;
     fr.use_edge[k] = fr.voxel[k] * cfg_.node_fraction;
+    fr.inv_voxel[k] = fr.voxel[k] > 0 ? 1.0 / fr.voxel[k] : 0.0;
     fr.inv_d0 = cfg_.angular && f.d0.d0_m > 0 ? 1.0 / f.d0.d0_m : 0.0;
     if (fr.voxel[k] > 0) samplers_[k].begin(fr.voxel[k]);
   }

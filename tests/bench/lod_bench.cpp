@@ -116,13 +116,17 @@ void BM_Lod(benchmark::State& state) {
 }
 
 // Interleaved so that both see the same machine load.
-// BM_Lod/tiles/node_fraction·100/angular/leaf_points; the defaults are 50/0/8.
+// BM_Lod/tiles/node_fraction·100/angular/leaf_points; the defaults are 50/0/8; node_fraction 0.01
+// takes only nodes that lie in one voxel of the grid (the exact path's output).
 BENCHMARK(BM_Exact)->Arg(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({1, 50, 0, 8})->Args({1, 100, 0, 8})->Args({1, 50, 0, 2})->Args({1, 50, 0, 32})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({1, 50, 0, 8})->Args({1, 100, 0, 8})->Args({1, 50, 0, 2})->Args({1, 50, 0, 32})->Args({1, 1, 0, 8})->Args({1, 50, 1, 8})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(2)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({2, 50, 0, 8})->Args({2, 100, 0, 8})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({2, 50, 0, 8})->Args({2, 100, 0, 8})->Args({2, 1, 0, 8})->Args({2, 50, 1, 8})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(4)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({4, 50, 0, 8})->Args({4, 100, 0, 8})->Args({4, 50, 0, 2})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({4, 50, 0, 8})->Args({4, 100, 0, 8})->Args({4, 50, 0, 2})->Args({4, 1, 0, 8})->Args({4, 25, 0, 8})->Args({4, 50, 1, 8})->Args({4, 1, 0, 2})->Unit(benchmark::kMillisecond);
+// 16.3 M points (office1 8×8): needs ~2 GB.
+BENCHMARK(BM_Exact)->Arg(8)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({8, 50, 0, 8})->Args({8, 1, 0, 8})->Args({8, 50, 1, 8})->Unit(benchmark::kMillisecond);
 
 /// Building the pyramid of a static map once (what the server does at load).
 void BM_LodBuild(benchmark::State& state) {

@@ -138,6 +138,64 @@ TEST(LodMap, FinerNodesFollowTheExactCentroidsCloser) {
   EXPECT_GT(d1(0.25), d1(1.0));
 }
 
+TEST(LodMap, NodesInOneVoxelGiveTheExactFrame) {
+  // A node taken whole only when all its points fall into one voxel of the region's grid (a tiny
+  // node_fraction): the sums are then the voxel's share exactly, so the frame is the exact path's:
+  // the same voxels (counts per region), each centroid within float rounding, on a map whose
+  // points are read from their runs (built) and from the leaves' lists (updated).
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap built;
+  built.build(cloud);
+  ASSERT_TRUE(built.ranges());
+  LodMap updated;
+  std::vector<KeyedPoint> keyed;
+  for (std::size_t i = 0; i < cloud.size(); ++i) keyed.push_back({i, cloud[i]});
+  updated.apply({}, keyed);
+  ASSERT_FALSE(updated.ranges());
+  const Profile p = profile("F2");
+  Foveator exact;
+  const FoveatedFrame& e = exact.run(cloud, gazes()[0], p);
+  for (const LodMap* map : {&built, &updated}) {
+    SCOPED_TRACE(map == &built ? "built" : "updated");
+    LodSelector s(LodSelectConfig{1e-6});
+    const FoveatedFrame& l = s.run(*map, gazes()[0], p);
+    EXPECT_LT(s.stats().points_read, cloud.size() * 9 / 10);  // nodes inside a voxel were not read point by point
+    EXPECT_GT(s.stats().nodes_used, 1000u);
+    ASSERT_EQ(e.regions.size(), l.regions.size());
+    for (std::size_t k = 0; k < e.regions.size(); ++k) {
+      SCOPED_TRACE(e.regions[k].spec->name);
+      const Cloud a = sorted(e.regions[k].points), b = sorted(l.regions[k].points);
+      ASSERT_EQ(a.size(), b.size());
+      if (e.regions[k].voxel_size_m == 0) {
+        EXPECT_EQ(a, b);
+        continue;
+      }
+      // One centroid per voxel: matched by voxel, within 10 µm (sums in fixed point vs float).
+      std::map<std::tuple<long, long, long>, Point> by_voxel;
+      const double inv = 1.0 / e.regions[k].voxel_size_m;
+      auto key = [&](const Point& q) {
+        return std::tuple<long, long, long>{std::lround(std::floor(q.x * inv)), std::lround(std::floor(q.y * inv)),
+                                            std::lround(std::floor(q.z * inv))};
+      };
+      for (const Point& q : a) by_voxel[key(q)] = q;
+      std::size_t unmatched = 0;
+      double worst = 0;
+      for (const Point& q : b) {
+        auto it = by_voxel.find(key(q));
+        if (it == by_voxel.end()) {
+          ++unmatched;
+          continue;
+        }
+        worst = std::max(worst, static_cast<double>((Eigen::Vector3f(q.x, q.y, q.z) - Eigen::Vector3f(it->second.x, it->second.y, it->second.z)).norm()));
+        EXPECT_LE(std::abs(q.r - it->second.r) + std::abs(q.g - it->second.g) + std::abs(q.b - it->second.b), 3);
+      }
+      EXPECT_EQ(unmatched, 0u);
+      EXPECT_LT(worst, 1e-5);
+    }
+  }
+}
+
 TEST(LodMap, IncrementalUpdatesEqualABuildFromScratch) {
   FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
   const Cloud cloud = load_cloud(path);

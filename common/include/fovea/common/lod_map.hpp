@@ -101,9 +101,10 @@ class LodMap {
     std::uint32_t sr, sg, sb;  ///< colour sums
     std::uint32_t count;       ///< points below (0 = free)
     std::uint32_t link;        ///< inner node: child block; leaf: first point slot (kNone: none)
+    /// When ranges() holds: the node's points are the slots [first, first + count) (kNone before).
+    std::uint32_t first;
   };
-  struct Slot {
-    Point point;
+  struct Link {
     std::uint32_t next, prev;  ///< the leaf's list (kNone at the ends); a free slot: next free
   };
   struct Root {
@@ -116,7 +117,13 @@ class LodMap {
   const std::vector<Root>& roots() const { return roots_; }
   const Node& node(std::uint32_t i) const { return nodes_[i]; }
   const std::array<std::uint32_t, 8>& children(const Node& n) const { return blocks_[n.link]; }
-  const Slot& slot(std::uint32_t i) const { return slots_[i]; }
+  const Point& point(std::uint32_t slot) const { return pts_[slot]; }
+  std::uint32_t next(std::uint32_t slot) const { return links_[slot].next; }
+  /// Whether every node's points are one contiguous run of slots (Node::first), in the Morton order
+  /// of their cells: true after build(), false after the first apply() (then the leaves' lists hold).
+  bool ranges() const { return ranges_; }
+  /// A node's points when ranges() holds.
+  std::span<const Point> range(const Node& n) const { return {pts_.data() + n.first, n.count}; }
   int root_level() const { return cfg_.root_level; }
   /// Centroid of a node of `level` whose cube is `cell`, relative to the anchor (metres).
   Eigen::Vector3d local_centroid(const Node& n, int level, const std::array<std::int32_t, 3>& cell) const {
@@ -158,7 +165,10 @@ class LodMap {
   std::vector<Root> roots_;  ///< sorted by cell
   std::vector<Node> nodes_;
   std::vector<std::array<std::uint32_t, 8>> blocks_;
-  std::vector<Slot> slots_;
+  std::vector<Point> pts_;   ///< by slot
+  std::vector<Link> links_;  ///< by slot
+  bool ranges_ = false;
+  void set_ranges();
   std::vector<std::uint32_t> free_nodes_, free_blocks_;
   std::uint32_t free_slots_ = kNone;
   std::size_t points_ = 0;
@@ -181,10 +191,13 @@ struct LodSelectStats {
 };
 
 struct LodSelectConfig {
-  /// A node stands for its points in a sampled region when its edge <= node_fraction × the region's
-  /// voxel size v (Eq. 12); below, its children (or a leaf's points) are read. The output is then
-  /// resampled on the exact path's grid of edge v, so every region gets voxels of exactly its Eq. 12
-  /// size; smaller fractions read more nodes and follow the exact centroids more closely. (0, 1].
+  /// A node stands for its points in a sampled region when all of them fall into one voxel of the
+  /// region's grid (edge v, Eq. 12: then exactly), or when its edge <= node_fraction × v (then its
+  /// centroid goes to the voxel that holds it, though some of its points lie in the next one);
+  /// otherwise its children (or a leaf's points) are read. The output is resampled on the exact
+  /// path's grid of edge v, so every region gets voxels of exactly its Eq. 12 size; smaller
+  /// fractions read more nodes and follow the exact centroids more closely, and a tiny one (1e-6)
+  /// gives the exact path's voxels and centroids (to float rounding). (0, 1].
   double node_fraction = 0.5;
   /// Angular selection: a node farther from the eye than d0 may be coarser in proportion,
   /// node_fraction·v·|H − node|/d0, i.e. it subtends no more than the Eq. 12 voxel does at d0.
@@ -196,8 +209,8 @@ struct LodSelectConfig {
 /// Per frame and operator: the same result as Foveator::run() (the exact path: partition, d0,
 /// Eq. 12 voxel sizes, voxel centroids), read from a LodMap by cone. d0 is computed as there from
 /// the points inside the 5° cone. A node is classified by the eccentricity range of its bounding
-/// sphere: one that lies in one region is emitted whole (an unsampled region: its points; a
-/// sampled one: its centroid, or its children when it is coarser than node_fraction·v), one that
+/// sphere: one that lies in one region is emitted whole (an unsampled region: its points, one copy
+/// of its run of slots; a sampled one: its centroid, or its children, see node_fraction), one that
 /// straddles a boundary is descended down to its points, which are classified by the exact path's
 /// rule (ConeClassifier), so the partition is the exact one. FoveatedFrame::partition_ms is the
 /// d0 pass, sampling_ms the selection. Not thread-safe: one selector per pipeline thread.
