@@ -36,6 +36,8 @@ bool cell_less(const std::array<std::int32_t, 3>& a, const std::array<std::int32
 // ---------------------------------------------------------------------------------------------
 // LodMap
 
+static_assert(sizeof(LodMap::Node) == 48, "the memory stated in lod_map.hpp and docs/LOD.md: 48 B a node");
+
 LodMap::LodMap(LodMapConfig config) : cfg_(config) {
   if (!(cfg_.leaf_edge_m >= 1e-4 && cfg_.leaf_edge_m <= 1.0))
     throw std::invalid_argument("lod map: leaf_edge_m must be in [0.0001, 1] m, got " + std::to_string(cfg_.leaf_edge_m));
