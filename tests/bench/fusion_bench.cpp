@@ -5,6 +5,7 @@
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <ctime>
 #include <filesystem>
@@ -221,8 +222,9 @@ double thread_cpu_ms() {
 
 /// Fusion cost as the map grows: the synthetic living room (GT poses, Kinect noise), argument 0 the
 /// frames, argument 1 fusion.threads. CPU time of measure + fuse per frame on this thread (the
-/// rendering of the frames is left out), over the first and the last 100 frames and in all, and the
-/// map's size at the end.
+/// rendering of the frames is left out), over the first and the last 100 frames and in all, the
+/// stages' wall times over the last 100 frames, the compactions into voxel order, and the map at
+/// the end (size, stable / unstable).
 void BM_LivingRoomFusion(benchmark::State& state) {
   fovea::server::capture::synth::SyntheticOptions o;
   o.scene = "living_room";
@@ -231,7 +233,8 @@ void BM_LivingRoomFusion(benchmark::State& state) {
   cfg.threads = static_cast<int>(state.range(1));
   fus::SurfelMap map(cfg);
   double cpu = 0, cpu_first = 0, cpu_last = 0;
-  std::size_t frames = 0, projected_last = 0, size_last = 0;
+  std::array<double, 5> stages_last{};  // measure, index, associate, update, clean
+  std::size_t frames = 0, projected_last = 0, size_last = 0, compactions = 0;
   const std::size_t n = static_cast<std::size_t>(o.frames);
   for (auto _ : state) {
     fovea::server::capture::synth::SyntheticSource source(o);
@@ -241,7 +244,12 @@ void BM_LivingRoomFusion(benchmark::State& state) {
       const double c0 = thread_cpu_ms();
       const fus::FuseStats st = map.fuse(f, *f.T_world_camera);
       const double dc = thread_cpu_ms() - c0;
-      if (k + 100 >= n) projected_last += st.projected, size_last += map.size();
+      if (k + 100 >= n) {
+        projected_last += st.projected, size_last += map.size();
+        const double ms[5] = {st.measure_ms, st.index_ms, st.associate_ms, st.update_ms, st.clean_ms};
+        for (int j = 0; j < 5; ++j) stages_last[static_cast<std::size_t>(j)] += ms[j];
+      }
+      compactions += st.compacted > 0;
       cpu += dc;
       if (k < 100) cpu_first += dc;
       if (k + 100 >= n) cpu_last += dc;
@@ -253,6 +261,11 @@ void BM_LivingRoomFusion(benchmark::State& state) {
   state.counters["cpu_ms_first100"] = cpu_first / (100 * it);
   state.counters["cpu_ms_last100"] = cpu_last / (100 * it);
   state.counters["surfels_end"] = static_cast<double>(map.size());
+  state.counters["stable_end"] = static_cast<double>(map.stable_count());
+  state.counters["compactions"] = static_cast<double>(compactions) / it;
+  const char* names[5] = {"measure", "index", "associate", "update", "clean"};
+  for (int j = 0; j < 5; ++j)
+    state.counters[std::string(names[j]) + "_ms_last100"] = stages_last[static_cast<std::size_t>(j)] / (100 * it);
   // Of the map, the share the projection visited in the last 100 frames (the voxels in view).
   state.counters["projected_last100"] = static_cast<double>(projected_last) / static_cast<double>(std::max<std::size_t>(size_last, 1));
 }

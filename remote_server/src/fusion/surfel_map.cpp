@@ -58,19 +58,23 @@ SurfelMap::~SurfelMap() = default;
 SurfelMap::SurfelMap(SurfelMap&&) noexcept = default;
 SurfelMap& SurfelMap::operator=(SurfelMap&&) noexcept = default;
 
+bool SurfelMap::feed_due(std::size_t i) const {
+  const Surfel& s = surfels_[i];
+  const Reported& r = reported_[i];
+  if (!stable(s)) return r.in_set;
+  if (!r.in_set) return true;
+  const float lim = kFeedMoveFraction * std::min(s.radius_m, r.disc.radius_m);
+  return (s.position - r.disc.center).squaredNorm() > lim * lim || s.normal.dot(r.disc.normal) < feed_cos_normal_ ||
+         std::abs(s.radius_m - r.disc.radius_m) > kFeedRadiusFraction * r.disc.radius_m;
+}
+
 void SurfelMap::feed_check(std::size_t i) {
+  if (!feed_due(i)) return;
   const Surfel& s = surfels_[i];
   Reported& r = reported_[i];
   if (!stable(s)) {
     feed_leave(i);
     return;
-  }
-  if (r.in_set) {
-    const float lim = kFeedMoveFraction * std::min(s.radius_m, r.disc.radius_m);
-    const bool changed = (s.position - r.disc.center).squaredNorm() > lim * lim ||
-                         s.normal.dot(r.disc.normal) < feed_cos_normal_ ||
-                         std::abs(s.radius_m - r.disc.radius_m) > kFeedRadiusFraction * r.disc.radius_m;
-    if (!changed) return;
   }
   r.in_set = true;
   r.disc = Disc{s.position, s.normal, s.radius_m};
@@ -116,13 +120,13 @@ void SurfelMap::remove_listed(std::vector<std::uint32_t>& list) {
     if (i != last) {
       surfels_[i] = surfels_[last];
       feed_moved(last, i);
+      ++disorder_;
     }
     voxels_->remove_swap(i, static_cast<std::uint32_t>(last));
     dead_[i] = 0;
     surfels_.pop_back();
     reported_.pop_back();
     dead_.pop_back();
-    claim_.pop_back();
   }
   list.clear();
 }
@@ -133,9 +137,35 @@ void SurfelMap::clear() {
   surfels_.clear();
   reported_.clear();
   dead_.clear();
-  claim_.clear();
   voxels_->clear();
+  disorder_ = 0;
   view_ = ModelView{};
+}
+
+void SurfelMap::compact() {
+  const std::vector<std::uint32_t> perm = voxels_->compact();
+  const std::size_t n = surfels_.size();
+  if (perm.size() != n) throw std::logic_error("SurfelMap::compact: a surfel is in no voxel");
+  surfels_tmp_.resize(n);
+  reported_tmp_.resize(n);
+  parallel_for(config_.threads, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) {
+      surfels_tmp_[k] = surfels_[perm[k]];
+      reported_tmp_[k] = reported_[perm[k]];
+    }
+  }, 1 << 14);
+  surfels_.swap(surfels_tmp_);
+  reported_.swap(reported_tmp_);
+  // The feed's pending entries name surfels by index: relabel them (the keys are what it publishes).
+  bool pending = false;
+  for (const PendingEntry& e : pending_) pending = pending || e.index >= 0;
+  if (pending) {
+    std::vector<std::uint32_t> to(n);
+    for (std::size_t k = 0; k < n; ++k) to[perm[k]] = static_cast<std::uint32_t>(k);
+    for (PendingEntry& e : pending_)
+      if (e.index >= 0) e.index = to[static_cast<std::size_t>(e.index)];
+  }
+  disorder_ = 0;
 }
 
 DiscChanges SurfelMap::take_stable_changes() {
@@ -490,7 +520,10 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   const float cos_assoc = static_cast<float>(std::cos(config_.association_normal_deg * kPi / 180.0));
   const float assoc_d = static_cast<float>(config_.association_distance_m);
   match_.assign(P, -2);  // −2 none or redundant, −1 new surfel, ≥ 0 the associated surfel
-  claim_.resize(surfels_.size(), 0);
+  // Claims per block entry (a surfel is in at most one entry): local to the pixels, not scattered
+  // over the surfels.
+  std::vector<std::uint8_t>& claimed = claimed_;
+  claimed.assign(P * kBlock, 0);
   entry_.assign(P, -1);
   // Across-distance² of the surfel of block entry e to the measurement at pix when it passes the
   // gates, else −1.
@@ -526,7 +559,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       }
       match_[pix] = best;
       entry_[pix] = best_e;
-      if (best >= 0) claim_[static_cast<std::size_t>(best)] = 1;
+      if (best >= 0) claimed[static_cast<std::size_t>(best_e)] = 1;
     }
   }, 4096);
   // Pass 2: a measurement without one takes the nearest unclaimed surfel of the neighbouring blocks
@@ -558,12 +591,12 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
             const float dist = gate(pix, vw, nw, e);
             if (dist < 0) continue;
             covered = covered || dist <= foot2;
-            if (dist < best_dist && claim_[cell_id(c)] == 0)
+            if (dist < best_dist && claimed[e] == 0)
               best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist;
           }
         }
       if (best >= 0) {
-        claim_[static_cast<std::size_t>(best)] = 1;
+        claimed[static_cast<std::size_t>(best_e)] = 1;
         match_[pix] = best;
         entry_[pix] = best_e;
         continue;
@@ -602,7 +635,6 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       s.update_time_ns = now;
       hot[static_cast<std::size_t>(entry_[pix])] = hot_of(s);
       touched.push_back(static_cast<std::uint32_t>(id));
-      claim_[static_cast<std::size_t>(id)] = 0;
       ++cnt[1];
     }
   });
@@ -625,7 +657,6 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   voxels_->grow(first_new + added);
   reported_.resize(first_new + added);
   dead_.resize(first_new + added, 0);
-  claim_.resize(first_new + added, 0);
   touched.resize(touched.size() + added);
   const std::size_t touched_new = touched.size() - added;
   parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
@@ -788,14 +819,40 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       }
     }
   }, 4096);
-  for (const std::uint32_t i : touched)
-    if (!dead_[i]) {
-      feed_check(i);
+  // The touched surfels' feed and voxel checks, read-only on all threads (a surfel may be listed more
+  // than once: the checks are idempotent); the few that must tell the feed or change voxels (and
+  // the new ones) are done afterwards on this thread in list order.
+  disorder_ += added;
+  struct Todo {
+    std::vector<std::uint32_t> feed, place;
+  };
+  std::vector<Todo> todo(static_cast<std::size_t>(T));
+  parallel_chunks(T, touched.size(), [&](int ti, std::size_t b, std::size_t e) {
+    Todo& td = todo[static_cast<std::size_t>(ti)];
+    for (std::size_t k = b; k < e; ++k) {
+      const std::uint32_t i = touched[k];
+      if (dead_[i]) continue;
       const Surfel& s = surfels_[i];
-      voxels_->place(i, s.position, !stable(s), s.update_time_ns);
+      if (feed_due(i)) td.feed.push_back(i);
+      if (voxels_->must_move(i, s.position))
+        td.place.push_back(i);
+      else if (!stable(s))
+        voxels_->lower_bound_shared(i, s.update_time_ns);
     }
+  }, 4096);
+  for (const Todo& td : todo) {
+    for (const std::uint32_t i : td.feed) feed_check(i);
+    for (const std::uint32_t i : td.place) {
+      const Surfel& s = surfels_[i];
+      disorder_ += voxels_->place(i, s.position, !stable(s), s.update_time_ns) && i < first_new;
+    }
+  }
   remove_listed(dead_list);
   evict_to_cap(st, now);
+  if (static_cast<double>(disorder_) > kCompactFraction * static_cast<double>(surfels_.size())) {
+    st.compacted = surfels_.size();
+    compact();
+  }
   st.clean_ms = ms_since(t0);
   return st;
 }

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <filesystem>
 
+#include <set>
 #include <unordered_map>
 #include <unordered_set>
 
@@ -72,17 +73,19 @@ TEST(SurfelMap, FirstFrameAddsOneSurfelPerValidPixelWithKnownFields) {
 TEST(SurfelMap, SecondFrameAssociatesAndAveragesByConfidence) {
   SurfelMap map(pixel_config());
   map.fuse(wall_frame(1.0f, 100, 0), kIdentity);
-  const std::vector<Surfel> first = map.surfels();
+  std::unordered_map<std::uint64_t, Surfel> first;  // by key: the array's order may change between frames
+  for (const Surfel& s : map.surfels()) first[s.key] = s;
   const auto st = map.fuse(wall_frame(1.01f, 200, 33'000'000), kIdentity);
   EXPECT_EQ(st.added, 0u);
   EXPECT_EQ(st.associated, kInterior);
   ASSERT_EQ(map.size(), kInterior);
   for (std::size_t i = 0; i < map.size(); ++i) {
     const Surfel& s = map.surfels()[i];
+    ASSERT_EQ(first.count(s.key), 1u) << "key " << s.key;
     // Same pixel, same measurement confidence α: the plain mean.
     EXPECT_NEAR(s.position.z(), 1.005f, 1e-4f);
     EXPECT_NEAR(s.colour.x(), 150.f, 1e-3f);
-    EXPECT_NEAR(s.confidence, 2 * first[i].confidence, 1e-5f);
+    EXPECT_NEAR(s.confidence, 2 * first[s.key].confidence, 1e-5f);
     EXPECT_EQ(s.init_time_ns, 0);
     EXPECT_EQ(s.update_time_ns, 33'000'000);
   }
@@ -397,6 +400,29 @@ TEST(SurfelMap, SyntheticLivingRoomWithTruePosesLiesOnTheTrueSurfaces) {
   EXPECT_LT(static_cast<double>(far), 0.01 * static_cast<double>(stable.size()));
 }
 
+/// Surfels of `a` that `b` lacks or holds with another value of some field (matched by key), plus
+/// those of `b` that `a` lacks: 0 when both hold the same set of surfels, in whatever order.
+std::size_t differing_surfels(const std::vector<Surfel>& a, const std::vector<Surfel>& b) {
+  std::unordered_map<std::uint64_t, const Surfel*> by_key;
+  for (const Surfel& s : b) by_key[s.key] = &s;
+  std::size_t differ = a.size() > b.size() ? a.size() - b.size() : b.size() - a.size();
+  for (const Surfel& s : a) {
+    const auto it = by_key.find(s.key);
+    if (it == by_key.end()) {
+      ++differ;
+      continue;
+    }
+    const Surfel& t = *it->second;
+    differ += s.position != t.position || s.normal != t.normal || s.colour != t.colour ||
+              s.confidence != t.confidence || s.radius_m != t.radius_m || s.init_time_ns != t.init_time_ns ||
+              s.update_time_ns != t.update_time_ns;
+  }
+  return differ;
+}
+
+std::size_t replay(const DiscChanges& c, std::unordered_map<std::uint64_t, Disc>& replica);
+void expect_replica_matches(const SurfelMap& map, const std::unordered_map<std::uint64_t, Disc>& replica);
+
 TEST(SurfelMap, SeveralThreadsGiveTheSameMapEveryRun) {
   // Bands of rows share no surfel in any stage (association claims, merging), so the result of a
   // given thread count does not depend on the scheduling. Four bands on two cores: their borders
@@ -410,21 +436,69 @@ TEST(SurfelMap, SeveralThreadsGiveTheSameMapEveryRun) {
     fc.threads = 4;
     SurfelMap map(fc);
     capture::Frame f;
-    while (source.read(f)) map.fuse(f, *f.T_world_camera);
+    std::size_t compactions = 0;
+    while (source.read(f)) compactions += map.fuse(f, *f.T_world_camera).compacted > 0;
+    EXPECT_GT(compactions, 0u);  // the storage order changed on the way
     return map.surfels();
   };
   const std::vector<Surfel> first = fuse_room();
   ASSERT_GT(first.size(), 10'000u);
   for (int run = 1; run < 3; ++run) {
     const std::vector<Surfel> again = fuse_room();
-    ASSERT_EQ(again.size(), first.size()) << "run " << run;
-    std::size_t differ = 0;
-    for (std::size_t i = 0; i < first.size(); ++i)
-      differ += again[i].key != first[i].key || again[i].position != first[i].position ||
-                again[i].normal != first[i].normal || again[i].confidence != first[i].confidence ||
-                again[i].radius_m != first[i].radius_m;
-    EXPECT_EQ(differ, 0u) << "run " << run << ": surfels that differ from the first run";
+    // The same set of surfels (by key, every field bit for bit), in the same order too.
+    EXPECT_EQ(differing_surfels(first, again), 0u) << "run " << run << ": surfels that differ from the first run";
+    std::size_t order = 0;
+    for (std::size_t i = 0; i < std::min(first.size(), again.size()); ++i) order += first[i].key != again[i].key;
+    EXPECT_EQ(order, 0u) << "run " << run << ": surfels in another place of the array";
   }
+}
+
+TEST(SurfelMap, CompactionKeepsTheSurfelsAndTheFeedAndPutsEachVoxelTogether) {
+  // Living room fused without taking the feed, then compacted by hand: the same surfels (by key,
+  // bit for bit), each voxel's surfels one contiguous run, the prediction still that of every surfel
+  // (indices relabelled), and the pending feed (which names surfels by index inside) replays to
+  // exactly the stable set.
+  capture::synth::SyntheticOptions o;
+  o.scene = "living_room";
+  o.frames = 20;
+  capture::synth::SyntheticSource room(o);
+  SurfelMap map;
+  std::unordered_map<std::uint64_t, Disc> replica;
+  capture::Frame f;
+  for (int i = 0; room.read(f); ++i) {
+    map.fuse(f, *f.T_world_camera);
+    if (i == 9) replay(map.take_stable_changes(), replica);  // half of it reported: the rest still pending
+  }
+  const std::vector<Surfel> before = map.surfels();
+  map.compact();
+  EXPECT_EQ(differing_surfels(before, map.surfels()), 0u);
+  auto voxel = [](const Surfel& s) {
+    Eigen::Vector3i c;
+    for (int a = 0; a < 3; ++a) c[a] = static_cast<int>(std::floor(s.position[a] / 0.25f));
+    return c;
+  };
+  std::set<std::array<int, 3>> done;  // voxels whose run has ended
+  std::size_t runs = 0;
+  for (std::size_t i = 0; i < map.size(); ++i) {
+    const Eigen::Vector3i c = voxel(map.surfels()[i]);
+    if (i > 0 && c == voxel(map.surfels()[i - 1])) continue;
+    ASSERT_TRUE(done.insert({c.x(), c.y(), c.z()}).second) << "voxel of surfel " << i << " met a second time";
+    ++runs;
+  }
+  EXPECT_GT(runs, 20u);
+  EXPECT_LT(runs * 100, map.size());  // voxels hold many surfels each
+  std::size_t moved = 0;
+  for (std::size_t i = 0; i < map.size(); ++i) moved += map.surfels()[i].key != before[i].key;
+  EXPECT_GT(moved, map.size() / 2);  // the order did change
+  const capture::Intrinsics k = map.view().k;
+  EXPECT_EQ(map.predict(k, *f.T_world_camera, false).index, predict_every_surfel(map, k, *f.T_world_camera));
+  replay(map.take_stable_changes(), replica);
+  expect_replica_matches(map, replica);
+  // Fusing on after the compaction keeps the feed exact.
+  capture::synth::SyntheticSource more(o);
+  for (int i = 0; i < 5 && more.read(f); ++i) map.fuse(f, *f.T_world_camera);
+  replay(map.take_stable_changes(), replica);
+  expect_replica_matches(map, replica);
 }
 
 TEST(SurfelMap, MovingBalloonsLeaveNoTrailInView) {

@@ -56,9 +56,17 @@
 // Changes between two calls are coalesced (a key appears once, in one list; a surfel that appeared
 // and went between two calls does not appear at all).
 //
+// Storage order: removal is O(removed) (the last surfel moves into the hole) and new surfels are
+// appended, so the surfel array drifts out of spatial order. Once kCompactFraction of the map has
+// been put out of order since the last time (added, moved into a hole, or changed voxel), the
+// surfels are re-sorted by voxel (0.25 m cubes in Morton order, a voxel's surfels in their previous
+// order; voxel_index.hpp): the projection, the index map's gate copies, the update and the merging
+// then read and write surfels of one voxel from contiguous memory instead of scattered records, and
+// the cost per frame follows the view, not the map. surfels() order therefore changes between frames
+// (deterministically: a given input gives the same order every run); keys do not.
+//
 // The per-pixel stages (merging on bands of rows, each leaving out its last row, which is merged
-// afterwards) and the projection run on `threads` threads (removal is O(removed): the
-// last surfel moves into the hole, so surfels() order is not stable across frames).
+// afterwards) and the projection run on `threads` threads.
 // Thread-safety: a SurfelMap is not thread-safe; one thread fuses while nobody else reads it (take a
 // copy of surfels() for other threads).
 #include <Eigen/Core>
@@ -123,6 +131,7 @@ struct FuseStats {
   std::size_t merged = 0, removed_unstable = 0, removed_free_space = 0, evicted = 0;
   std::size_t evicted_current = 0;  ///< of the evicted: updated or added by this frame (what the camera sees)
   std::size_t projected = 0;  ///< surfels the index map's projection visited (those of the voxels in view or due to expire)
+  std::size_t compacted = 0;  ///< surfels re-sorted into voxel order after this frame (0: no compaction; its time is in clean_ms)
   double measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0, clean_ms = 0;
   double total_ms() const { return measure_ms + index_ms + associate_ms + update_ms + clean_ms; }
 };
@@ -188,6 +197,11 @@ class SurfelMap {
   const FusionConfig& config() const { return config_; }
   /// Removes every surfel (reported ones go into the feed's `removed`); keys are not reused.
   void clear();
+  /// Re-sorts the surfels into voxel order now (see the comment at the top; fuse() does it by
+  /// itself once kCompactFraction of the map is out of order). Changes surfels() order only: the
+  /// surfels, their keys and the change feed stay as they are.
+  void compact();
+  static constexpr double kCompactFraction = 0.125;
 
   /// The changes of the stable-surfel set since the previous call (the first call: all of it), as
   /// keyed discs for an incrementally updated gaze ray caster (see the comment at the top).
@@ -240,6 +254,7 @@ class SurfelMap {
     std::uint64_t key = 0;
     std::int64_t index = -1;  ///< the surfel's index, −1 once it is gone
   };
+  bool feed_due(std::size_t i) const;  ///< whether feed_check(i) has anything to do (read-only)
   void feed_check(std::size_t i);  ///< after surfel i changed (alive)
   void feed_leave(std::size_t i);  ///< surfel i leaves the stable set (unstable, or about to die)
   void feed_moved(std::size_t from, std::size_t to);  ///< surfel data moved from index `from` to `to`
@@ -247,12 +262,16 @@ class SurfelMap {
   FusionConfig config_;
   std::vector<Surfel> surfels_;
   std::vector<Reported> reported_;  ///< parallel to surfels_
+  std::size_t disorder_ = 0;        ///< surfels put out of voxel order since the last compaction (added, moved, voxel changed)
+  std::vector<Surfel> surfels_tmp_;      ///< compaction's scratch
+  std::vector<Reported> reported_tmp_;
   std::vector<PendingEntry> pending_;
   std::uint64_t next_key_ = 1;
   float feed_cos_normal_ = 0.f;
   ModelView view_;
   // Per-frame scratch, kept to avoid reallocation.
-  std::vector<std::uint8_t> dead_, claim_;  ///< parallel to surfels_, all zero between frames
+  std::vector<std::uint8_t> dead_;          ///< parallel to surfels_, all zero between frames
+  std::vector<std::uint8_t> claimed_;       ///< per block entry: claimed by a measurement this frame
   std::vector<std::uint64_t> cells_;
   std::vector<std::uint64_t> block_cells_;  ///< per measurement pixel its nearest surfels (cells), nearest first
   std::vector<HotSurfel> block_hot_;        ///< parallel to block_cells_: those surfels' gate fields
