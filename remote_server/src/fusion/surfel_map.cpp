@@ -6,6 +6,7 @@
 #include <bit>
 #include <chrono>
 #include <cmath>
+#include <cstddef>
 #include <filesystem>
 #include <limits>
 #include <stdexcept>
@@ -19,6 +20,7 @@ namespace fovea::server::fusion {
 namespace {
 
 using detail::parallel_bands;
+using detail::parallel_bands_after;
 using detail::parallel_chunks;
 using detail::parallel_for;
 using Clock = std::chrono::steady_clock;
@@ -495,6 +497,12 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   blocks.resize(P * kBlock);
   std::vector<HotSurfel>& hot = block_hot_;
   hot.resize(P * kBlock);
+  // The gate copies lag kAhead pixels behind the selection, whose surfels are prefetched meanwhile.
+  constexpr std::size_t kAhead = 8;
+  auto copy_hot = [&](std::size_t p) {
+    const std::uint64_t* out = &blocks[p * kBlock];
+    for (int j = 0; j < kBlock && out[j] != kNoCell; ++j) hot[p * kBlock + static_cast<std::size_t>(j)] = hot_of(surfels_[cell_id(out[j])]);
+  };
   parallel_for(T, P, [&](std::size_t b, std::size_t e) {
     for (std::size_t p = b; p < e; ++p) {
       std::uint64_t* out = &blocks[p * kBlock];
@@ -510,8 +518,14 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         }
         out[q] = v;
       }
-      for (int j = 0; j < kBlock && out[j] != kNoCell; ++j) hot[p * kBlock + static_cast<std::size_t>(j)] = hot_of(surfels_[cell_id(out[j])]);
+      for (int j = 0; j < kBlock && out[j] != kNoCell; ++j) {
+        const char* rec = reinterpret_cast<const char*>(&surfels_[cell_id(out[j])]);
+        __builtin_prefetch(rec);
+        __builtin_prefetch(rec + offsetof(Surfel, confidence));  // the gate fields' last line
+      }
+      if (p >= b + kAhead) copy_hot(p - kAhead);
     }
+    for (std::size_t p = e > b + kAhead ? e - kAhead : b; p < e; ++p) copy_hot(p);
   }, 4096);
   st.index_ms = ms_since(t0);
 
@@ -539,8 +553,8 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     return across2 > reach * reach ? -1.f : across2;
   };
   // Pass 1: the surfels of the measurement's own block (a surfel is in one block: no conflicts).
-  parallel_for(T, P, [&](std::size_t b, std::size_t e) {
-    for (std::size_t pix = b; pix < e; ++pix) {
+  auto own_row = [&](std::size_t v) {
+    for (std::size_t pix = v * static_cast<std::size_t>(W); pix < (v + 1) * static_cast<std::size_t>(W); ++pix) {
       if (m.alpha[pix] == 0) continue;
       const Eigen::Vector3f vw = T_wc * m.vertex[pix];
       const Eigen::Vector3f nw = R_wc * m.normal[pix];
@@ -561,14 +575,15 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       entry_[pix] = best_e;
       if (best >= 0) claimed[static_cast<std::size_t>(best_e)] = 1;
     }
-  }, 4096);
+  };
   // Pass 2: a measurement without one takes the nearest unclaimed surfel of the neighbouring blocks
   // (a claim: each surfel is still updated once); failing that, one within a pixel footprint (r/√2)
   // across that is claimed makes it redundant; else it becomes a new surfel. A row reads and claims
   // the surfels of its own and the two adjacent rows, so bands of rows run in parallel without
   // sharing a surfel when each leaves out its last two rows, done afterwards on this thread in band
   // order: the result does not depend on which thread runs first (it did with racing claims at the
-  // band borders, and ICP's trajectory with it).
+  // band borders, and ICP's trajectory with it). Pass 1 runs on each band just ahead of pass 2
+  // (parallel_bands_after): a row's blocks are still in cache when its neighbours need them.
   auto claim_row = [&](int v) {
     for (int u = 0; u < W; ++u) {
       const std::size_t pix = pix_of(u, v);
@@ -604,7 +619,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       match_[pix] = covered ? -2 : -1;
     }
   };
-  parallel_bands(T, rows, 2, [&](int, std::size_t v) { claim_row(static_cast<int>(v)); });
+  parallel_bands_after(T, rows, own_row, [&](int, std::size_t v) { claim_row(static_cast<int>(v)); });
   st.associate_ms = ms_since(t0);
 
   // 4./5. Update the associated surfels (each claimed by one measurement: no two threads touch the
