@@ -27,7 +27,8 @@
 //     lies within `association_distance_m`·(1 + z²) of the measured point along the normal and within
 //     2 radii across it, with normals within `association_normal_deg`, preferring the one closest to
 //     the measurement's ray (then the most confident). A measurement without one takes the nearest surfel
-//     of the neighbouring blocks (same gates) that no other measurement claimed (an atomic claim);
+//     of the neighbouring blocks (same gates) that no other measurement claimed (a claim on its block
+//     entry: a surfel is in at most one);
 //     when all are claimed and one lies within a pixel footprint (r/√2) across, it is redundant and
 //     dropped.
 //  4. Update: p ← (c·p + α·v)/(c + α), likewise normal (renormalized), colour and radius, c ← c + α,
@@ -61,8 +62,8 @@
 // been put out of order since the last time (added, moved into a hole, or changed voxel), the
 // surfels are re-sorted by voxel (0.25 m cubes in Morton order, a voxel's surfels in their previous
 // order; voxel_index.hpp): the projection, the index map's gate copies, the update and the merging
-// then read and write surfels of one voxel from contiguous memory instead of scattered records, and
-// the cost per frame follows the view, not the map. surfels() order therefore changes between frames
+// then read and write surfels of one voxel from contiguous memory instead of scattered records, so
+// the cache misses follow the view more than the map. surfels() order therefore changes between frames
 // (deterministically: a given input gives the same order every run); keys do not.
 //
 // The per-pixel stages (merging on bands of rows, each leaving out its last row, which is merged
