@@ -42,6 +42,7 @@ stream:
   # already holds are not resent (docs/RATE.md); off: every region of the profile every frame.
   rate_control: off
   max_rate_MBps: 125               # per operator, never exceeded with rate_control auto
+  pacing_backlog: false            # true: unsent bytes with the RTT at its minimum are the sender's pacing, not congestion (docs/RATE.md)
 robot:
   enabled: true                    # drive the simulated Panda (1 kHz, datasheet limits)
   state_rate_hz: 100               # joint states to every operator

@@ -10,7 +10,7 @@
 # A condition is `loopback` or RATE_MBIT:DELAY_MS:LOSS_PCT. Links need root. Prints one line per
 # run: fps (while frames flow), complete share, bytes per frame, MB/s, motion-to-photon p50/p99,
 # the mean quality level and the regions sent as "unchanged".
-# --change: two auto runs per profile (the operator's dispersion measure off, then on) on one link re-shaped to each rate in turn (netlink.sh rate),
+# --change: two auto runs per profile (the operator's dispersion measure off, then on; --dispersion "true" runs only one) on one link re-shaped to each rate in turn (netlink.sh rate),
 # statistics every 0.2 s; per phase, from the change: until when the operator was disturbed (the
 # last 0.2 s with fewer than half of its frames complete), when the level was first 0, the settled
 # level (the phase's last second), the complete share and the longest time between two frames.
@@ -22,13 +22,14 @@ SECONDS_RUN=12
 PROFILES="F2 F3"
 CONDITIONS="loopback 20:20:0.1 10:20:0.1"
 PORT=21500
-MODES="off auto" CHANGE="" PHASE_S=6 DELAY_MS=20 LOSS_PCT=0.1 SERVER_SET=() CLIENT_SET=()
+MODES="off auto" DISPERSION="false true" CHANGE="" PHASE_S=6 DELAY_MS=20 LOSS_PCT=0.1 SERVER_SET=() CLIENT_SET=()
 while [[ $# -gt 0 ]]; do
   case $1 in
     --server-set) SERVER_SET+=(--set "$2"); shift 2 ;;
     --client-set) CLIENT_SET+=(--set "$2"); shift 2 ;;
     --modes) MODES=$2; shift 2 ;;
     --change) CHANGE=$2; shift 2 ;;
+    --dispersion) DISPERSION=$2; shift 2 ;;
     --phase-seconds) PHASE_S=$2; shift 2 ;;
     --delay-ms) DELAY_MS=$2; shift 2 ;;
     --loss-pct) LOSS_PCT=$2; shift 2 ;;
@@ -79,7 +80,7 @@ if [[ -n $CHANGE ]]; then
   echo "| profile | dispersion | phase | Mbit/s | disturbed until s | level 0 after s | settled level | complete | longest stall ms |"
   echo "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
   for prof in $PROFILES; do
-   for disp in false true; do
+   for disp in $DISPERSION; do
     eval "$("$ROOT/scripts/netlink.sh" up $LINK "${rates[0]}" "$DELAY_MS" "$LOSS_PCT" | sed 's/ MODE=.*//')"
     tag=$OUT/change_${prof}_$disp
     ip netns exec ${LINK}_s "$BIN/remote_server" --config "$ROOT/config/server.yaml" --map "$MAP" --port "$PORT" \

@@ -192,6 +192,9 @@ const Table& table() {
                        "auto: per-operator quality level and region reuse fitted to the path (docs/RATE.md); off: every region every frame");
     t.add<double>("stream.max_rate_MBps", FOVEA_MEMBER(max_rate_MBps), "MB/s", above_to(0.0, 10000.0),
                   "per operator, never exceeded with rate_control auto (a link known in advance)");
+    t.add<bool>("stream.pacing_backlog", FOVEA_MEMBER(pacing_backlog), "", any_value<bool>(),
+                "true: unsent bytes while the RTT stays at its minimum are the sender's pacing (BBR), not congestion (docs/RATE.md)",
+                yes_no);
     // robot:
     t.add<bool>("robot.enabled", FOVEA_MEMBER(robot_enabled), "", any_value<bool>(), "drive the simulated Panda",
                 [](const bool& b) { return b ? std::string("true (simulated Panda)") : std::string("false"); });

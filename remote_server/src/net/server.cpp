@@ -184,7 +184,7 @@ void Server::Impl::start_pipeline(const std::shared_ptr<Operator>& op) {
     // session (logged, an Error to its peer), never the process.
     try {
       std::optional<rate::RateSettings> rate;
-      if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true};
+      if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true, self->cfg.pacing_backlog};
       OperatorPipeline pipeline(self->cfg.frame_rate_hz, *self->map, self->profiles, self->encode_on_pool, rate);
       pipeline.run(*op, [&self, &op](std::vector<std::shared_ptr<const OutChunk>> chunks,
                                      std::shared_ptr<const std::vector<std::uint8_t>> manifest) {

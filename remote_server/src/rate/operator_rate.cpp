@@ -8,6 +8,7 @@ namespace {
 PathEstimatorConfig estimator_config(const RateSettings& s) {
   PathEstimatorConfig c;
   c.max_rate_Bps = s.max_rate_Bps;
+  if (!s.pacing_backlog) c.pacing_rtt_share = 0;
   return c;
 }
 ControllerConfig controller_config(const RateSettings& s) {

@@ -28,6 +28,7 @@ void PathEstimator::on_sockets(std::int64_t now_ns, std::span<const std::optiona
   if (last_acked_.size() != sockets.size()) last_acked_.assign(sockets.size(), 0);
   double acked = 0, capacity = 0;
   backlog_ = 0;
+  pacing_backlog_ = 0;
   for (std::size_t i = 0; i < sockets.size(); ++i) {
     if (!sockets[i]) continue;
     const TcpSample& s = *sockets[i];
@@ -42,7 +43,14 @@ void PathEstimator::on_sockets(std::int64_t now_ns, std::span<const std::optiona
     // An app-limited sample (the socket ran out of data: a frame smaller than the path's
     // bandwidth-delay product) measures the flight over a round trip, not the path: left out.
     if (delta > 0 && !s.app_limited) capacity = std::max(capacity, static_cast<double>(s.delivery_rate_Bps));
-    backlog_ += s.notsent_bytes;
+    // BBR paces each socket at its own bandwidth estimate, which an app-limited stream never
+    // raises: after the path got faster, a frame larger than the old pacing rate waits in the
+    // sender's kernel while the path stays empty (RTT at its minimum). That backlog is not
+    // congestion: taken as one, it would hold the level at the old rate. A queue on the path
+    // raises the RTT and counts.
+    const bool path_empty = cfg_.pacing_rtt_share > 0 && s.rtt_us > 0 && s.min_rtt_us > 0 &&
+                            s.rtt_us <= cfg_.pacing_rtt_share * s.min_rtt_us + cfg_.pacing_rtt_slack_us;
+    (path_empty ? pacing_backlog_ : backlog_) += s.notsent_bytes;
   }
   window_.push_back({now_ns, acked});
   const auto window_ns = static_cast<std::int64_t>(cfg_.window_s * 1e9);
@@ -126,6 +134,15 @@ void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
     const double target = std::max(throughput_Bps_, cfg_.congestion_decrease * estimate_Bps_);
     if (!sampled_ || target < estimate_Bps_) estimate_Bps_ = target;
     sampled_ = true;
+  } else if (pacing_backlog_ > cfg_.backlog_bytes) {
+    // The senders' own pacing holds the bytes back while the path shows no queue: the sockets are
+    // not app-limited, so what gets through (and the delivery rate, as BBR probes) is the rate
+    // the path gives now. Followed both ways, without the probe; held while no socket has shown a
+    // delivery rate (the throughput alone would be the sending rate).
+    if (cap_max > 0) {
+      estimate_Bps_ = std::max(throughput_Bps_, cap_max);
+      sampled_ = true;
+    }
   } else {
     // Until a queue says otherwise the estimate stays at its optimistic start (the cap): what an
     // uncongested path carries says nothing of what more it could.

@@ -30,6 +30,8 @@ std::optional<TcpSample> read_tcp_info(int fd, std::string* error) {
   s.app_limited = info.tcpi_delivery_rate_app_limited != 0;
   s.notsent_bytes = info.tcpi_notsent_bytes;
   s.rtt_us = info.tcpi_rtt;
+  s.min_rtt_us = info.tcpi_min_rtt;
+  s.pacing_rate_Bps = info.tcpi_pacing_rate;
   return s;
 }
 

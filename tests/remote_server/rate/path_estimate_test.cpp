@@ -232,5 +232,100 @@ TEST(PathEstimator, IncompleteFramesAndRisingLatencyReportedByTheOperatorMeanCon
   EXPECT_TRUE(est.congested());
 }
 
+// TCP_INFO as BBR shows it on a link that went 10 → 40 Mbit/s: the sender paces at its old, low
+// rate, so unsent bytes wait in its kernel while the path stays empty (RTT at its minimum). That
+// backlog is not a queue: the estimate follows the non-app-limited delivery rate up. A backlog with
+// the RTT risen (a queue on the path), or with no RTT known, still means congestion.
+TEST(PathEstimator, APacingBacklogWithTheRttAtItsMinimumIsNotCongestion) {
+  struct Step {
+    double rate_Bps;  // delivery rate and acknowledged bytes a second
+    std::uint32_t rtt_us;
+  };
+  auto run = [](PathEstimator& est, std::uint64_t& acked, std::int64_t& t, Step step, double seconds, std::uint32_t min_rtt_us,
+                int* congested_samples = nullptr) {
+    for (int i = 0; i < static_cast<int>(seconds * 30); ++i) {
+      t += 33'333'333;
+      acked += static_cast<std::uint64_t>(step.rate_Bps / 30);
+      TcpSample s;
+      s.bytes_acked = acked;
+      s.delivery_rate_Bps = static_cast<std::uint64_t>(step.rate_Bps);
+      s.app_limited = false;  // the socket has a backlog: not app-limited
+      s.notsent_bytes = 60'000;
+      s.rtt_us = step.rtt_us;
+      s.min_rtt_us = min_rtt_us;
+      est.on_sockets(t, std::vector<std::optional<TcpSample>>{s});
+      if (congested_samples && est.congested()) ++*congested_samples;
+    }
+  };
+  auto scenario = [&](PathEstimatorConfig cfg, std::uint32_t min_rtt_us, int* congested_after) {
+    PathEstimator est(cfg);
+    std::uint64_t acked = 0;
+    std::int64_t t = 0;
+    run(est, acked, t, {1.25e6, 140'000}, 1.5, min_rtt_us);  // 10 Mbit/s, a queue on the path: RTT 140 ms
+    EXPECT_TRUE(est.congested());
+    EXPECT_LE(est.estimate_Bps(), 1.3e6);
+    // The link recovers: the queue drains (RTT back at 41 ms) and BBR's pacing rate climbs; the
+    // frames, sized for the old rate, still leave 60 kB unsent.
+    for (double r : {1.25e6, 1.6e6, 2.0e6, 2.5e6, 3.2e6, 4.0e6, 5.0e6}) run(est, acked, t, {r, 41'000}, 0.25, min_rtt_us, congested_after);
+    return est.estimate_Bps();
+  };
+  PathEstimatorConfig cfg;
+  int congested = 0;
+  const double paced = scenario(cfg, 40'000, &congested);
+  EXPECT_EQ(congested, 0) << "a backlog with the RTT at its minimum is the sender's pacing";
+  EXPECT_GE(paced, 4.0e6) << "the estimate follows the delivery rate up";
+
+  int congested_unknown = 0;
+  const double unknown = scenario(cfg, 0, &congested_unknown);  // no minimum RTT known: a queue
+  EXPECT_GT(congested_unknown, 40);
+  EXPECT_LE(unknown, 1.3e6);
+
+  PathEstimatorConfig off = cfg;
+  off.pacing_rtt_share = 0;  // stream.pacing_backlog: false
+  int congested_off = 0;
+  const double held = scenario(off, 40'000, &congested_off);
+  EXPECT_GT(congested_off, 40);
+  EXPECT_LE(held, 1.3e6) << "without the distinction the backlog holds the estimate at the old rate";
+
+  // BBR on a slow link keeps the path's queue empty too: its pacing backlog is then what the path
+  // gives, and the estimate follows what gets through down to it (from the cap, where it starts).
+  PathEstimator slow(cfg);
+  std::uint64_t slow_acked = 0;
+  std::int64_t slow_t = 0;
+  run(slow, slow_acked, slow_t, {1.25e6, 41'000}, 1.0, 40'000);
+  EXPECT_NEAR(slow.estimate_Bps(), 1.25e6, 0.1e6) << "a pacing backlog: the estimate is what gets through";
+  EXPECT_EQ(slow.pacing_backlog_bytes(), 60'000u);
+
+  // Loopback: the RTT is always near its minimum, and with app-limited samples only there is no
+  // capacity sample. A backlog then holds the estimate (at the cap): the throughput alone is the
+  // sending rate, and following it would talk the controller into ever lower levels.
+  PathEstimator loop(cfg);
+  std::uint64_t loop_acked = 0;
+  for (int i = 1; i <= 30; ++i) {
+    loop_acked += 100'000;
+    TcpSample s;
+    s.bytes_acked = loop_acked;
+    s.delivery_rate_Bps = 3'000'000;
+    s.app_limited = true;
+    s.notsent_bytes = 60'000;
+    s.rtt_us = 60;
+    s.min_rtt_us = 40;
+    loop.on_sockets(i * 33'333'333LL, std::vector<std::optional<TcpSample>>{s});
+    EXPECT_FALSE(loop.congested());
+  }
+  EXPECT_EQ(loop.estimate_Bps(), cfg.max_rate_Bps);
+
+  // The same backlog while the path queues (RTT 90 ms over a 40 ms minimum): congestion.
+  PathEstimator queued(cfg);
+  std::uint64_t acked = 0;
+  std::int64_t t = 0;
+  int queued_samples = 0;
+  run(queued, acked, t, {1.25e6, 90'000}, 1.0, 40'000, &queued_samples);
+  EXPECT_EQ(queued_samples, 30);
+  EXPECT_EQ(queued.pacing_backlog_bytes(), 0u);
+  EXPECT_EQ(queued.queue_backlog_bytes(), 60'000u);
+  EXPECT_LE(queued.estimate_Bps(), 1.3e6);
+}
+
 }  // namespace
 }  // namespace fovea::rate

@@ -27,6 +27,7 @@ struct RateSettings {
   double max_rate_Bps = 125e6;  ///< stream.max_rate_MBps · 1e6
   double fps = 30;              ///< pipeline.frame_rate_hz
   bool reuse = true;            ///< send "unchanged since frame N" for regions the operator holds
+  bool pacing_backlog = false;  ///< stream.pacing_backlog (PathEstimatorConfig::pacing_rtt_share)
 };
 
 class OperatorRate {

@@ -19,7 +19,9 @@ struct TcpSample {
   std::uint64_t delivery_rate_Bps = 0;  ///< tcpi_delivery_rate: the last delivery-rate sample
   bool app_limited = false;             ///< tcpi_delivery_rate_app_limited
   std::uint32_t notsent_bytes = 0;      ///< tcpi_notsent_bytes: queued, not yet sent
-  std::uint32_t rtt_us = 0;             ///< tcpi_rtt
+  std::uint32_t rtt_us = 0;             ///< tcpi_rtt (smoothed); 0: unknown
+  std::uint32_t min_rtt_us = 0;         ///< tcpi_min_rtt; 0: unknown
+  std::uint64_t pacing_rate_Bps = 0;    ///< tcpi_pacing_rate (statistics only)
 };
 
 /// Reads TCP_INFO of a connected TCP socket; nullopt (with `error` set when given) when the call
@@ -64,6 +66,12 @@ struct PathEstimatorConfig {
   double probe_after_s = 1.0;        ///< uncongested this long: probe upwards ...
   double probe_per_s = 0.04;         ///< ... by this share a second
   std::uint64_t backlog_bytes = 16 * 1024;  ///< unsent bytes over all sockets that mean "queue building"
+  /// A socket's unsent bytes are its own pacing's (BBR holding them back at an old, low pacing
+  /// rate), not a queue on the path, while its smoothed RTT stays within this share of its minimum
+  /// plus pacing_rtt_slack_us. Such a backlog is not congestion. Needs both RTTs (0: unknown, and
+  /// the backlog counts as a queue); 0 here: every backlog counts as a queue.
+  double pacing_rtt_share = 1.25;
+  std::uint32_t pacing_rtt_slack_us = 2000;
   double latency_rise_ms = 60;       ///< operator's latency above its minimum that means congestion
   double incomplete_share = 0.2;     ///< share of incomplete frames in a feedback interval: congestion
 };
@@ -94,6 +102,10 @@ class PathEstimator {
   double complete_share() const { return complete_share_; }
   /// The operator's last dispersion measure (clamped to max_rate_Bps; 0: none yet).
   double dispersion_Bps() const { return dispersion_Bps_; }
+  /// Unsent bytes of the last sample that count as a queue, and those held back by the senders'
+  /// own pacing while the path shows no queue (RTT at its minimum): not congestion.
+  std::uint64_t queue_backlog_bytes() const { return backlog_; }
+  std::uint64_t pacing_backlog_bytes() const { return pacing_backlog_; }
 
  private:
   void update(std::int64_t now_ns, double capacity_Bps);
@@ -113,6 +125,7 @@ class PathEstimator {
   bool congested_ = false;
   bool drops_pending_ = false;
   std::uint64_t backlog_ = 0;
+  std::uint64_t pacing_backlog_ = 0;
   // feedback
   std::optional<std::int64_t> fb_last_ns_;
   ClientFeedback fb_last_{};
