@@ -483,7 +483,7 @@ def main():
 
     ev = {"datasets": per, "live": live, "load": load, "notes": notes, "modes": modes, "conditions": conds, "frames": frames,
           "seconds": seconds, "positions": n_pos, "quick": a.quick, "duration_s": time.time() - started,
-          "commit": subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip(),
+          "commit": git_commit(),
           "date": time.strftime("%Y-%m-%d")}
     json.dump(ev, open(os.path.join(results, "evaluation.json"), "w"), indent=1)
     shutil.rmtree(tmp, ignore_errors=True)
@@ -526,13 +526,27 @@ def live_map_lines(live, load):
             L.append("| %s | – | no live-map statistics reached the operator | | | | | | | | | | | | %s |" % (n, fmt(r["fps"])))
             continue
         st = m["stages_ms"]
-        track = "icp" if "--track" in LIVE_PASS.get(n, []) else "gt"
+        track = live_track(n)
         L.append("| %s | %s | %d / %d / %d / %d | %.1f %% | %s | %s | %s | %s | %s | %s | %s | %s | %s | %dk (%dk) | %s |" % (
             n, track, m["frames_read"], m["frames_fused"], m["frames_skipped"], m["frames_lost"],
             100.0 * m["frames_skipped"] / max(1, m["frames_read"]), fmt(st["read"] + st["fusion"]),
             *(fmt(st[k]) for k in ("read", "track", "measure", "index", "associate", "update", "clean", "snapshot")),
             m["surfels"] / 1e3, m["stable_surfels"] / 1e3, fmt(r["fps"])))
     return L
+
+
+def git_commit():
+    return subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+
+
+def live_track(name):
+    """How the live pass tracks the camera of `name`: icp or the source's ground truth (gt)."""
+    return "icp" if "--track" in LIVE_PASS.get(name, []) else "gt"
+
+
+def live_components(live):
+    """Table V: per profile, each component's mean over the live datasets."""
+    return {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES}
 
 
 def load_text(before, after):
@@ -567,12 +581,12 @@ def live_only(a, names):
     for n in live:
         for p in PROFILES:
             derive(live[n][p])
-    commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = git_commit()
     ev = {"live": live, "frames": frames, "seconds": seconds, "commit": commit, "date": time.strftime("%Y-%m-%d"),
           "load": load, "duration_s": time.time() - started}
     json.dump(ev, open(os.path.join(results, "live.json"), "w"), indent=1)
     shutil.rmtree(tmp, ignore_errors=True)
-    components = {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES}
+    components = live_components(live)
     section = table_v_lines(components, live, load) + ["", "Table V and the live map from `scripts/evaluate.sh --live-only` at commit `%s`, %s (%.0f min)." % (
         commit, ev["date"], ev["duration_s"] / 60)]
     page = os.path.join(ROOT, "docs", "RESULTS.md")
@@ -601,7 +615,7 @@ def table_v_lines(components, live, load=None):
     if not components:
         return L + ["No live pass in this run (the datasets were clouds the server cannot capture itself)."]
     L += ["Live pass: the server captures, fuses and streams %s itself (loopback, gaze of position 0, sources paced at their "
-          "frame rate; %s); means over %s." % (", ".join("%s (%s)" % (n, "icp" if "--track" in LIVE_PASS.get(n, []) else "gt") for n in live),
+          "frame rate; %s); means over %s." % (", ".join("%s (%s)" % (n, live_track(n)) for n in live),
                                                 "tracking in brackets", "the frames each profile received"), "",
           "| profile | " + " | ".join(COMPONENTS) + " |", "| --- |" + " ---: |" * len(COMPONENTS)]
     for p in PROFILES:
@@ -622,7 +636,7 @@ def report(results, ev):
         derive(r)
     summary = {"profiles": aggregate(per, conds[0]) if conds else {}, "condition": conds[0] if conds else None,
                "conditions": {c: {"mode": modes[c], "profiles": aggregate(per, c), "rate_control": aggregate_rate(per, c)} for c in conds},
-               "components_ms": {p: {c: mean([live[n][p]["components_ms"].get(c) for n in live]) for c in COMPONENTS} for p in PROFILES} if live else {},
+               "components_ms": live_components(live) if live else {},
                "datasets": {n: {"map_points": per[n]["map_points"], "positions": len(per[n]["positions"])} for n in per},
                "frames_per_run": ev["frames"], "max_seconds_per_run": ev["seconds"], "duration_s": ev["duration_s"], "notes": notes}
     json.dump(summary, open(os.path.join(results, "summary.json"), "w"), indent=1)

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "fovea/common/partition.hpp"
+#include "codec/morton.hpp"
 
 namespace fovea {
 
@@ -314,9 +315,9 @@ void LodMap::build_points(std::span<const KeyedPoint> pts) {
   std::vector<Item> items(pts.size());
   for (std::size_t i = 0; i < pts.size(); ++i) {
     const std::array<std::int32_t, 3> lc = cell(to_fixed(pts[i].point, "build"), 0);
-    std::uint64_t m = 0;
-    for (int b = K - 1; b >= 0; --b)
-      m = m << 3 | ((lc[0] >> b) & 1) | ((lc[1] >> b) & 1) << 1 | ((lc[2] >> b) & 1) << 2;
+    // The Morton code of the leaf cell inside its root: its low K bits an axis (K ≤ 20).
+    const auto low = [&](std::int32_t v) { return static_cast<std::uint32_t>(v) & ((1u << K) - 1); };
+    const std::uint64_t m = codec::detail::morton_encode(low(lc[0]), low(lc[1]), low(lc[2]));
     items[i] = {{lc[0] >> K, lc[1] >> K, lc[2] >> K}, m, static_cast<std::uint32_t>(i)};
   }
   std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {

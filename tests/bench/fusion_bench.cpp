@@ -242,7 +242,7 @@ BENCHMARK(BM_RedkitchenIcp)
 /// The live map's snapshot of the stable cloud and its bounds (FusionMapSource, every frame), on the
 /// map of redkitchen 0–99 fused with ground-truth poses (argument 1: the frames fused 4 times over
 /// with the poses shifted by 2 m each time, a map 4× larger). Argument 0: 0 the previous code
-/// (map.to_cloud(true) into a fresh vector, then a loop over it for the bounds), 1 stable_points into
+/// (map.to_cloud(true) into a fresh vector, then a loop over it for the bounds), 1 SurfelMap::to_cloud into
 /// a buffer reused from frame to frame (one pass for both). Milliseconds per snapshot; the map
 /// building is not timed.
 void BM_LiveSnapshot(benchmark::State& state) {
@@ -278,7 +278,7 @@ void BM_LiveSnapshot(benchmark::State& state) {
       points = c.size();
     } else {
       Eigen::Vector3f lo, hi;
-      fus::stable_points(map, reused, lo, hi);
+      map.to_cloud(true, reused, lo, hi);
       benchmark::DoNotOptimize(lo), benchmark::DoNotOptimize(hi);
       points = reused.size();
     }

@@ -97,29 +97,6 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
   return poses;
 }
 
-void stable_points(const SurfelMap& map, Cloud& out, Eigen::Vector3f& lo, Eigen::Vector3f& hi) {
-  out.clear();
-  const std::vector<Surfel>& surfels = map.surfels();
-  float l[3] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity(),
-                std::numeric_limits<float>::infinity()};
-  float h[3] = {-l[0], -l[1], -l[2]};
-  const auto q = [](float v) { return static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L)); };
-  for (const Surfel& s : surfels) {
-    if (!map.stable(s)) continue;
-    Point p;
-    p.x = s.position.x(), p.y = s.position.y(), p.z = s.position.z();
-    p.r = q(s.colour.x()), p.g = q(s.colour.y()), p.b = q(s.colour.z());
-    out.push_back(p);
-    l[0] = std::min(l[0], p.x), l[1] = std::min(l[1], p.y), l[2] = std::min(l[2], p.z);
-    h[0] = std::max(h[0], p.x), h[1] = std::max(h[1], p.y), h[2] = std::max(h[2], p.z);
-  }
-  if (out.empty()) {
-    lo = hi = Eigen::Vector3f::Zero();
-    return;
-  }
-  lo = Eigen::Vector3f(l[0], l[1], l[2]), hi = Eigen::Vector3f(h[0], h[1], h[2]);
-}
-
 void write_tum_trajectory(const std::string& path, const std::vector<StampedPose>& poses) {
   std::ofstream out(path);
   if (!out) throw std::runtime_error(path + ": cannot open for writing");
@@ -277,7 +254,7 @@ void FusionMapSource::run() {
       const FuseStats st = e.fuse ? map.fuse(m, pose) : FuseStats{};
       const auto t_snap = Clock::now();
       std::shared_ptr<MapSnapshot> snap = pool.next();
-      stable_points(map, snap->points, snap->bounds_min, snap->bounds_max);
+      map.to_cloud(true, snap->points, snap->bounds_min, snap->bounds_max);
       // The gaze ray caster of this very frame: its stable-set changes committed into the live
       // caster, published with the points (part of snapshot_ms).
       snap->raycaster = caster.commit(map.take_stable_changes());

@@ -896,15 +896,31 @@ void SurfelMap::evict_to_cap(FuseStats& stats, std::int64_t now_ns) {
 Cloud SurfelMap::to_cloud(bool stable_only) const {
   Cloud c;
   c.reserve(surfels_.size());
+  Eigen::Vector3f lo, hi;
+  to_cloud(stable_only, c, lo, hi);
+  return c;
+}
+
+void SurfelMap::to_cloud(bool stable_only, Cloud& out, Eigen::Vector3f& lo, Eigen::Vector3f& hi) const {
+  out.clear();
+  float l[3] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity(),
+                std::numeric_limits<float>::infinity()};
+  float h[3] = {-l[0], -l[1], -l[2]};
+  const auto q = [](float v) { return static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L)); };
   for (const Surfel& s : surfels_) {
     if (stable_only && !stable(s)) continue;
     Point p;
     p.x = s.position.x(), p.y = s.position.y(), p.z = s.position.z();
-    auto q = [](float v) { return static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L)); };
     p.r = q(s.colour.x()), p.g = q(s.colour.y()), p.b = q(s.colour.z());
-    c.push_back(p);
+    out.push_back(p);
+    l[0] = std::min(l[0], p.x), l[1] = std::min(l[1], p.y), l[2] = std::min(l[2], p.z);
+    h[0] = std::max(h[0], p.x), h[1] = std::max(h[1], p.y), h[2] = std::max(h[2], p.z);
   }
-  return c;
+  if (out.empty()) {
+    lo = hi = Eigen::Vector3f::Zero();
+    return;
+  }
+  lo = Eigen::Vector3f(l[0], l[1], l[2]), hi = Eigen::Vector3f(h[0], h[1], h[2]);
 }
 
 std::vector<Disc> SurfelMap::to_discs(bool stable_only) const {

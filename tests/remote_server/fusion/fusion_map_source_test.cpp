@@ -108,14 +108,14 @@ TEST(FusionMapSource, StablePointsAreTheStableCloudAndItsBoundsInAReusedBuffer) 
   Cloud buffer(100'000, Point{9.f, 9.f, 9.f, 1, 2, 3, 4});  // stale contents, more than the map holds stable
   const Point* data = buffer.data();
   Eigen::Vector3f lo, hi;
-  fus::stable_points(map, buffer, lo, hi);
+  map.to_cloud(true, buffer, lo, hi);
   EXPECT_TRUE(buffer.empty());
   EXPECT_EQ(lo, Eigen::Vector3f::Zero());
   EXPECT_EQ(hi, Eigen::Vector3f::Zero());
   while (source->read(f)) map.fuse(f, *f.T_world_camera);
   ASSERT_GT(map.stable_count(), 1000u);
   ASSERT_LT(map.stable_count(), map.size());  // unstable surfels are left out
-  fus::stable_points(map, buffer, lo, hi);
+  map.to_cloud(true, buffer, lo, hi);
   EXPECT_TRUE(buffer == map.to_cloud(true)) << "not the stable cloud";
   EXPECT_EQ(buffer.data(), data);  // no new allocation
   Eigen::Vector3f l = Eigen::Vector3f::Constant(1e9f), h = -l;

@@ -7,7 +7,7 @@
 // (ground truth or ICP), fuses, and after every frame builds a new snapshot (stable surfels as
 // points, bounds, camera pose, version, gaze ray caster) that replaces the previous one with a
 // shared_ptr swap under a mutex (latest wins). A reader of latest() therefore never waits for fusion
-// and never sees a half-updated map. The stable points are written in one pass (stable_points) into
+// and never sees a half-updated map. The stable points are written in one pass (SurfelMap::to_cloud into a buffer) into
 // the buffer of an earlier snapshot that nobody holds any more (the fusion thread keeps the last four
 // it published; one still held by a reader is never touched), so a frame allocates no new cloud. The gaze ray caster follows the map frame by frame: the frame's
 // changes to the stable set (SurfelMap::take_stable_changes) are committed into a LiveRaycaster on
@@ -49,11 +49,6 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
 /// Writes a TUM RGB-D trajectory: "timestamp tx ty tz qx qy qz qw" per line (seconds, metres, unit
 /// quaternion of the rotation C → W). Throws std::runtime_error when the file cannot be written.
 void write_tum_trajectory(const std::string& path, const std::vector<StampedPose>& poses);
-
-/// The stable surfels of `map` as points, exactly map.to_cloud(true) (same order and values), into
-/// `out` (replacing what it held, its capacity reused: no allocation once it is large enough), in
-/// one pass that also gives their bounds (lo = hi = 0 for none).
-void stable_points(const SurfelMap& map, Cloud& out, Eigen::Vector3f& lo, Eigen::Vector3f& hi);
 
 class FusionMapSource final : public MapSource {
  public:

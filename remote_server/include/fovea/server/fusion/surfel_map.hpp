@@ -213,6 +213,9 @@ class SurfelMap {
 
   /// Stable surfels (or all) as a coloured cloud, in surfels() order.
   Cloud to_cloud(bool stable_only = true) const;
+  /// The same into `out` (replacing what it held, its capacity reused: no allocation once it is
+  /// large enough), in one pass that also gives the points' bounds (lo = hi = 0 for none).
+  void to_cloud(bool stable_only, Cloud& out, Eigen::Vector3f& lo, Eigen::Vector3f& hi) const;
   /// Stable surfels (or all) as oriented discs for the gaze ray caster.
   std::vector<Disc> to_discs(bool stable_only = true) const;
   /// Writes the stable surfels to .ply or .pcd (by extension). Throws InputError for another
