@@ -26,6 +26,7 @@ add_library(fovea_server_core STATIC
   src/capture/synthetic_source.cpp
   src/fusion/surfel_map.cpp
   src/fusion/fusion_map_source.cpp
+  src/fusion/live_lod.cpp
   src/fusion/tracker.cpp
 )
 # Rate control and region reuse (issue 18): pure, no Asio.

@@ -76,6 +76,7 @@ target_link_libraries(capture_tests PRIVATE fovea_server_core)
 fovea_add_test(fusion_tests
   remote_server/fusion/surfel_map_test.cpp
   remote_server/fusion/fusion_map_source_test.cpp
+  remote_server/fusion/live_lod_test.cpp
   remote_server/fusion/tracker_test.cpp
 )
 target_link_libraries(fusion_tests PRIVATE fovea_server_core fovea_client_core yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json)
@@ -206,7 +207,7 @@ if(FOVEA_BUILD_BENCHMARKS)
   target_link_libraries(bench_foveation PRIVATE fovea_common fovea_test_support benchmark::benchmark)
   add_executable(bench_lod bench/lod_bench.cpp)
   fovea_target_options(bench_lod)
-  target_link_libraries(bench_lod PRIVATE fovea_common fovea_test_support benchmark::benchmark)
+  target_link_libraries(bench_lod PRIVATE fovea_server_core fovea_common fovea_test_support benchmark::benchmark)
   add_executable(bench_handoff bench/handoff_bench.cpp)
   fovea_target_options(bench_handoff)
   target_link_libraries(bench_handoff PRIVATE fovea_client_core fovea_test_support benchmark::benchmark)

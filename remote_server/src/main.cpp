@@ -120,8 +120,8 @@ int serve(const fovea::DaemonCommandLine& cli) {
     std::shared_ptr<fovea::server::MapSource> map;
     if (cfg.map_path.empty()) {
       // No static map: the live map, fused from the configured capture source.
-      if (cfg.sampling == "lod")
-        spdlog::warn("pipeline.sampling: lod applies to static maps (map.path); the live map streams with exact sampling");
+      const bool lod = cfg.sampling == "lod";
+      if (lod) spdlog::info("sampling: lod, the live multi-resolution map follows the fused map's change feed");
       const auto& source_cfg = cfg.source;
       const auto& fusion_cfg = cfg.fusion;
       spdlog::info("live map from the capture source (track {}, at most {} surfels)", fusion_cfg.track,
@@ -129,7 +129,7 @@ int serve(const fovea::DaemonCommandLine& cli) {
       auto source = fovea::server::capture::make_source(source_cfg, [](std::string_view w) { spdlog::warn("{}", w); });
       // A paced or live source never waits for fusion: fusion takes the newest frame, counting skips.
       const bool skip_when_behind = source_cfg.realtime || source->info().live;
-      map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg, skip_when_behind);
+      map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg, skip_when_behind, lod);
     } else {
       const bool lod = cfg.sampling == "lod";
       const auto t0 = std::chrono::steady_clock::now();

@@ -4,6 +4,7 @@
 // bytes, D1 PSNR and acuity error share of the decoded frame against the map (both computed once,
 // after the timed loop). Run: build/bin/bench_lod [--benchmark_filter=4x4].
 #include <benchmark/benchmark.h>
+#include <time.h>
 
 #include <filesystem>
 #include <iostream>
@@ -18,6 +19,9 @@
 #include "fovea/common/lod_map.hpp"
 #include "fovea/common/metrics.hpp"
 #include "fovea/common/profile_io.hpp"
+#include "fovea/server/capture/source_config.hpp"
+#include "fovea/server/fusion/live_lod.hpp"
+#include "fovea/server/fusion/surfel_map.hpp"
 #include "fovea_test_data.hpp"
 
 namespace {
@@ -138,6 +142,104 @@ void BM_LodBuild(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_LodBuild)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+double cpu_ms(clockid_t clock) {
+  timespec t{};
+  clock_gettime(clock, &t);
+  return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
+}
+
+/// The live map's pyramid: the redkitchen frames 0–99 fused with ground-truth poses (FusionConfig
+/// defaults, 2 threads), the pyramid following each frame's change feed as the server's fusion
+/// thread does (the map published last stays held, as the newest snapshot holds it, so each frame
+/// goes into the other map: a frame's changes are applied about twice). Per fused frame: fusion's
+/// CPU (process, both threads) and the pyramid's commit CPU (thread), the feed's changes; then the
+/// last frame's F2 selection against the exact path over the same stable surfels (eye at the last
+/// camera, gaze at the map's centroid): CPU ms, points and D1 of lod's frame against exact's.
+void BM_LiveLod(benchmark::State& state) {
+  namespace cap = fovea::server::capture;
+  namespace fus = fovea::server::fusion;
+  cap::SourceConfig sc;
+  sc.type = "frames";
+  sc.path = fovea::test::data_dir() + "/redkitchen";
+  sc.realtime = false;
+  if (!std::filesystem::exists(sc.path)) {
+    state.SkipWithError("redkitchen data missing (set FOVEA_DATA_DIR)");
+    return;
+  }
+  std::vector<cap::Frame> frames;
+  {
+    auto src = cap::make_source(sc);
+    cap::Frame f;
+    while (src->read(f)) frames.push_back(f);
+  }
+  double fuse_cpu = 0, lod_cpu = 0, lod_max = 0, changes = 0, applied = 0, copies = 0;
+  std::size_t n = 0;
+  fus::SurfelMap map{fus::FusionConfig{}};
+  std::shared_ptr<const fovea::LodMap> held;
+  std::unique_ptr<fus::LiveLod> lod;
+  for (auto _ : state) {
+    map = fus::SurfelMap{fus::FusionConfig{}};
+    lod = std::make_unique<fus::LiveLod>();
+    held.reset();
+    for (const cap::Frame& f : frames) {
+      const double c0 = cpu_ms(CLOCK_PROCESS_CPUTIME_ID);
+      map.fuse(f, *f.T_world_camera);
+      const double c1 = cpu_ms(CLOCK_PROCESS_CPUTIME_ID);
+      const fovea::server::DiscChanges c = map.take_stable_changes();
+      const double t0 = cpu_ms(CLOCK_THREAD_CPUTIME_ID);
+      held = lod->commit(c);
+      const double t1 = cpu_ms(CLOCK_THREAD_CPUTIME_ID);
+      fuse_cpu += c1 - c0, lod_cpu += t1 - t0, lod_max = std::max(lod_max, t1 - t0);
+      changes += static_cast<double>(c.removed.size() + c.upserted.size());
+      applied += static_cast<double>(lod->last_commit().frames_applied);
+      copies += lod->last_commit().copied;
+      ++n;
+    }
+  }
+  const double fn = static_cast<double>(std::max<std::size_t>(n, 1));
+  state.counters["fuse_cpu_ms"] = fuse_cpu / fn;
+  state.counters["lod_cpu_ms"] = lod_cpu / fn;
+  state.counters["lod_cpu_max_ms"] = lod_max;
+  state.counters["lod_share"] = lod_cpu / std::max(fuse_cpu, 1e-9);
+  state.counters["changes"] = changes / fn;
+  state.counters["frames_applied"] = applied / fn;
+  state.counters["copies"] = copies;
+  state.counters["stable"] = static_cast<double>(held->size());
+  state.counters["lod_MB"] = static_cast<double>(lod->memory_bytes()) / 1e6;
+  // The last frame, lod against exact over the same stable surfels.
+  const fovea::Cloud live = map.to_cloud();
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const fovea::Point& p : live) mean += Eigen::Vector3d(p.x, p.y, p.z);
+  mean /= static_cast<double>(std::max<std::size_t>(live.size(), 1));
+  const Eigen::Vector3d eye = frames.back().T_world_camera->translation();
+  const fovea::GazeRay ray{eye, (mean - eye).normalized()};
+  fovea::Foveator exact;
+  fovea::LodSelector sel;
+  double e_ms = 0, l_ms = 0;
+  constexpr int kReps = 5;
+  for (int i = 0; i < kReps; ++i) {
+    const double a = cpu_ms(CLOCK_THREAD_CPUTIME_ID);
+    benchmark::DoNotOptimize(exact.run(live, ray, f2()));
+    const double b = cpu_ms(CLOCK_THREAD_CPUTIME_ID);
+    benchmark::DoNotOptimize(sel.run(*held, ray, f2()));
+    const double c = cpu_ms(CLOCK_THREAD_CPUTIME_ID);
+    e_ms += b - a, l_ms += c - b;
+  }
+  const fovea::FoveatedFrame& e = exact.run(live, ray, f2());
+  const fovea::FoveatedFrame& l = sel.run(*held, ray, f2());
+  fovea::Cloud pe, pl;
+  for (const auto& r : e.regions) pe.insert(pe.end(), r.points.begin(), r.points.end());
+  for (const auto& r : l.regions) pl.insert(pl.end(), r.points.begin(), r.points.end());
+  state.counters["exact_sel_cpu_ms"] = e_ms / kReps;
+  state.counters["lod_sel_cpu_ms"] = l_ms / kReps;
+  state.counters["exact_points"] = static_cast<double>(e.points_out());
+  state.counters["lod_points"] = static_cast<double>(l.points_out());
+  state.counters["d1_lod_vs_exact_db"] = fovea::psnr_d1(pe, pl).psnr_db;
+  state.counters["d1_exact_db"] = fovea::psnr_d1(live, pe).psnr_db;
+  state.counters["d1_lod_db"] = fovea::psnr_d1(live, pl).psnr_db;
+}
+BENCHMARK(BM_LiveLod)->Unit(benchmark::kMillisecond)->Iterations(1);
 
 }  // namespace
 

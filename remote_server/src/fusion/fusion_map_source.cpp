@@ -11,6 +11,7 @@
 #include <stdexcept>
 
 #include "fovea/common/error.hpp"
+#include "fovea/server/fusion/live_lod.hpp"
 #include "fovea/server/fusion/tracker.hpp"
 #include "fovea/server/gaze/live_raycaster.hpp"
 
@@ -113,8 +114,8 @@ void write_tum_trajectory(const std::string& path, const std::vector<StampedPose
 }
 
 FusionMapSource::FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config,
-                                 bool skip_when_behind)
-    : source_(std::move(source)), config_(std::move(config)), skip_when_behind_(skip_when_behind) {
+                                 bool skip_when_behind, bool lod)
+    : source_(std::move(source)), config_(std::move(config)), skip_when_behind_(skip_when_behind), lod_(lod) {
   if (!source_) throw std::invalid_argument("FusionMapSource: null source");
   thread_ = std::thread([this] { run(); });
 }
@@ -151,6 +152,7 @@ class SnapshotPool {
       if (p.use_count() != 1) continue;
       std::atomic_thread_fence(std::memory_order_acquire);  // the last reader's accesses come before ours
       p->raycaster.reset();  // an unused view keeps no blocks alive
+      p->lod.reset();        // nor an unused multi-resolution map (LiveLod reuses it)
       if (!free) free = &p;
     }
     if (!free) {
@@ -225,6 +227,7 @@ void FusionMapSource::run() {
     SurfelMap map(config_);
     capture::Frame frame;
     LiveRaycaster caster;
+    std::unique_ptr<LiveLod> lod = lod_ ? std::make_unique<LiveLod>() : nullptr;
     SnapshotPool pool;
     std::uint64_t version = 0;
     PoseEstimator estimator(config_);
@@ -257,7 +260,9 @@ void FusionMapSource::run() {
       map.to_cloud(true, snap->points, snap->bounds_min, snap->bounds_max);
       // The gaze ray caster of this very frame: its stable-set changes committed into the live
       // caster, published with the points (part of snapshot_ms).
-      snap->raycaster = caster.commit(map.take_stable_changes());
+      const DiscChanges changes = map.take_stable_changes();
+      if (lod) snap->lod = lod->commit(changes);  // the same changes: its points are the caster's discs
+      snap->raycaster = caster.commit(changes);
       const auto t_done = Clock::now();
       snap->read_ms = static_cast<float>(read_ms);
       snap->fusion_ms = static_cast<float>(ms(t_done - t_fuse));
@@ -271,13 +276,14 @@ void FusionMapSource::run() {
         sums.read_ms += read_ms, sums.track_ms += estimator.track_ms(), sums.measure_ms += m.measure_ms;
         sums.index_ms += st.index_ms, sums.associate_ms += st.associate_ms, sums.update_ms += st.update_ms;
         sums.clean_ms += st.clean_ms, sums.snapshot_ms += ms(t_done - t_snap), sums.fusion_ms += ms(t_done - t_fuse);
+        if (lod) sums.lod_ms += lod->last_commit().ms;
       }
       sums.frames_lost = estimator.lost();
       MapSnapshot::LiveStats& live = snap->live;
       live = sums;
       const double n = static_cast<double>(std::max<std::uint64_t>(1, sums.frames_fused));
       for (double* v : {&live.read_ms, &live.track_ms, &live.measure_ms, &live.index_ms, &live.associate_ms,
-                        &live.update_ms, &live.clean_ms, &live.snapshot_ms, &live.fusion_ms})
+                        &live.update_ms, &live.clean_ms, &live.snapshot_ms, &live.fusion_ms, &live.lod_ms})
         *v /= n;
       live.surfels = map.size();
       live.stable_surfels = snap->points.size();

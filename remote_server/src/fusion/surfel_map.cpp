@@ -60,6 +60,14 @@ SurfelMap::~SurfelMap() = default;
 SurfelMap::SurfelMap(SurfelMap&&) noexcept = default;
 SurfelMap& SurfelMap::operator=(SurfelMap&&) noexcept = default;
 
+namespace {
+/// A surfel's averaged colour as the feed carries it (8-bit sRGB, rounded as to_cloud does).
+std::array<std::uint8_t, 3> feed_rgb(const Eigen::Vector3f& c) {
+  const auto q = [](float v) { return static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L)); };
+  return {q(c.x()), q(c.y()), q(c.z())};
+}
+}  // namespace
+
 bool SurfelMap::feed_due(std::size_t i) const {
   const Surfel& s = surfels_[i];
   const Reported& r = reported_[i];
@@ -79,7 +87,7 @@ void SurfelMap::feed_check(std::size_t i) {
     return;
   }
   r.in_set = true;
-  r.disc = Disc{s.position, s.normal, s.radius_m};
+  r.disc = Disc{s.position, s.normal, s.radius_m, feed_rgb(s.colour)};
   if (r.slot >= 0) {
     pending_[static_cast<std::size_t>(r.slot)].kind = PendingEntry::kUpsert;
   } else {
@@ -928,7 +936,7 @@ std::vector<Disc> SurfelMap::to_discs(bool stable_only) const {
   d.reserve(surfels_.size());
   for (const Surfel& s : surfels_) {
     if (stable_only && !stable(s)) continue;
-    d.push_back(Disc{s.position, s.normal, s.radius_m});
+    d.push_back(Disc{s.position, s.normal, s.radius_m, feed_rgb(s.colour)});
   }
   return d;
 }

@@ -70,7 +70,7 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
 
     FrameRequest rq;
     rq.map = snap->points;
-    rq.lod = snap->lod.get();  // set when pipeline.sampling is lod (static maps)
+    rq.lod = snap->lod.get();  // set when pipeline.sampling is lod (static and live maps)
     // Eq. 5: head position and gaze from Unreal's frame into the map frame O.
     rq.ray = GazeRay{frames::point_O_from_U({gaze->head_position_cm[0], gaze->head_position_cm[1], gaze->head_position_cm[2]}),
                      frames::dir_O_from_U({gaze->gaze_direction[0], gaze->gaze_direction[1], gaze->gaze_direction[2]})};

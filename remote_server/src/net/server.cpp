@@ -268,7 +268,8 @@ void Server::Impl::publish_stats() {
                        {"surfels", l.surfels},             {"stable_surfels", l.stable_surfels},
                        {"stages_ms", {{"read", l.read_ms}, {"track", l.track_ms}, {"measure", l.measure_ms},
                                       {"index", l.index_ms}, {"associate", l.associate_ms}, {"update", l.update_ms},
-                                      {"clean", l.clean_ms}, {"snapshot", l.snapshot_ms}, {"fusion", l.fusion_ms}}}};
+                                      {"clean", l.clean_ms}, {"snapshot", l.snapshot_ms}, {"fusion", l.fusion_ms},
+                                      {"lod", l.lod_ms}}}};
     }
     spdlog::debug("stats {}", j.dump());
     if (control) control->send(protocol::Statistics{j.dump()});

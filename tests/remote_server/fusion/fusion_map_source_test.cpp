@@ -14,7 +14,10 @@
 
 #include "fovea/client/net/client.hpp"
 #include "fovea/common/error.hpp"
+#include "fovea/common/foveate.hpp"
 #include "fovea/common/frames.hpp"
+#include "fovea/common/lod_map.hpp"
+#include "fovea/common/profile_io.hpp"
 #include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
 #include "fovea/server/net/server.hpp"
@@ -223,24 +226,33 @@ class FixedGaze final : public client::GazeSource {
   client::Gaze g_;
 };
 
-TEST(FusionMapSource, ClientReceivesTheGrowingFusedRoomOverLoopback) {
-  spdlog::set_level(spdlog::level::warn);
-  auto live = std::make_shared<fus::FusionMapSource>(cap::make_source(synthetic(40, true)), fus::FusionConfig{});
+server::ServerConfig loopback_server(std::uint16_t port) {
   server::ServerConfig sc;
   sc.listen_address = "127.0.0.1";
-  sc.port = 29610;
+  sc.port = port;
   sc.profiles_dir = test::source_dir() + "/config/profiles";
   sc.handshake_timeout_s = 2;
-  auto srv = std::make_unique<server::Server>(sc, live);
-  std::thread thread([&] { srv->run(false); });
+  return sc;
+}
 
+/// A client of one-second runs that reconnects quickly.
+client::ClientConfig loopback_client(std::uint16_t port, const char* profile) {
   client::ClientConfig cc;
-  cc.server = "127.0.0.1:29610";
+  cc.server = "127.0.0.1:" + std::to_string(port);
   cc.duration_s = 1.0;
   cc.reconnect_initial_s = 0.2;
   cc.reconnect_max_s = 0.5;
   cc.decode_threads = 1;
-  cc.profile = "F0";
+  cc.profile = profile;
+  return cc;
+}
+
+TEST(FusionMapSource, ClientReceivesTheGrowingFusedRoomOverLoopback) {
+  spdlog::set_level(spdlog::level::warn);
+  auto live = std::make_shared<fus::FusionMapSource>(cap::make_source(synthetic(40, true)), fus::FusionConfig{});
+  auto srv = std::make_unique<server::Server>(loopback_server(29610), live);
+  std::thread thread([&] { srv->run(false); });
+  const client::ClientConfig cc = loopback_client(29610, "F0");
   std::vector<std::size_t> points;
   bool done_seen = false;
   std::size_t after_done = 0;
@@ -282,6 +294,83 @@ TEST(FusionMapSource, ClientReceivesTheGrowingFusedRoomOverLoopback) {
   EXPECT_GT(lm["stages_ms"]["fusion"].get<double>(), 0.0);
   EXPECT_GT(lm["stages_ms"]["snapshot"].get<double>(), 0.0);
   EXPECT_GT(lm.at("stable_surfels").get<std::uint64_t>(), 0u);
+}
+
+TEST(FusionMapSource, LodSnapshotsCarryThePyramidOfTheirOwnStableSetAndKeepIt) {
+  // pipeline.sampling: lod on the live map: every snapshot carries the live multi-resolution map of
+  // the same stable surfels as its points and its ray caster (the same feed), and what a held
+  // snapshot's map holds does not change while later frames are fused.
+  fus::FusionMapSource live(cap::make_source(synthetic(16, false)), fus::FusionConfig{}, false, true);
+  struct Held {
+    std::shared_ptr<const server::MapSnapshot> snap;
+    std::size_t size;
+    Eigen::Vector3d centroid;
+  };
+  std::vector<Held> held;
+  std::uint64_t last_version = 0;
+  while (!live.finished()) {
+    if (auto s = live.latest(); s && s->version != last_version) {
+      last_version = s->version;
+      ASSERT_TRUE(s->lod) << "version " << s->version;
+      EXPECT_EQ(s->lod->size(), s->points.size()) << "version " << s->version;
+      EXPECT_EQ(s->raycaster->size(), s->points.size()) << "version " << s->version;
+      if (s->version % 3 == 0) held.push_back({s, s->lod->size(), s->lod->centroid()});
+    }
+    std::this_thread::sleep_for(1ms);
+  }
+  ASSERT_TRUE(live.error().empty()) << live.error();
+  ASSERT_GE(held.size(), 2u);
+  for (const Held& h : held) {
+    EXPECT_EQ(h.snap->lod->size(), h.size) << "version " << h.snap->version;
+    EXPECT_EQ(h.snap->lod->centroid(), h.centroid) << "version " << h.snap->version;
+  }
+  const auto last = live.latest();
+  EXPECT_GT(last->live.lod_ms, 0.0);
+  EXPECT_LT(last->live.lod_ms, last->live.snapshot_ms + 1e-9);
+  // The last frame from the pyramid against the exact path over the snapshot's points.
+  const Profile f2 = load_profile(test::source_dir() + "/config/profiles/F2.yaml");
+  const GazeRay ray{last->camera.translation(), Eigen::Vector3d(0, -0.3, -1).normalized()};
+  Foveator exact;
+  LodSelector lod;
+  const std::size_t e = exact.run(last->points, ray, f2).points_out(), l = lod.run(*last->lod, ray, f2).points_out();
+  ASSERT_GT(e, 1000u);
+  EXPECT_NEAR(static_cast<double>(l) / static_cast<double>(e), 1.0, 0.10) << "exact " << e << " lod " << l;
+  // Without lod the snapshots carry none.
+  fus::FusionMapSource plain(cap::make_source(synthetic(2, false)), fus::FusionConfig{});
+  wait_finished(plain);
+  ASSERT_TRUE(plain.latest());
+  EXPECT_FALSE(plain.latest()->lod);
+  EXPECT_EQ(plain.latest()->live.lod_ms, 0.0);
+}
+
+TEST(FusionMapSource, ClientReceivesTheLiveMapSampledFromItsPyramidOverLoopback) {
+  spdlog::set_level(spdlog::level::warn);
+  auto live = std::make_shared<fus::FusionMapSource>(cap::make_source(synthetic(30, true)), fus::FusionConfig{},
+                                                     true, true);
+  server::ServerConfig sc = loopback_server(18710);
+  sc.sampling = "lod";
+  auto srv = std::make_unique<server::Server>(sc, live);
+  std::thread thread([&] { srv->run(false); });
+  const client::ClientConfig cc = loopback_client(18710, "F2");
+  std::vector<std::size_t> points;
+  double lod_ms = -1;
+  for (int round = 0; round < 60 && !live->finished(); ++round) {
+    client::Client c(cc, std::make_unique<FixedGaze>(Eigen::Vector3d(0, -0.3, -1)));
+    c.set_frame_callback([&](const client::FrameOut& f) { points.push_back(f.points); });
+    c.set_stats_callback([&](const std::string& line) {
+      const auto j = nlohmann::json::parse(line, nullptr, false);
+      if (j.is_object() && j.contains("live_map") && j["live_map"].is_object())
+        lod_ms = j["live_map"]["stages_ms"].value("lod", -1.0);
+    });
+    const auto sum = c.run(false);
+    EXPECT_TRUE(sum.fatal_error.empty()) << sum.fatal_error;
+  }
+  srv->stop();
+  thread.join();
+  ASSERT_TRUE(live->error().empty()) << live->error();
+  ASSERT_GE(points.size(), 10u);
+  EXPECT_GT(*std::max_element(points.begin(), points.end()), 1000u);
+  EXPECT_GT(lod_ms, 0.0) << "the server's live-map statistics carry the pyramid's update time";
 }
 
 }  // namespace

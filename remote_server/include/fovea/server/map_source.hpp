@@ -28,11 +28,13 @@ struct MapSnapshot {
   /// The live map's counters since it started (all zero for a static map): frames the source gave,
   /// fused, skipped (a newer frame replaced them while fusion was busy), lost (tracking, not fused),
   /// and means over the frames fused, milliseconds, of reading (without pacing waits), each fusion
-  /// stage, taking the snapshot, and read → snapshot in all; surfels in the map now.
+  /// stage, taking the snapshot, and read → snapshot in all; surfels in the map now. lod_ms: of
+  /// snapshot_ms, updating the live multi-resolution map (pipeline.sampling: lod; else 0).
   struct LiveStats {
     std::uint64_t frames_read = 0, frames_fused = 0, frames_skipped = 0, frames_lost = 0;
     double read_ms = 0, track_ms = 0, measure_ms = 0, index_ms = 0, associate_ms = 0, update_ms = 0;
     double clean_ms = 0, snapshot_ms = 0, fusion_ms = 0;
+    double lod_ms = 0;
     std::uint64_t surfels = 0, stable_surfels = 0;
   } live;
 };

@@ -52,8 +52,11 @@ void write_tum_trajectory(const std::string& path, const std::vector<StampedPose
 
 class FusionMapSource final : public MapSource {
  public:
-  /// Starts the reader and fusion threads. Throws std::invalid_argument for a null source.
-  FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config, bool skip_when_behind = false);
+  /// Starts the reader and fusion threads. Throws std::invalid_argument for a null source. With
+  /// `lod` (pipeline.sampling: lod) every snapshot also carries the live multi-resolution map of its
+  /// stable surfels (MapSnapshot::lod, followed through the change feed: live_lod.hpp).
+  FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config, bool skip_when_behind = false,
+                  bool lod = false);
   /// Stops and joins the fusion thread.
   ~FusionMapSource() override;
   FusionMapSource(const FusionMapSource&) = delete;
@@ -77,6 +80,7 @@ class FusionMapSource final : public MapSource {
   std::unique_ptr<capture::FrameSource> source_;
   FusionConfig config_;
   bool skip_when_behind_ = false;
+  bool lod_ = false;
   mutable std::mutex mutex_;
   std::shared_ptr<const MapSnapshot> snapshot_;
   std::string error_;

@@ -56,6 +56,8 @@
 // reported surfel that was removed, merged away, evicted or became unstable goes into `removed`.
 // Changes between two calls are coalesced (a key appears once, in one list; a surfel that appeared
 // and went between two calls does not appear at all).
+// A reported disc carries the surfel's colour at that moment (Disc::rgb, for the live
+// multi-resolution map); a change of colour alone is not reported.
 //
 // Storage order: removal is O(removed) (the last surfel moves into the hole) and new surfels are
 // appended, so the surfel array drifts out of spatial order. Once kCompactFraction of the map has

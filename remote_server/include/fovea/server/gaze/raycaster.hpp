@@ -3,6 +3,7 @@
 // from eye H along L with the hit G (Algorithm 1's ray L = H→G, and d0 when the fovea cone is
 // empty). Embree stays behind a pimpl so that its headers never leak into other translation units.
 #include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -14,11 +15,14 @@
 
 namespace fovea::server {
 
-/// One disc: centre (map frame, metres), unit normal and radius (metres).
+/// One disc: centre (map frame, metres), unit normal and radius (metres), and the surfel's colour
+/// (8-bit sRGB) when it came from the live map's change feed (the live multi-resolution map reads
+/// it; the ray casters do not).
 struct Disc {
   Eigen::Vector3f center;
   Eigen::Vector3f normal;
   float radius_m;
+  std::array<std::uint8_t, 3> rgb{};
 };
 
 /// Changes to a set of keyed discs between two moments (the live map's stable surfels between two
