@@ -31,7 +31,7 @@ pipeline:
   profile: F2                      # default profile of a new operator
   profiles_dir: profiles           # F0..F3, FREF
   codec: ""                        # NAME[:key=value,...] for every region; empty = the profile's codec
-  sampling: exact                  # exact (the paper's, whole map per frame) | lod (multi-resolution map, static maps; docs/LOD.md)
+  sampling: exact                  # exact (the paper's, whole map per frame) | lod (multi-resolution map, static and live maps; docs/LOD.md)
   encode_threads: 2
   gaze_hit_radius_m: 0.005         # disc radius of static-map points for the Embree gaze ray cast
   stats_interval_s: 1

@@ -178,7 +178,7 @@ const Table& table() {
                        "NAME[:k=v,...] for every region; empty = each profile's",
                        [](const std::string& v) { return or_text(v, "(profile's)"); });
     t.add<std::string>("pipeline.sampling", FOVEA_MEMBER(sampling), "", one_of({"exact", "lod"}),
-                       "exact: partition + voxel centroids over the map; lod: selection by cone from the multi-resolution map (static maps)");
+                       "exact: partition + voxel centroids over the map; lod: selection by cone from the multi-resolution map (static and live maps)");
     t.add<unsigned>("pipeline.encode_threads", FOVEA_MEMBER(encode_threads), "threads", in_range(1u, 64u),
                     "the encoder pool shared by every operator's regions");
     t.add<float>("pipeline.gaze_hit_radius_m", FOVEA_MEMBER(gaze_hit_radius_m), "m", above(0.0f),
