@@ -539,41 +539,57 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   std::vector<std::uint8_t>& claimed = claimed_;
   claimed.assign(P * kBlock, 0);
   entry_.assign(P, -1);
-  // Across-distance² of the surfel of block entry e to the measurement at pix when it passes the
-  // gates, else −1.
-  auto gate = [&](std::size_t pix, const Eigen::Vector3f& vw, const Eigen::Vector3f& nw, std::size_t e) -> float {
-    const HotSurfel& s = hot[e];
-    if (s.normal.dot(nw) < cos_assoc) return -1.f;
-    const Eigen::Vector3f d = vw - s.position;
-    const float along = std::abs(d.dot(s.normal));
+  // The hot loops below read through raw pointers and per-measurement constants (the lambdas'
+  // captured vectors were reloaded from memory at every gate: the compiler cannot tell that the
+  // claims and matches written do not alias them).
+  const std::uint64_t* const blk = blocks.data();
+  const HotSurfel* const hs = hot.data();
+  std::uint8_t* const clm = claimed.data();
+  std::int32_t* const match = match_.data();
+  std::int32_t* const entry = entry_.data();
+  // A measurement as the gates see it: world vertex and normal, the along-normal limit
+  // assoc_d·(1 + z²) and its radius.
+  struct Probe {
+    Eigen::Vector3f vw, nw;
+    float along_max, radius;
+  };
+  auto probe = [&](std::size_t pix) {
     const float z = m.vertex[pix].z();
-    if (along > assoc_d * (1.f + z * z)) return -1.f;
+    return Probe{T_wc * m.vertex[pix], R_wc * m.normal[pix], assoc_d * (1.f + z * z), m.radius[pix]};
+  };
+  // Across-distance² of the surfel of a block entry to the measurement when it passes the gates,
+  // else −1.
+  auto gate = [cos_assoc](const Probe& q, const HotSurfel& s) -> float {
+    if (s.normal.dot(q.nw) < cos_assoc) return -1.f;
+    const Eigen::Vector3f d = q.vw - s.position;
+    const float along = std::abs(d.dot(s.normal));
+    if (along > q.along_max) return -1.f;
     const float across2 = d.squaredNorm() - along * along;
-    const float reach = 2.f * std::max(s.radius_m, m.radius[pix]);
+    const float reach = 2.f * std::max(s.radius_m, q.radius);
     return across2 > reach * reach ? -1.f : across2;
   };
   // Pass 1: the surfels of the measurement's own block (a surfel is in one block: no conflicts).
   auto own_row = [&](std::size_t v) {
+    const float* const alpha = m.alpha.data();
     for (std::size_t pix = v * static_cast<std::size_t>(W); pix < (v + 1) * static_cast<std::size_t>(W); ++pix) {
-      if (m.alpha[pix] == 0) continue;
-      const Eigen::Vector3f vw = T_wc * m.vertex[pix];
-      const Eigen::Vector3f nw = R_wc * m.normal[pix];
+      if (alpha[pix] == 0) continue;
+      const Probe q = probe(pix);
       std::int32_t best = -3;  // −3: try the neighbours in pass 2
       std::int32_t best_e = -1;
       float best_dist = std::numeric_limits<float>::infinity(), best_conf = -1;
       for (int j = 0; j < kBlock; ++j) {
         const std::size_t e = pix * kBlock + static_cast<std::size_t>(j);
-        const std::uint64_t c = blocks[e];
+        const std::uint64_t c = blk[e];
         if (c == kNoCell) break;
-        const float dist = gate(pix, vw, nw, e);
+        const float dist = gate(q, hs[e]);
         if (dist < 0) continue;
-        const float conf = hot[e].confidence;
+        const float conf = hs[e].confidence;
         if (dist < best_dist || (dist == best_dist && conf > best_conf))
           best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist, best_conf = conf;
       }
-      match_[pix] = best;
-      entry_[pix] = best_e;
-      if (best >= 0) claimed[static_cast<std::size_t>(best_e)] = 1;
+      match[pix] = best;
+      entry[pix] = best_e;
+      if (best >= 0) clm[static_cast<std::size_t>(best_e)] = 1;
     }
   };
   // Pass 2: a measurement without one takes the nearest unclaimed surfel of the neighbouring blocks
@@ -587,36 +603,38 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   auto claim_row = [&](int v) {
     for (int u = 0; u < W; ++u) {
       const std::size_t pix = pix_of(u, v);
-      if (match_[pix] != -3) continue;
-      const Eigen::Vector3f vw = T_wc * m.vertex[pix];
-      const Eigen::Vector3f nw = R_wc * m.normal[pix];
-      const float foot2 = 0.5f * m.radius[pix] * m.radius[pix];
+      if (match[pix] != -3) continue;
+      const Probe q = probe(pix);
+      const float foot2 = 0.5f * q.radius * q.radius;
       std::int32_t best = -1, best_e = -1;
       float best_dist = std::numeric_limits<float>::infinity();
       bool covered = false;
-      for (int dv = -1; dv <= 1; ++dv)
+      for (int dv = -1; dv <= 1; ++dv) {
+        const int vv = v + dv;
+        if (vv < 0 || vv >= H) continue;
         for (int du = -1; du <= 1; ++du) {
-          const int uu = u + du, vv = v + dv;
-          if ((du == 0 && dv == 0) || uu < 0 || vv < 0 || uu >= W || vv >= H) continue;
-          const std::size_t q = pix_of(uu, vv);
+          const int uu = u + du;
+          if ((du == 0 && dv == 0) || uu < 0 || uu >= W) continue;
+          const std::size_t qp = pix_of(uu, vv);
           for (int j = 0; j < kBlock; ++j) {
-            const std::size_t e = q * kBlock + static_cast<std::size_t>(j);
-            const std::uint64_t c = blocks[e];
+            const std::size_t e = qp * kBlock + static_cast<std::size_t>(j);
+            const std::uint64_t c = blk[e];
             if (c == kNoCell) break;
-            const float dist = gate(pix, vw, nw, e);
+            const float dist = gate(q, hs[e]);
             if (dist < 0) continue;
             covered = covered || dist <= foot2;
-            if (dist < best_dist && claimed[e] == 0)
+            if (dist < best_dist && clm[e] == 0)
               best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist;
           }
         }
+      }
       if (best >= 0) {
-        claimed[static_cast<std::size_t>(best_e)] = 1;
-        match_[pix] = best;
-        entry_[pix] = best_e;
+        clm[static_cast<std::size_t>(best_e)] = 1;
+        match[pix] = best;
+        entry[pix] = best_e;
         continue;
       }
-      match_[pix] = covered ? -2 : -1;
+      match[pix] = covered ? -2 : -1;
     }
   };
   parallel_bands_after(T, rows, own_row, [&](int, std::size_t v) { claim_row(static_cast<int>(v)); });
@@ -625,12 +643,24 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   // 4./5. Update the associated surfels (each claimed by one measurement: no two threads touch the
   // same surfel), then add the unmatched measurements.
   t0 = Clock::now();
-  std::vector<std::vector<std::uint32_t>> touched_t(static_cast<std::size_t>(T));
+  // The feed's and the voxel index's checks of an updated surfel run here, while it is in cache
+  // (read-only but for the voxel bound, an atomic minimum); the few that must tell the feed or change
+  // voxels are listed and done at the end of the frame on this thread (a merge or a free-space
+  // penalty after this may change the surfel again: those list it once more, and the listed ones
+  // are checked again there, so what is done is what the surfel is at the end of the frame).
+  struct Todo {
+    std::vector<std::uint32_t> feed, place;
+  };
+  std::vector<Todo> todo_update(static_cast<std::size_t>(T));
   std::vector<std::array<std::size_t, 3>> counts(static_cast<std::size_t>(T), {0, 0, 0});
   parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
-    auto& touched = touched_t[static_cast<std::size_t>(ti)];
+    Todo& td = todo_update[static_cast<std::size_t>(ti)];
     auto& cnt = counts[static_cast<std::size_t>(ti)];
-    for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < ve * static_cast<std::size_t>(W); ++pix) {
+    constexpr std::size_t kFeedAhead = 16;  // feed records prefetched this many pixels ahead
+    const std::size_t pe = ve * static_cast<std::size_t>(W);
+    for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < pe; ++pix) {
+      if (pix + kFeedAhead < pe && match_[pix + kFeedAhead] >= 0)
+        __builtin_prefetch(&reported_[static_cast<std::size_t>(match_[pix + kFeedAhead])]);
       if (m.alpha[pix] == 0) continue;
       ++cnt[0];
       const std::int32_t id = match_[pix];
@@ -649,13 +679,17 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       s.confidence = w;
       s.update_time_ns = now;
       hot[static_cast<std::size_t>(entry_[pix])] = hot_of(s);
-      touched.push_back(static_cast<std::uint32_t>(id));
+      const auto i = static_cast<std::uint32_t>(id);
+      if (feed_due(i)) td.feed.push_back(i);
+      if (voxels_->must_move(i, s.position))
+        td.place.push_back(i);
+      else if (!stable(s))
+        voxels_->lower_bound_shared(i, now);
       ++cnt[1];
     }
   });
   for (const auto& c : counts) st.measurements += c[0], st.associated += c[1], st.redundant += c[2];
-  std::vector<std::uint32_t> touched;
-  for (auto& t : touched_t) touched.insert(touched.end(), t.begin(), t.end());
+  std::vector<std::uint32_t> touched;  // what changed after the update: new surfels, merged into, penalized
   // New surfels in pixel order (keys too), written in parallel: per row chunk its count, then
   // each chunk fills its own range.
   std::vector<std::size_t> new_at(static_cast<std::size_t>(T) + 1, 0);
@@ -672,8 +706,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   voxels_->grow(first_new + added);
   reported_.resize(first_new + added);
   dead_.resize(first_new + added, 0);
-  touched.resize(touched.size() + added);
-  const std::size_t touched_new = touched.size() - added;
+  touched.resize(added);
   parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
     std::size_t k = new_at[static_cast<std::size_t>(ti)];
     for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < ve * static_cast<std::size_t>(W); ++pix) {
@@ -688,7 +721,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       s.init_time_ns = s.update_time_ns = now;
       s.key = first_key + k;
       match_[pix] = static_cast<std::int32_t>(i);  // from here on: the surfel of this pixel
-      touched[touched_new + k] = static_cast<std::uint32_t>(i);
+      touched[k] = static_cast<std::uint32_t>(i);
       ++k;
     }
   });
@@ -705,15 +738,11 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     std::size_t merged = 0;
   };
   // The gates on the block entries' copies (in step with the surfels: updates and merges write
-  // them back), the merge itself on the surfels. True when the surfel of entry ea was merged away.
-  auto try_merge = [&](std::size_t ea, std::size_t eb, MergeOut& out) -> bool {
-    const std::uint32_t a = cell_id(blocks[ea]), b = cell_id(blocks[eb]);
-    if (a == b || dead_[b]) return false;
-    const HotSurfel& ha = hot[ea];
-    const HotSurfel& hb = hot[eb];
-    const float lim = merge_f * std::min(ha.radius_m, hb.radius_m);
-    if ((ha.position - hb.position).squaredNorm() > lim * lim) return false;
-    if (ha.normal.dot(hb.normal) < cos_merge) return false;
+  // them back), inline in the loop below; the merge itself (rare) on the surfels, out of line.
+  // True when the surfel of entry ea was merged away.
+  std::uint8_t* const dead = dead_.data();
+  auto merge = [&](std::size_t ea, std::size_t eb, MergeOut& out) __attribute__((noinline)) -> bool {
+    const std::uint32_t a = cell_id(blk[ea]), b = cell_id(blk[eb]);
     Surfel& sa = surfels_[a];
     Surfel& sb = surfels_[b];
     Surfel& keep = sa.confidence >= sb.confidence ? sa : sb;
@@ -727,12 +756,28 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     keep.init_time_ns = std::min(keep.init_time_ns, drop.init_time_ns);
     keep.update_time_ns = std::max(keep.update_time_ns, drop.update_time_ns);
     const auto di = static_cast<std::uint32_t>(&drop - surfels_.data());
-    dead_[di] = 1;
+    dead[di] = 1;
     out.dead.push_back(di);
     out.touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
     hot[&keep == &sa ? ea : eb] = hot_of(keep);
     ++out.merged;
     return &drop == &sa;
+  };
+  // Entry ea (its copy ha) against the entries of block qp from entry k0 on, until it is merged away.
+  auto merge_block = [&](std::size_t ea, std::uint32_t a, const HotSurfel*& ha, std::size_t qp, int k0, MergeOut& out) {
+    for (int k2 = k0; k2 < kBlock; ++k2) {
+      const std::size_t eb = qp * kBlock + static_cast<std::size_t>(k2);
+      const std::uint64_t cb = blk[eb];
+      if (cb == kNoCell) break;
+      const HotSurfel& hb = hs[eb];
+      const float lim = merge_f * std::min(ha->radius_m, hb.radius_m);
+      if ((ha->position - hb.position).squaredNorm() > lim * lim) continue;
+      if (ha->normal.dot(hb.normal) < cos_merge) continue;
+      const std::uint32_t b = cell_id(cb);
+      if (a == b || dead[b]) continue;
+      if (merge(ea, eb, out)) return true;
+    }
+    return false;
   };
   // A row's blocks merge with their own row's and the next row's: bands of rows run in parallel
   // without sharing a surfel when each leaves out its last row, merged afterwards on this thread.
@@ -741,26 +786,18 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       const std::size_t pix = pix_of(u, v);
       for (int j = 0; j < kBlock; ++j) {
         const std::size_t ea = pix * kBlock + static_cast<std::size_t>(j);
-        const std::uint64_t ca = blocks[ea];
+        const std::uint64_t ca = blk[ea];
         if (ca == kNoCell) break;
-        if (dead_[cell_id(ca)]) continue;
-        bool gone = false;
-        for (int k2 = j + 1; k2 < kBlock && !gone; ++k2) {  // the same block
-          const std::size_t eb = pix * kBlock + static_cast<std::size_t>(k2);
-          if (blocks[eb] == kNoCell) break;
-          gone = try_merge(ea, eb, out);
-        }
+        const std::uint32_t a = cell_id(ca);
+        if (dead[a]) continue;
+        const HotSurfel* ha = &hs[ea];
+        bool gone = merge_block(ea, a, ha, pix, j + 1, out);  // the same block
         // Right, below-left, below, below-right blocks (each pair of blocks once).
         const int nb[4][2] = {{1, 0}, {-1, 1}, {0, 1}, {1, 1}};
         for (int q = 0; q < 4 && !gone; ++q) {
           const int uu = u + nb[q][0], vv = v + nb[q][1];
           if (uu < 0 || uu >= W || vv >= H) continue;
-          const std::size_t qp = pix_of(uu, vv);
-          for (int k2 = 0; k2 < kBlock && !gone; ++k2) {
-            const std::size_t eb = qp * kBlock + static_cast<std::size_t>(k2);
-            if (blocks[eb] == kNoCell) break;
-            gone = try_merge(ea, eb, out);
-          }
+          gone = merge_block(ea, a, ha, pix_of(uu, vv), 0, out);
         }
       }
     }
@@ -834,13 +871,10 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       }
     }
   }, 4096);
-  // The touched surfels' feed and voxel checks, read-only on all threads (a surfel may be listed more
-  // than once: the checks are idempotent); the few that must tell the feed or change voxels (and
-  // the new ones) are done afterwards on this thread in list order.
+  // The other touched surfels' feed and voxel checks, read-only on all threads (a surfel may be
+  // listed more than once: the checks are idempotent); then what must tell the feed or change voxels
+  // (and the new ones) on this thread, the updated surfels' lists first, in list order.
   disorder_ += added;
-  struct Todo {
-    std::vector<std::uint32_t> feed, place;
-  };
   std::vector<Todo> todo(static_cast<std::size_t>(T));
   parallel_chunks(T, touched.size(), [&](int ti, std::size_t b, std::size_t e) {
     Todo& td = todo[static_cast<std::size_t>(ti)];
@@ -855,13 +889,17 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         voxels_->lower_bound_shared(i, s.update_time_ns);
     }
   }, 4096);
-  for (const Todo& td : todo) {
-    for (const std::uint32_t i : td.feed) feed_check(i);
+  auto apply = [&](const Todo& td) {
+    for (const std::uint32_t i : td.feed)
+      if (!dead_[i]) feed_check(i);
     for (const std::uint32_t i : td.place) {
+      if (dead_[i]) continue;
       const Surfel& s = surfels_[i];
       disorder_ += voxels_->place(i, s.position, !stable(s), s.update_time_ns) && i < first_new;
     }
-  }
+  };
+  for (const Todo& td : todo_update) apply(td);
+  for (const Todo& td : todo) apply(td);
   remove_listed(dead_list);
   evict_to_cap(st, now);
   if (static_cast<double>(disorder_) > kCompactFraction * static_cast<double>(surfels_.size())) {
