@@ -150,23 +150,17 @@ void SurfelMap::compact() {
   if (perm.size() != n) throw std::logic_error("SurfelMap::compact: a surfel is in no voxel");
   surfels_tmp_.resize(n);
   reported_tmp_.resize(n);
+  // The feed's pending entries name surfels by index: a surfel with an entry (its slot; one surfel
+  // per entry) relabels it on the way (the keys are what the feed publishes).
   parallel_for(config_.threads, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) {
       surfels_tmp_[k] = surfels_[perm[k]];
       reported_tmp_[k] = reported_[perm[k]];
+      if (reported_tmp_[k].slot >= 0) pending_[static_cast<std::size_t>(reported_tmp_[k].slot)].index = static_cast<std::int64_t>(k);
     }
   }, 1 << 14);
   surfels_.swap(surfels_tmp_);
   reported_.swap(reported_tmp_);
-  // The feed's pending entries name surfels by index: relabel them (the keys are what it publishes).
-  bool pending = false;
-  for (const PendingEntry& e : pending_) pending = pending || e.index >= 0;
-  if (pending) {
-    std::vector<std::uint32_t> to(n);
-    for (std::size_t k = 0; k < n; ++k) to[perm[k]] = static_cast<std::uint32_t>(k);
-    for (PendingEntry& e : pending_)
-      if (e.index >= 0) e.index = to[static_cast<std::size_t>(e.index)];
-  }
   disorder_ = 0;
 }
 

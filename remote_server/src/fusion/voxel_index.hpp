@@ -116,7 +116,7 @@ class VoxelIndex {
     last_ = kNone;
     for (const auto& [code, b] : order) {
       std::vector<std::uint32_t>& v = ids_[b];
-      std::sort(v.begin(), v.end());
+      if (!std::is_sorted(v.begin(), v.end())) std::sort(v.begin(), v.end());
       const auto nb = static_cast<std::uint32_t>(ids.size());
       for (std::size_t k = 0; k < v.size(); ++k) {
         const auto id = static_cast<std::uint32_t>(perm.size());
