@@ -650,11 +650,16 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   parallel_chunks(T, rows, [&](int ti, std::size_t vb, std::size_t ve) {
     Todo& td = todo_update[static_cast<std::size_t>(ti)];
     auto& cnt = counts[static_cast<std::size_t>(ti)];
-    constexpr std::size_t kFeedAhead = 16;  // feed records prefetched this many pixels ahead
+    constexpr std::size_t kFeedAhead = 16;  // surfel and feed records prefetched this many pixels ahead
     const std::size_t pe = ve * static_cast<std::size_t>(W);
     for (std::size_t pix = vb * static_cast<std::size_t>(W); pix < pe; ++pix) {
-      if (pix + kFeedAhead < pe && match_[pix + kFeedAhead] >= 0)
-        __builtin_prefetch(&reported_[static_cast<std::size_t>(match_[pix + kFeedAhead])]);
+      if (pix + kFeedAhead < pe && match_[pix + kFeedAhead] >= 0) {
+        const auto ahead = static_cast<std::size_t>(match_[pix + kFeedAhead]);
+        const char* rec = reinterpret_cast<const char*>(&surfels_[ahead]);
+        __builtin_prefetch(rec, 1);
+        __builtin_prefetch(rec + sizeof(Surfel) - 1, 1);
+        __builtin_prefetch(&reported_[ahead]);
+      }
       if (m.alpha[pix] == 0) continue;
       ++cnt[0];
       const std::int32_t id = match_[pix];
