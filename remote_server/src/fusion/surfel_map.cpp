@@ -781,8 +781,14 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   // A row's blocks merge with their own row's and the next row's: bands of rows run in parallel
   // without sharing a surfel when each leaves out its last row, merged afterwards on this thread.
   auto merge_row = [&](int v, MergeOut& out) {
+    constexpr int kAheadPx = 8;  // the next row's blocks (cold since the index stage) prefetched this far ahead
     for (int u = 0; u < W; ++u) {
       const std::size_t pix = pix_of(u, v);
+      if (v + 1 < H && u + kAheadPx < W) {
+        const std::size_t ahead = pix_of(u + kAheadPx, v + 1) * kBlock;
+        __builtin_prefetch(&blk[ahead]);
+        __builtin_prefetch(&hs[ahead]);
+      }
       for (int j = 0; j < kBlock; ++j) {
         const std::size_t ea = pix * kBlock + static_cast<std::size_t>(j);
         const std::uint64_t ca = blk[ea];
