@@ -70,6 +70,19 @@ void throw_frame_error(const std::string& file, std::uint64_t frame, const std::
   throw FrameError(file + ": frame " + std::to_string(frame) + ": " + what);
 }
 
+std::uint64_t FrameSource::skip(std::uint64_t n) {
+  Frame scratch;
+  std::uint64_t passed = 0;
+  for (; passed < n; ++passed) {
+    try {
+      if (!read(scratch)) break;
+    } catch (const FrameError&) {
+      // an unreadable frame is passed over like the others (the source has moved past it)
+    }
+  }
+  return passed;
+}
+
 std::optional<Frame> FrameSource::next() {
   Frame f;
   if (!read(f)) return std::nullopt;

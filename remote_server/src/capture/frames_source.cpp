@@ -194,6 +194,8 @@ void FramesSource::Impl::load(std::size_t pos, Frame& out) const {
 
 bool FramesSource::read(Frame& out) { return impl_->prefetch->next(out); }
 
+std::uint64_t FramesSource::skip(std::uint64_t n) { return impl_->prefetch->skip(n); }
+
 void FramesSource::rewind() { impl_->prefetch->rewind(); }
 
 SourceInfo FramesSource::info() const {

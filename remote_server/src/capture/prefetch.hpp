@@ -1,6 +1,7 @@
 #pragma once
 // Read-ahead for the dataset readers: decodes the next frames on worker threads (image decoding is
 // what limits a reader) and hands them out in order. Internal to fovea_server_core.
+#include <algorithm>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
@@ -54,6 +55,27 @@ class Prefetcher {
     return true;
   }
 
+  /// Passes over the next `n` frames (fewer at the end); returns how many. Frames not loaded yet
+  /// are never loaded, loaded ones are dropped, one being loaded is dropped when it is done.
+  std::size_t skip(std::size_t n) {
+    std::unique_lock<std::mutex> lk(mu_, std::defer_lock);
+    if (!workers_.empty()) lk.lock();
+    const std::size_t k = std::min(n, count_ - std::min(count_, cursor_));
+    cursor_ += k;
+    if (workers_.empty()) return k;
+    // Nobody waits in next() (one caller): every frame before the old cursor has been handed out.
+    skip_end_ = cursor_;
+    next_to_load_ = std::max(next_to_load_, cursor_);
+    for (Slot& s : slots_)
+      if (s.state == Slot::kReady && s.pos < cursor_) {
+        s.state = Slot::kFree;
+        s.error = nullptr;
+      }
+    lk.unlock();
+    cv_.notify_all();
+    return k;
+  }
+
   /// Back to frame 0.
   void rewind() {
     if (workers_.empty()) {
@@ -69,6 +91,7 @@ class Prefetcher {
     }
     cursor_ = 0;
     next_to_load_ = 0;
+    skip_end_ = 0;
     lk.unlock();
     cv_.notify_all();
   }
@@ -104,11 +127,12 @@ class Prefetcher {
       }
       lk.lock();
       --busy_;
-      if (gen == generation_) {
+      if (gen == generation_ && pos >= skip_end_) {
         s.error = e;
         s.state = Slot::kReady;
       } else {
-        s.state = Slot::kFree;  // loaded before a rewind: dropped
+        s.state = Slot::kFree;  // loaded before a rewind or passed over by skip(): dropped
+        cv_.notify_all();
       }
       done_cv_.notify_all();
     }
@@ -131,6 +155,7 @@ class Prefetcher {
   std::mutex mu_;
   std::condition_variable cv_, done_cv_;
   std::size_t cursor_ = 0, next_to_load_ = 0;
+  std::size_t skip_end_ = 0;  ///< frames before it that are still loading were passed over by skip()
   std::uint64_t generation_ = 0;
   int busy_ = 0;
   bool stop_ = false;

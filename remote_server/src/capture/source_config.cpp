@@ -211,6 +211,7 @@ class SkippingSource final : public FrameSource {
   }
   void rewind() override { inner_->rewind(); }
   SourceInfo info() const override { return inner_->info(); }
+  std::uint64_t skip(std::uint64_t n) override { return inner_->skip(n); }
 
  private:
   std::unique_ptr<FrameSource> inner_;
@@ -259,25 +260,41 @@ class LoopingSource final : public FrameSource {
   std::uint64_t pass_frames_ = 0, emitted_ = 0;
 };
 
-/// Hands out frames at their timestamps' pace. A consumer that falls more than a second behind
-/// resynchronizes instead of receiving a burst.
+/// Hands out frames at their timestamps' pace. With drop_late_frames(true) latest wins: a read that
+/// comes late (the caller was busy) takes the newest frame due by the time it will be ready (the
+/// last read's own duration ahead) and drops the ones due before it (last_dropped(); the inner
+/// source skips them, so a synthetic camera does not render them and a dataset reader does not
+/// decode them). A frame more than a second late (without dropping, or one read alone took that
+/// long) resynchronizes the clock instead of a burst.
 class PacedSource final : public FrameSource {
  public:
-  explicit PacedSource(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {}
+  explicit PacedSource(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {
+    const double rate = inner_->info().rate_hz;
+    period_ = std::chrono::nanoseconds(std::llround(1e9 / (rate > 0 ? rate : 30.0)));
+  }
   bool read(Frame& out) override {
-    wait_ms_ = 0;
-    if (!inner_->read(out)) return false;
     using clock = std::chrono::steady_clock;
+    wait_ms_ = 0;
+    dropped_ = 0;
+    const auto t0 = clock::now();
+    if (started_ && drop_) {
+      // Frames after the last one that are due by `ready`: the newest is read, the others dropped.
+      const auto due_by_ready = (t0 + busy_ - last_due_) / period_;
+      if (due_by_ready > 1) dropped_ = inner_->skip(static_cast<std::uint64_t>(due_by_ready - 1));
+    }
+    if (!inner_->read(out)) return false;
     const auto now = clock::now();
+    busy_ = now - t0;
     if (!started_) {
       started_ = true;
-      start_ = now;
+      start_ = last_due_ = now;
       ts0_ = out.timestamp_ns;
       return true;
     }
     const auto due = start_ + std::chrono::nanoseconds(out.timestamp_ns - ts0_);
+    last_due_ = due;
     if (now > due + std::chrono::seconds(1) || due > now + std::chrono::seconds(10)) {
-      start_ = now;
+      start_ = last_due_ = now;
       ts0_ = out.timestamp_ns;
     } else if (due > now) {
       std::this_thread::sleep_until(due);
@@ -286,6 +303,11 @@ class PacedSource final : public FrameSource {
     return true;
   }
   double last_wait_ms() const override { return wait_ms_; }
+  bool drop_late_frames(bool on) override {
+    drop_ = on;
+    return true;
+  }
+  std::uint64_t last_dropped() const override { return dropped_; }
   void rewind() override {
     inner_->rewind();
     started_ = false;
@@ -294,9 +316,12 @@ class PacedSource final : public FrameSource {
 
  private:
   std::unique_ptr<FrameSource> inner_;
-  bool started_ = false;
+  bool started_ = false, drop_ = false;
   double wait_ms_ = 0;
-  std::chrono::steady_clock::time_point start_;
+  std::uint64_t dropped_ = 0;
+  std::chrono::nanoseconds period_{33333333};
+  std::chrono::steady_clock::duration busy_{};  ///< the last read's own time (skip + read, no sleep)
+  std::chrono::steady_clock::time_point start_, last_due_;
   std::int64_t ts0_ = 0;
 };
 

@@ -552,6 +552,13 @@ bool SyntheticSource::read(Frame& out) {
   return true;
 }
 
+std::uint64_t SyntheticSource::skip(std::uint64_t n) {
+  const std::uint64_t left = impl_->opt.frames > 0 ? impl_->opt.frames - std::min(impl_->opt.frames, impl_->cursor) : n;
+  const std::uint64_t k = std::min(n, left);
+  impl_->cursor += k;  // frames are rendered from their index alone: nothing to do for the ones passed over
+  return k;
+}
+
 void SyntheticSource::rewind() { impl_->cursor = 0; }
 
 void SyntheticSource::render(std::uint64_t index, Frame& out) { impl_->render(index, out); }

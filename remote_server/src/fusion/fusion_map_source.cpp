@@ -188,13 +188,24 @@ void FusionMapSource::run() {
   using Clock = std::chrono::steady_clock;
   auto ms = [](Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
   FrameSlot slot;
+  // A paced source drops the frames that come due while its reader waits (latest wins), so the
+  // reader asks for a frame only once fusion has taken the last one: the next frame is read (for a
+  // synthetic camera: rendered) while fusion works on this one, and none is read only to be
+  // replaced. A live device's frames come anyway: they replace an untaken one in the slot.
+  const bool read_when_taken = skip_when_behind_ && source_->drop_late_frames(true);
   std::thread reader([&] {
     capture::Frame f;
     try {
       for (;;) {
+        if (read_when_taken) {
+          std::unique_lock<std::mutex> lock(slot.m);
+          slot.cv.wait(lock, [&] { return !slot.full || slot.quit; });
+          if (slot.quit) break;
+        }
         const auto t0 = Clock::now();
         if (!source_->read(f)) break;
         const double read_ms = std::max(0.0, ms(Clock::now() - t0) - source_->last_wait_ms());
+        const std::uint64_t dropped = source_->last_dropped();
         std::unique_lock<std::mutex> lock(slot.m);
         if (!skip_when_behind_) slot.cv.wait(lock, [&] { return !slot.full || slot.quit; });
         if (slot.quit) break;
@@ -202,7 +213,9 @@ void FusionMapSource::run() {
         std::swap(slot.frame, f);
         slot.full = true;
         slot.read_ms = read_ms;
-        ++slot.read;
+        // The source's frames: those dropped while fusion was busy count as read and skipped.
+        slot.read += 1 + dropped;
+        slot.skipped += dropped;
         slot.cv.notify_all();
       }
     } catch (const std::exception& e) {

@@ -269,6 +269,41 @@ TEST(FramesSource, ReadAheadThreadsChangeNothingButSpeed) {
   }
 }
 
+TEST(FramesSource, SkipPassesOverFramesInOrderWithAndWithoutReadAhead) {
+  TempDir dir;
+  make_fixture(dir.str(), 8);
+  std::vector<Frame> want;  // as read back (depth in whole millimetres)
+  {
+    FramesSource ref(dir.str(), DatasetOptions{});
+    while (auto f = ref.next()) want.push_back(std::move(*f));
+  }
+  ASSERT_EQ(want.size(), 8u);
+  for (int threads : {1, 2}) {
+    DatasetOptions o;
+    o.decode_threads = threads;
+    FramesSource src(dir.str(), o);
+    Frame f;
+    ASSERT_TRUE(src.read(f));
+    EXPECT_EQ(f.index, 0u);
+    // Frames 1-3 are decoded ahead (read-ahead) or not at all: either way they are passed over.
+    EXPECT_EQ(src.skip(3), 3u) << threads << " threads";
+    ASSERT_TRUE(src.read(f));
+    EXPECT_EQ(f.index, 4u) << threads << " threads";
+    EXPECT_EQ(f.depth_m, want[4].depth_m);
+    EXPECT_EQ(f.rgb, want[4].rgb);
+    EXPECT_EQ(src.skip(0), 0u);
+    ASSERT_TRUE(src.read(f));
+    EXPECT_EQ(f.index, 5u);
+    EXPECT_EQ(f.depth_m, want[5].depth_m);
+    EXPECT_EQ(src.skip(10), 2u) << "only frames 6 and 7 are left";
+    EXPECT_FALSE(src.read(f));
+    src.rewind();
+    ASSERT_TRUE(src.read(f));
+    EXPECT_EQ(f.index, 0u);
+    EXPECT_EQ(f.depth_m, want[0].depth_m);
+  }
+}
+
 TEST(FramesSource, SkipBadFramesLogsAndGoesOn) {
   TempDir dir;
   make_fixture(dir.str());

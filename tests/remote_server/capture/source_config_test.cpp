@@ -4,6 +4,9 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
+#include <chrono>
+#include <thread>
+
 #include "capture_test_util.hpp"
 #include "fovea/server/capture/datasets.hpp"
 #include "fovea_test_data.hpp"
@@ -189,6 +192,71 @@ TEST(MakeSource, LoopRepeatsWithIncreasingTimestamps) {
   }
   // One period after the last frame of the first pass.
   EXPECT_EQ(got[3].timestamp_ns - got[2].timestamp_ns, 33333333);
+}
+
+TEST(MakeSource, RealtimePacingDropsTheFramesDueWhileTheCallerWasBusy) {
+  SourceConfig c;
+  c.realtime = true;
+  c.rate_hz = 50;  // 20 ms a frame
+  c.width = 40;
+  c.height = 30;
+  c.synthetic.threads = 1;
+  auto s = make_source(c);
+  EXPECT_TRUE(s->drop_late_frames(true));
+  Frame f;
+  ASSERT_TRUE(s->read(f));
+  EXPECT_EQ(f.index, 0u);
+  EXPECT_EQ(s->last_dropped(), 0u);
+  std::uint64_t last = f.index, dropped = 0;
+  // A caller that keeps up gets every frame at its pace.
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_TRUE(s->read(f));
+    EXPECT_EQ(f.index, last + 1 + s->last_dropped());
+    dropped += s->last_dropped();
+    last = f.index;
+  }
+  EXPECT_LE(dropped, 2u) << "a 40x30 frame renders in well under 20 ms";
+  // A caller busy for 150 ms (7.5 frames) gets the newest frame due, the ones before it dropped.
+  std::this_thread::sleep_for(std::chrono::milliseconds(150));
+  ASSERT_TRUE(s->read(f));
+  EXPECT_GE(s->last_dropped(), 5u);
+  EXPECT_LE(s->last_dropped(), 30u);
+  EXPECT_EQ(f.index, last + 1 + s->last_dropped()) << "frames keep their order, the dropped ones are counted";
+  EXPECT_EQ(f.timestamp_ns, static_cast<std::int64_t>(f.index) * 20000000);
+  // Without dropping (the default) and unpaced, every frame comes.
+  for (bool realtime : {true, false}) {
+    c.realtime = realtime;
+    auto u = make_source(c);
+    if (!realtime) {
+      EXPECT_FALSE(u->drop_late_frames(true));
+    }
+    ASSERT_TRUE(u->read(f));
+    std::this_thread::sleep_for(std::chrono::milliseconds(60));
+    ASSERT_TRUE(u->read(f));
+    EXPECT_EQ(f.index, 1u) << "realtime " << realtime;
+    EXPECT_EQ(u->last_dropped(), 0u);
+  }
+}
+
+TEST(MakeSource, SkipPassesOverSyntheticFramesWithoutRenderingThem) {
+  SourceConfig c;
+  c.realtime = false;
+  c.width = 40;
+  c.height = 30;
+  c.synthetic.frames = 6;
+  c.synthetic.threads = 1;
+  auto s = make_source(c);
+  auto ref = make_source(c);
+  Frame f, r;
+  EXPECT_EQ(s->skip(4), 4u);
+  ASSERT_TRUE(s->read(f));
+  for (int i = 0; i < 5; ++i) ASSERT_TRUE(ref->read(r));
+  EXPECT_EQ(f.index, 4u);
+  EXPECT_EQ(f.timestamp_ns, r.timestamp_ns);
+  EXPECT_EQ(f.depth_m, r.depth_m);
+  EXPECT_EQ(f.rgb, r.rgb);
+  EXPECT_EQ(s->skip(5), 1u) << "one frame is left";
+  EXPECT_FALSE(s->read(f));
 }
 
 }  // namespace

@@ -101,6 +101,38 @@ TEST(FusionMapSource, PublishesConsistentSnapshotsWithARaycaster) {
   EXPECT_FALSE(last->raycaster->cast(Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(0, 1, 0)));
 }
 
+TEST(FusionMapSource, PacedSourceCountsEveryFrameDueAndFusesTheNewest) {
+  // 200 frames/s: fusion (and the 640x480 render) cannot keep up, so most frames come due while
+  // fusion is busy. The paced source drops them (never rendered) and the statistics count them as
+  // read and skipped: frames read follow the source's clock, not the renderer's speed.
+  cap::SourceConfig c = synthetic(0, true);
+  c.rate_hz = 200;
+  fus::FusionMapSource live(cap::make_source(c), fus::FusionConfig{}, true);
+  std::shared_ptr<const server::MapSnapshot> first, s;
+  for (int i = 0; i < 2000 && !(first && s && s->version >= first->version + 8); ++i) {
+    std::this_thread::sleep_for(10ms);
+    s = live.latest();
+    if (s && !first && s->version >= 2) first = s;
+  }
+  live.stop();
+  ASSERT_TRUE(first && s);
+  ASSERT_GE(s->version, first->version + 8);
+  ASSERT_TRUE(live.error().empty()) << live.error();
+  for (const auto& snap : {first, s}) {
+    const auto& l = snap->live;
+    EXPECT_EQ(l.frames_lost, 0u);
+    EXPECT_EQ(l.frames_read, l.frames_fused + l.frames_skipped) << "every frame due is fused or counted as skipped";
+    EXPECT_EQ(l.frames_fused, snap->version);
+  }
+  EXPECT_GT(s->live.frames_skipped, s->live.frames_fused) << "at 200 frames/s most are dropped";
+  // Between the two snapshots the source's frames grew with its clock (200 a second), whatever
+  // fusion and the renderer managed.
+  const double dt_s = static_cast<double>(s->capture_time_ns - first->capture_time_ns) * 1e-9;
+  const double due = 200 * dt_s, counted = static_cast<double>(s->live.frames_read - first->live.frames_read);
+  EXPECT_GT(counted, 0.6 * due - 10) << dt_s << " s";
+  EXPECT_LT(counted, 1.4 * due + 10) << dt_s << " s";
+}
+
 TEST(FusionMapSource, StablePointsAreTheStableCloudAndItsBoundsInAReusedBuffer) {
   auto source = cap::make_source(synthetic(20, false));
   fus::SurfelMap map;

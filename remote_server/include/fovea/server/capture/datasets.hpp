@@ -43,6 +43,7 @@ class FramesSource final : public FrameSource {
   FramesSource(const std::string& dir, const DatasetOptions& options);
   ~FramesSource() override;
   bool read(Frame& out) override;
+  std::uint64_t skip(std::uint64_t n) override;  ///< the frames passed over are not decoded
   void rewind() override;
   SourceInfo info() const override;
 

@@ -113,6 +113,18 @@ class FrameSource {
   virtual SourceInfo info() const = 0;
   /// Milliseconds the last read() slept until the frame was due (realtime pacing); 0 when unpaced.
   virtual double last_wait_ms() const { return 0; }
+  /// Passes over the next `n` frames without producing them; returns how many it passed over
+  /// (fewer at the end of the stream). The default reads them into a scratch frame (an unreadable
+  /// one, FrameError, counts as passed over); sources that can jump override it (synthetic: the
+  /// frame index; frames: the read-ahead, so dropped frames are never decoded).
+  virtual std::uint64_t skip(std::uint64_t n);
+  /// Asks a paced source to hand out the newest frame due and drop the ones that came due while the
+  /// caller was busy (latest wins) instead of every frame late; returns whether it does (false:
+  /// unpaced, every frame comes). A caller that only wants the newest frame then reads when it is
+  /// ready for one instead of reading frames it would discard.
+  virtual bool drop_late_frames(bool /*on*/) { return false; }
+  /// Frames the last read() dropped before the frame it returned (see drop_late_frames).
+  virtual std::uint64_t last_dropped() const { return 0; }
 
   /// read() into a fresh frame; nullopt at the end.
   std::optional<Frame> next();

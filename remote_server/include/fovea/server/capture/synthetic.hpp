@@ -173,6 +173,7 @@ class SyntheticSource final : public FrameSource {
   ~SyntheticSource() override;
 
   bool read(Frame& out) override;
+  std::uint64_t skip(std::uint64_t n) override;  ///< moves the cursor (renders nothing)
   void rewind() override;
   SourceInfo info() const override;
 

@@ -14,11 +14,15 @@
 // the fusion thread, and the snapshot carries that commit's view, so its hits are those of the same
 // stable surfels as its points (GazeHit::key = the surfel's key).
 //
-// Never queued: with `skip_when_behind` (realtime and live sources) the reader puts each frame into
-// the slot at once, replacing one that fusion has not taken yet (counted as skipped), so fusion
-// always takes the newest frame and never works through a backlog; without it (offline runs) the
-// reader waits for the slot to be free, so every frame is fused (reading still overlaps fusion).
-// Every snapshot carries the counters and per-stage means (MapSnapshot::live).
+// Never queued: with `skip_when_behind` (realtime and live sources) fusion always takes the newest
+// frame and never works through a backlog. A paced source (realtime) drops the frames that come due
+// while fusion is busy (FrameSource::drop_late_frames: never rendered or decoded), so the reader
+// asks for the next frame as soon as fusion has taken the last one: it is read (rendered) while
+// that one is fused and is the newest due when it is ready; the dropped frames count as read and
+// skipped, so frames_read follows the source's clock. A live device's frames come at its own pace:
+// each replaces one that fusion has not taken yet (counted as skipped). Without `skip_when_behind`
+// (offline runs) the reader waits for the slot to be free, so every frame is fused (reading still
+// overlaps fusion). Every snapshot carries the counters and per-stage means (MapSnapshot::live).
 #include <atomic>
 #include <memory>
 #include <mutex>
