@@ -60,7 +60,7 @@ source:
   type: synthetic
   path: ""                 # dataset directory, .klg file, OpenNI2 URI or .oni file ("" = first device)
   rate_hz: 30              # frames per second: synthetic camera, `frames` timestamps, openni2 mode
-  realtime: true           # hand frames out at their timestamps' pace (false: as fast as they come)
+  realtime: true           # hand frames out at their timestamps' pace (false: as fast as they come); the live map takes the newest due, counting the rest as skipped
   loop: false              # start again at the end (timestamps keep increasing)
   depth_scale: 0           # raw depth units per metre; 0 = format default (frames/klg 1000, tum 5000)
   dataset_up_axis: "y"     # dataset world axis that points up: y, -y (KinectFusion/7-Scenes style), z

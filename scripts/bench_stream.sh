@@ -74,9 +74,11 @@ if [[ -n $SCENE ]]; then
   SRC_ARGS=(--source synthetic --scene "$SCENE"); MAP="synthetic:$SCENE (fused live)"
   if [[ $SCENE_FRAMES -gt 0 ]]; then
     # The source: section is read from the config file only (--set does not reach it): a copy with
-    # the sequence length, and the profiles from the source tree.
-    sed "s/^    frames: 0 /    frames: $SCENE_FRAMES /" "$ROOT/config/server.yaml" >"$OUT/server.yaml"
+    # the sequence length, unpaced (a paced source drops the frames due while fusion is busy: every
+    # frame is fused instead, as fast as it can), and the profiles from the source tree.
+    sed -e "s/^    frames: 0 /    frames: $SCENE_FRAMES /" -e "s/^  realtime: true /  realtime: false /" "$ROOT/config/server.yaml" >"$OUT/server.yaml"
     grep -q "^    frames: $SCENE_FRAMES " "$OUT/server.yaml" || { echo "bench_stream: cannot set source.synthetic.frames" >&2; exit 1; }
+    grep -q "^  realtime: false " "$OUT/server.yaml" || { echo "bench_stream: cannot set source.realtime" >&2; exit 1; }
     CONFIG=$OUT/server.yaml
     SRC_ARGS+=(--set "pipeline.profiles_dir=$ROOT/config/profiles" --set pipeline.progress_interval_s=2)
     MAP="synthetic:$SCENE (fused live, $SCENE_FRAMES frames)"; LEVEL=info
