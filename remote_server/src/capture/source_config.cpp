@@ -269,8 +269,9 @@ class LoopingSource final : public FrameSource {
 class PacedSource final : public FrameSource {
  public:
   explicit PacedSource(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {
-    const double rate = inner_->info().rate_hz;
-    period_ = std::chrono::nanoseconds(std::llround(1e9 / (rate > 0 ? rate : 30.0)));
+    const SourceInfo info = inner_->info();
+    period_ = std::chrono::nanoseconds(std::llround(1e9 / (info.rate_hz > 0 ? info.rate_hz : 30.0)));
+    count_ = info.frame_count;
   }
   bool read(Frame& out) override {
     using clock = std::chrono::steady_clock;
@@ -280,9 +281,13 @@ class PacedSource final : public FrameSource {
     if (started_ && drop_) {
       // Frames after the last one that are due by `ready`: the newest is read, the others dropped.
       const auto due_by_ready = (t0 + busy_ - last_due_) / period_;
-      if (due_by_ready > 1) dropped_ = inner_->skip(static_cast<std::uint64_t>(due_by_ready - 1));
+      std::uint64_t n = due_by_ready > 1 ? static_cast<std::uint64_t>(due_by_ready - 1) : 0;
+      if (count_) n = std::min(n, *count_ - std::min(*count_, handed_ + 1));  // the last frame is the newest
+      if (n > 0) dropped_ = inner_->skip(n);
+      handed_ += dropped_;
     }
     if (!inner_->read(out)) return false;
+    ++handed_;
     const auto now = clock::now();
     busy_ = now - t0;
     if (!started_) {
@@ -311,11 +316,14 @@ class PacedSource final : public FrameSource {
   void rewind() override {
     inner_->rewind();
     started_ = false;
+    handed_ = 0;
   }
   SourceInfo info() const override { return inner_->info(); }
 
  private:
   std::unique_ptr<FrameSource> inner_;
+  std::optional<std::uint64_t> count_;  ///< the inner source's length, when it has one
+  std::uint64_t handed_ = 0;            ///< frames read or dropped since the start
   bool started_ = false, drop_ = false;
   double wait_ms_ = 0;
   std::uint64_t dropped_ = 0;

@@ -223,6 +223,17 @@ TEST(MakeSource, RealtimePacingDropsTheFramesDueWhileTheCallerWasBusy) {
   EXPECT_LE(s->last_dropped(), 30u);
   EXPECT_EQ(f.index, last + 1 + s->last_dropped()) << "frames keep their order, the dropped ones are counted";
   EXPECT_EQ(f.timestamp_ns, static_cast<std::int64_t>(f.index) * 20000000);
+  // A finite source's last frame is the newest: it is never dropped.
+  c.synthetic.frames = last + 3;
+  auto fin = make_source(c);
+  ASSERT_TRUE(fin->drop_late_frames(true));
+  ASSERT_TRUE(fin->read(f));
+  std::this_thread::sleep_for(std::chrono::milliseconds(150));
+  ASSERT_TRUE(fin->read(f));
+  EXPECT_EQ(f.index, last + 2) << "the frames before the last one dropped";
+  EXPECT_EQ(fin->last_dropped(), last + 1);
+  EXPECT_FALSE(fin->read(f));
+  c.synthetic.frames = 0;
   // Without dropping (the default) and unpaced, every frame comes.
   for (bool realtime : {true, false}) {
     c.realtime = realtime;
