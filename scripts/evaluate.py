@@ -514,7 +514,8 @@ def live_map_lines(live, load):
     the first profile streamed): frames fused and skipped since the server started, read + fusion
     per fused frame and its stages, and the operator's frame rate."""
     fmt = lambda v, f="%.1f": "–" if v is None else f % v
-    L = ["Live map (the server's statistics at the end of the %s run: since it started, all profiles streamed before it included); "
+    L = ["Live map (the server's statistics at the end of the %s run: since it started, all profiles streamed before it included; "
+         "frames read = the source's frames due, those it dropped while fusion was busy included: latest wins); "
          "%s." % ("F2", load), "",
          "| dataset | track | frames read / fused / skipped / lost | skipped | read + fusion ms | read | track | measure | index | associate | update | clean | snapshot | surfels (stable) | operator fps |",
          "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
