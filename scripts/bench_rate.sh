@@ -6,7 +6,11 @@
 #   scripts/bench_rate.sh --change "100 10 100" [--phase-seconds 6] [--delay-ms 20] [--loss-pct 0.1] [--profiles F2]
 # --server-set KEY=VALUE (repeatable) passes a setting to every remote_server run, --client-set to
 # every operator_client run; --modes "auto"
-# runs only those values of stream.rate_control.
+# runs only those values of stream.rate_control; --bin DIR takes remote_server and operator_client
+# from DIR (another build, to alternate with this one) and --config FILE the server's configuration
+# (default config/server.yaml), --server-log LEVEL its log level (default warn; debug logs
+# every change of level with the estimate and the probe's state, in the run's .srv.log); --link NAME names the netlink.sh link
+# (default benchrate; two benchmarks at once need two names, and two --port ranges).
 # A condition is `loopback` or RATE_MBIT:DELAY_MS:LOSS_PCT. Links need root. Prints one line per
 # run: fps (while frames flow), complete share, bytes per frame, MB/s, motion-to-photon p50/p99,
 # the mean quality level and the regions sent as "unchanged".
@@ -18,11 +22,12 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 BIN=${FOVEA_BUILD_DIR:-$ROOT/build}/bin
 MAP=$ROOT/../shared/data/pcl/office1.pcd
+CONFIG=$ROOT/config/server.yaml SERVER_LOG=warn
 SECONDS_RUN=12
 PROFILES="F2 F3"
 CONDITIONS="loopback 20:20:0.1 10:20:0.1"
 PORT=21500
-MODES="off auto" DISPERSION="false true" CHANGE="" PHASE_S=6 DELAY_MS=20 LOSS_PCT=0.1 SERVER_SET=() CLIENT_SET=()
+LINK=benchrate MODES="off auto" DISPERSION="false true" CHANGE="" PHASE_S=6 DELAY_MS=20 LOSS_PCT=0.1 SERVER_SET=() CLIENT_SET=()
 while [[ $# -gt 0 ]]; do
   case $1 in
     --server-set) SERVER_SET+=(--set "$2"); shift 2 ;;
@@ -37,12 +42,15 @@ while [[ $# -gt 0 ]]; do
     --profiles) PROFILES=$2; shift 2 ;;
     --conditions) CONDITIONS=$2; shift 2 ;;
     --port) PORT=$2; shift 2 ;;
+    --bin) BIN=$2; shift 2 ;;
+    --config) CONFIG=$2; shift 2 ;;
+    --server-log) SERVER_LOG=$2; shift 2 ;;
+    --link) LINK=$2; shift 2 ;;
     *) echo "bench_rate: unknown option $1" >&2; exit 2 ;;
   esac
 done
 [[ -x $BIN/remote_server && -x $BIN/operator_client ]] || { echo "bench_rate: build remote_server and operator_client first" >&2; exit 2; }
 OUT=$(mktemp -d /tmp/bench_rate.XXXXXX)
-LINK=benchrate
 cleanup() { [[ $(id -u) -eq 0 ]] && "$ROOT/scripts/netlink.sh" down $LINK >/dev/null 2>&1 || true; }
 trap cleanup EXIT
 
@@ -53,8 +61,8 @@ run_one() {  # condition mode profile port
     listen=(--set server.listen_address=0.0.0.0 --set server.allow_unauthenticated_remote=true)
   fi
   local tag=$OUT/${cond//[:.]/_}_${mode}_$prof
-  "${pre_s[@]}" "$BIN/remote_server" --config "$ROOT/config/server.yaml" --map "$MAP" --port "$port" "${listen[@]}" \
-    --set stream.rate_control=$mode "${SERVER_SET[@]}" --log-level warn >"$tag.srv.log" 2>&1 &
+  "${pre_s[@]}" "$BIN/remote_server" --config "$CONFIG" --map "$MAP" --port "$port" "${listen[@]}" \
+    --set stream.rate_control=$mode "${SERVER_SET[@]}" --log-level "$SERVER_LOG" >"$tag.srv.log" 2>&1 &
   local sp=$!
   sleep 3
   "${pre_c[@]}" timeout $((SECONDS_RUN + 30)) "$BIN/operator_client" --server "$ip:$port" --profile "$prof" --gaze scripted \
@@ -83,9 +91,9 @@ if [[ -n $CHANGE ]]; then
    for disp in $DISPERSION; do
     eval "$("$ROOT/scripts/netlink.sh" up $LINK "${rates[0]}" "$DELAY_MS" "$LOSS_PCT" | sed 's/ MODE=.*//')"
     tag=$OUT/change_${prof}_$disp
-    ip netns exec ${LINK}_s "$BIN/remote_server" --config "$ROOT/config/server.yaml" --map "$MAP" --port "$PORT" \
+    ip netns exec ${LINK}_s "$BIN/remote_server" --config "$CONFIG" --map "$MAP" --port "$PORT" \
       --set server.listen_address=0.0.0.0 --set server.allow_unauthenticated_remote=true \
-      --set stream.rate_control=auto "${SERVER_SET[@]}" --log-level warn >"$tag.srv.log" 2>&1 &
+      --set stream.rate_control=auto "${SERVER_SET[@]}" --log-level "$SERVER_LOG" >"$tag.srv.log" 2>&1 &
     sp=$!
     sleep 3
     total=$(( ${#rates[@]} * PHASE_S + 2 ))

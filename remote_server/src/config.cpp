@@ -195,6 +195,9 @@ const Table& table() {
     t.add<bool>("stream.pacing_backlog", FOVEA_MEMBER(pacing_backlog), "", any_value<bool>(),
                 "true: unsent bytes while the RTT stays at its minimum are the sender's pacing (BBR), not congestion (docs/RATE.md)",
                 yes_no);
+    t.add<bool>("stream.rate_probe", FOVEA_MEMBER(rate_probe), "", any_value<bool>(),
+                "true: while the path is quiet (RTT at its minimum, whole frames) step the quality up one level at a time (docs/RATE.md)",
+                yes_no);
     // robot:
     t.add<bool>("robot.enabled", FOVEA_MEMBER(robot_enabled), "", any_value<bool>(), "drive the simulated Panda",
                 [](const bool& b) { return b ? std::string("true (simulated Panda)") : std::string("false"); });

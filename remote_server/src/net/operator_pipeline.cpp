@@ -4,6 +4,8 @@
 #include <chrono>
 #include <thread>
 
+#include <spdlog/spdlog.h>
+
 #include "fovea/common/frames.hpp"
 #include "fovea/common/clock.hpp"
 #include "fovea/server/rate/reuse.hpp"
@@ -36,7 +38,13 @@ const LoadedProfile* OperatorPipeline::profile_for_frame(Operator& op, const Pro
   }
   {
     std::lock_guard lk(op.rate_mutex);
+    const int before = op.rate->quality_level();
     level_ = op.rate->choose_level(now_ns);
+    if (level_ != before)
+      spdlog::debug("operator {}: level {} -> {} (estimate {:.2f} MB/s, probe floor level {}, quiet {}, queue {} B, probes {}/{} failed)",
+                    op.name, before, level_, op.rate->estimate_MBps(), op.rate->controller().probe_floor_level(),
+                    op.rate->estimator().quiet(), op.rate->estimator().queue_backlog_bytes(), op.rate->controller().probes(),
+                    op.rate->controller().probes_failed());
   }
   return &levels_[static_cast<std::size_t>(level_)];
 }

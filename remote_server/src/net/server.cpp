@@ -184,7 +184,7 @@ void Server::Impl::start_pipeline(const std::shared_ptr<Operator>& op) {
     // session (logged, an Error to its peer), never the process.
     try {
       std::optional<rate::RateSettings> rate;
-      if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true, self->cfg.pacing_backlog};
+      if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true, self->cfg.pacing_backlog, self->cfg.rate_probe};
       OperatorPipeline pipeline(self->cfg.frame_rate_hz, *self->map, self->profiles, self->encode_on_pool, rate);
       pipeline.run(*op, [&self, &op](std::vector<std::shared_ptr<const OutChunk>> chunks,
                                      std::shared_ptr<const std::vector<std::uint8_t>> manifest) {
@@ -243,7 +243,11 @@ void Server::Impl::publish_stats() {
                      {"frames_over_cap", op->frames_over_cap.load()},
                      {"feedback_admitted", op->rate->feedback_gate().admitted()},
                      {"feedback_rate_limited", op->rate->feedback_gate().rate_limited()},
-                     {"feedback_malformed", op->rate->feedback_gate().malformed()}};
+                     {"feedback_malformed", op->rate->feedback_gate().malformed()},
+                     {"quiet", op->rate->estimator().quiet()},
+                     {"probes", op->rate->controller().probes()},
+                     {"probes_failed", op->rate->controller().probes_failed()},
+                     {"probe_floor_level", op->rate->controller().probe_floor_level()}};
       }
     }
     // What the server refused or cut off since it started, over all peers.

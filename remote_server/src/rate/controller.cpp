@@ -20,6 +20,9 @@ LevelController::LevelController(const Profile& profile, ControllerConfig cfg)
   // A profile without sampled regions has nothing to trade: every level is level 0.
   if (std::none_of(profile_.regions.begin(), profile_.regions.end(), [](const RegionSpec& r) { return r.sampled; }))
     max_level_ = 0;
+  floor_level_ = floor_before_probe_ = max_level_ + 1;
+  backoff_until_ns_.assign(static_cast<std::size_t>(max_level_ + 1), 0);
+  backoff_s_.assign(static_cast<std::size_t>(max_level_ + 1), cfg_.probe_backoff_s);
 }
 
 double LevelController::expected_Bps(int level) const {
@@ -39,16 +42,21 @@ void LevelController::observe(int level, std::span<const std::uint64_t> region_b
     level0_bytes_[r] = learnt_ ? (1 - cfg_.cost_smoothing) * level0_bytes_[r] + cfg_.cost_smoothing * as_level0 : as_level0;
   }
   learnt_ = true;
+  double sent = 0;
+  for (std::size_t r = 0; r < region_bytes.size(); ++r) sent += static_cast<double>(region_bytes[r]);
+  probe_sent_bytes_ += sent;
 }
 
-int LevelController::decide(std::int64_t now_ns, double estimate_Bps) {
+int LevelController::decide(std::int64_t now_ns, double estimate_Bps, bool quiet) {
   if (!learnt_) return level_;  // nothing sent yet: no cost to compare
   const int before = level_;
+  probe(now_ns, estimate_Bps, quiet);
   // Degrade at once to the first level that fits below down_headroom (the last level if none does).
   if (expected_Bps(level_) > cfg_.down_headroom * estimate_Bps) {
     int l = level_;
     while (l < max_level_ && expected_Bps(l) > cfg_.down_headroom * estimate_Bps) ++l;
-    level_ = l;
+    // What a probe proved holds while the path stays quiet, whatever the (app-limited) estimate.
+    level_ = std::min(l, floor_level_);
     up_candidate_ = -1;
   } else {
     // The best level that fits with the wider margin; improve after it has fitted for up_hold_s.
@@ -68,8 +76,73 @@ int LevelController::decide(std::int64_t now_ns, double estimate_Bps) {
       up_candidate_ = -1;
     }
   }
-  if (level_ != before) ++changes_;
+  if (level_ != before) {
+    ++changes_;
+    last_change_ns_ = now_ns;
+  }
   return level_;
+}
+
+void LevelController::probe(std::int64_t now_ns, double estimate_Bps, bool quiet) {
+  const auto ns = [](double s) { return static_cast<std::int64_t>(s * 1e9); };
+  // The path is faster than when the last probe failed: the backoffs were about another path.
+  if (estimate_at_failure_ > 0 && estimate_Bps > cfg_.probe_reset_rise * estimate_at_failure_) {
+    std::fill(backoff_until_ns_.begin(), backoff_until_ns_.end(), 0);
+    std::fill(backoff_s_.begin(), backoff_s_.end(), cfg_.probe_backoff_s);
+    estimate_at_failure_ = 0;
+  }
+  if (!quiet) {
+    const bool was_quiet = quiet_since_ns_ >= 0;
+    quiet_since_ns_ = -1;
+    if (floor_level_ > max_level_ && probe_from_ < 0) return;
+    if (was_quiet || probe_from_ >= 0) {
+      // A probe (or what it proved) ended the quiet: this level is not probed again for a while.
+      const auto l = static_cast<std::size_t>(level_);
+      backoff_until_ns_[l] = now_ns + ns(backoff_s_[l]);
+      backoff_s_[l] = std::min(2 * backoff_s_[l], cfg_.probe_backoff_max_s);
+      estimate_at_failure_ = estimate_Bps;
+      ++probes_failed_;
+      if (probe_from_ >= 0) {
+        // Back at once to where the probe started, and to the floor that held there, for the
+        // time the probe's own excess takes to drain.
+        level_ = probe_from_;
+        probe_from_ = -1;
+        floor_level_ = floor_before_probe_;
+        floor_hold_until_ns_ = now_ns + ns(cfg_.probe_interval_s);
+        return;
+      }
+    }
+    if (now_ns < floor_hold_until_ns_) return;
+    // Still not quiet, and no probe to blame: the floor falls by a level a frame, so that a path
+    // that really slowed is followed within a few frames.
+    floor_level_ = std::min(floor_level_ + 1, max_level_ + 1);
+    return;
+  }
+  if (quiet_since_ns_ < 0) quiet_since_ns_ = now_ns;
+  const std::int64_t interval = ns(cfg_.probe_interval_s);
+  if (probe_from_ >= 0) {
+    if (now_ns - probe_since_ns_ < interval) return;
+    // A probe proves its level only by carrying that level's bytes: frames that were mostly reused
+    // (a fixation) show nothing, and the probe stays open (held, not confirmed) until they do.
+    const double sent_Bps = probe_sent_bytes_ / (static_cast<double>(now_ns - probe_since_ns_) * 1e-9);
+    if (sent_Bps < cfg_.probe_load_share * expected_Bps(level_)) {
+      probe_since_ns_ = now_ns;  // the next interval's frames are the next test
+      probe_sent_bytes_ = 0;
+      return;
+    }
+    // Quiet at the better level for a whole interval, carrying its bytes: it holds.
+    probe_from_ = -1;
+    backoff_s_[static_cast<std::size_t>(level_)] = cfg_.probe_backoff_s;
+  }
+  if (level_ == 0 || now_ns - quiet_since_ns_ < interval || now_ns - last_change_ns_ < interval) return;
+  if (now_ns < backoff_until_ns_[static_cast<std::size_t>(level_ - 1)]) return;
+  floor_before_probe_ = floor_level_;
+  probe_from_ = level_;
+  probe_since_ns_ = last_change_ns_ = now_ns;
+  probe_sent_bytes_ = 0;
+  --level_;  // decide() counts the change
+  ++probes_;
+  floor_level_ = level_;
 }
 
 }  // namespace fovea::rate

@@ -29,6 +29,7 @@ void PathEstimator::on_sockets(std::int64_t now_ns, std::span<const std::optiona
   double acked = 0, capacity = 0;
   backlog_ = 0;
   pacing_backlog_ = 0;
+  rtt_at_min_ = !sockets.empty();
   for (std::size_t i = 0; i < sockets.size(); ++i) {
     if (!sockets[i]) continue;
     const TcpSample& s = *sockets[i];
@@ -51,6 +52,8 @@ void PathEstimator::on_sockets(std::int64_t now_ns, std::span<const std::optiona
     const bool path_empty = cfg_.pacing_rtt_share > 0 && s.rtt_us > 0 && s.min_rtt_us > 0 &&
                             s.rtt_us <= cfg_.pacing_rtt_share * s.min_rtt_us + cfg_.pacing_rtt_slack_us;
     (path_empty ? pacing_backlog_ : backlog_) += s.notsent_bytes;
+    rtt_at_min_ = rtt_at_min_ && s.rtt_us > 0 && s.min_rtt_us > 0 &&
+                  s.rtt_us <= cfg_.quiet_rtt_share * s.min_rtt_us + cfg_.quiet_rtt_slack_us;
   }
   window_.push_back({now_ns, acked});
   const auto window_ns = static_cast<std::int64_t>(cfg_.window_s * 1e9);
@@ -99,6 +102,7 @@ void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) 
       min_latency_ms_ = std::min(min_latency_ms_, f.latency_p50_ms);
       report = report || f.latency_p50_ms > min_latency_ms_ + cfg_.latency_rise_ms;
     }
+    if (report) fb_unquiet_until_ns_ = now_ns + static_cast<std::int64_t>(cfg_.quiet_feedback_s * 1e9);
     // Only while the stream uses a fair share of the estimate: on a path far faster than the stream
     // (loopback) a late frame is the machine's (CPU), not the path's.
     if (report && throughput_Bps_ >= cfg_.feedback_load_share * estimate_Bps_) {
@@ -117,6 +121,7 @@ void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
   if (fb_congested_ && now_ns >= fb_congested_until_ns_) fb_congested_ = false;
   const bool queue = backlog_ > cfg_.backlog_bytes || drops_pending_;
   congested_ = queue || fb_congested_;
+  quiet_ = rtt_at_min_ && !drops_pending_ && !fb_congested_ && now_ns >= fb_unquiet_until_ns_;
   drops_pending_ = false;
   if (capacity_Bps > 0) capacity_.push_back({now_ns, capacity_Bps});
   const auto cap_ns = static_cast<std::int64_t>(cfg_.capacity_window_s * 1e9);

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <vector>
 
 #include "fovea/common/profile_io.hpp"
@@ -137,6 +138,129 @@ TEST(LevelController, LinkBetweenTwoLevelsDoesNotMakeItOscillate) {
   // first queue) in 9 s: the estimator probes an uncongested path by 4 % a second.
   EXPECT_LE(changes(run, 90, run.level.size()), 2);
   EXPECT_LE(changes(run, 0, run.level.size()), 6);
+}
+
+// The probe upwards, against synthetic path signals: the estimate is what an app-limited path
+// shows (a lower bound), `quiet` what the RTT and the operator's reports say. Each frame is sent
+// whole at the level chosen, but for the regions from `reused_from` on (the operator holds them).
+struct ProbeRun {
+  explicit ProbeRun(const Profile& p) : profile(p), ctl(p) {
+    const bool all[5] = {true, true, true, true, true};
+    ctl.observe(0, std::vector<std::uint64_t>(kF2Bytes.begin(), kF2Bytes.end()), all);
+  }
+  // One frame at t; returns the level.
+  int frame(double estimate_Bps, bool quiet, std::size_t reused_from = 16) {
+    const int level = ctl.decide(t_ns, estimate_Bps, quiet);
+    std::vector<std::uint64_t> bytes(profile.regions.size(), 0);
+    bool sent[16] = {};
+    for (std::size_t r = 0; r < profile.regions.size(); ++r) {
+      if (r >= reused_from || !region_due(profile, r, level, frame_id)) continue;
+      const double s = profile.regions[r].sampled ? quality_levels()[level].sampled_bytes_share : 1.0;
+      bytes[r] = static_cast<std::uint64_t>(kF2Bytes[r] * s);
+      sent[r] = true;
+    }
+    ctl.observe(level, bytes, std::span<const bool>(sent, profile.regions.size()));
+    ++frame_id;
+    t_ns += 33'333'333;
+    levels.push_back(level);
+    return level;
+  }
+  double t_s() const { return static_cast<double>(t_ns) * 1e-9; }
+  Profile profile;
+  LevelController ctl;
+  std::int64_t t_ns = 0;
+  std::uint64_t frame_id = 0;
+  std::vector<int> levels;
+};
+
+// What fits level 4 and no better (the estimate of a path that shows only what it is sent).
+double fits_level(const LevelController& ctl, int level) { return 1.01 * ctl.expected_Bps(level) / 0.85; }
+
+TEST(LevelController, ProbesUpALevelAtATimeWhileThePathIsQuietAndHoldsWhatItProved) {
+  const Profile f2 = load("F2");
+  ProbeRun run(f2);
+  const double low = fits_level(run.ctl, 4);
+  for (int i = 0; i < 30; ++i) run.frame(low, false);
+  ASSERT_EQ(run.levels.back(), 4) << "the estimate alone fits level 4";
+  // The path got faster, but the estimate (app-limited) does not show it: only the probe does.
+  ProbeRun no_probe = run;
+  for (int i = 0; i < 90; ++i) no_probe.frame(low, false);
+  EXPECT_EQ(no_probe.levels.back(), 4) << "without a quiet path there is no probe";
+  EXPECT_EQ(no_probe.ctl.probes(), 0u);
+
+  const double quiet_from = run.t_s();
+  std::vector<double> step_at;
+  for (int i = 0; i < 120; ++i) {
+    const int before = run.levels.back();
+    const int now = run.frame(low, true);
+    EXPECT_LE(now, before) << "only up while quiet, frame " << i;
+    EXPECT_GE(now, before - 1) << "one level at a time";
+    if (now < before) step_at.push_back(run.t_s() - quiet_from);
+  }
+  ASSERT_EQ(step_at.size(), 4u);
+  for (std::size_t i = 1; i < step_at.size(); ++i)
+    EXPECT_GE(step_at[i] - step_at[i - 1], 0.25 - 1e-9) << "a step every probe interval, not faster";
+  EXPECT_LE(step_at.back(), 1.5) << "level 0 within 1.5 s of the path being quiet";
+  EXPECT_EQ(run.levels.back(), 0) << "held at 0 while quiet, although the estimate fits only level 4";
+  EXPECT_EQ(run.ctl.probe_floor_level(), 0);
+  EXPECT_EQ(run.ctl.probes(), 4u);
+  EXPECT_EQ(run.ctl.probes_failed(), 0u);
+
+  // The path slows for real (RTT up, incomplete frames): the floor falls a level a frame and the
+  // estimate takes over within a few frames.
+  const double fit5 = fits_level(run.ctl, 5);
+  int frames_to_5 = 0;
+  while (run.frame(fit5 * 0.5, false) < 5 && frames_to_5 < 60) ++frames_to_5;
+  EXPECT_LE(frames_to_5, 6) << "a slowed path is followed within a few frames";
+  run.frame(fit5 * 0.5, false);
+  EXPECT_EQ(run.ctl.probe_floor_level(), -1);
+}
+
+TEST(LevelController, AFailedProbeGoesBackAtOnceAndThatLevelWaitsLongerEachTime) {
+  const Profile f2 = load("F2");
+  ProbeRun run(f2);
+  // A steady link that carries level 2 and no better: a frame at level 1 makes the path queue two
+  // frames later (RTT up), until it drained again.
+  const double est = fits_level(run.ctl, 2);
+  int queue_frames = 0;
+  std::vector<double> probe_at;
+  for (int i = 0; i < 30 * 40; ++i) {
+    const bool quiet = queue_frames == 0;
+    const std::size_t n = run.levels.size();
+    if (n >= 2 && run.levels[n - 2] < 2) queue_frames = 4;
+    else if (queue_frames > 0) --queue_frames;
+    const int before = n ? run.levels.back() : 0;
+    const int level = run.frame(est, quiet);
+    if (level < before && level == 1) probe_at.push_back(run.t_s());
+  }
+  std::size_t at_1 = 0;
+  for (int l : run.levels) at_1 += l < 2;
+  EXPECT_TRUE(std::none_of(run.levels.begin() + 30, run.levels.end(), [](int l) { return l == 0; })) << "never two levels above what fits";
+  // Backoffs of 2, 4, 8, 16 s (the last one capped): five probes of level 1 in 40 s.
+  ASSERT_GE(probe_at.size(), 3u);
+  EXPECT_LE(probe_at.size(), 5u);
+  for (std::size_t i = 1; i < probe_at.size(); ++i)
+    EXPECT_GE(probe_at[i] - probe_at[i - 1], std::min(2.0 * (1 << (i - 1)), 16.0)) << "each failure doubles the wait";
+  EXPECT_EQ(run.ctl.probes(), probe_at.size());
+  EXPECT_EQ(run.ctl.probes_failed(), probe_at.size());
+  EXPECT_LE(at_1, 3 * probe_at.size()) << "a failed probe goes back at the first frame that is not quiet";
+  EXPECT_EQ(run.levels.back(), 2);
+}
+
+TEST(LevelController, AProbeOfMostlyReusedFramesProvesNothing) {
+  const Profile f2 = load("F2");
+  ProbeRun run(f2);
+  const double low = fits_level(run.ctl, 4);
+  for (int i = 0; i < 30; ++i) run.frame(low, false);
+  ASSERT_EQ(run.levels.back(), 4);
+  // A fixation: the operator holds every region but the fovea, the frames carry its bytes only.
+  // The first probe stays open at level 3 and goes no further.
+  for (int i = 0; i < 60; ++i) run.frame(low, true, 1);
+  EXPECT_EQ(run.levels.back(), 3);
+  EXPECT_EQ(run.ctl.probes(), 1u);
+  // The gaze moves on and the frames are whole again: the probes go on.
+  for (int i = 0; i < 60; ++i) run.frame(low, true);
+  EXPECT_EQ(run.levels.back(), 0);
 }
 
 TEST(LevelController, ProfilesWithoutSampledRegionsStayAtLevelZero) {

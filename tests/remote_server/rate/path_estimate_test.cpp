@@ -236,6 +236,49 @@ TEST(PathEstimator, IncompleteFramesAndRisingLatencyReportedByTheOperatorMeanCon
 // rate, so unsent bytes wait in its kernel while the path stays empty (RTT at its minimum). That
 // backlog is not a queue: the estimate follows the non-app-limited delivery rate up. A backlog with
 // the RTT risen (a queue on the path), or with no RTT known, still means congestion.
+// quiet(): what lets the controller probe a better level than the (app-limited) estimate.
+TEST(PathEstimator, QuietNeedsTheRttAtItsMinimumNoDropsAndWholeFrames) {
+  PathEstimator est;
+  std::int64_t t = 0;
+  std::uint64_t acked = 0;
+  auto sample = [&](std::uint32_t rtt_us, std::uint32_t min_rtt_us, std::uint32_t notsent = 0) {
+    t += 33'333'333;
+    acked += 30'000;
+    TcpSample s;
+    s.bytes_acked = acked;
+    s.delivery_rate_Bps = 900'000;
+    s.app_limited = true;
+    s.notsent_bytes = notsent;
+    s.rtt_us = rtt_us;
+    s.min_rtt_us = min_rtt_us;
+    TcpSample other = s;
+    other.rtt_us = 40'500;  // a second socket, always at its minimum
+    other.min_rtt_us = 40'000;
+    est.on_sockets(t, std::vector<std::optional<TcpSample>>{s, other});
+    return est.quiet();
+  };
+  EXPECT_TRUE(sample(41'000, 40'000)) << "RTT at its minimum";
+  EXPECT_TRUE(sample(41'000, 40'000, 60'000)) << "unsent bytes with the RTT at its minimum: the sender's own pacing";
+  EXPECT_FALSE(sample(53'000, 40'000)) << "13 ms over the minimum on one socket: a queue on the path";
+  EXPECT_FALSE(sample(0, 0)) << "no RTT known";
+  EXPECT_TRUE(sample(51'000, 40'000)) << "within 1.25 x minimum + 2 ms";
+  est.on_dropped(t, 1);
+  EXPECT_FALSE(sample(41'000, 40'000)) << "a chunk dropped by latest-wins";
+  EXPECT_TRUE(sample(41'000, 40'000));
+  // The operator reports incomplete frames. The stream is far below the estimate (the cap), so the
+  // report does not lower the estimate, but it ends the quiet for 0.3 s.
+  const double cap = est.estimate_Bps();
+  est.on_feedback(t, {1e6, 10, 10, 60, 0});
+  est.on_feedback(t + 200'000'000, {2e6, 16, 12, 60, 0});
+  t += 200'000'000;
+  EXPECT_FALSE(sample(41'000, 40'000)) << "a third of the frames incomplete";
+  EXPECT_EQ(est.estimate_Bps(), cap);
+  for (int i = 0; i < 7; ++i) sample(41'000, 40'000);
+  EXPECT_FALSE(est.quiet()) << "still within 0.3 s of the report";
+  for (int i = 0; i < 3; ++i) sample(41'000, 40'000);
+  EXPECT_TRUE(est.quiet());
+}
+
 TEST(PathEstimator, APacingBacklogWithTheRttAtItsMinimumIsNotCongestion) {
   struct Step {
     double rate_Bps;  // delivery rate and acknowledged bytes a second

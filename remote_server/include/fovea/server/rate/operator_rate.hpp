@@ -28,6 +28,7 @@ struct RateSettings {
   double fps = 30;              ///< pipeline.frame_rate_hz
   bool reuse = true;            ///< send "unchanged since frame N" for regions the operator holds
   bool pacing_backlog = false;  ///< stream.pacing_backlog (PathEstimatorConfig::pacing_rtt_share)
+  bool probe = true;            ///< stream.rate_probe: probe better levels while the path is quiet
 };
 
 class OperatorRate {
@@ -41,7 +42,7 @@ class OperatorRate {
   /// Operator feedback; false when the gate refused it (rate-limited or malformed).
   bool on_feedback(std::int64_t now_ns, const ClientFeedback& f);
 
-  int choose_level(std::int64_t now_ns) { return ctl_.decide(now_ns, est_.estimate_Bps()); }
+  int choose_level(std::int64_t now_ns) { return ctl_.decide(now_ns, est_.estimate_Bps(), settings_.probe && est_.quiet()); }
   /// The first region of the suffix the operator's copies stand for at this frame (regions.size():
   /// none). `d0_m` is the current frame's d0.
   std::size_t plan_reuse(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
@@ -67,6 +68,8 @@ class OperatorRate {
   std::uint64_t frames_over_cap() const { return over_cap_; }
   std::uint64_t regions_reused() const { return regions_reused_; }
   std::uint64_t level_changes() const { return ctl_.level_changes(); }
+  const LevelController& controller() const { return ctl_; }
+  const PathEstimator& estimator() const { return est_; }
   const FeedbackGate& feedback_gate() const { return gate_; }
 
  private:

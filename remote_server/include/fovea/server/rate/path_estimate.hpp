@@ -74,6 +74,12 @@ struct PathEstimatorConfig {
   std::uint32_t pacing_rtt_slack_us = 2000;
   double latency_rise_ms = 60;       ///< operator's latency above its minimum that means congestion
   double incomplete_share = 0.2;     ///< share of incomplete frames in a feedback interval: congestion
+  /// The path is quiet (quiet()) while every socket's smoothed RTT is within this share of its
+  /// minimum plus quiet_rtt_slack_us, no chunk was dropped and the operator's last report showed
+  /// whole frames (at most incomplete_share missing, latency not risen) for quiet_feedback_s.
+  double quiet_rtt_share = 1.25;
+  std::uint32_t quiet_rtt_slack_us = 2000;
+  double quiet_feedback_s = 0.3;
 };
 
 class PathEstimator {
@@ -94,6 +100,12 @@ class PathEstimator {
   double estimate_Bps() const { return estimate_Bps_; }
   /// Whether the last interval showed a queue, drops, incomplete frames or rising latency.
   bool congested() const { return congested_; }
+  /// Whether the last sample showed a quiet path: every socket's RTT near its minimum (a socket
+  /// with no RTT known is not quiet), no chunk dropped, and no operator report of incomplete
+  /// frames or risen latency for quiet_feedback_s (whatever the load). Unsent bytes alone do not
+  /// end it: with the RTT at its minimum they are the sender's own pacing. What allows the
+  /// controller to probe a better level than the estimate says.
+  bool quiet() const { return quiet_; }
   /// Throughput over the window (acknowledged bytes per second).
   double throughput_Bps() const { return throughput_Bps_; }
   /// What the operator says it received per second (on the server's clock; reported, not used).
@@ -126,6 +138,8 @@ class PathEstimator {
   bool drops_pending_ = false;
   std::uint64_t backlog_ = 0;
   std::uint64_t pacing_backlog_ = 0;
+  bool rtt_at_min_ = false, quiet_ = false;
+  std::int64_t fb_unquiet_until_ns_ = 0;
   // feedback
   std::optional<std::int64_t> fb_last_ns_;
   ClientFeedback fb_last_{};
