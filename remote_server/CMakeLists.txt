@@ -35,6 +35,7 @@ target_sources(fovea_server_core PRIVATE
   src/rate/tcp_info.cpp
   src/rate/controller.cpp
   src/rate/reuse.cpp
+  src/rate/cell_versions.cpp
   src/rate/operator_rate.cpp
 )
 fovea_target_options(fovea_server_core)

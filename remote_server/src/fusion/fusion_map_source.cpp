@@ -227,6 +227,7 @@ void FusionMapSource::run() {
     LiveRaycaster caster;
     SnapshotPool pool;
     std::uint64_t version = 0;
+    std::shared_ptr<const rate::CellVersions> cells;  // of the last snapshot (region reuse)
     PoseEstimator estimator(config_);
     MapSnapshot::LiveStats sums;  // sums over the frames fused (counters as they are)
     while (!stop_) {
@@ -265,6 +266,7 @@ void FusionMapSource::run() {
           std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
       snap->camera = pose;
       snap->version = ++version;
+      snap->cells = cells = rate::CellVersions::next(cells.get(), snap->points, snap->version);
       // Counters and per-stage means over the frames fused so far.
       if (e.fuse) {
         ++sums.frames_fused;

@@ -100,14 +100,14 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
       bool possible;
       {
         std::lock_guard lk(op.rate_mutex);
-        possible = op.rate->reuse_possible(rq.frame_id, level_, snap->version, rq.ray);
+        possible = op.rate->reuse_possible(rq.frame_id, level_, snap->version, rq.ray, snap->cells.get());
         if (possible) anchors.assign(op.rate->anchors().begin(), op.rate->anchors().end());
         estimate_MBps = op.rate->estimate_MBps();
       }
       if (possible) {
         const double d0 = rate::frame_d0_m(snap->points, rq.ray, nullptr);  // one pass, only when a copy may stand
         std::lock_guard lk(op.rate_mutex);
-        k = op.rate->plan_reuse(rq.frame_id, level_, snap->version, rq.ray, d0);
+        k = op.rate->plan_reuse(rq.frame_id, level_, snap->version, rq.ray, d0, snap->cells.get());
       }
     }
     const PipelineFrame* f = nullptr;

@@ -38,24 +38,25 @@ bool OperatorRate::on_feedback(std::int64_t now_ns, const ClientFeedback& f) {
 }
 
 bool OperatorRate::reusable(std::size_t r, std::uint64_t frame_id, int level, std::uint64_t map_version,
-                            const GazeRay& ray, double d0_m) const {
+                            const GazeRay& ray, double d0_m, const CellVersions* cells) const {
   const RegionAnchor& a = anchors_[r];
   if (!a.valid) return false;
   if (!region_due(profile_, r, level, frame_id)) return true;  // the level updates it less often
-  return settings_.reuse && region_reusable(profile_, r, a, map_version, ray, d0_m, kReuseTolerance, level);
+  return settings_.reuse && region_reusable(profile_, r, a, map_version, ray, d0_m, kReuseTolerance, level, cells);
 }
 
 std::size_t OperatorRate::plan_reuse(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
-                                     double d0_m) const {
+                                     double d0_m, const CellVersions* cells) const {
   std::size_t k = anchors_.size();
-  while (k > 0 && reusable(k - 1, frame_id, level, map_version, ray, d0_m)) --k;
+  while (k > 0 && reusable(k - 1, frame_id, level, map_version, ray, d0_m, cells)) --k;
   return k;
 }
 
-bool OperatorRate::reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray) const {
+bool OperatorRate::reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
+                                  const CellVersions* cells) const {
   if (anchors_.empty()) return false;
   const std::size_t last = anchors_.size() - 1;  // reuse is a suffix: it starts with the last region
-  return reusable(last, frame_id, level, map_version, ray, anchors_[last].d0_m);
+  return reusable(last, frame_id, level, map_version, ray, anchors_[last].d0_m, cells);
 }
 
 void OperatorRate::on_frame_built(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
@@ -63,7 +64,9 @@ void OperatorRate::on_frame_built(std::uint64_t frame_id, int level, std::uint64
   bool sent[16] = {};
   const std::size_t n = std::min<std::size_t>(anchors_.size(), 16);
   for (std::size_t r = 0; r < n && r < first_reused; ++r) {
-    anchors_[r] = {true, frame_id, map_version, ray, d0_m, level};
+    // The last region built takes every point the reused ones leave (truncated_profile).
+    const bool last_built = r + 1 == first_reused || r + 1 == anchors_.size();
+    anchors_[r] = {true, frame_id, map_version, ray, d0_m, level, last_built ? 180.0 : profile_.regions[r].outer_deg};
     sent[r] = true;
   }
   regions_reused_ += anchors_.size() - std::min(first_reused, anchors_.size());

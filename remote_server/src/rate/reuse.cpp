@@ -33,9 +33,20 @@ double gaze_move_deg(const GazeRay& from, const GazeRay& to, double d0_m) {
   return angle + translation;
 }
 
+bool region_unchanged(const Profile& profile, std::size_t region, const RegionAnchor& anchor, std::uint64_t map_version,
+                      const CellVersions* cells) {
+  if (!anchor.valid || region >= profile.regions.size()) return false;
+  if (anchor.map_version == map_version) return true;
+  if (!cells || cells->version() != map_version || anchor.map_version > map_version) return false;
+  // The region holds the points of its band around the anchor's gaze: unchanged while no cell
+  // that changed since could hold one of them.
+  const double inner = region == 0 ? 0.0 : profile.regions[region].inner_deg;
+  return !cells->changed_within(anchor.map_version, anchor.ray, inner, anchor.outer_deg);
+}
+
 bool region_reusable(const Profile& profile, std::size_t region, const RegionAnchor& anchor, std::uint64_t map_version,
-                     const GazeRay& ray, double d0_m, double eps, int level) {
-  if (!anchor.valid || anchor.map_version != map_version || region >= profile.regions.size()) return false;
+                     const GazeRay& ray, double d0_m, double eps, int level, const CellVersions* cells) {
+  if (!region_unchanged(profile, region, anchor, map_version, cells)) return false;
   if (anchor.level > level) return false;  // built coarser than the level asks for now
   if (!(anchor.d0_m > 0) || !(d0_m > 0) || std::abs(d0_m / anchor.d0_m - 1.0) > eps) return false;
   const double threshold = reuse_gaze_threshold_deg(profile, region, eps);
@@ -43,10 +54,11 @@ bool region_reusable(const Profile& profile, std::size_t region, const RegionAnc
 }
 
 std::size_t first_reused_region(const Profile& profile, std::span<const RegionAnchor> anchors,
-                                std::uint64_t map_version, const GazeRay& ray, double d0_m, double eps, int level) {
+                                std::uint64_t map_version, const GazeRay& ray, double d0_m, double eps, int level,
+                                const CellVersions* cells) {
   const std::size_t n = std::min(profile.regions.size(), anchors.size());
   std::size_t k = profile.regions.size();
-  while (k > 0 && k - 1 < n && region_reusable(profile, k - 1, anchors[k - 1], map_version, ray, d0_m, eps, level)) --k;
+  while (k > 0 && k - 1 < n && region_reusable(profile, k - 1, anchors[k - 1], map_version, ray, d0_m, eps, level, cells)) --k;
   return k;
 }
 

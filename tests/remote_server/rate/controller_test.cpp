@@ -144,7 +144,7 @@ TEST(LevelController, LinkBetweenTwoLevelsDoesNotMakeItOscillate) {
 // shows (a lower bound), `quiet` what the RTT and the operator's reports say. Each frame is sent
 // whole at the level chosen, but for the regions from `reused_from` on (the operator holds them).
 struct ProbeRun {
-  explicit ProbeRun(const Profile& p) : profile(p), ctl(p) {
+  explicit ProbeRun(const Profile& p, ControllerConfig cfg = {}) : profile(p), ctl(p, cfg) {
     const bool all[5] = {true, true, true, true, true};
     ctl.observe(0, std::vector<std::uint64_t>(kF2Bytes.begin(), kF2Bytes.end()), all);
   }
@@ -247,9 +247,11 @@ TEST(LevelController, AFailedProbeGoesBackAtOnceAndThatLevelWaitsLongerEachTime)
   EXPECT_EQ(run.levels.back(), 2);
 }
 
-TEST(LevelController, AProbeOfMostlyReusedFramesProvesNothing) {
+TEST(LevelController, AProbeOfMostlyReusedFramesProvesNothingWhenItMustCarryItsLevelsBytes) {
   const Profile f2 = load("F2");
-  ProbeRun run(f2);
+  ControllerConfig cfg;
+  cfg.probe_load_share = 0.7;
+  ProbeRun run(f2, cfg);
   const double low = fits_level(run.ctl, 4);
   for (int i = 0; i < 30; ++i) run.frame(low, false);
   ASSERT_EQ(run.levels.back(), 4);

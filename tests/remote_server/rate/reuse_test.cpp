@@ -10,6 +10,7 @@
 
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/foveate.hpp"
+#include "fovea/server/rate/cell_versions.hpp"
 #include "fovea/server/rate/quality.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea_test_data.hpp"
@@ -99,6 +100,17 @@ std::vector<std::tuple<float, float, float>> sorted_points(const std::vector<con
   return v;
 }
 
+// Regions 0..k−1 rebuilt around `ray` from the points the reused regions (k..) leave, as the
+// server builds them (unsampled).
+PartitionResult rebuilt_regions(const Cloud& map, const Profile& profile, const std::vector<RegionAnchor>& anchors,
+                                std::size_t k, const GazeRay& ray) {
+  Cloud keep;
+  reuse_keep_inner(map, profile, anchors, k, keep);
+  std::vector<double> outer;
+  for (const RegionSpec& r : truncated_profile(profile, k).regions) outer.push_back(r.outer_deg);
+  return partition(keep, ray, outer);
+}
+
 // Over a scripted sequence of small and large gaze moves, the regions the operator holds (reused
 // ones from their own frames, rebuilt ones from this frame) always partition the map: no point
 // missing, none twice; and the fovea holds every point of the current fovea cone but its outer
@@ -116,12 +128,7 @@ TEST(Reuse, ReusedAndRebuiltRegionsPartitionTheMapExactly) {
     const double d0 = 2.0;  // a fixed d0: this test is about the point sets
     const std::size_t k = first_reused_region(f3, anchors, 1, ray, d0);
     reused_total += f3.regions.size() - k;
-    Cloud keep;
-    reuse_keep_inner(map, f3, anchors, k, keep);
-    const Profile inner = truncated_profile(f3, k);
-    std::vector<double> outer;
-    for (const RegionSpec& r : inner.regions) outer.push_back(r.outer_deg);
-    const PartitionResult part = partition(keep, ray, outer);
+    const PartitionResult part = rebuilt_regions(map, f3, anchors, k, ray);
     for (std::size_t r = 0; r < k; ++r) {
       held[r] = part.regions[r];
       anchors[r] = {true, frame, 1, ray, d0};
@@ -136,6 +143,135 @@ TEST(Reuse, ReusedAndRebuiltRegionsPartitionTheMapExactly) {
     EXPECT_TRUE(std::includes(fovea_held.begin(), fovea_held.end(), inner_cone.begin(), inner_cone.end())) << "frame " << frame;
   }
   EXPECT_GT(reused_total, 10u) << "the script reuses regions";
+}
+
+// The points of clouds with their colours, sorted: equal for the same points in any order.
+std::vector<std::tuple<float, float, float, int>> sorted_coloured(const std::vector<const Cloud*>& clouds) {
+  std::vector<std::tuple<float, float, float, int>> v;
+  for (const Cloud* c : clouds)
+    for (const Point& p : *c) v.emplace_back(p.x, p.y, p.z, p.r << 16 | p.g << 8 | p.b);
+  std::sort(v.begin(), v.end());
+  return v;
+}
+
+TEST(CellVersions, UnchangedCellsKeepTheirVersionWhateverThePointOrder) {
+  Cloud map = random_room(20000, 11);
+  const auto v1 = CellVersions::next(nullptr, map, 1);
+  EXPECT_EQ(v1->changed_cells(), v1->cells());
+  EXPECT_GT(v1->cells(), 1000u);  // 6 m cube in 0.25 m cells: 13824 cells, most hold a point
+  std::mt19937 rng(3);
+  std::shuffle(map.begin(), map.end(), rng);
+  const auto v2 = CellVersions::next(v1.get(), map, 2);
+  EXPECT_EQ(v2->changed_cells(), 0u) << "the same points in another order";
+  EXPECT_EQ(v2->cells(), v1->cells());
+  map[5].g = 200;  // one colour changed: its cell, and no other
+  const auto v3 = CellVersions::next(v2.get(), map, 3);
+  EXPECT_EQ(v3->changed_cells(), 1u);
+  const Point moved = map[7];
+  map.erase(map.begin() + 7);  // one point gone: its cell changed
+  const auto v4 = CellVersions::next(v3.get(), map, 4);
+  EXPECT_EQ(v4->changed_cells(), 1u);
+  map.push_back(moved);  // and back: changed again (a new version), not back to its old one
+  const auto v5 = CellVersions::next(v4.get(), map, 5);
+  EXPECT_EQ(v5->changed_cells(), 1u);
+  const auto v6 = CellVersions::next(v5.get(), Cloud{}, 6);  // the map emptied: every cell changed
+  EXPECT_EQ(v6->changed_cells(), v5->cells());
+  const auto v7 = CellVersions::next(v6.get(), Cloud{}, 7);
+  EXPECT_EQ(v7->changed_cells(), 0u) << "empty and still empty";
+  EXPECT_THROW(CellVersions::next(v7.get(), map, 7), std::invalid_argument) << "a version that does not grow";
+  EXPECT_THROW(CellVersions::next(nullptr, map, 1, 0.0), std::invalid_argument);
+  EXPECT_THROW(CellVersions::next(nullptr, map, 1, std::nan("")), std::invalid_argument);
+}
+
+TEST(CellVersions, ChangedWithinTestsTheConeBandOfTheChangedCellsOnly) {
+  Cloud map;
+  Point p{};
+  p.x = 1.0f, p.y = 0.1f, p.z = 1.7f;  // about 30° off the gaze (+z) from the origin
+  map.push_back(p);
+  p.x = 0.02f, p.y = 0.01f, p.z = 3.0f;  // on the gaze
+  map.push_back(p);
+  const auto v1 = CellVersions::next(nullptr, map, 1);
+  map[0].r = 9;  // only the point at 30° changes
+  const auto v2 = CellVersions::next(v1.get(), map, 2);
+  const GazeRay ray{Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitZ()};
+  EXPECT_FALSE(v2->changed_within(1, ray, 0, 5)) << "the fovea's band holds no changed cell";
+  EXPECT_FALSE(v2->changed_within(1, ray, 60, 180));
+  EXPECT_TRUE(v2->changed_within(1, ray, 18, 60));
+  EXPECT_FALSE(v2->changed_within(2, ray, 18, 60)) << "nothing changed after version 2";
+  EXPECT_TRUE(v2->changed_within(0, ray, 0, 5)) << "since 0 the on-gaze cell is new too";
+  const GazeRay inside{Eigen::Vector3d(1.0, 0.1, 1.7), Eigen::Vector3d::UnitX()};
+  EXPECT_TRUE(v2->changed_within(1, inside, 170, 180)) << "an eye inside a changed cell sees it at every angle";
+}
+
+// A live map: every frame is a new map version, and an object moves either near the gaze or far
+// behind the operator. With the cells' versions, the regions whose cone holds no change are reused
+// from their own frames, and what the operator holds (reused regions from their frames, rebuilt
+// ones from this one) is still exactly the current map: the points a from-scratch frame is built
+// from, colours included. Under the whole-map rule (no cells) nothing is ever reused.
+TEST(Reuse, OnALiveMapOnlyRegionsWhoseConeChangedAreRebuilt) {
+  const Profile f3 = load("F3");
+  const Cloud room = random_room(60000, 3);
+  const GazeRay ray0{Eigen::Vector3d(0.1, 0, 0), Eigen::Vector3d(0, 0, 1)};
+  // The moving object: 300 points in a 10 cm cube, 1° off the gaze at 2.5 m (in the fovea), or
+  // behind the eye (far peripheral).
+  auto object = [](std::size_t frame, bool near_gaze) {
+    Cloud c;
+    std::mt19937 rng(static_cast<unsigned>(frame));
+    std::uniform_real_distribution<float> u(0, 0.1f);
+    const float shift = 0.004f * static_cast<float>(frame);
+    for (int i = 0; i < 300; ++i) {
+      Point p{};
+      p.x = (near_gaze ? 0.14f : 0.5f) + u(rng) + shift;
+      p.y = u(rng);
+      p.z = near_gaze ? 2.5f + u(rng) : -2.0f - u(rng);
+      p.g = static_cast<std::uint8_t>(frame);
+      c.push_back(p);
+    }
+    return c;
+  };
+  auto run = [&](bool with_cells, std::vector<std::size_t>* ks) {
+    std::vector<RegionAnchor> anchors(f3.regions.size());
+    std::vector<Cloud> held(f3.regions.size());
+    std::shared_ptr<const CellVersions> cells;
+    for (std::size_t frame = 0; frame < 24; ++frame) {
+      const std::uint64_t version = frame + 1;
+      Cloud map = room;
+      const Cloud obj = object(frame, frame < 12);  // near the gaze, then behind the eye
+      map.insert(map.end(), obj.begin(), obj.end());
+      cells = CellVersions::next(cells.get(), map, version);
+      // A fixation with tremor.
+      const GazeRay ray{ray0.eye, rotated(ray0.direction, 0.05 * std::sin(static_cast<double>(frame)))};
+      const double d0 = 2.0;
+      const std::size_t k = first_reused_region(f3, anchors, version, ray, d0, kReuseTolerance, 0,
+                                                with_cells ? cells.get() : nullptr);
+      ks->push_back(k);
+      const PartitionResult part = rebuilt_regions(map, f3, anchors, k, ray);
+      for (std::size_t r = 0; r < k; ++r) {
+        held[r] = part.regions[r];
+        const bool last_built = r + 1 == k;
+        anchors[r] = {true, frame, version, ray, d0, 0, last_built ? 180.0 : f3.regions[r].outer_deg};
+      }
+      std::vector<const Cloud*> clouds;
+      for (const Cloud& c : held) clouds.push_back(&c);
+      ASSERT_EQ(sorted_coloured(clouds), sorted_coloured({&map})) << "frame " << frame << ", reused from region " << k;
+    }
+  };
+  std::vector<std::size_t> ks, whole;
+  run(true, &ks);
+  run(false, &whole);
+  ASSERT_EQ(ks.size(), 24u);
+  EXPECT_EQ(ks[0], f3.regions.size()) << "the first frame is built whole";
+  // The object moves in the fovea: the fovea is rebuilt, and the regions next to it whose band a
+  // changed cell's bounding sphere reaches (a 0.25 m cell at 2.5 m spans ±5°); from the near
+  // peripheral (18°) on, every region is reused.
+  for (std::size_t f = 1; f < 12; ++f) {
+    EXPECT_GE(ks[f], 1u) << "frame " << f;
+    EXPECT_LE(ks[f], 3u) << "frame " << f;
+  }
+  // It moves behind the eye (the far peripheral): everything is rebuilt (the reused regions are a
+  // suffix), every frame.
+  for (std::size_t f = 12; f < 24; ++f) EXPECT_EQ(ks[f], f3.regions.size()) << "frame " << f;
+  for (std::size_t k : whole) EXPECT_EQ(k, f3.regions.size()) << "the whole-map rule reuses nothing on a live map";
 }
 
 TEST(Reuse, TruncatedProfileExtendsItsLastRegion) {

@@ -7,6 +7,7 @@
 
 #include "fovea/common/lod_map.hpp"
 #include "fovea/common/point.hpp"
+#include "fovea/server/rate/cell_versions.hpp"
 
 namespace fovea::server {
 
@@ -17,6 +18,9 @@ struct MapSnapshot {
   std::int64_t capture_time_ns = 0;      ///< system clock of the newest data in it (0 = static map)
   Eigen::Isometry3d camera = Eigen::Isometry3d::Identity();  ///< ᴼP of the newest frame
   std::uint64_t version = 0;
+  /// The version each coarse cell of `points` last changed in (the live map; null for a static
+  /// one): region reuse keeps a region while no cell of its cone changed (docs/RATE.md).
+  std::shared_ptr<const rate::CellVersions> cells;
   /// The gaze ray caster of `points` (may be null): a one-time build for a static map, the live
   /// caster's view of the same frame for the fused map.
   std::shared_ptr<const GazeCaster> raycaster;

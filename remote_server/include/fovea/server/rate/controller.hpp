@@ -30,7 +30,10 @@ struct ControllerConfig {
   double probe_interval_s = 0.25;     ///< quiet this long at a level (and since the last change): probe the next better one
   double probe_backoff_s = 2.0;      ///< a level whose probe failed is not probed again for this long ...
   double probe_backoff_max_s = 16.0; ///< ... doubled at each failure in a row, up to this
-  double probe_load_share = 0.7;     ///< a probe holds once the frames sent at its level carried this share of its expected rate
+  /// A probe holds once the frames sent at its level carried this share of its expected rate (0:
+  /// once quiet for probe_interval_s). Off: on the real link, with fixations' frames mostly reused,
+  /// 0.7 held a probe open for seconds and the recovery after 10 -> 100 Mbit/s took 4.5 s.
+  double probe_load_share = 0;
   double probe_reset_rise = 1.3;     ///< the estimate rose this far over its value at the last failure: the path changed, forget the backoffs
 };
 

@@ -44,12 +44,14 @@ class OperatorRate {
 
   int choose_level(std::int64_t now_ns) { return ctl_.decide(now_ns, est_.estimate_Bps(), settings_.probe && est_.quiet()); }
   /// The first region of the suffix the operator's copies stand for at this frame (regions.size():
-  /// none). `d0_m` is the current frame's d0.
+  /// none). `d0_m` is the current frame's d0; `cells` the map's cell versions (live map; null: any
+  /// other map version rebuilds everything).
   std::size_t plan_reuse(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
-                         double d0_m) const;
+                         double d0_m, const CellVersions* cells = nullptr) const;
   /// Whether any region could be reused at all, before d0 is known (saves computing d0 when no
   /// anchor is close): the same checks as plan_reuse with d0 taken from each anchor.
-  bool reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray) const;
+  bool reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
+                      const CellVersions* cells = nullptr) const;
   const RegionAnchor& anchor(std::size_t region) const { return anchors_[region]; }
   std::span<const RegionAnchor> anchors() const { return anchors_; }
 
@@ -74,7 +76,7 @@ class OperatorRate {
 
  private:
   bool reusable(std::size_t r, std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
-                double d0_m) const;
+                double d0_m, const CellVersions* cells) const;
 
   Profile profile_;
   RateSettings settings_;

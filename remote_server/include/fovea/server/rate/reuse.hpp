@@ -3,7 +3,9 @@
 // operator decoded at frame N stand for the region of the current frame?
 //
 // A region n built around gaze g_N is reused while
-//   (1) the map did not change since frame N (map version), and
+//   (1) the map did not change since frame N (map version), or, for a live map that carries its
+//       cells' versions (cell_versions.hpp), no cell that changed since could hold a point of the
+//       region's cone band around g_N (inner edge to the outer edge it was built with), and
 //   (2) the gaze moved by at most delta_n: delta = angle(g_N, g) + atan(|eye − eye_N| / d0), with
 //         delta_n = eps/(1+eps) · (B_n + MAR0/m),
 //       B_n the region's inner edge (the fovea's: its outer edge). A point of the reused region
@@ -25,6 +27,7 @@
 
 #include "fovea/common/foveation.hpp"
 #include "fovea/common/partition.hpp"
+#include "fovea/server/rate/cell_versions.hpp"
 
 namespace fovea::rate {
 
@@ -38,6 +41,9 @@ struct RegionAnchor {
   GazeRay ray;
   double d0_m = 0;
   int level = 0;  ///< quality level it was built at: a better level now means a rebuild
+  /// The outer edge of what it holds around `ray` (degrees): the profile's, or 180° when it was the
+  /// last region built (it then took every point the reused regions left).
+  double outer_deg = 180;
 };
 
 /// delta_n of the header (degrees) for region `region` of `profile`.
@@ -48,14 +54,20 @@ double reuse_gaze_threshold_deg(const Profile& profile, std::size_t region, doub
 double gaze_move_deg(const GazeRay& from, const GazeRay& to, double d0_m);
 
 /// Conditions (1)–(3) for one region, and that the region was built at `level` or a better one.
+/// `cells`: the current map's cell versions (null: any other map version is a change).
 bool region_reusable(const Profile& profile, std::size_t region, const RegionAnchor& anchor, std::uint64_t map_version,
-                     const GazeRay& ray, double d0_m, double eps = kReuseTolerance, int level = 0);
+                     const GazeRay& ray, double d0_m, double eps = kReuseTolerance, int level = 0,
+                     const CellVersions* cells = nullptr);
+
+/// Condition (1) alone: the points the anchor's region holds are the current map's.
+bool region_unchanged(const Profile& profile, std::size_t region, const RegionAnchor& anchor, std::uint64_t map_version,
+                      const CellVersions* cells);
 
 /// Condition (4): the first region of the reused suffix (regions.size() when none is reused, 0
 /// when the whole frame is). `anchors` has one entry per region.
 std::size_t first_reused_region(const Profile& profile, std::span<const RegionAnchor> anchors,
                                 std::uint64_t map_version, const GazeRay& ray, double d0_m,
-                                double eps = kReuseTolerance, int level = 0);
+                                double eps = kReuseTolerance, int level = 0, const CellVersions* cells = nullptr);
 
 /// The points to rebuild regions 0..k−1 from when regions k.. are reused: those inside the inner
 /// cone of every reused region around its own anchor gaze (Alg. 1's test, boundary inner), so that
