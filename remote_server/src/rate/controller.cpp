@@ -113,9 +113,10 @@ void LevelController::probe(std::int64_t now_ns, double estimate_Bps, bool quiet
       }
     }
     if (now_ns < floor_hold_until_ns_) return;
-    // Still not quiet, and no probe to blame: the floor falls by a level a frame, so that a path
-    // that really slowed is followed within a few frames.
-    floor_level_ = std::min(floor_level_ + 1, max_level_ + 1);
+    // Still not quiet, and no probe to blame: the floor is dropped, and the estimate decides at
+    // once. (Falling a level a frame kept a level proven during a fixation for several late
+    // frames at the next saccade on a slow link.)
+    floor_level_ = max_level_ + 1;
     return;
   }
   if (quiet_since_ns_ < 0) quiet_since_ns_ = now_ns;

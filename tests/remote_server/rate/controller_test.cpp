@@ -206,12 +206,12 @@ TEST(LevelController, ProbesUpALevelAtATimeWhileThePathIsQuietAndHoldsWhatItProv
   EXPECT_EQ(run.ctl.probes(), 4u);
   EXPECT_EQ(run.ctl.probes_failed(), 0u);
 
-  // The path slows for real (RTT up, incomplete frames): the floor falls a level a frame and the
-  // estimate takes over within a few frames.
+  // The path slows for real (RTT up, incomplete frames): the floor is dropped and the estimate
+  // takes over at once.
   const double fit5 = fits_level(run.ctl, 5);
   int frames_to_5 = 0;
   while (run.frame(fit5 * 0.5, false) < 5 && frames_to_5 < 60) ++frames_to_5;
-  EXPECT_LE(frames_to_5, 6) << "a slowed path is followed within a few frames";
+  EXPECT_LE(frames_to_5, 1) << "a slowed path is followed at once";
   run.frame(fit5 * 0.5, false);
   EXPECT_EQ(run.ctl.probe_floor_level(), -1);
 }

@@ -6,7 +6,7 @@
 // An app-limited path shows no more than is sent, so an estimate of it is only a lower bound: while
 // the path is quiet (RTT at its minimum, whole frames), the controller also probes upwards, one
 // level every probe_interval_s, and holds the level a probe proved (whatever the estimate) until
-// the path stops being quiet; then that floor falls a level a frame. A probe that ends the quiet goes back at once, and that level is not
+// the path stops being quiet; then that floor is dropped. A probe that ends the quiet goes back at once, and that level is not
 // probed again for probe_backoff_s, doubled at each failure in a row (hysteresis on a steady link).
 // Owns: the frame cost model (bytes each region costs at each level, learnt from the frames sent,
 // seeded by the levels' measured byte shares) and the level state. Time injected (ns). Pure; one
