@@ -96,11 +96,17 @@ void LevelController::probe(std::int64_t now_ns, double estimate_Bps, bool quiet
     quiet_since_ns_ = -1;
     if (floor_level_ > max_level_ && probe_from_ < 0) return;
     if (was_quiet || probe_from_ >= 0) {
-      // A probe (or what it proved) ended the quiet: this level is not probed again for a while.
+      // A probe (or what it proved) ended the quiet: this level, and every better one, is not
+      // probed again for a while (a fixation's reused frames let a probe climb past what the
+      // path carries, and each level would fail in turn at the next saccade).
       const auto l = static_cast<std::size_t>(level_);
-      backoff_until_ns_[l] = now_ns + ns(backoff_s_[l]);
-      backoff_s_[l] = std::min(2 * backoff_s_[l], cfg_.probe_backoff_max_s);
-      estimate_at_failure_ = estimate_Bps;
+      const double wait_s = backoff_s_[l];
+      for (std::size_t j = 0; j <= l; ++j) {
+        backoff_until_ns_[j] = std::max(backoff_until_ns_[j], now_ns + ns(wait_s));
+        backoff_s_[j] = std::max(backoff_s_[j], std::min(2 * wait_s, cfg_.probe_backoff_max_s));
+      }
+      // The estimate before the probe: at the failure it is already down with the queue.
+      estimate_at_failure_ = std::max(estimate_at_probe_, estimate_Bps);
       ++probes_failed_;
       if (probe_from_ >= 0) {
         // Back at once to where the probe started, and to the floor that held there, for the
@@ -138,6 +144,7 @@ void LevelController::probe(std::int64_t now_ns, double estimate_Bps, bool quiet
   if (level_ == 0 || now_ns - quiet_since_ns_ < interval || now_ns - last_change_ns_ < interval) return;
   if (now_ns < backoff_until_ns_[static_cast<std::size_t>(level_ - 1)]) return;
   floor_before_probe_ = floor_level_;
+  estimate_at_probe_ = estimate_Bps;
   probe_from_ = level_;
   probe_since_ns_ = last_change_ns_ = now_ns;
   probe_sent_bytes_ = 0;

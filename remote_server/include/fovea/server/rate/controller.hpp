@@ -6,8 +6,9 @@
 // An app-limited path shows no more than is sent, so an estimate of it is only a lower bound: while
 // the path is quiet (RTT at its minimum, whole frames), the controller also probes upwards, one
 // level every probe_interval_s, and holds the level a probe proved (whatever the estimate) until
-// the path stops being quiet; then that floor is dropped. A probe that ends the quiet goes back at once, and that level is not
-// probed again for probe_backoff_s, doubled at each failure in a row (hysteresis on a steady link).
+// the path stops being quiet; then that floor is dropped. A probe that ends the quiet goes back at
+// once, and neither that level nor any better one is probed again for probe_backoff_s, doubled at
+// each failure in a row (hysteresis on a steady link).
 // Owns: the frame cost model (bytes each region costs at each level, learnt from the frames sent,
 // seeded by the levels' measured byte shares) and the level state. Time injected (ns). Pure; one
 // per operator.
@@ -75,7 +76,7 @@ class LevelController {
   std::int64_t probe_since_ns_ = 0, quiet_since_ns_ = -1, last_change_ns_ = 0, floor_hold_until_ns_ = 0;
   std::vector<std::int64_t> backoff_until_ns_;  ///< per level: not probed before
   std::vector<double> backoff_s_;               ///< per level: the next failure's backoff
-  double estimate_at_failure_ = 0;
+  double estimate_at_failure_ = 0, estimate_at_probe_ = 0;
   double probe_sent_bytes_ = 0;  ///< bytes of the frames observed since probe_since_ns_ (the probe's test interval)
   std::uint64_t probes_ = 0, probes_failed_ = 0;
 };
