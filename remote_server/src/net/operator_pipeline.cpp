@@ -4,6 +4,8 @@
 #include <chrono>
 #include <thread>
 
+#include <spdlog/spdlog.h>
+
 #include "fovea/common/frames.hpp"
 #include "fovea/common/clock.hpp"
 #include "fovea/server/rate/reuse.hpp"
@@ -36,7 +38,13 @@ const LoadedProfile* OperatorPipeline::profile_for_frame(Operator& op, const Pro
   }
   {
     std::lock_guard lk(op.rate_mutex);
+    const int before = op.rate->quality_level();
     level_ = op.rate->choose_level(now_ns);
+    if (level_ != before)
+      spdlog::debug("operator {}: level {} -> {} (estimate {:.2f} MB/s, probe floor level {}, quiet {}, queue {} B, probes {}/{} failed)",
+                    op.name, before, level_, op.rate->estimate_MBps(), op.rate->controller().probe_floor_level(),
+                    op.rate->estimator().quiet(), op.rate->estimator().queue_backlog_bytes(), op.rate->controller().probes(),
+                    op.rate->controller().probes_failed());
   }
   return &levels_[static_cast<std::size_t>(level_)];
 }
@@ -92,14 +100,14 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
       bool possible;
       {
         std::lock_guard lk(op.rate_mutex);
-        possible = op.rate->reuse_possible(rq.frame_id, level_, snap->version, rq.ray);
+        possible = op.rate->reuse_possible(rq.frame_id, level_, snap->version, rq.ray, snap->cells.get());
         if (possible) anchors.assign(op.rate->anchors().begin(), op.rate->anchors().end());
         estimate_MBps = op.rate->estimate_MBps();
       }
       if (possible) {
         const double d0 = rate::frame_d0_m(snap->points, rq.ray, nullptr);  // one pass, only when a copy may stand
         std::lock_guard lk(op.rate_mutex);
-        k = op.rate->plan_reuse(rq.frame_id, level_, snap->version, rq.ray, d0);
+        k = op.rate->plan_reuse(rq.frame_id, level_, snap->version, rq.ray, d0, snap->cells.get());
       }
     }
     const PipelineFrame* f = nullptr;

@@ -28,6 +28,7 @@ struct RateSettings {
   double fps = 30;              ///< pipeline.frame_rate_hz
   bool reuse = true;            ///< send "unchanged since frame N" for regions the operator holds
   bool pacing_backlog = false;  ///< stream.pacing_backlog (PathEstimatorConfig::pacing_rtt_share)
+  bool probe = true;            ///< stream.rate_probe: probe better levels while the path is quiet
 };
 
 class OperatorRate {
@@ -41,14 +42,16 @@ class OperatorRate {
   /// Operator feedback; false when the gate refused it (rate-limited or malformed).
   bool on_feedback(std::int64_t now_ns, const ClientFeedback& f);
 
-  int choose_level(std::int64_t now_ns) { return ctl_.decide(now_ns, est_.estimate_Bps()); }
+  int choose_level(std::int64_t now_ns) { return ctl_.decide(now_ns, est_.estimate_Bps(), settings_.probe && est_.quiet()); }
   /// The first region of the suffix the operator's copies stand for at this frame (regions.size():
-  /// none). `d0_m` is the current frame's d0.
+  /// none). `d0_m` is the current frame's d0; `cells` the map's cell versions (live map; null: any
+  /// other map version rebuilds everything).
   std::size_t plan_reuse(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
-                         double d0_m) const;
+                         double d0_m, const CellVersions* cells = nullptr) const;
   /// Whether any region could be reused at all, before d0 is known (saves computing d0 when no
   /// anchor is close): the same checks as plan_reuse with d0 taken from each anchor.
-  bool reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray) const;
+  bool reuse_possible(std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
+                      const CellVersions* cells = nullptr) const;
   const RegionAnchor& anchor(std::size_t region) const { return anchors_[region]; }
   std::span<const RegionAnchor> anchors() const { return anchors_; }
 
@@ -67,11 +70,13 @@ class OperatorRate {
   std::uint64_t frames_over_cap() const { return over_cap_; }
   std::uint64_t regions_reused() const { return regions_reused_; }
   std::uint64_t level_changes() const { return ctl_.level_changes(); }
+  const LevelController& controller() const { return ctl_; }
+  const PathEstimator& estimator() const { return est_; }
   const FeedbackGate& feedback_gate() const { return gate_; }
 
  private:
   bool reusable(std::size_t r, std::uint64_t frame_id, int level, std::uint64_t map_version, const GazeRay& ray,
-                double d0_m) const;
+                double d0_m, const CellVersions* cells) const;
 
   Profile profile_;
   RateSettings settings_;
