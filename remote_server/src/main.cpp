@@ -120,16 +120,18 @@ int serve(const fovea::DaemonCommandLine& cli) {
     std::shared_ptr<fovea::server::MapSource> map;
     if (cfg.map_path.empty()) {
       // No static map: the live map, fused from the configured capture source.
-      const bool lod = cfg.sampling == "lod";
-      if (lod) spdlog::info("sampling: lod, the live multi-resolution map follows the fused map's change feed");
+      fovea::server::fusion::LiveMapOptions live;
+      live.lod = cfg.sampling == "lod";
+      if (live.lod) spdlog::info("sampling: lod, the live multi-resolution map follows the fused map's change feed");
+      live.cell_versions = cfg.rate_control == "auto";  // per-region reuse reads them
       const auto& source_cfg = cfg.source;
       const auto& fusion_cfg = cfg.fusion;
       spdlog::info("live map from the capture source (track {}, at most {} surfels)", fusion_cfg.track,
                    fusion_cfg.max_surfels);
       auto source = fovea::server::capture::make_source(source_cfg, [](std::string_view w) { spdlog::warn("{}", w); });
       // A paced or live source never waits for fusion: fusion takes the newest frame, counting skips.
-      const bool skip_when_behind = source_cfg.realtime || source->info().live;
-      map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg, skip_when_behind, lod);
+      live.skip_when_behind = source_cfg.realtime || source->info().live;
+      map = std::make_shared<fovea::server::fusion::FusionMapSource>(std::move(source), fusion_cfg, live);
     } else {
       const bool lod = cfg.sampling == "lod";
       const auto t0 = std::chrono::steady_clock::now();

@@ -114,8 +114,8 @@ void write_tum_trajectory(const std::string& path, const std::vector<StampedPose
 }
 
 FusionMapSource::FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config,
-                                 bool skip_when_behind, bool lod)
-    : source_(std::move(source)), config_(std::move(config)), skip_when_behind_(skip_when_behind), lod_(lod) {
+                                 LiveMapOptions options)
+    : source_(std::move(source)), config_(std::move(config)), options_(options) {
   if (!source_) throw std::invalid_argument("FusionMapSource: null source");
   thread_ = std::thread([this] { run(); });
 }
@@ -194,7 +194,7 @@ void FusionMapSource::run() {
   // reader asks for a frame only once fusion has taken the last one: the next frame is read (for a
   // synthetic camera: rendered) while fusion works on this one, and none is read only to be
   // replaced. A live device's frames come anyway: they replace an untaken one in the slot.
-  const bool read_when_taken = skip_when_behind_ && source_->drop_late_frames(true);
+  const bool read_when_taken = options_.skip_when_behind && source_->drop_late_frames(true);
   std::thread reader([&] {
     capture::Frame f;
     try {
@@ -209,7 +209,7 @@ void FusionMapSource::run() {
         const double read_ms = std::max(0.0, ms(Clock::now() - t0) - source_->last_wait_ms());
         const std::uint64_t dropped = source_->last_dropped();
         std::unique_lock<std::mutex> lock(slot.m);
-        if (!skip_when_behind_) slot.cv.wait(lock, [&] { return !slot.full || slot.quit; });
+        if (!options_.skip_when_behind) slot.cv.wait(lock, [&] { return !slot.full || slot.quit; });
         if (slot.quit) break;
         if (slot.full) ++slot.skipped;  // fusion is behind: the newest frame replaces it
         std::swap(slot.frame, f);
@@ -240,7 +240,7 @@ void FusionMapSource::run() {
     SurfelMap map(config_);
     capture::Frame frame;
     LiveRaycaster caster;
-    std::unique_ptr<LiveLod> lod = lod_ ? std::make_unique<LiveLod>() : nullptr;
+    std::unique_ptr<LiveLod> lod = options_.lod ? std::make_unique<LiveLod>() : nullptr;
     SnapshotPool pool;
     std::uint64_t version = 0;
     std::shared_ptr<const rate::CellVersions> cells;  // of the last snapshot (region reuse)
@@ -284,7 +284,7 @@ void FusionMapSource::run() {
           std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
       snap->camera = pose;
       snap->version = ++version;
-      snap->cells = cells = rate::CellVersions::next(cells.get(), snap->points, snap->version);
+      if (options_.cell_versions) snap->cells = cells = rate::CellVersions::next(cells.get(), snap->points, snap->version);
       // Counters and per-stage means over the frames fused so far.
       if (e.fuse) {
         ++sums.frames_fused;

@@ -110,7 +110,7 @@ TEST(FusionMapSource, PacedSourceCountsEveryFrameDueAndFusesTheNewest) {
   // read and skipped: frames read follow the source's clock, not the renderer's speed.
   cap::SourceConfig c = synthetic(0, true);
   c.rate_hz = 200;
-  fus::FusionMapSource live(cap::make_source(c), fus::FusionConfig{}, true);
+  fus::FusionMapSource live(cap::make_source(c), fus::FusionConfig{}, {.skip_when_behind = true});
   std::shared_ptr<const server::MapSnapshot> first, s;
   for (int i = 0; i < 2000 && !(first && s && s->version >= first->version + 8); ++i) {
     std::this_thread::sleep_for(10ms);
@@ -332,7 +332,7 @@ TEST(FusionMapSource, LodSnapshotsCarryThePyramidOfTheirOwnStableSetAndKeepIt) {
   // pipeline.sampling: lod on the live map: every snapshot carries the live multi-resolution map of
   // the same stable surfels as its points and its ray caster (the same feed), and what a held
   // snapshot's map holds does not change while later frames are fused.
-  fus::FusionMapSource live(cap::make_source(synthetic(16, false)), fus::FusionConfig{}, false, true);
+  fus::FusionMapSource live(cap::make_source(synthetic(16, false)), fus::FusionConfig{}, {.lod = true});
   struct Held {
     std::shared_ptr<const server::MapSnapshot> snap;
     std::size_t size;
@@ -375,10 +375,32 @@ TEST(FusionMapSource, LodSnapshotsCarryThePyramidOfTheirOwnStableSetAndKeepIt) {
   EXPECT_EQ(plain.latest()->live.lod_ms, 0.0);
 }
 
+TEST(FusionMapSource, CellVersionsArePublishedOnlyWhenAskedForAndFollowEachSnapshot) {
+  // stream.rate_control: auto: each snapshot carries the version its coarse cells last changed in
+  // (per-region reuse); without it the snapshots carry none (it reads every point of the map).
+  fus::FusionMapSource live(cap::make_source(synthetic(8, false)), fus::FusionConfig{}, {.cell_versions = true});
+  std::uint64_t last_version = 0, seen = 0;
+  while (!live.finished()) {
+    if (auto s = live.latest(); s && s->version != last_version) {
+      last_version = s->version, ++seen;
+      ASSERT_TRUE(s->cells) << "version " << s->version;
+      EXPECT_EQ(s->cells->version(), s->version);
+    }
+    std::this_thread::sleep_for(1ms);
+  }
+  ASSERT_TRUE(live.error().empty()) << live.error();
+  EXPECT_GE(seen, 1u);
+  ASSERT_TRUE(live.latest() && live.latest()->cells);
+  fus::FusionMapSource plain(cap::make_source(synthetic(2, false)), fus::FusionConfig{});
+  wait_finished(plain);
+  ASSERT_TRUE(plain.latest());
+  EXPECT_FALSE(plain.latest()->cells);
+}
+
 TEST(FusionMapSource, ClientReceivesTheLiveMapSampledFromItsPyramidOverLoopback) {
   spdlog::set_level(spdlog::level::warn);
   auto live = std::make_shared<fus::FusionMapSource>(cap::make_source(synthetic(30, true)), fus::FusionConfig{},
-                                                     true, true);
+                                                     fus::LiveMapOptions{.skip_when_behind = true, .lod = true});
   server::ServerConfig sc = loopback_server(18710);
   sc.sampling = "lod";
   auto srv = std::make_unique<server::Server>(sc, live);

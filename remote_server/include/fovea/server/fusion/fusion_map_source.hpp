@@ -54,13 +54,23 @@ std::vector<StampedPose> fuse_source(capture::FrameSource& source, SurfelMap& ma
 /// quaternion of the rotation C → W). Throws std::runtime_error when the file cannot be written.
 void write_tum_trajectory(const std::string& path, const std::vector<StampedPose>& poses);
 
+/// What a live map publishes besides its points, and how it reads its source.
+struct LiveMapOptions {
+  /// A paced or live source: fusion takes the newest frame and counts the ones it passed over.
+  bool skip_when_behind = false;
+  /// pipeline.sampling: lod: every snapshot also carries the live multi-resolution map of its
+  /// stable surfels (MapSnapshot::lod, followed through the change feed: live_lod.hpp).
+  bool lod = false;
+  /// stream.rate_control: auto: every snapshot carries the version each coarse cell last changed in
+  /// (MapSnapshot::cells, for per-region reuse). It reads every point of the snapshot (3.5 ms at
+  /// 254 k), so it is made only when something uses it.
+  bool cell_versions = false;
+};
+
 class FusionMapSource final : public MapSource {
  public:
-  /// Starts the reader and fusion threads. Throws std::invalid_argument for a null source. With
-  /// `lod` (pipeline.sampling: lod) every snapshot also carries the live multi-resolution map of its
-  /// stable surfels (MapSnapshot::lod, followed through the change feed: live_lod.hpp).
-  FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config, bool skip_when_behind = false,
-                  bool lod = false);
+  /// Starts the reader and fusion threads. Throws std::invalid_argument for a null source.
+  FusionMapSource(std::unique_ptr<capture::FrameSource> source, FusionConfig config, LiveMapOptions options = {});
   /// Stops and joins the fusion thread.
   ~FusionMapSource() override;
   FusionMapSource(const FusionMapSource&) = delete;
@@ -83,8 +93,7 @@ class FusionMapSource final : public MapSource {
 
   std::unique_ptr<capture::FrameSource> source_;
   FusionConfig config_;
-  bool skip_when_behind_ = false;
-  bool lod_ = false;
+  LiveMapOptions options_;
   mutable std::mutex mutex_;
   std::shared_ptr<const MapSnapshot> snapshot_;
   std::string error_;
