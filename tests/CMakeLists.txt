@@ -185,7 +185,9 @@ set_tests_properties(cli_client_inputs PROPERTIES TIMEOUT 120 RESOURCE_LOCK loop
 # The paper's Teleop trial over real sockets (about 110 s).
 add_test(NAME pick_and_place COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pick_and_place_test.sh
          ${CMAKE_SOURCE_DIR} ${FOVEA_DATA_DIR})
-set_tests_properties(pick_and_place PROPERTIES TIMEOUT 300 ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
+# Alone (RUN_SERIAL): each target is scored at its trace time, so a neighbour test that takes a core
+# while the arm closes in on a target can leave it a fraction of a millimetre over the 5 mm.
+set_tests_properties(pick_and_place PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE ENVIRONMENT "FOVEA_BUILD_DIR=${CMAKE_BINARY_DIR}")
 
 # The link emulator and both daemons across an emulated link between two network namespaces (root only).
 add_subdirectory(net)
