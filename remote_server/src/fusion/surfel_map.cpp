@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstddef>
+#include <cstring>
 #include <filesystem>
 #include <limits>
 #include <stdexcept>
@@ -15,6 +16,10 @@
 #include "fovea/common/error.hpp"
 #include "parallel.hpp"
 #include "voxel_index.hpp"
+
+#if defined(__SSE2__)
+#include <immintrin.h>
+#endif
 
 namespace fovea::server::fusion {
 namespace {
@@ -34,8 +39,36 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 std::uint32_t cell_id(std::uint64_t c) { return static_cast<std::uint32_t>(c); }
 float cell_z(std::uint64_t c) { return std::bit_cast<float>(static_cast<std::uint32_t>(c >> 32)); }
 
-/// A block entry's copy of the fields the gates read.
-SurfelMap::HotSurfel hot_of(const Surfel& s) { return {s.position, s.radius_m, s.normal, s.confidence}; }
+static_assert(sizeof(SurfelMap::HotBlock::px) / sizeof(float) == kBlock, "a HotBlock lane per block entry");
+
+/// Lane j of a block's gate copies from surfel s.
+void set_lane(SurfelMap::HotBlock& h, std::size_t j, const Surfel& s) {
+  h.px[j] = s.position.x(), h.py[j] = s.position.y(), h.pz[j] = s.position.z(), h.radius_m[j] = s.radius_m;
+  h.nx[j] = s.normal.x(), h.ny[j] = s.normal.y(), h.nz[j] = s.normal.z(), h.confidence[j] = s.confidence;
+}
+Eigen::Vector3f lane_position(const SurfelMap::HotBlock& h, std::size_t j) { return {h.px[j], h.py[j], h.pz[j]}; }
+Eigen::Vector3f lane_normal(const SurfelMap::HotBlock& h, std::size_t j) { return {h.nx[j], h.ny[j], h.nz[j]}; }
+
+// The gates on a block's four entries at once (GCC vector extensions: SSE on x86-64, whatever the
+// target has elsewhere). Each lane computes exactly what the scalar gate did, in the same order
+// (Eigen's 3-vector dot and squaredNorm are x0 + (x1 + x2)), so the map is the same bit for bit.
+using F4 = float __attribute__((vector_size(16)));
+using I4 = std::int32_t __attribute__((vector_size(16)));
+F4 load4(const float* p) {
+  F4 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+/// Bit j set when lane j of m is set (m from a vector comparison: 0 or −1 per lane).
+unsigned bits4(I4 m) {
+#if defined(__SSE2__)
+  return static_cast<unsigned>(_mm_movemask_ps(reinterpret_cast<__m128>(m)));
+#else
+  return (m[0] & 1u) | (m[1] & 2u) | (m[2] & 4u) | (m[3] & 8u);
+#endif
+}
+/// The lanes of a block's first n entries.
+unsigned first_lanes(unsigned n) { return (1u << n) - 1u; }
 
 /// Intrinsics of a map at 1/s of the frame's resolution (pixel centres at integers).
 capture::Intrinsics scaled(const capture::Intrinsics& k, int s) {
@@ -497,13 +530,15 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   for (const std::uint32_t i : dead_list) dead_[i] = 1;
   std::vector<std::uint64_t>& blocks = block_cells_;
   blocks.resize(P * kBlock);
-  std::vector<HotSurfel>& hot = block_hot_;
-  hot.resize(P * kBlock);
+  std::vector<HotBlock>& hot = block_hot_;
+  hot.resize(P);
+  block_n_.resize(P);
+  std::uint8_t* const nblk = block_n_.data();
   // The gate copies lag kAhead pixels behind the selection, whose surfels are prefetched meanwhile.
   constexpr std::size_t kAhead = 8;
   auto copy_hot = [&](std::size_t p) {
     const std::uint64_t* out = &blocks[p * kBlock];
-    for (int j = 0; j < kBlock && out[j] != kNoCell; ++j) hot[p * kBlock + static_cast<std::size_t>(j)] = hot_of(surfels_[cell_id(out[j])]);
+    for (std::size_t j = 0; j < nblk[p]; ++j) set_lane(hot[p], j, surfels_[cell_id(out[j])]);
   };
   parallel_for(T, P, [&](std::size_t b, std::size_t e) {
     for (std::size_t p = b; p < e; ++p) {
@@ -520,11 +555,13 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         }
         out[q] = v;
       }
-      for (int j = 0; j < kBlock && out[j] != kNoCell; ++j) {
-        const char* rec = reinterpret_cast<const char*>(&surfels_[cell_id(out[j])]);
+      int n = 0;
+      for (; n < kBlock && out[n] != kNoCell; ++n) {
+        const char* rec = reinterpret_cast<const char*>(&surfels_[cell_id(out[n])]);
         __builtin_prefetch(rec);
         __builtin_prefetch(rec + offsetof(Surfel, confidence));  // the gate fields' last line
       }
+      nblk[p] = static_cast<std::uint8_t>(n);
       if (p >= b + kAhead) copy_hot(p - kAhead);
     }
     for (std::size_t p = e > b + kAhead ? e - kAhead : b; p < e; ++p) copy_hot(p);
@@ -545,7 +582,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   // captured vectors were reloaded from memory at every gate: the compiler cannot tell that the
   // claims and matches written do not alias them).
   const std::uint64_t* const blk = blocks.data();
-  const HotSurfel* const hs = hot.data();
+  const HotBlock* const hs = hot.data();
   std::uint8_t* const clm = claimed.data();
   std::int32_t* const match = match_.data();
   std::int32_t* const entry = entry_.data();
@@ -559,35 +596,39 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     const float z = m.vertex[pix].z();
     return Probe{T_wc * m.vertex[pix], R_wc * m.normal[pix], assoc_d * (1.f + z * z), m.radius[pix]};
   };
-  // Across-distance² of the surfel of a block entry to the measurement when it passes the gates,
-  // else −1.
-  auto gate = [cos_assoc](const Probe& q, const HotSurfel& s) -> float {
-    if (s.normal.dot(q.nw) < cos_assoc) return -1.f;
-    const Eigen::Vector3f d = q.vw - s.position;
-    const float along = std::abs(d.dot(s.normal));
-    if (along > q.along_max) return -1.f;
-    const float across2 = d.squaredNorm() - along * along;
-    const float reach = 2.f * std::max(s.radius_m, q.radius);
-    return across2 > reach * reach ? -1.f : across2;
+  // The lanes of block h whose surfels pass the gates against measurement q (of the first n; n > 0),
+  // with each lane's across-distance² in dist.
+  auto gate = [cos_assoc](const Probe& q, const HotBlock& h, unsigned n, F4& dist) -> unsigned {
+    const F4 nx = load4(h.nx), ny = load4(h.ny), nz = load4(h.nz);
+    const F4 facing = nx * q.nw.x() + (ny * q.nw.y() + nz * q.nw.z());
+    const F4 dx = q.vw.x() - load4(h.px), dy = q.vw.y() - load4(h.py), dz = q.vw.z() - load4(h.pz);
+    const F4 along_signed = dx * nx + (dy * ny + dz * nz);
+    const F4 along = reinterpret_cast<F4>(reinterpret_cast<I4>(along_signed) & 0x7fffffff);  // |·|
+    const F4 across2 = (dx * dx + (dy * dy + dz * dz)) - along * along;
+    const F4 r = load4(h.radius_m), qr = F4{} + q.radius;
+    const F4 reach = 2.f * (r < qr ? qr : r);  // std::max(r, q.radius)
+    dist = across2;
+    return bits4((facing >= cos_assoc) & (along <= q.along_max) & (across2 <= reach * reach)) & first_lanes(n);
   };
   // Pass 1: the surfels of the measurement's own block (a surfel is in one block: no conflicts).
   auto own_row = [&](std::size_t v) {
     const float* const alpha = m.alpha.data();
     for (std::size_t pix = v * static_cast<std::size_t>(W); pix < (v + 1) * static_cast<std::size_t>(W); ++pix) {
       if (alpha[pix] == 0) continue;
-      const Probe q = probe(pix);
       std::int32_t best = -3;  // −3: try the neighbours in pass 2
       std::int32_t best_e = -1;
-      float best_dist = std::numeric_limits<float>::infinity(), best_conf = -1;
-      for (int j = 0; j < kBlock; ++j) {
-        const std::size_t e = pix * kBlock + static_cast<std::size_t>(j);
-        const std::uint64_t c = blk[e];
-        if (c == kNoCell) break;
-        const float dist = gate(q, hs[e]);
-        if (dist < 0) continue;
-        const float conf = hs[e].confidence;
-        if (dist < best_dist || (dist == best_dist && conf > best_conf))
-          best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist, best_conf = conf;
+      if (const unsigned n = nblk[pix]; n > 0) {
+        const Probe q = probe(pix);
+        float best_dist = std::numeric_limits<float>::infinity(), best_conf = -1;
+        F4 dist;
+        for (unsigned ok = gate(q, hs[pix], n, dist); ok != 0; ok &= ok - 1) {
+          const int j = std::countr_zero(ok);
+          const float d = dist[j], conf = hs[pix].confidence[j];
+          if (d < best_dist || (d == best_dist && conf > best_conf)) {
+            const std::size_t e = pix * kBlock + static_cast<std::size_t>(j);
+            best = static_cast<std::int32_t>(cell_id(blk[e])), best_e = static_cast<std::int32_t>(e), best_dist = d, best_conf = conf;
+          }
+        }
       }
       match[pix] = best;
       entry[pix] = best_e;
@@ -618,15 +659,16 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
           const int uu = u + du;
           if ((du == 0 && dv == 0) || uu < 0 || uu >= W) continue;
           const std::size_t qp = pix_of(uu, vv);
-          for (int j = 0; j < kBlock; ++j) {
+          const unsigned n = nblk[qp];
+          if (n == 0) continue;
+          F4 dist;
+          for (unsigned ok = gate(q, hs[qp], n, dist); ok != 0; ok &= ok - 1) {
+            const int j = std::countr_zero(ok);
             const std::size_t e = qp * kBlock + static_cast<std::size_t>(j);
-            const std::uint64_t c = blk[e];
-            if (c == kNoCell) break;
-            const float dist = gate(q, hs[e]);
-            if (dist < 0) continue;
-            covered = covered || dist <= foot2;
-            if (dist < best_dist && clm[e] == 0)
-              best = static_cast<std::int32_t>(cell_id(c)), best_e = static_cast<std::int32_t>(e), best_dist = dist;
+            const float d = dist[j];
+            covered = covered || d <= foot2;
+            if (d < best_dist && clm[e] == 0)
+              best = static_cast<std::int32_t>(cell_id(blk[e])), best_e = static_cast<std::int32_t>(e), best_dist = d;
           }
         }
       }
@@ -685,7 +727,8 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       s.radius_m = (c * s.radius_m + a * m.radius[pix]) / w;
       s.confidence = w;
       s.update_time_ns = now;
-      hot[static_cast<std::size_t>(entry_[pix])] = hot_of(s);
+      const auto ent = static_cast<std::size_t>(entry_[pix]);
+      set_lane(hot[ent / kBlock], ent % kBlock, s);
       const auto i = static_cast<std::uint32_t>(id);
       if (feed_due(i)) td.feed.push_back(i);
       if (voxels_->must_move(i, s.position))
@@ -766,21 +809,32 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     dead[di] = 1;
     out.dead.push_back(di);
     out.touched.push_back(static_cast<std::uint32_t>(&keep - surfels_.data()));
-    hot[&keep == &sa ? ea : eb] = hot_of(keep);
+    const std::size_t ek = &keep == &sa ? ea : eb;
+    set_lane(hot[ek / kBlock], ek % kBlock, keep);
     ++out.merged;
     return &drop == &sa;
   };
-  // Entry ea (its copy ha) against the entries of block qp from entry k0 on, until it is merged away.
-  auto merge_block = [&](std::size_t ea, std::uint32_t a, const HotSurfel*& ha, std::size_t qp, int k0, MergeOut& out) {
-    for (int k2 = k0; k2 < kBlock; ++k2) {
+  // Entry ea (surfel a) against the entries of block qp from entry k0 on, until it is merged away:
+  // the gates on all of them at once, then in entry order the merges of those that pass (the gates
+  // again after a merge, which may have changed a's copy).
+  auto merge_block = [&](std::size_t ea, std::uint32_t a, std::size_t qp, unsigned k0, MergeOut& out) {
+    const unsigned n = nblk[qp];
+    if (n <= k0) return false;
+    const HotBlock& hb = hs[qp];
+    const HotBlock& ha = hs[ea / kBlock];
+    const std::size_t ja = ea % kBlock;
+    unsigned left = first_lanes(n) & ~first_lanes(k0);
+    while (left != 0) {
+      const F4 ra = F4{} + ha.radius_m[ja], rb = load4(hb.radius_m);
+      const F4 lim = merge_f * (rb < ra ? rb : ra);  // std::min(a's, b's)
+      const F4 dx = ha.px[ja] - load4(hb.px), dy = ha.py[ja] - load4(hb.py), dz = ha.pz[ja] - load4(hb.pz);
+      const F4 facing = ha.nx[ja] * load4(hb.nx) + (ha.ny[ja] * load4(hb.ny) + ha.nz[ja] * load4(hb.nz));
+      const unsigned ok = bits4(((dx * dx + (dy * dy + dz * dz)) <= lim * lim) & (facing >= cos_merge)) & left;
+      if (ok == 0) return false;
+      const int k2 = std::countr_zero(ok);
+      left &= ~first_lanes(static_cast<unsigned>(k2) + 1);
       const std::size_t eb = qp * kBlock + static_cast<std::size_t>(k2);
-      const std::uint64_t cb = blk[eb];
-      if (cb == kNoCell) break;
-      const HotSurfel& hb = hs[eb];
-      const float lim = merge_f * std::min(ha->radius_m, hb.radius_m);
-      if ((ha->position - hb.position).squaredNorm() > lim * lim) continue;
-      if (ha->normal.dot(hb.normal) < cos_merge) continue;
-      const std::uint32_t b = cell_id(cb);
+      const std::uint32_t b = cell_id(blk[eb]);
       if (a == b || dead[b]) continue;
       if (merge(ea, eb, out)) return true;
     }
@@ -793,24 +847,22 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     for (int u = 0; u < W; ++u) {
       const std::size_t pix = pix_of(u, v);
       if (v + 1 < H && u + kAheadPx < W) {
-        const std::size_t ahead = pix_of(u + kAheadPx, v + 1) * kBlock;
-        __builtin_prefetch(&blk[ahead]);
+        const std::size_t ahead = pix_of(u + kAheadPx, v + 1);
+        __builtin_prefetch(&blk[ahead * kBlock]);
         __builtin_prefetch(&hs[ahead]);
+        __builtin_prefetch(reinterpret_cast<const char*>(&hs[ahead]) + 64);
       }
-      for (int j = 0; j < kBlock; ++j) {
-        const std::size_t ea = pix * kBlock + static_cast<std::size_t>(j);
-        const std::uint64_t ca = blk[ea];
-        if (ca == kNoCell) break;
-        const std::uint32_t a = cell_id(ca);
+      for (unsigned j = 0; j < nblk[pix]; ++j) {
+        const std::size_t ea = pix * kBlock + j;
+        const std::uint32_t a = cell_id(blk[ea]);
         if (dead[a]) continue;
-        const HotSurfel* ha = &hs[ea];
-        bool gone = merge_block(ea, a, ha, pix, j + 1, out);  // the same block
+        bool gone = merge_block(ea, a, pix, j + 1, out);  // the same block
         // Right, below-left, below, below-right blocks (each pair of blocks once).
         const int nb[4][2] = {{1, 0}, {-1, 1}, {0, 1}, {1, 1}};
         for (int q = 0; q < 4 && !gone; ++q) {
           const int uu = u + nb[q][0], vv = v + nb[q][1];
           if (uu < 0 || uu >= W || vv >= H) continue;
-          gone = merge_block(ea, a, ha, pix_of(uu, vv), 0, out);
+          gone = merge_block(ea, a, pix_of(uu, vv), 0, out);
         }
       }
     }
@@ -865,8 +917,8 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       const std::int32_t id = match_[pix];
       if (id >= 0 && !dead_[static_cast<std::size_t>(id)]) {
         if (entry_[pix] >= 0) {  // associated: its block entry is up to date
-          const HotSurfel& h = hot[static_cast<std::size_t>(entry_[pix])];
-          view_.vertex[pix] = h.position, view_.normal[pix] = h.normal;
+          const auto e = static_cast<std::size_t>(entry_[pix]);
+          view_.vertex[pix] = lane_position(hot[e / kBlock], e % kBlock), view_.normal[pix] = lane_normal(hot[e / kBlock], e % kBlock);
         } else {  // new
           view_.vertex[pix] = surfels_[static_cast<std::size_t>(id)].position;
           view_.normal[pix] = surfels_[static_cast<std::size_t>(id)].normal;
@@ -874,14 +926,11 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
         continue;
       }
       view_.vertex[pix] = view_.normal[pix] = Eigen::Vector3f::Zero();
-      for (int j = 0; j < kBlock; ++j) {
-        const std::size_t e = pix * kBlock + static_cast<std::size_t>(j);
-        if (blocks[e] == kNoCell) break;
-        if (!dead_[cell_id(blocks[e])]) {
-          view_.vertex[pix] = hot[e].position, view_.normal[pix] = hot[e].normal;
+      for (std::size_t j = 0; j < nblk[pix]; ++j)
+        if (!dead_[cell_id(blocks[pix * kBlock + j])]) {
+          view_.vertex[pix] = lane_position(hot[pix], j), view_.normal[pix] = lane_normal(hot[pix], j);
           break;
         }
-      }
     }
   }, 4096);
   // The other touched surfels' feed and voxel checks, read-only on all threads (a surfel may be

@@ -225,14 +225,13 @@ class SurfelMap {
   void save(const std::string& path, bool stable_only = true) const;
 
  public:
-  /// The fields the association and merge gates read, copied per block entry of the index map once
-  /// a frame (32 bytes, contiguous per measurement pixel: the hot loops stream through them instead
-  /// of visiting the surfels).
-  struct HotSurfel {
-    Eigen::Vector3f position;
-    float radius_m;
-    Eigen::Vector3f normal;
-    float confidence;
+  /// The fields the association and merge gates read, copied from the surfels of a measurement
+  /// pixel's block once a frame, as a structure of arrays (one lane per block entry, 128 bytes per
+  /// pixel): the hot loops stream through them instead of visiting the surfels, and the gates test
+  /// the four entries at once (updates and merges write the copies back).
+  struct alignas(64) HotBlock {
+    float px[4], py[4], pz[4], radius_m[4];
+    float nx[4], ny[4], nz[4], confidence[4];
   };
 
  private:
@@ -280,7 +279,8 @@ class SurfelMap {
   std::vector<std::uint8_t> claimed_;       ///< per block entry: claimed by a measurement this frame
   std::vector<std::uint64_t> cells_;
   std::vector<std::uint64_t> block_cells_;  ///< per measurement pixel its nearest surfels (cells), nearest first
-  std::vector<HotSurfel> block_hot_;        ///< parallel to block_cells_: those surfels' gate fields
+  std::vector<HotBlock> block_hot_;         ///< per measurement pixel: its block's surfels' gate fields (lanes of block_cells_)
+  std::vector<std::uint8_t> block_n_;       ///< per measurement pixel: how many entries its block has (0..4)
   std::vector<std::int32_t> match_;
   std::vector<std::int32_t> entry_;         ///< per measurement pixel the block entry it updates, −1 = none
   std::unique_ptr<detail::VoxelIndex> voxels_;  ///< the surfels per voxel (voxel_index.hpp)
