@@ -232,13 +232,17 @@ std::size_t SurfelMap::stable_count() const {
 
 std::size_t SurfelMap::project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
                         std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns,
-                        double far_m) const {
+                        double far_m, bool cells_clear) const {
   const int Wb = k.width, Hb = k.height;
   const std::size_t S2 = static_cast<std::size_t>(S) * static_cast<std::size_t>(S);
   const std::size_t ncells = static_cast<std::size_t>(Wb) * static_cast<std::size_t>(Hb) * S2;
   const int T = config_.threads;
-  cells.resize(ncells);
-  parallel_for(T, ncells, [&](std::size_t b, std::size_t e) { std::fill(cells.begin() + static_cast<std::ptrdiff_t>(b), cells.begin() + static_cast<std::ptrdiff_t>(e), kNoCell); }, 1 << 16);
+  if (cells_clear && cells.size() != ncells) {
+    cells.assign(ncells, kNoCell);
+  } else if (!cells_clear) {
+    cells.resize(ncells);
+    parallel_for(T, ncells, [&](std::size_t b, std::size_t e) { std::fill(cells.begin() + static_cast<std::ptrdiff_t>(b), cells.begin() + static_cast<std::ptrdiff_t>(e), kNoCell); }, 1 << 16);
+  }
   const Eigen::Isometry3f T_cw = T_world_camera.inverse().cast<float>();
   const Eigen::Matrix3f R = T_cw.linear();
   const Eigen::Vector3f t = T_cw.translation();
@@ -525,7 +529,7 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   // tracker pairs model points within 0.1 m, merging needs two surfels within half a radius).
   const double zmax = config_.max_depth_m;
   const double far = zmax + config_.association_distance_m * (1 + zmax * zmax) + 2 * config_.max_radius_m + kFarMarginM;
-  st.projected = project(m.k, S, T_world_camera, false, cells_, &dead_list, now, far);
+  st.projected = project(m.k, S, T_world_camera, false, cells_, &dead_list, now, far, true);
   st.removed_unstable = dead_list.size();
   for (const std::uint32_t i : dead_list) dead_[i] = 1;
   std::vector<std::uint64_t>& blocks = block_cells_;
@@ -544,9 +548,10 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
     for (std::size_t p = b; p < e; ++p) {
       std::uint64_t* out = &blocks[p * kBlock];
       std::fill(out, out + kBlock, kNoCell);
-      const std::uint64_t* c = &cells_[p * S2];
+      std::uint64_t* c = &cells_[p * S2];
       for (std::size_t j = 0; j < S2; ++j) {
         std::uint64_t v = c[j];
+        c[j] = kNoCell;  // cleared for the next frame while in cache (no separate pass over the 9.8 MB)
         if (v >= out[kBlock - 1]) continue;
         int q = kBlock - 1;  // insertion, nearest first
         while (q > 0 && out[q - 1] > v) {
@@ -612,27 +617,33 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   };
   // Pass 1: the surfels of the measurement's own block (a surfel is in one block: no conflicts).
   auto own_row = [&](std::size_t v) {
+    // Local copies of the pointers: a byte store (the claims) may alias anything, captured
+    // references included, so through the closure they would be reloaded after every store.
     const float* const alpha = m.alpha.data();
+    const std::uint8_t* const nblk_ = nblk;
+    const HotBlock* const hs_ = hs;
+    const std::uint64_t* const blk_ = blk;
+    std::uint8_t* const clm_ = clm;
     for (std::size_t pix = v * static_cast<std::size_t>(W); pix < (v + 1) * static_cast<std::size_t>(W); ++pix) {
       if (alpha[pix] == 0) continue;
       std::int32_t best = -3;  // −3: try the neighbours in pass 2
       std::int32_t best_e = -1;
-      if (const unsigned n = nblk[pix]; n > 0) {
+      if (const unsigned n = nblk_[pix]; n > 0) {
         const Probe q = probe(pix);
         float best_dist = std::numeric_limits<float>::infinity(), best_conf = -1;
         F4 dist;
-        for (unsigned ok = gate(q, hs[pix], n, dist); ok != 0; ok &= ok - 1) {
+        for (unsigned ok = gate(q, hs_[pix], n, dist); ok != 0; ok &= ok - 1) {
           const int j = std::countr_zero(ok);
-          const float d = dist[j], conf = hs[pix].confidence[j];
+          const float d = dist[j], conf = hs_[pix].confidence[j];
           if (d < best_dist || (d == best_dist && conf > best_conf)) {
             const std::size_t e = pix * kBlock + static_cast<std::size_t>(j);
-            best = static_cast<std::int32_t>(cell_id(blk[e])), best_e = static_cast<std::int32_t>(e), best_dist = d, best_conf = conf;
+            best = static_cast<std::int32_t>(cell_id(blk_[e])), best_e = static_cast<std::int32_t>(e), best_dist = d, best_conf = conf;
           }
         }
       }
       match[pix] = best;
       entry[pix] = best_e;
-      if (best >= 0) clm[static_cast<std::size_t>(best_e)] = 1;
+      if (best >= 0) clm_[static_cast<std::size_t>(best_e)] = 1;
     }
   };
   // Pass 2: a measurement without one takes the nearest unclaimed surfel of the neighbouring blocks
@@ -644,41 +655,44 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
   // band borders, and ICP's trajectory with it). Pass 1 runs on each band just ahead of pass 2
   // (parallel_bands_after): a row's blocks are still in cache when its neighbours need them.
   auto claim_row = [&](int v) {
+    const std::uint8_t* const nblk_ = nblk;
+    const HotBlock* const hs_ = hs;
+    const std::uint64_t* const blk_ = blk;
+    std::uint8_t* const clm_ = clm;
+    std::int32_t* const match_p = match;
+    std::int32_t* const entry_p = entry;
+    const int v0 = std::max(v - 1, 0), v1 = std::min(v + 1, H - 1);
     for (int u = 0; u < W; ++u) {
       const std::size_t pix = pix_of(u, v);
-      if (match[pix] != -3) continue;
+      if (match_p[pix] != -3) continue;
       const Probe q = probe(pix);
       const float foot2 = 0.5f * q.radius * q.radius;
       std::int32_t best = -1, best_e = -1;
       float best_dist = std::numeric_limits<float>::infinity();
       bool covered = false;
-      for (int dv = -1; dv <= 1; ++dv) {
-        const int vv = v + dv;
-        if (vv < 0 || vv >= H) continue;
-        for (int du = -1; du <= 1; ++du) {
-          const int uu = u + du;
-          if ((du == 0 && dv == 0) || uu < 0 || uu >= W) continue;
+      const int u0 = std::max(u - 1, 0), u1 = std::min(u + 1, W - 1);
+      for (int vv = v0; vv <= v1; ++vv)
+        for (int uu = u0; uu <= u1; ++uu) {
           const std::size_t qp = pix_of(uu, vv);
-          const unsigned n = nblk[qp];
-          if (n == 0) continue;
+          const unsigned n = nblk_[qp];
+          if (n == 0 || qp == pix) continue;
           F4 dist;
-          for (unsigned ok = gate(q, hs[qp], n, dist); ok != 0; ok &= ok - 1) {
+          for (unsigned ok = gate(q, hs_[qp], n, dist); ok != 0; ok &= ok - 1) {
             const int j = std::countr_zero(ok);
             const std::size_t e = qp * kBlock + static_cast<std::size_t>(j);
             const float d = dist[j];
             covered = covered || d <= foot2;
-            if (d < best_dist && clm[e] == 0)
-              best = static_cast<std::int32_t>(cell_id(blk[e])), best_e = static_cast<std::int32_t>(e), best_dist = d;
+            if (d < best_dist && clm_[e] == 0)
+              best = static_cast<std::int32_t>(cell_id(blk_[e])), best_e = static_cast<std::int32_t>(e), best_dist = d;
           }
         }
-      }
       if (best >= 0) {
-        clm[static_cast<std::size_t>(best_e)] = 1;
-        match[pix] = best;
-        entry[pix] = best_e;
+        clm_[static_cast<std::size_t>(best_e)] = 1;
+        match_p[pix] = best;
+        entry_p[pix] = best_e;
         continue;
       }
-      match[pix] = covered ? -2 : -1;
+      match_p[pix] = covered ? -2 : -1;
     }
   };
   parallel_bands_after(T, rows, own_row, [&](int, std::size_t v) { claim_row(static_cast<int>(v)); });

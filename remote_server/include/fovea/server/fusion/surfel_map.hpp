@@ -240,10 +240,12 @@ class SurfelMap {
   /// surfels of the voxels that meet the view's frustum (nearer than `far_m`) are visited. With
   /// `expired` (from fuse() only), unstable surfels not updated within the window at `now_ns` are
   /// listed there instead, from every voxel whose bound says one may be due (in view or not), and
-  /// the bounds of the voxels visited are made exact. Returns how many surfels it visited.
+  /// the bounds of the voxels visited are made exact. With `cells_clear`, `cells` is all ~0 already
+  /// when it has the size needed (fuse() clears it as it reads it) and is not filled again. Returns
+  /// how many surfels it visited.
   std::size_t project(const capture::Intrinsics& k, int S, const Eigen::Isometry3d& T_world_camera, bool stable_only,
                std::vector<std::uint64_t>& cells, std::vector<std::uint32_t>* expired, std::int64_t now_ns,
-               double far_m = std::numeric_limits<double>::infinity()) const;
+               double far_m = std::numeric_limits<double>::infinity(), bool cells_clear = false) const;
   /// Removes the surfels listed (each once) in O(listed); the feed hears of the reported ones.
   void remove_listed(std::vector<std::uint32_t>& list);
   void evict_to_cap(FuseStats& stats, std::int64_t now_ns);
@@ -277,7 +279,7 @@ class SurfelMap {
   // Per-frame scratch, kept to avoid reallocation.
   std::vector<std::uint8_t> dead_;          ///< parallel to surfels_, all zero between frames
   std::vector<std::uint8_t> claimed_;       ///< per block entry: claimed by a measurement this frame
-  std::vector<std::uint64_t> cells_;
+  std::vector<std::uint64_t> cells_;        ///< the index map (project()), all ~0 between frames
   std::vector<std::uint64_t> block_cells_;  ///< per measurement pixel its nearest surfels (cells), nearest first
   std::vector<HotBlock> block_hot_;         ///< per measurement pixel: its block's surfels' gate fields (lanes of block_cells_)
   std::vector<std::uint8_t> block_n_;       ///< per measurement pixel: how many entries its block has (0..4)
