@@ -186,7 +186,7 @@ void SurfelMap::clear() {
 }
 
 void SurfelMap::compact() {
-  const std::vector<std::uint32_t> perm = voxels_->compact();
+  const std::vector<std::uint32_t> perm = voxels_->compact(config_.threads);
   const std::size_t n = surfels_.size();
   if (perm.size() != n) throw std::logic_error("SurfelMap::compact: a surfel is in no voxel");
   surfels_tmp_.resize(n);
@@ -551,7 +551,8 @@ FuseStats SurfelMap::fuse(const MeasurementMaps& m, const Eigen::Isometry3d& T_w
       std::uint64_t* c = &cells_[p * S2];
       for (std::size_t j = 0; j < S2; ++j) {
         std::uint64_t v = c[j];
-        c[j] = kNoCell;  // cleared for the next frame while in cache (no separate pass over the 9.8 MB)
+        if (v == kNoCell) continue;
+        c[j] = kNoCell;  // cleared for the next frame while in cache (no separate pass over the 9.8 MB; lines never written stay clean)
         if (v >= out[kBlock - 1]) continue;
         int q = kBlock - 1;  // insertion, nearest first
         while (q > 0 && out[q - 1] > v) {

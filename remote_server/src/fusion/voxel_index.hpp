@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "../../../common/src/codec/morton.hpp"
+#include "parallel.hpp"
 
 namespace fovea::server::fusion::detail {
 
@@ -99,13 +100,18 @@ class VoxelIndex {
   }
   /// The permutation that puts the surfels in voxel order (perm[new id] = old id; every surfel must be
   /// in a voxel), after which the index describes the surfels as permuted: voxel by voxel in Morton
-  /// order, each voxel's ids ascending and contiguous, empty voxels dropped.
-  std::vector<std::uint32_t> compact() {
+  /// order, each voxel's ids ascending and contiguous, empty voxels dropped. The voxels' ids are
+  /// sorted on `threads` threads.
+  std::vector<std::uint32_t> compact(int threads = 1) {
     std::vector<std::pair<std::uint64_t, std::uint32_t>> order;  // Morton code, voxel
     order.reserve(ids_.size());
     for (std::uint32_t b = 0; b < static_cast<std::uint32_t>(ids_.size()); ++b)
       if (!ids_[b].empty()) order.emplace_back(morton(coords_[b]), b);
     std::sort(order.begin(), order.end());
+    parallel_for(threads, ids_.size(), [&](std::size_t b, std::size_t e) {
+      for (std::size_t k = b; k < e; ++k)
+        if (!std::is_sorted(ids_[k].begin(), ids_[k].end())) std::sort(ids_[k].begin(), ids_[k].end());
+    }, 256);
     std::vector<std::uint32_t> perm;
     perm.reserve(voxel_of_.size());
     std::vector<std::vector<std::uint32_t>> ids;
@@ -116,7 +122,6 @@ class VoxelIndex {
     last_ = kNone;
     for (const auto& [code, b] : order) {
       std::vector<std::uint32_t>& v = ids_[b];
-      if (!std::is_sorted(v.begin(), v.end())) std::sort(v.begin(), v.end());
       const auto nb = static_cast<std::uint32_t>(ids.size());
       for (std::size_t k = 0; k < v.size(); ++k) {
         const auto id = static_cast<std::uint32_t>(perm.size());
