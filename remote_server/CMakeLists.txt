@@ -23,6 +23,7 @@ add_library(fovea_server_core STATIC
   src/capture/tum.cpp
   src/capture/klg.cpp
   src/capture/scene_model.cpp
+  src/capture/synthetic_raster.cpp
   src/capture/synthetic_source.cpp
   src/fusion/surfel_map.cpp
   src/fusion/fusion_map_source.cpp

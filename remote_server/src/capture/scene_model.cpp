@@ -6,73 +6,13 @@
 
 #include "fovea/common/error.hpp"
 #include "fovea/server/capture/synthetic.hpp"
+#include "synthetic_textures.hpp"
 
 namespace fovea::server::capture::synth {
 
 namespace {
 
 constexpr double kPi = std::numbers::pi;
-
-/// Hash of a 2D lattice point (and a salt) to [0, 1): a cheap 32-bit integer mix, plenty for textures.
-float hash01(std::int64_t x, std::int64_t y, std::uint64_t salt) {
-  std::uint32_t h = static_cast<std::uint32_t>(x) * 0x8da6b343u ^ static_cast<std::uint32_t>(y) * 0xd8163841u ^
-                    static_cast<std::uint32_t>(salt) * 0xcb1ab31fu;
-  h ^= h >> 16;
-  h *= 0x7feb352du;
-  h ^= h >> 15;
-  h *= 0x846ca68bu;
-  h ^= h >> 16;
-  return static_cast<float>(h >> 8) * (1.0f / 16777216.0f);
-}
-
-/// sin(x) to about 1e-3, for textures (Bhaskara-style parabola with one refinement step).
-float fast_sin(double x) {
-  const double tp = 1.0 / (2.0 * kPi);
-  double t = x * tp - 0.25;  // the parabola approximates cos; sin(x) = cos(x − π/2)
-  t -= 0.25 + std::floor(t + 0.25);
-  t *= 16.0 * (std::abs(t) - 0.5);
-  t += 0.225 * t * (std::abs(t) - 1.0);
-  return static_cast<float>(t);
-}
-
-float smooth(float t) { return t * t * (3.f - 2.f * t); }
-
-/// Lattice values of the value noise: a 256×256 periodic table of hash01 values, so that a noise
-/// sample costs four table reads instead of four hashes (textures repeat every 256 lattice cells).
-struct NoiseTable {
-  float v[256 * 256];
-  NoiseTable() {
-    for (int y = 0; y < 256; ++y)
-      for (int x = 0; x < 256; ++x) v[y * 256 + x] = hash01(x, y, 0x7a11);
-  }
-};
-const NoiseTable& noise_table() {
-  static const NoiseTable t;
-  return t;
-}
-
-/// 2D value noise in [0, 1).
-float value_noise(double x, double y, std::uint64_t salt) {
-  const float* T = noise_table().v;
-  const double fx = std::floor(x), fy = std::floor(y);
-  const auto ix = static_cast<std::uint32_t>(static_cast<std::int64_t>(fx) + static_cast<std::int64_t>(salt * 67));
-  const auto iy = static_cast<std::uint32_t>(static_cast<std::int64_t>(fy) + static_cast<std::int64_t>(salt * 131));
-  const float tx = smooth(static_cast<float>(x - fx)), ty = smooth(static_cast<float>(y - fy));
-  const std::uint32_t x0 = ix & 255u, x1 = (ix + 1) & 255u, y0 = (iy & 255u) << 8, y1 = ((iy + 1) & 255u) << 8;
-  const float a = T[y0 | x0], b = T[y0 | x1], c = T[y1 | x0], d = T[y1 | x1];
-  const float ab = a + (b - a) * tx, cd = c + (d - c) * tx;
-  return ab + (cd - ab) * ty;
-}
-
-/// Three octaves of value noise, in [0, 1).
-float fbm(double x, double y, std::uint64_t salt) {
-  return 0.55f * value_noise(x, y, salt) + 0.3f * value_noise(2.03 * x + 17.1, 2.03 * y + 3.7, salt + 1) +
-         0.15f * value_noise(4.1 * x + 5.3, 4.1 * y + 11.9, salt + 2);
-}
-
-float fract(double v) { return static_cast<float>(v - std::floor(v)); }
-
-Eigen::Vector3f lerp(const Eigen::Vector3f& a, const Eigen::Vector3f& b, float t) { return a + (b - a) * t; }
 
 Eigen::Matrix3d yaw_matrix(double yaw) { return Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY()).toRotationMatrix(); }
 
@@ -492,70 +432,10 @@ Scene make_scene(const std::string& name, std::uint64_t seed, const std::string&
 }
 
 Eigen::Vector3f albedo(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector3d& n) {
-  // 2D texture coordinates on the face: the two axes other than the normal's dominant one, with the
-  // first one horizontal where possible.
-  const Eigen::Vector3d an = n.cwiseAbs();
-  double u, v;
-  if (an.x() >= an.y() && an.x() >= an.z()) {
-    u = p.z(), v = p.y();
-  } else if (an.y() >= an.z()) {
-    u = p.x(), v = p.z();
-  } else {
-    u = p.x(), v = p.y();
-  }
-  const double s = std::max(1e-3f, m.scale_m);
-  switch (m.pattern) {
-    case Pattern::kSolid:
-      return m.base * (0.93f + 0.07f * fbm(u / 0.4, v / 0.4, 11));
-    case Pattern::kPlanks: {
-      const double row = std::floor(v / s);
-      const auto irow = static_cast<std::int64_t>(row);
-      const double along = u + 3.1 * hash01(irow, 7, 3);
-      const double seg = std::floor(along / 1.3);
-      const float fv = fract(v / s), fu = fract(along / 1.3);
-      if (fv < 0.025f || fv > 0.975f || fu < 0.004f) return m.accent * 0.35f;
-      const float tone = hash01(irow, static_cast<std::int64_t>(seg), 5);
-      const float grain = 0.5f + 0.5f * fast_sin(v * 70.0 + 9.0 * fbm(along * 1.5, v * 12.0, 13));
-      return lerp(m.base, m.accent, 0.6f * tone) * (0.82f + 0.18f * grain);
-    }
-    case Pattern::kTiles: {
-      const float fu = fract(u / s), fv = fract(v / s);
-      if (fu < 0.03f || fv < 0.03f) return m.accent;
-      const float tone =
-          hash01(static_cast<std::int64_t>(std::floor(u / s)), static_cast<std::int64_t>(std::floor(v / s)), 17);
-      return m.base * (0.85f + 0.15f * tone) * (0.9f + 0.1f * fbm(u * 20, v * 20, 19));
-    }
-    case Pattern::kStripes: {
-      const bool a = fract(u / (2 * s)) < 0.5f;
-      return (a ? m.base : m.accent) * (0.94f + 0.06f * fbm(u * 8, v * 8, 23));
-    }
-    case Pattern::kChecker: {
-      const auto iu = static_cast<std::int64_t>(std::floor(u / s)), iv = static_cast<std::int64_t>(std::floor(v / s));
-      const bool a = ((iu + iv) & 1) == 0;
-      return (a ? m.base : m.accent) * (0.88f + 0.12f * fbm(u * 25, v * 25, 29));
-    }
-    case Pattern::kFabric: {
-      const float f = fbm(u / (4 * s), v / (4 * s), 31);
-      const float weave = 0.9f + 0.1f * fast_sin(u / s * 6.0) * fast_sin(v / s * 6.0);
-      return lerp(m.base, m.accent, f) * weave;
-    }
-    case Pattern::kGrain: {
-      const float t = 0.5f + 0.5f * fast_sin((u / s + 2.5 * fbm(u * 2, v * 6, 37)) * kPi);
-      return lerp(m.base, m.accent, 0.7f * t);
-    }
-    case Pattern::kScreen: {
-      const double r2 = (u * u + v * v) / (s * s);
-      return m.base + m.accent * static_cast<float>(std::exp(-r2 * 2.0));
-    }
-  }
-  return m.base;
-}
-
-double NoiseModel::sigma_m(double z, double theta) const {
-  const double th = std::min(theta, 1.52);
-  const double g = th * th / ((kPi / 2 - th) * (kPi / 2 - th));
-  return sigma_a_m + sigma_b_per_m2 * (z - sigma_z0_m) * (z - sigma_z0_m) +
-         sigma_angle_m * g / std::sqrt(std::max(z, 0.1));
+  const Eigen::Vector3f pf = p.cast<float>(), an = n.cast<float>().cwiseAbs();
+  float u, v;
+  tex::tex_uv(tex::dominant_axis(an.x(), an.y(), an.z()), pf.x(), pf.y(), pf.z(), u, v);
+  return tex::albedo_uv(m, u, v);
 }
 
 double NoiseModel::quantization_step_m(double z) const { return z * z / (baseline_m * disparity_focal_px * subpixel); }

@@ -1,11 +1,13 @@
-// Embree renderer of the synthetic scenes (see synthetic.hpp). Boxes are triangle meshes (12
-// triangles each), spheres Embree sphere points; moving primitives live in their own geometries whose
-// buffers are rewritten and recommitted before each frame. Primary rays have the camera-frame
-// direction (x, y, 1), so Embree's hit distance t is the depth z directly.
+// Renderer of the synthetic scenes (see synthetic.hpp). Primary visibility by scan conversion
+// (synthetic_raster.hpp) for pinhole intrinsics, else by Embree: boxes are quad meshes (6 quads
+// each), spheres Embree sphere points; moving primitives live in their own geometries whose buffers
+// are rewritten and recommitted before each frame. Primary rays have the camera-frame direction
+// (x, y, 1), so the hit distance t is the depth z directly.
 //
-// Rendering is two passes over row bands shared by `threads` workers: (1) cast, shade, colour noise;
-// (2) depth noise, which needs the exact depth of the 4-neighbours (edge dropouts). Every random
-// number is a hash of (seed, frame, pixel, purpose), so results do not depend on the thread count.
+// Rendering is two passes over row bands shared by `threads` workers: (1) visibility and shading;
+// (2) depth noise and colour (noise, sRGB), which needs the exact depth of the 4-neighbours (edge
+// dropouts). Every random number is a hash of (seed, frame, pixel, purpose), so results do not depend
+// on the thread count.
 #include <embree3/rtcore.h>
 
 #include <algorithm>
@@ -19,6 +21,14 @@
 #include <thread>
 
 #include "fovea/server/capture/synthetic.hpp"
+#include "synthetic_raster.hpp"
+#include "synthetic_textures.hpp"
+
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define FOVEA_RENDER_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define FOVEA_RENDER_CLONES
+#endif
 
 namespace fovea::server::capture::synth {
 
@@ -161,7 +171,12 @@ struct SyntheticSource::Impl {
   RTCDevice device = nullptr;
   RTCScene rtc = nullptr;
   std::vector<GeometrySet> geoms;  ///< indexed by geomID
+  std::unique_ptr<SceneRaster> raster;  ///< set: scan conversion instead of Embree
+  std::vector<float> inv_z;             ///< raster: z-buffer (1/z, 0 = nothing)
+  std::vector<std::int32_t> prim_id;    ///< raster: nearest primitive per pixel, −1 = nothing
   std::vector<Eigen::Vector3f> rays_C;
+  std::vector<float> ray_inv_norm;  ///< 1/|rays_C[i]|
+  Eigen::Vector3f light = Eigen::Vector3f::Zero();
   std::vector<Eigen::Vector3f> lin_colour;  ///< pass 1 output before noise (linear, lit)
   RenderAux aux;
   std::uint64_t cursor = 0;
@@ -223,6 +238,16 @@ struct SyntheticSource::Impl {
   }
 
   void build() {
+    snapshot = scene;
+    light = scene.light_m.cast<float>();
+    for (const Box& b : scene.boxes) box_cos_sin.emplace_back(std::cos(b.yaw_rad), std::sin(b.yaw_rad));
+    if (opt.renderer == Renderer::kRaster && SceneRaster::is_pinhole(opt.intrinsics)) {
+      raster = std::make_unique<SceneRaster>(opt.intrinsics);
+      const std::size_t px = static_cast<std::size_t>(opt.intrinsics.width) * opt.intrinsics.height;
+      inv_z.resize(px);
+      prim_id.resize(px);
+      return;
+    }
     device = rtcNewDevice("threads=1");
     if (!device) throw std::runtime_error("Embree rtcNewDevice failed");
     rtcSetDeviceErrorFunction(device, on_embree_error, nullptr);
@@ -254,14 +279,13 @@ struct SyntheticSource::Impl {
     }
     rtcCommitScene(rtc);
     check(device, "rtcCommitScene");
-    snapshot = scene;
-    for (const Box& b : scene.boxes) box_cos_sin.emplace_back(std::cos(b.yaw_rad), std::sin(b.yaw_rad));
   }
 
   /// Moves the dynamic primitives to time t and recommits.
   void update(double t) {
     if (!scene.dynamic()) return;
     snapshot = scene.at(t);
+    if (raster) return;
     for (auto& gs : geoms) {
       if (!gs.geom || gs.prim.empty()) continue;
       const bool moving = gs.is_boxes ? snapshot.boxes[static_cast<std::size_t>(gs.prim[0])].motion >= 0
@@ -296,6 +320,10 @@ struct SyntheticSource::Impl {
   int packet_width = 1;  ///< 16 or 8 when the device traces such packets natively, else single rays
   void shade_pixel(std::size_t i, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float z,
                    const Eigen::Vector3f& ng, unsigned geom_id, unsigned prim_id);
+  void miss(std::size_t i);
+  void shade(std::size_t i, const Eigen::Vector3f& p, const Eigen::Vector3f& n, float c, float z, const Material& m,
+             float tu, float tv);
+  void resolve_rows(int v0, int v1, const Eigen::Isometry3d& T);
   void shade_rows(int v0, int v1, const Eigen::Isometry3d& T);
   template <int N, typename RayHitN, typename Intersect>
   void trace_packets(int v0, int v1, const Eigen::Matrix3f& R, const Eigen::Vector3f& o, RTCIntersectContext& ctx,
@@ -303,14 +331,36 @@ struct SyntheticSource::Impl {
   void noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out);
 };
 
+inline void SyntheticSource::Impl::miss(std::size_t i) {
+  float* nw = &aux.normal_world[3 * i];
+  aux.exact_depth_m[i] = 0.f;
+  aux.incidence_rad[i] = 0.f;
+  nw[0] = nw[1] = nw[2] = 0.f;
+  lin_colour[i].setZero();
+}
+
+/// Pixel i sees world point p of a surface with unit normal n (facing the camera) at depth z, with
+/// c = cos(incidence), material m at texture coordinates (tu, tv): the by-products and the lit colour.
+[[gnu::always_inline]] inline void SyntheticSource::Impl::shade(std::size_t i, const Eigen::Vector3f& p,
+                                                               const Eigen::Vector3f& n, float c, float z,
+                                                               const Material& m, float tu, float tv) {
+  float* nw = &aux.normal_world[3 * i];
+  aux.exact_depth_m[i] = z;
+  aux.incidence_rad[i] = fast_acos01(c);
+  nw[0] = n.x(), nw[1] = n.y(), nw[2] = n.z();
+  const Eigen::Vector3f a = tex::albedo_uv(m, tu, tv);
+  const Eigen::Vector3f l = light - p;  // Lambert with a 1/(1 + 0.06 d²) fall-off
+  const float dist2 = l.squaredNorm();
+  const float diffuse = std::max(0.f, n.dot(l)) * 1.1f / (std::sqrt(dist2) * (1.f + 0.06f * dist2));
+  // A dim headlight keeps surfaces facing away from the lamp readable.
+  const float head = 0.12f * c;
+  lin_colour[i] = a * (0.28f + diffuse + head + m.emission);
+}
+
 void SyntheticSource::Impl::shade_pixel(std::size_t i, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float z,
                                         const Eigen::Vector3f& ng, unsigned geom_id, unsigned prim_id) {
-  float* nw = &aux.normal_world[3 * i];
   if (geom_id == RTC_INVALID_GEOMETRY_ID) {
-    aux.exact_depth_m[i] = 0.f;
-    aux.incidence_rad[i] = 0.f;
-    nw[0] = nw[1] = nw[2] = 0.f;
-    lin_colour[i].setZero();
+    miss(i);
     return;
   }
   Eigen::Vector3f n = ng.normalized();
@@ -320,39 +370,68 @@ void SyntheticSource::Impl::shade_pixel(std::size_t i, const Eigen::Vector3f& o,
   } else {
     c = -c;
   }
-  aux.exact_depth_m[i] = z;
-  aux.incidence_rad[i] = fast_acos01(c);
-  nw[0] = n.x(), nw[1] = n.y(), nw[2] = n.z();
-
   const Eigen::Vector3f p = o + z * d;
   const GeometrySet& gs = geoms[geom_id];
   const int prim = gs.prim[prim_id];
-  Eigen::Vector3d pl, nl;
+  Eigen::Vector3f pl, nl;
   int mat_index;
   if (gs.is_boxes) {
     const Box& b = snapshot.boxes[static_cast<std::size_t>(prim)];
-    const double cy = box_cos_sin[static_cast<std::size_t>(prim)].x(),
-                 sy = box_cos_sin[static_cast<std::size_t>(prim)].y();
-    const Eigen::Vector3d q = p.cast<double>() - b.center_m;
+    const auto cy = static_cast<float>(box_cos_sin[static_cast<std::size_t>(prim)].x()),
+               sy = static_cast<float>(box_cos_sin[static_cast<std::size_t>(prim)].y());
+    const Eigen::Vector3f q = p - b.center_m.cast<float>();
     // Ry(−yaw)·q
     pl = {cy * q.x() - sy * q.z(), q.y(), sy * q.x() + cy * q.z()};
     nl = {cy * n.x() - sy * n.z(), n.y(), sy * n.x() + cy * n.z()};
     mat_index = b.material;
   } else {
     const Sphere& s = snapshot.spheres[static_cast<std::size_t>(prim)];
-    pl = p.cast<double>() - s.center_m;
-    nl = n.cast<double>();
+    pl = p - s.center_m.cast<float>();
+    nl = n;
     mat_index = s.material;
   }
-  const Material& m = snapshot.materials[static_cast<std::size_t>(mat_index)];
-  const Eigen::Vector3f a = albedo(m, pl, nl);
-  Eigen::Vector3f l = snapshot.light_m.cast<float>() - p;
-  const float dist2 = l.squaredNorm();
-  l /= std::sqrt(dist2);
-  const float diffuse = std::max(0.f, n.dot(l)) * 1.1f / (1.f + 0.06f * dist2);
-  // A dim headlight keeps surfaces facing away from the lamp readable.
-  const float head = 0.12f * c;
-  lin_colour[i] = a * (0.28f + diffuse + head + m.emission);
+  float tu, tv;
+  tex::tex_uv(tex::dominant_axis(std::abs(nl.x()), std::abs(nl.y()), std::abs(nl.z())), pl.x(), pl.y(), pl.z(), tu, tv);
+  shade(i, p, n, c, z, snapshot.materials[static_cast<std::size_t>(mat_index)], tu, tv);
+}
+
+FOVEA_RENDER_CLONES
+void SyntheticSource::Impl::resolve_rows(int v0, int v1, const Eigen::Isometry3d& T) {
+  const int W = opt.intrinsics.width;
+  const Eigen::Matrix3f R = T.linear().cast<float>();
+  const Eigen::Vector3f o = T.translation().cast<float>();
+  const std::vector<RasterPrim>& prims = raster->prims();
+  for (std::size_t i = static_cast<std::size_t>(v0) * W, end = static_cast<std::size_t>(v1) * W; i < end; ++i) {
+    const std::int32_t id = prim_id[i];
+    const Eigen::Vector3f& r = rays_C[i];
+    const float z = id < 0 ? 0.f : SceneRaster::depth(prims[static_cast<std::size_t>(id)], r);
+    if (!(z > 0)) {
+      miss(i);
+      continue;
+    }
+    const RasterPrim& q = prims[static_cast<std::size_t>(id)];
+    const Eigen::Vector3f d = R * r, p = o + z * d;
+    Eigen::Vector3f n, pl;
+    int axis;
+    if (!q.sphere) {
+      n = q.n_world;
+      pl = q.q0_local + z * (q.M_local * r);
+      axis = q.tex_axis;
+    } else {
+      pl = p - q.c_world;
+      n = pl.normalized();
+      axis = tex::dominant_axis(std::abs(n.x()), std::abs(n.y()), std::abs(n.z()));
+    }
+    float c = n.dot(d) * ray_inv_norm[i];  // |d| = |r|
+    if (c > 0) {
+      n = -n;
+    } else {
+      c = -c;
+    }
+    float tu, tv;
+    tex::tex_uv(axis, pl.x(), pl.y(), pl.z(), tu, tv);
+    shade(i, p, n, c, z, snapshot.materials[static_cast<std::size_t>(q.material)], tu, tv);
+  }
 }
 
 void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& T) {
@@ -432,6 +511,7 @@ void SyntheticSource::Impl::trace_packets(int v0, int v1, const Eigen::Matrix3f&
   }
 }
 
+FOVEA_RENDER_CLONES
 void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out) {
   const int W = opt.intrinsics.width, H = opt.intrinsics.height;
   const NoiseModel& nm = opt.noise;
@@ -509,7 +589,15 @@ void SyntheticSource::Impl::render(std::uint64_t index, Frame& out) {
   const std::uint64_t key = mix64(mix64(opt.seed) ^ (index * 0xA24BAED4963EE407ULL));
   using clock = std::chrono::steady_clock;
   const auto t0 = clock::now();
-  pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T); });
+  if (raster) {
+    raster->setup(snapshot, T);
+    pool->run(H, 8, [&](int a, int b) {
+      raster->raster_rows(a, b, inv_z.data(), prim_id.data());
+      resolve_rows(a, b, T);
+    });
+  } else {
+    pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T); });
+  }
   const auto t1 = clock::now();
   pool->run(H, 8, [&](int a, int b) { noise_rows(a, b, key, out); });
   aux.trace_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
@@ -531,6 +619,8 @@ SyntheticSource::SyntheticSource(const SyntheticOptions& options, const std::str
   s.rays_C.resize(px);
   for (int v = 0; v < k.height; ++v)
     for (int u = 0; u < k.width; ++u) s.rays_C[static_cast<std::size_t>(v) * k.width + u] = k.ray(u, v).cast<float>();
+  s.ray_inv_norm.resize(px);
+  for (std::size_t i = 0; i < px; ++i) s.ray_inv_norm[i] = 1.f / s.rays_C[i].norm();
   s.lin_colour.resize(px);
   s.aux.exact_depth_m.resize(px);
   s.aux.incidence_rad.resize(px);

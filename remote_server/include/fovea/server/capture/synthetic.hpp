@@ -1,7 +1,10 @@
 #pragma once
 // The built-in synthetic RGB-D source: procedural indoor scenes (in the spirit of ICL-NUIM's living
-// room and office, and of the paper's BAL sequence with a moving balloon) ray cast with Embree along
-// a smooth closed camera path, with a Kinect-like noise model.
+// room and office, and of the paper's BAL sequence with a moving balloon) rendered along a smooth
+// closed camera path, with a Kinect-like noise model. Primary visibility is scan conversion of the
+// boxes' faces and the spheres' outlines into a z-buffer, then the exact depth of the primitive seen
+// at each pixel centre; Embree ray casting does the same for intrinsics with lens distortion (and on
+// request, as the reference).
 //
 // The scene model (boxes, spheres, materials, motions, camera path) is plain data with no Embree in
 // sight, so tests can intersect it analytically and compare with what the renderer drew. All
@@ -9,6 +12,7 @@
 // camera frame C of frame.hpp (x right, y down, z forward).
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -136,14 +140,23 @@ struct NoiseModel {
   double baseline_m = 0.075, disparity_focal_px = 580.0, subpixel = 8.0;
   double colour_sigma = 2.0;
 
-  double sigma_m(double z_m, double incidence_rad) const;
+  double sigma_m(double z_m, double incidence_rad) const {
+    const double th = incidence_rad < 1.52 ? incidence_rad : 1.52, g = 1.5707963267948966 - th;
+    return sigma_a_m + sigma_b_per_m2 * (z_m - sigma_z0_m) * (z_m - sigma_z0_m) +
+           sigma_angle_m * th * th / (g * g * std::sqrt(z_m > 0.1 ? z_m : 0.1));
+  }
   double quantization_step_m(double z_m) const;  ///< depth step of one disparity unit at z
   /// Largest |measured − exact| the model can produce at z, θ (noise bound + half a step).
   double max_error_m(double z_m, double incidence_rad) const;
 };
 
+/// How primary visibility is computed: scan conversion (pinhole intrinsics only; with distortion the
+/// source falls back to Embree) or Embree ray casting (the reference, any intrinsics).
+enum class Renderer : std::uint8_t { kRaster, kEmbree };
+
 struct SyntheticOptions {
   std::string scene = "living_room";
+  Renderer renderer = Renderer::kRaster;
   std::uint64_t seed = 1;
   NoiseModel noise;
   Intrinsics intrinsics;     ///< default: 640×480, fx = fy = 525, cx = 319.5, cy = 239.5
@@ -158,7 +171,7 @@ struct RenderAux {
   std::vector<float> exact_depth_m;  ///< noise-free z, 0 where no surface was hit
   std::vector<float> incidence_rad;  ///< angle between ray and surface normal
   std::vector<float> normal_world;   ///< 3 floats per pixel, unit surface normal facing the camera
-  double trace_ms = 0;               ///< wall time of the ray casting and shading pass
+  double trace_ms = 0;               ///< wall time of the visibility (raster or ray cast) and shading pass
   double noise_ms = 0;               ///< wall time of the noise and colour conversion pass
 };
 
