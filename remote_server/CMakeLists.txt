@@ -23,6 +23,7 @@ add_library(fovea_server_core STATIC
   src/capture/tum.cpp
   src/capture/klg.cpp
   src/capture/scene_model.cpp
+  src/capture/synthetic_noise.cpp
   src/capture/synthetic_raster.cpp
   src/capture/synthetic_source.cpp
   src/fusion/surfel_map.cpp
@@ -65,4 +66,6 @@ add_executable(remote_server src/main.cpp)
 fovea_target_options(remote_server)
 target_link_libraries(remote_server PRIVATE fovea_version fovea_server_core Boost::program_options spdlog::spdlog)
 # Where an installed server looks for its profiles when none are configured (config.cpp).
+# The noise model's per-row loop vectorizes only when sqrt need not set errno and compares may not trap.
+set_source_files_properties(src/capture/synthetic_noise.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 set_source_files_properties(src/config.cpp PROPERTIES COMPILE_DEFINITIONS "FOVEA_INSTALL_PREFIX=\"${CMAKE_INSTALL_PREFIX}\"")

@@ -21,6 +21,7 @@
 #include <thread>
 
 #include "fovea/server/capture/synthetic.hpp"
+#include "synthetic_noise.hpp"
 #include "synthetic_raster.hpp"
 #include "synthetic_textures.hpp"
 
@@ -36,14 +37,6 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-/// Approximately N(0, 1): sum of four 16-bit uniforms, centred and scaled (|n| ≤ 2√3).
-float approx_gauss(std::uint64_t h) {
-  const float s = static_cast<float>(h & 0xffff) + static_cast<float>((h >> 16) & 0xffff) +
-                  static_cast<float>((h >> 32) & 0xffff) + static_cast<float>(h >> 48);
-  return (s * (1.0f / 65536.0f) - 2.0f) * 1.7320508f;
-}
-
-float uniform01(std::uint64_t h) { return static_cast<float>(h >> 40) * (1.0f / 16777216.0f); }
 
 thread_local std::string embree_error;
 void on_embree_error(void*, RTCError, const char* str) { embree_error = str ? str : "unknown"; }
@@ -182,6 +175,7 @@ struct SyntheticSource::Impl {
   std::uint64_t cursor = 0;
   std::unique_ptr<Pool> pool;
   std::uint8_t srgb_lut[4096];
+  std::vector<float> depth_of_disparity;  ///< b·f/d for d = 0 … (d = 0: 0), the depths of quantized disparities
 
   ~Impl() {
     if (rtc) rtcReleaseScene(rtc);
@@ -404,12 +398,17 @@ void SyntheticSource::Impl::resolve_rows(int v0, int v1, const Eigen::Isometry3d
   for (std::size_t i = static_cast<std::size_t>(v0) * W, end = static_cast<std::size_t>(v1) * W; i < end; ++i) {
     const std::int32_t id = prim_id[i];
     const Eigen::Vector3f& r = rays_C[i];
-    const float z = id < 0 ? 0.f : SceneRaster::depth(prims[static_cast<std::size_t>(id)], r);
-    if (!(z > 0)) {
+    if (id < 0) {
       miss(i);
       continue;
     }
     const RasterPrim& q = prims[static_cast<std::size_t>(id)];
+    const float nr = q.n_cam.dot(r);
+    const float z = q.sphere ? SceneRaster::depth(q, r) : nr < 0 ? q.plane_d / nr : 0.f;
+    if (!(z > 0)) {
+      miss(i);
+      continue;
+    }
     const Eigen::Vector3f d = R * r, p = o + z * d;
     Eigen::Vector3f n, pl;
     int axis;
@@ -516,43 +515,48 @@ void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, 
   const int W = opt.intrinsics.width, H = opt.intrinsics.height;
   const NoiseModel& nm = opt.noise;
   const float* ez = aux.exact_depth_m.data();
+  const float* theta_px = aux.incidence_rad.data();
+  const Eigen::Vector3f* lin = lin_colour.data();
+  std::uint8_t* rgb = out.rgb.data();
+  float* depth = out.depth_m.data();
+  const float* z_of_d = depth_of_disparity.data();
+  const auto d_max = static_cast<double>(depth_of_disparity.size() - 1);
   const double bfs = nm.baseline_m * nm.disparity_focal_px * nm.subpixel;  // b·f in 1/subpixel units
   const double theta_start = nm.grazing_start_deg * kPi / 180.0, theta_full = nm.grazing_full_deg * kPi / 180.0;
+  const float colour_sigma = nm.enabled ? static_cast<float>(nm.colour_sigma) : 0.f;
+  // The row's draws (noise_row), in one buffer: 5 floats and a double per pixel.
+  std::vector<float> draws(5 * static_cast<std::size_t>(W), 0.f);
+  std::vector<double> disparity(static_cast<std::size_t>(W), 0.0);
+  const NoiseRow row_draws{{draws.data(), draws.data() + W, draws.data() + 2 * W},
+                           draws.data() + 3 * W,
+                           draws.data() + 4 * W,
+                           disparity.data()};
   for (int v = v0; v < v1; ++v) {
+    const std::size_t row = static_cast<std::size_t>(v) * W;
+    if (nm.enabled) noise_row(nm, frame_key, row, W, ez + row, theta_px + row, row_draws);
     for (int u = 0; u < W; ++u) {
-      const std::size_t i = static_cast<std::size_t>(v) * W + u;
-      const std::uint64_t h = mix64(frame_key ^ (static_cast<std::uint64_t>(i) * 0x9E3779B97F4A7C15ULL));
-      // Colour: sRGB through the table, with per-channel noise (three approximate Gaussians from
-      // the 16-bit quarters of two hashes).
-      const Eigen::Vector3f& c = lin_colour[i];
-      float cn[3] = {0.f, 0.f, 0.f};
-      if (nm.enabled) {
-        const std::uint64_t a = mix64(h ^ 0xC0105ULL), b = mix64(a);
-        cn[0] = approx_gauss(a);
-        cn[1] = approx_gauss(b);
-        cn[2] = approx_gauss((a >> 32) | (b << 32));
-      }
+      const std::size_t i = row + u;
+      // Colour: sRGB through the table, with per-channel noise.
+      const Eigen::Vector3f& c = lin[i];
       for (int k = 0; k < 3; ++k) {
         const float x = std::clamp(c[k], 0.f, 1.f);
-        const float s = srgb_lut[static_cast<int>(x * 4095.f + 0.5f)] + static_cast<float>(nm.colour_sigma) * cn[k];
-        out.rgb[3 * i + k] = static_cast<std::uint8_t>(std::clamp(s + 0.5f, 0.f, 255.f));
+        const float s = srgb_lut[static_cast<int>(x * 4095.f + 0.5f)] + colour_sigma * row_draws.colour[k][u];
+        rgb[3 * i + k] = static_cast<std::uint8_t>(std::clamp(s + 0.5f, 0.f, 255.f));
       }
       const float z = ez[i];
       if (!nm.enabled || z <= 0.f) {
-        out.depth_m[i] = z;
+        depth[i] = z;
         continue;
       }
       if (z < nm.min_depth_m || z > nm.max_depth_m) {
-        out.depth_m[i] = 0.f;
+        depth[i] = 0.f;
         continue;
       }
-      // Two dropout uniforms from the halves of one hash, the depth Gaussian from another.
-      const std::uint64_t h1 = mix64(h ^ 0xD1ULL), h3 = mix64(h ^ 0xD3ULL);
-      const double theta = aux.incidence_rad[i];
+      const double theta = theta_px[i];
       if (theta > theta_start) {
         const double p = std::min(1.0, (theta - theta_start) / std::max(1e-9, theta_full - theta_start));
-        if (uniform01(h1 << 32) < p) {
-          out.depth_m[i] = 0.f;
+        if (row_draws.u_grazing[u] < p) {
+          depth[i] = 0.f;
           continue;
         }
       }
@@ -562,14 +566,13 @@ void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, 
       if (u + 1 < W && std::abs(ez[i + 1] - z) > jump) edge = true;
       if (v > 0 && std::abs(ez[i - W] - z) > jump) edge = true;
       if (v + 1 < H && std::abs(ez[i + W] - z) > jump) edge = true;
-      if (edge && uniform01(h1) < nm.edge_dropout) {
-        out.depth_m[i] = 0.f;
+      if (edge && row_draws.u_edge[u] < nm.edge_dropout) {
+        depth[i] = 0.f;
         continue;
       }
-      const double zn = z + nm.sigma_m(z, theta) * approx_gauss(h3);
-      // Disparity in 1/subpixel units, rounded to nearest (the 2^52 trick: no libm call), and back.
-      const double dq = (bfs / zn + 6755399441055744.0) - 6755399441055744.0;
-      out.depth_m[i] = dq > 0 ? static_cast<float>(bfs / dq) : 0.f;
+      // The quantized disparity back to depth, through the table of b·f/d over the depth range.
+      const double dq = disparity[static_cast<std::size_t>(u)];
+      depth[i] = dq <= 0 ? 0.f : dq <= d_max ? z_of_d[static_cast<std::size_t>(dq)] : static_cast<float>(bfs / dq);
     }
   }
 }
@@ -629,6 +632,15 @@ SyntheticSource::SyntheticSource(const SyntheticOptions& options, const std::str
     const double x = i / 4095.0;
     const double srgb = x <= 0.0031308 ? 12.92 * x : 1.055 * std::pow(x, 1 / 2.4) - 0.055;
     s.srgb_lut[i] = static_cast<std::uint8_t>(std::clamp(srgb * 255.0 + 0.5, 0.0, 255.0));
+  }
+  {
+    const NoiseModel& nm = options.noise;
+    const double bfs = nm.baseline_m * nm.disparity_focal_px * nm.subpixel;
+    const double d_max = std::clamp(std::ceil(2.0 * bfs / std::max(nm.min_depth_m, 1e-3)), 1.0, 1e6);
+    s.depth_of_disparity.resize(static_cast<std::size_t>(d_max) + 1);
+    s.depth_of_disparity[0] = 0.f;
+    for (std::size_t d = 1; d < s.depth_of_disparity.size(); ++d)
+      s.depth_of_disparity[d] = static_cast<float>(bfs / static_cast<double>(d));
   }
   s.build();
   s.pool = std::make_unique<Pool>(options.threads);

@@ -23,7 +23,7 @@ constexpr float hash01(std::int64_t x, std::int64_t y, std::uint64_t salt) {
 }
 
 /// sin(x) to about 1e-3, for textures (Bhaskara-style parabola with one refinement step).
-inline float fast_sin(float x) {
+[[gnu::always_inline]] inline float fast_sin(float x) {
   constexpr float tp = static_cast<float>(1.0 / (2.0 * 3.14159265358979323846));
   float t = x * tp - 0.25f;  // the parabola approximates cos; sin(x) = cos(x − π/2)
   t -= 0.25f + std::floor(t + 0.25f);

@@ -185,6 +185,55 @@ TEST_P(SceneGeometry, NoisyDepthStaysWithinTheNoiseModel) {
 
 INSTANTIATE_TEST_SUITE_P(Scenes, SceneGeometry, ::testing::Values("living_room", "office", "balloon"));
 
+/// Colour PSNR (dB) of b against a, 8-bit.
+double psnr(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b) {
+  double se = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) se += (double(a[i]) - b[i]) * (double(a[i]) - b[i]);
+  return se == 0 ? 99.0 : 10 * std::log10(255.0 * 255.0 / (se / static_cast<double>(a.size())));
+}
+
+TEST_P(SceneGeometry, ScanConversionMatchesTheEmbreeRayCaster) {
+  // The default renderer (scan conversion) against Embree ray casting of the same scene, 640×480.
+  auto o = small_synthetic(GetParam(), 0, /*noise=*/false, 640, 480);
+  auto ref = o;
+  ref.renderer = Renderer::kEmbree;
+  SyntheticSource fast(o), slow(ref);
+  for (std::uint64_t index : {0ull, 333ull, 777ull}) {
+    Frame a, b;
+    fast.render(index, a);
+    slow.render(index, b);
+    const std::vector<float> nfast = fast.last_aux().normal_world, nslow = slow.last_aux().normal_world;
+    std::size_t same_surface = 0, close = 0;
+    double max_err = 0;
+    for (std::size_t i = 0; i < a.pixels(); ++i) {
+      ASSERT_GT(a.depth_m[i], 0.f) << "the room is closed";
+      const Eigen::Vector3f na(&nfast[3 * i]), nb(&nslow[3 * i]);
+      if (na.dot(nb) < 0.999f || std::abs(a.depth_m[i] - b.depth_m[i]) > 1e-3f * b.depth_m[i]) continue;
+      ++same_surface;  // the same surface (edges may go either way)
+      const double e = std::abs(a.depth_m[i] - b.depth_m[i]);
+      max_err = std::max(max_err, e);
+      close += e <= 2e-6 * b.depth_m[i] + 1e-6;
+    }
+    std::cout << GetParam() << " frame " << index << ": " << a.pixels() - same_surface
+              << " pixels see another surface, max depth difference elsewhere " << max_err * 1e6
+              << " um, colour PSNR " << psnr(b.rgb, a.rgb) << " dB\n";
+    EXPECT_GT(same_surface, a.pixels() * 998 / 1000) << "only silhouette pixels may differ";
+    EXPECT_GT(close, same_surface * 999 / 1000) << "float rounding only";
+    EXPECT_LT(max_err, 1e-4);
+    EXPECT_GT(psnr(b.rgb, a.rgb), 35.0);
+  }
+  // With the noise model on, the same frame draws the same noise: depth differs only where the
+  // exact depths' rounding differs (a disparity step) or at silhouettes.
+  o.noise.enabled = ref.noise.enabled = true;
+  SyntheticSource fast_n(o), slow_n(ref);
+  Frame a, b;
+  fast_n.render(333, a);
+  slow_n.render(333, b);
+  std::size_t same = 0;
+  for (std::size_t i = 0; i < a.pixels(); ++i) same += a.depth_m[i] == b.depth_m[i];
+  EXPECT_GT(same, a.pixels() * 99 / 100);
+}
+
 TEST(NoiseModel, ResidualStatisticsAndDropoutsFollowTheModel) {
   const NoiseModel nm;
   // Bins of exact depth: residual RMS against the model's sqrt(σ² + step²/12).
