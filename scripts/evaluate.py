@@ -621,7 +621,7 @@ def table_v_lines(components, live, load=None):
           "| profile | " + " | ".join(COMPONENTS) + " |", "| --- |" + " ---: |" * len(COMPONENTS)]
     for p in PROFILES:
         L.append("| %s | %s |" % (p, " | ".join(fmt(components[p][c], "%.2f") for c in COMPONENTS)))
-    L += ["", "read = the source's frame (for the synthetic scenes that is rendering the simulated camera with Embree; "
+    L += ["", "read = the source's frame (for the synthetic scenes that is rendering the simulated camera, docs/CAPTURE.md; "
               "for redkitchen decoding its PNG files); fusion = tracking + surfel fusion + the map snapshot; "
               "ray cast = the gaze ray into the map (Embree); decoding and conversion are the operator's.", ""]
     L += live_map_lines(live, load or "machine load not recorded")

@@ -89,48 +89,48 @@ inline void tex_uv(int axis, float px, float py, float pz, float& u, float& v) {
 /// Albedo (linear RGB) of material m at texture coordinates (u, v), metres.
 [[gnu::always_inline]] inline Eigen::Vector3f albedo_uv(const Material& m, float u, float v) {
   constexpr float kPi = 3.14159265358979323846f;
-  const float s = std::max(1e-3f, m.scale_m);
+  const float s = std::max(1e-3f, m.scale_m), is = 1.f / s;  // one division, then products
   switch (m.pattern) {
     case Pattern::kSolid:
       return m.base * (0.93f + 0.07f * fbm(u * 2.5f, v * 2.5f, 11));
     case Pattern::kPlanks: {
-      const float row = std::floor(v / s);
+      const float row = std::floor(v * is);
       const auto irow = static_cast<std::int64_t>(row);
       const float along = u + 3.1f * hash01(irow, 7, 3);
       const float seg = std::floor(along * (1.f / 1.3f));
-      const float fv = fract(v / s), fu = fract(along * (1.f / 1.3f));
+      const float fv = fract(v * is), fu = fract(along * (1.f / 1.3f));
       if (fv < 0.025f || fv > 0.975f || fu < 0.004f) return m.accent * 0.35f;
       const float tone = hash01(irow, static_cast<std::int64_t>(seg), 5);
       const float grain = 0.5f + 0.5f * fast_sin(v * 70.f + 9.f * fbm(along * 1.5f, v * 12.f, 13));
       return lerp(m.base, m.accent, 0.6f * tone) * (0.82f + 0.18f * grain);
     }
     case Pattern::kTiles: {
-      const float fu = fract(u / s), fv = fract(v / s);
+      const float fu = fract(u * is), fv = fract(v * is);
       if (fu < 0.03f || fv < 0.03f) return m.accent;
       const float tone =
-          hash01(static_cast<std::int64_t>(std::floor(u / s)), static_cast<std::int64_t>(std::floor(v / s)), 17);
+          hash01(static_cast<std::int64_t>(std::floor(u * is)), static_cast<std::int64_t>(std::floor(v * is)), 17);
       return m.base * (0.85f + 0.15f * tone) * (0.9f + 0.1f * fbm(u * 20, v * 20, 19));
     }
     case Pattern::kStripes: {
-      const bool a = fract(u / (2 * s)) < 0.5f;
+      const bool a = fract(u * (0.5f * is)) < 0.5f;
       return (a ? m.base : m.accent) * (0.94f + 0.06f * fbm(u * 8, v * 8, 23));
     }
     case Pattern::kChecker: {
-      const auto iu = static_cast<std::int64_t>(std::floor(u / s)), iv = static_cast<std::int64_t>(std::floor(v / s));
+      const auto iu = static_cast<std::int64_t>(std::floor(u * is)), iv = static_cast<std::int64_t>(std::floor(v * is));
       const bool a = ((iu + iv) & 1) == 0;
       return (a ? m.base : m.accent) * (0.88f + 0.12f * fbm(u * 25, v * 25, 29));
     }
     case Pattern::kFabric: {
-      const float f = fbm(u / (4 * s), v / (4 * s), 31);
-      const float weave = 0.9f + 0.1f * fast_sin(u / s * 6.f) * fast_sin(v / s * 6.f);
+      const float f = fbm(u * (0.25f * is), v * (0.25f * is), 31);
+      const float weave = 0.9f + 0.1f * fast_sin(u * is * 6.f) * fast_sin(v * is * 6.f);
       return lerp(m.base, m.accent, f) * weave;
     }
     case Pattern::kGrain: {
-      const float t = 0.5f + 0.5f * fast_sin((u / s + 2.5f * fbm(u * 2, v * 6, 37)) * kPi);
+      const float t = 0.5f + 0.5f * fast_sin((u * is + 2.5f * fbm(u * 2, v * 6, 37)) * kPi);
       return lerp(m.base, m.accent, 0.7f * t);
     }
     case Pattern::kScreen: {
-      const float r2 = (u * u + v * v) / (s * s);
+      const float r2 = (u * u + v * v) * (is * is);
       return m.base + m.accent * std::exp(-r2 * 2.0f);
     }
   }
