@@ -37,7 +37,6 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-
 thread_local std::string embree_error;
 void on_embree_error(void*, RTCError, const char* str) { embree_error = str ? str : "unknown"; }
 
