@@ -1,11 +1,13 @@
-// Embree renderer of the synthetic scenes (see synthetic.hpp). Boxes are triangle meshes (12
-// triangles each), spheres Embree sphere points; moving primitives live in their own geometries whose
-// buffers are rewritten and recommitted before each frame. Primary rays have the camera-frame
-// direction (x, y, 1), so Embree's hit distance t is the depth z directly.
+// Renderer of the synthetic scenes (see synthetic.hpp). Primary visibility by scan conversion
+// (synthetic_raster.hpp) for pinhole intrinsics, else by Embree: boxes are quad meshes (6 quads
+// each), spheres Embree sphere points; moving primitives live in their own geometries whose buffers
+// are rewritten and recommitted before each frame. Primary rays have the camera-frame direction
+// (x, y, 1), so the hit distance t is the depth z directly.
 //
-// Rendering is two passes over row bands shared by `threads` workers: (1) cast, shade, colour noise;
-// (2) depth noise, which needs the exact depth of the 4-neighbours (edge dropouts). Every random
-// number is a hash of (seed, frame, pixel, purpose), so results do not depend on the thread count.
+// Rendering is two passes over row bands shared by `threads` workers: (1) visibility and shading;
+// (2) depth noise and colour (noise, sRGB), which needs the exact depth of the 4-neighbours (edge
+// dropouts). Every random number is a hash of (seed, frame, pixel, purpose), so results do not depend
+// on the thread count.
 #include <embree3/rtcore.h>
 
 #include <algorithm>
@@ -19,21 +21,21 @@
 #include <thread>
 
 #include "fovea/server/capture/synthetic.hpp"
+#include "synthetic_noise.hpp"
+#include "synthetic_raster.hpp"
+#include "synthetic_textures.hpp"
+
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define FOVEA_RENDER_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define FOVEA_RENDER_CLONES
+#endif
 
 namespace fovea::server::capture::synth {
 
 namespace {
 
 constexpr double kPi = std::numbers::pi;
-
-/// Approximately N(0, 1): sum of four 16-bit uniforms, centred and scaled (|n| ≤ 2√3).
-float approx_gauss(std::uint64_t h) {
-  const float s = static_cast<float>(h & 0xffff) + static_cast<float>((h >> 16) & 0xffff) +
-                  static_cast<float>((h >> 32) & 0xffff) + static_cast<float>(h >> 48);
-  return (s * (1.0f / 65536.0f) - 2.0f) * 1.7320508f;
-}
-
-float uniform01(std::uint64_t h) { return static_cast<float>(h >> 40) * (1.0f / 16777216.0f); }
 
 thread_local std::string embree_error;
 void on_embree_error(void*, RTCError, const char* str) { embree_error = str ? str : "unknown"; }
@@ -161,12 +163,18 @@ struct SyntheticSource::Impl {
   RTCDevice device = nullptr;
   RTCScene rtc = nullptr;
   std::vector<GeometrySet> geoms;  ///< indexed by geomID
+  std::unique_ptr<SceneRaster> raster;  ///< set: scan conversion instead of Embree
+  std::vector<float> inv_z;             ///< raster: z-buffer (1/z, 0 = nothing)
+  std::vector<std::int32_t> prim_id;    ///< raster: nearest primitive per pixel, −1 = nothing
   std::vector<Eigen::Vector3f> rays_C;
+  std::vector<float> ray_inv_norm;  ///< 1/|rays_C[i]|
+  Eigen::Vector3f light = Eigen::Vector3f::Zero();
   std::vector<Eigen::Vector3f> lin_colour;  ///< pass 1 output before noise (linear, lit)
   RenderAux aux;
   std::uint64_t cursor = 0;
   std::unique_ptr<Pool> pool;
   std::uint8_t srgb_lut[4096];
+  std::vector<float> depth_of_disparity;  ///< b·f/d for d = 0 … (d = 0: 0), the depths of quantized disparities
 
   ~Impl() {
     if (rtc) rtcReleaseScene(rtc);
@@ -223,6 +231,16 @@ struct SyntheticSource::Impl {
   }
 
   void build() {
+    snapshot = scene;
+    light = scene.light_m.cast<float>();
+    for (const Box& b : scene.boxes) box_cos_sin.emplace_back(std::cos(b.yaw_rad), std::sin(b.yaw_rad));
+    if (opt.renderer == Renderer::kRaster && SceneRaster::is_pinhole(opt.intrinsics)) {
+      raster = std::make_unique<SceneRaster>(opt.intrinsics);
+      const std::size_t px = static_cast<std::size_t>(opt.intrinsics.width) * opt.intrinsics.height;
+      inv_z.resize(px);
+      prim_id.resize(px);
+      return;
+    }
     device = rtcNewDevice("threads=1");
     if (!device) throw std::runtime_error("Embree rtcNewDevice failed");
     rtcSetDeviceErrorFunction(device, on_embree_error, nullptr);
@@ -254,14 +272,13 @@ struct SyntheticSource::Impl {
     }
     rtcCommitScene(rtc);
     check(device, "rtcCommitScene");
-    snapshot = scene;
-    for (const Box& b : scene.boxes) box_cos_sin.emplace_back(std::cos(b.yaw_rad), std::sin(b.yaw_rad));
   }
 
   /// Moves the dynamic primitives to time t and recommits.
   void update(double t) {
     if (!scene.dynamic()) return;
     snapshot = scene.at(t);
+    if (raster) return;
     for (auto& gs : geoms) {
       if (!gs.geom || gs.prim.empty()) continue;
       const bool moving = gs.is_boxes ? snapshot.boxes[static_cast<std::size_t>(gs.prim[0])].motion >= 0
@@ -296,6 +313,10 @@ struct SyntheticSource::Impl {
   int packet_width = 1;  ///< 16 or 8 when the device traces such packets natively, else single rays
   void shade_pixel(std::size_t i, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float z,
                    const Eigen::Vector3f& ng, unsigned geom_id, unsigned prim_id);
+  void miss(std::size_t i);
+  void shade(std::size_t i, const Eigen::Vector3f& p, const Eigen::Vector3f& n, float c, float z, const Material& m,
+             float tu, float tv);
+  void resolve_rows(int v0, int v1, const Eigen::Isometry3d& T);
   void shade_rows(int v0, int v1, const Eigen::Isometry3d& T);
   template <int N, typename RayHitN, typename Intersect>
   void trace_packets(int v0, int v1, const Eigen::Matrix3f& R, const Eigen::Vector3f& o, RTCIntersectContext& ctx,
@@ -303,14 +324,36 @@ struct SyntheticSource::Impl {
   void noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out);
 };
 
+inline void SyntheticSource::Impl::miss(std::size_t i) {
+  float* nw = &aux.normal_world[3 * i];
+  aux.exact_depth_m[i] = 0.f;
+  aux.incidence_rad[i] = 0.f;
+  nw[0] = nw[1] = nw[2] = 0.f;
+  lin_colour[i].setZero();
+}
+
+/// Pixel i sees world point p of a surface with unit normal n (facing the camera) at depth z, with
+/// c = cos(incidence), material m at texture coordinates (tu, tv): the by-products and the lit colour.
+[[gnu::always_inline]] inline void SyntheticSource::Impl::shade(std::size_t i, const Eigen::Vector3f& p,
+                                                               const Eigen::Vector3f& n, float c, float z,
+                                                               const Material& m, float tu, float tv) {
+  float* nw = &aux.normal_world[3 * i];
+  aux.exact_depth_m[i] = z;
+  aux.incidence_rad[i] = fast_acos01(c);
+  nw[0] = n.x(), nw[1] = n.y(), nw[2] = n.z();
+  const Eigen::Vector3f a = tex::albedo_uv(m, tu, tv);
+  const Eigen::Vector3f l = light - p;  // Lambert with a 1/(1 + 0.06 d²) fall-off
+  const float dist2 = l.squaredNorm();
+  const float diffuse = std::max(0.f, n.dot(l)) * 1.1f / (std::sqrt(dist2) * (1.f + 0.06f * dist2));
+  // A dim headlight keeps surfaces facing away from the lamp readable.
+  const float head = 0.12f * c;
+  lin_colour[i] = a * (0.28f + diffuse + head + m.emission);
+}
+
 void SyntheticSource::Impl::shade_pixel(std::size_t i, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float z,
                                         const Eigen::Vector3f& ng, unsigned geom_id, unsigned prim_id) {
-  float* nw = &aux.normal_world[3 * i];
   if (geom_id == RTC_INVALID_GEOMETRY_ID) {
-    aux.exact_depth_m[i] = 0.f;
-    aux.incidence_rad[i] = 0.f;
-    nw[0] = nw[1] = nw[2] = 0.f;
-    lin_colour[i].setZero();
+    miss(i);
     return;
   }
   Eigen::Vector3f n = ng.normalized();
@@ -320,39 +363,73 @@ void SyntheticSource::Impl::shade_pixel(std::size_t i, const Eigen::Vector3f& o,
   } else {
     c = -c;
   }
-  aux.exact_depth_m[i] = z;
-  aux.incidence_rad[i] = fast_acos01(c);
-  nw[0] = n.x(), nw[1] = n.y(), nw[2] = n.z();
-
   const Eigen::Vector3f p = o + z * d;
   const GeometrySet& gs = geoms[geom_id];
   const int prim = gs.prim[prim_id];
-  Eigen::Vector3d pl, nl;
+  Eigen::Vector3f pl, nl;
   int mat_index;
   if (gs.is_boxes) {
     const Box& b = snapshot.boxes[static_cast<std::size_t>(prim)];
-    const double cy = box_cos_sin[static_cast<std::size_t>(prim)].x(),
-                 sy = box_cos_sin[static_cast<std::size_t>(prim)].y();
-    const Eigen::Vector3d q = p.cast<double>() - b.center_m;
+    const auto cy = static_cast<float>(box_cos_sin[static_cast<std::size_t>(prim)].x()),
+               sy = static_cast<float>(box_cos_sin[static_cast<std::size_t>(prim)].y());
+    const Eigen::Vector3f q = p - b.center_m.cast<float>();
     // Ry(−yaw)·q
     pl = {cy * q.x() - sy * q.z(), q.y(), sy * q.x() + cy * q.z()};
     nl = {cy * n.x() - sy * n.z(), n.y(), sy * n.x() + cy * n.z()};
     mat_index = b.material;
   } else {
     const Sphere& s = snapshot.spheres[static_cast<std::size_t>(prim)];
-    pl = p.cast<double>() - s.center_m;
-    nl = n.cast<double>();
+    pl = p - s.center_m.cast<float>();
+    nl = n;
     mat_index = s.material;
   }
-  const Material& m = snapshot.materials[static_cast<std::size_t>(mat_index)];
-  const Eigen::Vector3f a = albedo(m, pl, nl);
-  Eigen::Vector3f l = snapshot.light_m.cast<float>() - p;
-  const float dist2 = l.squaredNorm();
-  l /= std::sqrt(dist2);
-  const float diffuse = std::max(0.f, n.dot(l)) * 1.1f / (1.f + 0.06f * dist2);
-  // A dim headlight keeps surfaces facing away from the lamp readable.
-  const float head = 0.12f * c;
-  lin_colour[i] = a * (0.28f + diffuse + head + m.emission);
+  float tu, tv;
+  tex::tex_uv(tex::dominant_axis(std::abs(nl.x()), std::abs(nl.y()), std::abs(nl.z())), pl.x(), pl.y(), pl.z(), tu, tv);
+  shade(i, p, n, c, z, snapshot.materials[static_cast<std::size_t>(mat_index)], tu, tv);
+}
+
+FOVEA_RENDER_CLONES
+void SyntheticSource::Impl::resolve_rows(int v0, int v1, const Eigen::Isometry3d& T) {
+  const int W = opt.intrinsics.width;
+  const Eigen::Matrix3f R = T.linear().cast<float>();
+  const Eigen::Vector3f o = T.translation().cast<float>();
+  const std::vector<RasterPrim>& prims = raster->prims();
+  for (std::size_t i = static_cast<std::size_t>(v0) * W, end = static_cast<std::size_t>(v1) * W; i < end; ++i) {
+    const std::int32_t id = prim_id[i];
+    const Eigen::Vector3f& r = rays_C[i];
+    if (id < 0) {
+      miss(i);
+      continue;
+    }
+    const RasterPrim& q = prims[static_cast<std::size_t>(id)];
+    const float nr = q.n_cam.dot(r);
+    const float z = q.sphere ? SceneRaster::depth(q, r) : nr < 0 ? q.plane_d / nr : 0.f;
+    if (!(z > 0)) {
+      miss(i);
+      continue;
+    }
+    const Eigen::Vector3f d = R * r, p = o + z * d;
+    Eigen::Vector3f n, pl;
+    int axis;
+    if (!q.sphere) {
+      n = q.n_world;
+      pl = q.q0_local + z * (q.M_local * r);
+      axis = q.tex_axis;
+    } else {
+      pl = p - q.c_world;
+      n = pl.normalized();
+      axis = tex::dominant_axis(std::abs(n.x()), std::abs(n.y()), std::abs(n.z()));
+    }
+    float c = n.dot(d) * ray_inv_norm[i];  // |d| = |r|
+    if (c > 0) {
+      n = -n;
+    } else {
+      c = -c;
+    }
+    float tu, tv;
+    tex::tex_uv(axis, pl.x(), pl.y(), pl.z(), tu, tv);
+    shade(i, p, n, c, z, snapshot.materials[static_cast<std::size_t>(q.material)], tu, tv);
+  }
 }
 
 void SyntheticSource::Impl::shade_rows(int v0, int v1, const Eigen::Isometry3d& T) {
@@ -432,47 +509,53 @@ void SyntheticSource::Impl::trace_packets(int v0, int v1, const Eigen::Matrix3f&
   }
 }
 
+FOVEA_RENDER_CLONES
 void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, Frame& out) {
   const int W = opt.intrinsics.width, H = opt.intrinsics.height;
   const NoiseModel& nm = opt.noise;
   const float* ez = aux.exact_depth_m.data();
+  const float* theta_px = aux.incidence_rad.data();
+  const Eigen::Vector3f* lin = lin_colour.data();
+  std::uint8_t* rgb = out.rgb.data();
+  float* depth = out.depth_m.data();
+  const float* z_of_d = depth_of_disparity.data();
+  const auto d_max = static_cast<double>(depth_of_disparity.size() - 1);
   const double bfs = nm.baseline_m * nm.disparity_focal_px * nm.subpixel;  // b·f in 1/subpixel units
   const double theta_start = nm.grazing_start_deg * kPi / 180.0, theta_full = nm.grazing_full_deg * kPi / 180.0;
+  const float colour_sigma = nm.enabled ? static_cast<float>(nm.colour_sigma) : 0.f;
+  // The row's draws (noise_row), in one buffer: 5 floats and a double per pixel.
+  std::vector<float> draws(5 * static_cast<std::size_t>(W), 0.f);
+  std::vector<double> disparity(static_cast<std::size_t>(W), 0.0);
+  const NoiseRow row_draws{{draws.data(), draws.data() + W, draws.data() + 2 * W},
+                           draws.data() + 3 * W,
+                           draws.data() + 4 * W,
+                           disparity.data()};
   for (int v = v0; v < v1; ++v) {
+    const std::size_t row = static_cast<std::size_t>(v) * W;
+    if (nm.enabled) noise_row(nm, frame_key, row, W, ez + row, theta_px + row, row_draws);
     for (int u = 0; u < W; ++u) {
-      const std::size_t i = static_cast<std::size_t>(v) * W + u;
-      const std::uint64_t h = mix64(frame_key ^ (static_cast<std::uint64_t>(i) * 0x9E3779B97F4A7C15ULL));
-      // Colour: sRGB through the table, with per-channel noise (three approximate Gaussians from
-      // the 16-bit quarters of two hashes).
-      const Eigen::Vector3f& c = lin_colour[i];
-      float cn[3] = {0.f, 0.f, 0.f};
-      if (nm.enabled) {
-        const std::uint64_t a = mix64(h ^ 0xC0105ULL), b = mix64(a);
-        cn[0] = approx_gauss(a);
-        cn[1] = approx_gauss(b);
-        cn[2] = approx_gauss((a >> 32) | (b << 32));
-      }
+      const std::size_t i = row + u;
+      // Colour: sRGB through the table, with per-channel noise.
+      const Eigen::Vector3f& c = lin[i];
       for (int k = 0; k < 3; ++k) {
         const float x = std::clamp(c[k], 0.f, 1.f);
-        const float s = srgb_lut[static_cast<int>(x * 4095.f + 0.5f)] + static_cast<float>(nm.colour_sigma) * cn[k];
-        out.rgb[3 * i + k] = static_cast<std::uint8_t>(std::clamp(s + 0.5f, 0.f, 255.f));
+        const float s = srgb_lut[static_cast<int>(x * 4095.f + 0.5f)] + colour_sigma * row_draws.colour[k][u];
+        rgb[3 * i + k] = static_cast<std::uint8_t>(std::clamp(s + 0.5f, 0.f, 255.f));
       }
       const float z = ez[i];
       if (!nm.enabled || z <= 0.f) {
-        out.depth_m[i] = z;
+        depth[i] = z;
         continue;
       }
       if (z < nm.min_depth_m || z > nm.max_depth_m) {
-        out.depth_m[i] = 0.f;
+        depth[i] = 0.f;
         continue;
       }
-      // Two dropout uniforms from the halves of one hash, the depth Gaussian from another.
-      const std::uint64_t h1 = mix64(h ^ 0xD1ULL), h3 = mix64(h ^ 0xD3ULL);
-      const double theta = aux.incidence_rad[i];
+      const double theta = theta_px[i];
       if (theta > theta_start) {
         const double p = std::min(1.0, (theta - theta_start) / std::max(1e-9, theta_full - theta_start));
-        if (uniform01(h1 << 32) < p) {
-          out.depth_m[i] = 0.f;
+        if (row_draws.u_grazing[u] < p) {
+          depth[i] = 0.f;
           continue;
         }
       }
@@ -482,14 +565,13 @@ void SyntheticSource::Impl::noise_rows(int v0, int v1, std::uint64_t frame_key, 
       if (u + 1 < W && std::abs(ez[i + 1] - z) > jump) edge = true;
       if (v > 0 && std::abs(ez[i - W] - z) > jump) edge = true;
       if (v + 1 < H && std::abs(ez[i + W] - z) > jump) edge = true;
-      if (edge && uniform01(h1) < nm.edge_dropout) {
-        out.depth_m[i] = 0.f;
+      if (edge && row_draws.u_edge[u] < nm.edge_dropout) {
+        depth[i] = 0.f;
         continue;
       }
-      const double zn = z + nm.sigma_m(z, theta) * approx_gauss(h3);
-      // Disparity in 1/subpixel units, rounded to nearest (the 2^52 trick: no libm call), and back.
-      const double dq = (bfs / zn + 6755399441055744.0) - 6755399441055744.0;
-      out.depth_m[i] = dq > 0 ? static_cast<float>(bfs / dq) : 0.f;
+      // The quantized disparity back to depth, through the table of b·f/d over the depth range.
+      const double dq = disparity[static_cast<std::size_t>(u)];
+      depth[i] = dq <= 0 ? 0.f : dq <= d_max ? z_of_d[static_cast<std::size_t>(dq)] : static_cast<float>(bfs / dq);
     }
   }
 }
@@ -509,7 +591,15 @@ void SyntheticSource::Impl::render(std::uint64_t index, Frame& out) {
   const std::uint64_t key = mix64(mix64(opt.seed) ^ (index * 0xA24BAED4963EE407ULL));
   using clock = std::chrono::steady_clock;
   const auto t0 = clock::now();
-  pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T); });
+  if (raster) {
+    raster->setup(snapshot, T);
+    pool->run(H, 8, [&](int a, int b) {
+      raster->raster_rows(a, b, inv_z.data(), prim_id.data());
+      resolve_rows(a, b, T);
+    });
+  } else {
+    pool->run(H, 8, [&](int a, int b) { shade_rows(a, b, T); });
+  }
   const auto t1 = clock::now();
   pool->run(H, 8, [&](int a, int b) { noise_rows(a, b, key, out); });
   aux.trace_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
@@ -531,6 +621,8 @@ SyntheticSource::SyntheticSource(const SyntheticOptions& options, const std::str
   s.rays_C.resize(px);
   for (int v = 0; v < k.height; ++v)
     for (int u = 0; u < k.width; ++u) s.rays_C[static_cast<std::size_t>(v) * k.width + u] = k.ray(u, v).cast<float>();
+  s.ray_inv_norm.resize(px);
+  for (std::size_t i = 0; i < px; ++i) s.ray_inv_norm[i] = 1.f / s.rays_C[i].norm();
   s.lin_colour.resize(px);
   s.aux.exact_depth_m.resize(px);
   s.aux.incidence_rad.resize(px);
@@ -539,6 +631,15 @@ SyntheticSource::SyntheticSource(const SyntheticOptions& options, const std::str
     const double x = i / 4095.0;
     const double srgb = x <= 0.0031308 ? 12.92 * x : 1.055 * std::pow(x, 1 / 2.4) - 0.055;
     s.srgb_lut[i] = static_cast<std::uint8_t>(std::clamp(srgb * 255.0 + 0.5, 0.0, 255.0));
+  }
+  {
+    const NoiseModel& nm = options.noise;
+    const double bfs = nm.baseline_m * nm.disparity_focal_px * nm.subpixel;
+    const double d_max = std::clamp(std::ceil(2.0 * bfs / std::max(nm.min_depth_m, 1e-3)), 1.0, 1e6);
+    s.depth_of_disparity.resize(static_cast<std::size_t>(d_max) + 1);
+    s.depth_of_disparity[0] = 0.f;
+    for (std::size_t d = 1; d < s.depth_of_disparity.size(); ++d)
+      s.depth_of_disparity[d] = static_cast<float>(bfs / static_cast<double>(d));
   }
   s.build();
   s.pool = std::make_unique<Pool>(options.threads);
