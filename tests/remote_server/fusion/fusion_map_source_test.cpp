@@ -398,9 +398,11 @@ TEST(FusionMapSource, CellVersionsArePublishedOnlyWhenAskedForAndFollowEachSnaps
 }
 
 TEST(FusionMapSource, ClientReceivesTheLiveMapSampledFromItsPyramidOverLoopback) {
+  // Every frame is fused (no skipping), so the map the client sees does not depend on the machine's
+  // load: with frames skipped under load only a few fused and the map stayed under 1,000 points.
   spdlog::set_level(spdlog::level::warn);
   auto live = std::make_shared<fus::FusionMapSource>(cap::make_source(synthetic(30, true)), fus::FusionConfig{},
-                                                     fus::LiveMapOptions{.skip_when_behind = true, .lod = true});
+                                                     fus::LiveMapOptions{.skip_when_behind = false, .lod = true});
   server::ServerConfig sc = loopback_server(18710);
   sc.sampling = "lod";
   auto srv = std::make_unique<server::Server>(sc, live);
