@@ -35,6 +35,7 @@ add_library(fovea_common STATIC
   src/protocol/validate.cpp
   src/protocol/socket_counters.cpp
   src/protocol/dispersion.cpp
+  src/protocol/probe_train.cpp
   src/robot/panda.cpp
   src/robot/dls.cpp
   src/codec/codec.cpp

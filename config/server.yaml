@@ -43,7 +43,8 @@ stream:
   rate_control: off
   max_rate_MBps: 125               # per operator, never exceeded with rate_control auto
   pacing_backlog: false            # true: unsent bytes with the RTT at its minimum are the sender's pacing, not congestion (docs/RATE.md)
-  rate_probe: true                 # step the level up while the RTT stays at its minimum and frames arrive whole (docs/RATE.md)
+  rate_probe: false                # step the level up while the RTT stays at its minimum and frames arrive whole (docs/RATE.md)
+  capacity_probe: true             # time padding trains on the probe stream and jump to the level they show fits (docs/RATE.md)
 robot:
   enabled: true                    # drive the simulated Panda (1 kHz, datasheet limits)
   state_rate_hz: 100               # joint states to every operator

@@ -25,6 +25,7 @@ fovea_add_test(common_tests
   common/codec_test.cpp
   common/protocol/messages_test.cpp
   common/protocol/dispersion_test.cpp
+  common/protocol/probe_train_test.cpp
   common/protocol/validate_test.cpp
   common/protocol/clock_offset_test.cpp
   common/protocol/send_queue_test.cpp

@@ -63,6 +63,9 @@ const Table& table() {
     t.add<double>("stream.clock_ping_interval_s", FOVEA_MEMBER(clock_ping_interval_s), "s", above(0.0), "clock pings");
     t.add<bool>("stream.dispersion_feedback", FOVEA_MEMBER(dispersion_feedback), "", any_value<bool>(),
                 "rate feedback carries the frames' arrival rate (false: the server sees TCP's samples only)", yes_no);
+    t.add<bool>("stream.capacity_probe", FOVEA_MEMBER(capacity_probe), "", any_value<bool>(),
+                "attach a probe stream (plain TCP only) and report the arrival of the server's padding trains (docs/RATE.md)",
+                yes_no);
     // teleop:
     t.add<std::string>("teleop.controller", FOVEA_MEMBER(controller), "", str, "empty = no robot control | trace:FILE | udp:PORT",
                        or_text("(none: no robot control)"));

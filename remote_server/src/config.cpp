@@ -198,6 +198,9 @@ const Table& table() {
     t.add<bool>("stream.rate_probe", FOVEA_MEMBER(rate_probe), "", any_value<bool>(),
                 "true: while the path is quiet (RTT at its minimum, whole frames) step the quality up one level at a time (docs/RATE.md)",
                 yes_no);
+    t.add<bool>("stream.capacity_probe", FOVEA_MEMBER(capacity_probe), "", any_value<bool>(),
+                "true: while the path is quiet, time padding trains on the operator's probe stream and jump to the level they show fits (docs/RATE.md)",
+                yes_no);
     // robot:
     t.add<bool>("robot.enabled", FOVEA_MEMBER(robot_enabled), "", any_value<bool>(), "drive the simulated Panda",
                 [](const bool& b) { return b ? std::string("true (simulated Panda)") : std::string("false"); });

@@ -254,6 +254,32 @@ void read(ByteReader& r, RateFeedback& m) {
   if (r.remaining() > 0) m.dispersion_MBps = r.f32();
 }
 
+void write(ByteWriter& w, const ProbePadding& m) {
+  if (m.padding_bytes > kMaxProbePayload - 8) throw std::length_error("probe padding larger than kMaxProbePayload");
+  w.u64(m.probe_id);
+  w.buffer().resize(w.buffer().size() + m.padding_bytes, 0);
+}
+void read(ByteReader& r, ProbePadding& m) {
+  m.probe_id = r.u64();
+  const std::size_t n = r.remaining();
+  if (!r.ok()) return;
+  if (n > kMaxProbePayload - 8) return r.fail("probe padding: " + std::to_string(n) + " bytes, at most " + std::to_string(kMaxProbePayload - 8));
+  r.bytes(n);  // discarded
+  m.padding_bytes = static_cast<std::uint32_t>(n);
+}
+
+void write(ByteWriter& w, const ProbeReport& m) {
+  w.u64(m.probe_id);
+  w.u32(m.bytes);
+  w.i64(m.span_ns);
+}
+void read(ByteReader& r, ProbeReport& m) {
+  m.probe_id = r.u64();
+  m.bytes = r.u32();
+  m.span_ns = r.i64();
+  if (r.ok() && (m.span_ns <= 0 || m.bytes == 0)) r.fail("probe report: " + std::to_string(m.bytes) + " bytes in " + std::to_string(m.span_ns) + " ns");
+}
+
 void write(ByteWriter& w, const RobotCommandMsg& m) {
   w.u64(m.sequence);
   w.i64(m.operator_timestamp_ns);

@@ -241,6 +241,7 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
     spawn(ping_loop(c));
     spawn(feedback_loop(c));
     spawn(poll_loop(c));
+    if (c->has_probe()) spawn(probe_reader(c));
 
     while (c->alive()) {
       ReadResult r = co_await c->read_control();
@@ -308,6 +309,21 @@ struct Client::Impl : std::enable_shared_from_this<Client::Impl> {
       stats.add_bytes(r.bytes);
       if (c == conn) dispersion.on_message(chunk->frame_id, r.bytes, steady_ns());
       if (c == conn) assembly.add_chunk(std::move(*chunk), r.bytes);
+    }
+  }
+
+  /// The probe stream: each padding train's measure goes back at once. Its end (a server without
+  /// the probe refuses it) does not end the session.
+  awaitable<void> probe_reader(std::shared_ptr<Connection> c) {
+    auto self = shared_from_this();
+    while (c->alive()) {
+      net::ProbeRead r = co_await c->read_probe();
+      if (!r.error.empty()) {
+        if (c->alive() && !stopping) spdlog::info("probe stream: {}; streaming on without the capacity probe", r.error);
+        co_return;
+      }
+      stats.probe(r.measure ? static_cast<double>(r.measure->bytes) / (static_cast<double>(r.measure->span_ns) * 1e-9) : 0.0);
+      if (r.measure && c == conn) c->send(ProbeReport{r.padding->probe_id, static_cast<std::uint32_t>(r.measure->bytes), r.measure->span_ns});
     }
   }
 

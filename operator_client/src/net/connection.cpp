@@ -8,7 +8,14 @@
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/use_awaitable.hpp>
 #include <boost/asio/write.hpp>
+#include <sys/socket.h>
+#include <sys/uio.h>
+#include <time.h>
+
+#include <array>
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 
 #include "fovea/common/protocol/socket_counters.hpp"
 
@@ -149,6 +156,98 @@ awaitable<OpenResult> Connection::open(const std::string& profile) {
     streams_.push_back(std::move(s));
   }
   stream_bufs_.resize(streams_.size());
+  if (cfg_.capacity_probe && !tls_ && !out.welcome.region_ports.empty()) {
+    // The probe stream, on region 0's port. Not under TLS: its trains are timed on the raw socket.
+    auto p = make_transport();
+    const std::string probe_port = std::to_string(out.welcome.region_ports[0]);
+    const auto peps = co_await resolver.async_resolve(host, probe_port, asio::redirect_error(use_awaitable, ec));
+    std::string why;
+    if (ec) why = "cannot resolve";
+    else why = co_await connect(*p, peps);
+    if (why.empty()) {
+      const int one = 1;
+      ::setsockopt(p->socket().native_handle(), SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one);
+      const auto probe_hello = encode(StreamHello{out.welcome.session_id, kProbeStreamIndex,
+                                                  stream_token(key_, nonce, out.welcome.stream_secret, out.welcome.session_id,
+                                                               kProbeStreamIndex)});
+      co_await write_now(*p, probe_hello);
+      probe_ = std::move(p);
+    } else {
+      spdlog::info("no probe stream (port {}): {}", out.welcome.region_ports[0], why);
+    }
+  }
+  co_return out;
+}
+
+awaitable<ProbeRead> Connection::read_probe() {
+  ProbeRead out;
+  tcp::socket& sock = probe_->socket();
+  std::array<std::uint8_t, kHeaderSize> head{};
+  std::optional<Header> h;
+  ProbeTrain train;
+  std::size_t got = 0, total = kHeaderSize;
+  while (got < total) {
+    boost::system::error_code ec;
+    co_await sock.async_wait(tcp::socket::wait_read, asio::redirect_error(use_awaitable, ec));
+    if (ec || !sock.is_open()) {
+      out.error = ec ? ec.message() : "closed";
+      co_return out;
+    }
+    while (got < total) {
+      // Reads of at most one segment, so that each read's timestamp is its own packet's.
+      std::uint8_t* dst = got < kHeaderSize ? head.data() + got : probe_buf_.data() + (got - kHeaderSize);
+      const std::size_t want = got < kHeaderSize ? kHeaderSize - got : std::min<std::size_t>(total - got, 1448);
+      iovec iov{dst, want};
+      alignas(cmsghdr) char control[CMSG_SPACE(sizeof(timespec))];
+      msghdr msg{};
+      msg.msg_iov = &iov;
+      msg.msg_iovlen = 1;
+      msg.msg_control = control;
+      msg.msg_controllen = sizeof control;
+      const ssize_t n = ::recvmsg(sock.native_handle(), &msg, MSG_DONTWAIT);
+      if (n < 0 && errno == EINTR) continue;
+      if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
+      if (n <= 0) {
+        out.error = n == 0 ? "closed by the server" : std::string("recvmsg: ") + std::strerror(errno);
+        co_return out;
+      }
+      timespec ts{};
+      bool stamped = false;
+      for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c; c = CMSG_NXTHDR(&msg, c))
+        if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS && c->cmsg_len >= CMSG_LEN(sizeof ts)) {
+          std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
+          stamped = true;
+        }
+      if (!stamped) ::clock_gettime(CLOCK_REALTIME, &ts);  // the kernel's stamps are on this clock too
+      got += static_cast<std::size_t>(n);
+      if (!h && got == kHeaderSize) {
+        auto parsed = parse_header(head, kMaxProbePayload);
+        if (auto* e = std::get_if<std::string>(&parsed)) {
+          out.error = *e;
+          co_return out;
+        }
+        h = std::get<Header>(parsed);
+        total = kHeaderSize + h->payload_size;
+        probe_buf_.resize(h->payload_size);
+        train.start(total);
+      }
+      if (h) train.on_read(got, static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec);
+    }
+  }
+  auto decoded = decode_payload(*h, head, probe_buf_);
+  if (auto* e = std::get_if<std::string>(&decoded)) {
+    out.error = *e;
+    co_return out;
+  }
+  const Message& m = std::get<Message>(decoded);
+  if (const auto* p = std::get_if<ProbePadding>(&m)) {
+    out.padding = *p;
+    out.measure = train.result();
+  } else if (const auto* e = std::get_if<Error>(&m)) {
+    out.error = "refused by the server: " + e->reason;
+  } else {
+    out.error = std::string("unexpected ") + to_string(type_of(m)) + " on the probe stream";
+  }
   co_return out;
 }
 
@@ -191,6 +290,7 @@ std::uint64_t Connection::socket_bytes() {
   };
   add(*control_);
   for (auto& s : streams_) add(*s);
+  if (probe_) add(*probe_);
   return n;
 }
 
@@ -199,6 +299,7 @@ void Connection::close() {
   alive_ = false;
   control_->close();
   for (auto& s : streams_) s->close();
+  if (probe_) probe_->close();
 }
 
 }  // namespace fovea::client::net

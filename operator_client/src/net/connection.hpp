@@ -15,6 +15,7 @@
 #include <boost/asio/ip/tcp.hpp>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -22,10 +23,19 @@
 #include "fovea/common/protocol/asio_framing.hpp"
 #include "fovea/common/protocol/auth.hpp"
 #include "fovea/common/protocol/messages.hpp"
+#include "fovea/common/protocol/probe_train.hpp"
 #include "fovea/common/protocol/send_queue.hpp"
 #include "transport.hpp"
 
 namespace fovea::client::net {
+
+/// One message of the probe stream: a padding train and its measure (rate control's capacity
+/// probe), or why the stream ended.
+struct ProbeRead {
+  std::string error;                               ///< set: the stream ended (closed, refused, bad bytes)
+  std::optional<protocol::ProbePadding> padding;   ///< the train
+  std::optional<protocol::ProbeMeasure> measure;   ///< its arrival, when it could be timed
+};
 
 /// How an attempt to open a session ended.
 struct OpenResult {
@@ -49,6 +59,14 @@ class Connection : public std::enable_shared_from_this<Connection> {
   boost::asio::awaitable<protocol::ReadResult> read_control();
   boost::asio::awaitable<protocol::ReadResult> read_region(std::size_t k);
   std::size_t region_streams() const { return streams_.size(); }
+  /// The probe stream (stream.capacity_probe, plain TCP): attached when open() could connect it.
+  /// A server without one refuses its hello; read_probe() then returns that error, and the session
+  /// goes on without it.
+  bool has_probe() const { return probe_ != nullptr; }
+  /// The next message of the probe stream, each of its reads timed by the kernel's receive
+  /// timestamp (SO_TIMESTAMPNS). Anything but a probe_padding ends it; so does a message over
+  /// kMaxProbePayload (checked in its header, before anything is read into memory).
+  boost::asio::awaitable<ProbeRead> read_probe();
 
   /// Queues a message on the control session (dropped when the connection is closed).
   void send(const protocol::Message& m);
@@ -74,6 +92,8 @@ class Connection : public std::enable_shared_from_this<Connection> {
   std::string tls_host_;  ///< the name the server's certificate must carry
   std::unique_ptr<Transport> control_;
   std::vector<std::unique_ptr<Transport>> streams_;
+  std::unique_ptr<Transport> probe_;
+  std::vector<std::uint8_t> probe_buf_;
   std::vector<std::uint8_t> control_buf_;
   std::vector<std::vector<std::uint8_t>> stream_bufs_;
   protocol::SendQueue queue_;

@@ -120,6 +120,8 @@ nlohmann::json RunStats::line(double dt, bool summary, const StatsContext& ctx) 
   j["quality_level"] = quality_level_;
   j["rate_estimate_MBps"] = rate_estimate_MBps_;
   j["dispersion_MBps"] = dispersion_MBps_;
+  j["probe_MBps"] = probe_MBps_;
+  j["probe_trains"] = probe_trains_;
   // The longest stall: time between two released frames over the line (the run for the summary).
   j["max_frame_gap_ms"] = summary ? max_gap_ms_ : i_max_gap_ms_;
   const Samples& levels = summary ? sum.quality_level : i_level_;

@@ -53,6 +53,11 @@ class RunStats {
     i_cmd_to_state_.add(ms);
   }
   /// The dispersion measure sent with a rate feedback (bytes per second; 0: none).
+  /// A capacity probe train received (its measure in bytes per second; 0: it could not be timed).
+  void probe(double Bps) {
+    ++probe_trains_;
+    if (Bps > 0) probe_MBps_ = Bps / 1e6;
+  }
   void dispersion(double Bps) {
     if (Bps > 0) dispersion_MBps_ = Bps / 1e6;
   }
@@ -74,6 +79,8 @@ class RunStats {
   int quality_level_ = 0;
   double rate_estimate_MBps_ = 0;
   double dispersion_MBps_ = 0;                   ///< the newest measure sent
+  double probe_MBps_ = 0;                        ///< the newest probe train's measure
+  std::uint64_t probe_trains_ = 0;               ///< probe trains received
   double i_max_gap_ms_ = 0, max_gap_ms_ = 0;     ///< longest time between two released frames
   Samples i_m2p_, i_c2r_, i_cmd_to_state_;
   std::size_t last_points_ = 0;

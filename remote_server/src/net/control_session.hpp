@@ -291,6 +291,22 @@ class ControlSession final : public ControlLink, public std::enable_shared_from_
                                                  static_cast<double>(fb->frames_complete),
                                                  static_cast<double>(fb->m2p_p50_ms),
                                                  static_cast<double>(fb->dispersion_MBps) * 1e6});
+    } else if (const auto* pr = std::get_if<ProbeReport>(&m)) {
+      // Untrusted: only the answer to the train in flight counts, bounded by what was sent.
+      std::lock_guard lk(op_->rate_mutex);
+      if (op_->rate) {
+        const int before = op_->rate->quality_level();
+        if (op_->rate->on_probe_report(steady_now_ns(), pr->probe_id, pr->bytes, pr->span_ns)) {
+          spdlog::debug("operator {}: capacity probe {}: {:.2f} MB/s measured, level {} -> {}, estimate {:.2f} MB/s", log_name_,
+                        pr->probe_id, op_->rate->probe_MBps(), before, op_->rate->quality_level(), op_->rate->estimate_MBps());
+          // BBR paces each region socket at its own old estimate, which an app-limited stream
+          // never raised: after a jump its start-up finds the path's rate within a few round trips
+          // (bbr: start-up doubles its rate each round trip while it has data to send).
+          if (op_->rate->quality_level() < before && ctx_->stream_congestion == "bbr")
+            for (auto& s : op_->streams)
+              if (s) s->restart_congestion(ctx_->stream_congestion);
+        }
+      }
     } else if (std::holds_alternative<Goodbye>(m)) {
       spdlog::info("operator {} said goodbye", log_name_);
       close();

@@ -20,6 +20,19 @@ void Operator::sample_streams(std::int64_t now_ns) {
   dropped_seen = dropped;
 }
 
+void Operator::offer_probe(std::int64_t now_ns) {
+  if (!probe_stream) return;
+  std::optional<rate::ProbeDue> due;
+  {
+    std::lock_guard lk(rate_mutex);
+    if (rate) due = rate->probe_due(now_ns);
+  }
+  if (!due) return;
+  auto c = std::make_shared<OutChunk>();
+  c->prefix = protocol::encode(protocol::ProbePadding{due->id, due->bytes - kProbeOverhead});
+  probe_stream->offer(std::move(c));
+}
+
 std::shared_ptr<Operator> OperatorRegistry::create() {
   auto op = std::make_shared<Operator>();
   do op->id = protocol::random_session_id();
@@ -42,6 +55,7 @@ void OperatorRegistry::remove(std::uint64_t id, const std::string& why) {
   op->stop = true;
   for (auto& s : op->streams)
     if (s) s->close();
+  if (op->probe_stream) op->probe_stream->close();
   if (on_remove_) on_remove_(*op);
   if (op->pipeline.joinable()) finished_.push_back({op, std::move(op->pipeline)});
   spdlog::info("operator {} (session {}) removed: {}; {} frames sent", op->name, id, why, op->frames.load());

@@ -35,6 +35,9 @@ struct OutChunk {
   std::uint64_t unchanged_since = 0;
 };
 
+/// Bytes of a probe_padding message besides its padding (header and id).
+inline constexpr std::uint32_t kProbeOverhead = protocol::kHeaderSize + 8;
+
 /// A region stream as its operator sees it (RegionStream<Stream> implements it).
 class RegionSink {
  public:
@@ -48,6 +51,9 @@ class RegionSink {
   virtual std::uint64_t sent() const = 0;
   /// TCP_INFO of the stream's socket (rate control); nullopt when closed or unreadable.
   virtual std::optional<rate::TcpSample> tcp_sample() = 0;
+  /// Starts the socket's congestion control `cc` afresh (through reno): BBR then probes the path
+  /// again from its start-up instead of from its old bandwidth estimate.
+  virtual void restart_congestion(const std::string& cc) = 0;
 };
 
 /// A control session as the rest of the server sees it (ControlSession<Stream> implements it).
@@ -112,6 +118,10 @@ struct Operator {
   std::atomic<std::uint64_t> frames_over_cap{0};
   /// Feeds `rate` from the streams (io thread).
   void sample_streams(std::int64_t now_ns);
+  /// The probe stream (rate control's capacity probe; null: the client attached none). Io thread only.
+  std::shared_ptr<RegionSink> probe_stream;
+  /// Offers a padding train on the probe stream when rate control has one due (io thread).
+  void offer_probe(std::int64_t now_ns);
 };
 
 class OperatorRegistry {

@@ -62,6 +62,13 @@ class RegionStream final : public RegionSink, public std::enable_shared_from_thi
   std::uint64_t dropped() const override { return dropped_; }
   std::uint64_t bytes() const override { return bytes_; }
   std::uint64_t sent() const override { return sent_; }
+  void restart_congestion(const std::string& cc) override {
+    if (closed_) return;
+    static constexpr char kReno[] = "reno";
+    const int fd = lowest_socket(stream_).native_handle();
+    ::setsockopt(fd, IPPROTO_TCP, TCP_CONGESTION, kReno, sizeof kReno - 1);
+    ::setsockopt(fd, IPPROTO_TCP, TCP_CONGESTION, cc.data(), static_cast<socklen_t>(cc.size()));
+  }
   std::optional<rate::TcpSample> tcp_sample() override {
     if (closed_) return std::nullopt;
     return rate::read_tcp_info(lowest_socket(stream_).native_handle());
@@ -150,24 +157,37 @@ asio::awaitable<void> attach_region_stream(std::shared_ptr<ServerContext> ctx, H
   }
   const auto* h = std::get_if<protocol::StreamHello>(&std::get<protocol::Message>(r.value));
   if (!h) co_return refuse("expected stream_hello");
-  if (h->region_index != k)
+  // The probe stream (rate control's capacity probe) attaches on any region port.
+  const bool probe = h->region_index == protocol::kProbeStreamIndex;
+  if (probe && !ctx->probe_listener())
+    co_return refuse("this server takes no probe stream (stream.rate_control auto and stream.capacity_probe true)");
+  if (h->region_index != k && !probe)
     co_return refuse("stream hello for region " + std::to_string(h->region_index) + " on region " + std::to_string(k) +
                      "'s port");
   // Unknown session and wrong token get the same answer: a guesser learns nothing from it.
   const auto op = ctx->operators.find(h->session_id);
   if (!op || !protocol::equal(h->token, protocol::stream_token(ctx->key, op->auth_nonce, op->stream_secret,
-                                                                h->session_id, k)))
+                                                                h->session_id, h->region_index)))
     co_return refuse("unknown session or bad stream token");
   // Under TLS a region stream comes from the certificate its control session came with.
   if (tp.identity != op->certificate)
     co_return refuse("region stream's certificate '" + tp.identity + "' is not its session's ('" + op->certificate + "')");
-  auto& slot = op->streams[k];
+  auto& slot = probe ? op->probe_stream : op->streams[k];
   // One stream per region and session, for the session's life: a second hello never replaces it.
-  if (slot) co_return refuse("region stream " + std::to_string(k) + " of this session is already attached");
-  auto stream = std::make_shared<RegionStream<Stream>>(std::move(s), k);
+  if (slot)
+    co_return refuse(probe ? std::string("the probe stream of this session is already attached")
+                           : "region stream " + std::to_string(k) + " of this session is already attached");
+  // The probe stream keeps the reno of region 0's listener: a socket that never ran BBR is not
+  // paced, so a train leaves at once and the bottleneck spreads it (BBR would pace it at its own
+  // old estimate, which is what the train must see past); its losses cost only the probe. A region
+  // stream accepted there gets the streams' congestion control before its first byte.
+  if (!probe && k == 0 && ctx->probe_listener())
+    ::setsockopt(sock.native_handle(), IPPROTO_TCP, TCP_CONGESTION, ctx->stream_congestion.data(),
+                 static_cast<socklen_t>(ctx->stream_congestion.size()));
+  auto stream = std::make_shared<RegionStream<Stream>>(std::move(s), probe ? protocol::kProbeStreamIndex : k);
   stream->start_watch();
   slot = stream;
-  spdlog::debug("operator {}: region stream {} connected", op->name, k);
+  spdlog::debug("operator {}: {} connected", op->name, probe ? std::string("probe stream") : "region stream " + std::to_string(k));
 }
 
 }  // namespace fovea::server::net

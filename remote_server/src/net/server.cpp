@@ -106,6 +106,24 @@ void Server::Impl::start() {
     region_acceptors.push_back(std::make_unique<tcp::acceptor>(ioc));
     bind(*region_acceptors.back(), static_cast<std::uint16_t>(cfg.port + 1 + k));
   }
+  if (cfg.rate_control == "auto" && cfg.capacity_probe && !region_acceptors.empty()) {
+    // The streams' congestion control: the configured one, or the system's default as a fresh
+    // socket has it.
+    stream_congestion = cfg.tcp_congestion;
+    if (stream_congestion.empty()) {
+      tcp::socket probe_of_default(ioc);
+      probe_of_default.open(tcp::v4());
+      char name[32] = {};
+      socklen_t len = sizeof name - 1;
+      if (::getsockopt(probe_of_default.native_handle(), IPPROTO_TCP, TCP_CONGESTION, name, &len) == 0) stream_congestion = name;
+    }
+    static constexpr char kReno[] = "reno";
+    if (stream_congestion.empty() ||
+        ::setsockopt(region_acceptors[0]->native_handle(), IPPROTO_TCP, TCP_CONGESTION, kReno, sizeof kReno - 1) != 0) {
+      spdlog::warn("capacity probe off: cannot set reno on region 0's listener");
+      stream_congestion.clear();
+    }
+  }
   region_accept_streak.assign(cfg.max_regions, 0);
   for (unsigned k = 0; k < cfg.max_regions; ++k) region_accept_backoff.push_back(std::make_unique<asio::steady_timer>(ioc));
   accept_control();
@@ -166,7 +184,9 @@ void Server::Impl::accept_region(std::uint8_t k) {
     if (ec) return self->accept_failed("region stream", ec, *self->region_accept_backoff[k], self->region_accept_streak[k],
                                        [self, k] { self->accept_region(k); });
     self->region_accept_streak[k] = 0;
-    configure_socket(s, self->socket_options());
+    SocketOptions o = self->socket_options();
+    if (k == 0 && self->probe_listener()) o.congestion.clear();  // reno until its hello says which stream it is
+    configure_socket(s, o);
     if (self->transport.tls)
       asio::co_spawn(self->ioc,
                      attach_region_stream<TlsStream>(self, self->handshaking, make_stream(std::move(s), *self->transport.tls), k),
@@ -184,7 +204,7 @@ void Server::Impl::start_pipeline(const std::shared_ptr<Operator>& op) {
     // session (logged, an Error to its peer), never the process.
     try {
       std::optional<rate::RateSettings> rate;
-      if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true, self->cfg.pacing_backlog, self->cfg.rate_probe};
+      if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true, self->cfg.pacing_backlog, self->cfg.rate_probe, self->cfg.capacity_probe};
       OperatorPipeline pipeline(self->cfg.frame_rate_hz, *self->map, self->profiles, self->encode_on_pool, rate);
       pipeline.run(*op, [&self, &op](std::vector<std::shared_ptr<const OutChunk>> chunks,
                                      std::shared_ptr<const std::vector<std::uint8_t>> manifest) {
@@ -194,6 +214,7 @@ void Server::Impl::start_pipeline(const std::shared_ptr<Operator>& op) {
           if (auto c = op->control.lock()) c->send_bytes(manifest, protocol::MsgType::frame_manifest);
           for (std::size_t k = 0; k < chunks.size() && k < op->streams.size(); ++k)
             if (op->streams[k]) op->streams[k]->offer(chunks[k]);
+          op->offer_probe(steady_now_ns());  // after the frame: a padding train, when one is due
         });
       });
     } catch (const std::exception& e) {
@@ -247,7 +268,14 @@ void Server::Impl::publish_stats() {
                      {"quiet", op->rate->estimator().quiet()},
                      {"probes", op->rate->controller().probes()},
                      {"probes_failed", op->rate->controller().probes_failed()},
-                     {"probe_floor_level", op->rate->controller().probe_floor_level()}};
+                     {"probe_floor_level", op->rate->controller().probe_floor_level()},
+                     {"capacity_probe", {{"stream", op->probe_stream != nullptr},
+                                         {"trains_sent", op->rate->probes_sent()},
+                                         {"reports", op->rate->probe_reports()},
+                                         {"reports_refused", op->rate->probe_reports_refused()},
+                                         {"unanswered", op->rate->probes_unanswered()},
+                                         {"jumps", op->rate->controller().capacity_jumps()},
+                                         {"last_MBps", op->rate->probe_MBps()}}}};
       }
     }
     // What the server refused or cut off since it started, over all peers.

@@ -39,6 +39,12 @@ class ServerContext {
   OperatorRegistry operators;
   Defences defences;
   bool stopping = false;
+  /// The capacity probe's stream attaches on region 0's port, whose listener uses reno: a socket
+  /// that never ran BBR is not paced by the kernel (a socket switched away from BBR still is). A
+  /// region stream accepted there is switched to stream_congestion after its hello. Empty: the
+  /// probe is off and every listener keeps the streams' congestion control.
+  std::string stream_congestion;
+  bool probe_listener() const { return !stream_congestion.empty(); }
 
   robot::RobotArbiter* arbiter() { return robot ? &robot->arbiter() : nullptr; }
   /// Starts the per-frame pipeline thread of a newly registered operator.

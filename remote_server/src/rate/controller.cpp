@@ -141,16 +141,42 @@ void LevelController::probe(std::int64_t now_ns, double estimate_Bps, bool quiet
     probe_from_ = -1;
     backoff_s_[static_cast<std::size_t>(level_)] = cfg_.probe_backoff_s;
   }
+  if (!cfg_.step_probe) return;
   if (level_ == 0 || now_ns - quiet_since_ns_ < interval || now_ns - last_change_ns_ < interval) return;
   if (now_ns < backoff_until_ns_[static_cast<std::size_t>(level_ - 1)]) return;
+  start_probe(now_ns, estimate_Bps, level_ - 1);  // decide() counts the change
+}
+
+void LevelController::start_probe(std::int64_t now_ns, double estimate_Bps, int level) {
   floor_before_probe_ = floor_level_;
   estimate_at_probe_ = estimate_Bps;
   probe_from_ = level_;
   probe_since_ns_ = last_change_ns_ = now_ns;
   probe_sent_bytes_ = 0;
-  --level_;  // decide() counts the change
+  level_ = level;
   ++probes_;
   floor_level_ = level_;
+}
+
+bool LevelController::could_improve(std::int64_t now_ns) const {
+  return learnt_ && level_ > 0 && probe_from_ < 0 && now_ns >= backoff_until_ns_[static_cast<std::size_t>(level_ - 1)];
+}
+
+bool LevelController::on_capacity(std::int64_t now_ns, double capacity_Bps) {
+  if (!could_improve(now_ns)) return false;
+  int best = level_;
+  while (best > 0 && expected_Bps(best - 1) <= cfg_.up_headroom * capacity_Bps &&
+         now_ns >= backoff_until_ns_[static_cast<std::size_t>(best - 1)])
+    --best;
+  if (best == level_) return false;
+  // The floor keeps it whatever the (app-limited) estimate, while the path stays quiet; the quiet
+  // the pipeline last saw counts as its start, so the jump holds after probe_interval_s of quiet.
+  start_probe(now_ns, capacity_Bps, best);
+  if (quiet_since_ns_ < 0) quiet_since_ns_ = now_ns;
+  up_candidate_ = -1;
+  ++changes_;
+  ++jumps_;
+  return true;
 }
 
 }  // namespace fovea::rate

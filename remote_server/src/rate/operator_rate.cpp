@@ -1,5 +1,7 @@
 #include "fovea/server/rate/operator_rate.hpp"
 
+#include <algorithm>
+
 #include "fovea/server/rate/quality.hpp"
 
 namespace fovea::rate {
@@ -14,6 +16,7 @@ PathEstimatorConfig estimator_config(const RateSettings& s) {
 ControllerConfig controller_config(const RateSettings& s) {
   ControllerConfig c;
   c.fps = s.fps;
+  c.step_probe = s.probe;
   return c;
 }
 }  // namespace
@@ -23,7 +26,42 @@ OperatorRate::OperatorRate(const Profile& profile, RateSettings settings)
       settings_(settings),
       est_(estimator_config(settings)),
       ctl_(profile, controller_config(settings)),
-      anchors_(profile.regions.size()) {}
+      anchors_(profile.regions.size()),
+      probe_interval_s_(probe_cfg_.interval_s) {}
+
+std::optional<ProbeDue> OperatorRate::probe_due(std::int64_t now_ns) {
+  const auto ns = [](double s) { return static_cast<std::int64_t>(s * 1e9); };
+  if (!settings_.capacity_probe || !est_.quiet() || !ctl_.could_improve(now_ns)) return std::nullopt;
+  if (in_flight_) {
+    if (now_ns - in_flight_ns_ < ns(probe_cfg_.timeout_s)) return std::nullopt;
+    in_flight_.reset();  // lost, or the operator does not answer
+    ++probes_lost_;
+  }
+  if (last_probe_ns_ && now_ns - *last_probe_ns_ < ns(probe_interval_s_)) return std::nullopt;
+  in_flight_ = ProbeDue{++next_probe_id_, probe_cfg_.train_bytes};
+  in_flight_ns_ = now_ns;
+  last_probe_ns_ = now_ns;
+  ++probes_sent_;
+  return in_flight_;
+}
+
+bool OperatorRate::on_probe_report(std::int64_t now_ns, std::uint64_t probe_id, std::uint32_t bytes, std::int64_t span_ns) {
+  if (!in_flight_ || probe_id != in_flight_->id) {
+    ++probe_refused_;
+    return false;
+  }
+  const double sent = in_flight_->bytes;
+  in_flight_.reset();
+  ++probe_reports_;
+  const double span_s = std::max(static_cast<double>(span_ns) * 1e-9, probe_cfg_.min_span_s);
+  probe_Bps_ = std::min(std::min(static_cast<double>(bytes), sent) / span_s, settings_.max_rate_Bps);
+  est_.on_capacity(now_ns, probe_Bps_);
+  // A train that showed a better level: the next one soon (the path may carry more still);
+  // one that did not: less often, so that a steady slow link pays little for the probing.
+  probe_interval_s_ = ctl_.on_capacity(now_ns, probe_Bps_) ? probe_cfg_.interval_s
+                                                           : std::min(2 * probe_interval_s_, probe_cfg_.interval_max_s);
+  return true;
+}
 
 void OperatorRate::on_dropped(std::int64_t now_ns, std::uint64_t chunks) {
   est_.on_dropped(now_ns, chunks);

@@ -117,6 +117,10 @@ void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) 
   fb_last_ns_ = now_ns;
 }
 
+void PathEstimator::on_capacity(std::int64_t now_ns, double capacity_Bps) {
+  if (std::isfinite(capacity_Bps) && capacity_Bps > 0) capacity_.push_back({now_ns, std::min(capacity_Bps, cfg_.max_rate_Bps)});
+}
+
 void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
   if (fb_congested_ && now_ns >= fb_congested_until_ns_) fb_congested_ = false;
   const bool queue = backlog_ > cfg_.backlog_bytes || drops_pending_;

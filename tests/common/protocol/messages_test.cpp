@@ -90,7 +90,9 @@ std::vector<Message> samples() {
           sh,
           RobotControl{false},
           RegionUnchanged{9, 3, 5, 123, 456, 41, 7},
-          RateFeedback{123456789, 300, 290, 42.5f, 7.25f}};
+          RateFeedback{123456789, 300, 290, 42.5f, 7.25f},
+          ProbePadding{77, 1000},
+          ProbeReport{77, 12000, 1'500'000}};
 }
 
 TEST(Protocol, EveryMessageRoundTrips) {
@@ -158,6 +160,35 @@ TEST(Protocol, RateFeedbackWithoutTheDispersionMeasureDecodes) {
   EXPECT_TRUE(std::holds_alternative<std::string>(frame_without(2)));
 }
 
+// The capacity probe's records: a train's padding is counted, not kept; one longer than the
+// client's bound, or a report of no bytes or no time, is refused with a reason.
+TEST(Protocol, ProbeRecordsAreBoundedAndAReportNeedsBytesAndTime) {
+  const auto pp = std::get<ProbePadding>(std::get<Message>(decode_frame(encode(ProbePadding{5, 14000}))));
+  EXPECT_EQ(pp.probe_id, 5u);
+  EXPECT_EQ(pp.padding_bytes, 14000u);
+  const auto pr = std::get<ProbeReport>(std::get<Message>(decode_frame(encode(samples()[20]))));
+  EXPECT_EQ(pr.bytes, 12000u);
+  EXPECT_EQ(pr.span_ns, 1'500'000);
+  EXPECT_THROW(encode(ProbePadding{5, kMaxProbePayload}), std::length_error);
+  // A hostile server's train one byte over the bound: built by hand, refused by the decoder.
+  std::vector<std::uint8_t> over = encode(ProbePadding{5, kMaxProbePayload - 8});
+  over.push_back(0);
+  const auto len = static_cast<std::uint32_t>(over.size() - 16);
+  for (int i = 0; i < 4; ++i) over[8 + i] = static_cast<std::uint8_t>(len >> (8 * i));
+  std::vector<std::uint8_t> covered(over.begin(), over.begin() + 12);
+  covered.insert(covered.end(), over.begin() + 16, over.end());
+  const std::uint32_t crc = bytes::crc32(covered);
+  for (int i = 0; i < 4; ++i) over[12 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
+  const auto d = decode_frame(over);
+  ASSERT_TRUE(std::holds_alternative<std::string>(d));
+  EXPECT_NE(std::get<std::string>(d).find("probe padding"), std::string::npos) << std::get<std::string>(d);
+  for (const ProbeReport& bad : {ProbeReport{1, 0, 1000}, ProbeReport{1, 1000, 0}, ProbeReport{1, 1000, -5}}) {
+    const auto b = decode_frame(encode(bad));
+    ASSERT_TRUE(std::holds_alternative<std::string>(b));
+    EXPECT_NE(std::get<std::string>(b).find("probe report"), std::string::npos) << std::get<std::string>(b);
+  }
+}
+
 TEST(Protocol, AnUnchangedRecordMustPointBackAndFitItsRegions) {
   for (const RegionUnchanged& bad : {RegionUnchanged{9, 5, 5, 0, 0, 0, 7}, RegionUnchanged{9, 0, 0, 0, 0, 0, 7},
                                      RegionUnchanged{9, 1, 5, 0, 0, 0, 9}, RegionUnchanged{9, 1, 5, 0, 0, 0, 0}}) {
@@ -178,7 +209,7 @@ TEST(Messages, TheTableNamesEveryTypeOnceAndTheHeaderChecksIt) {
   for (const Message& m : samples()) EXPECT_EQ(&kMessageTable[m.index()], message_info(static_cast<std::uint8_t>(type_of(m))));
   // A type the table lacks (6 was the camera pose) is refused by the header check.
   std::vector<std::uint8_t> f = encode(ClockPing{1});
-  for (std::uint8_t t : {0, 6, 21, 255}) {
+  for (std::uint8_t t : {0, 6, 23, 255}) {
     f[3] = t;
     const auto h = parse_header(f);
     ASSERT_TRUE(std::holds_alternative<std::string>(h)) << int(t);

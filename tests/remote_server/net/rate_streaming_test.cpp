@@ -153,6 +153,8 @@ TEST_F(RateStreaming, HostileFeedbackNeitherLiftsTheCapNorHurtsAnotherOperator) 
     claimed += 1e15;
     protocol::RateFeedback fb{static_cast<std::uint64_t>(claimed), sent, sent, sent % 3 ? std::nanf("") : 1e30f};
     if (!h.try_send(fb)) break;
+    // And capacity probe reports of absurd rates for trains never sent (ids guessed).
+    if (!h.try_send(protocol::ProbeReport{sent, 0xFFFFFFFFu, 1})) break;
     ++sent;
     if (sent % 200 == 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
@@ -176,6 +178,9 @@ TEST_F(RateStreaming, HostileFeedbackNeitherLiftsTheCapNorHurtsAnotherOperator) 
   EXPECT_LE(admitted, 60u);
   EXPECT_GT(refused, 1000u);
   EXPECT_LE((*stats)["rate_estimate_MBps"].get<double>(), 2.0);
+  // No train was in flight for the liar (no probe stream): every probe report was refused.
+  EXPECT_EQ((*stats)["rate"]["capacity_probe"]["reports"].get<std::uint64_t>(), 0u);
+  EXPECT_GT((*stats)["rate"]["capacity_probe"]["reports_refused"].get<std::uint64_t>(), 1000u);
   // The other operator streamed as usual.
   EXPECT_TRUE(vsum.fatal_error.empty()) << vsum.fatal_error;
   EXPECT_GE(vsum.frames, 30u);

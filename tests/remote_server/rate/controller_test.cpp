@@ -247,6 +247,40 @@ TEST(LevelController, AFailedProbeGoesBackAtOnceAndThatLevelWaitsLongerEachTime)
   EXPECT_EQ(run.levels.back(), 2);
 }
 
+// The capacity probe's measure (a timed padding train): one jump to the best level it carries,
+// held while the path stays quiet whatever the estimate; a jump that ends the quiet goes back at
+// once, and the levels it reached wait out a failed probe's backoff.
+TEST(LevelController, JumpsToTheLevelAMeasuredCapacityCarriesAndBacksOffWhenTheQuietEnds) {
+  const Profile f2 = load("F2");
+  ControllerConfig cfg;
+  cfg.step_probe = false;
+  ProbeRun run(f2, cfg);
+  const double low = fits_level(run.ctl, 4);
+  for (int i = 0; i < 60; ++i) run.frame(low, true);
+  ASSERT_EQ(run.levels.back(), 4) << "quiet, but no step probe";
+  EXPECT_EQ(run.ctl.probes(), 0u);
+  EXPECT_FALSE(run.ctl.on_capacity(run.t_ns, low)) << "a capacity that carries no better level";
+  const double carries_1 = 1.01 * run.ctl.expected_Bps(1) / cfg.up_headroom;
+  ASSERT_LT(carries_1, run.ctl.expected_Bps(0) / cfg.up_headroom);
+  ASSERT_TRUE(run.ctl.on_capacity(run.t_ns, carries_1));
+  EXPECT_EQ(run.ctl.level(), 1) << "straight to the best level it carries, not one step";
+  for (int i = 0; i < 30; ++i) EXPECT_EQ(run.frame(low, true), 1) << "held while quiet, frame " << i;
+  EXPECT_EQ(run.ctl.probe_floor_level(), 1);
+  EXPECT_EQ(run.ctl.capacity_jumps(), 1u);
+  // The path stops being quiet: the estimate decides at once, and levels 0 and 1 wait.
+  EXPECT_EQ(run.frame(low, false), 4);
+  EXPECT_EQ(run.ctl.probes_failed(), 1u);
+  EXPECT_FALSE(run.ctl.could_improve(run.t_ns) && run.ctl.level() == 1);
+  run.frame(low, true);
+  ASSERT_TRUE(run.ctl.on_capacity(run.t_ns, 100 * run.ctl.expected_Bps(0)));
+  EXPECT_EQ(run.ctl.level(), 2) << "levels 0 and 1 are in their backoff";
+  run.frame(low, false);  // that jump fails at once: back to 4
+  EXPECT_EQ(run.levels.back(), 4);
+  for (int i = 0; i < 30 * 5; ++i) run.frame(low, true);  // the backoffs (2 s, then 4 s for 2) run out
+  ASSERT_TRUE(run.ctl.on_capacity(run.t_ns, 100 * run.ctl.expected_Bps(0)));
+  EXPECT_EQ(run.ctl.level(), 0);
+}
+
 TEST(LevelController, AProbeOfMostlyReusedFramesProvesNothingWhenItMustCarryItsLevelsBytes) {
   const Profile f2 = load("F2");
   ControllerConfig cfg;

@@ -98,5 +98,47 @@ TEST(OperatorRate, FeedbackGoesThroughTheGate) {
   EXPECT_LE(rate.estimate_MBps(), 2.0);
 }
 
+// The capacity probe: a train only when a better level could be used and the path is quiet; only
+// the report of the train in flight counts, once, and its rate is bounded by the cap whatever it
+// claims; a flood of reports is refused at one comparison each.
+TEST(OperatorRate, OnlyTheProbeTrainInFlightCountsOnceAndItsRateStaysUnderTheCap) {
+  RateSettings s;
+  s.max_rate_Bps = 5e6;
+  OperatorRate rate(load("F2"), s);
+  const std::vector<std::uint64_t> bytes(5, 20000);
+  std::int64_t t = 0;
+  std::uint64_t acked = 0;
+  auto frame = [&](std::uint32_t notsent) {
+    const std::optional<TcpSample> sock = TcpSample{acked += 1000, 0, true, notsent, 40'000, 40'000, 0};
+    rate.on_sockets(t, std::span(&sock, 1));
+    const int level = rate.choose_level(t);
+    rate.on_frame_built(static_cast<std::uint64_t>(t / 33'333'333 + 1), level, 1, gaze(0), 2.0, 5, bytes);
+    t += 33'333'333;
+    return level;
+  };
+  frame(0);
+  EXPECT_FALSE(rate.probe_due(t)) << "level 0: nothing better to find";
+  for (int i = 0; i < 60; ++i) frame(200'000);  // a backlog: the estimate falls, the level rises
+  ASSERT_GT(rate.quality_level(), 0);
+  const auto due = rate.probe_due(t);
+  ASSERT_TRUE(due);
+  EXPECT_EQ(due->bytes, CapacityProbeConfig{}.train_bytes);
+  EXPECT_FALSE(rate.probe_due(t + 1000)) << "one train in flight";
+  EXPECT_FALSE(rate.on_probe_report(t, due->id + 1, 10000, 1'000'000)) << "another train's id";
+  const int before = rate.quality_level();
+  ASSERT_TRUE(rate.on_probe_report(t, due->id, 4'000'000'000u, 1));
+  EXPECT_LE(rate.probe_MBps(), 5.0) << "bytes bounded by the train, the rate by the cap";
+  EXPECT_LT(rate.quality_level(), before) << "the jump";
+  EXPECT_FALSE(rate.on_probe_report(t, due->id, 10000, 1'000'000)) << "a train counts once";
+  for (int i = 0; i < 1000; ++i) EXPECT_FALSE(rate.on_probe_report(t, due->id + static_cast<std::uint64_t>(i % 3), 1u << 30, 1));
+  EXPECT_EQ(rate.probe_reports(), 1u);
+  EXPECT_EQ(rate.probe_reports_refused(), 1002u);
+  EXPECT_LE(rate.estimate_MBps(), 5.0);
+  RateSettings off = s;
+  off.capacity_probe = false;
+  OperatorRate none(load("F2"), off);
+  EXPECT_FALSE(none.probe_due(t)) << "capacity probe off";
+}
+
 }  // namespace
 }  // namespace fovea::rate

@@ -30,6 +30,7 @@ struct ClientConfig {
   double reconnect_max_s = 0.5;            ///< kept short: frames resume within a second of a server restart
   double clock_ping_interval_s = 1;
   bool dispersion_feedback = true;         ///< rate feedback carries the frames' arrival rate (docs/RATE.md)
+  bool capacity_probe = true;              ///< attach a probe stream and time the server's padding trains (docs/RATE.md)
   // teleop:
   std::string controller;                  ///< "" = no robot control | trace:FILE | udp:PORT
   std::string teleop_targets;              ///< CSV of task targets to score (scripted runs)

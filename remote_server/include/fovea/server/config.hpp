@@ -51,7 +51,8 @@ struct ServerConfig {
   std::string rate_control = "off";         ///< auto: per-operator quality levels and region reuse; off: level 0, every region every frame
   double max_rate_MBps = 125.0;             ///< per operator, hard cap (auto only)
   bool pacing_backlog = false;              ///< a backlog with the RTT at its minimum is the sender's pacing, not congestion (docs/RATE.md)
-  bool rate_probe = true;                   ///< probe the next better level while the path is quiet (docs/RATE.md)
+  bool rate_probe = false;                  ///< step the level up one at a time while the path is quiet (docs/RATE.md)
+  bool capacity_probe = true;               ///< measure the path with padding trains on the operator's probe stream (docs/RATE.md)
   // robot:
   bool robot_enabled = true;                ///< drive the simulated Panda (the only driver yet)
   robot::ArbiterConfig robot;               ///< watchdog, command age, state rate, velocity clamp

@@ -35,11 +35,19 @@ namespace fovea::protocol {
 /// stream secret; stream tokens are derived from it. 3: the camera pose message (6, never sent;
 /// the pose travels in the frame manifest), Welcome's never-filled intrinsics and capabilities are gone.
 /// 4: rate control: the manifest's quality level, rate estimate and per-region "unchanged since",
-/// the region_unchanged record and the operator's rate_feedback).
+/// the region_unchanged record and the operator's rate_feedback; later within 4, the capacity
+/// probe: a client may attach a probe stream (StreamHello with kProbeStreamIndex), on which the
+/// server sends probe_padding trains and the client answers probe_report. A server without it
+/// refuses that stream hello and the client streams on without it; a client without it never
+/// attaches one and never receives either message).
 inline constexpr std::uint8_t kProtocolVersion = 4;
 inline constexpr std::size_t kHeaderSize = 16;
 inline constexpr std::uint32_t kDefaultMaxPayload = 64u << 20;  ///< 64 MiB
 inline constexpr std::size_t kMaxRegions = 16;
+/// StreamHello::region_index of the probe stream (rate control's capacity probe, docs/RATE.md).
+inline constexpr std::uint8_t kProbeStreamIndex = 255;
+/// The largest probe_padding payload a client accepts (its id included).
+inline constexpr std::uint32_t kMaxProbePayload = 64u << 10;
 
 using Nonce = std::array<std::uint8_t, 32>;
 using Mac = std::array<std::uint8_t, 32>;
@@ -152,6 +160,23 @@ struct RateFeedback {
   float dispersion_MBps = 0;
 };
 
+/// Server → client on the probe stream: a train of padding the client discards, sent at once on a
+/// socket the sender does not pace, so that its arrival is spread by the bottleneck's rate.
+/// `padding_bytes` zeros follow the id on the wire (at most kMaxProbePayload − 8).
+struct ProbePadding {
+  std::uint64_t probe_id = 0;
+  std::uint32_t padding_bytes = 0;
+};
+
+/// Operator → server on the control session, for each probe_padding train: its bytes that arrived
+/// after the kernel's receive timestamp `span_start`, and the time from then to the train's last
+/// byte. The server bounds both (fovea/server/rate/operator_rate.hpp) and computes the rate.
+struct ProbeReport {
+  std::uint64_t probe_id = 0;
+  std::uint32_t bytes = 0;
+  std::int64_t span_ns = 0;
+};
+
 /// Server → client on the control session for every frame: what the region streams will carry.
 struct FrameManifest {
   std::uint64_t frame_id = 0;
@@ -232,7 +257,9 @@ struct StreamHello {
   X(17, StreamHello, stream_hello, false)            \
   X(18, RobotControl, robot_control, false)          \
   X(19, RegionUnchanged, region_unchanged, false)    \
-  X(20, RateFeedback, rate_feedback, true)
+  X(20, RateFeedback, rate_feedback, true)           \
+  X(21, ProbePadding, probe_padding, false)          \
+  X(22, ProbeReport, probe_report, true)
 
 enum class MsgType : std::uint8_t {
 #define FOVEA_MSG_ENUM(id, T, name, drop) name = id,

@@ -36,6 +36,7 @@ struct ControllerConfig {
   /// 0.7 held a probe open for seconds and the recovery after 10 -> 100 Mbit/s took 4.5 s.
   double probe_load_share = 0;
   double probe_reset_rise = 1.3;     ///< the estimate rose this far over its value at the last failure: the path changed, forget the backoffs
+  bool step_probe = true;            ///< probe upwards one level at a time while quiet (stream.rate_probe)
 };
 
 class LevelController {
@@ -49,6 +50,15 @@ class LevelController {
   /// The bytes each region of a frame sent at `level` took (0 for a region not due this frame,
   /// which the model then does not learn from).
   void observe(int level, std::span<const std::uint64_t> region_bytes, std::span<const bool> region_sent);
+  /// A measured capacity of the path (the capacity probe's timed padding train) at now_ns: jumps at
+  /// once to the best level whose expected rate fits within up_headroom of it and is out of its
+  /// backoff. The jump is a probe: held as a floor while the path stays quiet, and if the quiet
+  /// ends within probe_interval_s, back at once with the backoff of a failed probe. True if it jumped.
+  bool on_capacity(std::int64_t now_ns, double capacity_Bps);
+  /// Whether a better level than the current one may be tried now (not level 0, costs learnt, the
+  /// next better level out of its backoff).
+  bool could_improve(std::int64_t now_ns) const;
+  std::uint64_t capacity_jumps() const { return jumps_; }
 
   int level() const { return level_; }
   /// Expected bytes per second at `level` (frames at cfg.fps, outer regions at their period).
@@ -78,7 +88,8 @@ class LevelController {
   std::vector<double> backoff_s_;               ///< per level: the next failure's backoff
   double estimate_at_failure_ = 0, estimate_at_probe_ = 0;
   double probe_sent_bytes_ = 0;  ///< bytes of the frames observed since probe_since_ns_ (the probe's test interval)
-  std::uint64_t probes_ = 0, probes_failed_ = 0;
+  std::uint64_t probes_ = 0, probes_failed_ = 0, jumps_ = 0;
+  void start_probe(std::int64_t now_ns, double estimate_Bps, int level);
 };
 
 }  // namespace fovea::rate

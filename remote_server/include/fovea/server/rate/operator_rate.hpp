@@ -28,7 +28,27 @@ struct RateSettings {
   double fps = 30;              ///< pipeline.frame_rate_hz
   bool reuse = true;            ///< send "unchanged since frame N" for regions the operator holds
   bool pacing_backlog = false;  ///< stream.pacing_backlog (PathEstimatorConfig::pacing_rtt_share)
-  bool probe = true;            ///< stream.rate_probe: probe better levels while the path is quiet
+  bool probe = false;           ///< stream.rate_probe: step up to better levels while the path is quiet
+  bool capacity_probe = true;   ///< stream.capacity_probe: padding trains on the probe stream (when attached)
+};
+
+/// The capacity probe (docs/RATE.md): while the path is quiet and a better level could be used, a
+/// padding train every interval_s on the operator's probe stream; the operator times its arrival
+/// and reports, and the controller jumps to the best level the measured rate carries.
+struct CapacityProbeConfig {
+  /// The train on the wire. Within ten segments (Linux's initial and restart window), so it leaves
+  /// at once whatever the probe socket's idle time.
+  std::uint32_t train_bytes = 14000;
+  double interval_s = 0.2;       ///< between trains ...
+  double interval_max_s = 0.8;   ///< ... doubled up to this after each train that showed no better level
+  double timeout_s = 1.0;        ///< a train unanswered this long is forgotten (counted)
+  double min_span_s = 20e-6;     ///< a reported span is taken as at least this
+};
+
+/// A padding train due now: its id and its size on the wire.
+struct ProbeDue {
+  std::uint64_t id = 0;
+  std::uint32_t bytes = 0;
 };
 
 class OperatorRate {
@@ -42,7 +62,23 @@ class OperatorRate {
   /// Operator feedback; false when the gate refused it (rate-limited or malformed).
   bool on_feedback(std::int64_t now_ns, const ClientFeedback& f);
 
-  int choose_level(std::int64_t now_ns) { return ctl_.decide(now_ns, est_.estimate_Bps(), settings_.probe && est_.quiet()); }
+  int choose_level(std::int64_t now_ns) {
+    return ctl_.decide(now_ns, est_.estimate_Bps(), (settings_.probe || settings_.capacity_probe) && est_.quiet());
+  }
+  /// A padding train to send now on the probe stream, or nullopt: capacity probe off, level 0, no
+  /// better level out of its backoff, the path not quiet, a train still unanswered (until
+  /// timeout_s), or the interval not yet over.
+  std::optional<ProbeDue> probe_due(std::int64_t now_ns);
+  /// The operator's report of a train (untrusted): only the train in flight counts, its bytes at
+  /// most what was sent, its span at least min_span_s, the rate at most max_rate_Bps. A capacity
+  /// sample for the estimator and the controller's jump. False when refused (another id).
+  bool on_probe_report(std::int64_t now_ns, std::uint64_t probe_id, std::uint32_t bytes, std::int64_t span_ns);
+  /// The last train's measured rate (0: none yet).
+  double probe_MBps() const { return probe_Bps_ / 1e6; }
+  std::uint64_t probes_sent() const { return probes_sent_; }
+  std::uint64_t probe_reports() const { return probe_reports_; }
+  std::uint64_t probe_reports_refused() const { return probe_refused_; }
+  std::uint64_t probes_unanswered() const { return probes_lost_; }
   /// The first region of the suffix the operator's copies stand for at this frame (regions.size():
   /// none). `d0_m` is the current frame's d0; `cells` the map's cell versions (live map; null: any
   /// other map version rebuilds everything).
@@ -90,6 +126,14 @@ class OperatorRate {
   };
   std::deque<Sent> window_;
   std::uint64_t window_bytes_ = 0, over_cap_ = 0, regions_reused_ = 0;
+  // capacity probe
+  CapacityProbeConfig probe_cfg_;
+  std::optional<ProbeDue> in_flight_;
+  std::int64_t in_flight_ns_ = 0;
+  std::optional<std::int64_t> last_probe_ns_;
+  double probe_interval_s_;
+  double probe_Bps_ = 0;
+  std::uint64_t next_probe_id_ = 0, probes_sent_ = 0, probe_reports_ = 0, probe_refused_ = 0, probes_lost_ = 0;
 };
 
 }  // namespace fovea::rate

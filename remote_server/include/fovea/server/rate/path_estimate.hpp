@@ -95,6 +95,9 @@ class PathEstimator {
   /// latency lowers the estimate one step and pauses the probing; the dispersion measure is a
   /// capacity sample, clamped to max_rate_Bps, that counts like TCP's own until the next queue.
   void on_feedback(std::int64_t now_ns, const ClientFeedback& f);
+  /// A capacity sample from the capacity probe (a timed padding train), clamped to max_rate_Bps:
+  /// it counts like TCP's own until the next queue.
+  void on_capacity(std::int64_t now_ns, double capacity_Bps);
 
   /// The path's rate, bytes per second, in [min_rate_Bps, max_rate_Bps].
   double estimate_Bps() const { return estimate_Bps_; }
