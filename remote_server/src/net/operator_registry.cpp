@@ -22,10 +22,11 @@ void Operator::sample_streams(std::int64_t now_ns) {
 
 void Operator::offer_probe(std::int64_t now_ns) {
   if (!probe_stream) return;
+  const std::optional<rate::TcpSample> socket = probe_stream->tcp_sample();
   std::optional<rate::ProbeDue> due;
   {
     std::lock_guard lk(rate_mutex);
-    if (rate) due = rate->probe_due(now_ns);
+    if (rate) due = rate->probe_due(now_ns, socket);
   }
   if (!due) return;
   auto c = std::make_shared<OutChunk>();

@@ -29,7 +29,7 @@ OperatorRate::OperatorRate(const Profile& profile, RateSettings settings)
       anchors_(profile.regions.size()),
       probe_interval_s_(probe_cfg_.interval_s) {}
 
-std::optional<ProbeDue> OperatorRate::probe_due(std::int64_t now_ns) {
+std::optional<ProbeDue> OperatorRate::probe_due(std::int64_t now_ns, const std::optional<TcpSample>& probe_socket) {
   const auto ns = [](double s) { return static_cast<std::int64_t>(s * 1e9); };
   if (!settings_.capacity_probe || !est_.quiet() || !ctl_.could_improve(now_ns)) return std::nullopt;
   if (in_flight_) {
@@ -38,7 +38,13 @@ std::optional<ProbeDue> OperatorRate::probe_due(std::int64_t now_ns) {
     ++probes_lost_;
   }
   if (last_probe_ns_ && now_ns - *last_probe_ns_ < ns(probe_interval_s_)) return std::nullopt;
-  in_flight_ = ProbeDue{++next_probe_id_, probe_cfg_.train_bytes};
+  std::uint32_t bytes = probe_cfg_.train_bytes;
+  if (probe_socket && probe_socket->snd_cwnd > 0 && probe_socket->snd_mss > 0) {
+    if (probe_socket->unacked > 0) return std::nullopt;
+    bytes = std::min<std::uint32_t>(bytes, probe_socket->snd_cwnd * probe_socket->snd_mss);
+  }
+  if (bytes < probe_cfg_.min_train_bytes) return std::nullopt;
+  in_flight_ = ProbeDue{++next_probe_id_, bytes};
   in_flight_ns_ = now_ns;
   last_probe_ns_ = now_ns;
   ++probes_sent_;

@@ -32,6 +32,9 @@ std::optional<TcpSample> read_tcp_info(int fd, std::string* error) {
   s.rtt_us = info.tcpi_rtt;
   s.min_rtt_us = info.tcpi_min_rtt;
   s.pacing_rate_Bps = info.tcpi_pacing_rate;
+  s.snd_cwnd = info.tcpi_snd_cwnd;
+  s.snd_mss = info.tcpi_snd_mss;
+  s.unacked = info.tcpi_unacked;
   return s;
 }
 

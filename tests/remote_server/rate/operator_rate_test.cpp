@@ -120,9 +120,18 @@ TEST(OperatorRate, OnlyTheProbeTrainInFlightCountsOnceAndItsRateStaysUnderTheCap
   EXPECT_FALSE(rate.probe_due(t)) << "level 0: nothing better to find";
   for (int i = 0; i < 60; ++i) frame(200'000);  // a backlog: the estimate falls, the level rises
   ASSERT_GT(rate.quality_level(), 0);
-  const auto due = rate.probe_due(t);
+  auto probe_socket = [](std::uint32_t cwnd, std::uint32_t unacked) {
+    TcpSample p;
+    p.snd_cwnd = cwnd;
+    p.snd_mss = 1448;
+    p.unacked = unacked;
+    return std::optional<TcpSample>(p);
+  };
+  EXPECT_FALSE(rate.probe_due(t, probe_socket(10, 2))) << "the last train still in flight";
+  EXPECT_FALSE(rate.probe_due(t, probe_socket(3, 0))) << "a window too small for a train";
+  const auto due = rate.probe_due(t, probe_socket(5, 0));
   ASSERT_TRUE(due);
-  EXPECT_EQ(due->bytes, CapacityProbeConfig{}.train_bytes);
+  EXPECT_EQ(due->bytes, 5u * 1448u) << "one flight: reno's window after a loss";
   EXPECT_FALSE(rate.probe_due(t + 1000)) << "one train in flight";
   EXPECT_FALSE(rate.on_probe_report(t, due->id + 1, 10000, 1'000'000)) << "another train's id";
   const int before = rate.quality_level();

@@ -39,6 +39,7 @@ struct CapacityProbeConfig {
   /// The train on the wire. Within ten segments (Linux's initial and restart window), so it leaves
   /// at once whatever the probe socket's idle time.
   std::uint32_t train_bytes = 14000;
+  std::uint32_t min_train_bytes = 5000;
   double interval_s = 0.2;       ///< between trains ...
   double interval_max_s = 0.8;   ///< ... doubled up to this after each train that showed no better level
   double timeout_s = 1.0;        ///< a train unanswered this long is forgotten (counted)
@@ -67,8 +68,11 @@ class OperatorRate {
   }
   /// A padding train to send now on the probe stream, or nullopt: capacity probe off, level 0, no
   /// better level out of its backoff, the path not quiet, a train still unanswered (until
-  /// timeout_s), or the interval not yet over.
-  std::optional<ProbeDue> probe_due(std::int64_t now_ns);
+  /// timeout_s), the interval not yet over, or the probe socket (`probe_socket`, its TCP_INFO when
+  /// readable) with segments still in flight. The train is at most the socket's congestion window
+  /// (after a loss reno's window is halved, and a longer train would arrive in two flights a round
+  /// trip apart), and at least min_train_bytes (else none).
+  std::optional<ProbeDue> probe_due(std::int64_t now_ns, const std::optional<TcpSample>& probe_socket = std::nullopt);
   /// The operator's report of a train (untrusted): only the train in flight counts, its bytes at
   /// most what was sent, its span at least min_span_s, the rate at most max_rate_Bps. A capacity
   /// sample for the estimator and the controller's jump. False when refused (another id).

@@ -22,6 +22,9 @@ struct TcpSample {
   std::uint32_t rtt_us = 0;             ///< tcpi_rtt (smoothed); 0: unknown
   std::uint32_t min_rtt_us = 0;         ///< tcpi_min_rtt; 0: unknown
   std::uint64_t pacing_rate_Bps = 0;    ///< tcpi_pacing_rate (statistics only)
+  std::uint32_t snd_cwnd = 0;           ///< tcpi_snd_cwnd: congestion window, segments
+  std::uint32_t snd_mss = 0;            ///< tcpi_snd_mss: bytes a segment
+  std::uint32_t unacked = 0;            ///< tcpi_unacked: segments in flight
 };
 
 /// Reads TCP_INFO of a connected TCP socket; nullopt (with `error` set when given) when the call
