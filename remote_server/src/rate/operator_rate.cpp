@@ -61,11 +61,12 @@ bool OperatorRate::on_probe_report(std::int64_t now_ns, std::uint64_t probe_id, 
   ++probe_reports_;
   const double span_s = std::max(static_cast<double>(span_ns) * 1e-9, probe_cfg_.min_span_s);
   probe_Bps_ = std::min(std::min(static_cast<double>(bytes), sent) / span_s, settings_.max_rate_Bps);
+  const bool faster = probe_Bps_ > probe_cfg_.jump_over_estimate * est_.estimate_Bps();
   est_.on_capacity(now_ns, probe_Bps_);
   // A train that showed a better level: the next one soon (the path may carry more still);
   // one that did not: less often, so that a steady slow link pays little for the probing.
-  probe_interval_s_ = ctl_.on_capacity(now_ns, probe_Bps_) ? probe_cfg_.interval_s
-                                                           : std::min(2 * probe_interval_s_, probe_cfg_.interval_max_s);
+  probe_interval_s_ = faster && ctl_.on_capacity(now_ns, probe_Bps_) ? probe_cfg_.interval_s
+                                                                     : std::min(2 * probe_interval_s_, probe_cfg_.interval_max_s);
   return true;
 }
 

@@ -118,7 +118,10 @@ void PathEstimator::on_feedback(std::int64_t now_ns, const ClientFeedback& raw) 
 }
 
 void PathEstimator::on_capacity(std::int64_t now_ns, double capacity_Bps) {
-  if (std::isfinite(capacity_Bps) && capacity_Bps > 0) capacity_.push_back({now_ns, std::min(capacity_Bps, cfg_.max_rate_Bps)});
+  if (!std::isfinite(capacity_Bps) || capacity_Bps <= 0) return;
+  measured_Bps_ = std::min(capacity_Bps, cfg_.max_rate_Bps);
+  measured_ns_ = now_ns;
+  capacity_.push_back({now_ns, measured_Bps_});
 }
 
 void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
@@ -161,7 +164,13 @@ void PathEstimator::update(std::int64_t now_ns, double capacity_Bps) {
     }
     // Frames smaller than the path's bandwidth-delay product leave the sockets app-limited: they
     // show no capacity beyond what is sent. A path quiet for a while is probed slowly upwards.
-    if (!fb_congested_ && uncongested_s_ > cfg_.probe_after_s) estimate_Bps_ *= 1.0 + cfg_.probe_per_s * dt;
+    if (!fb_congested_ && uncongested_s_ > cfg_.probe_after_s) {
+      const double crept = estimate_Bps_ * (1.0 + cfg_.probe_per_s * dt);
+      // A fresh measure of the capacity probe is the path's rate: the guess stops there (at
+      // 10 Mbit/s it crept to 1.46 MB/s over trains measuring 1.06-1.18, and the level overshot).
+      const bool measured = measured_ns_ && now_ns - *measured_ns_ <= cap_ns;
+      estimate_Bps_ = measured ? std::max(estimate_Bps_, std::min(crept, measured_Bps_)) : crept;
+    }
   }
   estimate_Bps_ = std::clamp(estimate_Bps_, cfg_.min_rate_Bps, cfg_.max_rate_Bps);
 }

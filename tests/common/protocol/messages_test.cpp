@@ -138,19 +138,24 @@ TEST(Protocol, FieldsSurviveExactly) {
   EXPECT_EQ(fb.dispersion_MBps, 7.25f);
 }
 
+// A frame whose payload was cut or extended by hand, with its header's length and CRC made to fit.
+std::vector<std::uint8_t> with_length_and_crc(std::vector<std::uint8_t> b) {
+  const auto len = static_cast<std::uint32_t>(b.size() - 16);
+  for (int i = 0; i < 4; ++i) b[8 + i] = static_cast<std::uint8_t>(len >> (8 * i));
+  std::vector<std::uint8_t> covered(b.begin(), b.begin() + 12);
+  covered.insert(covered.end(), b.begin() + 16, b.end());
+  const std::uint32_t crc = bytes::crc32(covered);
+  for (int i = 0; i < 4; ++i) b[12 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
+  return b;
+}
+
 // A client that predates the dispersion measure ends rate_feedback after the latency: it decodes
 // with no measure; a message cut inside the measure is refused.
 TEST(Protocol, RateFeedbackWithoutTheDispersionMeasureDecodes) {
   auto frame_without = [](std::size_t cut) {
     auto b = encode(RateFeedback{5, 4, 3, 2.5f, 9.0f});
     b.resize(b.size() - cut);
-    const auto len = static_cast<std::uint32_t>(b.size() - 16);
-    for (int i = 0; i < 4; ++i) b[8 + i] = static_cast<std::uint8_t>(len >> (8 * i));
-    std::vector<std::uint8_t> covered(b.begin(), b.begin() + 12);
-    covered.insert(covered.end(), b.begin() + 16, b.end());
-    const std::uint32_t crc = bytes::crc32(covered);
-    for (int i = 0; i < 4; ++i) b[12 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
-    return decode_frame(b);
+    return decode_frame(with_length_and_crc(std::move(b)));
   };
   const auto old = frame_without(4);
   ASSERT_TRUE(std::holds_alternative<Message>(old)) << std::get<std::string>(old);
@@ -173,13 +178,7 @@ TEST(Protocol, ProbeRecordsAreBoundedAndAReportNeedsBytesAndTime) {
   // A hostile server's train one byte over the bound: built by hand, refused by the decoder.
   std::vector<std::uint8_t> over = encode(ProbePadding{5, kMaxProbePayload - 8});
   over.push_back(0);
-  const auto len = static_cast<std::uint32_t>(over.size() - 16);
-  for (int i = 0; i < 4; ++i) over[8 + i] = static_cast<std::uint8_t>(len >> (8 * i));
-  std::vector<std::uint8_t> covered(over.begin(), over.begin() + 12);
-  covered.insert(covered.end(), over.begin() + 16, over.end());
-  const std::uint32_t crc = bytes::crc32(covered);
-  for (int i = 0; i < 4; ++i) over[12 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
-  const auto d = decode_frame(over);
+  const auto d = decode_frame(with_length_and_crc(std::move(over)));
   ASSERT_TRUE(std::holds_alternative<std::string>(d));
   EXPECT_NE(std::get<std::string>(d).find("probe padding"), std::string::npos) << std::get<std::string>(d);
   for (const ProbeReport& bad : {ProbeReport{1, 0, 1000}, ProbeReport{1, 1000, 0}, ProbeReport{1, 1000, -5}}) {

@@ -237,6 +237,34 @@ TEST(PathEstimator, IncompleteFramesAndRisingLatencyReportedByTheOperatorMeanCon
 // backlog is not a queue: the estimate follows the non-app-limited delivery rate up. A backlog with
 // the RTT risen (a queue on the path), or with no RTT known, still means congestion.
 // quiet(): what lets the controller probe a better level than the (app-limited) estimate.
+// The slow upward guess of an uncongested, app-limited path stops at a fresh measure of the
+// capacity probe (a timed padding train), and goes on once the measure is older than 2 s.
+TEST(PathEstimator, TheUpwardGuessStopsAtAFreshCapacityMeasure) {
+  PathEstimatorConfig cfg;
+  cfg.max_rate_Bps = 50e6;
+  cfg.pacing_rtt_share = 0;  // stream.pacing_backlog: false (the default): unsent bytes are a queue
+  PathEstimator est(cfg);
+  std::int64_t t = 0;
+  std::uint64_t acked = 0;
+  auto sample = [&](PathEstimator& e, std::uint32_t notsent) {
+    acked += 33'333;  // 1 MB/s gets through
+    e.on_sockets(t, std::vector<std::optional<TcpSample>>{TcpSample{acked, 0, true, notsent, 40'000, 40'000, 0}});
+  };
+  for (int i = 0; i < 60; ++i, t += 33'333'333) sample(est, 100'000);  // a queue: down to what gets through
+  ASSERT_LT(est.estimate_Bps(), 1.1e6);
+  PathEstimator guessing = est;
+  const std::int64_t t0 = t;
+  for (int i = 0; i < 180; ++i, t += 33'333'333) {
+    if (i % 15 == 0) est.on_capacity(t, 1.15e6);
+    sample(est, 0);
+  }
+  t = t0;
+  acked -= 180 * 33'333;
+  for (int i = 0; i < 180; ++i, t += 33'333'333) sample(guessing, 0);
+  EXPECT_LE(est.estimate_Bps(), 1.15e6 + 1) << "measured: no guess above the measure";
+  EXPECT_GT(guessing.estimate_Bps(), 1.2e6) << "without a measure the guess goes on (4 %/s)";
+}
+
 TEST(PathEstimator, QuietNeedsTheRttAtItsMinimumNoDropsAndWholeFrames) {
   PathEstimator est;
   std::int64_t t = 0;

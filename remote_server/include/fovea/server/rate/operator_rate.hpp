@@ -44,6 +44,10 @@ struct CapacityProbeConfig {
   double interval_max_s = 0.8;   ///< ... doubled up to this after each train that showed no better level
   double timeout_s = 1.0;        ///< a train unanswered this long is forgotten (counted)
   double min_span_s = 20e-6;     ///< a reported span is taken as at least this
+  /// A measure jumps the level only when it is this far over the estimate: the path is faster than
+  /// the sockets show. Below it the controller's own hysteresis decides (on a steady slow link the
+  /// measure is the link, and a jump there would be a step probe's spending).
+  double jump_over_estimate = 1.5;
 };
 
 /// A padding train due now: its id and its size on the wire.
@@ -75,7 +79,8 @@ class OperatorRate {
   std::optional<ProbeDue> probe_due(std::int64_t now_ns, const std::optional<TcpSample>& probe_socket = std::nullopt);
   /// The operator's report of a train (untrusted): only the train in flight counts, its bytes at
   /// most what was sent, its span at least min_span_s, the rate at most max_rate_Bps. A capacity
-  /// sample for the estimator and the controller's jump. False when refused (another id).
+  /// sample for the estimator, and the controller's jump when it is jump_over_estimate over the
+  /// estimate. False when refused (another id).
   bool on_probe_report(std::int64_t now_ns, std::uint64_t probe_id, std::uint32_t bytes, std::int64_t span_ns);
   /// The last train's measured rate (0: none yet).
   double probe_MBps() const { return probe_Bps_ / 1e6; }

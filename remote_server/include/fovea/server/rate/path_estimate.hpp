@@ -99,7 +99,8 @@ class PathEstimator {
   /// capacity sample, clamped to max_rate_Bps, that counts like TCP's own until the next queue.
   void on_feedback(std::int64_t now_ns, const ClientFeedback& f);
   /// A capacity sample from the capacity probe (a timed padding train), clamped to max_rate_Bps:
-  /// it counts like TCP's own until the next queue.
+  /// it counts like TCP's own until the next queue. While it is fresh (capacity_window_s), the
+  /// slow upward probe of an uncongested path stops at it: the path was measured, not guessed.
   void on_capacity(std::int64_t now_ns, double capacity_Bps);
 
   /// The path's rate, bytes per second, in [min_rate_Bps, max_rate_Bps].
@@ -156,6 +157,8 @@ class PathEstimator {
   std::int64_t fb_congested_until_ns_ = 0;
   double min_latency_ms_ = 1e300;
   double complete_share_ = 1;
+  double measured_Bps_ = 0;                 ///< the capacity probe's last measure
+  std::optional<std::int64_t> measured_ns_;  ///< ... and when
 };
 
 }  // namespace fovea::rate
