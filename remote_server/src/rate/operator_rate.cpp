@@ -41,7 +41,8 @@ std::optional<ProbeDue> OperatorRate::probe_due(std::int64_t now_ns, const std::
   std::uint32_t bytes = probe_cfg_.train_bytes;
   if (probe_socket && probe_socket->snd_cwnd > 0 && probe_socket->snd_mss > 0) {
     if (probe_socket->unacked > 0) return std::nullopt;
-    bytes = std::min<std::uint32_t>(bytes, probe_socket->snd_cwnd * probe_socket->snd_mss);
+    bytes = static_cast<std::uint32_t>(
+        std::min<std::uint64_t>(bytes, std::uint64_t{probe_socket->snd_cwnd} * probe_socket->snd_mss));
   }
   if (bytes < probe_cfg_.min_train_bytes) return std::nullopt;
   in_flight_ = ProbeDue{++next_probe_id_, bytes};
