@@ -22,6 +22,9 @@ struct TcpSample {
   std::uint32_t rtt_us = 0;             ///< tcpi_rtt (smoothed); 0: unknown
   std::uint32_t min_rtt_us = 0;         ///< tcpi_min_rtt; 0: unknown
   std::uint64_t pacing_rate_Bps = 0;    ///< tcpi_pacing_rate (statistics only)
+  std::uint32_t snd_cwnd = 0;           ///< tcpi_snd_cwnd: congestion window, segments
+  std::uint32_t snd_mss = 0;            ///< tcpi_snd_mss: bytes a segment
+  std::uint32_t unacked = 0;            ///< tcpi_unacked: segments in flight
 };
 
 /// Reads TCP_INFO of a connected TCP socket; nullopt (with `error` set when given) when the call
@@ -95,6 +98,10 @@ class PathEstimator {
   /// latency lowers the estimate one step and pauses the probing; the dispersion measure is a
   /// capacity sample, clamped to max_rate_Bps, that counts like TCP's own until the next queue.
   void on_feedback(std::int64_t now_ns, const ClientFeedback& f);
+  /// A capacity sample from the capacity probe (a timed padding train), clamped to max_rate_Bps:
+  /// it counts like TCP's own until the next queue. While it is fresh (capacity_window_s), the
+  /// slow upward probe of an uncongested path stops at it: the path was measured, not guessed.
+  void on_capacity(std::int64_t now_ns, double capacity_Bps);
 
   /// The path's rate, bytes per second, in [min_rate_Bps, max_rate_Bps].
   double estimate_Bps() const { return estimate_Bps_; }
@@ -150,6 +157,8 @@ class PathEstimator {
   std::int64_t fb_congested_until_ns_ = 0;
   double min_latency_ms_ = 1e300;
   double complete_share_ = 1;
+  double measured_Bps_ = 0;                 ///< the capacity probe's last measure
+  std::optional<std::int64_t> measured_ns_;  ///< ... and when
 };
 
 }  // namespace fovea::rate
