@@ -333,9 +333,94 @@ void LodMap::build_points(std::span<const KeyedPoint> pts) {
     slot_key_.push_back(pts[it.index].key);
     insert(pts[it.index].point, s);
   }
-  nodes_.shrink_to_fit();
-  blocks_.shrink_to_fit();
+  relayout();
   set_ranges();
+}
+
+void LodMap::relayout() {
+  // Renumbers the nodes and blocks of a built map in the order a depth-first walk in octant order
+  // reaches them, a node's children side by side: the selection, which walks that way, then reads
+  // both arrays forward instead of jumping across hundreds of MB. Leaves keep their point lists;
+  // freed nodes and blocks are dropped.
+  const std::size_t live_nodes = nodes_.size() - free_nodes_.size(), live_blocks = blocks_.size() - free_blocks_.size();
+  std::vector<Node> nodes;
+  std::vector<std::array<std::uint32_t, 8>> blocks;
+  nodes.reserve(live_nodes);
+  blocks.reserve(live_blocks);
+  const int K = cfg_.root_level;
+  auto place = [&](auto&& self, std::uint32_t old_i, std::uint32_t new_i, int l) -> void {
+    const Node& n = nodes_[old_i];
+    if (is_leaf(n.count, l)) return;
+    const auto b = static_cast<std::uint32_t>(blocks.size());
+    blocks.emplace_back().fill(kNone);
+    nodes[new_i].link = b;
+    const std::array<std::uint32_t, 8>& ob = blocks_[n.link];
+    std::array<std::uint32_t, 8> placed;
+    placed.fill(kNone);
+    for (unsigned o = 0; o < 8; ++o)
+      if (ob[o] != kNone) {
+        placed[o] = static_cast<std::uint32_t>(nodes.size());
+        nodes.push_back(nodes_[ob[o]]);
+      }
+    blocks[b] = placed;
+    for (unsigned o = 0; o < 8; ++o)
+      if (ob[o] != kNone) self(self, ob[o], placed[o], l - 1);
+  };
+  std::vector<std::uint32_t> old_roots;
+  old_roots.reserve(roots_.size());
+  for (Root& r : roots_) {
+    old_roots.push_back(r.node);
+    r.node = static_cast<std::uint32_t>(nodes.size());
+    nodes.push_back(nodes_[old_roots.back()]);
+  }
+  for (std::size_t i = 0; i < roots_.size(); ++i) place(place, old_roots[i], roots_[i].node, K);
+  if (nodes.size() != live_nodes || blocks.size() != live_blocks) throw std::logic_error("lod map: relayout lost nodes");
+  nodes_ = std::move(nodes);
+  blocks_ = std::move(blocks);
+  free_nodes_.clear();
+  free_blocks_.clear();
+}
+
+void LodMap::compact() {
+  // The layout of a build, from the tree as it is: nodes renumbered depth first, then the points
+  // given slots 0..n-1 in the order of that walk (each leaf's list in turn), so every node's points
+  // are one run again. The keys follow their points (slot_key_ and the key table).
+  if (ranges_) return;
+  relayout();
+  const auto n = static_cast<std::uint32_t>(points_);
+  std::vector<Point> pts(n);
+  std::vector<Link> links(n);
+  std::vector<std::uint64_t> keys(n);
+  std::uint32_t next = 0;
+  auto walk = [&](auto&& self, std::uint32_t i, int l) -> void {
+    Node& nd = nodes_[i];
+    nd.first = next;
+    if (is_leaf(nd.count, l)) {
+      const std::uint32_t head = next;
+      for (std::uint32_t s = nd.link; s != kNone; s = links_[s].next) {
+        pts[next] = pts_[s];
+        keys[next] = slot_key_[s];
+        links[next] = {next + 1, next == head ? kNone : next - 1};
+        ++next;
+      }
+      if (next != head) links[next - 1].next = kNone;
+      if (next - head != nd.count) throw std::logic_error("lod map: a leaf's list does not hold its count");
+      nd.link = next != head ? head : kNone;
+      return;
+    }
+    for (std::uint32_t c : blocks_[nd.link])
+      if (c != kNone) self(self, c, l - 1);
+    if (next - nd.first != nd.count) throw std::logic_error("lod map: a node's points are not one run");
+  };
+  for (const Root& r : roots_) walk(walk, r.node, cfg_.root_level);
+  if (next != n) throw std::logic_error("lod map: compact lost points");
+  pts_ = std::move(pts);
+  links_ = std::move(links);
+  slot_key_ = std::move(keys);
+  free_slots_ = kNone;
+  if (!key_table_.empty())
+    for (std::uint32_t s = 0; s < n; ++s) *find_key(slot_key_[s]) = s;
+  ranges_ = true;
 }
 
 void LodMap::set_ranges() {
@@ -518,6 +603,14 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 }
 }  // namespace
 
+namespace {
+/// floor(v) for |v| < 2^63, without a libm call (the build targets baseline x86-64, no roundsd).
+inline std::int64_t floor64(double v) {
+  const auto t = static_cast<std::int64_t>(v);
+  return t - (static_cast<double>(t) > v);
+}
+}  // namespace
+
 /// One frame's traversal state, in the anchor's frame (local = map − anchor) so that a map far
 /// from the map frame's origin is classified with the same precision as one at it.
 struct LodSelector::Frame {
@@ -608,7 +701,7 @@ struct LodSelector::Frame {
     const double e = map.edge_m(level), m = 2 * LodMap::kQuantum, inv = inv_voxel[k];
     for (int a = 0; a < 3; ++a) {
       const double lo = map.anchor()[a] + c[a] * e;
-      if (std::floor((lo - m) * inv) != std::floor((lo + e + m) * inv)) return false;
+      if (floor64((lo - m) * inv) != floor64((lo + e + m) * inv)) return false;
     }
     return true;
   }
@@ -655,12 +748,18 @@ struct LodSelector::Frame {
       stats.points_read += n.count;
       return;
     }
-    if (voxel[k] > 0 && (in_one_voxel(k, level, c) || map.edge_m(level) <= use_edge[k] * scale(level, c))) {
+    if (voxel[k] > 0 && (map.edge_m(level) <= use_edge[k] * scale(level, c) || in_one_voxel(k, level, c))) {
       add_node(k, n, level, c);
       return;
     }
     if (map.is_leaf(n.count, level)) {
-      for_points(n, [&](const Point& p) { add_raw(k, p); });
+      if (voxel[k] > 0 && map.ranges()) {
+        VoxelSampler& g = samplers[k];
+        for (const Point& p : map.range(n)) g.add(p.x, p.y, p.z, p.x, p.y, p.z, p.r, p.g, p.b, 1);
+        out.regions[k].points_in += n.count;
+      } else {
+        for_points(n, [&](const Point& p) { add_raw(k, p); });
+      }
       stats.points_read += n.count;
       return;
     }

@@ -173,7 +173,7 @@ void BM_LiveLod(benchmark::State& state) {
     cap::Frame f;
     while (src->read(f)) frames.push_back(f);
   }
-  double fuse_cpu = 0, lod_cpu = 0, lod_max = 0, changes = 0, applied = 0, copies = 0;
+  double fuse_cpu = 0, lod_cpu = 0, lod_max = 0, changes = 0, applied = 0, copies = 0, compact_ms = 0;
   std::size_t n = 0;
   fus::SurfelMap map{fus::FusionConfig{}};
   std::shared_ptr<const fovea::LodMap> held;
@@ -194,6 +194,7 @@ void BM_LiveLod(benchmark::State& state) {
       changes += static_cast<double>(c.removed.size() + c.upserted.size());
       applied += static_cast<double>(lod->last_commit().frames_applied);
       copies += lod->last_commit().copied;
+      compact_ms += lod->last_commit().compact_ms;
       ++n;
     }
   }
@@ -201,6 +202,7 @@ void BM_LiveLod(benchmark::State& state) {
   state.counters["fuse_cpu_ms"] = fuse_cpu / fn;
   state.counters["lod_cpu_ms"] = lod_cpu / fn;
   state.counters["lod_cpu_max_ms"] = lod_max;
+  state.counters["compact_ms"] = compact_ms / fn;  // wall, part of lod_cpu_ms
   state.counters["lod_share"] = lod_cpu / std::max(fuse_cpu, 1e-9);
   state.counters["changes"] = changes / fn;
   state.counters["frames_applied"] = applied / fn;

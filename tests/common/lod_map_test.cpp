@@ -153,11 +153,14 @@ TEST(LodMap, NodesInOneVoxelGiveTheExactFrame) {
   for (std::size_t i = 0; i < cloud.size(); ++i) keyed.push_back({i, cloud[i]});
   updated.apply({}, keyed);
   ASSERT_FALSE(updated.ranges());
+  LodMap compacted = updated;  // runs of points again
+  compacted.compact();
+  ASSERT_TRUE(compacted.ranges());
   const Profile p = profile("F2");
   Foveator exact;
   const FoveatedFrame& e = exact.run(cloud, gazes()[0], p);
-  for (const LodMap* map : {&built, &updated}) {
-    SCOPED_TRACE(map == &built ? "built" : "updated");
+  for (const LodMap* map : {&built, &updated, &compacted}) {
+    SCOPED_TRACE(map == &built ? "built" : map == &updated ? "updated" : "compacted");
     LodSelector s(LodSelectConfig{1e-6});
     const FoveatedFrame& l = s.run(*map, gazes()[0], p);
     EXPECT_LT(s.stats().points_read, cloud.size() * 9 / 10);  // nodes inside a voxel were not read point by point
@@ -235,6 +238,14 @@ TEST(LodMap, IncrementalUpdatesEqualABuildFromScratch) {
           truth[i] = cloud[i];
         }
     inc.apply(removed, upserted);
+    if (batch == 2) {  // laid out again mid-way: later updates start from the compacted layout
+      const Cloud before = sorted(inc.points());
+      const std::vector<LodNodeView> level3 = inc.nodes(3);
+      inc.compact();
+      ASSERT_TRUE(inc.ranges());
+      EXPECT_EQ(sorted(inc.points()), before);
+      EXPECT_EQ(inc.nodes(3), level3);
+    }
   }
   std::vector<KeyedPoint> final_points;
   for (const auto& [k, p] : truth) final_points.push_back({k, p});
@@ -251,6 +262,19 @@ TEST(LodMap, IncrementalUpdatesEqualABuildFromScratch) {
   for (std::size_t k = 0; k < fa.regions.size(); ++k) {
     EXPECT_EQ(fa.regions[k].points_in, fb.regions[k].points_in);
     EXPECT_EQ(sorted(fa.regions[k].points), sorted(fb.regions[k].points));
+  }
+  // Compacted, it holds runs of points again and selects the same frame (as a set) with them.
+  LodMap packed = inc;
+  ASSERT_FALSE(packed.ranges());
+  packed.compact();
+  ASSERT_TRUE(packed.ranges());
+  for (int l = 0; l <= packed.root_level(); ++l) EXPECT_EQ(packed.nodes(l), scratch.nodes(l)) << "level " << l;
+  EXPECT_EQ(packed.memory().nodes, scratch.memory().nodes);
+  LodSelector c;
+  const FoveatedFrame& fc = c.run(packed, gazes()[1], p);
+  for (std::size_t k = 0; k < fa.regions.size(); ++k) {
+    EXPECT_EQ(fc.regions[k].points_in, fb.regions[k].points_in);
+    EXPECT_EQ(sorted(fc.regions[k].points), sorted(fb.regions[k].points));
   }
   // Removing everything leaves an empty structure.
   std::vector<std::uint64_t> all;

@@ -57,6 +57,7 @@ TEST(LiveLod, FollowsTheFeedOfRealFramesAndHandedOutMapsStayAsTheyWere) {
     copies += lod.last_commit().copied;
     ++frames;
     ASSERT_EQ(m->size(), map.stable_count()) << "frame " << frames;
+    EXPECT_TRUE(m->ranges()) << "a published map holds runs of points (compacted), frame " << frames;
     // A reader holds every 4th map for 6 frames: the pool must work around it.
     if (frames % 4 == 1) held.emplace_back(m, sorted(m->points()));
     if (held.size() > 1 && frames % 4 == 3) held.erase(held.begin());

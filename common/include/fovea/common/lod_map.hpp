@@ -80,6 +80,12 @@ class LodMap {
   /// its point. Cost O((removed + upserted)·root_level), whatever the map's size.
   void apply(std::span<const std::uint64_t> removed, std::span<const KeyedPoint> upserted);
 
+  /// Lays the map out as build() does (points in the Morton order of their cells, nodes depth
+  /// first), so that ranges() holds again after apply(): the selection then copies runs of points
+  /// instead of walking the leaves' lists. The points, keys, shape and sums are unchanged.
+  /// O(points + nodes); a no-op when ranges() holds.
+  void compact();
+
   std::size_t size() const { return points_; }
   const LodMapConfig& config() const { return cfg_; }
   const Eigen::Vector3d& anchor() const { return anchor_; }
@@ -120,7 +126,7 @@ class LodMap {
   const Point& point(std::uint32_t slot) const { return pts_[slot]; }
   std::uint32_t next(std::uint32_t slot) const { return links_[slot].next; }
   /// Whether every node's points are one contiguous run of slots (Node::first), in the Morton order
-  /// of their cells: true after build(), false after the first apply() (then the leaves' lists hold).
+  /// of their cells: true after build() and compact(), false after apply() (then the leaves' lists hold).
   bool ranges() const { return ranges_; }
   /// A node's points when ranges() holds.
   std::span<const Point> range(const Node& n) const { return {pts_.data() + n.first, n.count}; }
@@ -169,6 +175,7 @@ class LodMap {
   std::vector<Link> links_;  ///< by slot
   bool ranges_ = false;
   void set_ranges();
+  void relayout();
   std::vector<std::uint32_t> free_nodes_, free_blocks_;
   std::uint32_t free_slots_ = kNone;
   std::size_t points_ = 0;

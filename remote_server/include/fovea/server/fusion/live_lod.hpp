@@ -7,7 +7,8 @@
 // Structure: a few LodMaps (`maps`, 3 by default) and a log of the changes of the frames since the
 // oldest of them. A commit appends the frame's changes to the log, takes the freshest map that
 // nobody else holds (no snapshot, no reader), applies to it the frames it has not had (LodMap::apply:
-// O(changes·depth), whatever the map's size) and returns it; a map handed out is never changed
+// O(changes·depth), whatever the map's size), lays it out again as a build does (LodMap::compact,
+// O(map): the selection then copies runs of points) and returns it; a map handed out is never changed
 // while anyone else holds it. In steady state two maps take turns (the one published last is
 // held by the newest snapshot), so a frame's changes are applied about twice. When every map is
 // held, the freshest is copied (O(map), counted in LiveLodCommit::copied), and a map held longer
@@ -31,6 +32,7 @@ struct LiveLodCommit {
   std::size_t frames_applied = 0;  ///< frames' changes applied to the map returned (1 when it was the previous one)
   bool copied = false;             ///< every map was held: the freshest was copied
   double ms = 0;                   ///< wall time of the commit
+  double compact_ms = 0;           ///< of which LodMap::compact() of the map returned
 };
 
 class LiveLod {
