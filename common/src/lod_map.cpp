@@ -65,6 +65,7 @@ void LodMap::clear() {
   pts_.clear();
   links_.clear();
   ranges_ = false;
+  changed_ = 0;
   free_nodes_.clear();
   free_blocks_.clear();
   free_slots_ = kNone;
@@ -99,6 +100,7 @@ void LodMap::add(Node& n, const Fixed& f, int level, const Point& p, int sign) {
   const std::int64_t mask = (std::int64_t{1} << (leaf_shift_ + level)) - 1;
   const auto ox = static_cast<std::uint64_t>(f.x & mask), oy = static_cast<std::uint64_t>(f.y & mask),
              oz = static_cast<std::uint64_t>(f.z & mask);
+  n.first = kNone;  // its points change: no longer one run (set_ranges()/compact() lay them out again)
   if (sign > 0) {
     n.sx += ox, n.sy += oy, n.sz += oz, n.sr += p.r, n.sg += p.g, n.sb += p.b, ++n.count;
   } else {
@@ -421,6 +423,7 @@ void LodMap::compact() {
   if (!key_table_.empty())
     for (std::uint32_t s = 0; s < n; ++s) *find_key(slot_key_[s]) = s;
   ranges_ = true;
+  changed_ = 0;
 }
 
 void LodMap::set_ranges() {
@@ -445,6 +448,7 @@ void LodMap::set_ranges() {
   };
   for (const Root& r : roots_) walk(walk, r.node, K);
   ranges_ = true;
+  changed_ = 0;
 }
 
 void LodMap::ensure_keyed() {
@@ -509,6 +513,7 @@ void LodMap::erase_key(std::uint64_t key) {
 void LodMap::apply(std::span<const std::uint64_t> removed, std::span<const KeyedPoint> upserted) {
   ensure_keyed();
   if (!removed.empty() || !upserted.empty()) ranges_ = false;
+  changed_ += removed.size() + upserted.size();
   if (!anchored_ && !upserted.empty()) {
     const Point& p = upserted.front().point;
     const Eigen::Vector3d a(p.x, p.y, p.z);
@@ -684,10 +689,10 @@ struct LodSelector::Frame {
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { fovea_pass(ch, level - 1, cc); });
   }
 
-  /// A leaf's points: its run of slots when the map has ranges, else its list.
+  /// A leaf's points: its run of slots when it holds one, else its list.
   template <class F>
   void for_points(const LodMap::Node& n, F&& f) const {
-    if (map.ranges()) {
+    if (n.first != LodMap::kNone) {
       for (const Point& p : map.range(n)) f(p);
     } else {
       for (std::uint32_t s = n.link; s != LodMap::kNone; s = map.next(s)) f(map.point(s));
@@ -741,7 +746,7 @@ struct LodSelector::Frame {
   void inside(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c, std::size_t k) {
     const LodMap::Node& n = map.node(i);
     ++stats.nodes_visited;
-    if (voxel[k] == 0 && map.ranges()) {  // an unsampled region takes the node's run at once
+    if (voxel[k] == 0 && n.first != LodMap::kNone) {  // an unsampled region takes the node's run at once
       const std::span<const Point> run = map.range(n);
       out.regions[k].points.insert(out.regions[k].points.end(), run.begin(), run.end());
       out.regions[k].points_in += n.count;
@@ -753,7 +758,7 @@ struct LodSelector::Frame {
       return;
     }
     if (map.is_leaf(n.count, level)) {
-      if (voxel[k] > 0 && map.ranges()) {
+      if (voxel[k] > 0 && n.first != LodMap::kNone) {
         VoxelSampler& g = samplers[k];
         for (const Point& p : map.range(n)) g.add(p.x, p.y, p.z, p.x, p.y, p.z, p.r, p.g, p.b, 1);
         out.regions[k].points_in += n.count;

@@ -60,11 +60,15 @@ std::shared_ptr<const LodMap> LiveLod::commit(const DiscChanges& changes) {
     last_.copied = true;
   }
   catch_up(*pick);
-  // The runs of points apply() broke, restored before the map is handed out (O(map)): every
-  // selection from it copies runs instead of walking the leaves' lists.
-  const auto t1 = std::chrono::steady_clock::now();
-  pick->map->compact();
-  last_.compact_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+  // apply() leaves the nodes it did not touch their runs of points; once the changes since the
+  // last compaction reach 1/kCompactShare of the map, it is laid out again (O(map), so amortized
+  // O(kCompactShare) a change): the selection copies runs instead of walking the leaves' lists.
+  if (kCompactShare * pick->map->changes_since_compact() >= pick->map->size()) {
+    const auto t1 = std::chrono::steady_clock::now();
+    pick->map->compact();
+    last_.compacted = true;
+    last_.compact_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+  }
 
   // A map held for more than kMaxLag frames is let go (recreated as a copy when needed); the log
   // keeps only the frames some map still lacks.

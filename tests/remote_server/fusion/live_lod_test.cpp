@@ -42,7 +42,7 @@ TEST(LiveLod, FollowsTheFeedOfRealFramesAndHandedOutMapsStayAsTheyWere) {
   std::unordered_map<std::uint64_t, Point> replica;  // the feed's stable set, as keyed coloured points
   std::vector<std::pair<std::shared_ptr<const LodMap>, Cloud>> held;  // maps kept by a "reader"
   capture::Frame f;
-  std::size_t frames = 0, copies = 0;
+  std::size_t frames = 0, copies = 0, compactions = 0;
   while (frames < 20 && source->read(f)) {
     map.fuse(f, *f.T_world_camera);
     const DiscChanges c = map.take_stable_changes();
@@ -57,13 +57,20 @@ TEST(LiveLod, FollowsTheFeedOfRealFramesAndHandedOutMapsStayAsTheyWere) {
     copies += lod.last_commit().copied;
     ++frames;
     ASSERT_EQ(m->size(), map.stable_count()) << "frame " << frames;
-    EXPECT_TRUE(m->ranges()) << "a published map holds runs of points (compacted), frame " << frames;
+    // Laid out again once its changes since the last compaction reach 1/8 of it: a published map
+    // is never further from a compacted one.
+    EXPECT_LT(LiveLod::kCompactShare * m->changes_since_compact(), std::max<std::size_t>(m->size(), 1)) << "frame " << frames;
+    if (lod.last_commit().compacted) {
+      ++compactions;
+      EXPECT_TRUE(m->ranges()) << "frame " << frames;
+    }
     // A reader holds every 4th map for 6 frames: the pool must work around it.
     if (frames % 4 == 1) held.emplace_back(m, sorted(m->points()));
     if (held.size() > 1 && frames % 4 == 3) held.erase(held.begin());
     for (const auto& [h, pts] : held) ASSERT_EQ(sorted(h->points()), pts) << "a held map changed, frame " << frames;
   }
   ASSERT_EQ(frames, 20u);
+  EXPECT_GT(compactions, 1u);
   // The feed carries colours: the map's points are the feed's discs with their surfels' colours,
   // and the pyramid equals one built at once from them (every level, bit for bit).
   const std::shared_ptr<const LodMap> last = lod.commit(DiscChanges{});

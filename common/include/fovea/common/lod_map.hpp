@@ -107,7 +107,8 @@ class LodMap {
     std::uint32_t sr, sg, sb;  ///< colour sums
     std::uint32_t count;       ///< points below (0 = free)
     std::uint32_t link;        ///< inner node: child block; leaf: first point slot (kNone: none)
-    /// When ranges() holds: the node's points are the slots [first, first + count) (kNone before).
+    /// The node's points are the slots [first, first + count); kNone when they are not one run
+    /// (the node's points changed by apply() since the last build() or compact()).
     std::uint32_t first;
   };
   struct Link {
@@ -126,9 +127,13 @@ class LodMap {
   const Point& point(std::uint32_t slot) const { return pts_[slot]; }
   std::uint32_t next(std::uint32_t slot) const { return links_[slot].next; }
   /// Whether every node's points are one contiguous run of slots (Node::first), in the Morton order
-  /// of their cells: true after build() and compact(), false after apply() (then the leaves' lists hold).
+  /// of their cells: true after build() and compact(). apply() breaks the runs of the nodes whose
+  /// points it changes (Node::first = kNone: the selection reads their leaves' lists), the others
+  /// keep theirs; ranges() is then false.
   bool ranges() const { return ranges_; }
-  /// A node's points when ranges() holds.
+  /// Points removed or upserted by apply() since the last build() or compact().
+  std::size_t changes_since_compact() const { return changed_; }
+  /// A node's points when it holds a run (Node::first != kNone).
   std::span<const Point> range(const Node& n) const { return {pts_.data() + n.first, n.count}; }
   int root_level() const { return cfg_.root_level; }
   /// Centroid of a node of `level` whose cube is `cell`, relative to the anchor (metres).
@@ -174,6 +179,7 @@ class LodMap {
   std::vector<Point> pts_;   ///< by slot
   std::vector<Link> links_;  ///< by slot
   bool ranges_ = false;
+  std::size_t changed_ = 0;
   void set_ranges();
   void relayout();
   std::vector<std::uint32_t> free_nodes_, free_blocks_;

@@ -7,8 +7,9 @@
 // Structure: a few LodMaps (`maps`, 3 by default) and a log of the changes of the frames since the
 // oldest of them. A commit appends the frame's changes to the log, takes the freshest map that
 // nobody else holds (no snapshot, no reader), applies to it the frames it has not had (LodMap::apply:
-// O(changes·depth), whatever the map's size), lays it out again as a build does (LodMap::compact,
-// O(map): the selection then copies runs of points) and returns it; a map handed out is never changed
+// O(changes·depth), whatever the map's size; the nodes it does not touch keep their runs of
+// points), lays it out again as a build does once the changes since it last did reach 1/8 of the
+// map (LodMap::compact, O(map): amortized O(8) a change) and returns it; a map handed out is never changed
 // while anyone else holds it. In steady state two maps take turns (the one published last is
 // held by the newest snapshot), so a frame's changes are applied about twice. When every map is
 // held, the freshest is copied (O(map), counted in LiveLodCommit::copied), and a map held longer
@@ -32,7 +33,8 @@ struct LiveLodCommit {
   std::size_t frames_applied = 0;  ///< frames' changes applied to the map returned (1 when it was the previous one)
   bool copied = false;             ///< every map was held: the freshest was copied
   double ms = 0;                   ///< wall time of the commit
-  double compact_ms = 0;           ///< of which LodMap::compact() of the map returned
+  bool compacted = false;          ///< the map returned was laid out again (LodMap::compact)
+  double compact_ms = 0;           ///< of which LodMap::compact()
 };
 
 class LiveLod {
@@ -48,6 +50,8 @@ class LiveLod {
   std::size_t memory_bytes() const;
 
   static constexpr std::uint64_t kMaxLag = 64;
+  /// A map is compacted once the changes applied since its last compaction reach 1/8 of its points.
+  static constexpr std::size_t kCompactShare = 8;
 
  private:
   struct Frame {
