@@ -44,6 +44,9 @@ target_link_libraries(common_tests PRIVATE fovea_common ZLIB::ZLIB ${PCL_LIBRARI
 target_include_directories(common_tests PRIVATE ${CMAKE_SOURCE_DIR}/common/src)  # codec internals
 target_include_directories(common_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 
+fovea_add_test(codec_golden_tests common/codec_fovea_golden_test.cpp)
+target_link_libraries(codec_golden_tests PRIVATE fovea_common)
+
 fovea_add_test(server_tests
   remote_server/gaze/raycaster_test.cpp
   remote_server/gaze/live_raycaster_test.cpp

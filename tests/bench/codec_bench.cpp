@@ -4,7 +4,10 @@
 // on all threads, and `raw`. Prints a table and writes JSON; every figure is measured here.
 //
 //   build/bin/bench_codec [--repeat N] [--json out.json] [--data DIR] [--cloud NAME]... [--only SUBSTR]
-//                         [--spec NAME:k=v,...]... [--no-metrics]
+//                         [--spec NAME:k=v,...]... [--no-metrics] [--voxel M]
+// --voxel M encodes each cloud as a server's sampled region of voxel size M: the cloud voxel-sampled
+// at M (fovea::VoxelSampler) and EncodeContext::voxel_size_m = M (so `fovea` uses its step
+// max(step_m, M / voxel_divisor) and sampled_color_bits).
 // --only keeps the configurations whose spec contains SUBSTR (or whose level is SUBSTR); --spec
 // replaces the list by the given codecs.
 // Times are the fastest of N encodes (N decodes) of the same cloud after one warm-up call, as the
@@ -27,6 +30,7 @@
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/metrics.hpp"
 #include "fovea/common/profile_io.hpp"
+#include "fovea/common/sampling.hpp"
 #include "fovea_test_data.hpp"
 
 namespace {
@@ -110,6 +114,7 @@ int main(int argc, char** argv) {
   std::string json_path, data = fovea::test::data_dir(), only;
   std::vector<std::string> clouds, specs;
   bool metrics = true;
+  double voxel = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -131,11 +136,13 @@ int main(int argc, char** argv) {
       only = next();
     else if (a == "--no-metrics")
       metrics = false;
+    else if (a == "--voxel")
+      voxel = std::stod(next());
     else if (a == "--spec")
       specs.push_back(next());
     else {
       std::cerr << "usage: bench_codec [--repeat N] [--json FILE] [--data DIR] [--cloud NAME]... [--only SUBSTR] "
-                   "[--spec NAME:k=v,...]... [--no-metrics]\n";
+                   "[--spec NAME:k=v,...]... [--no-metrics] [--voxel M]\n";
       return 2;
     }
   }
@@ -150,7 +157,14 @@ int main(int argc, char** argv) {
       std::cerr << "bench_codec: missing " << path << " (set --data or FOVEA_DATA_DIR)\n";
       return 2;
     }
-    const Cloud cloud = fovea::load_cloud(path);
+    Cloud cloud = fovea::load_cloud(path);
+    if (voxel > 0) {
+      Cloud sampled;
+      fovea::VoxelSampler().sample(cloud, voxel, sampled);
+      cloud = std::move(sampled);
+    }
+    codec::EncodeContext ctx;
+    ctx.voxel_size_m = voxel;
     std::vector<Config> todo = configs();
     if (!specs.empty()) {  // --spec: just these, step and colour bits from their settings
       todo.clear();
@@ -169,13 +183,13 @@ int main(int argc, char** argv) {
       if (!only.empty() && cfg.spec.find(only) == std::string::npos && cfg.precision != only) continue;
       const auto c = codec::make_codec(fovea::parse_codec_spec(cfg.spec, "bench"), "bench");
       const auto t_first = std::chrono::steady_clock::now();
-      std::vector<std::uint8_t> bytes = codec::encode(*c, cloud);  // warm-up
+      std::vector<std::uint8_t> bytes = codec::encode(*c, cloud, ctx);  // warm-up
       const double first_ms = ms_since(t_first);
       std::vector<double> enc, dec, enc_cpu, dec_cpu;
       for (int r = 0; r < repeat; ++r) {
         const double c0 = cpu_ms();
         const auto t0 = std::chrono::steady_clock::now();
-        bytes = codec::encode(*c, cloud);
+        bytes = codec::encode(*c, cloud, ctx);
         enc.push_back(ms_since(t0));
         enc_cpu.push_back(cpu_ms() - c0);
       }
