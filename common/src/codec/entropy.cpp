@@ -59,13 +59,13 @@ void enc_sym_init(EntropyScratch::Sym& e, std::uint32_t start, std::uint32_t fre
   e.cmpl_freq = static_cast<std::uint16_t>(kScale - freq);
   if (freq < 2) {
     e.rcp_freq = ~0u;
-    e.rcp_shift = 0;
+    e.rcp_shift = 32;
     e.bias = start + kScale - 1;
   } else {
     std::uint32_t shift = 0;
     while (freq > (1u << shift)) ++shift;
     e.rcp_freq = static_cast<std::uint32_t>(((1ull << (shift + 31)) + freq - 1) / freq);
-    e.rcp_shift = static_cast<std::uint16_t>(shift - 1);
+    e.rcp_shift = static_cast<std::uint16_t>(32 + shift - 1);  // both shifts of x · rcp in one
     e.bias = start;
   }
 }
@@ -78,7 +78,7 @@ void enc_sym_init(EntropyScratch::Sym& e, std::uint32_t start, std::uint32_t fre
   std::memcpy(ptr - 2, &word, 2);
   ptr = emit ? ptr - 2 : ptr;
   x = emit ? x >> 16 : x;
-  const std::uint32_t q = static_cast<std::uint32_t>((std::uint64_t{x} * s.rcp_freq) >> 32) >> s.rcp_shift;
+  const auto q = static_cast<std::uint32_t>((std::uint64_t{x} * s.rcp_freq) >> s.rcp_shift);
   return x + s.bias + q * s.cmpl_freq;
 }
 
@@ -117,66 +117,81 @@ struct Quarters {
 };
 
 /// Counts symbols per context (two alternating copies: runs of one symbol would otherwise chain
-/// increments of one counter).
+/// increments of one counter) and keeps each byte's table index context · 256 + byte in idx, so
+/// the coding pass reads one 16-bit index a symbol instead of forming its context again.
 template <bool kBase, bool kMap>
 void count_symbols(std::span<const std::uint8_t> raw, const std::uint8_t* base, const std::uint8_t* map, int n_ctx,
-                   std::vector<std::uint32_t>& counts) {
+                   std::vector<std::uint32_t>& counts, std::uint16_t* idx) {
   const std::size_t stride = static_cast<std::size_t>(n_ctx) * 256;
   counts.assign(2 * stride, 0);
   std::uint32_t* h[2] = {counts.data(), counts.data() + stride};
   const Quarters qs(raw.size());
+  const std::uint8_t* in = raw.data();
   for (int q = 0; q < kStates; ++q) {
-    std::uint32_t prev = 0;
-    for (std::size_t i = qs.begin[q], e = i + qs.size[q]; i < e; ++i) {
-      const std::uint32_t c = (kBase ? base[i] : 0u) + (kMap ? map[prev] : 0u);
-      ++h[i & 1][c * 256 + raw[i]];
-      prev = raw[i];
+    const std::size_t b = qs.begin[q], e = b + qs.size[q];
+    if (b == e) continue;
+    // The quarter's first byte has the context of a previous byte 0.
+    const std::uint32_t c0 = (kBase ? base[b] : 0u) + (kMap ? map[0] : 0u);
+    idx[b] = static_cast<std::uint16_t>(c0 << 8 | in[b]);
+    ++h[b & 1][idx[b]];
+    for (std::size_t i = b + 1; i < e; ++i) {
+      const std::uint32_t c = (kBase ? base[i] : 0u) + (kMap ? map[in[i - 1]] : 0u);
+      const auto k = static_cast<std::uint16_t>(c << 8 | in[i]);
+      idx[i] = k;
+      ++h[i & 1][k];
     }
   }
   for (std::size_t k = 0; k < stride; ++k) h[0][k] += h[1][k];
 }
 
-template <bool kBase, bool kMap>
-std::uint8_t* encode_symbols(std::span<const std::uint8_t> raw, const std::uint8_t* base, const std::uint8_t* map,
-                             const EntropyScratch::Sym* table, std::uint8_t* ptr, std::uint32_t* x) {
-  const Quarters qs(raw.size());
-  const std::uint8_t* src[kStates];
-  const std::uint8_t* bs[kStates];
-  for (int q = 0; q < kStates; ++q) src[q] = raw.data() + qs.begin[q], bs[q] = kBase ? base + qs.begin[q] : nullptr;
+/// Codes the symbols whose table indices count_symbols() left in idx, backwards from ptr.
+[[gnu::always_inline]] inline std::uint8_t* encode_symbols_impl(const std::uint16_t* idx, std::size_t n, const EntropyScratch::Sym* table,
+                             std::uint8_t* ptr, std::uint32_t* x) {
+  const Quarters qs(n);
+  const std::uint16_t* src[kStates];
+  for (int q = 0; q < kStates; ++q) src[q] = idx + qs.begin[q];
   std::uint32_t x0 = x[0], x1 = x[1], x2 = x[2], x3 = x[3];
-  // Symbol r of quarter q (its context from the quarter's previous symbol, 0 for the first).
-  auto sym = [&](int q, std::size_t r) -> const EntropyScratch::Sym& {
-    const std::uint32_t c = (kBase ? bs[q][r] : 0u) + (kMap ? map[r ? src[q][r - 1] : 0] : 0u);
-    return table[c * 256 + src[q][r]];
-  };
   // Exactly the reverse of the decoder's order: rounds backwards, quarters 3..0 within a round.
   std::size_t r = qs.len;
   while (r > qs.size[kStates - 1]) {  // the rounds in which the last quarters have run out
     --r;
-    if (r < qs.size[3]) x3 = enc_put(x3, ptr, sym(3, r));
-    if (r < qs.size[2]) x2 = enc_put(x2, ptr, sym(2, r));
-    if (r < qs.size[1]) x1 = enc_put(x1, ptr, sym(1, r));
-    if (r < qs.size[0]) x0 = enc_put(x0, ptr, sym(0, r));
+    if (r < qs.size[3]) x3 = enc_put(x3, ptr, table[src[3][r]]);
+    if (r < qs.size[2]) x2 = enc_put(x2, ptr, table[src[2][r]]);
+    if (r < qs.size[1]) x1 = enc_put(x1, ptr, table[src[1][r]]);
+    if (r < qs.size[0]) x0 = enc_put(x0, ptr, table[src[0][r]]);
   }
-  while (r > 1) {
+  while (r > 0) {
     --r;
-    auto at = [&](int q) -> const EntropyScratch::Sym& {
-      const std::uint32_t c = (kBase ? bs[q][r] : 0u) + (kMap ? map[src[q][r - 1]] : 0u);
-      return table[c * 256 + src[q][r]];
-    };
-    x3 = enc_put(x3, ptr, at(3));
-    x2 = enc_put(x2, ptr, at(2));
-    x1 = enc_put(x1, ptr, at(1));
-    x0 = enc_put(x0, ptr, at(0));
-  }
-  if (r == 1) {
-    x3 = enc_put(x3, ptr, sym(3, 0));
-    x2 = enc_put(x2, ptr, sym(2, 0));
-    x1 = enc_put(x1, ptr, sym(1, 0));
-    x0 = enc_put(x0, ptr, sym(0, 0));
+    x3 = enc_put(x3, ptr, table[src[3][r]]);
+    x2 = enc_put(x2, ptr, table[src[2][r]]);
+    x1 = enc_put(x1, ptr, table[src[1][r]]);
+    x0 = enc_put(x0, ptr, table[src[0][r]]);
   }
   x[0] = x0, x[1] = x1, x[2] = x2, x[3] = x3;
   return ptr;
+}
+
+std::uint8_t* encode_symbols_base(const std::uint16_t* idx, std::size_t n, const EntropyScratch::Sym* table,
+                                  std::uint8_t* ptr, std::uint32_t* x) {
+  return encode_symbols_impl(idx, n, table, ptr, x);
+}
+
+#if defined(__x86_64__)
+// BMI2's shrx shifts by a register in one micro-op (the legacy shift by cl takes several).
+[[gnu::target("bmi2")]] std::uint8_t* encode_symbols_bmi2(const std::uint16_t* idx, std::size_t n,
+                                                         const EntropyScratch::Sym* table, std::uint8_t* ptr,
+                                                         std::uint32_t* x) {
+  return encode_symbols_impl(idx, n, table, ptr, x);
+}
+#endif
+
+std::uint8_t* encode_symbols(const std::uint16_t* idx, std::size_t n, const EntropyScratch::Sym* table,
+                             std::uint8_t* ptr, std::uint32_t* x) {
+#if defined(__x86_64__)
+  static const bool bmi2 = __builtin_cpu_supports("bmi2");
+  if (bmi2) return encode_symbols_bmi2(idx, n, table, ptr, x);
+#endif
+  return encode_symbols_base(idx, n, table, ptr, x);
 }
 
 /// Writes tables, states and words to scratch.coded. Returns false (nothing written) when the
@@ -184,7 +199,8 @@ std::uint8_t* encode_symbols(std::span<const std::uint8_t> raw, const std::uint8
 template <bool kBase, bool kMap>
 bool rans_encode(std::span<const std::uint8_t> raw, const std::uint8_t* base, const std::uint8_t* map, int n_ctx,
                  EntropyScratch& sc, std::uint8_t* constant) {
-  count_symbols<kBase, kMap>(raw, base, map, n_ctx, sc.counts);
+  std::uint16_t* idx = sc.idx.resize(raw.size());
+  count_symbols<kBase, kMap>(raw, base, map, n_ctx, sc.counts, idx);
   const std::uint32_t* counts = sc.counts.data();
   {
     std::uint32_t seen[256] = {};
@@ -217,7 +233,7 @@ bool rans_encode(std::span<const std::uint8_t> raw, const std::uint8_t* base, co
   std::uint8_t* const begin = sc.words.resize(2 * n + 2);
   std::uint8_t* const end = begin + 2 * n + 2;
   std::uint32_t x[kStates] = {kL, kL, kL, kL};
-  std::uint8_t* ptr = encode_symbols<kBase, kMap>(raw, base, map, syms, end, x);
+  std::uint8_t* ptr = encode_symbols(idx, n, syms, end, x);
   // States before the words: the decoder reads state 0 first.
   for (int k = 0; k < kStates; ++k)
     for (int b = 0; b < 4; ++b) sc.coded.push_back(static_cast<std::uint8_t>(x[k] >> (8 * b)));

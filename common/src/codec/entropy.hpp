@@ -50,6 +50,7 @@ inline constexpr int kMaxContexts = 64;
 struct EntropyScratch {
   std::vector<std::uint32_t> counts;
   ScratchBuffer<std::uint8_t> words;
+  ScratchBuffer<std::uint16_t> idx;  ///< each byte's table index, context · 256 + byte
   std::vector<std::uint8_t> coded;
   struct Sym {
     std::uint32_t x_max, rcp_freq, bias;

@@ -54,7 +54,8 @@ struct EncodeWork {
   std::vector<ChunkScratch> chunks;
 };
 
-/// Codes one chunk: its points' sorted Morton codes, with their colours in sc.r8/g8/b8.
+/// Codes one chunk: its points' sorted Morton codes, with their colours in curve order in sc.r/g/b
+/// already cut to color_bits (unmerged) or in full in sc.r8/g8/b8 (merged).
 void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes, ChunkScratch& sc) {
   const Maps& mp = maps();
   const std::size_t n = codes.size();
@@ -64,33 +65,48 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
   std::uint64_t* cell = sc.cells.resize(n);
   std::uint32_t* count = sc.counts.resize(n);
   std::size_t cells = 0;
-  std::uint32_t most = 1;
+  bool shared = false;  // two points in one cell
   const int group = s.merge ? 3 * s.merge_refine_bits : 0;
-  for (std::size_t i = 0; i < n;) {
-    std::size_t j = i + 1;
-    while (j < n && codes[j] >> group == codes[i] >> group) ++j;
-    if (group == 0) {
-      cell[cells] = codes[i];
-    } else {
+  if (group == 0) {
+    // Branch-free: slot `cells` holds the current run and is kept when the next code differs.
+    std::uint64_t last = codes[0];
+    std::size_t run = 0;
+    for (std::size_t i = 1; i < n; ++i) {
+      const std::uint64_t c = codes[i];
+      const bool fresh = c != last;
+      cell[cells] = last;
+      count[cells] = static_cast<std::uint32_t>(i - run);
+      cells += fresh;
+      run = fresh ? i : run;
+      shared |= !fresh;
+      last = c;
+    }
+    cell[cells] = last;
+    count[cells++] = static_cast<std::uint32_t>(n - run);
+  } else {
+    for (std::size_t i = 0; i < n;) {
+      std::size_t j = i + 1;
+      while (j < n && codes[j] >> group == codes[i] >> group) ++j;
       std::uint64_t sx = 0, sy = 0, sz = 0;
       for (std::size_t k = i; k < j; ++k)
         sx += morton_compact(codes[k]), sy += morton_compact(codes[k] >> 1), sz += morton_compact(codes[k] >> 2);
       const std::uint64_t m = j - i;
       cell[cells] = morton_encode(static_cast<std::uint32_t>((sx + m / 2) / m), static_cast<std::uint32_t>((sy + m / 2) / m),
                                   static_cast<std::uint32_t>((sz + m / 2) / m));
+      count[cells++] = static_cast<std::uint32_t>(j - i);
+      shared |= j - i > 1;
+      i = j;
     }
-    count[cells++] = static_cast<std::uint32_t>(j - i);
-    most = std::max(most, static_cast<std::uint32_t>(j - i));
-    i = j;
   }
   sc.cells.truncate(cells);
   sc.counts.truncate(cells);
-  // Colours in curve order (cut to color_bits; merged cells take the rounded mean).
+  // Colours in curve order, cut to color_bits: unmerged, the caller wrote them to sc.r/g/b; merged
+  // cells take the rounded mean of sc.r8/g8/b8.
   const int shift = 8 - s.color_bits;
   const std::size_t n_out = s.merge ? cells : n;
-  std::uint8_t* R = sc.r.resize(n_out);
-  std::uint8_t* G = sc.g.resize(n_out);
-  std::uint8_t* B = sc.b.resize(n_out);
+  std::uint8_t* R = s.merge ? sc.r.resize(n_out) : sc.r.data();
+  std::uint8_t* G = s.merge ? sc.g.resize(n_out) : sc.g.data();
+  std::uint8_t* B = s.merge ? sc.b.resize(n_out) : sc.b.data();
   if (s.merge) {
     std::size_t i = 0;
     for (std::size_t c = 0; c < cells; ++c) {
@@ -100,12 +116,6 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
       R[c] = static_cast<std::uint8_t>(((sr + k / 2) / k) >> shift);
       G[c] = static_cast<std::uint8_t>(((sg + k / 2) / k) >> shift);
       B[c] = static_cast<std::uint8_t>(((sb + k / 2) / k) >> shift);
-    }
-  } else {
-    for (std::size_t i = 0; i < n; ++i) {
-      R[i] = static_cast<std::uint8_t>(sc.r8[i] >> shift);
-      G[i] = static_cast<std::uint8_t>(sc.g8[i] >> shift);
-      B[i] = static_cast<std::uint8_t>(sc.b8[i] >> shift);
     }
   }
 
@@ -150,7 +160,7 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
   }
   for (std::size_t l = 0; l < levels; ++l) put_block(w, sc.occ[l].span(), s.entropy, {}, mp.occ, kOccContexts, sc.entropy);
 
-  if (!s.merge && most == 1) {  // no two points share a cell: a constant block of zeros
+  if (!s.merge && !shared) {  // no two points share a cell: a constant block of zeros
     w.u8(1);
     w.u8(0);
     w.varint(0);
@@ -366,16 +376,18 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
       ChunkScratch& sc = wk.chunks[k];
       const std::size_t b = wk.chunk_begin[k], e = wk.chunk_begin[k + 1];
       std::uint64_t* codes = sc.codes.resize(e - b);
-      std::uint8_t* r8 = sc.r8.resize(e - b);
-      std::uint8_t* g8 = sc.g8.resize(e - b);
-      std::uint8_t* b8 = sc.b8.resize(e - b);
+      // Unmerged chunks take their colours cut to color_bits at once; merged ones average first.
+      const int cut = s.merge ? 0 : 8 - s.color_bits;
+      std::uint8_t* r8 = (s.merge ? sc.r8 : sc.r).resize(e - b);
+      std::uint8_t* g8 = (s.merge ? sc.g8 : sc.g).resize(e - b);
+      std::uint8_t* b8 = (s.merge ? sc.b8 : sc.b).resize(e - b);
       if (mode == KeyMode::colour) {
         for (std::size_t i = b; i < e; ++i) {
           const std::uint64_t k = wk.keys[i];
           codes[i - b] = k >> 24;
-          r8[i - b] = static_cast<std::uint8_t>(k);
-          g8[i - b] = static_cast<std::uint8_t>(k >> 8);
-          b8[i - b] = static_cast<std::uint8_t>(k >> 16);
+          r8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k) >> cut);
+          g8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 8) >> cut);
+          b8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 16) >> cut);
         }
       } else {
         const std::uint64_t imask = ib ? (std::uint64_t{1} << ib) - 1 : 0;
@@ -383,7 +395,8 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
           const std::uint64_t k = packed ? wk.keys[i] : 0;
           codes[i - b] = packed ? k >> ib : wk.items[i].code;
           const Point& p = cloud[packed ? k & imask : wk.items[i].index];
-          r8[i - b] = p.r, g8[i - b] = p.g, b8[i - b] = p.b;
+          r8[i - b] = static_cast<std::uint8_t>(p.r >> cut), g8[i - b] = static_cast<std::uint8_t>(p.g >> cut),
+                 b8[i - b] = static_cast<std::uint8_t>(p.b >> cut);
         }
       }
       encode_chunk(s, D, sc.codes.span(), sc);

@@ -26,25 +26,44 @@ inline int radix_passes(int lo, int hi) { return hi > lo ? (hi - lo + kRadixDigi
 /// Entries of a histogram array for `shares` shares (zero them before radix_count()).
 inline std::size_t radix_hist_size(unsigned shares) { return std::size_t(shares) * kRadixMaxPasses * kRadixBuckets; }
 
+/// One read of each key for all passes' counts (kPasses known at compile time: unrolled).
+template <int kPasses, class Digits>
+void radix_count_fused(Digits digits_of, std::size_t i0, std::size_t i1, int bits, std::uint32_t* h,
+                       std::uint32_t* h2) {
+  std::uint64_t mask[kPasses];
+  for (int p = 0; p < kPasses; ++p)
+    mask[p] = (std::uint64_t{1} << std::min(kRadixDigitBits, bits - p * kRadixDigitBits)) - 1;
+  std::size_t i = i0;
+  for (; i + 2 <= i1; i += 2) {
+    const std::uint64_t d0 = digits_of(i), d1 = digits_of(i + 1);
+    for (int p = 0; p < kPasses; ++p) {
+      ++h[p * kRadixBuckets + ((d0 >> (p * kRadixDigitBits)) & mask[p])];
+      ++h2[p * kRadixBuckets + ((d1 >> (p * kRadixDigitBits)) & mask[p])];
+    }
+  }
+  if (i < i1) {
+    const std::uint64_t d0 = digits_of(i);
+    for (int p = 0; p < kPasses; ++p) ++h[p * kRadixBuckets + ((d0 >> (p * kRadixDigitBits)) & mask[p])];
+  }
+  for (int k = 0; k < kPasses * kRadixBuckets; ++k) h[k] += h2[k], h2[k] = 0;
+}
+
 /// Adds the digit counts of passes [0, passes) of digits_of(i) for i in [i0, i1) to h (one share's
 /// kRadixMaxPasses × kRadixBuckets block); digits_of(i) is the key already shifted right by lo.
 /// h2 is a zeroed scratch block of the same size: neighbouring keys often share digits, and two
-/// histograms, alternating, halve the chains of increments of one counter.
+/// histograms, alternating, halve the chains of increments of one counter. Every key is read once
+/// for all the passes.
 template <class Digits>
 void radix_count(Digits digits_of, std::size_t i0, std::size_t i1, int passes, int bits, std::uint32_t* h,
                  std::uint32_t* h2) {
-  for (int p = 0; p < passes; ++p) {
-    std::uint32_t* a = h + p * kRadixBuckets;
-    std::uint32_t* b = h2 + p * kRadixBuckets;
-    const int sh = p * kRadixDigitBits;
-    const std::uint64_t mask = (std::uint64_t{1} << std::min(kRadixDigitBits, bits - sh)) - 1;
-    std::size_t i = i0;
-    for (; i + 2 <= i1; i += 2) {
-      ++a[(digits_of(i) >> sh) & mask];
-      ++b[(digits_of(i + 1) >> sh) & mask];
-    }
-    if (i < i1) ++a[(digits_of(i) >> sh) & mask];
-    for (int d = 0; d < kRadixBuckets; ++d) a[d] += b[d], b[d] = 0;
+  switch (passes) {
+    case 0: return;
+    case 1: return radix_count_fused<1>(digits_of, i0, i1, bits, h, h2);
+    case 2: return radix_count_fused<2>(digits_of, i0, i1, bits, h, h2);
+    case 3: return radix_count_fused<3>(digits_of, i0, i1, bits, h, h2);
+    case 4: return radix_count_fused<4>(digits_of, i0, i1, bits, h, h2);
+    case 5: return radix_count_fused<5>(digits_of, i0, i1, bits, h, h2);
+    default: return radix_count_fused<kRadixMaxPasses>(digits_of, i0, i1, bits, h, h2);
   }
 }
 
