@@ -129,33 +129,62 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
 
   // Octree, bottom up: the occupancy bytes of depth d are those of the parents of the nodes of
   // depth d+1, found in one branch-free pass (a slot is written before it is known to be a new
-  // parent and kept only if it is).
+  // parent and kept only if it is). Two depths a pass: the nodes of depth d+1 give the occupancy
+  // of their parents (depth d) and of their grandparents (depth d-1, whose child index is bits
+  // 0-2 of the parent's code), and the grandparents are the next pass's nodes.
   const std::size_t levels = static_cast<std::size_t>(D - P);
   if (sc.occ.size() < levels) sc.occ.resize(levels);
   const std::uint64_t* src = cell;
   std::size_t count_src = cells;
   bool in_a = false;
-  for (int d = D - 1; d >= P; --d) {
-    std::uint64_t* parent = (in_a ? sc.level_b : sc.level_a).resize(count_src);
+  for (int d = D - 1; d >= P;) {
+    std::uint64_t* up = (in_a ? sc.level_b : sc.level_a).resize(count_src);
     std::uint8_t* o = sc.occ[static_cast<std::size_t>(d - P)].resize(count_src);
-    std::size_t k = 0;
-    std::uint64_t last = src[0] >> 3;
-    std::uint32_t bits = 0;
-    for (std::size_t i = 0; i < count_src; ++i) {
-      const std::uint64_t c = src[i], p = c >> 3;
-      const std::size_t fresh = p != last;
+    if (d - 1 >= P) {
+      std::uint8_t* o2 = sc.occ[static_cast<std::size_t>(d - 1 - P)].resize(count_src);
+      std::size_t k = 0, k2 = 0;
+      std::uint64_t last = src[0] >> 3, last2 = src[0] >> 6;
+      std::uint32_t bits = 0, bits2 = 0;
+      for (std::size_t i = 0; i < count_src; ++i) {
+        const std::uint64_t c = src[i], p = c >> 3, g = c >> 6;
+        const std::size_t fresh = p != last, fresh2 = g != last2;
+        o[k] = static_cast<std::uint8_t>(bits);
+        k += fresh;
+        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        last = p;
+        o2[k2] = static_cast<std::uint8_t>(bits2);
+        up[k2] = last2;
+        k2 += fresh2;
+        bits2 = (fresh2 ? 0u : bits2) | 1u << (p & 7);
+        last2 = g;
+      }
+      o[k++] = static_cast<std::uint8_t>(bits);
+      o2[k2] = static_cast<std::uint8_t>(bits2);
+      up[k2++] = last2;
+      sc.occ[static_cast<std::size_t>(d - P)].truncate(k);
+      sc.occ[static_cast<std::size_t>(d - 1 - P)].truncate(k2);
+      count_src = k2;
+      d -= 2;
+    } else {
+      std::size_t k = 0;
+      std::uint64_t last = src[0] >> 3;
+      std::uint32_t bits = 0;
+      for (std::size_t i = 0; i < count_src; ++i) {
+        const std::uint64_t c = src[i], p = c >> 3;
+        const std::size_t fresh = p != last;
+        o[k] = static_cast<std::uint8_t>(bits);
+        up[k] = last;
+        k += fresh;
+        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        last = p;
+      }
       o[k] = static_cast<std::uint8_t>(bits);
-      parent[k] = last;
-      k += fresh;
-      bits = (fresh ? 0u : bits) | 1u << (c & 7);
-      last = p;
+      up[k++] = last;
+      sc.occ[static_cast<std::size_t>(d - P)].truncate(k);
+      count_src = k;
+      d -= 1;
     }
-    o[k] = static_cast<std::uint8_t>(bits);
-    parent[k] = last;
-    ++k;
-    sc.occ[static_cast<std::size_t>(d - P)].truncate(k);
-    src = parent;
-    count_src = k;
+    src = up;
     in_a = !in_a;
   }
   for (std::size_t l = 0; l < levels; ++l) put_block(w, sc.occ[l].span(), s.entropy, {}, mp.occ, kOccContexts, sc.entropy);

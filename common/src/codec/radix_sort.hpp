@@ -68,8 +68,8 @@ void radix_count(Digits digits_of, std::size_t i0, std::size_t i1, int passes, i
 }
 
 /// Sorts items stably by bits [lo, hi) of key(item) (hi - lo <= 66), on `shares` tasks of
-/// `parallel`; tmp is scratch of items.size() elements. `hist` (radix_hist_size(shares) entries)
-/// holds on entry, for every share, the counts of pass 0 over its share of the input order (of every
+/// `parallel`; tmp is scratch of items.size() elements. `hist` (2 · radix_hist_size(shares) entries:
+/// the second half is scratch, as radix_count's h2) holds on entry, for every share, the counts of pass 0 over its share of the input order (of every
 /// pass when shares == 1), as radix_count() leaves them. The sorted items end up in `items`.
 template <class T, class Key>
 void radix_sort_counted(std::vector<T>& items, std::vector<T>& tmp, std::uint32_t* hist, unsigned shares, int lo,
@@ -85,9 +85,19 @@ void radix_sort_counted(std::vector<T>& items, std::vector<T>& tmp, std::uint32_
     std::vector<T>& dst = swapped ? items : tmp;
     if (shares > 1 && p > 0)  // the shares hold other items than when pass 0 was counted
       parallel(shares, [&](std::size_t t) {
+        // Two alternating copies (the second in the share's scratch half, as radix_count's h2).
         std::uint32_t* h = H(static_cast<unsigned>(t), p);
+        std::uint32_t* h2 = H(static_cast<unsigned>(shares + t), p);
         std::fill(h, h + kRadixBuckets, 0u);
-        for (std::size_t i = n * t / shares, i1 = n * (t + 1) / shares; i < i1; ++i) ++h[(key(src[i]) >> shift) & mask];
+        std::fill(h2, h2 + kRadixBuckets, 0u);
+        const T* in = src.data();
+        const std::uint64_t m = mask;
+        const int sh = shift;
+        std::size_t i = n * t / shares;
+        const std::size_t i1 = n * (t + 1) / shares;
+        for (; i + 2 <= i1; i += 2) ++h[(key(in[i]) >> sh) & m], ++h2[(key(in[i + 1]) >> sh) & m];
+        if (i < i1) ++h[(key(in[i]) >> sh) & m];
+        for (int d = 0; d < kRadixBuckets; ++d) h[d] += h2[d];
       });
     bool trivial = false;
     for (int d = 0; d < kRadixBuckets && !trivial; ++d) {
@@ -109,10 +119,33 @@ void radix_sort_counted(std::vector<T>& items, std::vector<T>& tmp, std::uint32_
         offs[d] = sum + before;
         sum += total;
       }
-      for (std::size_t i = n * t / shares, i1 = n * (t + 1) / shares; i < i1; ++i) {
-        const T& it = src[i];
-        dst[offs[(key(it) >> shift) & mask]++] = it;
+      // Four items at a time, their offsets read before any is written back: equal digits among
+      // them are resolved by counting (runs of one digit are common once the order is partly
+      // sorted) instead of waiting for the previous item's store of the same counter.
+      const T* in = src.data();
+      T* out = dst.data();
+      const std::uint64_t m = mask;
+      const int sh = shift;
+      std::size_t i = n * t / shares;
+      const std::size_t i1 = n * (t + 1) / shares;
+      for (; i + 4 <= i1; i += 4) {
+        const T a = in[i], b = in[i + 1], c = in[i + 2], d = in[i + 3];
+        const auto da = static_cast<std::uint32_t>((key(a) >> sh) & m), db = static_cast<std::uint32_t>((key(b) >> sh) & m),
+                   dc = static_cast<std::uint32_t>((key(c) >> sh) & m), dd = static_cast<std::uint32_t>((key(d) >> sh) & m);
+        const std::uint32_t pa = offs[da];
+        const std::uint32_t pb = offs[db] + (db == da);
+        const std::uint32_t pc = offs[dc] + (dc == da) + (dc == db);
+        const std::uint32_t pd = offs[dd] + (dd == da) + (dd == db) + (dd == dc);
+        offs[da] = pa + 1;
+        offs[db] = pb + 1;
+        offs[dc] = pc + 1;
+        offs[dd] = pd + 1;
+        out[pa] = a;
+        out[pb] = b;
+        out[pc] = c;
+        out[pd] = d;
       }
+      for (; i < i1; ++i) out[offs[(key(in[i]) >> sh) & m]++] = in[i];
     });
     swapped = !swapped;
   }
