@@ -56,7 +56,8 @@ struct EncodeWork {
 
 /// Codes one chunk: its points' sorted Morton codes, with their colours in curve order in sc.r/g/b
 /// already cut to color_bits (unmerged) or in full in sc.r8/g8/b8 (merged).
-void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes, ChunkScratch& sc) {
+[[gnu::always_inline]] inline void encode_chunk_impl(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes,
+                                                  ChunkScratch& sc) {
   const Maps& mp = maps();
   const std::size_t n = codes.size();
   // Cells and counts. A refined merge groups the fine-grid codes by their coarse cell (the code
@@ -226,6 +227,23 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
   put_block(w, sc.zr.span(), s.entropy, sc.base.span(), mp.mag, kRContexts, sc.entropy);
   for (std::size_t i = 0; i < n_out; ++i) base[i] = static_cast<std::uint8_t>(base[i] + mp.mag[zr[i]]);
   put_block(w, sc.zb.span(), s.entropy, sc.base.span(), nullptr, kBContexts, sc.entropy);
+}
+
+#if defined(__x86_64__)
+// BMI2's shlx shifts by a register in one micro-op (the legacy shift by cl takes several): the
+// octree's child bits are such shifts.
+[[gnu::target("bmi2")]] void encode_chunk_bmi2(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes,
+                                               ChunkScratch& sc) {
+  encode_chunk_impl(s, D, codes, sc);
+}
+#endif
+
+void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes, ChunkScratch& sc) {
+#if defined(__x86_64__)
+  static const bool bmi2 = __builtin_cpu_supports("bmi2");
+  if (bmi2) return encode_chunk_bmi2(s, D, codes, sc);
+#endif
+  encode_chunk_impl(s, D, codes, sc);
 }
 
 enum class KeyMode { colour, index, pair };
