@@ -54,9 +54,19 @@ struct EncodeWork {
   std::vector<ChunkScratch> chunks;
 };
 
+/// A chunk's sorted Morton codes: its sort keys shifted right (the packed keys hold the code above
+/// the colour or the index), read in place.
+struct Codes {
+  const std::uint64_t* keys;
+  int shift;
+  std::size_t n;
+  std::uint64_t operator[](std::size_t i) const { return keys[i] >> shift; }
+  std::size_t size() const { return n; }
+};
+
 /// Codes one chunk: its points' sorted Morton codes, with their colours in curve order in sc.r/g/b
 /// already cut to color_bits (unmerged) or in full in sc.r8/g8/b8 (merged).
-[[gnu::always_inline]] inline void encode_chunk_impl(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes,
+[[gnu::always_inline]] inline void encode_chunk_impl(const FoveaSettings& s, int D, Codes codes,
                                                   ChunkScratch& sc) {
   const Maps& mp = maps();
   const std::size_t n = codes.size();
@@ -232,13 +242,13 @@ struct EncodeWork {
 #if defined(__x86_64__)
 // BMI2's shlx shifts by a register in one micro-op (the legacy shift by cl takes several): the
 // octree's child bits are such shifts.
-[[gnu::target("bmi2")]] void encode_chunk_bmi2(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes,
+[[gnu::target("bmi2")]] void encode_chunk_bmi2(const FoveaSettings& s, int D, Codes codes,
                                                ChunkScratch& sc) {
   encode_chunk_impl(s, D, codes, sc);
 }
 #endif
 
-void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes, ChunkScratch& sc) {
+void encode_chunk(const FoveaSettings& s, int D, Codes codes, ChunkScratch& sc) {
 #if defined(__x86_64__)
   static const bool bmi2 = __builtin_cpu_supports("bmi2");
   if (bmi2) return encode_chunk_bmi2(s, D, codes, sc);
@@ -416,37 +426,43 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   wk.chunk_begin.push_back(n);
   const std::size_t n_chunks = wk.chunk_begin.size() - 1;
   if (wk.chunks.size() < n_chunks) wk.chunks.resize(n_chunks);
-  // 4. Chunks, split into codes and colours, coded; each task takes the next chunk in turn.
+  // 4. Chunks: colours split from the keys (the codes are read from the keys in place), coded; each task takes the next chunk in turn.
   std::atomic<std::size_t> next_chunk{0};
   parallel(std::min<std::size_t>(threads, n_chunks), [&](std::size_t) {
     for (std::size_t k; (k = next_chunk.fetch_add(1)) < n_chunks;) {
       ChunkScratch& sc = wk.chunks[k];
       const std::size_t b = wk.chunk_begin[k], e = wk.chunk_begin[k + 1];
-      std::uint64_t* codes = sc.codes.resize(e - b);
       // Unmerged chunks take their colours cut to color_bits at once; merged ones average first.
       const int cut = s.merge ? 0 : 8 - s.color_bits;
       std::uint8_t* r8 = (s.merge ? sc.r8 : sc.r).resize(e - b);
       std::uint8_t* g8 = (s.merge ? sc.g8 : sc.g).resize(e - b);
       std::uint8_t* b8 = (s.merge ? sc.b8 : sc.b).resize(e - b);
+      Codes codes{packed ? wk.keys.data() + b : nullptr, lo_bit, e - b};
       if (mode == KeyMode::colour) {
         for (std::size_t i = b; i < e; ++i) {
           const std::uint64_t k = wk.keys[i];
-          codes[i - b] = k >> 24;
           r8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k) >> cut);
           g8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 8) >> cut);
           b8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 16) >> cut);
         }
-      } else {
-        const std::uint64_t imask = ib ? (std::uint64_t{1} << ib) - 1 : 0;
+      } else if (mode == KeyMode::index) {
+        const std::uint64_t imask = (std::uint64_t{1} << ib) - 1;
         for (std::size_t i = b; i < e; ++i) {
-          const std::uint64_t k = packed ? wk.keys[i] : 0;
-          codes[i - b] = packed ? k >> ib : wk.items[i].code;
-          const Point& p = cloud[packed ? k & imask : wk.items[i].index];
+          const Point& p = cloud[wk.keys[i] & imask];
           r8[i - b] = static_cast<std::uint8_t>(p.r >> cut), g8[i - b] = static_cast<std::uint8_t>(p.g >> cut),
                  b8[i - b] = static_cast<std::uint8_t>(p.b >> cut);
         }
+      } else {
+        std::uint64_t* c = sc.codes.resize(e - b);
+        for (std::size_t i = b; i < e; ++i) {
+          c[i - b] = wk.items[i].code;
+          const Point& p = cloud[wk.items[i].index];
+          r8[i - b] = static_cast<std::uint8_t>(p.r >> cut), g8[i - b] = static_cast<std::uint8_t>(p.g >> cut),
+                 b8[i - b] = static_cast<std::uint8_t>(p.b >> cut);
+        }
+        codes = {c, 0, e - b};
       }
-      encode_chunk(s, D, sc.codes.span(), sc);
+      encode_chunk(s, D, codes, sc);
     }
   });
 
