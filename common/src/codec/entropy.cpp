@@ -19,16 +19,18 @@ constexpr std::uint32_t kScaleBits = 12;
 constexpr std::uint32_t kScale = 1u << kScaleBits;
 constexpr std::uint32_t kL = 1u << 15;
 constexpr int kStates = 4;
+constexpr std::size_t kTwoCountsFrom = 4096;  ///< blocks this long count into two alternating tables
 
 enum Mode : std::uint8_t { kStored = 0, kConstant = 1, kRans = 2, kZstd = 3 };
 
 using Freqs = std::array<std::uint16_t, 256>;
 
-/// Scales counts (sum `total` > 0) to frequencies summing to kScale, every used symbol >= 1.
-void normalize(const std::uint32_t* counts, std::uint64_t total, Freqs& f) {
+/// Scales counts (sum `total` > 0) to frequencies summing to kScale, every used symbol >= 1. Only
+/// symbols [lo, hi] may have counts (f is zero elsewhere): the loops stay in that range.
+void normalize(const std::uint32_t* counts, std::uint64_t total, Freqs& f, int lo, int hi) {
   std::uint32_t sum = 0;
-  int best = 0;
-  for (int s = 0; s < 256; ++s) {
+  int best = lo;
+  for (int s = lo; s <= hi; ++s) {
     if (counts[s] == 0) {
       f[s] = 0;
       continue;
@@ -46,7 +48,7 @@ void normalize(const std::uint32_t* counts, std::uint64_t total, Freqs& f) {
   // Rounding and the minimum of 1 overshot: take the excess from the largest frequencies.
   while (sum > kScale) {
     int top = -1;
-    for (int s = 0; s < 256; ++s)
+    for (int s = lo; s <= hi; ++s)
       if (f[s] > 1 && (top < 0 || f[s] > f[top])) top = s;
     const std::uint32_t take = std::min<std::uint32_t>(sum - kScale, std::max<std::uint32_t>(1, f[top] / 16));
     f[top] = static_cast<std::uint16_t>(f[top] - take);
@@ -82,22 +84,23 @@ void enc_sym_init(EntropyScratch::Sym& e, std::uint32_t start, std::uint32_t fre
   return x + s.bias + q * s.cmpl_freq;
 }
 
-void write_table(ByteWriter& w, const Freqs& f) {
+/// Symbols [lo, hi] hold every non-zero frequency.
+void write_table(ByteWriter& w, const Freqs& f, int lo, int hi) {
   int n = 0;
-  for (int s = 0; s < 256; ++s) n += f[s] != 0;
+  for (int s = lo; s <= hi; ++s) n += f[s] != 0;
   w.varint(static_cast<std::uint64_t>(n));
   if (n == 0) return;
   if (n >= 32) {
     std::uint8_t bitmap[32] = {};
-    for (int s = 0; s < 256; ++s)
+    for (int s = lo; s <= hi; ++s)
       if (f[s]) bitmap[s >> 3] = static_cast<std::uint8_t>(bitmap[s >> 3] | (1u << (s & 7)));
     w.bytes(bitmap);
   } else {
-    for (int s = 0; s < 256; ++s)
+    for (int s = lo; s <= hi; ++s)
       if (f[s]) w.u8(static_cast<std::uint8_t>(s));
   }
   int written = 0;
-  for (int s = 0; s < 256 && written < n - 1; ++s)
+  for (int s = lo; s <= hi && written < n - 1; ++s)
     if (f[s]) {
       w.varint(f[s] - 1u);
       ++written;
@@ -123,8 +126,11 @@ template <bool kBase, bool kMap>
 void count_symbols(std::span<const std::uint8_t> raw, const std::uint8_t* base, const std::uint8_t* map, int n_ctx,
                    std::vector<std::uint32_t>& counts, std::uint16_t* idx) {
   const std::size_t stride = static_cast<std::size_t>(n_ctx) * 256;
-  counts.assign(2 * stride, 0);
-  std::uint32_t* h[2] = {counts.data(), counts.data() + stride};
+  // A short block counts into one table: zeroing and adding a second would cost more than the
+  // chains of increments it breaks.
+  const bool two = raw.size() >= kTwoCountsFrom;
+  counts.assign(two ? 2 * stride : stride, 0);
+  std::uint32_t* h[2] = {counts.data(), counts.data() + (two ? stride : 0)};
   const Quarters qs(raw.size());
   const std::uint8_t* in = raw.data();
   for (int q = 0; q < kStates; ++q) {
@@ -141,7 +147,8 @@ void count_symbols(std::span<const std::uint8_t> raw, const std::uint8_t* base, 
       ++h[i & 1][k];
     }
   }
-  for (std::size_t k = 0; k < stride; ++k) h[0][k] += h[1][k];
+  if (two)
+    for (std::size_t k = 0; k < stride; ++k) h[0][k] += h[1][k];
 }
 
 /// Codes the symbols whose table indices count_symbols() left in idx, backwards from ptr.
@@ -216,13 +223,23 @@ bool rans_encode(std::span<const std::uint8_t> raw, const std::uint8_t* base, co
   ByteWriter w(sc.coded);
   for (int c = 0; c < n_ctx; ++c) {
     const std::uint32_t* cc = counts + std::size_t(c) * 256;
+    // The range of symbols present: the table's loops stay in it (contexts are often sparse).
     std::uint64_t total = 0;
-    for (int s = 0; s < 256; ++s) total += cc[s];
-    Freqs f{};
-    if (total > 0) normalize(cc, total, f);
-    write_table(w, f);
-    std::uint32_t start = 0;
+    int lo = 256, hi = -1;
     for (int s = 0; s < 256; ++s) {
+      total += cc[s];
+      lo = cc[s] && lo == 256 ? s : lo;
+      hi = cc[s] ? s : hi;
+    }
+    if (total == 0) {  // an unused context: an empty table
+      w.varint(0);
+      continue;
+    }
+    Freqs f{};
+    normalize(cc, total, f, lo, hi);
+    write_table(w, f, lo, hi);
+    std::uint32_t start = 0;
+    for (int s = lo; s <= hi; ++s) {
       if (f[s]) enc_sym_init(syms[std::size_t(c) * 256 + s], start, f[s]);
       start += f[s];
     }

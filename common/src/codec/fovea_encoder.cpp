@@ -381,7 +381,9 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   const int lo_bit = mode == KeyMode::colour ? 24 : mode == KeyMode::index ? ib : 0, hi_bit = lo_bit + 3 * D;
   // Alone, every pass is counted here; in shares, pass 0 (the sort counts later passes itself).
   const int counted = threads == 1 ? radix_passes(lo_bit, hi_bit) : std::min(1, radix_passes(lo_bit, hi_bit));
-  wk.hist.assign(2 * radix_hist_size(threads), 0);  // two copies a share (radix_count)
+  // Two copies a share (radix_count); each share zeroes the passes it counts (not all of them:
+  // that would cost more than counting a small region).
+  if (wk.hist.size() < 2 * radix_hist_size(threads)) wk.hist.resize(2 * radix_hist_size(threads));
   if (packed) {
     wk.keys.resize(n);
     wk.keys_tmp.resize(n);
@@ -395,6 +397,8 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
     const std::size_t i0 = n * t / threads, i1 = n * (t + 1) / threads;
     std::uint32_t* h = wk.hist.data() + t * kRadixMaxPasses * kRadixBuckets;
     std::uint32_t* h2 = wk.hist.data() + (threads + t) * kRadixMaxPasses * kRadixBuckets;
+    std::fill(h, h + counted * kRadixBuckets, 0u);
+    std::fill(h2, h2 + counted * kRadixBuckets, 0u);
     fill_keys(job, mode, ib, i0, i1, wk.keys.data(), wk.items.data());
     if (packed) {
       const std::uint64_t* keys = wk.keys.data();
