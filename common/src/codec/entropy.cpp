@@ -152,8 +152,9 @@ void count_symbols(std::span<const std::uint8_t> raw, const std::uint8_t* base, 
 }
 
 /// Codes the symbols whose table indices count_symbols() left in idx, backwards from ptr.
-[[gnu::always_inline]] inline std::uint8_t* encode_symbols_impl(const std::uint16_t* idx, std::size_t n, const EntropyScratch::Sym* table,
-                             std::uint8_t* ptr, std::uint32_t* x) {
+[[gnu::always_inline]] inline std::uint8_t* encode_symbols_impl(const std::uint16_t* idx, std::size_t n,
+                                                                const EntropyScratch::Sym* table, std::uint8_t* ptr,
+                                                                std::uint32_t* x) {
   const Quarters qs(n);
   const std::uint16_t* src[kStates];
   for (int q = 0; q < kStates; ++q) src[q] = idx + qs.begin[q];

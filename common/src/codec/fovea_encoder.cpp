@@ -36,7 +36,8 @@ struct Item {  // a point's Morton code and index, when they do not fit one 64-b
 };
 
 struct ChunkScratch {
-  ScratchBuffer<std::uint64_t> codes, cells, level_a, level_b;
+  ScratchBuffer<std::uint64_t> codes;  ///< the two-word key's codes (packed keys are read in place)
+  ScratchBuffer<std::uint64_t> cells, level_a, level_b;
   ScratchBuffer<std::uint32_t> counts;
   ScratchBuffer<std::uint8_t> r8, g8, b8;  ///< the chunk's points' colours in curve order
   std::vector<ScratchBuffer<std::uint8_t>> occ;
@@ -66,8 +67,7 @@ struct Codes {
 
 /// Codes one chunk: its points' sorted Morton codes, with their colours in curve order in sc.r/g/b
 /// already cut to color_bits (unmerged) or in full in sc.r8/g8/b8 (merged).
-[[gnu::always_inline]] inline void encode_chunk_impl(const FoveaSettings& s, int D, Codes codes,
-                                                  ChunkScratch& sc) {
+[[gnu::always_inline]] inline void encode_chunk_impl(const FoveaSettings& s, int D, Codes codes, ChunkScratch& sc) {
   const Maps& mp = maps();
   const std::size_t n = codes.size();
   // Cells and counts. A refined merge groups the fine-grid codes by their coarse cell (the code
@@ -242,8 +242,7 @@ struct Codes {
 #if defined(__x86_64__)
 // BMI2's shlx shifts by a register in one micro-op (the legacy shift by cl takes several): the
 // octree's child bits are such shifts.
-[[gnu::target("bmi2")]] void encode_chunk_bmi2(const FoveaSettings& s, int D, Codes codes,
-                                               ChunkScratch& sc) {
+[[gnu::target("bmi2")]] void encode_chunk_bmi2(const FoveaSettings& s, int D, Codes codes, ChunkScratch& sc) {
   encode_chunk_impl(s, D, codes, sc);
 }
 #endif
@@ -430,7 +429,8 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   wk.chunk_begin.push_back(n);
   const std::size_t n_chunks = wk.chunk_begin.size() - 1;
   if (wk.chunks.size() < n_chunks) wk.chunks.resize(n_chunks);
-  // 4. Chunks: colours split from the keys (the codes are read from the keys in place), coded; each task takes the next chunk in turn.
+  // 4. Chunks: colours split from the keys (the codes are read from the keys in place), coded;
+  // each task takes the next chunk in turn.
   std::atomic<std::size_t> next_chunk{0};
   parallel(std::min<std::size_t>(threads, n_chunks), [&](std::size_t) {
     for (std::size_t k; (k = next_chunk.fetch_add(1)) < n_chunks;) {

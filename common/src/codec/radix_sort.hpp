@@ -68,9 +68,10 @@ void radix_count(Digits digits_of, std::size_t i0, std::size_t i1, int passes, i
 }
 
 /// Sorts items stably by bits [lo, hi) of key(item) (hi - lo <= 66), on `shares` tasks of
-/// `parallel`; tmp is scratch of items.size() elements. `hist` (2 · radix_hist_size(shares) entries:
-/// the second half is scratch, as radix_count's h2) holds on entry, for every share, the counts of pass 0 over its share of the input order (of every
-/// pass when shares == 1), as radix_count() leaves them. The sorted items end up in `items`.
+/// `parallel`; tmp is scratch of items.size() elements. `hist` (2 · radix_hist_size(shares)
+/// entries: the second half is scratch, as radix_count's h2) holds on entry, for every share, the
+/// counts of pass 0 over its share of the input order (of every pass when shares == 1), as
+/// radix_count() leaves them. The sorted items end up in `items`.
 template <class T, class Key>
 void radix_sort_counted(std::vector<T>& items, std::vector<T>& tmp, std::uint32_t* hist, unsigned shares, int lo,
                         int hi, Key key, const ParallelFor& parallel) {
@@ -130,8 +131,8 @@ void radix_sort_counted(std::vector<T>& items, std::vector<T>& tmp, std::uint32_
       const std::size_t i1 = n * (t + 1) / shares;
       for (; i + 4 <= i1; i += 4) {
         const T a = in[i], b = in[i + 1], c = in[i + 2], d = in[i + 3];
-        const auto da = static_cast<std::uint32_t>((key(a) >> sh) & m), db = static_cast<std::uint32_t>((key(b) >> sh) & m),
-                   dc = static_cast<std::uint32_t>((key(c) >> sh) & m), dd = static_cast<std::uint32_t>((key(d) >> sh) & m);
+        auto digit = [&](const T& it) { return static_cast<std::uint32_t>((key(it) >> sh) & m); };
+        const std::uint32_t da = digit(a), db = digit(b), dc = digit(c), dd = digit(d);
         const std::uint32_t pa = offs[da];
         const std::uint32_t pb = offs[db] + (db == da);
         const std::uint32_t pc = offs[dc] + (dc == da) + (dc == db);
