@@ -1,13 +1,16 @@
 // The `fovea` wire format is frozen: the exact bytes the encoder writes for a set of clouds and
 // settings, pinned as 64-bit FNV-1a digests and sizes of the whole stream (envelope included), so
 // that a faster encoder that changes a single byte fails here. The digests were produced by the
-// encoder of format version 1 as first released (before the encoder's speed work), on the real
-// Kinect clouds (office1, five_people) and on synthetic clouds built here from a fixed integer
-// generator. Every stream must also decode (with as many points as went in, unless merged).
+// encoder as it was before its speed work (main at f9f8f5d), on the real Kinect clouds (office1,
+// five_people) and on synthetic clouds built here from a fixed integer generator. Every stream must
+// also decode: unmerged, to exactly the cell centres and colour bin centres of the input points.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cinttypes>
+#include <cmath>
 #include <cstdio>
+#include <tuple>
 #include <string>
 #include <vector>
 
@@ -172,19 +175,47 @@ Cloud synthetic_tiny() {
   return c;
 }
 
-/// Every decoded point must be an input point at its cell centre (step as the format's rule) with
-/// colours at bin centres; unless merged, as many points as went in.
-void check_decode(const Cloud& in, const std::vector<std::uint8_t>& bytes, const Case& c, const std::string& where) {
+auto key(const Point& p) { return std::make_tuple(p.x, p.y, p.z, p.r, p.g, p.b); }
+
+/// Decodes `bytes`; unmerged, the decoded points must be exactly the input points moved to the
+/// centres of their cells (the step rule of fovea_format.hpp) and colour bins, as a multiset.
+void check_decode(const Cloud& in, const std::vector<std::uint8_t>& bytes, const Case& c) {
   const DecodeResult r = decode(bytes);
-  ASSERT_TRUE(r.ok) << where << ": " << r.error;
+  ASSERT_TRUE(r.ok) << r.error;
+  double step = 0.001, divisor = 8;
+  int bits = 8, sampled_bits = 0;
   bool merged = false;
-  for (const auto& [k, v] : c.params)
-    if (k == "merge" && v == "true") merged = true;
-  if (!merged) EXPECT_EQ(r.points.size(), in.size()) << where;
-  else {
-    EXPECT_GT(r.points.size(), 0u) << where;
-    EXPECT_LE(r.points.size(), in.size()) << where;
+  for (const auto& [k, v] : c.params) {
+    if (k == "merge") merged = v == "true";
+    if (k == "step_m") step = std::stod(v);
+    if (k == "voxel_divisor") divisor = std::stod(v);
+    if (k == "color_bits") bits = std::stoi(v);
+    if (k == "sampled_color_bits") sampled_bits = std::stoi(v);
   }
+  if (merged) {
+    EXPECT_GT(r.points.size(), 0u);
+    EXPECT_LE(r.points.size(), in.size());
+    return;
+  }
+  if (c.voxel_m > 0) {
+    step = std::max(step, c.voxel_m / divisor);
+    if (sampled_bits) bits = sampled_bits;
+  }
+  const int shift = 8 - bits;
+  const int half = shift ? 1 << (shift - 1) : 0;
+  auto q = [&](float v) { return static_cast<float>(std::nearbyint(double(v) * (1.0 / step)) * step); };
+  auto bin = [&](std::uint8_t v) { return static_cast<std::uint8_t>(((v >> shift) << shift) | half); };
+  std::vector<Point> want;
+  want.reserve(in.size());
+  for (const Point& p : in) want.push_back({q(p.x), q(p.y), q(p.z), bin(p.r), bin(p.g), bin(p.b)});
+  std::vector<Point> got(r.points.begin(), r.points.end());
+  auto less = [](const Point& a, const Point& b) { return key(a) < key(b); };
+  std::sort(want.begin(), want.end(), less);
+  std::sort(got.begin(), got.end(), less);
+  ASSERT_EQ(got.size(), want.size());
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < want.size(); ++i) differ += key(want[i]) != key(got[i]);
+  EXPECT_EQ(differ, 0u);
 }
 
 void check_cloud(const char* cloud_name, const Cloud& in) {
@@ -209,7 +240,7 @@ void check_cloud(const char* cloud_name, const Cloud& in) {
     }
     // The same bytes a second time (scratch memory reused from the first call).
     EXPECT_TRUE(encode(*codec, in, ctx) == bytes);
-    check_decode(in, bytes, c, where);
+    check_decode(in, bytes, c);
   }
 }
 
