@@ -36,7 +36,8 @@ struct Item {  // a point's Morton code and index, when they do not fit one 64-b
 };
 
 struct ChunkScratch {
-  ScratchBuffer<std::uint64_t> codes, cells, level_a, level_b;
+  ScratchBuffer<std::uint64_t> codes;  ///< the two-word key's codes (packed keys are read in place)
+  ScratchBuffer<std::uint64_t> cells, level_a, level_b;
   ScratchBuffer<std::uint32_t> counts;
   ScratchBuffer<std::uint8_t> r8, g8, b8;  ///< the chunk's points' colours in curve order
   std::vector<ScratchBuffer<std::uint8_t>> occ;
@@ -54,8 +55,19 @@ struct EncodeWork {
   std::vector<ChunkScratch> chunks;
 };
 
-/// Codes one chunk: its points' sorted Morton codes, with their colours in sc.r8/g8/b8.
-void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> codes, ChunkScratch& sc) {
+/// A chunk's sorted Morton codes: its sort keys shifted right (the packed keys hold the code above
+/// the colour or the index), read in place.
+struct Codes {
+  const std::uint64_t* keys;
+  int shift;
+  std::size_t n;
+  std::uint64_t operator[](std::size_t i) const { return keys[i] >> shift; }
+  std::size_t size() const { return n; }
+};
+
+/// Codes one chunk: its points' sorted Morton codes, with their colours in curve order in sc.r/g/b
+/// already cut to color_bits (unmerged) or in full in sc.r8/g8/b8 (merged).
+[[gnu::always_inline]] inline void encode_chunk_impl(const FoveaSettings& s, int D, Codes codes, ChunkScratch& sc) {
   const Maps& mp = maps();
   const std::size_t n = codes.size();
   // Cells and counts. A refined merge groups the fine-grid codes by their coarse cell (the code
@@ -64,33 +76,48 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
   std::uint64_t* cell = sc.cells.resize(n);
   std::uint32_t* count = sc.counts.resize(n);
   std::size_t cells = 0;
-  std::uint32_t most = 1;
+  bool shared = false;  // two points in one cell
   const int group = s.merge ? 3 * s.merge_refine_bits : 0;
-  for (std::size_t i = 0; i < n;) {
-    std::size_t j = i + 1;
-    while (j < n && codes[j] >> group == codes[i] >> group) ++j;
-    if (group == 0) {
-      cell[cells] = codes[i];
-    } else {
+  if (group == 0) {
+    // Branch-free: slot `cells` holds the current run and is kept when the next code differs.
+    std::uint64_t last = codes[0];
+    std::size_t run = 0;
+    for (std::size_t i = 1; i < n; ++i) {
+      const std::uint64_t c = codes[i];
+      const bool fresh = c != last;
+      cell[cells] = last;
+      count[cells] = static_cast<std::uint32_t>(i - run);
+      cells += fresh;
+      run = fresh ? i : run;
+      shared |= !fresh;
+      last = c;
+    }
+    cell[cells] = last;
+    count[cells++] = static_cast<std::uint32_t>(n - run);
+  } else {
+    for (std::size_t i = 0; i < n;) {
+      std::size_t j = i + 1;
+      while (j < n && codes[j] >> group == codes[i] >> group) ++j;
       std::uint64_t sx = 0, sy = 0, sz = 0;
       for (std::size_t k = i; k < j; ++k)
         sx += morton_compact(codes[k]), sy += morton_compact(codes[k] >> 1), sz += morton_compact(codes[k] >> 2);
       const std::uint64_t m = j - i;
       cell[cells] = morton_encode(static_cast<std::uint32_t>((sx + m / 2) / m), static_cast<std::uint32_t>((sy + m / 2) / m),
                                   static_cast<std::uint32_t>((sz + m / 2) / m));
+      count[cells++] = static_cast<std::uint32_t>(j - i);
+      shared |= j - i > 1;
+      i = j;
     }
-    count[cells++] = static_cast<std::uint32_t>(j - i);
-    most = std::max(most, static_cast<std::uint32_t>(j - i));
-    i = j;
   }
   sc.cells.truncate(cells);
   sc.counts.truncate(cells);
-  // Colours in curve order (cut to color_bits; merged cells take the rounded mean).
+  // Colours in curve order, cut to color_bits: unmerged, the caller wrote them to sc.r/g/b; merged
+  // cells take the rounded mean of sc.r8/g8/b8.
   const int shift = 8 - s.color_bits;
   const std::size_t n_out = s.merge ? cells : n;
-  std::uint8_t* R = sc.r.resize(n_out);
-  std::uint8_t* G = sc.g.resize(n_out);
-  std::uint8_t* B = sc.b.resize(n_out);
+  std::uint8_t* R = s.merge ? sc.r.resize(n_out) : sc.r.data();
+  std::uint8_t* G = s.merge ? sc.g.resize(n_out) : sc.g.data();
+  std::uint8_t* B = s.merge ? sc.b.resize(n_out) : sc.b.data();
   if (s.merge) {
     std::size_t i = 0;
     for (std::size_t c = 0; c < cells; ++c) {
@@ -100,12 +127,6 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
       R[c] = static_cast<std::uint8_t>(((sr + k / 2) / k) >> shift);
       G[c] = static_cast<std::uint8_t>(((sg + k / 2) / k) >> shift);
       B[c] = static_cast<std::uint8_t>(((sb + k / 2) / k) >> shift);
-    }
-  } else {
-    for (std::size_t i = 0; i < n; ++i) {
-      R[i] = static_cast<std::uint8_t>(sc.r8[i] >> shift);
-      G[i] = static_cast<std::uint8_t>(sc.g8[i] >> shift);
-      B[i] = static_cast<std::uint8_t>(sc.b8[i] >> shift);
     }
   }
 
@@ -119,38 +140,67 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
 
   // Octree, bottom up: the occupancy bytes of depth d are those of the parents of the nodes of
   // depth d+1, found in one branch-free pass (a slot is written before it is known to be a new
-  // parent and kept only if it is).
+  // parent and kept only if it is). Two depths a pass: the nodes of depth d+1 give the occupancy
+  // of their parents (depth d) and of their grandparents (depth d-1, whose child index is bits
+  // 0-2 of the parent's code), and the grandparents are the next pass's nodes.
   const std::size_t levels = static_cast<std::size_t>(D - P);
   if (sc.occ.size() < levels) sc.occ.resize(levels);
   const std::uint64_t* src = cell;
   std::size_t count_src = cells;
   bool in_a = false;
-  for (int d = D - 1; d >= P; --d) {
-    std::uint64_t* parent = (in_a ? sc.level_b : sc.level_a).resize(count_src);
+  for (int d = D - 1; d >= P;) {
+    std::uint64_t* up = (in_a ? sc.level_b : sc.level_a).resize(count_src);
     std::uint8_t* o = sc.occ[static_cast<std::size_t>(d - P)].resize(count_src);
-    std::size_t k = 0;
-    std::uint64_t last = src[0] >> 3;
-    std::uint32_t bits = 0;
-    for (std::size_t i = 0; i < count_src; ++i) {
-      const std::uint64_t c = src[i], p = c >> 3;
-      const std::size_t fresh = p != last;
+    if (d - 1 >= P) {
+      std::uint8_t* o2 = sc.occ[static_cast<std::size_t>(d - 1 - P)].resize(count_src);
+      std::size_t k = 0, k2 = 0;
+      std::uint64_t last = src[0] >> 3, last2 = src[0] >> 6;
+      std::uint32_t bits = 0, bits2 = 0;
+      for (std::size_t i = 0; i < count_src; ++i) {
+        const std::uint64_t c = src[i], p = c >> 3, g = c >> 6;
+        const std::size_t fresh = p != last, fresh2 = g != last2;
+        o[k] = static_cast<std::uint8_t>(bits);
+        k += fresh;
+        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        last = p;
+        o2[k2] = static_cast<std::uint8_t>(bits2);
+        up[k2] = last2;
+        k2 += fresh2;
+        bits2 = (fresh2 ? 0u : bits2) | 1u << (p & 7);
+        last2 = g;
+      }
+      o[k++] = static_cast<std::uint8_t>(bits);
+      o2[k2] = static_cast<std::uint8_t>(bits2);
+      up[k2++] = last2;
+      sc.occ[static_cast<std::size_t>(d - P)].truncate(k);
+      sc.occ[static_cast<std::size_t>(d - 1 - P)].truncate(k2);
+      count_src = k2;
+      d -= 2;
+    } else {
+      std::size_t k = 0;
+      std::uint64_t last = src[0] >> 3;
+      std::uint32_t bits = 0;
+      for (std::size_t i = 0; i < count_src; ++i) {
+        const std::uint64_t c = src[i], p = c >> 3;
+        const std::size_t fresh = p != last;
+        o[k] = static_cast<std::uint8_t>(bits);
+        up[k] = last;
+        k += fresh;
+        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        last = p;
+      }
       o[k] = static_cast<std::uint8_t>(bits);
-      parent[k] = last;
-      k += fresh;
-      bits = (fresh ? 0u : bits) | 1u << (c & 7);
-      last = p;
+      up[k++] = last;
+      sc.occ[static_cast<std::size_t>(d - P)].truncate(k);
+      count_src = k;
+      d -= 1;
     }
-    o[k] = static_cast<std::uint8_t>(bits);
-    parent[k] = last;
-    ++k;
-    sc.occ[static_cast<std::size_t>(d - P)].truncate(k);
-    src = parent;
-    count_src = k;
+    src = up;
     in_a = !in_a;
   }
   for (std::size_t l = 0; l < levels; ++l) put_block(w, sc.occ[l].span(), s.entropy, {}, mp.occ, kOccContexts, sc.entropy);
 
-  if (!s.merge && most == 1) {  // no two points share a cell: a constant block of zeros
+  if (!s.merge && !shared) {  // no two points share a cell: a constant block of zeros
     w.u8(1);
     w.u8(0);
     w.varint(0);
@@ -187,6 +237,22 @@ void encode_chunk(const FoveaSettings& s, int D, std::span<const std::uint64_t> 
   put_block(w, sc.zr.span(), s.entropy, sc.base.span(), mp.mag, kRContexts, sc.entropy);
   for (std::size_t i = 0; i < n_out; ++i) base[i] = static_cast<std::uint8_t>(base[i] + mp.mag[zr[i]]);
   put_block(w, sc.zb.span(), s.entropy, sc.base.span(), nullptr, kBContexts, sc.entropy);
+}
+
+#if defined(__x86_64__)
+// BMI2's shlx shifts by a register in one micro-op (the legacy shift by cl takes several): the
+// octree's child bits are such shifts.
+[[gnu::target("bmi2")]] void encode_chunk_bmi2(const FoveaSettings& s, int D, Codes codes, ChunkScratch& sc) {
+  encode_chunk_impl(s, D, codes, sc);
+}
+#endif
+
+void encode_chunk(const FoveaSettings& s, int D, Codes codes, ChunkScratch& sc) {
+#if defined(__x86_64__)
+  static const bool bmi2 = __builtin_cpu_supports("bmi2");
+  if (bmi2) return encode_chunk_bmi2(s, D, codes, sc);
+#endif
+  encode_chunk_impl(s, D, codes, sc);
 }
 
 enum class KeyMode { colour, index, pair };
@@ -314,7 +380,9 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   const int lo_bit = mode == KeyMode::colour ? 24 : mode == KeyMode::index ? ib : 0, hi_bit = lo_bit + 3 * D;
   // Alone, every pass is counted here; in shares, pass 0 (the sort counts later passes itself).
   const int counted = threads == 1 ? radix_passes(lo_bit, hi_bit) : std::min(1, radix_passes(lo_bit, hi_bit));
-  wk.hist.assign(2 * radix_hist_size(threads), 0);  // two copies a share (radix_count)
+  // Two copies a share (radix_count); each share zeroes the passes it counts (not all of them:
+  // that would cost more than counting a small region).
+  if (wk.hist.size() < 2 * radix_hist_size(threads)) wk.hist.resize(2 * radix_hist_size(threads));
   if (packed) {
     wk.keys.resize(n);
     wk.keys_tmp.resize(n);
@@ -328,6 +396,8 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
     const std::size_t i0 = n * t / threads, i1 = n * (t + 1) / threads;
     std::uint32_t* h = wk.hist.data() + t * kRadixMaxPasses * kRadixBuckets;
     std::uint32_t* h2 = wk.hist.data() + (threads + t) * kRadixMaxPasses * kRadixBuckets;
+    std::fill(h, h + counted * kRadixBuckets, 0u);
+    std::fill(h2, h2 + counted * kRadixBuckets, 0u);
     fill_keys(job, mode, ib, i0, i1, wk.keys.data(), wk.items.data());
     if (packed) {
       const std::uint64_t* keys = wk.keys.data();
@@ -359,34 +429,44 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   wk.chunk_begin.push_back(n);
   const std::size_t n_chunks = wk.chunk_begin.size() - 1;
   if (wk.chunks.size() < n_chunks) wk.chunks.resize(n_chunks);
-  // 4. Chunks, split into codes and colours, coded; each task takes the next chunk in turn.
+  // 4. Chunks: colours split from the keys (the codes are read from the keys in place), coded;
+  // each task takes the next chunk in turn.
   std::atomic<std::size_t> next_chunk{0};
   parallel(std::min<std::size_t>(threads, n_chunks), [&](std::size_t) {
     for (std::size_t k; (k = next_chunk.fetch_add(1)) < n_chunks;) {
       ChunkScratch& sc = wk.chunks[k];
       const std::size_t b = wk.chunk_begin[k], e = wk.chunk_begin[k + 1];
-      std::uint64_t* codes = sc.codes.resize(e - b);
-      std::uint8_t* r8 = sc.r8.resize(e - b);
-      std::uint8_t* g8 = sc.g8.resize(e - b);
-      std::uint8_t* b8 = sc.b8.resize(e - b);
+      // Unmerged chunks take their colours cut to color_bits at once; merged ones average first.
+      const int cut = s.merge ? 0 : 8 - s.color_bits;
+      std::uint8_t* r8 = (s.merge ? sc.r8 : sc.r).resize(e - b);
+      std::uint8_t* g8 = (s.merge ? sc.g8 : sc.g).resize(e - b);
+      std::uint8_t* b8 = (s.merge ? sc.b8 : sc.b).resize(e - b);
+      Codes codes{packed ? wk.keys.data() + b : nullptr, lo_bit, e - b};
       if (mode == KeyMode::colour) {
         for (std::size_t i = b; i < e; ++i) {
           const std::uint64_t k = wk.keys[i];
-          codes[i - b] = k >> 24;
-          r8[i - b] = static_cast<std::uint8_t>(k);
-          g8[i - b] = static_cast<std::uint8_t>(k >> 8);
-          b8[i - b] = static_cast<std::uint8_t>(k >> 16);
+          r8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k) >> cut);
+          g8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 8) >> cut);
+          b8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 16) >> cut);
+        }
+      } else if (mode == KeyMode::index) {
+        const std::uint64_t imask = (std::uint64_t{1} << ib) - 1;
+        for (std::size_t i = b; i < e; ++i) {
+          const Point& p = cloud[wk.keys[i] & imask];
+          r8[i - b] = static_cast<std::uint8_t>(p.r >> cut), g8[i - b] = static_cast<std::uint8_t>(p.g >> cut),
+                 b8[i - b] = static_cast<std::uint8_t>(p.b >> cut);
         }
       } else {
-        const std::uint64_t imask = ib ? (std::uint64_t{1} << ib) - 1 : 0;
+        std::uint64_t* c = sc.codes.resize(e - b);
         for (std::size_t i = b; i < e; ++i) {
-          const std::uint64_t k = packed ? wk.keys[i] : 0;
-          codes[i - b] = packed ? k >> ib : wk.items[i].code;
-          const Point& p = cloud[packed ? k & imask : wk.items[i].index];
-          r8[i - b] = p.r, g8[i - b] = p.g, b8[i - b] = p.b;
+          c[i - b] = wk.items[i].code;
+          const Point& p = cloud[wk.items[i].index];
+          r8[i - b] = static_cast<std::uint8_t>(p.r >> cut), g8[i - b] = static_cast<std::uint8_t>(p.g >> cut),
+                 b8[i - b] = static_cast<std::uint8_t>(p.b >> cut);
         }
+        codes = {c, 0, e - b};
       }
-      encode_chunk(s, D, sc.codes.span(), sc);
+      encode_chunk(s, D, codes, sc);
     }
   });
 
