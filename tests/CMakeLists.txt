@@ -39,6 +39,7 @@ fovea_add_test(common_tests
   common/bytes_test.cpp
   common/parallel_test.cpp
   common/lod_map_test.cpp
+  common/exact_path_test.cpp
 )
 target_link_libraries(common_tests PRIVATE fovea_common ZLIB::ZLIB ${PCL_LIBRARIES})
 target_include_directories(common_tests PRIVATE ${CMAKE_SOURCE_DIR}/common/src)  # codec internals

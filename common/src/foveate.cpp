@@ -30,27 +30,49 @@ double default_psnr_radius_m(const AcuityModel& acuity, double d0_m) {
 
 const FoveatedFrame& Foveator::run(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
                                    const Eigen::Vector3d* gaze_hit) {
+  // Partition (Alg. 1) as a label per point, then one pass that puts each run of points of one
+  // region into that region's grid (or copies it, unsampled): no region clouds in between. Every
+  // voxel gets the same points in the same order as partition() followed by sample() would give it.
   FoveatedFrame& f = frame_;
   f.points_in = map.size();
   auto t0 = std::chrono::steady_clock::now();
   outer_.clear();
   for (const auto& r : profile.regions) outer_.push_back(r.outer_deg);
-  partition(map, ray, outer_, part_, kRetinalRegions[0].outer_deg);
-  f.d0 = fovea_distance(part_, map, ray, gaze_hit);
+  const ConeClassifier cone(ray, outer_, kRetinalRegions[0].outer_deg);
+  cone.classify(map, labels_);
+  f.d0 = fovea_distance(labels_.fovea_cone_points, labels_.fovea_cone_sum, map, ray, gaze_hit);
   f.partition_ms = ms_since(t0);
 
   t0 = std::chrono::steady_clock::now();
-  f.regions.resize(profile.regions.size());
-  for (std::size_t k = 0; k < profile.regions.size(); ++k) {
+  const std::size_t n_regions = profile.regions.size();
+  f.regions.resize(n_regions);
+  if (samplers_.size() < n_regions) samplers_.resize(n_regions);
+  bool sampled[16];
+  for (std::size_t k = 0; k < n_regions; ++k) {
     FoveatedRegion& out = f.regions[k];
     out.spec = &profile.regions[k];
     out.voxel_size_m = region_voxel_m(profile, profile.regions[k], f.d0.d0_m);
-    out.points_in = part_.regions[k].size();
-    if (out.voxel_size_m > 0)
-      sampler_.sample(part_.regions[k], out.voxel_size_m, out.points);
-    else
-      out.points.swap(part_.regions[k]);  // the fovea is not sampled; swapping keeps both buffers warm
+    out.points_in = 0;
+    out.points.clear();  // keeps capacity
+    sampled[k] = out.voxel_size_m > 0;  // as sample(): voxel_m <= 0 copies
+    if (sampled[k]) samplers_[k].open(out.voxel_size_m);
   }
+  const std::uint8_t* label = labels_.labels.data();
+  const std::size_t n = map.size();
+  for (std::size_t i = 0; i < n;) {
+    const std::uint8_t k = label[i];
+    std::size_t j = i + 1;
+    while (j < n && label[j] == k) ++j;
+    f.regions[k].points_in += j - i;
+    if (sampled[k])
+      samplers_[k].put(map.subspan(i, j - i));
+    else
+      f.regions[k].points.insert(f.regions[k].points.end(), map.begin() + static_cast<std::ptrdiff_t>(i),
+                                 map.begin() + static_cast<std::ptrdiff_t>(j));
+    i = j;
+  }
+  for (std::size_t k = 0; k < n_regions; ++k)
+    if (sampled[k]) samplers_[k].close(f.regions[k].points);
   f.sampling_ms = ms_since(t0);
   return f;
 }

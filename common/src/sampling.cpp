@@ -8,6 +8,7 @@
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
+#include <utility>
 #endif
 
 namespace fovea {
@@ -53,121 +54,186 @@ inline std::uint64_t mix(std::int32_t x, std::int32_t y, std::int32_t z) {
   return h ^ (h >> 33);
 }
 
-inline std::uint8_t mean8(std::uint64_t sum, std::uint64_t n) { return static_cast<std::uint8_t>((sum + n / 2) / n); }
+/// Rounded mean (sum + n/2) / n of a colour channel (sum <= 255·n, n < 2^32). In double: the
+/// quotient of two integers below 2^53 is correctly rounded, and a non-integer quotient <= 256 lies
+/// at least 1/n > 2^-32 from the next integer, so the floor is exact (a 64-bit divide costs more).
+inline std::uint8_t mean8(std::uint64_t sum, std::uint32_t n) {
+  return static_cast<std::uint8_t>(static_cast<double>(sum + n / 2) / static_cast<double>(n));
+}
 
 }  // namespace
 
-inline std::uint32_t VoxelSampler::find_or_insert(std::int32_t ix, std::int32_t iy, std::int32_t iz) {
-  std::size_t s = mix(ix, iy, iz) & mask_;
-  for (;;) {
-    const Slot& slot = slots_[s];
-    if (slot.idx == kEmpty) [[unlikely]]
-      return insert(s, ix, iy, iz);
-    if (slot.ix == ix && slot.iy == iy && slot.iz == iz) [[likely]]
-      return slot.idx;
-    s = (s + 1) & mask_;
-  }
-}
-
-std::uint32_t VoxelSampler::insert(std::size_t s, std::int32_t ix, std::int32_t iy, std::int32_t iz) {
-  const auto idx = static_cast<std::uint32_t>(sums_.size());
-  slots_[s] = {ix, iy, iz, idx};
-  sums_.push_back({0, 0, 0, 0, 0, 0, 0, static_cast<std::uint32_t>(s)});
-  if (sums_.size() * 2 > slots_.size()) grow();
-  return idx;
-}
-
-void VoxelSampler::grow() {
-  // Double the table (load factor stays <= 0.5) and re-insert this call's voxels. The table keeps
-  // its size for later calls, so a frame loop grows it once.
-  std::vector<Slot> old(slots_.size() * 2, Slot{0, 0, 0, kEmpty});
-  old.swap(slots_);
-  mask_ = slots_.size() - 1;
-  for (const Slot& o : old) {
-    if (o.idx == kEmpty) continue;
-    std::size_t s = mix(o.ix, o.iy, o.iz) & mask_;
-    while (slots_[s].idx != kEmpty) s = (s + 1) & mask_;
-    slots_[s] = o;
-    sums_[o.idx].slot = static_cast<std::uint32_t>(s);
-  }
-}
-
 void VoxelSampler::sample(std::span<const Point> cloud, double voxel_m, Cloud& out) {
-  out.clear();
   if (!(voxel_m > 0) || cloud.empty()) {
     out.assign(cloud.begin(), cloud.end());
     return;
   }
-  const float inv = static_cast<float>(1.0 / voxel_m);
-  prepare();
-  for (const Point& p : cloud) {
+  open(voxel_m);
+  put(cloud);
+  close(out);
+}
+
+void VoxelSampler::open(double voxel_m) {
+  invf_ = static_cast<float>(1.0 / voxel_m);
+  reset_blocks();
+  used_ = 0;
+  if (sums_.size() < 1024) sums_.resize(1024);
+  sums_[0] = Sums{};
+}
+
+void VoxelSampler::put(std::span<const Point> points) {
+  // A new voxel takes the zeroed entry sums_[n] past the last one without a branch: about one point
+  // in five starts a voxel, too often and too irregularly for a branch to be predicted.
+  std::size_t n = used_;
+  Sums* sums = sums_.data();
+  // The current block and the one before it: consecutive points of a depth image's row mostly
+  // share a block, and its depth noise flips points between two.
+  std::uint32_t blk = last_block_, blk2 = kEmpty;
+#if defined(__SSE2__)
+  const __m128 inv = _mm_set1_ps(invf_);
+  const __m128 lo = _mm_set1_ps(-2147483520.f), hi = _mm_set1_ps(2147483520.f);
+  const __m128 xyz = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
+  const __m128i weights = _mm_setr_epi16(1, 0, 4, 0, 16, 0, 0, 0);
+  __m128i key = _mm_setr_epi32(last_b_[0], last_b_[1], last_b_[2], 0), key2 = key;
+#else
+  const float inv = invf_;
+  std::int32_t key[3] = {last_b_[0], last_b_[1], last_b_[2]}, key2[3] = {0, 0, 0};
+#endif
+  for (const Point& p : points) {
+#if defined(__SSE2__)
+    // cells() on the point's three coordinates at once (the colour lane zeroed), then the block
+    // (index >> 2 an axis) compared in one instruction and the voxel within it (index & 3 an axis).
+    const __m128 v = _mm_mul_ps(_mm_and_ps(_mm_loadu_ps(&p.x), xyz), inv);
+    const __m128 c = _mm_min_ps(_mm_max_ps(v, lo), hi);
+    __m128i t = _mm_cvttps_epi32(c);
+    t = _mm_add_epi32(t, _mm_castps_si128(_mm_cmpgt_ps(_mm_cvtepi32_ps(t), c)));
+    const __m128i b = _mm_srai_epi32(t, 2);
+    if (_mm_movemask_epi8(_mm_cmpeq_epi32(b, key)) != 0xffff || blk == kEmpty) [[unlikely]] {
+      if (blk2 != kEmpty && _mm_movemask_epi8(_mm_cmpeq_epi32(b, key2)) == 0xffff) {
+        std::swap(blk, blk2);
+        std::swap(key, key2);
+      } else {
+        blk2 = blk, key2 = key;
+        blk = find_block(_mm_cvtsi128_si32(b), _mm_cvtsi128_si32(_mm_shuffle_epi32(b, 0x55)),
+                         _mm_cvtsi128_si32(_mm_shuffle_epi32(b, 0xaa)));
+        key = b;
+      }
+    }
+    const __m128i m = _mm_madd_epi16(_mm_and_si128(t, _mm_set1_epi32(3)), weights);  // ix&3, 4(iy&3), 16(iz&3), 0
+    const __m128i m2 = _mm_add_epi32(m, _mm_shuffle_epi32(m, _MM_SHUFFLE(1, 0, 3, 2)));
+    const int local = _mm_cvtsi128_si32(_mm_add_epi32(m2, _mm_shuffle_epi32(m2, _MM_SHUFFLE(2, 3, 0, 1))));
+#else
     std::int32_t ix, iy, iz;
     cells(p, inv, ix, iy, iz);
-    Sums& v = sums_[find_or_insert(ix, iy, iz)];
-    ++v.count;
-    v.sx += p.x;
-    v.sy += p.y;
-    v.sz += p.z;
-    v.sr += p.r;
-    v.sg += p.g;
-    v.sb += p.b;
+    const std::int32_t b[3] = {ix >> 2, iy >> 2, iz >> 2};
+    if (blk == kEmpty || b[0] != key[0] || b[1] != key[1] || b[2] != key[2]) {
+      if (blk2 != kEmpty && b[0] == key2[0] && b[1] == key2[1] && b[2] == key2[2]) {
+        std::swap(blk, blk2);
+        std::swap(key, key2);
+      } else {
+        blk2 = blk, std::copy(key, key + 3, key2);
+        blk = find_block(b[0], b[1], b[2]);
+        std::copy(b, b + 3, key);
+      }
+    }
+    const int local = (ix & 3) | (iy & 3) << 2 | (iz & 3) << 4;
+#endif
+    if (n + 2 > sums_.size()) [[unlikely]] {
+      sums_.resize(sums_.size() * 2);
+      sums = sums_.data();
+    }
+    std::uint32_t& slot = blocks_[blk].idx[local];
+    const bool fresh = slot == kEmpty;
+    const std::uint32_t idx = fresh ? static_cast<std::uint32_t>(n) : slot;
+    slot = idx;
+    n += fresh;
+    sums[n] = Sums{};
+    Sums& s = sums[idx];
+    ++s.count;
+    s.sx += p.x;
+    s.sy += p.y;
+    s.sz += p.z;
+    s.sr += p.r;
+    s.sg += p.g;
+    s.sb += p.b;
   }
-  emit(out, true);
+  used_ = n;
+  last_block_ = blk;
+#if defined(__SSE2__)
+  last_b_[0] = _mm_cvtsi128_si32(key), last_b_[1] = _mm_cvtsi128_si32(_mm_shuffle_epi32(key, 0x55)),
+  last_b_[2] = _mm_cvtsi128_si32(_mm_shuffle_epi32(key, 0xaa));
+#else
+  std::copy(key, key + 3, last_b_);
+#endif
 }
 
-void VoxelSampler::prepare() {
-  if (slots_.empty()) {
-    slots_.assign(1024, Slot{0, 0, 0, kEmpty});
-    mask_ = slots_.size() - 1;
-  }
-  sums_.clear();
+void VoxelSampler::close(Cloud& out) {
+  emit(sums_.data(), used_, out);
+  used_ = 0;
 }
 
-void VoxelSampler::emit(Cloud& out, bool clear_slots) {
-  out.clear();
-  out.reserve(sums_.size());
-  for (const Sums& v : sums_) {
-    const double n = v.count;
-    out.push_back({static_cast<float>(v.sx / n), static_cast<float>(v.sy / n), static_cast<float>(v.sz / n),
-                   mean8(v.sr, v.count), mean8(v.sg, v.count), mean8(v.sb, v.count), 255});
-    if (clear_slots) slots_[v.slot].idx = kEmpty;  // leave the table empty for the next call, touching only used slots
+void VoxelSampler::emit(const Sums* sums, std::size_t n, Cloud& out) {
+  out.resize(n);
+  Point* o = out.data();
+  for (std::size_t i = 0; i < n; ++i) {
+    const Sums& v = sums[i];
+    const double c = v.count;
+#if defined(__SSE2__)
+    // The same correctly rounded quotients as sx / c, ..., mean8(), two to a division (the colour
+    // sums plus n/2 are integers below 2^53, exact in double).
+    const __m128d cc = _mm_set1_pd(c);
+    const auto h = v.count / 2;
+    const __m128d xy = _mm_div_pd(_mm_setr_pd(v.sx, v.sy), cc);
+    const __m128d zr = _mm_div_pd(_mm_setr_pd(v.sz, static_cast<double>(v.sr + h)), cc);
+    const __m128d gb = _mm_div_pd(_mm_setr_pd(static_cast<double>(v.sg + h), static_cast<double>(v.sb + h)), cc);
+    o[i] = {static_cast<float>(_mm_cvtsd_f64(xy)), static_cast<float>(_mm_cvtsd_f64(_mm_unpackhi_pd(xy, xy))),
+            static_cast<float>(_mm_cvtsd_f64(zr)), static_cast<std::uint8_t>(_mm_cvtsd_f64(_mm_unpackhi_pd(zr, zr))),
+            static_cast<std::uint8_t>(_mm_cvtsd_f64(gb)), static_cast<std::uint8_t>(_mm_cvtsd_f64(_mm_unpackhi_pd(gb, gb))),
+            255};
+#else
+    o[i] = {static_cast<float>(v.sx / c), static_cast<float>(v.sy / c), static_cast<float>(v.sz / c),
+            mean8(v.sr, v.count), mean8(v.sg, v.count), mean8(v.sb, v.count), 255};
+#endif
   }
-  sums_.clear();
+}
+
+void VoxelSampler::reset_blocks() {
+  for (const Block& b : blocks_) block_slots_[b.slot].block = kEmpty;  // touch only the used entries
+  blocks_.clear();
+  if (block_slots_.empty()) block_slots_.assign(256, BlockSlot{0, 0, 0, kEmpty});
+  last_block_ = kEmpty;
 }
 
 void VoxelSampler::begin(double voxel_m) {
   inv_ = 1.0 / voxel_m;
   sums_.clear();
-  for (const Block& b : blocks_) block_slots_[b.slot] = kEmpty;  // touch only the used entries
-  blocks_.clear();
-  if (block_slots_.empty()) block_slots_.assign(256, kEmpty);
-  last_block_ = kEmpty;
+  reset_blocks();
 }
 
 std::uint32_t VoxelSampler::find_block(std::int32_t bx, std::int32_t by, std::int32_t bz) {
   std::size_t mask = block_slots_.size() - 1;
   for (std::size_t s = mix(bx, by, bz) & mask;; s = (s + 1) & mask) {
-    const std::uint32_t i = block_slots_[s];
-    if (i == kEmpty) {
+    const BlockSlot& slot = block_slots_[s];
+    if (slot.block == kEmpty) {
       const auto n = static_cast<std::uint32_t>(blocks_.size());
       Block& b = blocks_.emplace_back();
       b.bx = bx, b.by = by, b.bz = bz, b.slot = static_cast<std::uint32_t>(s);
       std::fill(std::begin(b.idx), std::end(b.idx), kEmpty);
-      block_slots_[s] = n;
+      block_slots_[s] = {bx, by, bz, n};
       if (blocks_.size() * 2 > block_slots_.size()) {  // double and re-insert this call's blocks
-        block_slots_.assign(block_slots_.size() * 2, kEmpty);
+        block_slots_.assign(block_slots_.size() * 2, BlockSlot{0, 0, 0, kEmpty});
         mask = block_slots_.size() - 1;
         for (std::uint32_t k = 0; k < blocks_.size(); ++k) {
-          std::size_t t = mix(blocks_[k].bx, blocks_[k].by, blocks_[k].bz) & mask;
-          while (block_slots_[t] != kEmpty) t = (t + 1) & mask;
-          block_slots_[t] = k;
-          blocks_[k].slot = static_cast<std::uint32_t>(t);
+          Block& o = blocks_[k];
+          std::size_t t = mix(o.bx, o.by, o.bz) & mask;
+          while (block_slots_[t].block != kEmpty) t = (t + 1) & mask;
+          block_slots_[t] = {o.bx, o.by, o.bz, k};
+          o.slot = static_cast<std::uint32_t>(t);
         }
       }
       return n;
     }
-    const Block& b = blocks_[i];
-    if (b.bx == bx && b.by == by && b.bz == bz) return i;
+    if (slot.bx == bx && slot.by == by && slot.bz == bz) return slot.block;
   }
 }
 
@@ -185,7 +251,7 @@ void VoxelSampler::add(double x, double y, double z, double sx, double sy, doubl
   std::uint32_t& idx = blocks_[last_block_].idx[(ix & 3) | (iy & 3) << 2 | (iz & 3) << 4];
   if (idx == kEmpty) {
     idx = static_cast<std::uint32_t>(sums_.size());
-    sums_.push_back({0, 0, 0, 0, 0, 0, 0, kEmpty});
+    sums_.push_back({0, 0, 0, 0, 0, 0, 0, 0});
   }
   Sums& v = sums_[idx];
   v.count += count;
@@ -197,7 +263,10 @@ void VoxelSampler::add(double x, double y, double z, double sx, double sy, doubl
   v.sb += sb;
 }
 
-void VoxelSampler::finish(Cloud& out) { emit(out, false); }  // its voxels are in blocks_, not the voxel hash
+void VoxelSampler::finish(Cloud& out) {
+  emit(sums_.data(), sums_.size(), out);
+  sums_.clear();
+}
 
 Cloud voxel_centroids(std::span<const Point> cloud, double voxel_m) {
   VoxelSampler sampler;

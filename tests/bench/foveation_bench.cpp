@@ -1,11 +1,13 @@
-// Partition + sampling of a real Kinect cloud (office1, 254,456 points), the per-frame cost of the
-// foveation stage without encoding. Run: build/bin/bench_foveation [--benchmark_filter=F2].
+// Partition + sampling of a real Kinect cloud (office1, 254,456 points; and office1 tiled 4 x 4,
+// 4.07 M points, as fovea_tile_map and bench_stream.sh --tiles 4 make it), the per-frame cost of the
+// exact foveation stage without encoding. Run: build/bin/bench_foveation [--benchmark_filter=F2].
 #include <benchmark/benchmark.h>
 
 #include <filesystem>
 #include <iostream>
 
 #include "fovea/common/cloud_io.hpp"
+#include "fovea/common/cloud_tiles.hpp"
 #include "fovea/common/foveate.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea/common/sampling.hpp"
@@ -25,10 +27,14 @@ const fovea::Cloud& office1() {
   return cloud;
 }
 
-void BM_Foveate(benchmark::State& state, const char* profile_name) {
+const fovea::Cloud& office1_4x4() {
+  static const fovea::Cloud cloud = fovea::tile_cloud(office1(), 4, 4);
+  return cloud;
+}
+
+void run_foveate(benchmark::State& state, const char* profile_name, const fovea::Cloud& map) {
   const fovea::Profile profile =
       fovea::load_profile(fovea::test::source_dir() + "/config/profiles/" + profile_name + ".yaml");
-  const fovea::Cloud& map = office1();
   const fovea::GazeRay ray{Eigen::Vector3d::Zero(), Eigen::Vector3d(0.1, 0.05, 1.0)};
   std::size_t out = 0;
   double part = 0, samp = 0;
@@ -47,10 +53,16 @@ void BM_Foveate(benchmark::State& state, const char* profile_name) {
   state.SetItemsProcessed(state.iterations() * static_cast<int64_t>(map.size()));
 }
 
+void BM_Foveate(benchmark::State& state, const char* profile_name) { run_foveate(state, profile_name, office1()); }
+void BM_FoveateTiled4x4(benchmark::State& state, const char* profile_name) {
+  run_foveate(state, profile_name, office1_4x4());
+}
+
 BENCHMARK_CAPTURE(BM_Foveate, F0, "F0")->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_Foveate, F1, "F1")->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_Foveate, F2, "F2")->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_Foveate, F3, "F3")->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_FoveateTiled4x4, F2, "F2")->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -44,8 +44,8 @@ class Foveator {
                            const Eigen::Vector3d* gaze_hit = nullptr);
 
  private:
-  PartitionResult part_;
-  VoxelSampler sampler_;
+  ConeLabels labels_;
+  std::vector<VoxelSampler> samplers_;  ///< one per region: the regions are sampled in one pass
   FoveatedFrame frame_;
   std::vector<double> outer_;
 };

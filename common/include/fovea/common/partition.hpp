@@ -15,6 +15,8 @@ struct GazeRay {
   Eigen::Vector3d direction = Eigen::Vector3d::UnitZ();
 };
 
+struct ConeLabels;
+
 /// The per-point rule of partition() (Algorithm 1, Eq. 7), for every caller that classifies points
 /// one at a time (partition() itself and the multi-resolution selection, lod_map.hpp), so that both
 /// put a point in the same region with the same arithmetic. Construct once per frame; cheap, pure.
@@ -46,12 +48,24 @@ class ConeClassifier {
     return k;
   }
 
+  /// classify() for every point of `cloud`, in one pass: see ConeLabels. The same operations in the
+  /// same order as classify() (four points at a time with AVX2 where the CPU has it), so every point
+  /// gets the region classify() gives it.
+  void classify(std::span<const Point> cloud, ConeLabels& out) const;
+
  private:
   double hx_, hy_, hz_, lx_, ly_, lz_;
   double t2_[16];
   double fovea_t2_;
   std::size_t n_;
   std::uint8_t last_;
+};
+
+/// Each point's region, as ConeClassifier::classify(std::span) leaves it.
+struct ConeLabels {
+  std::vector<std::uint8_t> labels;   ///< region of each input point, in input order
+  std::size_t fovea_cone_points = 0;  ///< points inside the fovea cone
+  Eigen::Vector3d fovea_cone_sum = Eigen::Vector3d::Zero();  ///< sum of their positions, in input order
 };
 
 struct PartitionResult {
@@ -86,5 +100,8 @@ struct D0 {
 /// given, else |H − centroid of the whole cloud|.
 D0 fovea_distance(const PartitionResult& part, std::span<const Point> cloud, const GazeRay& ray,
                   const Eigen::Vector3d* gaze_hit);
+/// The same from the fovea cone's point count and position sum.
+D0 fovea_distance(std::size_t fovea_cone_points, const Eigen::Vector3d& fovea_cone_sum, std::span<const Point> cloud,
+                  const GazeRay& ray, const Eigen::Vector3d* gaze_hit);
 
 }  // namespace fovea

@@ -20,6 +20,14 @@ class VoxelSampler {
   /// Replaces `out` with the sampled cloud. voxel_m <= 0 copies the input unchanged.
   void sample(std::span<const Point> cloud, double voxel_m, Cloud& out);
 
+  /// sample() in pieces, for a caller that routes the points of one cloud to several grids in one
+  /// pass (Foveator::run): open() starts an empty grid of edge voxel_m (> 0), put() adds points
+  /// (any number of calls), close() replaces `out` with the result sample() gives for all the
+  /// points put, in the order they were put (same voxels, same sums in the same order, same output).
+  void open(double voxel_m);
+  void put(std::span<const Point> points);
+  void close(Cloud& out);
+
   /// Weighted form, for callers that hand in points already summed per cell (the multi-resolution
   /// selection, lod_map.hpp): begin() starts an empty grid of edge voxel_m (> 0) anchored at the
   /// origin; add() puts `count` points with position sums (sx, sy, sz) (metres, map frame) and colour
@@ -31,29 +39,23 @@ class VoxelSampler {
            std::uint64_t sb, std::uint32_t count);
   void finish(Cloud& out);
 
-  struct Slot {
-    std::int32_t ix, iy, iz;
-    std::uint32_t idx;
-  };
   struct Sums {
     double sx, sy, sz;
     std::uint64_t sr, sg, sb;
-    std::uint32_t count, slot;
+    std::uint32_t count, pad;
   };
 
  private:
-  std::uint32_t find_or_insert(std::int32_t ix, std::int32_t iy, std::int32_t iz);
-  std::uint32_t insert(std::size_t slot, std::int32_t ix, std::int32_t iy, std::int32_t iz);
-  void grow();
-  void prepare();
-  void emit(Cloud& out, bool clear_slots);
+  void emit(const Sums* sums, std::size_t n, Cloud& out);
+  void reset_blocks();
 
-  std::vector<Slot> slots_;
-  std::size_t mask_ = 0;
   std::vector<Sums> sums_;
-  // The weighted form's index: blocks of 4×4×4 voxels, each holding its voxels' indices in sums_,
-  // found through their own small hash. Its callers add in spatial order (an octree walk), so one
-  // block serves many consecutive adds and stays in cache where a voxel hash would miss every time.
+  float invf_ = 0;        ///< 1 / voxel_m of open(), in float as pcl::VoxelGrid computes the index
+  std::size_t used_ = 0;  ///< open()'s voxels: sums_[0, used_); sums_ keeps its size between frames
+  // The index of both forms: blocks of 4×4×4 voxels, each holding its voxels' indices in sums_,
+  // found through their own small hash. The callers add in spatial order (an octree walk; a depth
+  // image's rows), so one block serves many consecutive points and stays in cache where a voxel
+  // hash would miss on nearly every point.
   struct Block {
     std::int32_t bx, by, bz;
     std::uint32_t slot;  ///< its entry in block_slots_
@@ -62,7 +64,11 @@ class VoxelSampler {
   std::uint32_t find_block(std::int32_t bx, std::int32_t by, std::int32_t bz);
   double inv_ = 0;
   std::vector<Block> blocks_;
-  std::vector<std::uint32_t> block_slots_;  ///< hash of blocks_ (UINT32_MAX: empty), load <= 1/2
+  struct BlockSlot {
+    std::int32_t bx, by, bz;
+    std::uint32_t block;  ///< its index in blocks_, UINT32_MAX: empty
+  };
+  std::vector<BlockSlot> block_slots_;  ///< hash of blocks_ with their keys (one cache line per probe), load <= 1/2
   std::uint32_t last_block_ = UINT32_MAX;
   std::int32_t last_b_[3] = {0, 0, 0};
 };
