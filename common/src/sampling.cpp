@@ -8,6 +8,7 @@
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
+#include <xmmintrin.h>
 #include <utility>
 #endif
 
@@ -42,16 +43,14 @@ inline void cells(const Point& p, float inv, std::int32_t& ix, std::int32_t& iy,
 #endif
 }
 
-/// Voxel-index hash with a full avalanche (MurmurHash3's fmix64): neighbouring voxels must not
-/// land in neighbouring slots, or linear probing degrades into long chains.
+/// Block-index hash: neighbouring blocks must not land in neighbouring slots, or linear probing
+/// degrades into long chains. Three independent multiplies by odd constants and one more to fold
+/// the high bits down (a shorter dependency chain than MurmurHash3's fmix64).
 inline std::uint64_t mix(std::int32_t x, std::int32_t y, std::int32_t z) {
-  std::uint64_t h = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x)) << 32 | static_cast<std::uint32_t>(y)) ^
-                    static_cast<std::uint64_t>(static_cast<std::uint32_t>(z)) * 0x9E3779B97F4A7C15ull;
-  h ^= h >> 33;
-  h *= 0xff51afd7ed558ccdull;
-  h ^= h >> 33;
-  h *= 0xc4ceb9fe1a85ec53ull;
-  return h ^ (h >> 33);
+  const std::uint64_t h = static_cast<std::uint64_t>(static_cast<std::uint32_t>(x)) * 0x9E3779B97F4A7C15ull ^
+                          static_cast<std::uint64_t>(static_cast<std::uint32_t>(y)) * 0xC2B2AE3D27D4EB4Full ^
+                          static_cast<std::uint64_t>(static_cast<std::uint32_t>(z)) * 0x165667B19E3779F9ull;
+  return (h ^ h >> 29) * 0xBF58476D1CE4E5B9ull >> 32;
 }
 
 /// Rounded mean (sum + n/2) / n of a colour channel (sum <= 255·n, n < 2^32). In double: the
@@ -89,6 +88,7 @@ void VoxelSampler::put(std::span<const Point> points) {
   // The current block and the one before it: consecutive points of a depth image's row mostly
   // share a block, and its depth noise flips points between two.
   std::uint32_t blk = last_block_, blk2 = kEmpty;
+  std::uint32_t* bidx = blk != kEmpty ? blocks_[blk].idx : nullptr;  // blocks_[blk].idx
 #if defined(__SSE2__)
   const __m128 inv = _mm_set1_ps(invf_);
   const __m128 lo = _mm_set1_ps(-2147483520.f), hi = _mm_set1_ps(2147483520.f);
@@ -101,6 +101,8 @@ void VoxelSampler::put(std::span<const Point> points) {
 #endif
   for (const Point& p : points) {
 #if defined(__SSE2__)
+    // A large map streams from memory, faster than this VM's hardware prefetch brings it.
+    _mm_prefetch(reinterpret_cast<const char*>(reinterpret_cast<std::uintptr_t>(&p) + 1024), _MM_HINT_T0);
     // cells() on the point's three coordinates at once (the colour lane zeroed), then the block
     // (index >> 2 an axis) compared in one instruction and the voxel within it (index & 3 an axis).
     const __m128 v = _mm_mul_ps(_mm_and_ps(_mm_loadu_ps(&p.x), xyz), inv);
@@ -118,6 +120,7 @@ void VoxelSampler::put(std::span<const Point> points) {
                          _mm_cvtsi128_si32(_mm_shuffle_epi32(b, 0xaa)));
         key = b;
       }
+      bidx = blocks_[blk].idx;  // blocks_ may have grown
     }
     const __m128i m = _mm_madd_epi16(_mm_and_si128(t, _mm_set1_epi32(3)), weights);  // ix&3, 4(iy&3), 16(iz&3), 0
     const __m128i m2 = _mm_add_epi32(m, _mm_shuffle_epi32(m, _MM_SHUFFLE(1, 0, 3, 2)));
@@ -135,6 +138,7 @@ void VoxelSampler::put(std::span<const Point> points) {
         blk = find_block(b[0], b[1], b[2]);
         std::copy(b, b + 3, key);
       }
+      bidx = blocks_[blk].idx;  // blocks_ may have grown
     }
     const int local = (ix & 3) | (iy & 3) << 2 | (iz & 3) << 4;
 #endif
@@ -142,7 +146,7 @@ void VoxelSampler::put(std::span<const Point> points) {
       sums_.resize(sums_.size() * 2);
       sums = sums_.data();
     }
-    std::uint32_t& slot = blocks_[blk].idx[local];
+    std::uint32_t& slot = bidx[local];
     const bool fresh = slot == kEmpty;
     const std::uint32_t idx = fresh ? static_cast<std::uint32_t>(n) : slot;
     slot = idx;
