@@ -606,15 +606,178 @@ namespace {
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
-}  // namespace
 
-namespace {
 /// floor(v) for |v| < 2^63, without a libm call (the build targets baseline x86-64, no roundsd).
 inline std::int64_t floor64(double v) {
   const auto t = static_cast<std::int64_t>(v);
   return t - (static_cast<double>(t) > v);
 }
+
+/// One piece of the walk's voxel grid for a sampled region: the exact path's grid (edge v anchored
+/// at the origin, index floor(x / v) in double, as VoxelSampler's weighted form), weighted by the
+/// nodes' counts. Voxels are found through blocks of 4×4×4 (the walk adds in spatial order, so one
+/// block serves many consecutive adds), and an add into the voxel of the previous add goes straight
+/// to its sums. Each chunk of the walk fills its own grid; merge() adds another chunk's voxels in
+/// that chunk's order, so the merged grid lists its voxels in the order of their first add over the
+/// chunks in order: the serial walk's order. Colour sums fit 32 bits (at most 2^24 points a map).
+class LodGrid {
+ public:
+  struct Acc {
+    double sx, sy, sz;
+    std::uint32_t sr, sg, sb, count;
+    std::int32_t ix, iy, iz;
+    /// Whether the voxel's cube may reach beyond the walk item that created it (then other items,
+    /// and so other chunks, may add to it too); else only that item's points fall into it.
+    std::uint32_t seam;
+  };
+
+  void begin(double voxel_m) {
+    inv_ = 1.0 / voxel_m;
+    acc_.clear();
+    for (const Block& b : blocks_) table_[b.slot] = kNone;  // touch only the used entries
+    blocks_.clear();
+    if (table_.empty()) table_.assign(256, kNone);
+    last_block_ = kNone;
+    cur_ = kNone;
+  }
+  void add(double x, double y, double z, double sx, double sy, double sz, std::uint32_t sr, std::uint32_t sg,
+           std::uint32_t sb, std::uint32_t count) {
+    Acc& a = at(cell(x), cell(y), cell(z));
+    a.sx += sx, a.sy += sy, a.sz += sz;
+    a.sr += sr, a.sg += sg, a.sb += sb;
+    a.count += count;
+  }
+  void add(const Point& p) { add(p.x, p.y, p.z, p.x, p.y, p.z, p.r, p.g, p.b, 1); }
+  /// The cube (map frame, edge e, lower corner lo) of the walk item whose points come next: a voxel
+  /// they create wholly inside it (by a margin for the points' fixed-point cells) is not a seam.
+  void bound(const Eigen::Vector3d& lo, double e) {
+    const double m = 2 * LodMap::kQuantum;
+    for (int a = 0; a < 3; ++a) {
+      // Conservative: floor + 1 >= ceil, so a voxel on the cube's face counts as a seam.
+      // Kept inside the clamped index range, so that a clamped index is never inside.
+      in_lo_[a] = std::max<std::int64_t>(floor64(std::max((lo[a] + m) * inv_, -4e18)) + 1, -2147483519);
+      in_hi_[a] = std::min<std::int64_t>(floor64(std::min((lo[a] + e - m) * inv_, 4e18)) - 1, 2147483519);
+    }
+  }
+  const std::vector<Acc>& voxels() const { return acc_; }
+  /// Adds `s`'s sums to its voxel; `created`: whether the voxel was new here.
+  Acc& merge(const Acc& s, bool& created) {
+    const std::size_t n = acc_.size();
+    Acc& a = at(s.ix, s.iy, s.iz);
+    created = acc_.size() != n;
+    a.sx += s.sx, a.sy += s.sy, a.sz += s.sz;
+    a.sr += s.sr, a.sg += s.sg, a.sb += s.sb;
+    a.count += s.count;
+    return a;
+  }
+  /// A voxel's centroid and mean colour, as VoxelSampler::finish() computes them.
+  static Point centroid(const Acc& v) {
+    const double n = v.count;
+    // (sum + n/2) / n rounded down, as mean8(): the double quotient of integers below 2^53 is
+    // correctly rounded, and a quotient that is not an integer lies >= 1/n (> 2^-25) below the next
+    // one, far more than its rounding (< 2^-44 at 255), so truncating it is exact.
+    const auto m8 = [&](std::uint32_t sum) {
+      return static_cast<std::uint8_t>(static_cast<double>(sum + std::uint64_t{v.count / 2}) / n);
+    };
+    return {static_cast<float>(v.sx / n), static_cast<float>(v.sy / n), static_cast<float>(v.sz / n), m8(v.sr), m8(v.sg),
+            m8(v.sb), 255};
+  }
+
+ private:
+  static constexpr std::uint32_t kNone = UINT32_MAX;
+  struct Block {
+    std::int32_t bx, by, bz;
+    std::uint32_t slot;  ///< its entry in table_
+    std::uint32_t idx[64];
+  };
+  std::int32_t cell(double c) const {
+    return static_cast<std::int32_t>(floor64(std::clamp(c * inv_, -2147483520.0, 2147483520.0)));
+  }
+  static std::size_t hash(std::int32_t x, std::int32_t y, std::int32_t z) {
+    return mix64((static_cast<std::uint64_t>(static_cast<std::uint32_t>(x)) << 32 | static_cast<std::uint32_t>(y)) ^
+                 static_cast<std::uint64_t>(static_cast<std::uint32_t>(z)) * 0x9E3779B97F4A7C15ull);
+  }
+  Acc& at(std::int32_t ix, std::int32_t iy, std::int32_t iz) {
+    if (cur_ != kNone && ix == cur_i_[0] && iy == cur_i_[1] && iz == cur_i_[2]) return acc_[cur_];
+    const std::int32_t bx = ix >> 2, by = iy >> 2, bz = iz >> 2;
+    if (!(last_block_ != kNone && last_b_[0] == bx && last_b_[1] == by && last_b_[2] == bz)) {
+      last_block_ = find_block(bx, by, bz);
+      last_b_[0] = bx, last_b_[1] = by, last_b_[2] = bz;
+    }
+    std::uint32_t& idx = blocks_[last_block_].idx[(ix & 3) | (iy & 3) << 2 | (iz & 3) << 4];
+    if (idx == kNone) {
+      idx = static_cast<std::uint32_t>(acc_.size());
+      const bool inner = ix >= in_lo_[0] && ix <= in_hi_[0] && iy >= in_lo_[1] && iy <= in_hi_[1] && iz >= in_lo_[2] &&
+                         iz <= in_hi_[2];
+      acc_.push_back({0, 0, 0, 0, 0, 0, 0, ix, iy, iz, inner ? 0u : 1u});
+    }
+    cur_ = idx;
+    cur_i_[0] = ix, cur_i_[1] = iy, cur_i_[2] = iz;
+    return acc_[idx];
+  }
+  std::uint32_t find_block(std::int32_t bx, std::int32_t by, std::int32_t bz) {
+    std::size_t mask = table_.size() - 1;
+    for (std::size_t s = hash(bx, by, bz) & mask;; s = (s + 1) & mask) {
+      const std::uint32_t i = table_[s];
+      if (i == kNone) {
+        const auto n = static_cast<std::uint32_t>(blocks_.size());
+        Block& b = blocks_.emplace_back();
+        b.bx = bx, b.by = by, b.bz = bz, b.slot = static_cast<std::uint32_t>(s);
+        std::fill(std::begin(b.idx), std::end(b.idx), kNone);
+        table_[s] = n;
+        if (blocks_.size() * 2 > table_.size()) {  // double (load <= 1/2) and re-insert the blocks
+          table_.assign(table_.size() * 2, kNone);
+          mask = table_.size() - 1;
+          for (std::uint32_t k = 0; k < blocks_.size(); ++k) {
+            std::size_t t = hash(blocks_[k].bx, blocks_[k].by, blocks_[k].bz) & mask;
+            while (table_[t] != kNone) t = (t + 1) & mask;
+            table_[t] = k;
+            blocks_[k].slot = static_cast<std::uint32_t>(t);
+          }
+        }
+        return n;
+      }
+      const Block& b = blocks_[i];
+      if (b.bx == bx && b.by == by && b.bz == bz) return i;
+    }
+  }
+
+  double inv_ = 0;
+  std::vector<Acc> acc_;
+  std::vector<Block> blocks_;
+  std::vector<std::uint32_t> table_;
+  std::uint32_t last_block_ = kNone, cur_ = kNone;
+  std::int32_t last_b_[3] = {0, 0, 0}, cur_i_[3] = {0, 0, 0};
+  std::int64_t in_lo_[3] = {1, 1, 1}, in_hi_[3] = {0, 0, 0};  ///< voxels inside the current item (none: all seams)
+};
+
+/// A subtree of the walk: the node, its level and cell, and the region it lies in (-1: not known
+/// to lie in one).
+struct WalkItem {
+  std::uint32_t node;
+  std::int32_t level;
+  std::array<std::int32_t, 3> cell;
+  std::int32_t region;
+};
+
+/// One chunk of the walk: a run of consecutive items (in the serial walk's order) and what they
+/// put into each region.
+struct WalkChunk {
+  std::size_t first = 0, last = 0;
+  std::vector<LodGrid> grids;      ///< by region (sampled regions)
+  std::vector<Cloud> points;       ///< by region (unsampled regions)
+  std::vector<std::size_t> points_in;
+  LodSelectStats stats;
+};
 }  // namespace
+
+struct LodSelector::Work {
+  std::vector<WalkItem> items;
+  std::vector<WalkChunk> chunks;
+  std::vector<LodGrid> seams;                   ///< by region: the seam voxels merged over the chunks
+  std::vector<std::vector<std::uint32_t>> seam_at;  ///< by region: each seam voxel's place in the output
+  std::vector<std::size_t> merged;              ///< by region: voxels more than one chunk added to
+};
 
 /// One frame's traversal state, in the anchor's frame (local = map − anchor) so that a map far
 /// from the map frame's origin is classified with the same precision as one at it.
@@ -624,53 +787,55 @@ struct LodSelector::Frame {
   Eigen::Vector3d eye;  ///< local
   Eigen::Vector3d dir;  ///< unit
   std::size_t last = 0;
-  double outer[16] = {};
+  double cos_outer[16] = {};   ///< cos of each region's outer eccentricity
   double voxel[16] = {};       ///< Eq. 12 size per region, 0 = unsampled
   double use_edge[16] = {};    ///< largest edge of a node across voxels that stands for its points
   double inv_voxel[16] = {};   ///< 1 / voxel
-  FoveatedFrame& out;
-  std::vector<VoxelSampler>& samplers;
-  LodSelectStats& stats;
+  WalkChunk* out = nullptr;    ///< where the selection puts its points (pass 2)
+  LodSelectStats* stats = nullptr;
   // d0 pass
-  double fovea_deg = 5.0;
+  double cos_fovea = 1.0;
   double inv_d0 = 0;  ///< angular selection: 1/d0, else 0
   double fx = 0, fy = 0, fz = 0;
   std::size_t fn = 0;
 
-  /// Eccentricity range (degrees) of a node's bounding sphere; [0, 180] when the eye is inside it.
-  void range(int level, const std::array<std::int32_t, 3>& c, double& lo, double& hi) const {
+  /// Cosines of the ends of the eccentricity range [max(0, θ − α), min(180°, θ + α)] of a node's
+  /// bounding sphere (θ: the angle of its centre from the gaze, α: the half-angle it subtends, with
+  /// a margin of at least 1e-6 rad, wider than the partition's boundary tolerance of 2e-6 relative
+  /// on d²); [1, -1] when the eye is inside it. No atan2/asin: sin and cos of θ and α come from the
+  /// vectors, and the ends from the angle-sum formulas.
+  void range(int level, const std::array<std::int32_t, 3>& c, double& clo, double& chi) const {
     const double e = map.edge_m(level);
-    const Eigen::Vector3d centre((c[0] + 0.5) * e, (c[1] + 0.5) * e, (c[2] + 0.5) * e);
-    const Eigen::Vector3d v = centre - eye;
+    const Eigen::Vector3d v((c[0] + 0.5) * e - eye.x(), (c[1] + 0.5) * e - eye.y(), (c[2] + 0.5) * e - eye.z());
     // Radius with a margin for the fixed-point rounding of the points into their cells.
     const double rho = e * 0.8660254037844387 + 2 * LodMap::kQuantum;
-    const double D = v.norm();
-    if (D <= rho * 1.000001) {
-      lo = 0, hi = 180;
+    const double D2 = v.squaredNorm(), r2 = rho * 1.000001;
+    if (D2 <= r2 * r2) {
+      clo = 1, chi = -1;
       return;
     }
-    const double h = v.dot(dir);
-    const double perp = v.cross(dir).norm();
-    const double theta = std::atan2(perp, h);
-    // 1e-6 rad: wider than the partition's boundary tolerance (2e-6 relative on d²).
-    const double alpha = std::asin(rho / D) + 1e-6;
-    lo = std::max(0.0, (theta - alpha) * kDeg);
-    hi = std::min(180.0, (theta + alpha) * kDeg);
+    const double inv = 1.0 / std::sqrt(D2);
+    const double ct = v.dot(dir) * inv, st = v.cross(dir).norm() * inv;  // cos θ, sin θ
+    // sin(asin(ρ/D) + 1e-6) <= ρ/D + 1e-6: a margin of at least 1e-6 rad.
+    const double sa = std::min(1.0, rho * inv + 1e-6), ca = std::sqrt(1.0 - sa * sa);
+    clo = st * ca - ct * sa <= 0 ? 1.0 : ct * ca + st * sa;    // sin(θ − α) <= 0: θ − α <= 0
+    chi = st * ca + ct * sa <= 0 ? -1.0 : ct * ca - st * sa;   // sin(θ + α) <= 0: θ + α >= 180°
   }
-  std::size_t region_of(double deg) const {
-    if (deg >= 90.0) return last;
+  /// The region of an eccentricity given by its cosine (>= 90°: the last).
+  std::size_t region_of(double cs) const {
+    if (cs <= 0) return last;
     for (std::size_t k = 0; k < last; ++k)
-      if (deg <= outer[k]) return k;
+      if (cs >= cos_outer[k]) return k;
     return last;
   }
 
   void fovea_pass(std::uint32_t i, int level, std::array<std::int32_t, 3> c) {
     const LodMap::Node& n = map.node(i);
-    ++stats.nodes_visited;
-    double lo, hi;
-    range(level, c, lo, hi);
-    if (lo > fovea_deg || lo >= 90.0) return;
-    if (hi < fovea_deg && hi < 90.0) {
+    ++stats->nodes_visited;
+    double clo, chi;
+    range(level, c, clo, chi);
+    if (clo < cos_fovea || clo <= 0) return;  // wholly outside the 5° cone (or beyond 90°)
+    if (chi > cos_fovea && chi > 0) {         // wholly inside
       const Eigen::Vector3d m = map.anchor() + map.local_centroid(n, level, c);
       fx += m.x() * n.count, fy += m.y() * n.count, fz += m.z() * n.count;
       fn += n.count;
@@ -682,8 +847,8 @@ struct LodSelector::Frame {
         cone.classify(p, in);
         if (in) fx += p.x, fy += p.y, fz += p.z, ++fn;
       });
-      stats.points_read += n.count;
-      stats.points_classified += n.count;
+      stats->points_read += n.count;
+      stats->points_classified += n.count;
       return;
     }
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { fovea_pass(ch, level - 1, cc); });
@@ -711,10 +876,21 @@ struct LodSelector::Frame {
     return true;
   }
 
+  /// The children of an inner node of `level`, their nodes prefetched first, then what each child
+  /// reads next (an inner child's block of links, a leaf's first point): a node's later children sit
+  /// after its earlier children's subtrees (depth first), so their loads would miss one by one;
+  /// so they miss together.
   template <class F>
   void for_children(const LodMap::Node& n, int level, const std::array<std::int32_t, 3>& c, F&& f) {
-    (void)level;
     const auto& b = map.children(n);
+    for (unsigned o = 0; o < 8; ++o)
+      if (b[o] != LodMap::kNone) __builtin_prefetch(&map.node(b[o]));
+    for (unsigned o = 0; o < 8; ++o)
+      if (b[o] != LodMap::kNone) {
+        const LodMap::Node& ch = map.node(b[o]);
+        if (!map.is_leaf(ch.count, level - 1)) __builtin_prefetch(&map.children(ch));
+        else if (ch.first != LodMap::kNone) __builtin_prefetch(&map.point(ch.first));
+      }
     for (unsigned o = 0; o < 8; ++o)
       if (b[o] != LodMap::kNone)
         f(b[o], std::array<std::int32_t, 3>{2 * c[0] + static_cast<int>(o & 1), 2 * c[1] + static_cast<int>((o >> 1) & 1),
@@ -722,16 +898,16 @@ struct LodSelector::Frame {
   }
 
   void add_raw(std::size_t k, const Point& p) {
-    if (voxel[k] > 0) samplers[k].add(p.x, p.y, p.z, p.x, p.y, p.z, p.r, p.g, p.b, 1);
-    else out.regions[k].points.push_back(p);
-    ++out.regions[k].points_in;
+    if (voxel[k] > 0) out->grids[k].add(p);
+    else out->points[k].push_back(p);
+    ++out->points_in[k];
   }
   void add_node(std::size_t k, const LodMap::Node& n, int level, const std::array<std::int32_t, 3>& c) {
     const Eigen::Vector3d m = map.anchor() + map.local_centroid(n, level, c);
     const double w = n.count;
-    samplers[k].add(m.x(), m.y(), m.z(), m.x() * w, m.y() * w, m.z() * w, n.sr, n.sg, n.sb, n.count);
-    out.regions[k].points_in += n.count;
-    ++stats.nodes_used;
+    out->grids[k].add(m.x(), m.y(), m.z(), m.x() * w, m.y() * w, m.z() * w, n.sr, n.sg, n.sb, n.count);
+    out->points_in[k] += n.count;
+    ++stats->nodes_used;
   }
 
   /// Angular selection: how much coarser than Eq. 12 a node may be at its distance (>= 1).
@@ -742,15 +918,22 @@ struct LodSelector::Frame {
     return std::max(1.0, ((centre - eye).norm() - e) * inv_d0);
   }
 
+  /// Whether a node wholly inside region k is taken at once: an unsampled region's node with a run
+  /// of points, or a sampled region's node that stands for its points.
+  bool taken_whole(std::size_t k, const LodMap::Node& n, int level, const std::array<std::int32_t, 3>& c) const {
+    if (voxel[k] == 0) return n.first != LodMap::kNone;
+    return map.edge_m(level) <= use_edge[k] * scale(level, c) || in_one_voxel(k, level, c);
+  }
+
   /// A node wholly inside region k.
   void inside(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c, std::size_t k) {
     const LodMap::Node& n = map.node(i);
-    ++stats.nodes_visited;
+    ++stats->nodes_visited;
     if (voxel[k] == 0 && n.first != LodMap::kNone) {  // an unsampled region takes the node's run at once
       const std::span<const Point> run = map.range(n);
-      out.regions[k].points.insert(out.regions[k].points.end(), run.begin(), run.end());
-      out.regions[k].points_in += n.count;
-      stats.points_read += n.count;
+      out->points[k].insert(out->points[k].end(), run.begin(), run.end());
+      out->points_in[k] += n.count;
+      stats->points_read += n.count;
       return;
     }
     if (voxel[k] > 0 && (map.edge_m(level) <= use_edge[k] * scale(level, c) || in_one_voxel(k, level, c))) {
@@ -759,42 +942,83 @@ struct LodSelector::Frame {
     }
     if (map.is_leaf(n.count, level)) {
       if (voxel[k] > 0 && n.first != LodMap::kNone) {
-        VoxelSampler& g = samplers[k];
-        for (const Point& p : map.range(n)) g.add(p.x, p.y, p.z, p.x, p.y, p.z, p.r, p.g, p.b, 1);
-        out.regions[k].points_in += n.count;
+        LodGrid& g = out->grids[k];
+        for (const Point& p : map.range(n)) g.add(p);
+        out->points_in[k] += n.count;
       } else {
         for_points(n, [&](const Point& p) { add_raw(k, p); });
       }
-      stats.points_read += n.count;
+      stats->points_read += n.count;
       return;
     }
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { inside(ch, level - 1, cc, k); });
   }
 
   void select(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c) {
-    double lo, hi;
-    range(level, c, lo, hi);
-    const std::size_t klo = region_of(lo), khi = region_of(hi);
+    double clo, chi;
+    range(level, c, clo, chi);
+    const std::size_t klo = region_of(clo), khi = region_of(chi);
     if (klo == khi) return inside(i, level, c, klo);
     const LodMap::Node& n = map.node(i);
-    ++stats.nodes_visited;
+    ++stats->nodes_visited;
     if (map.is_leaf(n.count, level)) {
       for_points(n, [&](const Point& p) {
         bool in;
         add_raw(cone.classify(p, in), p);
       });
-      stats.points_read += n.count;
-      stats.points_classified += n.count;
+      stats->points_read += n.count;
+      stats->points_classified += n.count;
       return;
     }
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { select(ch, level - 1, cc); });
   }
+
+  /// Cuts pass 2 into subtrees in the serial walk's order: a node is one item when it holds at most
+  /// `most` points, is a leaf, or lies in one region that takes it whole; else its children are.
+  /// `weights` estimates each item's cost (a run copied at once costs little, a node taken whole one
+  /// add). Depends on the map and the frame only.
+  void split(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c, int k, std::size_t most,
+             std::vector<WalkItem>& items, std::vector<std::uint64_t>& weights) {
+    const LodMap::Node& n = map.node(i);
+    if (k < 0) {
+      double clo, chi;
+      range(level, c, clo, chi);
+      const std::size_t klo = region_of(clo);
+      if (klo == region_of(chi)) k = static_cast<int>(klo);
+    }
+    const bool whole = k >= 0 && taken_whole(static_cast<std::size_t>(k), n, level, c);
+    if (whole || n.count <= most || map.is_leaf(n.count, level)) {
+      items.push_back({i, level, c, k});
+      weights.push_back(whole ? (voxel[k] == 0 ? n.count / 16 + 1 : 1) : n.count);
+      return;
+    }
+    ++stats->nodes_visited;
+    for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) {
+      split(ch, level - 1, cc, k, most, items, weights);
+    });
+  }
+  void run_item(const WalkItem& it) {
+    const double e = map.edge_m(it.level);
+    const Eigen::Vector3d lo = map.anchor() + Eigen::Vector3d(it.cell[0] * e, it.cell[1] * e, it.cell[2] * e);
+    for (std::size_t k = 0; k <= last; ++k)
+      if (voxel[k] > 0) out->grids[k].bound(lo, e);
+    if (it.region < 0) select(it.node, it.level, it.cell);
+    else inside(it.node, it.level, it.cell, static_cast<std::size_t>(it.region));
+  }
 };
 
-LodSelector::LodSelector(LodSelectConfig config) : cfg_(config) {
+LodSelector::LodSelector(LodSelectConfig config, ParallelFor parallel)
+    : cfg_(config), parallel_(std::move(parallel)), work_(std::make_unique<Work>()) {
   if (!(cfg_.node_fraction > 0 && cfg_.node_fraction <= 1))
     throw std::invalid_argument("lod selection: node_fraction must be in (0, 1], got " + std::to_string(cfg_.node_fraction));
+  if (cfg_.chunks < 1 || cfg_.chunks > 1024)
+    throw std::invalid_argument("lod selection: chunks must be in 1..1024, got " + std::to_string(cfg_.chunks));
 }
+LodSelector::~LodSelector() = default;
+LodSelector::LodSelector(LodSelector&&) noexcept = default;
+LodSelector& LodSelector::operator=(LodSelector&&) noexcept = default;
+
+void LodSelector::set_parallel(ParallelFor parallel) { parallel_ = std::move(parallel); }
 
 const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, const Profile& profile,
                                       const Eigen::Vector3d* gaze_hit) {
@@ -806,9 +1030,10 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   for (const auto& r : profile.regions) outer_.push_back(r.outer_deg);
   const double fovea_deg = kRetinalRegions[0].outer_deg;
   const ConeClassifier cone(ray, outer_, fovea_deg);  // validates the ray and the regions
-  Frame fr{map, cone, ray.eye - map.anchor(), ray.direction.normalized(), outer_.size() - 1, {}, {}, {}, {}, f, samplers_, stats_};
-  for (std::size_t k = 0; k < outer_.size(); ++k) fr.outer[k] = outer_[k];
-  fr.fovea_deg = fovea_deg;
+  Frame fr{map, cone, ray.eye - map.anchor(), ray.direction.normalized(), outer_.size() - 1};
+  for (std::size_t k = 0; k < outer_.size(); ++k) fr.cos_outer[k] = std::cos(outer_[k] / kDeg);
+  fr.cos_fovea = std::cos(fovea_deg / kDeg);
+  fr.stats = &stats_;
   const int K = map.root_level();
 
   // d0 (Eq. 9–10): the points inside the 5° cone, as fovea_distance() does.
@@ -827,22 +1052,118 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   t0 = std::chrono::steady_clock::now();
   const std::size_t n = profile.regions.size();
   f.regions.resize(n);
-  if (samplers_.size() < n) samplers_.resize(n);
   for (std::size_t k = 0; k < n; ++k) {
     FoveatedRegion& out = f.regions[k];
     out.spec = &profile.regions[k];
     out.voxel_size_m = region_voxel_m(profile, profile.regions[k], f.d0.d0_m);
-    out.points_in = 0;
-    out.points.clear();
     fr.voxel[k] = out.voxel_size_m > 0 ? out.voxel_size_m : 0;
     fr.use_edge[k] = fr.voxel[k] * cfg_.node_fraction;
     fr.inv_voxel[k] = fr.voxel[k] > 0 ? 1.0 / fr.voxel[k] : 0.0;
-    fr.inv_d0 = cfg_.angular && f.d0.d0_m > 0 ? 1.0 / f.d0.d0_m : 0.0;
-    if (fr.voxel[k] > 0) samplers_[k].begin(fr.voxel[k]);
   }
-  for (const LodMap::Root& r : map.roots()) fr.select(r.node, K, r.cell);
-  for (std::size_t k = 0; k < n; ++k)
-    if (fr.voxel[k] > 0) samplers_[k].finish(f.regions[k].points);
+  fr.inv_d0 = cfg_.angular && f.d0.d0_m > 0 ? 1.0 / f.d0.d0_m : 0.0;
+
+  // Pass 2 in chunks: the walk is cut into subtrees (split(), in the serial walk's order) and those
+  // into cfg_.chunks runs of about equal estimated cost, each selected into its own grids and
+  // point lists, on the executor; then each region merges its chunks in chunk order. The cut
+  // depends on the map and the frame only, so the frame is the same whatever the threads.
+  Work& w = *work_;
+  w.items.clear();
+  weights_.clear();
+  const std::size_t C = cfg_.chunks;
+  const std::size_t most = std::max<std::size_t>(map.config().leaf_points, map.size() / (C * 8));
+  for (const LodMap::Root& r : map.roots()) fr.split(r.node, K, r.cell, -1, most, w.items, weights_);
+  std::uint64_t total = 0;
+  for (const std::uint64_t x : weights_) total += x;
+  if (w.chunks.size() < C) w.chunks.resize(C);
+  if (w.seams.size() < n) w.seams.resize(n), w.seam_at.resize(n);
+  w.merged.assign(n, 0);
+  {
+    std::size_t c = 0;
+    std::uint64_t sum = 0;
+    w.chunks[0].first = 0;
+    for (std::size_t j = 0; j < w.items.size(); ++j) {
+      sum += weights_[j];
+      if (c + 1 < C && sum * C >= (c + 1) * total) {
+        w.chunks[c].last = j + 1;
+        w.chunks[++c].first = j + 1;
+      }
+    }
+    w.chunks[c].last = w.items.size();
+    for (++c; c < C; ++c) w.chunks[c].first = w.chunks[c].last = w.items.size();
+  }
+  const auto select_chunk = [&](std::size_t c) {
+    WalkChunk& ck = w.chunks[c];
+    ck.grids.resize(n);
+    ck.points.resize(n);
+    ck.points_in.assign(n, 0);
+    ck.stats = {};
+    for (std::size_t k = 0; k < n; ++k) {
+      ck.points[k].clear();
+      if (fr.voxel[k] > 0) ck.grids[k].begin(fr.voxel[k]);
+    }
+    Frame local = fr;
+    local.out = &ck;
+    local.stats = &ck.stats;
+    for (std::size_t j = ck.first; j < ck.last; ++j) local.run_item(w.items[j]);
+  };
+  const auto merge_region = [&](std::size_t k) {
+    FoveatedRegion& out = f.regions[k];
+    out.points_in = 0;
+    for (std::size_t c = 0; c < C; ++c) out.points_in += w.chunks[c].points_in[k];
+    if (fr.voxel[k] > 0) {
+      // The chunks' voxels in chunk order: a voxel inside its item is the frame's as it is; a seam
+      // voxel goes into the seam grid (its sums added in chunk order) and takes the place of its
+      // first add, filled once every chunk's share is in. So the voxels come in the order of their
+      // first add over the whole walk.
+      std::size_t size = 0;
+      for (std::size_t c = 0; c < C; ++c) size += w.chunks[c].grids[k].voxels().size();
+      out.points.clear();
+      out.points.reserve(size);
+      LodGrid& seams = w.seams[k];
+      std::vector<std::uint32_t>& at = w.seam_at[k];
+      seams.begin(fr.voxel[k]);
+      at.clear();
+      std::size_t merges = 0;
+      for (std::size_t c = 0; c < C; ++c)
+        for (const LodGrid::Acc& a : w.chunks[c].grids[k].voxels()) {
+          if (!a.seam) {
+            out.points.push_back(LodGrid::centroid(a));
+            continue;
+          }
+          bool created;
+          LodGrid::Acc& m = seams.merge(a, created);
+          if (created) {
+            at.push_back(static_cast<std::uint32_t>(out.points.size()));
+            out.points.emplace_back();
+          } else if (m.seam == 1) {  // a second chunk's share: counted once a voxel
+            m.seam = 2;
+            ++merges;
+          }
+        }
+      const std::vector<LodGrid::Acc>& sv = seams.voxels();
+      for (std::size_t i = 0; i < sv.size(); ++i) out.points[at[i]] = LodGrid::centroid(sv[i]);
+      w.merged[k] = merges;
+    } else {
+      std::size_t size = 0;
+      for (std::size_t c = 0; c < C; ++c) size += w.chunks[c].points[k].size();
+      out.points.clear();
+      out.points.reserve(size);
+      for (std::size_t c = 0; c < C; ++c) out.points.insert(out.points.end(), w.chunks[c].points[k].begin(), w.chunks[c].points[k].end());
+    }
+  };
+  if (parallel_) {
+    parallel_(C, select_chunk);
+    parallel_(n, merge_region);
+  } else {
+    for (std::size_t c = 0; c < C; ++c) select_chunk(c);
+    for (std::size_t k = 0; k < n; ++k) merge_region(k);
+  }
+  for (std::size_t k = 0; k < n; ++k) stats_.voxels_merged += w.merged[k];
+  for (std::size_t c = 0; c < C; ++c) {
+    const LodSelectStats& s = w.chunks[c].stats;
+    stats_.nodes_visited += s.nodes_visited, stats_.nodes_used += s.nodes_used;
+    stats_.points_read += s.points_read, stats_.points_classified += s.points_classified;
+  }
   f.sampling_ms = ms_since(t0);
   return f;
 }

@@ -18,7 +18,9 @@ double ms_since(clock_type::time_point t0) {
 
 }  // namespace
 
-FramePipeline::FramePipeline(ParallelFor encoders) : encoders_(std::move(encoders)) {}
+FramePipeline::FramePipeline(ParallelFor encoders) : encoders_(std::move(encoders)) {
+  selector_.set_parallel(or_shared_pool(encoders_));  // the lod selection's chunks on the encoders' executor
+}
 
 const FoveatedFrame& FramePipeline::sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
                                            const Profile& profile, const Eigen::Vector3d* gaze_hit) {

@@ -18,6 +18,7 @@
 #include "fovea/common/foveate.hpp"
 #include "fovea/common/lod_map.hpp"
 #include "fovea/common/metrics.hpp"
+#include "fovea/common/parallel.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/fusion/live_lod.hpp"
@@ -96,22 +97,38 @@ void BM_Exact(benchmark::State& state) {
   quality(state, f, map);
 }
 
+double cpu_ms(clockid_t clock) {
+  timespec t{};
+  clock_gettime(clock, &t);
+  return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
+}
+
+// BM_Lod/tiles/node_fraction·100/angular/leaf_points/threads/chunks: threads 1 selects on the
+// calling thread, more on a WorkerPool of threads − 1 workers and the caller (the server's encoder
+// pool is 2 helpers and the pipeline thread). cpu_ms: the process's CPU time a frame (every thread).
 void BM_Lod(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
   const fovea::LodMap& lod = lod_map(n, static_cast<std::uint32_t>(state.range(3)));
-  fovea::LodSelector selector(fovea::LodSelectConfig{state.range(1) / 100.0, state.range(2) != 0});
+  const auto threads = static_cast<unsigned>(state.range(4));
+  fovea::WorkerPool pool(threads > 1 ? threads - 1 : 0);
+  fovea::LodSelectConfig cfg{state.range(1) / 100.0, state.range(2) != 0};
+  cfg.chunks = static_cast<std::uint32_t>(state.range(5));
+  fovea::LodSelector selector(cfg, threads > 1 ? pool.executor() : fovea::ParallelFor{});
   double ms = 0;
+  const double cpu0 = cpu_ms(CLOCK_PROCESS_CPUTIME_ID);
   for (auto _ : state) {
     const fovea::FoveatedFrame& f = selector.run(lod, kRay, f2());
     ms += f.partition_ms + f.sampling_ms;
     benchmark::DoNotOptimize(f);
   }
+  state.counters["cpu_ms"] = (cpu_ms(CLOCK_PROCESS_CPUTIME_ID) - cpu0) / static_cast<double>(state.iterations());
   const fovea::FoveatedFrame& f = selector.run(lod, kRay, f2());
   count(state, f, ms);
   state.counters["nodes_used"] = static_cast<double>(selector.stats().nodes_used);
   state.counters["points_read"] = static_cast<double>(selector.stats().points_read);
   state.counters["visited"] = static_cast<double>(selector.stats().nodes_visited);
   state.counters["classified"] = static_cast<double>(selector.stats().points_classified);
+  state.counters["merged"] = static_cast<double>(selector.stats().voxels_merged);
   const fovea::LodMemory mem = lod.memory();
   state.counters["lod_MB"] = static_cast<double>(mem.bytes) / 1e6;
   state.counters["nodes"] = static_cast<double>(mem.nodes);
@@ -120,17 +137,18 @@ void BM_Lod(benchmark::State& state) {
 }
 
 // Interleaved so that both see the same machine load.
-// BM_Lod/tiles/node_fraction·100/angular/leaf_points; the defaults are 50/0/8; node_fraction 0.01
-// takes only nodes that lie in one voxel of the grid (the exact path's output).
+// BM_Lod/tiles/node_fraction·100/angular/leaf_points/threads/chunks; the defaults are 50/0/8/-/16;
+// node_fraction 0.01 takes only nodes that lie in one voxel of the grid (the exact path's output);
+// chunks 1 is one serial walk.
 BENCHMARK(BM_Exact)->Arg(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({1, 50, 0, 8})->Args({1, 100, 0, 8})->Args({1, 50, 0, 2})->Args({1, 50, 0, 32})->Args({1, 1, 0, 8})->Args({1, 50, 1, 8})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({1, 50, 0, 8, 1, 1})->Args({1, 50, 0, 8, 1, 16})->Args({1, 50, 0, 8, 2, 16})->Args({1, 100, 0, 8, 1, 16})->Args({1, 50, 0, 2, 1, 16})->Args({1, 50, 0, 32, 1, 16})->Args({1, 1, 0, 8, 1, 16})->Args({1, 50, 1, 8, 1, 16})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(2)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({2, 50, 0, 8})->Args({2, 100, 0, 8})->Args({2, 1, 0, 8})->Args({2, 50, 1, 8})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({2, 50, 0, 8, 1, 1})->Args({2, 50, 0, 8, 1, 16})->Args({2, 50, 0, 8, 2, 16})->Args({2, 100, 0, 8, 1, 16})->Args({2, 1, 0, 8, 1, 16})->Args({2, 50, 1, 8, 1, 16})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(4)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({4, 50, 0, 8})->Args({4, 100, 0, 8})->Args({4, 50, 0, 2})->Args({4, 1, 0, 8})->Args({4, 25, 0, 8})->Args({4, 50, 1, 8})->Args({4, 1, 0, 2})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({4, 50, 0, 8, 1, 1})->Args({4, 50, 0, 8, 1, 16})->Args({4, 50, 0, 8, 2, 16})->Args({4, 50, 0, 8, 3, 16})->Args({4, 50, 0, 8, 2, 32})->Args({4, 100, 0, 8, 1, 16})->Args({4, 50, 0, 2, 1, 16})->Args({4, 1, 0, 8, 1, 16})->Args({4, 25, 0, 8, 1, 16})->Args({4, 50, 1, 8, 1, 16})->Args({4, 1, 0, 2, 1, 16})->Unit(benchmark::kMillisecond);
 // 16.3 M points (office1 8×8): needs ~2 GB.
 BENCHMARK(BM_Exact)->Arg(8)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({8, 50, 0, 8})->Args({8, 1, 0, 8})->Args({8, 50, 1, 8})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({8, 50, 0, 8, 1, 1})->Args({8, 50, 0, 8, 1, 16})->Args({8, 50, 0, 8, 2, 16})->Args({8, 1, 0, 8, 1, 16})->Args({8, 50, 1, 8, 1, 16})->Unit(benchmark::kMillisecond);
 
 /// Building the pyramid of a static map once (what the server does at load).
 void BM_LodBuild(benchmark::State& state) {
@@ -142,12 +160,6 @@ void BM_LodBuild(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_LodBuild)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(2);
-
-double cpu_ms(clockid_t clock) {
-  timespec t{};
-  clock_gettime(clock, &t);
-  return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
-}
 
 /// The live map's pyramid: the redkitchen frames 0–99 fused with ground-truth poses (FusionConfig
 /// defaults, 2 threads), the pyramid following each frame's change feed as the server's fusion

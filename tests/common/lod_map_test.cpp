@@ -14,6 +14,7 @@
 #include "fovea/common/cloud_tiles.hpp"
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/metrics.hpp"
+#include "fovea/common/parallel.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea_test_data.hpp"
 
@@ -354,12 +355,93 @@ TEST(LodMap, BadInputIsRefusedWithAClearError) {
   EXPECT_THROW(LodMap(LodMapConfig{0.0, 12}), std::invalid_argument);
   EXPECT_THROW(LodMap(LodMapConfig{0.002, 12, 0}), std::invalid_argument);
   EXPECT_THROW(LodSelector(LodSelectConfig{0.0}), std::invalid_argument);
+  LodSelectConfig no_chunks;
+  no_chunks.chunks = 0;
+  EXPECT_THROW(LodSelector{no_chunks}, std::invalid_argument);
+  no_chunks.chunks = 1025;
+  EXPECT_THROW(LodSelector{no_chunks}, std::invalid_argument);
   // An empty map selects nothing, whatever the profile.
   LodMap empty;
   LodSelector s;
   const FoveatedFrame& f = s.run(empty, gazes()[0], profile("F2"));
   EXPECT_EQ(f.points_out(), 0u);
   EXPECT_EQ(f.d0.source, D0Source::none);
+}
+
+TEST(LodMap, ParallelSelectionIsTheSameFrameWhateverTheThreads) {
+  // The walk cut into chunks (the default 16) gives the same frame, bit for bit, on the calling
+  // thread, on 2 and 4 threads and with its tasks run in reverse order; against one serial walk
+  // (chunks 1) it has the same voxels in the same order with the same counts and colours, and
+  // positions within float rounding (a voxel two chunks add to sums its shares in another order).
+  // On a built map (runs of points) and one made by apply() (leaf lists), F0-FREF, four gazes.
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap built;
+  built.build(cloud);
+  LodMap updated;
+  std::vector<KeyedPoint> keyed;
+  for (std::size_t i = 0; i < cloud.size(); ++i) keyed.push_back({i, cloud[i]});
+  updated.apply({}, keyed);
+  WorkerPool one(1), three(3);
+  const ParallelFor reversed = [](std::size_t n, const ParallelBody& body) {
+    for (std::size_t i = n; i-- > 0;) body(i);
+  };
+  LodSelectConfig walk;
+  walk.chunks = 1;
+  LodSelector serial_walk(walk), chunked;
+  LodSelector on2(LodSelectConfig{}, one.executor()), on4(LodSelectConfig{}, three.executor()), backwards(LodSelectConfig{}, reversed);
+  Foveator exact;
+  std::size_t moved = 0, voxels = 0, merged = 0;
+  for (const LodMap* map : {&built, &updated}) {
+    for (const char* name : {"F0", "F1", "F2", "F3", "FREF"}) {
+      const Profile p = profile(name);
+      for (std::size_t g = 0; g < gazes().size(); ++g) {
+        const std::string what = std::string(map == &built ? "built " : "updated ") + name + " gaze " + std::to_string(g);
+        SCOPED_TRACE(what);
+        const FoveatedFrame w = serial_walk.run(*map, gazes()[g], p);
+        const FoveatedFrame c = chunked.run(*map, gazes()[g], p);
+        const LodSelectStats stats = chunked.stats();
+        merged += stats.voxels_merged;
+        EXPECT_EQ(serial_walk.stats().voxels_merged, 0u);
+        for (LodSelector* s : {&on2, &on4, &backwards}) {
+          const FoveatedFrame& o = s->run(*map, gazes()[g], p);
+          EXPECT_EQ(o.d0.d0_m, c.d0.d0_m);
+          ASSERT_EQ(o.regions.size(), c.regions.size());
+          for (std::size_t k = 0; k < c.regions.size(); ++k) {
+            EXPECT_EQ(o.regions[k].points_in, c.regions[k].points_in);
+            EXPECT_EQ(o.regions[k].points, c.regions[k].points) << c.regions[k].spec->name;  // bit for bit, in order
+          }
+          EXPECT_EQ(s->stats().nodes_used, stats.nodes_used);
+          EXPECT_EQ(s->stats().points_read, stats.points_read);
+          EXPECT_EQ(s->stats().voxels_merged, stats.voxels_merged);
+        }
+        EXPECT_EQ(w.d0.d0_m, c.d0.d0_m);
+        EXPECT_EQ(serial_walk.stats().nodes_used, stats.nodes_used);
+        ASSERT_EQ(w.regions.size(), c.regions.size());
+        for (std::size_t k = 0; k < w.regions.size(); ++k) {
+          const Cloud& a = w.regions[k].points;
+          const Cloud& b = c.regions[k].points;
+          EXPECT_EQ(w.regions[k].points_in, c.regions[k].points_in);
+          ASSERT_EQ(a.size(), b.size()) << w.regions[k].spec->name;
+          for (std::size_t i = 0; i < a.size(); ++i) {
+            ASSERT_TRUE(a[i].r == b[i].r && a[i].g == b[i].g && a[i].b == b[i].b) << w.regions[k].spec->name << " point " << i;
+            const float d = std::max({std::abs(a[i].x - b[i].x), std::abs(a[i].y - b[i].y), std::abs(a[i].z - b[i].z)});
+            ASSERT_LE(d, 2e-6f * std::max({1.f, std::abs(a[i].x), std::abs(a[i].y), std::abs(a[i].z)}))
+                << w.regions[k].spec->name << " point " << i;
+            moved += d > 0;
+          }
+          voxels += w.regions[k].voxel_size_m > 0 ? a.size() : 0;
+        }
+        if (std::string(name) == "F2") {
+          const FoveatedFrame& e = exact.run(cloud, gazes()[g], p);
+          expect_like_exact(e, on4.run(*map, gazes()[g], p), 0.10, 40.0, what);
+        }
+      }
+    }
+  }
+  EXPECT_GT(voxels, 100000u);
+  EXPECT_GT(merged, 100u);        // the chunks did share voxels
+  EXPECT_LT(moved, voxels / 100);  // only voxels on the chunks' seams may differ, by float rounding  // only voxels on the chunks' seams may differ, by float rounding
 }
 
 TEST(LodMap, TiledMapIsTheCloudRepeated) {

@@ -26,10 +26,12 @@
 #include <array>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <span>
 #include <vector>
 
 #include "fovea/common/foveate.hpp"
+#include "fovea/common/parallel.hpp"
 #include "fovea/common/point.hpp"
 
 namespace fovea {
@@ -201,6 +203,7 @@ struct LodSelectStats {
   std::size_t nodes_used = 0;     ///< nodes that stood for their points (one centroid each)
   std::size_t points_read = 0;    ///< leaf points read one by one
   std::size_t points_classified = 0;  ///< of those, points of leaves on a region boundary (d0 pass included)
+  std::size_t voxels_merged = 0;  ///< output voxels that more than one chunk of the walk added to
 };
 
 struct LodSelectConfig {
@@ -217,6 +220,14 @@ struct LodSelectConfig {
   /// The output then no longer grows with the map behind the fixation (cost flat in map size), but
   /// is coarser than the exact path's far from the eye. Off by default: the exact path's sizes.
   bool angular = false;
+  /// Pieces the selection's walk is cut into (1..1024): subtrees in the walk's order, grouped into
+  /// this many runs of about equal estimated cost, each selected into its own voxel grids and point
+  /// lists (on the selector's executor), then merged region by region in chunk order. The cut
+  /// depends on the map and the frame only, so the frame is the same whatever the executor's
+  /// threads; a voxel that points of two chunks fall into gets its position sums added in another
+  /// order than one walk would (centroids equal to float rounding; counts, colours, voxels and their
+  /// order are those of one walk). 1: one walk.
+  std::uint32_t chunks = 16;
 };
 
 /// Per frame and operator: the same result as Foveator::run() (the exact path: partition, d0,
@@ -226,21 +237,31 @@ struct LodSelectConfig {
 /// of its run of slots; a sampled one: its centroid, or its children, see node_fraction), one that
 /// straddles a boundary is descended down to its points, which are classified by the exact path's
 /// rule (ConeClassifier), so the partition is the exact one. FoveatedFrame::partition_ms is the
-/// d0 pass, sampling_ms the selection. Not thread-safe: one selector per pipeline thread.
+/// d0 pass (serial), sampling_ms the selection (its chunks on the executor, see
+/// LodSelectConfig::chunks). Not thread-safe: one selector per pipeline thread.
 class LodSelector {
  public:
-  explicit LodSelector(LodSelectConfig config = {});
+  /// `parallel`: where the chunks of the walk and the regions' merges run (empty: on the caller,
+  /// one after the other; the same frame either way).
+  explicit LodSelector(LodSelectConfig config = {}, ParallelFor parallel = {});
+  ~LodSelector();
+  LodSelector(LodSelector&&) noexcept;
+  LodSelector& operator=(LodSelector&&) noexcept;
+  void set_parallel(ParallelFor parallel);
   const FoveatedFrame& run(const LodMap& map, const GazeRay& ray, const Profile& profile,
                            const Eigen::Vector3d* gaze_hit = nullptr);
   const LodSelectStats& stats() const { return stats_; }
 
  private:
   struct Frame;
+  struct Work;
   LodSelectConfig cfg_;
+  ParallelFor parallel_;
   FoveatedFrame frame_;
   LodSelectStats stats_;
-  std::vector<VoxelSampler> samplers_;
   std::vector<double> outer_;
+  std::vector<std::uint64_t> weights_;
+  std::unique_ptr<Work> work_;
 };
 
 }  // namespace fovea
