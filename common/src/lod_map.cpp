@@ -763,9 +763,21 @@ struct WalkItem {
 /// One chunk of the walk: a run of consecutive items (in the serial walk's order) and what they
 /// put into each region.
 struct WalkChunk {
+  /// A piece of an unsampled region's output: a node's run of map slots, or points of `points`.
+  struct Piece {
+    std::uint32_t first, count;
+    bool run;
+  };
   std::size_t first = 0, last = 0;
   std::vector<LodGrid> grids;      ///< by region (sampled regions)
-  std::vector<Cloud> points;       ///< by region (unsampled regions)
+  std::vector<Cloud> points;       ///< by region (unsampled regions): points read one by one
+  std::vector<std::vector<Piece>> pieces;  ///< by region (unsampled regions), in the walk's order
+  void put(std::size_t k, const Point& p) {
+    std::vector<Piece>& v = pieces[k];
+    if (v.empty() || v.back().run) v.push_back({static_cast<std::uint32_t>(points[k].size()), 0, false});
+    points[k].push_back(p);
+    ++v.back().count;
+  }
   std::vector<std::size_t> points_in;
   LodSelectStats stats;
 };
@@ -899,7 +911,7 @@ struct LodSelector::Frame {
 
   void add_raw(std::size_t k, const Point& p) {
     if (voxel[k] > 0) out->grids[k].add(p);
-    else out->points[k].push_back(p);
+    else out->put(k, p);
     ++out->points_in[k];
   }
   void add_node(std::size_t k, const LodMap::Node& n, int level, const std::array<std::int32_t, 3>& c) {
@@ -930,8 +942,7 @@ struct LodSelector::Frame {
     const LodMap::Node& n = map.node(i);
     ++stats->nodes_visited;
     if (voxel[k] == 0 && n.first != LodMap::kNone) {  // an unsampled region takes the node's run at once
-      const std::span<const Point> run = map.range(n);
-      out->points[k].insert(out->points[k].end(), run.begin(), run.end());
+      out->pieces[k].push_back({n.first, n.count, true});  // copied once, into the frame (merge)
       out->points_in[k] += n.count;
       stats->points_read += n.count;
       return;
@@ -1095,10 +1106,12 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
     WalkChunk& ck = w.chunks[c];
     ck.grids.resize(n);
     ck.points.resize(n);
+    ck.pieces.resize(n);
     ck.points_in.assign(n, 0);
     ck.stats = {};
     for (std::size_t k = 0; k < n; ++k) {
       ck.points[k].clear();
+      ck.pieces[k].clear();
       if (fr.voxel[k] > 0) ck.grids[k].begin(fr.voxel[k]);
     }
     Frame local = fr;
@@ -1145,10 +1158,15 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
       w.merged[k] = merges;
     } else {
       std::size_t size = 0;
-      for (std::size_t c = 0; c < C; ++c) size += w.chunks[c].points[k].size();
+      for (std::size_t c = 0; c < C; ++c)
+        for (const WalkChunk::Piece& q : w.chunks[c].pieces[k]) size += q.count;
       out.points.clear();
       out.points.reserve(size);
-      for (std::size_t c = 0; c < C; ++c) out.points.insert(out.points.end(), w.chunks[c].points[k].begin(), w.chunks[c].points[k].end());
+      for (std::size_t c = 0; c < C; ++c)
+        for (const WalkChunk::Piece& q : w.chunks[c].pieces[k]) {
+          const Point* from = q.run ? &map.point(q.first) : w.chunks[c].points[k].data() + q.first;
+          out.points.insert(out.points.end(), from, from + q.count);
+        }
     }
   };
   if (parallel_) {
