@@ -1077,6 +1077,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   // into cfg_.chunks runs of about equal estimated cost, each selected into its own grids and
   // point lists, on the executor; then each region merges its chunks in chunk order. The cut
   // depends on the map and the frame only, so the frame is the same whatever the threads.
+  if (!work_) work_ = std::make_unique<Work>();  // a moved-from selector
   Work& w = *work_;
   w.items.clear();
   weights_.clear();

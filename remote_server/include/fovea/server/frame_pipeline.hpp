@@ -81,7 +81,8 @@ struct PipelineFrame {
 
 class FramePipeline {
  public:
-  /// `encoders`: where the regions (and the codec's inner loops) are encoded; empty = the shared pool.
+  /// `encoders`: where the regions (and the codec's inner loops) are encoded and the lod selection's
+  /// chunks run (LodSelectConfig::chunks); empty = the shared pool.
   explicit FramePipeline(ParallelFor encoders = {});
 
   /// Runs every stage for one frame. Throws std::invalid_argument for a zero gaze direction.
