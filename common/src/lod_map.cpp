@@ -614,7 +614,7 @@ inline std::int64_t floor64(double v) {
 }
 
 /// One piece of the walk's voxel grid for a sampled region: the exact path's grid (edge v anchored
-/// at the origin, index floor(x / v) in double, as VoxelSampler's weighted form), weighted by the
+/// at the origin, index floor(x / v) in double, so that it stays exact kilometres from the origin), weighted by the
 /// nodes' counts. Voxels are found through blocks of 4×4×4 (the walk adds in spatial order, so one
 /// block serves many consecutive adds), and an add into the voxel of the previous add goes straight
 /// to its sums. Each chunk of the walk fills its own grid; merge() adds another chunk's voxels in
@@ -670,7 +670,7 @@ class LodGrid {
     a.count += s.count;
     return a;
   }
-  /// A voxel's centroid and mean colour, as VoxelSampler::finish() computes them.
+  /// A voxel's centroid and mean colour, as VoxelSampler computes them.
   static Point centroid(const Acc& v) {
     const double n = v.count;
     // (sum + n/2) / n rounded down, as mean8(): the double quotient of integers below 2^53 is

@@ -208,12 +208,6 @@ void VoxelSampler::reset_blocks() {
   last_block_ = kEmpty;
 }
 
-void VoxelSampler::begin(double voxel_m) {
-  inv_ = 1.0 / voxel_m;
-  sums_.clear();
-  reset_blocks();
-}
-
 std::uint32_t VoxelSampler::find_block(std::int32_t bx, std::int32_t by, std::int32_t bz) {
   std::size_t mask = block_slots_.size() - 1;
   for (std::size_t s = mix(bx, by, bz) & mask;; s = (s + 1) & mask) {
@@ -239,37 +233,6 @@ std::uint32_t VoxelSampler::find_block(std::int32_t bx, std::int32_t by, std::in
     }
     if (slot.bx == bx && slot.by == by && slot.bz == bz) return slot.block;
   }
-}
-
-void VoxelSampler::add(double x, double y, double z, double sx, double sy, double sz, std::uint64_t sr,
-                       std::uint64_t sg, std::uint64_t sb, std::uint32_t count) {
-  auto cell = [this](double c) {
-    return static_cast<std::int32_t>(std::floor(std::clamp(c * inv_, -2147483520.0, 2147483520.0)));
-  };
-  const std::int32_t ix = cell(x), iy = cell(y), iz = cell(z);
-  const std::int32_t bx = ix >> 2, by = iy >> 2, bz = iz >> 2;
-  if (!(last_block_ != kEmpty && last_b_[0] == bx && last_b_[1] == by && last_b_[2] == bz)) {
-    last_block_ = find_block(bx, by, bz);
-    last_b_[0] = bx, last_b_[1] = by, last_b_[2] = bz;
-  }
-  std::uint32_t& idx = blocks_[last_block_].idx[(ix & 3) | (iy & 3) << 2 | (iz & 3) << 4];
-  if (idx == kEmpty) {
-    idx = static_cast<std::uint32_t>(sums_.size());
-    sums_.push_back({0, 0, 0, 0, 0, 0, 0, 0});
-  }
-  Sums& v = sums_[idx];
-  v.count += count;
-  v.sx += sx;
-  v.sy += sy;
-  v.sz += sz;
-  v.sr += sr;
-  v.sg += sg;
-  v.sb += sb;
-}
-
-void VoxelSampler::finish(Cloud& out) {
-  emit(sums_.data(), sums_.size(), out);
-  sums_.clear();
 }
 
 Cloud voxel_centroids(std::span<const Point> cloud, double voxel_m) {

@@ -28,17 +28,6 @@ class VoxelSampler {
   void put(std::span<const Point> points);
   void close(Cloud& out);
 
-  /// Weighted form, for callers that hand in points already summed per cell (the multi-resolution
-  /// selection, lod_map.hpp): begin() starts an empty grid of edge voxel_m (> 0) anchored at the
-  /// origin; add() puts `count` points with position sums (sx, sy, sz) (metres, map frame) and colour
-  /// sums (sr, sg, sb) into the voxel holding (x, y, z), whose index floor(x / voxel_m) is computed
-  /// in double (the grid stays exact kilometres from the origin); finish() replaces `out` with each
-  /// voxel's centroid and mean colour, in the order of each voxel's first add().
-  void begin(double voxel_m);
-  void add(double x, double y, double z, double sx, double sy, double sz, std::uint64_t sr, std::uint64_t sg,
-           std::uint64_t sb, std::uint32_t count);
-  void finish(Cloud& out);
-
   struct Sums {
     double sx, sy, sz;
     std::uint64_t sr, sg, sb;
@@ -52,17 +41,15 @@ class VoxelSampler {
   std::vector<Sums> sums_;
   float invf_ = 0;        ///< 1 / voxel_m of open(), in float as pcl::VoxelGrid computes the index
   std::size_t used_ = 0;  ///< open()'s voxels: sums_[0, used_); sums_ keeps its size between frames
-  // The index of both forms: blocks of 4×4×4 voxels, each holding its voxels' indices in sums_,
-  // found through their own small hash. The callers add in spatial order (an octree walk; a depth
-  // image's rows), so one block serves many consecutive points and stays in cache where a voxel
-  // hash would miss on nearly every point.
+  // The index: blocks of 4×4×4 voxels, each holding its voxels' indices in sums_, found through
+  // their own small hash. Points come in spatial order (a depth image's rows), so one block serves
+  // many consecutive points and stays in cache where a voxel hash would miss on nearly every point.
   struct Block {
     std::int32_t bx, by, bz;
     std::uint32_t slot;  ///< its entry in block_slots_
     std::uint32_t idx[64];
   };
   std::uint32_t find_block(std::int32_t bx, std::int32_t by, std::int32_t bz);
-  double inv_ = 0;
   std::vector<Block> blocks_;
   struct BlockSlot {
     std::int32_t bx, by, bz;
