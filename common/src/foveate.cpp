@@ -57,20 +57,14 @@ const FoveatedFrame& Foveator::run(std::span<const Point> map, const GazeRay& ra
     sampled[k] = out.voxel_size_m > 0;  // as sample(): voxel_m <= 0 copies
     if (sampled[k]) samplers_[k].open(out.voxel_size_m);
   }
-  const std::uint8_t* label = labels_.labels.data();
-  const std::size_t n = map.size();
-  for (std::size_t i = 0; i < n;) {
-    const std::uint8_t k = label[i];
-    std::size_t j = i + 1;
-    while (j < n && label[j] == k) ++j;
+  labels_.for_each_run([&](std::uint8_t k, std::size_t i, std::size_t j) {
     f.regions[k].points_in += j - i;
     if (sampled[k])
       samplers_[k].put(map.subspan(i, j - i));
     else
       f.regions[k].points.insert(f.regions[k].points.end(), map.begin() + static_cast<std::ptrdiff_t>(i),
                                  map.begin() + static_cast<std::ptrdiff_t>(j));
-    i = j;
-  }
+  });
   for (std::size_t k = 0; k < n_regions; ++k)
     if (sampled[k]) samplers_[k].close(f.regions[k].points);
   f.sampling_ms = ms_since(t0);

@@ -785,6 +785,7 @@ struct WalkChunk {
 
 struct LodSelector::Work {
   std::vector<WalkItem> items;
+  std::vector<std::uint64_t> weights;  ///< each item's estimated cost (split())
   std::vector<WalkChunk> chunks;
   std::vector<LodGrid> seams;                   ///< by region: the seam voxels merged over the chunks
   std::vector<std::vector<std::uint32_t>> seam_at;  ///< by region: each seam voxel's place in the output
@@ -947,7 +948,7 @@ struct LodSelector::Frame {
       stats->points_read += n.count;
       return;
     }
-    if (voxel[k] > 0 && (map.edge_m(level) <= use_edge[k] * scale(level, c) || in_one_voxel(k, level, c))) {
+    if (voxel[k] > 0 && taken_whole(k, n, level, c)) {
       add_node(k, n, level, c);
       return;
     }
@@ -1080,12 +1081,12 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   if (!work_) work_ = std::make_unique<Work>();  // a moved-from selector
   Work& w = *work_;
   w.items.clear();
-  weights_.clear();
+  w.weights.clear();
   const std::size_t C = cfg_.chunks;
   const std::size_t most = std::max<std::size_t>(map.config().leaf_points, map.size() / (C * 8));
-  for (const LodMap::Root& r : map.roots()) fr.split(r.node, K, r.cell, -1, most, w.items, weights_);
+  for (const LodMap::Root& r : map.roots()) fr.split(r.node, K, r.cell, -1, most, w.items, w.weights);
   std::uint64_t total = 0;
-  for (const std::uint64_t x : weights_) total += x;
+  for (const std::uint64_t x : w.weights) total += x;
   if (w.chunks.size() < C) w.chunks.resize(C);
   if (w.seams.size() < n) w.seams.resize(n), w.seam_at.resize(n);
   w.merged.assign(n, 0);
@@ -1094,7 +1095,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
     std::uint64_t sum = 0;
     w.chunks[0].first = 0;
     for (std::size_t j = 0; j < w.items.size(); ++j) {
-      sum += weights_[j];
+      sum += w.weights[j];
       if (c + 1 < C && sum * C >= (c + 1) * total) {
         w.chunks[c].last = j + 1;
         w.chunks[++c].first = j + 1;

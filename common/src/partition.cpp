@@ -139,12 +139,10 @@ void partition(std::span<const Point> cloud, const GazeRay& ray, std::span<const
   cone.classify(cloud, labels);
   out.regions.resize(cone.regions());
   for (Cloud& c : out.regions) c.clear();  // keeps capacity
-  const std::uint8_t* label = labels.labels.data();
-  for (std::size_t i = 0, j; i < cloud.size(); i = j) {  // runs of one region, copied whole
-    for (j = i + 1; j < cloud.size() && label[j] == label[i];) ++j;
-    out.regions[label[i]].insert(out.regions[label[i]].end(), cloud.begin() + static_cast<std::ptrdiff_t>(i),
-                                 cloud.begin() + static_cast<std::ptrdiff_t>(j));
-  }
+  labels.for_each_run([&](std::uint8_t k, std::size_t i, std::size_t j) {  // runs of one region, copied whole
+    out.regions[k].insert(out.regions[k].end(), cloud.begin() + static_cast<std::ptrdiff_t>(i),
+                          cloud.begin() + static_cast<std::ptrdiff_t>(j));
+  });
   out.fovea_cone_points = labels.fovea_cone_points;
   out.fovea_cone_sum = labels.fovea_cone_sum;
 }

@@ -260,7 +260,6 @@ class LodSelector {
   FoveatedFrame frame_;
   LodSelectStats stats_;
   std::vector<double> outer_;
-  std::vector<std::uint64_t> weights_;
   std::unique_ptr<Work> work_;
 };
 

@@ -66,6 +66,17 @@ struct ConeLabels {
   std::vector<std::uint8_t> labels;   ///< region of each input point, in input order
   std::size_t fovea_cone_points = 0;  ///< points inside the fovea cone
   Eigen::Vector3d fovea_cone_sum = Eigen::Vector3d::Zero();  ///< sum of their positions, in input order
+
+  /// Calls f(region, first, end) for each run [first, end) of consecutive points of one region, in
+  /// input order.
+  template <class F>
+  void for_each_run(F&& f) const {
+    const std::size_t n = labels.size();
+    for (std::size_t i = 0, j; i < n; i = j) {
+      for (j = i + 1; j < n && labels[j] == labels[i];) ++j;
+      f(labels[i], i, j);
+    }
+  }
 };
 
 struct PartitionResult {
