@@ -4,6 +4,7 @@
 # a verdict against the streaming target, and writes OUT/stream_bench.json (+ per-run JSON lines).
 #   scripts/bench_stream.sh [--map FILE [--tiles N] | --scene living_room|office|balloon [--scene-frames N]] [--profiles "F0 F1 F2 F3 FREF"]
 #                           [--operators "1 4"] [--duration S] [--port P] [--out DIR] [--set key=value] [--tls off|on|both]
+#                           [--server-cpus LIST --client-cpus LIST]
 # --tls on: both daemons over TLS 1.3 with mutual authentication (certificates made by
 # scripts/make_certs.sh in OUT/certs); --tls both: a plain and a TLS server side by side (ports P and
 # P+100), each run made once plain and once over TLS, one after the other, so that one benchmark
@@ -14,6 +15,10 @@
 # --scene streams the live surfel map fused from the synthetic RGB-D scene instead of a static map;
 # with --scene-frames N the scene ends after N frames and the runs start once the server says the
 # map is complete (its progress lines are shown meanwhile), so that every profile streams the same map.
+# --server-cpus / --client-cpus (taskset CPU lists, e.g. 0 and 1) pin the server and the clients to
+# separate cores, so that the server's capacity is measured with the clients on cores of their own
+# (a second machine's worth, as far as this one has them). After the table, a line per run gives the
+# server's capacity: its CPU per operator-frame and the operators it serves at 29 fps per core.
 # --out defaults to results/ in the source tree (the benchmark record); the script names it at the end.
 # Target (README, "Streaming on loopback"): every foveated profile (F0-F3) at >= 27 frames/s (the
 # server's 30 Hz clock, with a 10 % margin for a shared machine) with motion-to-photon p50 <= 50 ms;
@@ -33,6 +38,8 @@ PORT=47900
 OUTDIR=$ROOT/results
 EXTRA=()
 TLS=off
+SERVER_CPUS=""
+CLIENT_CPUS=""
 while [[ $# -gt 0 ]]; do
   case $1 in
     --map) MAP=$2; shift 2 ;;
@@ -46,10 +53,19 @@ while [[ $# -gt 0 ]]; do
     --out) OUTDIR=$2; shift 2 ;;
     --set) EXTRA+=(--set "$2"); shift 2 ;;
     --tls) TLS=$2; shift 2 ;;
+    --server-cpus) SERVER_CPUS=$2; shift 2 ;;
+    --client-cpus) CLIENT_CPUS=$2; shift 2 ;;
     *) echo "bench_stream: unknown option $1" >&2; exit 2 ;;
   esac
 done
 [[ $TLS == off || $TLS == on || $TLS == both ]] || { echo "bench_stream: --tls $TLS: off, on or both" >&2; exit 2; }
+SERVER_PIN=() CLIENT_PIN=()
+for spec in "server:$SERVER_CPUS" "client:$CLIENT_CPUS"; do
+  who=${spec%%:*} cpus=${spec#*:}
+  [[ -z $cpus ]] && continue
+  taskset -c "$cpus" true 2>/dev/null || { echo "bench_stream: --$who-cpus $cpus: not a CPU list taskset accepts on this machine ($(nproc) CPUs)" >&2; exit 2; }
+  if [[ $who == server ]]; then SERVER_PIN=(taskset -c "$cpus"); else CLIENT_PIN=(taskset -c "$cpus"); fi
+done
 [[ -x $BIN/remote_server ]] || "$ROOT/scripts/setup.sh"
 OUT=$OUTDIR/stream_bench
 mkdir -p "$OUT"
@@ -96,7 +112,7 @@ start_server() {  # MODE PORT
   local mode=$1 port=$2 tls_args=()
   [[ $mode == tls ]] && tls_args=("${SERVER_TLS[@]}")
   SRV_PORT[$mode]=$port SRV_LOG[$mode]=$OUT/server_$mode.log
-  "$BIN/remote_server" --config "$CONFIG" "${SRC_ARGS[@]}" --port "$port" --log-level $LEVEL \
+  "${SERVER_PIN[@]}" "$BIN/remote_server" --config "$CONFIG" "${SRC_ARGS[@]}" --port "$port" --log-level $LEVEL \
     --set server.listen_address=127.0.0.1 "${tls_args[@]}" "${EXTRA[@]}" >"${SRV_LOG[$mode]}" 2>&1 &
   SRV_PID[$mode]=$!
 }
@@ -146,7 +162,7 @@ for p in $PROFILES; do
       for i in $(seq "$n"); do
         # The client's own CPU time (user + system) from bash's time, into OUT/TAG_opI.cpu.
         ( TIMEFORMAT='%U %S'
-          { time "$BIN/operator_client" --server "127.0.0.1:${SRV_PORT[$mode]}" --profile "$p" --duration "$DURATION" \
+          { time "${CLIENT_PIN[@]}" "$BIN/operator_client" --server "127.0.0.1:${SRV_PORT[$mode]}" --profile "$p" --duration "$DURATION" \
               --name "op$i" --set operator.gaze_seed="$i" --stats-out "$OUT/${tag}_op$i.jsonl" --log-level warn \
               "${client_tls[@]}" 2>>"$OUT/client.log"; } 2>"$OUT/${tag}_op$i.cpu" ) &
         pids+=($!)
@@ -157,9 +173,10 @@ for p in $PROFILES; do
     done
   done
 done
-python3 - "$OUT" "$PROFILES" "$OPERATORS" "$MAP" "$MODES" "$TLS" <<'PY'
+python3 - "$OUT" "$PROFILES" "$OPERATORS" "$MAP" "$MODES" "$TLS" "$SERVER_CPUS" <<'PY'
 import json, sys, glob, os
 out, profiles, operators, mapfile, modes, tls = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4], sys.argv[5].split(), sys.argv[6]
+server_cpus = sys.argv[7]
 rows, misses = [], []
 # The tls column only with --tls on/both: without it the rows keep their layout (prof ops op fps ...).
 tls_col = (lambda v: "%-5s " % v) if tls != "off" else (lambda v: "")
@@ -206,6 +223,17 @@ print("columns: fps = frames/s received; points = mean points a frame; MB/s = re
       "-> frame ready; clock offset corrected; on a map that no longer changes it is the age of its newest data), p50/p99\n"
       "in ms; drops = frames the sync buffer gave up on; tls = the run over TLS (--tls); srv_cpu/f = the server's CPU time over the run / the frames\n"
       "all its operators received, cli_cpu/f = that client's CPU time / its frames (ms).")
+# Capacity: the server's CPU time over a run / the frames its operators received, and how many
+# operators that CPU serves at 29 frames/s on one core (1000 ms/s / 29 / ms a frame).
+runs = {}
+for r in rows:
+    runs.setdefault((r["profile"], r["tls"], r["operators"]), []).append(r)
+for (p, t, n), rs in runs.items():
+    ms = rs[0]["server_cpu_ms_per_frame"]
+    fps = sum(r["fps"] for r in rs)
+    if ms == ms and ms > 0:
+        print("capacity: %s%s x%d: %.1f frames/s in all, %.2f ms of server CPU an operator-frame -> %.1f operators at 29 fps per server core%s" % (
+              p, " TLS" if t else "", n, fps, ms, 1000.0 / 29 / ms, " (server on CPUs %s)" % server_cpus if server_cpus else ""))
 judged = [r for r in rows if r["profile"] != "FREF"]
 if not rows:
     print("bench_stream: FAIL (no results)")
