@@ -63,6 +63,7 @@ fovea_add_test(rate_tests
   remote_server/rate/path_estimate_test.cpp
   remote_server/rate/controller_test.cpp
   remote_server/rate/reuse_test.cpp
+  remote_server/rate/reuse_lod_test.cpp
   remote_server/rate/operator_rate_test.cpp
 )
 target_link_libraries(rate_tests PRIVATE fovea_server_core)
@@ -112,7 +113,8 @@ target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_cor
 # The server against a hostile peer (issue 13); ports 26000-26199.
 fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
 target_link_libraries(hardening_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto)
-fovea_add_test(rate_streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/rate_streaming_test.cpp)
+fovea_add_test(rate_streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/rate_streaming_test.cpp
+  remote_server/net/operator_pipeline_test.cpp)
 target_link_libraries(rate_streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto nlohmann_json::nlohmann_json)
 
 # Both daemons over TLS: a recording relay, a flipped byte, a restart, robot command replay and

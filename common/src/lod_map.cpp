@@ -613,6 +613,59 @@ inline std::int64_t floor64(double v) {
   return t - (static_cast<double>(t) > v);
 }
 
+/// Cosines of the ends of the eccentricity range [max(0, θ − α), min(180°, θ + α)] of a node's
+/// bounding sphere (θ: the angle of its centre from the gaze, α: the half-angle it subtends, with
+/// a margin of at least 1e-6 rad, wider than the partition's boundary tolerance of 2e-6 relative
+/// on d²), seen from `eye` (local) along the unit `dir`; [1, -1] when the eye is inside it. No
+/// atan2/asin: sin and cos of θ and α come from the vectors, and the ends from the angle-sum
+/// formulas.
+inline void cone_range(const LodMap& map, const Eigen::Vector3d& eye, const Eigen::Vector3d& dir, int level,
+                       const std::array<std::int32_t, 3>& c, double& clo, double& chi) {
+  const double e = map.edge_m(level);
+  const Eigen::Vector3d v((c[0] + 0.5) * e - eye.x(), (c[1] + 0.5) * e - eye.y(), (c[2] + 0.5) * e - eye.z());
+  // Radius with a margin for the fixed-point rounding of the points into their cells.
+  const double rho = e * 0.8660254037844387 + 2 * LodMap::kQuantum;
+  const double D2 = v.squaredNorm(), r2 = rho * 1.000001;
+  if (D2 <= r2 * r2) {
+    clo = 1, chi = -1;
+    return;
+  }
+  const double inv = 1.0 / std::sqrt(D2);
+  const double ct = v.dot(dir) * inv, st = v.cross(dir).norm() * inv;  // cos θ, sin θ
+  // sin(asin(ρ/D) + 1e-6) <= ρ/D + 1e-6: a margin of at least 1e-6 rad.
+  const double sa = std::min(1.0, rho * inv + 1e-6), ca = std::sqrt(1.0 - sa * sa);
+  clo = st * ca - ct * sa <= 0 ? 1.0 : ct * ca + st * sa;    // sin(θ − α) <= 0: θ − α <= 0
+  chi = st * ca + ct * sa <= 0 ? -1.0 : ct * ca - st * sa;   // sin(θ + α) <= 0: θ + α >= 180°
+}
+
+/// A keep cone of the frame (KeepCone) in the anchor's frame: a point is kept when `cone` (regions
+/// {inside_deg, 180°}) puts it in region 0; a node's eccentricity range decides for all its points
+/// at once when it lies wholly on one side (the margin of cone_range()).
+struct Keep {
+  Eigen::Vector3d eye;  ///< local
+  Eigen::Vector3d dir;  ///< unit
+  double cos_inside;
+  ConeClassifier cone;
+};
+
+/// The frame's keep cones from `keep` (validated: at most 32, inside_deg in (0, 180]).
+void make_keeps(const LodMap& map, std::span<const KeepCone> keep, std::vector<Keep>& out) {
+  if (keep.size() > 32) throw std::invalid_argument("lod selection: more than 32 keep cones (" + std::to_string(keep.size()) + ")");
+  out.clear();
+  for (std::size_t j = 0; j < keep.size(); ++j) {
+    const double deg = keep[j].inside_deg;
+    if (!(deg > 0 && deg <= 180))
+      throw std::invalid_argument("lod selection: keep cone " + std::to_string(j) + ": inside_deg must be in (0, 180], got " +
+                                  std::to_string(deg));
+    const double norm = keep[j].ray.direction.norm();
+    if (!(norm > 0) || !std::isfinite(norm) || !keep[j].ray.eye.allFinite())
+      throw std::invalid_argument("lod selection: keep cone " + std::to_string(j) + ": its eye is not finite or its direction zero or not finite");
+    const double bounds[2] = {deg, 180.0};
+    const ConeClassifier cone(keep[j].ray, bounds);
+    out.push_back({keep[j].ray.eye - map.anchor(), keep[j].ray.direction.normalized(), std::cos(deg / kDeg), cone});
+  }
+}
+
 /// One piece of the walk's voxel grid for a sampled region: the exact path's grid (edge v anchored
 /// at the origin, index floor(x / v) in double, so that it stays exact kilometres from the origin), weighted by the
 /// nodes' counts. Voxels are found through blocks of 4×4×4 (the walk adds in spatial order, so one
@@ -758,6 +811,7 @@ struct WalkItem {
   std::int32_t level;
   std::array<std::int32_t, 3> cell;
   std::int32_t region;
+  std::uint32_t keep;  ///< the keep cones it straddles (bit j: cone j); 0: wholly inside them all
 };
 
 /// One chunk of the walk: a run of consecutive items (in the serial walk's order) and what they
@@ -784,6 +838,7 @@ struct WalkChunk {
 }  // namespace
 
 struct LodSelector::Work {
+  std::vector<Keep> keeps;       ///< the frame's keep cones
   std::vector<WalkItem> items;
   std::vector<std::uint64_t> weights;  ///< each item's estimated cost (split())
   std::vector<WalkChunk> chunks;
@@ -812,27 +867,34 @@ struct LodSelector::Frame {
   double fx = 0, fy = 0, fz = 0;
   std::size_t fn = 0;
 
-  /// Cosines of the ends of the eccentricity range [max(0, θ − α), min(180°, θ + α)] of a node's
-  /// bounding sphere (θ: the angle of its centre from the gaze, α: the half-angle it subtends, with
-  /// a margin of at least 1e-6 rad, wider than the partition's boundary tolerance of 2e-6 relative
-  /// on d²); [1, -1] when the eye is inside it. No atan2/asin: sin and cos of θ and α come from the
-  /// vectors, and the ends from the angle-sum formulas.
+  // Keep cones (run()'s `keep`): none when keeps is empty.
+  const Keep* keeps = nullptr;
+  std::uint32_t keep_all = 0;  ///< bit j for each keep cone j
+
+  /// The eccentricity range of a node's bounding sphere around the gaze (cone_range()).
   void range(int level, const std::array<std::int32_t, 3>& c, double& clo, double& chi) const {
-    const double e = map.edge_m(level);
-    const Eigen::Vector3d v((c[0] + 0.5) * e - eye.x(), (c[1] + 0.5) * e - eye.y(), (c[2] + 0.5) * e - eye.z());
-    // Radius with a margin for the fixed-point rounding of the points into their cells.
-    const double rho = e * 0.8660254037844387 + 2 * LodMap::kQuantum;
-    const double D2 = v.squaredNorm(), r2 = rho * 1.000001;
-    if (D2 <= r2 * r2) {
-      clo = 1, chi = -1;
-      return;
+    cone_range(map, eye, dir, level, c, clo, chi);
+  }
+  /// Narrows `mask` (the keep cones a node's parent straddles) to those the node straddles; false
+  /// when it lies wholly outside one of them (none of its points is kept).
+  bool keep_node(int level, const std::array<std::int32_t, 3>& c, std::uint32_t& mask) const {
+    for (std::uint32_t m = mask; m; m &= m - 1) {
+      const int j = std::countr_zero(m);
+      const Keep& k = keeps[j];
+      double clo, chi;
+      cone_range(map, k.eye, k.dir, level, c, clo, chi);
+      if (clo <= 0 || clo < k.cos_inside) return false;               // as region_of(): the cone's outside
+      if (chi > 0 && chi >= k.cos_inside) mask &= ~(std::uint32_t{1} << j);  // wholly inside
     }
-    const double inv = 1.0 / std::sqrt(D2);
-    const double ct = v.dot(dir) * inv, st = v.cross(dir).norm() * inv;  // cos θ, sin θ
-    // sin(asin(ρ/D) + 1e-6) <= ρ/D + 1e-6: a margin of at least 1e-6 rad.
-    const double sa = std::min(1.0, rho * inv + 1e-6), ca = std::sqrt(1.0 - sa * sa);
-    clo = st * ca - ct * sa <= 0 ? 1.0 : ct * ca + st * sa;    // sin(θ − α) <= 0: θ − α <= 0
-    chi = st * ca + ct * sa <= 0 ? -1.0 : ct * ca - st * sa;   // sin(θ + α) <= 0: θ + α >= 180°
+    return true;
+  }
+  /// Whether a point lies inside every keep cone of `mask`, by the cones' exact rule.
+  bool keep_point(const Point& p, std::uint32_t mask) const {
+    for (std::uint32_t m = mask; m; m &= m - 1) {
+      bool in;
+      if (keeps[std::countr_zero(m)].cone.classify(p, in) != 0) return false;
+    }
+    return true;
   }
   /// The region of an eccentricity given by its cosine (>= 90°: the last).
   std::size_t region_of(double cs) const {
@@ -842,13 +904,20 @@ struct LodSelector::Frame {
     return last;
   }
 
-  void fovea_pass(std::uint32_t i, int level, std::array<std::int32_t, 3> c) {
+  /// Sums the points inside the 5° cone (`all`: every point) and the keep cones of `mask` into
+  /// fx, fy, fz, fn: whole nodes by their sums, boundary leaves point by point.
+  void fovea_pass(std::uint32_t i, int level, std::array<std::int32_t, 3> c, std::uint32_t mask, bool all) {
     const LodMap::Node& n = map.node(i);
     ++stats->nodes_visited;
-    double clo, chi;
-    range(level, c, clo, chi);
-    if (clo < cos_fovea || clo <= 0) return;  // wholly outside the 5° cone (or beyond 90°)
-    if (chi > cos_fovea && chi > 0) {         // wholly inside
+    if (mask && !keep_node(level, c, mask)) return;
+    bool whole = true;
+    if (!all) {
+      double clo, chi;
+      range(level, c, clo, chi);
+      if (clo < cos_fovea || clo <= 0) return;  // wholly outside the 5° cone (or beyond 90°)
+      whole = chi > cos_fovea && chi > 0;       // wholly inside
+    }
+    if (whole && mask == 0) {
       const Eigen::Vector3d m = map.anchor() + map.local_centroid(n, level, c);
       fx += m.x() * n.count, fy += m.y() * n.count, fz += m.z() * n.count;
       fn += n.count;
@@ -856,15 +925,34 @@ struct LodSelector::Frame {
     }
     if (map.is_leaf(n.count, level)) {
       for_points(n, [&](const Point& p) {
-        bool in;
-        cone.classify(p, in);
+        if (mask && !keep_point(p, mask)) return;
+        bool in = true;
+        if (!all) cone.classify(p, in);
         if (in) fx += p.x, fy += p.y, fz += p.z, ++fn;
       });
       stats->points_read += n.count;
       stats->points_classified += n.count;
       return;
     }
-    for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { fovea_pass(ch, level - 1, cc); });
+    for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) {
+      fovea_pass(ch, level - 1, cc, mask, all);
+    });
+  }
+  /// d0 (Eq. 9–10) from the points inside the keep cones: the 5° cone's centroid, else the gaze
+  /// hit, else the kept points' centroid, as fovea_distance() over them.
+  D0 find_d0(const GazeRay& ray, const Eigen::Vector3d* gaze_hit) {
+    fx = fy = fz = 0, fn = 0;
+    const int K = map.root_level();
+    for (const LodMap::Root& r : map.roots()) fovea_pass(r.node, K, r.cell, keep_all, false);
+    if (fn > 0) return {(Eigen::Vector3d(fx, fy, fz) / static_cast<double>(fn) - ray.eye).norm(), D0Source::fovea_centroid};
+    if (gaze_hit) return {(*gaze_hit - ray.eye).norm(), D0Source::gaze_hit};
+    if (keep_all == 0) {
+      if (map.size() > 0) return {(map.centroid() - ray.eye).norm(), D0Source::cloud_centroid};
+      return {0.0, D0Source::none};
+    }
+    for (const LodMap::Root& r : map.roots()) fovea_pass(r.node, K, r.cell, keep_all, true);
+    if (fn > 0) return {(Eigen::Vector3d(fx, fy, fz) / static_cast<double>(fn) - ray.eye).norm(), D0Source::cloud_centroid};
+    return {0.0, D0Source::none};
   }
 
   /// A leaf's points: its run of slots when it holds one, else its list.
@@ -985,28 +1073,65 @@ struct LodSelector::Frame {
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) { select(ch, level - 1, cc); });
   }
 
-  /// Cuts pass 2 into subtrees in the serial walk's order: a node is one item when it holds at most
-  /// `most` points, is a leaf, or lies in one region that takes it whole; else its children are.
-  /// `weights` estimates each item's cost (a run copied at once costs little, a node taken whole one
-  /// add). Depends on the map and the frame only.
-  void split(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c, int k, std::size_t most,
-             std::vector<WalkItem>& items, std::vector<std::uint64_t>& weights) {
-    const LodMap::Node& n = map.node(i);
+  /// A node that straddles the keep cones of `mask` (`k`: its region when known, else -1): what
+  /// lies wholly inside them all is selected as without cones, the rest descended to its points,
+  /// each kept by the cones' exact rule.
+  void select_kept(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c, int k, std::uint32_t mask) {
+    if (!keep_node(level, c, mask)) {
+      ++stats->nodes_visited;
+      return;
+    }
     if (k < 0) {
       double clo, chi;
       range(level, c, clo, chi);
       const std::size_t klo = region_of(clo);
       if (klo == region_of(chi)) k = static_cast<int>(klo);
     }
-    const bool whole = k >= 0 && taken_whole(static_cast<std::size_t>(k), n, level, c);
+    if (mask == 0) {
+      if (k >= 0) inside(i, level, c, static_cast<std::size_t>(k));
+      else select(i, level, c);
+      return;
+    }
+    const LodMap::Node& n = map.node(i);
+    ++stats->nodes_visited;
+    if (map.is_leaf(n.count, level)) {
+      for_points(n, [&](const Point& p) {
+        if (!keep_point(p, mask)) return;
+        bool in;
+        add_raw(k >= 0 ? static_cast<std::size_t>(k) : cone.classify(p, in), p);
+      });
+      stats->points_read += n.count;
+      stats->points_classified += n.count;
+      return;
+    }
+    for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) {
+      select_kept(ch, level - 1, cc, k, mask);
+    });
+  }
+
+  /// Cuts pass 2 into subtrees in the serial walk's order: a node is one item when it holds at most
+  /// `most` points, is a leaf, or lies in one region that takes it whole; else its children are.
+  /// `weights` estimates each item's cost (a run copied at once costs little, a node taken whole one
+  /// add). Depends on the map and the frame only.
+  void split(std::uint32_t i, int level, const std::array<std::int32_t, 3>& c, int k, std::uint32_t mask,
+             std::size_t most, std::vector<WalkItem>& items, std::vector<std::uint64_t>& weights) {
+    const LodMap::Node& n = map.node(i);
+    if (mask && !keep_node(level, c, mask)) return;  // outside a keep cone: nothing of it is selected
+    if (k < 0) {
+      double clo, chi;
+      range(level, c, clo, chi);
+      const std::size_t klo = region_of(clo);
+      if (klo == region_of(chi)) k = static_cast<int>(klo);
+    }
+    const bool whole = mask == 0 && k >= 0 && taken_whole(static_cast<std::size_t>(k), n, level, c);
     if (whole || n.count <= most || map.is_leaf(n.count, level)) {
-      items.push_back({i, level, c, k});
+      items.push_back({i, level, c, k, mask});
       weights.push_back(whole ? (voxel[k] == 0 ? n.count / 16 + 1 : 1) : n.count);
       return;
     }
     ++stats->nodes_visited;
     for_children(n, level, c, [&](std::uint32_t ch, const std::array<std::int32_t, 3>& cc) {
-      split(ch, level - 1, cc, k, most, items, weights);
+      split(ch, level - 1, cc, k, mask, most, items, weights);
     });
   }
   void run_item(const WalkItem& it) {
@@ -1014,7 +1139,8 @@ struct LodSelector::Frame {
     const Eigen::Vector3d lo = map.anchor() + Eigen::Vector3d(it.cell[0] * e, it.cell[1] * e, it.cell[2] * e);
     for (std::size_t k = 0; k <= last; ++k)
       if (voxel[k] > 0) out->grids[k].bound(lo, e);
-    if (it.region < 0) select(it.node, it.level, it.cell);
+    if (it.keep) select_kept(it.node, it.level, it.cell, it.region, it.keep);
+    else if (it.region < 0) select(it.node, it.level, it.cell);
     else inside(it.node, it.level, it.cell, static_cast<std::size_t>(it.region));
   }
 };
@@ -1032,8 +1158,23 @@ LodSelector& LodSelector::operator=(LodSelector&&) noexcept = default;
 
 void LodSelector::set_parallel(ParallelFor parallel) { parallel_ = std::move(parallel); }
 
+D0 LodSelector::d0(const LodMap& map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit, std::span<const KeepCone> keep) {
+  const double fovea_deg = kRetinalRegions[0].outer_deg;
+  const double bounds[1] = {180.0};
+  const ConeClassifier cone(ray, bounds, fovea_deg);  // validates the ray; its fovea test is run()'s
+  std::vector<Keep> keeps;
+  make_keeps(map, keep, keeps);
+  LodSelectStats stats;
+  Frame fr{map, cone, ray.eye - map.anchor(), ray.direction.normalized(), 0};
+  fr.cos_fovea = std::cos(fovea_deg / kDeg);
+  fr.stats = &stats;
+  fr.keeps = keeps.data();
+  fr.keep_all = keeps.empty() ? 0 : static_cast<std::uint32_t>((std::uint64_t{1} << keeps.size()) - 1);
+  return fr.find_d0(ray, gaze_hit);
+}
+
 const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, const Profile& profile,
-                                      const Eigen::Vector3d* gaze_hit) {
+                                      const Eigen::Vector3d* gaze_hit, std::span<const KeepCone> keep) {
   FoveatedFrame& f = frame_;
   stats_ = {};
   f.points_in = map.size();
@@ -1042,23 +1183,19 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   for (const auto& r : profile.regions) outer_.push_back(r.outer_deg);
   const double fovea_deg = kRetinalRegions[0].outer_deg;
   const ConeClassifier cone(ray, outer_, fovea_deg);  // validates the ray and the regions
+  if (!work_) work_ = std::make_unique<Work>();  // a moved-from selector
+  Work& w = *work_;
+  make_keeps(map, keep, w.keeps);
   Frame fr{map, cone, ray.eye - map.anchor(), ray.direction.normalized(), outer_.size() - 1};
   for (std::size_t k = 0; k < outer_.size(); ++k) fr.cos_outer[k] = std::cos(outer_[k] / kDeg);
   fr.cos_fovea = std::cos(fovea_deg / kDeg);
   fr.stats = &stats_;
+  fr.keeps = w.keeps.data();
+  fr.keep_all = w.keeps.empty() ? 0 : static_cast<std::uint32_t>((std::uint64_t{1} << w.keeps.size()) - 1);
   const int K = map.root_level();
 
-  // d0 (Eq. 9–10): the points inside the 5° cone, as fovea_distance() does.
-  for (const LodMap::Root& r : map.roots()) fr.fovea_pass(r.node, K, r.cell);
-  if (fr.fn > 0) {
-    f.d0 = {(Eigen::Vector3d(fr.fx, fr.fy, fr.fz) / static_cast<double>(fr.fn) - ray.eye).norm(), D0Source::fovea_centroid};
-  } else if (gaze_hit) {
-    f.d0 = {(*gaze_hit - ray.eye).norm(), D0Source::gaze_hit};
-  } else if (map.size() > 0) {
-    f.d0 = {(map.centroid() - ray.eye).norm(), D0Source::cloud_centroid};
-  } else {
-    f.d0 = {0.0, D0Source::none};
-  }
+  // d0 (Eq. 9–10): the points inside the 5° cone (and the keep cones), as fovea_distance() does.
+  f.d0 = fr.find_d0(ray, gaze_hit);
   f.partition_ms = ms_since(t0);
 
   t0 = std::chrono::steady_clock::now();
@@ -1078,13 +1215,11 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   // into cfg_.chunks runs of about equal estimated cost, each selected into its own grids and
   // point lists, on the executor; then each region merges its chunks in chunk order. The cut
   // depends on the map and the frame only, so the frame is the same whatever the threads.
-  if (!work_) work_ = std::make_unique<Work>();  // a moved-from selector
-  Work& w = *work_;
   w.items.clear();
   w.weights.clear();
   const std::size_t C = cfg_.chunks;
   const std::size_t most = std::max<std::size_t>(map.config().leaf_points, map.size() / (C * 8));
-  for (const LodMap::Root& r : map.roots()) fr.split(r.node, K, r.cell, -1, most, w.items, w.weights);
+  for (const LodMap::Root& r : map.roots()) fr.split(r.node, K, r.cell, -1, fr.keep_all, most, w.items, w.weights);
   std::uint64_t total = 0;
   for (const std::uint64_t x : w.weights) total += x;
   if (w.chunks.size() < C) w.chunks.resize(C);
@@ -1183,6 +1318,10 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
     const LodSelectStats& s = w.chunks[c].stats;
     stats_.nodes_visited += s.nodes_visited, stats_.nodes_used += s.nodes_used;
     stats_.points_read += s.points_read, stats_.points_classified += s.points_classified;
+  }
+  if (fr.keep_all) {  // the frame's input: the kept points
+    f.points_in = 0;
+    for (const FoveatedRegion& r : f.regions) f.points_in += r.points_in;
   }
   f.sampling_ms = ms_since(t0);
   return f;

@@ -23,8 +23,10 @@ FramePipeline::FramePipeline(ParallelFor encoders) : encoders_(std::move(encoder
 }
 
 const FoveatedFrame& FramePipeline::sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
-                                           const Profile& profile, const Eigen::Vector3d* gaze_hit) {
-  if (lod) return selector_.run(*lod, ray, profile, gaze_hit);
+                                           const Profile& profile, const Eigen::Vector3d* gaze_hit,
+                                           std::span<const KeepCone> keep) {
+  if (lod) return selector_.run(*lod, ray, profile, gaze_hit, keep);
+  if (!keep.empty()) throw std::invalid_argument("FramePipeline::sample: keep cones need the lod map (the exact path takes the kept points as its map)");
   return foveator_.run(map, ray, profile, gaze_hit);
 }
 
@@ -42,12 +44,12 @@ const PipelineFrame& FramePipeline::run(const FrameRequest& rq) {
     frame_.hit = rq.cast(rq.ray);
     frame_.ray_cast_ms = ms_since(t);
   }
-  f = &sample(rq.map, rq.lod, rq.ray, profile, frame_.hit ? &frame_.hit->point : nullptr);
+  f = &sample(rq.map, rq.lod, rq.ray, profile, frame_.hit ? &frame_.hit->point : nullptr, rq.keep);
   if (rq.cast && rq.cast_policy == RayCast::when_fovea_empty && f->d0.source != D0Source::fovea_centroid) {
     const auto t = clock_type::now();
     frame_.hit = rq.cast(rq.ray);
     frame_.ray_cast_ms = ms_since(t);
-    if (frame_.hit) f = &sample(rq.map, rq.lod, rq.ray, profile, &frame_.hit->point);
+    if (frame_.hit) f = &sample(rq.map, rq.lod, rq.ray, profile, &frame_.hit->point, rq.keep);
   }
   frame_.foveated = f;
   encode(*rq.profile, *f);

@@ -6,7 +6,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <map>
+#include <numbers>
 #include <random>
 #include <tuple>
 
@@ -72,6 +74,43 @@ void expect_like_exact(const FoveatedFrame& exact, const FoveatedFrame& lod, dou
     if (e.points.size() >= 20) {
       EXPECT_GT(psnr_d1(e.points, l.points).psnr_db, min_d1_db);
     }
+  }
+}
+
+/// Compares a frame selected with a tiny node_fraction with the exact path's: the same points in
+/// unsampled regions, and in sampled ones the same voxels, one centroid each, matched by voxel
+/// within 10 µm (sums in fixed point vs float) and colours within rounding.
+void expect_same_voxels(const FoveatedFrame& e, const FoveatedFrame& l) {
+  ASSERT_EQ(e.regions.size(), l.regions.size());
+  for (std::size_t k = 0; k < e.regions.size(); ++k) {
+    SCOPED_TRACE(e.regions[k].spec->name);
+    EXPECT_EQ(e.regions[k].points_in, l.regions[k].points_in);
+    const Cloud a = sorted(e.regions[k].points), b = sorted(l.regions[k].points);
+    ASSERT_EQ(a.size(), b.size());
+    if (e.regions[k].voxel_size_m == 0) {
+      EXPECT_EQ(a, b);
+      continue;
+    }
+    std::map<std::tuple<long, long, long>, Point> by_voxel;
+    const double inv = 1.0 / e.regions[k].voxel_size_m;
+    auto key = [&](const Point& q) {
+      return std::tuple<long, long, long>{std::lround(std::floor(q.x * inv)), std::lround(std::floor(q.y * inv)),
+                                          std::lround(std::floor(q.z * inv))};
+    };
+    for (const Point& q : a) by_voxel[key(q)] = q;
+    std::size_t unmatched = 0;
+    double worst = 0;
+    for (const Point& q : b) {
+      auto it = by_voxel.find(key(q));
+      if (it == by_voxel.end()) {
+        ++unmatched;
+        continue;
+      }
+      worst = std::max(worst, static_cast<double>((Eigen::Vector3f(q.x, q.y, q.z) - Eigen::Vector3f(it->second.x, it->second.y, it->second.z)).norm()));
+      EXPECT_LE(std::abs(q.r - it->second.r) + std::abs(q.g - it->second.g) + std::abs(q.b - it->second.b), 3);
+    }
+    EXPECT_EQ(unmatched, 0u);
+    EXPECT_LT(worst, 1e-5);
   }
 }
 
@@ -166,38 +205,179 @@ TEST(LodMap, NodesInOneVoxelGiveTheExactFrame) {
     const FoveatedFrame& l = s.run(*map, gazes()[0], p);
     EXPECT_LT(s.stats().points_read, cloud.size() * 9 / 10);  // nodes inside a voxel were not read point by point
     EXPECT_GT(s.stats().nodes_used, 1000u);
-    ASSERT_EQ(e.regions.size(), l.regions.size());
-    for (std::size_t k = 0; k < e.regions.size(); ++k) {
-      SCOPED_TRACE(e.regions[k].spec->name);
-      const Cloud a = sorted(e.regions[k].points), b = sorted(l.regions[k].points);
-      ASSERT_EQ(a.size(), b.size());
-      if (e.regions[k].voxel_size_m == 0) {
-        EXPECT_EQ(a, b);
-        continue;
-      }
-      // One centroid per voxel: matched by voxel, within 10 µm (sums in fixed point vs float).
-      std::map<std::tuple<long, long, long>, Point> by_voxel;
-      const double inv = 1.0 / e.regions[k].voxel_size_m;
-      auto key = [&](const Point& q) {
-        return std::tuple<long, long, long>{std::lround(std::floor(q.x * inv)), std::lround(std::floor(q.y * inv)),
-                                            std::lround(std::floor(q.z * inv))};
-      };
-      for (const Point& q : a) by_voxel[key(q)] = q;
-      std::size_t unmatched = 0;
-      double worst = 0;
-      for (const Point& q : b) {
-        auto it = by_voxel.find(key(q));
-        if (it == by_voxel.end()) {
-          ++unmatched;
-          continue;
-        }
-        worst = std::max(worst, static_cast<double>((Eigen::Vector3f(q.x, q.y, q.z) - Eigen::Vector3f(it->second.x, it->second.y, it->second.z)).norm()));
-        EXPECT_LE(std::abs(q.r - it->second.r) + std::abs(q.g - it->second.g) + std::abs(q.b - it->second.b), 3);
-      }
-      EXPECT_EQ(unmatched, 0u);
-      EXPECT_LT(worst, 1e-5);
+    expect_same_voxels(e, l);
+  }
+}
+
+/// `d` turned by `yaw` degrees about y and `pitch` about x.
+Eigen::Vector3d turned(const Eigen::Vector3d& d, double yaw, double pitch) {
+  const double a = yaw * std::numbers::pi / 180, b = pitch * std::numbers::pi / 180;
+  const Eigen::Vector3d y(d.x() * std::cos(a) + d.z() * std::sin(a), d.y(), -d.x() * std::sin(a) + d.z() * std::cos(a));
+  return {y.x(), y.y() * std::cos(b) - y.z() * std::sin(b), y.y() * std::sin(b) + y.z() * std::cos(b)};
+}
+
+/// What the exact path is given for a frame with keep cones: the points partition() puts in the
+/// first region of {inside_deg, 180°} around each cone's ray, cone after cone.
+Cloud kept_by_partition(const Cloud& cloud, std::span<const KeepCone> keep) {
+  Cloud out = cloud;
+  for (const KeepCone& k : keep) {
+    const double bounds[2] = {k.inside_deg, 180.0};
+    out = partition(out, k.ray, bounds).regions[0];
+  }
+  return out;
+}
+
+/// `p` cut to regions 0..k−1, the last extended to 180° (region reuse's rebuilt part).
+Profile cut(Profile p, std::size_t k) {
+  p.regions.resize(k);
+  p.regions.back().outer_deg = 180;
+  return p;
+}
+
+/// Region reuse's keep cones for rebuilding F2's regions 0..k−1 around gazes()[0] while regions
+/// k.. stay, each held since an earlier gaze (turned by a few tenths of a degree to two degrees,
+/// one from a moved head): cone j is anchor j's gaze with region j−1's outer edge.
+std::vector<KeepCone> reuse_cones(const Profile& f2, std::size_t k) {
+  const GazeRay g = gazes()[0];
+  const GazeRay anchors[5] = {g,
+                              {g.eye, turned(g.direction, 0.4, 0.1)},
+                              {g.eye, turned(g.direction, -0.7, 0.5)},
+                              {g.eye + Eigen::Vector3d(0.03, 0.01, 0), turned(g.direction, 1.2, -0.6)},
+                              {g.eye, turned(g.direction, -2.0, 1.5)}};
+  std::vector<KeepCone> cones;
+  for (std::size_t j = k; j < f2.regions.size(); ++j) cones.push_back({anchors[j], f2.regions[j - 1].outer_deg});
+  return cones;
+}
+
+TEST(LodMap, KeepConesSelectTheExactFrameOfTheKeptPoints) {
+  // Region reuse's rebuilt part (regions 0..k−1, the last to 180°) selected from the whole map
+  // inside the reused regions' keep cones equals the exact path on the kept points: with a tiny
+  // node_fraction the same points and voxels, with the default as close as lod always is; and it
+  // reads far less than the map.
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap map;
+  map.build(cloud);
+  const Profile f2 = profile("F2");
+  const GazeRay g = gazes()[0];
+  Foveator exact;
+  LodSelector fine(LodSelectConfig{1e-6}), lod;
+  // Reuse's cones nest (the inner ones within the outer ones, its thresholds); two that do not
+  // (a lens between gazes 8° apart, one from a moved head) test that a point must be in both.
+  struct Case {
+    std::string what;
+    std::size_t k;
+    std::vector<KeepCone> cones;
+  };
+  const std::vector<Case> cases = {
+      {"reuse from region 1", 1, reuse_cones(f2, 1)},
+      {"reuse from region 2", 2, reuse_cones(f2, 2)},
+      {"reuse from region 4", 4, reuse_cones(f2, 4)},
+      {"lens", 2, {{{g.eye, turned(g.direction, 4, 0)}, 8.0}, {{g.eye + Eigen::Vector3d(0.05, 0, 0), turned(g.direction, -4, 1)}, 9.0}}}};
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.what);
+    const std::vector<KeepCone>& cones = c.cones;
+    const Profile p = cut(f2, c.k);
+    const Cloud kept = kept_by_partition(cloud, cones);
+    ASSERT_GT(kept.size(), 1000u);
+    ASSERT_LT(kept.size(), cloud.size());
+    if (c.what == "lens") {  // both cones cut
+      EXPECT_LT(kept.size() * 10, kept_by_partition(cloud, std::span(cones).first(1)).size() * 9);
+      EXPECT_LT(kept.size() * 10, kept_by_partition(cloud, std::span(cones).last(1)).size() * 9);
+    }
+    const FoveatedFrame& e = exact.run(kept, g, p);
+    const FoveatedFrame& f = fine.run(map, g, p, nullptr, cones);
+    EXPECT_EQ(f.points_in, kept.size());
+    EXPECT_EQ(f.d0.source, e.d0.source);
+    EXPECT_NEAR(f.d0.d0_m, e.d0.d0_m, 1e-6 * e.d0.d0_m);
+    expect_same_voxels(e, f);
+    if (kept.size() < cloud.size() / 4) {  // the cones' nodes alone are read
+      EXPECT_LT(fine.stats().points_read, cloud.size() / 2);
+    }
+    const FoveatedFrame& l = lod.run(map, g, p, nullptr, cones);
+    EXPECT_EQ(l.points_in, kept.size());
+    expect_like_exact(e, l, 0.10, 40.0, "node_fraction 0.5");
+  }
+  // Keep cones that hold no point: an empty frame, d0 from the gaze hit, else none.
+  const std::vector<KeepCone> away = {{{Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, -1)}, 10.0}};
+  const Eigen::Vector3d hit(0, 0, 2);
+  const FoveatedFrame& h = lod.run(map, g, f2, &hit, away);
+  EXPECT_EQ(h.points_in, 0u);
+  EXPECT_EQ(h.points_out(), 0u);
+  EXPECT_EQ(h.d0.source, D0Source::gaze_hit);
+  EXPECT_EQ(lod.run(map, g, f2, nullptr, away).d0.source, D0Source::none);
+}
+
+TEST(LodMap, D0AloneIsTheSelectionsD0) {
+  // LodSelector::d0() (region reuse decides with it before selecting) is the d0 of the frame run()
+  // selects for the same ray, bit for bit: from the 5° cone, from the gaze hit or the map's
+  // centroid when that cone is empty, and from the kept points with keep cones; and the exact
+  // path's d0 to a micrometre.
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap map;
+  map.build(cloud);
+  const Profile f2 = profile("F2");
+  LodSelector lod;
+  Foveator exact;
+  std::vector<GazeRay> rays = gazes();
+  rays.push_back({Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, -1)});  // away from the room: the 5° cone is empty
+  const Eigen::Vector3d hit(0.3, 0.1, 2.5);
+  std::size_t sources[4] = {};
+  for (std::size_t r = 0; r < rays.size(); ++r) {
+    SCOPED_TRACE("ray " + std::to_string(r));
+    for (const Eigen::Vector3d* h : {static_cast<const Eigen::Vector3d*>(nullptr), &hit}) {
+      const D0 d = LodSelector::d0(map, rays[r], h);
+      const D0 full = lod.run(map, rays[r], f2, h).d0;
+      EXPECT_EQ(d.d0_m, full.d0_m);
+      EXPECT_EQ(d.source, full.source);
+      const D0 e = exact.run(cloud, rays[r], f2, h).d0;
+      EXPECT_EQ(d.source, e.source);
+      EXPECT_NEAR(d.d0_m, e.d0_m, 1e-6 * e.d0_m);
+      ++sources[static_cast<int>(d.source)];
     }
   }
+  EXPECT_GT(sources[static_cast<int>(D0Source::fovea_centroid)], 0u);
+  EXPECT_EQ(sources[static_cast<int>(D0Source::gaze_hit)], 1u);
+  EXPECT_EQ(sources[static_cast<int>(D0Source::cloud_centroid)], 1u);
+  // With keep cones: the kept points' d0, also when their 5° cone is empty (their centroid).
+  const std::vector<KeepCone> cones = reuse_cones(f2, 1);
+  const Profile p = cut(f2, 1);
+  for (const GazeRay& ray : {gazes()[0], rays.back()}) {
+    const D0 d = LodSelector::d0(map, ray, nullptr, cones);
+    const D0 full = lod.run(map, ray, p, nullptr, cones).d0;
+    EXPECT_EQ(d.d0_m, full.d0_m);
+    EXPECT_EQ(d.source, full.source);
+    const D0 e = exact.run(kept_by_partition(cloud, cones), ray, p).d0;
+    EXPECT_EQ(d.source, e.source);
+    EXPECT_NEAR(d.d0_m, e.d0_m, 1e-6 * e.d0_m);
+  }
+}
+
+TEST(LodMap, BadKeepConesAreRefused) {
+  LodMap map;
+  map.build(Cloud{{0.f, 0.f, 1.f, 1, 2, 3, 255}});
+  const Profile f2 = profile("F2");
+  LodSelector s;
+  auto error_of = [&](std::vector<KeepCone> keep) -> std::string {
+    try {
+      s.run(map, gazes()[0], f2, nullptr, keep);
+    } catch (const std::invalid_argument& e) {
+      EXPECT_THROW(LodSelector::d0(map, gazes()[0], nullptr, keep), std::invalid_argument);
+      return e.what();
+    }
+    return "";
+  };
+  const GazeRay g = gazes()[0];
+  EXPECT_NE(error_of({{g, 5.0}, {g, 0.0}}).find("keep cone 1: inside_deg must be in (0, 180]"), std::string::npos);
+  EXPECT_NE(error_of({{g, -3.0}}).find("keep cone 0"), std::string::npos);
+  EXPECT_NE(error_of({{g, 181.0}}).find("keep cone 0"), std::string::npos);
+  EXPECT_NE(error_of({{g, std::nan("")}}).find("keep cone 0"), std::string::npos);
+  EXPECT_NE(error_of({{{g.eye, Eigen::Vector3d::Zero()}, 5.0}}).find("keep cone 0: its eye is not finite or its direction zero"), std::string::npos);
+  EXPECT_NE(error_of(std::vector<KeepCone>(33, {g, 10.0})).find("more than 32 keep cones"), std::string::npos);
+  // 180° keeps everything in front of the eye: the one point.
+  const std::vector<KeepCone> all = {{g, 180.0}};
+  EXPECT_EQ(s.run(map, g, f2, nullptr, all).points_in, 1u);
 }
 
 TEST(LodMap, IncrementalUpdatesEqualABuildFromScratch) {

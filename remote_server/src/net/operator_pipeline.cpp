@@ -105,7 +105,9 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
         estimate_MBps = op.rate->estimate_MBps();
       }
       if (possible) {
-        const double d0 = rate::frame_d0_m(snap->points, rq.ray, nullptr);  // one pass, only when a copy may stand
+        // d0 as the frame would find it, only when a copy may stand: from the lod map's nodes (the
+        // selection's own first pass), else one pass over the map.
+        const double d0 = rq.lod ? LodSelector::d0(*rq.lod, rq.ray).d0_m : rate::frame_d0_m(snap->points, rq.ray, nullptr);
         std::lock_guard lk(op.rate_mutex);
         k = op.rate->plan_reuse(rq.frame_id, level_, snap->version, rq.ray, d0, snap->cells.get());
       }
@@ -114,9 +116,15 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
     if (k > 0) {
       if (k < n) {
         // Rebuild regions 0..k−1 from exactly the points the kept regions leave inside (no gap, no
-        // double density where a fresh region meets a kept one).
-        rate::reuse_keep_inner(snap->points, lp->profile, anchors, k, keep_);
-        rq.map = keep_;
+        // double density where a fresh region meets a kept one): the lod selection keeps to the
+        // reused regions' inner cones around their anchors, the exact path takes those points.
+        if (rq.lod) {
+          rate::reuse_keep_cones(lp->profile, anchors, k, keep_cones_);
+          rq.keep = keep_cones_;
+        } else {
+          rate::reuse_keep_inner(snap->points, lp->profile, anchors, k, keep_);
+          rq.map = keep_;
+        }
         truncated_ = LoadedProfile{level_set_->truncated(level_, k), lp->codec};
         rq.profile = &truncated_;
         rq.region_count = n;

@@ -49,9 +49,11 @@ class OperatorPipeline {
   std::vector<LoadedProfile> levels_;
   std::optional<rate::LevelSet> level_set_;
   int level_ = 0;
-  // Region reuse: the points the rebuilt regions come from, their truncated profile, and what the
-  // operator holds of each region (the manifest's summary of the copy that stands).
+  // Region reuse: the points the rebuilt regions come from (exact path) or the cones that hold
+  // them (lod), their truncated profile, and what the operator holds of each region (the
+  // manifest's summary of the copy that stands).
   Cloud keep_;
+  std::vector<KeepCone> keep_cones_;
   LoadedProfile truncated_;
   std::vector<protocol::RegionSummary> held_;
   const MapSource& map_;

@@ -94,4 +94,12 @@ Profile truncated_profile(const Profile& profile, std::size_t k) {
   return p;
 }
 
+void reuse_keep_cones(const Profile& profile, std::span<const RegionAnchor> anchors, std::size_t first_reused,
+                      std::vector<KeepCone>& out) {
+  out.clear();
+  if (first_reused == 0) return;
+  for (std::size_t j = first_reused; j < profile.regions.size() && j < anchors.size(); ++j)
+    out.push_back({anchors[j].ray, profile.regions[j - 1].outer_deg});  // as reuse_keep_inner()'s bounds
+}
+
 }  // namespace fovea::rate

@@ -230,6 +230,15 @@ struct LodSelectConfig {
   std::uint32_t chunks = 16;
 };
 
+/// A cone the selection keeps to (region reuse, docs/RATE.md: the rebuilt regions come from the
+/// points every reused region leaves inside its own anchor gaze's cone): a point is kept when
+/// partition() with regions {inside_deg, 180°} around `ray` puts it in the first (ConeClassifier:
+/// in front of the eye, boundary included, its tolerance). inside_deg in (0, 180].
+struct KeepCone {
+  GazeRay ray;
+  double inside_deg = 180;
+};
+
 /// Per frame and operator: the same result as Foveator::run() (the exact path: partition, d0,
 /// Eq. 12 voxel sizes, voxel centroids), read from a LodMap by cone. d0 is computed as there from
 /// the points inside the 5° cone. A node is classified by the eccentricity range of its bounding
@@ -248,8 +257,18 @@ class LodSelector {
   LodSelector(LodSelector&&) noexcept;
   LodSelector& operator=(LodSelector&&) noexcept;
   void set_parallel(ParallelFor parallel);
+  /// With `keep` (at most 32 cones), the frame of the points inside every keep cone alone, as
+  /// Foveator::run() gives it on those points (d0 from them too; points_in counts them): a node
+  /// wholly outside one cone is skipped, one wholly inside all is selected as without cones, one
+  /// that straddles a cone is descended to its points, which are tested by the cone's exact rule.
+  /// Throws std::invalid_argument for a bad ray, region list or keep cone.
   const FoveatedFrame& run(const LodMap& map, const GazeRay& ray, const Profile& profile,
-                           const Eigen::Vector3d* gaze_hit = nullptr);
+                           const Eigen::Vector3d* gaze_hit = nullptr, std::span<const KeepCone> keep = {});
+  /// d0 (Eq. 9–10) as run() finds it for the same ray, gaze hit and keep cones (its first pass
+  /// alone: the 5° cone's nodes and boundary leaves), e.g. for deciding region reuse before
+  /// selecting. Pure; thread-safe.
+  static D0 d0(const LodMap& map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit = nullptr,
+               std::span<const KeepCone> keep = {});
   const LodSelectStats& stats() const { return stats_; }
 
  private:
@@ -260,7 +279,7 @@ class LodSelector {
   FoveatedFrame frame_;
   LodSelectStats stats_;
   std::vector<double> outer_;
-  std::unique_ptr<Work> work_;
+  std::unique_ptr<Work> work_;  ///< also holds the frame's keep cones
 };
 
 }  // namespace fovea

@@ -48,6 +48,10 @@ struct FrameRequest {
   /// The multi-resolution map of `map` (may be null): when set the sampling step selects from it
   /// (pipeline.sampling: lod), else it runs the exact path over `map`.
   const LodMap* lod = nullptr;
+  /// With `lod`: the frame of the points inside every keep cone alone (region reuse rebuilds
+  /// regions 0..k−1 from the points the reused regions leave, fovea/server/rate/reuse.hpp). The
+  /// exact path takes those points as `map` instead: keep cones without `lod` are refused.
+  std::span<const KeepCone> keep;
   GazeRay ray;                                       ///< map frame O
   const LoadedProfile* profile = nullptr;            ///< the quality decided for this frame
   /// Casts the gaze ray (may be empty: no hit). Called at most once per frame.
@@ -90,10 +94,11 @@ class FramePipeline {
 
   /// The sampling step: partition and foveated sampling of the map around the gaze, exact
   /// (voxel centroids over `map`, Eq. 13) or, when `lod` is given, selected from the
-  /// multi-resolution map (the same regions, d0 and voxel sizes; docs/LOD.md). The one place a
-  /// sampling mode is chosen.
+  /// multi-resolution map (the same regions, d0 and voxel sizes; docs/LOD.md), restricted to the
+  /// `keep` cones when given. The one place a sampling mode is chosen.
   const FoveatedFrame& sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
-                              const Profile& profile, const Eigen::Vector3d* gaze_hit);
+                              const Profile& profile, const Eigen::Vector3d* gaze_hit,
+                              std::span<const KeepCone> keep = {});
 
  private:
   void encode(const LoadedProfile& lp, const FoveatedFrame& f);

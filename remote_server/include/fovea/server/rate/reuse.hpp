@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "fovea/common/foveation.hpp"
+#include "fovea/common/lod_map.hpp"
 #include "fovea/common/partition.hpp"
 #include "fovea/server/rate/cell_versions.hpp"
 
@@ -82,5 +83,12 @@ double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::V
 /// The profile truncated to regions 0..k−1 with region k−1 extended to 180°, for building the
 /// rebuilt part from reuse_keep_inner()'s points (its last region takes every leftover point).
 Profile truncated_profile(const Profile& profile, std::size_t k);
+
+/// The cones reuse_keep_inner() keeps the points of, for a selection that tests the points itself
+/// (the lod selection: LodSelector::run's keep cones): for each reused region j >= first_reused,
+/// anchor j's gaze with region j−1's outer edge. `out` receives them (none when first_reused is 0:
+/// nothing is rebuilt then).
+void reuse_keep_cones(const Profile& profile, std::span<const RegionAnchor> anchors, std::size_t first_reused,
+                      std::vector<KeepCone>& out);
 
 }  // namespace fovea::rate
