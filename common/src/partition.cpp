@@ -23,6 +23,15 @@ double tan2_of_deg(double deg) {
   return t * t * (1.0 + 2e-6);
 }
 
+/// Counts a point of the fovea cone and adds its position to the sum (s: x, y, z), in input order:
+/// every path adds the same doubles in the same order.
+inline void add_to_cone(const Point& p, std::size_t& n, double* s) {
+  ++n;
+  s[0] += p.x;
+  s[1] += p.y;
+  s[2] += p.z;
+}
+
 }  // namespace
 
 ConeClassifier::ConeClassifier(const GazeRay& ray, std::span<const double> outer_deg, double fovea_deg) {
@@ -42,68 +51,163 @@ ConeClassifier::ConeClassifier(const GazeRay& ray, std::span<const double> outer
 #if defined(__x86_64__) && defined(__GNUC__)
 namespace {
 
-/// classify() on four points at a time, for points [0, n & ~3): the same IEEE double operations in
-/// the same order (no FMA: the target enables AVX2 only), the first region whose bound holds picked
-/// by blending from the outermost inwards. Sums the fovea cone in input order.
+#define FOVEA_AVX2 __attribute__((target("avx2"), always_inline)) inline
+
+/// Four points' coordinates as doubles.
+struct Xyz4 {
+  __m256d x, y, z;
+};
+
+FOVEA_AVX2 Xyz4 load4(const Point* p) {
+  // A large map streams from memory, faster than this VM's hardware prefetch brings it (3x on 4 M points).
+  _mm_prefetch(reinterpret_cast<const char*>(reinterpret_cast<std::uintptr_t>(p) + 1024), _MM_HINT_T0);
+  __m128 r0 = _mm_loadu_ps(&p[0].x), r1 = _mm_loadu_ps(&p[1].x), r2 = _mm_loadu_ps(&p[2].x), r3 = _mm_loadu_ps(&p[3].x);
+  _MM_TRANSPOSE4_PS(r0, r1, r2, r3);  // r0: x of the four points, r1: y, r2: z
+  return {_mm256_cvtps_pd(r0), _mm256_cvtps_pd(r1), _mm256_cvtps_pd(r2)};
+}
+
+/// A cone's eye and unit direction, broadcast.
+struct Axis4 {
+  __m256d hx, hy, hz, lx, ly, lz;
+};
+
+FOVEA_AVX2 Axis4 axis4(const double* params) {
+  return {_mm256_set1_pd(params[0]), _mm256_set1_pd(params[1]), _mm256_set1_pd(params[2]),
+          _mm256_set1_pd(params[3]), _mm256_set1_pd(params[4]), _mm256_set1_pd(params[5])};
+}
+
+/// ConeClassifier::classify()'s |PB|², |HB|² and HB·L > 0 for four points: the same IEEE double
+/// operations in the same order (no FMA: the target enables AVX2 only).
+struct Cone4 {
+  __m256d d2, h2, front;
+};
+
+FOVEA_AVX2 Cone4 cone4(const Xyz4& p, const Axis4& a) {
+  const __m256d vx = _mm256_sub_pd(p.x, a.hx), vy = _mm256_sub_pd(p.y, a.hy), vz = _mm256_sub_pd(p.z, a.hz);
+  const __m256d h = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(vx, a.lx), _mm256_mul_pd(vy, a.ly)), _mm256_mul_pd(vz, a.lz));
+  const __m256d cx = _mm256_sub_pd(_mm256_mul_pd(vy, a.lz), _mm256_mul_pd(vz, a.ly));
+  const __m256d cy = _mm256_sub_pd(_mm256_mul_pd(vz, a.lx), _mm256_mul_pd(vx, a.lz));
+  const __m256d cz = _mm256_sub_pd(_mm256_mul_pd(vx, a.ly), _mm256_mul_pd(vy, a.lx));
+  const __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(cx, cx), _mm256_mul_pd(cy, cy)), _mm256_mul_pd(cz, cz));
+  return {d2, _mm256_mul_pd(h, h), _mm256_cmp_pd(h, _mm256_setzero_pd(), _CMP_GT_OQ)};
+}
+
+/// The lanes inside the cone of squared tangent `t2` (d² ≤ t2·h², in front of the eye).
+FOVEA_AVX2 __m256d inside4(const Cone4& c, __m256d t2) {
+  return _mm256_and_pd(c.front, _mm256_cmp_pd(c.d2, _mm256_mul_pd(t2, c.h2), _CMP_LE_OQ));
+}
+
+#undef FOVEA_AVX2
+
+/// Adds the points of `fov` (one bit a lane) to the fovea cone's count and sum, in input order.
+inline void add_fovea(const Point* pts, int fov, std::size_t& nf, double* s) {
+  for (int b = 0; b < 4; ++b)
+    if (fov >> b & 1) add_to_cone(pts[b], nf, s);
+}
+
+/// classify() on four points at a time, for points [0, n & ~3), the first region whose bound holds
+/// picked by blending from the outermost inwards. Sums the fovea cone in input order.
 __attribute__((target("avx2"))) std::size_t classify_avx2(const Point* pts, std::size_t n, const double* params,
                                                           const double* t2, std::uint8_t last, std::uint8_t* labels,
                                                           std::size_t& n_fovea, double* sum) {
-  const __m256d hx = _mm256_set1_pd(params[0]), hy = _mm256_set1_pd(params[1]), hz = _mm256_set1_pd(params[2]);
-  const __m256d lx = _mm256_set1_pd(params[3]), ly = _mm256_set1_pd(params[4]), lz = _mm256_set1_pd(params[5]);
+  const Axis4 axis = axis4(params);
   const __m256d ft2 = _mm256_set1_pd(params[6]);
   __m256d t2v[16], kv[16];
   for (std::uint8_t j = 0; j <= last; ++j) {
     t2v[j] = _mm256_set1_pd(t2[j]);
     kv[j] = _mm256_set1_pd(j);
   }
-  const __m256d zero = _mm256_setzero_pd();
-  double sx = sum[0], sy = sum[1], sz = sum[2];
+  double s[3] = {sum[0], sum[1], sum[2]};
   std::size_t nf = n_fovea;
   const std::size_t end = n & ~std::size_t{3};
   for (std::size_t i = 0; i < end; i += 4) {
-    // A large map streams from memory, faster than this VM's hardware prefetch brings it (3x on 4 M points).
-    _mm_prefetch(reinterpret_cast<const char*>(reinterpret_cast<std::uintptr_t>(pts + i) + 1024), _MM_HINT_T0);
-    __m128 r0 = _mm_loadu_ps(&pts[i].x), r1 = _mm_loadu_ps(&pts[i + 1].x), r2 = _mm_loadu_ps(&pts[i + 2].x),
-           r3 = _mm_loadu_ps(&pts[i + 3].x);
-    _MM_TRANSPOSE4_PS(r0, r1, r2, r3);  // r0: x of the four points, r1: y, r2: z
-    const __m256d vx = _mm256_sub_pd(_mm256_cvtps_pd(r0), hx);
-    const __m256d vy = _mm256_sub_pd(_mm256_cvtps_pd(r1), hy);
-    const __m256d vz = _mm256_sub_pd(_mm256_cvtps_pd(r2), hz);
-    const __m256d h = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(vx, lx), _mm256_mul_pd(vy, ly)), _mm256_mul_pd(vz, lz));
-    const __m256d cx = _mm256_sub_pd(_mm256_mul_pd(vy, lz), _mm256_mul_pd(vz, ly));
-    const __m256d cy = _mm256_sub_pd(_mm256_mul_pd(vz, lx), _mm256_mul_pd(vx, lz));
-    const __m256d cz = _mm256_sub_pd(_mm256_mul_pd(vx, ly), _mm256_mul_pd(vy, lx));
-    const __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(cx, cx), _mm256_mul_pd(cy, cy)), _mm256_mul_pd(cz, cz));
-    const __m256d h2 = _mm256_mul_pd(h, h);
-    const __m256d front = _mm256_cmp_pd(h, zero, _CMP_GT_OQ);
+    const Cone4 c = cone4(load4(pts + i), axis);
     __m256d k = kv[last];
-    for (int j = last - 1; j >= 0; --j) {
-      const __m256d in = _mm256_and_pd(front, _mm256_cmp_pd(d2, _mm256_mul_pd(t2v[j], h2), _CMP_LE_OQ));
-      k = _mm256_blendv_pd(k, kv[j], in);
-    }
-    const int fov = _mm256_movemask_pd(_mm256_and_pd(front, _mm256_cmp_pd(d2, _mm256_mul_pd(ft2, h2), _CMP_LE_OQ)));
+    for (int j = last - 1; j >= 0; --j) k = _mm256_blendv_pd(k, kv[j], inside4(c, t2v[j]));
+    const int fov = _mm256_movemask_pd(inside4(c, ft2));
     const __m128i k32 = _mm256_cvttpd_epi32(k);
     const __m128i k8 = _mm_packus_epi16(_mm_packus_epi32(k32, k32), _mm_setzero_si128());
     const std::uint32_t four = static_cast<std::uint32_t>(_mm_cvtsi128_si32(k8));
     std::memcpy(labels + i, &four, 4);
-    if (fov) [[unlikely]] {
-      for (int b = 0; b < 4; ++b) {
-        if (fov >> b & 1) {
-          ++nf;
-          sx += pts[i + b].x;
-          sy += pts[i + b].y;
-          sz += pts[i + b].z;
-        }
-      }
-    }
+    if (fov) [[unlikely]] add_fovea(pts + i, fov, nf, s);
   }
-  sum[0] = sx, sum[1] = sy, sum[2] = sz;
+  sum[0] = s[0], sum[1] = s[1], sum[2] = s[2];
+  n_fovea = nf;
+  return end;
+}
+
+/// The fovea cone's count and sum alone, for points [0, n & ~3).
+__attribute__((target("avx2"))) std::size_t fovea_cone_avx2(const Point* pts, std::size_t n, const double* params,
+                                                            std::size_t& n_fovea, double* sum) {
+  const Axis4 axis = axis4(params);
+  const __m256d ft2 = _mm256_set1_pd(params[6]);
+  double s[3] = {sum[0], sum[1], sum[2]};
+  std::size_t nf = n_fovea;
+  const std::size_t end = n & ~std::size_t{3};
+  for (std::size_t i = 0; i < end; i += 4) {
+    const int fov = _mm256_movemask_pd(inside4(cone4(load4(pts + i), axis), ft2));
+    if (fov) [[unlikely]] add_fovea(pts + i, fov, nf, s);
+  }
+  sum[0] = s[0], sum[1] = s[1], sum[2] = s[2];
   n_fovea = nf;
   return end;
 }
 
 }  // namespace
 #endif
+
+namespace {
+
+/// Copies the kept points of `src` to `out` in runs: keep(i) / drop(i) in increasing i, then finish().
+class RunCopy {
+ public:
+  RunCopy(std::span<const Point> src, Cloud& out) : src_(src), out_(out) {}
+  void keep(std::size_t i) {
+    if (start_ == kNone) start_ = i;
+  }
+  void drop(std::size_t i) {
+    if (start_ == kNone) return;
+    out_.insert(out_.end(), src_.begin() + static_cast<std::ptrdiff_t>(start_), src_.begin() + static_cast<std::ptrdiff_t>(i));
+    start_ = kNone;
+  }
+  /// Four points from i on, one bit each (bit b: point i + b).
+  void four(std::size_t i, int bits) {
+    if (bits == 0xF) return keep(i);
+    if (bits == 0) return drop(i);
+    for (int b = 0; b < 4; ++b) (bits >> b & 1) ? keep(i + b) : drop(i + b);
+  }
+  void finish() { drop(src_.size()); }
+
+ private:
+  static constexpr std::size_t kNone = ~std::size_t{0};
+  std::span<const Point> src_;
+  Cloud& out_;
+  std::size_t start_ = kNone;
+};
+
+#if defined(__x86_64__) && defined(__GNUC__)
+/// select_first_region() for points [0, n & ~3): `axes` holds 6 doubles a cone (eye, unit
+/// direction), `t2` each cone's first bound.
+__attribute__((target("avx2"))) std::size_t first_region_avx2(const Point* pts, std::size_t n, const double* axes,
+                                                              const double* t2, std::size_t cones, RunCopy& copy) {
+  Axis4 axis[16];
+  __m256d t2v[16];
+  for (std::size_t c = 0; c < cones; ++c) {
+    axis[c] = axis4(axes + 6 * c);
+    t2v[c] = _mm256_set1_pd(t2[c]);
+  }
+  const std::size_t end = n & ~std::size_t{3};
+  for (std::size_t i = 0; i < end; i += 4) {
+    const Xyz4 p = load4(pts + i);
+    int in = 0xF;
+    for (std::size_t c = 0; c < cones && in; ++c) in &= _mm256_movemask_pd(inside4(cone4(p, axis[c]), t2v[c]));
+    copy.four(i, in);
+  }
+  return end;
+}
+#endif
+
+}  // namespace
 
 void ConeClassifier::classify(std::span<const Point> cloud, ConeLabels& out) const {
   out.labels.resize(cloud.size());
@@ -119,17 +223,68 @@ void ConeClassifier::classify(std::span<const Point> cloud, ConeLabels& out) con
   for (; i < cloud.size(); ++i) {
     const Point& p = cloud[i];
     bool in_fovea;
-    const std::uint8_t k = classify(p, in_fovea);
-    out.labels[i] = k;
-    if (in_fovea) {
-      ++n_fovea;
-      sum[0] += p.x;
-      sum[1] += p.y;
-      sum[2] += p.z;
-    }
+    out.labels[i] = classify(p, in_fovea);
+    if (in_fovea) add_to_cone(p, n_fovea, sum);
   }
   out.fovea_cone_points = n_fovea;
   out.fovea_cone_sum = {sum[0], sum[1], sum[2]};
+}
+
+void ConeClassifier::fovea_cone(std::span<const Point> cloud, std::size_t& points, Eigen::Vector3d& sum) const {
+  std::size_t n_fovea = 0;
+  double s[3] = {0, 0, 0};
+  std::size_t i = 0;
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (__builtin_cpu_supports("avx2")) {
+    const double params[7] = {hx_, hy_, hz_, lx_, ly_, lz_, fovea_t2_};
+    i = fovea_cone_avx2(cloud.data(), cloud.size(), params, n_fovea, s);
+  }
+#endif
+  for (; i < cloud.size(); ++i) {
+    const Point& p = cloud[i];
+    bool in_fovea;
+    classify(p, in_fovea);
+    if (in_fovea) add_to_cone(p, n_fovea, s);
+  }
+  points = n_fovea;
+  sum = {s[0], s[1], s[2]};
+}
+
+void ConeClassifier::select_first_region(std::span<const ConeClassifier> cones, std::span<const Point> cloud, Cloud& out) {
+  out.clear();
+  // A classifier of one region holds every point: only the others select.
+  const ConeClassifier* sel[16];
+  std::size_t n = 0;
+  for (const ConeClassifier& c : cones)
+    if (c.n_ > 1) {
+      if (n == 16) throw std::invalid_argument("select_first_region: more than 16 cones");
+      sel[n++] = &c;
+    }
+  if (n == 0) {
+    out.assign(cloud.begin(), cloud.end());
+    return;
+  }
+  out.reserve(cloud.size());
+  RunCopy copy(cloud, out);
+  std::size_t i = 0;
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (__builtin_cpu_supports("avx2")) {
+    double axes[6 * 16], t2[16];
+    for (std::size_t c = 0; c < n; ++c) {
+      const ConeClassifier& k = *sel[c];
+      const double a[6] = {k.hx_, k.hy_, k.hz_, k.lx_, k.ly_, k.lz_};
+      std::memcpy(axes + 6 * c, a, sizeof a);
+      t2[c] = k.t2_[0];
+    }
+    i = first_region_avx2(cloud.data(), cloud.size(), axes, t2, n, copy);
+  }
+#endif
+  for (; i < cloud.size(); ++i) {
+    bool in = true, in_fovea;
+    for (std::size_t c = 0; c < n && in; ++c) in = sel[c]->classify(cloud[i], in_fovea) == 0;
+    in ? copy.keep(i) : copy.drop(i);
+  }
+  copy.finish();
 }
 
 void partition(std::span<const Point> cloud, const GazeRay& ray, std::span<const double> outer_deg,

@@ -24,20 +24,11 @@
 #include "fovea/server/fusion/live_lod.hpp"
 #include "fovea/server/fusion/surfel_map.hpp"
 #include "fovea_test_data.hpp"
+#include "office1_tiles.hpp"
 
 namespace {
 
-const fovea::Cloud& tiled(int n) {
-  static std::map<int, fovea::Cloud> maps;
-  auto it = maps.find(n);
-  if (it != maps.end()) return it->second;
-  const std::string path = fovea::test::data_dir() + "/pcl/office1.pcd";
-  if (!std::filesystem::exists(path)) {
-    std::cerr << "bench_lod: missing " << path << "\n";
-    std::exit(2);
-  }
-  return maps[n] = fovea::tile_cloud(fovea::load_cloud(path), n, n);
-}
+const fovea::Cloud& tiled(int n) { return fovea::bench::office1_tiled(n, "bench_lod"); }
 
 const fovea::LodMap& lod_map(int n, std::uint32_t leaf_points) {
   static std::map<std::pair<int, std::uint32_t>, fovea::LodMap> maps;

@@ -3,7 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <numbers>
+#include <random>
 
 namespace fovea {
 namespace {
@@ -110,6 +113,94 @@ TEST(FoveaDistance, FallsBackToGazeHitThenCloudCentroid) {
   const D0 b = fovea_distance(r, pts, GazeRay{}, nullptr);
   EXPECT_EQ(b.source, D0Source::cloud_centroid);
   EXPECT_DOUBLE_EQ(b.d0_m, 1.0);
+}
+
+/// Points at, just inside and just outside the bounds 5°, 8° and 18° of the +z gaze from the
+/// origin (within the tolerance and beyond it), random points all around, some behind or at the eye,
+/// and non-finite ones; `n` of them (not a multiple of four, so the scalar tail is exercised too).
+std::vector<Point> awkward_cloud(std::size_t n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-3, 3);
+  std::vector<Point> pts;
+  const double bounds[] = {5, 8, 18};
+  // Just inside and outside the bound and its tolerance (2e-6 on tan²): tan² × (1 + rel).
+  auto near_bound = [&](double b, int i) {
+    const double rel = i == 20 ? 1e-3 : (i - 10) * 5e-7;
+    return std::atan(std::tan(b * kDeg) * std::sqrt(1 + rel)) / kDeg;
+  };
+  constexpr float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+  for (std::size_t i = 0; pts.size() < n; ++i) {
+    switch (i % 5) {
+      case 0: pts.push_back(at_angle(near_bound(bounds[i / 5 % 3], static_cast<int>(i / 15 % 21)), 0.37 * i, 0.5 + 0.01 * (i % 300))); break;
+      case 1: pts.push_back({0, 0, 0}); break;
+      default: pts.push_back({u(rng), u(rng), u(rng)}); break;
+    }
+    if (i % 997 == 3) pts.back() = {nan, 0, 1};
+    if (i % 991 == 5) pts.back() = {0, inf, 1};
+    if (i % 983 == 7) pts.back() = {0, 0, inf};
+    pts.back().r = static_cast<std::uint8_t>(i);
+    pts.back().g = static_cast<std::uint8_t>(i >> 8);
+  }
+  return pts;
+}
+
+bool same_bytes(const std::vector<Point>& a, const std::vector<Point>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(Point)) == 0);
+}
+
+TEST(PartitionCone, FoveaConeIsClassifysCountAndSumToTheBit) {
+  const std::vector<double> outer = {5, 8, 18, 30, 60, 180};
+  for (std::size_t n : {0u, 1u, 3u, 6u, 4099u, 60001u}) {
+    const std::vector<Point> pts = awkward_cloud(n, 7);
+    for (const GazeRay& ray : {GazeRay{}, GazeRay{Eigen::Vector3d(0.1, -0.2, 0.05), Eigen::Vector3d(0.3, 0.1, 2)}}) {
+      const ConeClassifier cone(ray, outer);
+      ConeLabels labels;
+      cone.classify(pts, labels);
+      std::size_t points = 99;
+      Eigen::Vector3d sum(1, 2, 3);
+      cone.fovea_cone(pts, points, sum);
+      EXPECT_EQ(points, labels.fovea_cone_points) << n;
+      EXPECT_EQ(sum.x(), labels.fovea_cone_sum.x()) << n;  // the same doubles, not merely close
+      EXPECT_EQ(sum.y(), labels.fovea_cone_sum.y()) << n;
+      EXPECT_EQ(sum.z(), labels.fovea_cone_sum.z()) << n;
+      if (n > 1000 && ray.direction == Eigen::Vector3d::UnitZ()) {
+        EXPECT_GT(points, 100u) << "the cloud has fovea points";
+      }
+    }
+  }
+}
+
+TEST(PartitionCone, SelectFirstRegionKeepsWhatEveryConePutsInRegionZero) {
+  const double b5[] = {5, 180}, b18[] = {18, 180}, b100[] = {100, 180}, one[] = {180};
+  const ConeClassifier c5(GazeRay{}, b5);
+  const ConeClassifier c18(GazeRay{Eigen::Vector3d(0.05, 0, 0), Eigen::Vector3d(0.1, 0, 1)}, b18);
+  const ConeClassifier wide(GazeRay{Eigen::Vector3d(0, 0, -1), Eigen::Vector3d(0, 0.2, 1)}, b100);  // a bound past 90°
+  const ConeClassifier all(GazeRay{}, one);
+  for (std::size_t n : {0u, 2u, 7u, 4097u, 40003u}) {
+    const std::vector<Point> pts = awkward_cloud(n, 9);
+    for (const std::vector<ConeClassifier>& cones : {std::vector{c5}, std::vector{c18, wide}, std::vector{wide, c5, c18},
+                                                     std::vector{all, c18}}) {
+      std::vector<Point> want;
+      for (const Point& p : pts) {
+        bool keep = true, f;
+        for (const ConeClassifier& c : cones) keep = keep && c.classify(p, f) == 0;
+        if (keep) want.push_back(p);
+      }
+      std::vector<Point> got(5, Point{1, 2, 3});  // replaced, not appended to
+      ConeClassifier::select_first_region(cones, pts, got);
+      EXPECT_TRUE(same_bytes(got, want)) << n << " points, " << cones.size() << " cones: " << got.size() << " kept, want "
+                                         << want.size();
+      if (n > 1000) {
+        EXPECT_GT(want.size(), 10u) << "some points are kept";
+        EXPECT_LT(want.size(), n / 2) << "most are not";
+      }
+    }
+    std::vector<Point> got;
+    ConeClassifier::select_first_region(std::span<const ConeClassifier>(&all, 1), pts, got);
+    EXPECT_TRUE(same_bytes(got, pts)) << "one region holds every point";
+    ConeClassifier::select_first_region({}, pts, got);
+    EXPECT_TRUE(same_bytes(got, pts)) << "no cone holds every point";
+  }
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <vector>
 
 namespace fovea::rate {
 
@@ -64,26 +65,31 @@ std::size_t first_reused_region(const Profile& profile, std::span<const RegionAn
 
 void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::span<const RegionAnchor> anchors,
                       std::size_t first_reused, Cloud& keep) {
-  keep.assign(map.begin(), map.end());
-  PartitionResult part;
   if (first_reused == 0) {  // the whole frame is reused: nothing to rebuild
     keep.clear();
     return;
   }
+  // The build at anchor j put into regions < j exactly the points Alg. 1 finds within region j−1's
+  // outer bound (= region j's inner one) of the anchor's gaze, among what was left to it: a point is
+  // kept when every reused region's anchor puts it into region 0 of {outer_{j−1}, 180°}. One pass,
+  // in map order (as partitioning once per reused region would leave them).
+  thread_local std::vector<ConeClassifier> cones;
+  cones.clear();
   for (std::size_t j = first_reused; j < profile.regions.size() && j < anchors.size(); ++j) {
-    // The build at the anchor put into regions < j exactly the points Alg. 1 finds within region
-    // j−1's outer bound (= region j's inner one) of the anchor's gaze, among what was left to it.
     const double bounds[2] = {profile.regions[j - 1].outer_deg, 180.0};
-    partition(keep, anchors[j].ray, bounds, part);
-    keep.swap(part.regions[0]);
+    cones.emplace_back(anchors[j].ray, bounds);
   }
+  ConeClassifier::select_first_region(cones, map, keep);
 }
 
 double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit) {
+  // Foveator::run's count and sum of the fovea cone (the same doubles), without labelling the map.
   const double bounds[1] = {180.0};
-  PartitionResult part;
-  partition(map, ray, bounds, part, kRetinalRegions[0].outer_deg);  // as Foveator::run
-  return fovea_distance(part, map, ray, gaze_hit).d0_m;
+  const ConeClassifier cone(ray, bounds, kRetinalRegions[0].outer_deg);
+  std::size_t points;
+  Eigen::Vector3d sum;
+  cone.fovea_cone(map, points, sum);
+  return fovea_distance(points, sum, map, ray, gaze_hit).d0_m;
 }
 
 Profile truncated_profile(const Profile& profile, std::size_t k) {

@@ -2,18 +2,24 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+
 #include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <tuple>
 
+#include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/foveate.hpp"
 #include "fovea/server/rate/cell_versions.hpp"
 #include "fovea/server/rate/quality.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea_test_data.hpp"
+#include "reuse_reference.hpp"
 
 namespace fovea::rate {
 namespace {
@@ -305,6 +311,131 @@ TEST(Reuse, FrameD0IsTheFoveatorsAndLevelSetHoldsEveryLevel) {
   }
   EXPECT_EQ(set.codec(0)->settings(), codec::make_codec(f2.codec, "F2")->settings());
   EXPECT_NE(set.codec(3)->settings(), set.codec(0)->settings());
+}
+
+}  // namespace
+}  // namespace fovea::rate
+
+namespace fovea::rate {
+namespace {
+
+bool same_bytes(const Cloud& a, const Cloud& b) {  // same points, colours and order
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(Point)) == 0);
+}
+
+// Points on the anchors' cone boundaries (the tolerance's either side), at and behind an eye, and
+// non-finite ones, among a random room; an odd count.
+Cloud awkward_map(const std::vector<RegionAnchor>& anchors, const Profile& profile, std::size_t n) {
+  Cloud map = random_room(n, 17);
+  std::size_t i = 0;
+  for (std::size_t j = 1; j < anchors.size(); ++j) {
+    const GazeRay& a = anchors[j].ray;
+    const Eigen::Vector3d u = a.direction.normalized();
+    const Eigen::Vector3d w = u.unitOrthogonal(), v = u.cross(w);
+    const double b = profile.regions[j - 1].outer_deg * std::numbers::pi / 180;
+    for (int step = 0; step <= 20; ++step)  // tan² × (1 + rel) across the bound and its tolerance (2e-6)
+      for (int az = 0; az < 6; ++az) {
+        const double rel = step == 20 ? 1e-3 : (step - 10) * 5e-7;
+        const double t = std::atan(std::tan(b) * std::sqrt(1 + rel));
+        const double depth = 0.7 + 0.3 * az;
+        const Eigen::Vector3d q = a.eye + depth * (std::cos(t) * u + std::sin(t) * (std::cos(az) * w + std::sin(az) * v));
+        map[i++ % map.size()] = Point{static_cast<float>(q.x()), static_cast<float>(q.y()), static_cast<float>(q.z()), 1, 2, 3};
+      }
+    map[i++ % map.size()] = Point{static_cast<float>(a.eye.x()), static_cast<float>(a.eye.y()), static_cast<float>(a.eye.z())};
+  }
+  constexpr float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+  map[map.size() / 3] = Point{nan, 0, 1};
+  map[map.size() / 2] = Point{0, 0, inf};
+  map[map.size() - 1] = Point{-inf, 1, 1};
+  return map;
+}
+
+TEST(Reuse, KeepInnerIsThePartitionOncePerReusedRegionsPointsInTheirOrder) {
+  Profile f3 = load("F3");
+  const GazeRay g0{Eigen::Vector3d(0.1, 0, 0), Eigen::Vector3d(0, 0, 1)};
+  // Each region built at another gaze (and eye), as a sequence of saccades leaves them.
+  std::vector<RegionAnchor> anchors(f3.regions.size());
+  for (std::size_t r = 0; r < anchors.size(); ++r) {
+    const GazeRay ray{g0.eye + Eigen::Vector3d(0.01 * r, -0.02 * r, 0), rotated(g0.direction, 1.3 * r) * (1 + r)};
+    anchors[r] = {true, r, 1, ray, 2.0};
+  }
+  const Cloud map = awkward_map(anchors, f3, 60001);
+  std::size_t kept_some = 0;
+  for (int variant = 0; variant < 2; ++variant) {
+    if (variant == 1) f3.regions[3].outer_deg = 100;  // a keep bound past 90°: every point in front of the eye
+    for (std::size_t k = 0; k <= f3.regions.size(); ++k) {
+      Cloud want, got(3, Point{1, 1, 1});
+      reference::reuse_keep_inner(map, f3, anchors, k, want);
+      reuse_keep_inner(map, f3, anchors, k, got);
+      EXPECT_TRUE(same_bytes(got, want)) << "variant " << variant << ", k " << k << ": " << got.size() << " points, want "
+                                         << want.size();
+      if (k > 0 && k < f3.regions.size()) kept_some += !want.empty() && want.size() < map.size();
+    }
+    // Fewer anchors than regions: only those there are select.
+    Cloud want, got;
+    reference::reuse_keep_inner(map, f3, std::span(anchors).first(4), 2, want);
+    reuse_keep_inner(map, f3, std::span(anchors).first(4), 2, got);
+    EXPECT_TRUE(same_bytes(got, want)) << "four anchors";
+  }
+  EXPECT_GE(kept_some, 8u) << "the reused regions cut the map";
+  // The map has points across the 5° bound around anchor 1's gaze: d0 counts the same ones.
+  EXPECT_EQ(frame_d0_m(map, anchors[1].ray, nullptr), reference::frame_d0_m(map, anchors[1].ray, nullptr));
+  // A zero gaze is refused as partition() refuses it.
+  anchors[5].ray.direction = Eigen::Vector3d::Zero();
+  Cloud keep;
+  EXPECT_THROW(reuse_keep_inner(map, f3, anchors, 3, keep), std::invalid_argument);
+}
+
+TEST(Reuse, KeepInnerOnOffice1IsTheOldAlgorithms) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud map = load_cloud(path);
+  const Profile f2 = load("F2");
+  std::vector<RegionAnchor> anchors(f2.regions.size());
+  for (std::size_t r = 0; r < anchors.size(); ++r)
+    anchors[r] = {true, r, 1, GazeRay{Eigen::Vector3d::Zero(), rotated(Eigen::Vector3d(0.1, 0.05, 1.0), 0.7 * r)}, 2.0};
+  for (std::size_t k = 1; k < f2.regions.size(); ++k) {
+    Cloud want, got;
+    reference::reuse_keep_inner(map, f2, anchors, k, want);
+    reuse_keep_inner(map, f2, anchors, k, got);
+    EXPECT_TRUE(same_bytes(got, want)) << "k " << k << ": " << got.size() << " points, want " << want.size();
+    EXPECT_LT(want.size(), map.size()) << "k " << k;
+    EXPECT_GT(want.size(), 0u) << "k " << k;
+  }
+}
+
+TEST(Reuse, FrameD0IsTheOldOneAndTheFoveatorsToTheBit) {
+  const Profile f2 = load("F2");
+  const Eigen::Vector3d hit(0.5, 0.4, 2.5);
+  const GazeRay rays[] = {{Eigen::Vector3d(0.1, 0.2, 0), Eigen::Vector3d(0.2, 0.1, 1)},
+                          {Eigen::Vector3d(-0.3, 0, 0.2), Eigen::Vector3d(-1, 0.3, 0.4)},
+                          {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(0, 0, 1)}};
+  for (std::size_t n : {1u, 3u, 4u, 4103u, 50001u}) {
+    const Cloud map = random_room(n, 21);
+    for (const GazeRay& ray : rays)
+      for (const Eigen::Vector3d* h : {static_cast<const Eigen::Vector3d*>(nullptr), &hit}) {
+        const double d0 = frame_d0_m(map, ray, h);
+        EXPECT_EQ(d0, reference::frame_d0_m(map, ray, h)) << n << " points";  // bit for bit, not merely close
+        EXPECT_EQ(d0, foveate(map, ray, f2, h).d0.d0_m) << n << " points";
+        EXPECT_GT(d0, 0) << n;
+      }
+  }
+  // An empty fovea cone: the gaze hit, else the map's centroid; an empty map without a hit: 0.
+  const Cloud aside = {Point{3, 0, 1}, Point{-3, 0, 1}, Point{0, 3, 1}};
+  EXPECT_EQ(frame_d0_m(aside, rays[2], &hit), hit.norm());
+  EXPECT_EQ(frame_d0_m(aside, rays[2], nullptr), reference::frame_d0_m(aside, rays[2], nullptr));
+  EXPECT_NEAR(frame_d0_m(aside, rays[2], nullptr), std::hypot(1.0, 1.0), 1e-6);
+  EXPECT_EQ(frame_d0_m(Cloud{}, rays[2], nullptr), 0.0);
+}
+
+TEST(Reuse, FrameD0OnOffice1IsTheOldOne) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud map = load_cloud(path);
+  for (double deg : {0.0, 3.0, 20.0}) {
+    const GazeRay ray{Eigen::Vector3d::Zero(), rotated(Eigen::Vector3d(0.1, 0.05, 1.0), deg)};
+    const double d0 = frame_d0_m(map, ray, nullptr);
+    EXPECT_EQ(d0, reference::frame_d0_m(map, ray, nullptr)) << deg << "°";
+    EXPECT_GT(d0, 0.3) << deg << "°";
+  }
 }
 
 }  // namespace

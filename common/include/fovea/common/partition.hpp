@@ -53,6 +53,18 @@ class ConeClassifier {
   /// gets the region classify() gives it.
   void classify(std::span<const Point> cloud, ConeLabels& out) const;
 
+  /// The points of `cloud` inside the fovea cone (classify()'s `in_fovea`) and the sum of their
+  /// positions, in input order: the same count and the same doubles as classify(std::span,
+  /// ConeLabels&) leaves in fovea_cone_points / fovea_cone_sum, in one pass that writes nothing per
+  /// point (d0 alone, Eq. 9–10).
+  void fovea_cone(std::span<const Point> cloud, std::size_t& points, Eigen::Vector3d& sum) const;
+
+  /// Replaces `out` with the points of `cloud`, in input order, that every classifier of `cones`
+  /// puts in its region 0 (classify() == 0: in front of its eye and within its first bound, boundary
+  /// and tolerance as partition()); a classifier of one region holds every point. One pass over
+  /// `cloud` (AVX2 where the CPU has it), nothing copied but what is kept; reuses `out`'s capacity.
+  static void select_first_region(std::span<const ConeClassifier> cones, std::span<const Point> cloud, Cloud& out);
+
  private:
   double hx_, hy_, hz_, lx_, ly_, lz_;
   double t2_[16];
