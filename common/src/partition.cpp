@@ -1,5 +1,6 @@
 #include "fovea/common/partition.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -97,8 +98,6 @@ FOVEA_AVX2 __m256d inside4(const Cone4& c, __m256d t2) {
   return _mm256_and_pd(c.front, _mm256_cmp_pd(c.d2, _mm256_mul_pd(t2, c.h2), _CMP_LE_OQ));
 }
 
-#undef FOVEA_AVX2
-
 /// Adds the points of `fov` (one bit a lane) to the fovea cone's count and sum, in input order.
 inline void add_fovea(const Point* pts, int fov, std::size_t& nf, double* s) {
   for (int b = 0; b < 4; ++b)
@@ -136,22 +135,75 @@ __attribute__((target("avx2"))) std::size_t classify_avx2(const Point* pts, std:
   return end;
 }
 
-/// The fovea cone's count and sum alone, for points [0, n & ~3).
+/// A coarse test in float, eight points at a time, that rejects points far outside the fovea cone:
+/// HP in float from the eye and gaze rounded to float, rejected when behind the eye or outside the
+/// cone widened by 1° (k = tan²(fovea + 1°)). Rounding moves HP by at most 6e-8·(|H| + |HP|), so
+/// while |HP| > 1e-5·|H| (`lo`) its direction by less than 0.35°, and a point within the fovea cone
+/// (the exact test's tolerance is ≈ 1e-4°) is never rejected; `lo`, |HP|² ≥ 1e30 and NaN never
+/// reject (classify()'s test decides). Built only for cones below 79°.
+struct Coarse8 {
+  __m256 hx, hy, hz, lx, ly, lz, k, lo, hi;
+};
+
+FOVEA_AVX2 Coarse8 coarse8(const float* c) {  // hx, hy, hz, lx, ly, lz, k, lo, hi
+  return {_mm256_set1_ps(c[0]), _mm256_set1_ps(c[1]), _mm256_set1_ps(c[2]), _mm256_set1_ps(c[3]), _mm256_set1_ps(c[4]),
+          _mm256_set1_ps(c[5]), _mm256_set1_ps(c[6]), _mm256_set1_ps(c[7]), _mm256_set1_ps(c[8])};
+}
+
+/// Bit b: point b of eight rejected.
+FOVEA_AVX2 int coarse_reject8(const Point* p, const Coarse8& c) {
+  _mm_prefetch(reinterpret_cast<const char*>(reinterpret_cast<std::uintptr_t>(p) + 1024), _MM_HINT_T0);
+  _mm_prefetch(reinterpret_cast<const char*>(reinterpret_cast<std::uintptr_t>(p) + 1088), _MM_HINT_T0);
+  __m128 a0 = _mm_loadu_ps(&p[0].x), a1 = _mm_loadu_ps(&p[1].x), a2 = _mm_loadu_ps(&p[2].x), a3 = _mm_loadu_ps(&p[3].x);
+  __m128 b0 = _mm_loadu_ps(&p[4].x), b1 = _mm_loadu_ps(&p[5].x), b2 = _mm_loadu_ps(&p[6].x), b3 = _mm_loadu_ps(&p[7].x);
+  _MM_TRANSPOSE4_PS(a0, a1, a2, a3);
+  _MM_TRANSPOSE4_PS(b0, b1, b2, b3);
+  const __m256 vx = _mm256_sub_ps(_mm256_insertf128_ps(_mm256_castps128_ps256(a0), b0, 1), c.hx);
+  const __m256 vy = _mm256_sub_ps(_mm256_insertf128_ps(_mm256_castps128_ps256(a1), b1, 1), c.hy);
+  const __m256 vz = _mm256_sub_ps(_mm256_insertf128_ps(_mm256_castps128_ps256(a2), b2, 1), c.hz);
+  const __m256 h = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(vx, c.lx), _mm256_mul_ps(vy, c.ly)), _mm256_mul_ps(vz, c.lz));
+  const __m256 cx = _mm256_sub_ps(_mm256_mul_ps(vy, c.lz), _mm256_mul_ps(vz, c.ly));
+  const __m256 cy = _mm256_sub_ps(_mm256_mul_ps(vz, c.lx), _mm256_mul_ps(vx, c.lz));
+  const __m256 cz = _mm256_sub_ps(_mm256_mul_ps(vx, c.ly), _mm256_mul_ps(vy, c.lx));
+  const __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(cx, cx), _mm256_mul_ps(cy, cy)), _mm256_mul_ps(cz, cz));
+  const __m256 vv = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(vx, vx), _mm256_mul_ps(vy, vy)), _mm256_mul_ps(vz, vz));
+  const __m256 sure = _mm256_and_ps(_mm256_cmp_ps(vv, c.lo, _CMP_GT_OQ), _mm256_cmp_ps(vv, c.hi, _CMP_LT_OQ));
+  const __m256 far = _mm256_or_ps(_mm256_cmp_ps(h, _mm256_setzero_ps(), _CMP_LE_OQ),
+                                  _mm256_cmp_ps(d2, _mm256_mul_ps(c.k, _mm256_mul_ps(h, h)), _CMP_GT_OQ));
+  return _mm256_movemask_ps(_mm256_and_ps(sure, far));
+}
+
+/// The fovea cone's count and sum alone, for points [0, n & ~3); `coarse` (may be null) rejects
+/// most points before classify()'s test, which decides every point it leaves.
 __attribute__((target("avx2"))) std::size_t fovea_cone_avx2(const Point* pts, std::size_t n, const double* params,
-                                                            std::size_t& n_fovea, double* sum) {
+                                                            const float* coarse, std::size_t& n_fovea, double* sum) {
   const Axis4 axis = axis4(params);
   const __m256d ft2 = _mm256_set1_pd(params[6]);
   double s[3] = {sum[0], sum[1], sum[2]};
   std::size_t nf = n_fovea;
-  const std::size_t end = n & ~std::size_t{3};
-  for (std::size_t i = 0; i < end; i += 4) {
-    const int fov = _mm256_movemask_pd(inside4(cone4(load4(pts + i), axis), ft2));
-    if (fov) [[unlikely]] add_fovea(pts + i, fov, nf, s);
+#define FOVEA_EXACT4(j)                                                                  \
+  do {                                                                                   \
+    const int fov = _mm256_movemask_pd(inside4(cone4(load4(pts + (j)), axis), ft2));    \
+    if (fov) [[unlikely]] add_fovea(pts + (j), fov, nf, s);                              \
+  } while (false)
+  std::size_t i = 0;
+  if (coarse) {
+    const Coarse8 c = coarse8(coarse);
+    for (const std::size_t end8 = n & ~std::size_t{7}; i < end8; i += 8) {
+      const int out = coarse_reject8(pts + i, c);
+      if (out == 0xFF) [[likely]] continue;
+      if ((out & 0xF) != 0xF) FOVEA_EXACT4(i);
+      if ((out >> 4) != 0xF) FOVEA_EXACT4(i + 4);
+    }
   }
+  for (const std::size_t end = n & ~std::size_t{3}; i < end; i += 4) FOVEA_EXACT4(i);
+#undef FOVEA_EXACT4
   sum[0] = s[0], sum[1] = s[1], sum[2] = s[2];
   n_fovea = nf;
-  return end;
+  return i;
 }
+
+#undef FOVEA_AVX2
 
 }  // namespace
 #endif
@@ -237,7 +289,15 @@ void ConeClassifier::fovea_cone(std::span<const Point> cloud, std::size_t& point
 #if defined(__x86_64__) && defined(__GNUC__)
   if (__builtin_cpu_supports("avx2")) {
     const double params[7] = {hx_, hy_, hz_, lx_, ly_, lz_, fovea_t2_};
-    i = fovea_cone_avx2(cloud.data(), cloud.size(), params, n_fovea, s);
+    const double fovea_rad = std::atan(std::sqrt(fovea_t2_));
+    const bool narrow = fovea_rad + 1.0 * std::numbers::pi / 180 < 79.0 * std::numbers::pi / 180;  // false for inf
+    float coarse[9] = {};
+    if (narrow) {
+      const double k = std::tan(fovea_rad + std::numbers::pi / 180), eye2 = hx_ * hx_ + hy_ * hy_ + hz_ * hz_;
+      const double c[9] = {hx_, hy_, hz_, lx_, ly_, lz_, k * k, std::max(1e-20, 1e-10 * eye2), 1e30};
+      for (int j = 0; j < 9; ++j) coarse[j] = static_cast<float>(c[j]);
+    }
+    i = fovea_cone_avx2(cloud.data(), cloud.size(), params, narrow ? coarse : nullptr, n_fovea, s);
   }
 #endif
   for (; i < cloud.size(); ++i) {

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -168,6 +170,33 @@ TEST(PartitionCone, FoveaConeIsClassifysCountAndSumToTheBit) {
       }
     }
   }
+}
+
+// An eye far from the origin, off the float grid, and points 0.3 mm to 1 cm in front of it:
+// rounded to float, the eye moves by as much as such a point's offset, so only the exact test can
+// judge them; fovea_cone() must count what classify() counts.
+TEST(PartitionCone, FoveaConeNearAFarEyeIsClassifys) {
+  // Half a float step off the grid (2^-14 at 512 and 1000, 2^-15 at 300), across the gaze.
+  const Eigen::Vector3d eye(512 + 0.49 * 0x1p-14, -300 - 0.49 * 0x1p-15, 1000 + 0.49 * 0x1p-14);
+  const GazeRay ray{eye, Eigen::Vector3d(1, 0, -1)};
+  const Eigen::Vector3d u = ray.direction.normalized(), w = u.unitOrthogonal(), v = u.cross(w);
+  std::vector<Point> pts;
+  for (int i = 0; i < 4000; ++i) {
+    const double deg = 0.01 * (i % 1000), depth = 0.0003 * std::pow(3.3, i / 1000), az = 0.7 * i;
+    const Eigen::Vector3d q = eye + depth * (std::cos(deg * kDeg) * u + std::sin(deg * kDeg) * (std::cos(az) * w + std::sin(az) * v));
+    pts.push_back({static_cast<float>(q.x()), static_cast<float>(q.y()), static_cast<float>(q.z())});
+  }
+  const double outer[] = {180};
+  const ConeClassifier cone(ray, outer);
+  ConeLabels labels;
+  cone.classify(pts, labels);
+  std::size_t points = 0;
+  Eigen::Vector3d sum;
+  cone.fovea_cone(pts, points, sum);
+  EXPECT_EQ(points, labels.fovea_cone_points);
+  EXPECT_EQ(sum, labels.fovea_cone_sum);
+  EXPECT_GT(labels.fovea_cone_points, 100u);
+  EXPECT_LT(labels.fovea_cone_points, pts.size());
 }
 
 TEST(PartitionCone, SelectFirstRegionKeepsWhatEveryConePutsInRegionZero) {
