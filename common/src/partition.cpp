@@ -139,8 +139,8 @@ __attribute__((target("avx2"))) std::size_t classify_avx2(const Point* pts, std:
 /// HP in float from the eye and gaze rounded to float, rejected when behind the eye or outside the
 /// cone widened by 1° (k = tan²(fovea + 1°)). Rounding moves HP by at most 6e-8·(|H| + |HP|), so
 /// while |HP| > 1e-5·|H| (`lo`) its direction by less than 0.35°, and a point within the fovea cone
-/// (the exact test's tolerance is ≈ 1e-4°) is never rejected; `lo`, |HP|² ≥ 1e30 and NaN never
-/// reject (classify()'s test decides). Built only for cones below 79°.
+/// (the exact test's tolerance adds < 1e-5°) is never rejected; |HP| below that, |HP|² ≥ 1e30 and
+/// NaN never reject (classify()'s test decides). Built only for cones below 79° and |H| < 1e20.
 struct Coarse8 {
   __m256 hx, hy, hz, lx, ly, lz, k, lo, hi;
 };
@@ -290,10 +290,12 @@ void ConeClassifier::fovea_cone(std::span<const Point> cloud, std::size_t& point
   if (__builtin_cpu_supports("avx2")) {
     const double params[7] = {hx_, hy_, hz_, lx_, ly_, lz_, fovea_t2_};
     const double fovea_rad = std::atan(std::sqrt(fovea_t2_));
-    const bool narrow = fovea_rad + 1.0 * std::numbers::pi / 180 < 79.0 * std::numbers::pi / 180;  // false for inf
+    const double eye2 = hx_ * hx_ + hy_ * hy_ + hz_ * hz_;
+    // false for an infinite cone and a non-finite eye
+    const bool narrow = fovea_rad + 1.0 * std::numbers::pi / 180 < 79.0 * std::numbers::pi / 180 && eye2 < 1e40;
     float coarse[9] = {};
     if (narrow) {
-      const double k = std::tan(fovea_rad + std::numbers::pi / 180), eye2 = hx_ * hx_ + hy_ * hy_ + hz_ * hz_;
+      const double k = std::tan(fovea_rad + std::numbers::pi / 180);
       const double c[9] = {hx_, hy_, hz_, lx_, ly_, lz_, k * k, std::max(1e-20, 1e-10 * eye2), 1e30};
       for (int j = 0; j < 9; ++j) coarse[j] = static_cast<float>(c[j]);
     }
