@@ -6,10 +6,14 @@
 #include <cstdint>
 #include <vector>
 
+#include <utility>
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #include <xmmintrin.h>
-#include <utility>
+#endif
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
 #endif
 
 namespace fovea {
@@ -77,57 +81,112 @@ void VoxelSampler::open(double voxel_m) {
   reset_blocks();
   used_ = 0;
   if (sums_.size() < 1024) sums_.resize(1024);
-  sums_[0] = Sums{};
 }
 
+#if defined(__x86_64__) && defined(__GNUC__)
+/// put() and emit() in AVX2: the same float operations for the voxel index and the same double and
+/// integer additions in the same order, a voxel's sums as two 32-byte vectors.
+struct SamplerKernels {
+  __attribute__((target("avx2"))) static void put(VoxelSampler& vs, std::span<const Point> points) {
+    std::size_t n = vs.used_;
+    VoxelSampler::Sums* sums = vs.sums_.data();
+    std::size_t cap = vs.sums_.size();
+    std::uint32_t blk = vs.last_block_, blk2 = kEmpty;
+    std::uint32_t* bidx = blk != kEmpty ? vs.blocks_[blk].idx : nullptr;
+    const __m128 inv = _mm_set1_ps(vs.invf_);
+    const __m128 lo = _mm_set1_ps(-2147483520.f), hi = _mm_set1_ps(2147483520.f);
+    const __m128 xyz = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
+    const __m128 one = _mm_setr_ps(0.f, 0.f, 0.f, 1.f);
+    const __m128i weights = _mm_setr_epi16(1, 0, 4, 0, 16, 0, 0, 0);
+    __m128i key = _mm_setr_epi32(vs.last_b_[0], vs.last_b_[1], vs.last_b_[2], 0), key2 = key;
+    const VoxelSampler::Sums zero{};
+    for (const Point& p : points) {
+      // A large map streams from memory, faster than this VM's hardware prefetch brings it.
+      _mm_prefetch(reinterpret_cast<const char*>(reinterpret_cast<std::uintptr_t>(&p) + 1024), _MM_HINT_T0);
+      const __m128 pv = _mm_loadu_ps(&p.x);
+      const __m128 pos = _mm_and_ps(pv, xyz);
+      const __m128 c = _mm_min_ps(_mm_max_ps(_mm_mul_ps(pos, inv), lo), hi);
+      __m128i t = _mm_cvttps_epi32(c);
+      t = _mm_add_epi32(t, _mm_castps_si128(_mm_cmpgt_ps(_mm_cvtepi32_ps(t), c)));
+      const __m128i b = _mm_srai_epi32(t, 2);
+      if (_mm_movemask_epi8(_mm_cmpeq_epi32(b, key)) != 0xffff || blk == kEmpty) [[unlikely]] {
+        if (blk2 != kEmpty && _mm_movemask_epi8(_mm_cmpeq_epi32(b, key2)) == 0xffff) {
+          std::swap(blk, blk2);
+          std::swap(key, key2);
+        } else {
+          blk2 = blk, key2 = key;
+          blk = vs.find_block(_mm_cvtsi128_si32(b), _mm_extract_epi32(b, 1), _mm_extract_epi32(b, 2));
+          key = b;
+        }
+        bidx = vs.blocks_[blk].idx;  // blocks_ may have grown
+      }
+      const __m128i m = _mm_madd_epi16(_mm_and_si128(t, _mm_set1_epi32(3)), weights);  // ix&3, 4(iy&3), 16(iz&3), 0
+      const __m128i m2 = _mm_add_epi32(m, _mm_shuffle_epi32(m, _MM_SHUFFLE(1, 0, 3, 2)));
+      const int local = _mm_cvtsi128_si32(_mm_add_epi32(m2, _mm_shuffle_epi32(m2, _MM_SHUFFLE(2, 3, 0, 1))));
+      if (n >= cap) [[unlikely]] {
+        vs.sums_.resize(cap * 2);
+        sums = vs.sums_.data();
+        cap = vs.sums_.size();
+      }
+      // A new voxel takes sums[n], its sums read from a zero entry: no branch (about one point in
+      // five starts a voxel, too irregularly to predict), no clearing stores, no read of sums[n]
+      // (a line not touched since the last frame).
+      std::uint32_t& slot = bidx[local];
+      const std::uint32_t old = slot;
+      const std::uint64_t fresh = old == kEmpty;
+      const std::uint64_t mask = 0 - fresh;  // all ones for a new voxel
+      const std::uint32_t idx = old ^ ((old ^ static_cast<std::uint32_t>(n)) & static_cast<std::uint32_t>(mask));
+      slot = idx;
+      n += fresh;
+      double* to = &sums[idx].sx;
+      const auto at = reinterpret_cast<std::uintptr_t>(to);
+      const double* from = reinterpret_cast<const double*>(at ^ ((at ^ reinterpret_cast<std::uintptr_t>(&zero.sx)) & mask));
+      const __m256d add_pos = _mm256_cvtps_pd(_mm_blend_ps(pos, one, 8));  // x, y, z, 1
+      const __m256i add_rgb = _mm256_cvtepu8_epi64(_mm_srli_si128(_mm_castps_si128(pv), 12));  // r, g, b, a
+      _mm256_store_pd(to, _mm256_add_pd(_mm256_load_pd(from), add_pos));
+      _mm256_store_si256(reinterpret_cast<__m256i*>(to + 4),
+                         _mm256_add_epi64(_mm256_load_si256(reinterpret_cast<const __m256i*>(from + 4)), add_rgb));
+    }
+    vs.used_ = n;
+    vs.last_block_ = blk;
+    vs.last_b_[0] = _mm_cvtsi128_si32(key), vs.last_b_[1] = _mm_extract_epi32(key, 1), vs.last_b_[2] = _mm_extract_epi32(key, 2);
+  }
+
+  /// The correctly rounded quotients sx / n, ... and the rounded colour means (sum + n/2) / n in
+  /// double (the numerators are integers below 2^52, exact in double).
+  __attribute__((target("avx2"))) static void emit(const VoxelSampler::Sums* sums, std::size_t n, Point* o) {
+    const __m256i half_bits = _mm256_set1_epi64x(0x4330000000000000);  // 2^52: an integer below it in the mantissa
+    const __m256d two52 = _mm256_set1_pd(4503599627370496.0);
+    for (std::size_t i = 0; i < n; ++i) {
+      const double* s = &sums[i].sx;
+      const __m256d a = _mm256_load_pd(s);
+      const __m256d cnt = _mm256_permute4x64_pd(a, 0xff);
+      const __m128 xyz = _mm256_cvtpd_ps(_mm256_div_pd(a, cnt));
+      const std::uint64_t h = static_cast<std::uint64_t>(s[3]) / 2;
+      const __m256i num = _mm256_add_epi64(_mm256_load_si256(reinterpret_cast<const __m256i*>(s + 4)), _mm256_set1_epi64x(static_cast<std::int64_t>(h)));
+      const __m256d numd = _mm256_sub_pd(_mm256_castsi256_pd(_mm256_or_si256(num, half_bits)), two52);
+      const __m128i q = _mm256_cvttpd_epi32(_mm256_div_pd(numd, cnt));  // r, g, b, (alpha)
+      const __m128i q8 = _mm_shuffle_epi8(q, _mm_setr_epi8(0, 4, 8, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1));
+      const __m128i rgba = _mm_or_si128(q8, _mm_cvtsi32_si128(static_cast<int>(0xff000000u)));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(o + i), _mm_blend_epi32(_mm_castps_si128(xyz), _mm_slli_si128(rgba, 12), 8));
+    }
+  }
+};
+#endif
+
 void VoxelSampler::put(std::span<const Point> points) {
-  // A new voxel takes the zeroed entry sums_[n] past the last one without a branch: about one point
-  // in five starts a voxel, too often and too irregularly for a branch to be predicted.
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (__builtin_cpu_supports("avx2")) return SamplerKernels::put(*this, points);
+#endif
   std::size_t n = used_;
-  Sums* sums = sums_.data();
   // The current block and the one before it: consecutive points of a depth image's row mostly
   // share a block, and its depth noise flips points between two.
   std::uint32_t blk = last_block_, blk2 = kEmpty;
   std::uint32_t* bidx = blk != kEmpty ? blocks_[blk].idx : nullptr;  // blocks_[blk].idx
-#if defined(__SSE2__)
-  const __m128 inv = _mm_set1_ps(invf_);
-  const __m128 lo = _mm_set1_ps(-2147483520.f), hi = _mm_set1_ps(2147483520.f);
-  const __m128 xyz = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
-  const __m128i weights = _mm_setr_epi16(1, 0, 4, 0, 16, 0, 0, 0);
-  __m128i key = _mm_setr_epi32(last_b_[0], last_b_[1], last_b_[2], 0), key2 = key;
-#else
-  const float inv = invf_;
   std::int32_t key[3] = {last_b_[0], last_b_[1], last_b_[2]}, key2[3] = {0, 0, 0};
-#endif
   for (const Point& p : points) {
-#if defined(__SSE2__)
-    // A large map streams from memory, faster than this VM's hardware prefetch brings it.
-    _mm_prefetch(reinterpret_cast<const char*>(reinterpret_cast<std::uintptr_t>(&p) + 1024), _MM_HINT_T0);
-    // cells() on the point's three coordinates at once (the colour lane zeroed), then the block
-    // (index >> 2 an axis) compared in one instruction and the voxel within it (index & 3 an axis).
-    const __m128 v = _mm_mul_ps(_mm_and_ps(_mm_loadu_ps(&p.x), xyz), inv);
-    const __m128 c = _mm_min_ps(_mm_max_ps(v, lo), hi);
-    __m128i t = _mm_cvttps_epi32(c);
-    t = _mm_add_epi32(t, _mm_castps_si128(_mm_cmpgt_ps(_mm_cvtepi32_ps(t), c)));
-    const __m128i b = _mm_srai_epi32(t, 2);
-    if (_mm_movemask_epi8(_mm_cmpeq_epi32(b, key)) != 0xffff || blk == kEmpty) [[unlikely]] {
-      if (blk2 != kEmpty && _mm_movemask_epi8(_mm_cmpeq_epi32(b, key2)) == 0xffff) {
-        std::swap(blk, blk2);
-        std::swap(key, key2);
-      } else {
-        blk2 = blk, key2 = key;
-        blk = find_block(_mm_cvtsi128_si32(b), _mm_cvtsi128_si32(_mm_shuffle_epi32(b, 0x55)),
-                         _mm_cvtsi128_si32(_mm_shuffle_epi32(b, 0xaa)));
-        key = b;
-      }
-      bidx = blocks_[blk].idx;  // blocks_ may have grown
-    }
-    const __m128i m = _mm_madd_epi16(_mm_and_si128(t, _mm_set1_epi32(3)), weights);  // ix&3, 4(iy&3), 16(iz&3), 0
-    const __m128i m2 = _mm_add_epi32(m, _mm_shuffle_epi32(m, _MM_SHUFFLE(1, 0, 3, 2)));
-    const int local = _mm_cvtsi128_si32(_mm_add_epi32(m2, _mm_shuffle_epi32(m2, _MM_SHUFFLE(2, 3, 0, 1))));
-#else
     std::int32_t ix, iy, iz;
-    cells(p, inv, ix, iy, iz);
+    cells(p, invf_, ix, iy, iz);
     const std::int32_t b[3] = {ix >> 2, iy >> 2, iz >> 2};
     if (blk == kEmpty || b[0] != key[0] || b[1] != key[1] || b[2] != key[2]) {
       if (blk2 != kEmpty && b[0] == key2[0] && b[1] == key2[1] && b[2] == key2[2]) {
@@ -141,34 +200,24 @@ void VoxelSampler::put(std::span<const Point> points) {
       bidx = blocks_[blk].idx;  // blocks_ may have grown
     }
     const int local = (ix & 3) | (iy & 3) << 2 | (iz & 3) << 4;
-#endif
-    if (n + 2 > sums_.size()) [[unlikely]] {
-      sums_.resize(sums_.size() * 2);
-      sums = sums_.data();
-    }
+    if (n >= sums_.size()) sums_.resize(sums_.size() * 2);
     std::uint32_t& slot = bidx[local];
-    const bool fresh = slot == kEmpty;
-    const std::uint32_t idx = fresh ? static_cast<std::uint32_t>(n) : slot;
-    slot = idx;
-    n += fresh;
-    sums[n] = Sums{};
-    Sums& s = sums[idx];
-    ++s.count;
+    if (slot == kEmpty) {
+      slot = static_cast<std::uint32_t>(n++);
+      sums_[slot] = Sums{};
+    }
+    Sums& s = sums_[slot];
     s.sx += p.x;
     s.sy += p.y;
     s.sz += p.z;
+    s.n += 1;
     s.sr += p.r;
     s.sg += p.g;
     s.sb += p.b;
   }
   used_ = n;
   last_block_ = blk;
-#if defined(__SSE2__)
-  last_b_[0] = _mm_cvtsi128_si32(key), last_b_[1] = _mm_cvtsi128_si32(_mm_shuffle_epi32(key, 0x55)),
-  last_b_[2] = _mm_cvtsi128_si32(_mm_shuffle_epi32(key, 0xaa));
-#else
   std::copy(key, key + 3, last_b_);
-#endif
 }
 
 void VoxelSampler::close(Cloud& out) {
@@ -178,26 +227,14 @@ void VoxelSampler::close(Cloud& out) {
 
 void VoxelSampler::emit(const Sums* sums, std::size_t n, Cloud& out) {
   out.resize(n);
-  Point* o = out.data();
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (__builtin_cpu_supports("avx2")) return SamplerKernels::emit(sums, n, out.data());
+#endif
   for (std::size_t i = 0; i < n; ++i) {
     const Sums& v = sums[i];
-    const double c = v.count;
-#if defined(__SSE2__)
-    // The same correctly rounded quotients as sx / c, ..., mean8(), two to a division (the colour
-    // sums plus n/2 are integers below 2^53, exact in double).
-    const __m128d cc = _mm_set1_pd(c);
-    const auto h = v.count / 2;
-    const __m128d xy = _mm_div_pd(_mm_setr_pd(v.sx, v.sy), cc);
-    const __m128d zr = _mm_div_pd(_mm_setr_pd(v.sz, static_cast<double>(v.sr + h)), cc);
-    const __m128d gb = _mm_div_pd(_mm_setr_pd(static_cast<double>(v.sg + h), static_cast<double>(v.sb + h)), cc);
-    o[i] = {static_cast<float>(_mm_cvtsd_f64(xy)), static_cast<float>(_mm_cvtsd_f64(_mm_unpackhi_pd(xy, xy))),
-            static_cast<float>(_mm_cvtsd_f64(zr)), static_cast<std::uint8_t>(_mm_cvtsd_f64(_mm_unpackhi_pd(zr, zr))),
-            static_cast<std::uint8_t>(_mm_cvtsd_f64(gb)), static_cast<std::uint8_t>(_mm_cvtsd_f64(_mm_unpackhi_pd(gb, gb))),
-            255};
-#else
-    o[i] = {static_cast<float>(v.sx / c), static_cast<float>(v.sy / c), static_cast<float>(v.sz / c),
-            mean8(v.sr, v.count), mean8(v.sg, v.count), mean8(v.sb, v.count), 255};
-#endif
+    const auto c = static_cast<std::uint32_t>(v.n);
+    out[i] = {static_cast<float>(v.sx / v.n), static_cast<float>(v.sy / v.n), static_cast<float>(v.sz / v.n),
+              mean8(v.sr, c), mean8(v.sg, c), mean8(v.sb, c), 255};
   }
 }
 

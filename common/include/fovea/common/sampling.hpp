@@ -28,13 +28,15 @@ class VoxelSampler {
   void put(std::span<const Point> points);
   void close(Cloud& out);
 
-  struct Sums {
-    double sx, sy, sz;
-    std::uint64_t sr, sg, sb;
-    std::uint32_t count, pad;
+  /// A voxel's sums, one cache line: the position sums and the count in doubles (the count is exact
+  /// below 2^53), the colour sums in integers (alpha summed too, unused); two 32-byte vectors.
+  struct alignas(64) Sums {
+    double sx, sy, sz, n;
+    std::uint64_t sr, sg, sb, sa;
   };
 
  private:
+  friend struct SamplerKernels;  // the vector forms of put() and emit() (sampling.cpp)
   void emit(const Sums* sums, std::size_t n, Cloud& out);
   void reset_blocks();
 
