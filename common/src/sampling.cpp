@@ -93,6 +93,9 @@ struct SamplerKernels {
     std::size_t cap = vs.sums_.size();
     std::uint32_t blk = vs.last_block_, blk2 = kEmpty;
     std::uint32_t* bidx = blk != kEmpty ? vs.blocks_[blk].idx : nullptr;
+    __m128i* cache = reinterpret_cast<__m128i*>(vs.block_cache_.data());
+    const unsigned cmask = static_cast<unsigned>(vs.block_cache_.size() - 1);
+    const __m128i hashk = _mm_setr_epi16(1, 0, 61, 0, 227, 0, 0, 0);
     const __m128 inv = _mm_set1_ps(vs.invf_);
     const __m128 lo = _mm_set1_ps(-2147483520.f), hi = _mm_set1_ps(2147483520.f);
     const __m128 xyz = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
@@ -115,7 +118,19 @@ struct SamplerKernels {
           std::swap(key, key2);
         } else {
           blk2 = blk, key2 = key;
-          blk = vs.find_block(_mm_cvtsi128_si32(b), _mm_extract_epi32(b, 1), _mm_extract_epi32(b, 2));
+          // Then the cache of recent blocks (the next rows come back to them), then the hash: the
+          // hash's slots are spread over a table that a frame's other data pushes out of L2.
+          const __m128i hm = _mm_madd_epi16(b, hashk);
+          const __m128i hs = _mm_add_epi32(hm, _mm_shuffle_epi32(hm, _MM_SHUFFLE(1, 0, 3, 2)));
+          const unsigned h = static_cast<unsigned>(_mm_cvtsi128_si32(_mm_add_epi32(hs, _mm_shuffle_epi32(hs, _MM_SHUFFLE(2, 3, 0, 1))))) & cmask;
+          __m128i* e = cache + h;
+          __m128i ek = _mm_load_si128(e);
+          if ((_mm_movemask_epi8(_mm_cmpeq_epi32(ek, b)) & 0xfff) != 0xfff) {
+            const std::uint32_t nb = vs.find_block(_mm_cvtsi128_si32(b), _mm_extract_epi32(b, 1), _mm_extract_epi32(b, 2));
+            ek = _mm_insert_epi32(b, static_cast<int>(nb), 3);
+            _mm_store_si128(e, ek);
+          }
+          blk = static_cast<std::uint32_t>(_mm_extract_epi32(ek, 3));
           key = b;
         }
         bidx = vs.blocks_[blk].idx;  // blocks_ may have grown
@@ -243,6 +258,8 @@ void VoxelSampler::reset_blocks() {
   blocks_.clear();
   if (block_slots_.empty()) block_slots_.assign(256, BlockSlot{0, 0, 0, kEmpty});
   last_block_ = kEmpty;
+  if (block_cache_.empty()) block_cache_.resize(512);
+  std::fill(block_cache_.begin(), block_cache_.end(), BlockSlot{INT32_MIN, INT32_MIN, INT32_MIN, kEmpty});
 }
 
 std::uint32_t VoxelSampler::find_block(std::int32_t bx, std::int32_t by, std::int32_t bz) {

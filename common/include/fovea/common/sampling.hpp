@@ -53,11 +53,12 @@ class VoxelSampler {
   };
   std::uint32_t find_block(std::int32_t bx, std::int32_t by, std::int32_t bz);
   std::vector<Block> blocks_;
-  struct BlockSlot {
+  struct alignas(16) BlockSlot {
     std::int32_t bx, by, bz;
     std::uint32_t block;  ///< its index in blocks_, UINT32_MAX: empty
   };
   std::vector<BlockSlot> block_slots_;  ///< hash of blocks_ with their keys (one cache line per probe), load <= 1/2
+  std::vector<BlockSlot> block_cache_;  ///< recently used blocks, direct-mapped (512, 8 KB), checked before the hash
   std::uint32_t last_block_ = UINT32_MAX;
   std::int32_t last_b_[3] = {0, 0, 0};
 };
