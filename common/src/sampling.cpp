@@ -191,7 +191,7 @@ struct SamplerKernels {
 
 void VoxelSampler::put(std::span<const Point> points) {
 #if defined(__x86_64__) && defined(__GNUC__)
-  if (__builtin_cpu_supports("avx2")) return SamplerKernels::put(*this, points);
+  if (!portable_ && __builtin_cpu_supports("avx2")) return SamplerKernels::put(*this, points);
 #endif
   std::size_t n = used_;
   // The current block and the one before it: consecutive points of a depth image's row mostly
@@ -243,7 +243,7 @@ void VoxelSampler::close(Cloud& out) {
 void VoxelSampler::emit(const Sums* sums, std::size_t n, Cloud& out) {
   out.resize(n);
 #if defined(__x86_64__) && defined(__GNUC__)
-  if (__builtin_cpu_supports("avx2")) return SamplerKernels::emit(sums, n, out.data());
+  if (!portable_ && __builtin_cpu_supports("avx2")) return SamplerKernels::emit(sums, n, out.data());
 #endif
   for (std::size_t i = 0; i < n; ++i) {
     const Sums& v = sums[i];

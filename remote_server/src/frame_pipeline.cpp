@@ -1,6 +1,7 @@
 // The per-frame pipeline (frame_pipeline.hpp): ray cast → sample → encode in parallel → package.
 #include "fovea/server/frame_pipeline.hpp"
 
+#include <atomic>
 #include <chrono>
 #include <stdexcept>
 
@@ -59,8 +60,21 @@ void FramePipeline::encode(const LoadedProfile& lp, const FoveatedFrame& f) {
   const auto t_enc = clock_type::now();
   const std::size_t n = f.regions.size();
   frame_.regions.assign(n, {});
-  const ParallelFor& parallel = or_shared_pool(encoders_);
   // One task per region; the codec's own loops run on the same executor (EncodeContext::parallel).
+  // While another pipeline is encoding too (several operators), the frame is encoded on this
+  // thread alone: the other pipelines keep the cores busy, and tasks handed to the pool would only
+  // add wake-ups and task switches. The bytes are the same either way (the codec's output does
+  // not depend on its executor).
+  struct Encoding {
+    static std::atomic<int>& count() {
+      static std::atomic<int> c{0};
+      return c;
+    }
+    const bool alone = count().fetch_add(1, std::memory_order_relaxed) == 0;
+    ~Encoding() { count().fetch_sub(1, std::memory_order_relaxed); }
+  } encoding;
+  static const ParallelFor inline_for = serial_for();
+  const ParallelFor& parallel = encoding.alone ? or_shared_pool(encoders_) : inline_for;
   parallel(n, [&](std::size_t k) {
     const auto t0 = clock_type::now();
     const FoveatedRegion& r = f.regions[k];

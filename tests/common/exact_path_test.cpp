@@ -208,18 +208,43 @@ TEST(ExactPath, SamplerMatchesTheReferenceFromFineToCoarseAndAtTheClamp) {
   Cloud pts(20000);
   for (Point& p : pts) p = {u(rng), u(rng), u(rng), std::uint8_t(c(rng)), std::uint8_t(c(rng)), std::uint8_t(c(rng)), 255};
   for (int i = 0; i < 200; ++i) pts[i].x = i % 2 ? 3e9f : -3e9f;  // beyond ±2^31 voxels: the edge voxel
-  VoxelSampler sampler;
+  VoxelSampler sampler, portable;
+  portable.set_portable(true);  // the form that runs where AVX2 does not
   for (double v : {1e-9, 0.004, 0.05, 0.3, 2.0, 100.0}) {
     SCOPED_TRACE("voxel " + std::to_string(v));
-    Cloud out;
-    sampler.sample(pts, v, out);
     const Cloud want = reference_sample(pts, v);
-    expect_same_points(out, want);
-    // In pieces, as Foveator::run hands a region's runs over: the same result.
-    sampler.open(v);
-    for (std::size_t i = 0; i < pts.size(); i += 777) sampler.put(std::span(pts).subspan(i, std::min<std::size_t>(777, pts.size() - i)));
-    sampler.close(out);
-    expect_same_points(out, want);
+    for (VoxelSampler* s : {&sampler, &portable}) {
+      Cloud out;
+      s->sample(pts, v, out);
+      expect_same_points(out, want);
+      // In pieces, as Foveator::run hands a region's runs over: the same result.
+      s->open(v);
+      for (std::size_t i = 0; i < pts.size(); i += 777) s->put(std::span(pts).subspan(i, std::min<std::size_t>(777, pts.size() - i)));
+      s->close(out);
+      expect_same_points(out, want);
+    }
+  }
+}
+
+TEST(ExactPath, BothSamplerFormsMatchTheReferenceOnOffice1) {
+  // A real cloud in depth-image order (blocks revisited row after row, long runs in one voxel), at
+  // the voxel sizes the profiles give it, in pieces of varying length; both forms of the sampler
+  // against the reference, one sampler of each reused across sizes as the Foveator reuses them.
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud map = load_cloud(path);
+  VoxelSampler vector_form, portable;
+  portable.set_portable(true);
+  for (double v : {0.003, 0.0107, 0.035, 0.11}) {
+    SCOPED_TRACE("voxel " + std::to_string(v));
+    const Cloud want = reference_sample(map, v);
+    for (VoxelSampler* s : {&vector_form, &portable}) {
+      Cloud out;
+      s->open(v);
+      for (std::size_t i = 0, len = 1; i < map.size(); i += len, len = len * 7 % 4093 + 1)
+        s->put(std::span(map).subspan(i, std::min(len, map.size() - i)));
+      s->close(out);
+      expect_same_points(out, want);
+    }
   }
 }
 

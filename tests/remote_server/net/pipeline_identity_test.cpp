@@ -6,12 +6,18 @@
 #include <boost/asio.hpp>
 #include <filesystem>
 #include <fstream>
+#include <thread>
 
 #include <spdlog/spdlog.h>
 
+#include "fovea/common/cloud_io.hpp"
+#include "fovea/common/codec/codec.hpp"
 #include "fovea/common/frames.hpp"
+#include "fovea/common/parallel.hpp"
+#include "fovea/common/profile_io.hpp"
 #include "fovea/common/protocol/auth.hpp"
 #include "fovea/common/protocol/messages.hpp"
+#include "fovea/server/frame_pipeline.hpp"
 #include "fovea/server/net/server.hpp"
 #include "fovea/server/oneshot.hpp"
 #include "fovea_test_data.hpp"
@@ -93,6 +99,64 @@ TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) {
     EXPECT_EQ(chunk.gaze_sequence, 1u);
     EXPECT_EQ(chunk.data.size(), once[k].size()) << "region " << k;
     EXPECT_TRUE(chunk.data == once[k]) << "region " << k << ": the streamed payload differs from --once's";
+  }
+}
+
+TEST(PipelineIdentity, ConcurrentPipelinesEncodeTheSameBytesAsALoneOne) {
+  // A pipeline that encodes while others do encodes on its own thread instead of the shared
+  // encoders: the payloads must not change. Four pipelines on one encoder pool, several frames each
+  // at once (most of them take the inline form), against one pipeline alone.
+  const std::string map_path = test::data_dir() + "/pcl/office1.pcd";
+  if (!fs::exists(map_path)) {
+    if (test::data_required()) FAIL() << "required test data missing: " << map_path;
+    GTEST_SKIP() << "test data missing: " << map_path;
+  }
+  const Cloud map = load_cloud(map_path);
+  const std::string profile_path = test::source_dir() + "/config/profiles/F2.yaml";
+  const Profile profile = load_profile(profile_path);
+  const server::LoadedProfile lp{profile, codec::make_codec(profile.codec, profile_path)};
+  const std::vector<GazeRay> gazes = {{Eigen::Vector3d::Zero(), Eigen::Vector3d(0.1, 0.05, 1.0)},
+                                      {Eigen::Vector3d::Zero(), Eigen::Vector3d(-0.35, 0.2, 1.0)}};
+  WorkerPool pool(2);
+  auto request = [&](const GazeRay& ray) {
+    server::FrameRequest rq;
+    rq.map = map;
+    rq.ray = ray;
+    rq.profile = &lp;
+    return rq;
+  };
+  std::vector<std::vector<std::vector<std::uint8_t>>> want;  // [gaze][region]
+  {
+    server::FramePipeline alone(pool.executor());
+    for (const GazeRay& g : gazes) {
+      const server::PipelineFrame& f = alone.run(request(g));
+      want.emplace_back();
+      for (const auto& r : f.regions) want.back().push_back(*r.payload);
+      ASSERT_GE(want.back().size(), 4u);
+    }
+  }
+  constexpr int kPipelines = 4, kFrames = 6;
+  std::vector<int> differing(kPipelines, 0), frames(kPipelines, 0);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kPipelines; ++t) {
+    threads.emplace_back([&, t] {
+      server::FramePipeline pipeline(pool.executor());
+      for (int i = 0; i < kFrames; ++i) {
+        const std::size_t g = static_cast<std::size_t>(i + t) % gazes.size();
+        const server::PipelineFrame& f = pipeline.run(request(gazes[g]));
+        ++frames[t];
+        if (f.regions.size() != want[g].size()) {
+          ++differing[t];
+          continue;
+        }
+        for (std::size_t k = 0; k < f.regions.size(); ++k) differing[t] += *f.regions[k].payload != want[g][k];
+      }
+    });
+  }
+  for (auto& th : threads) th.join();
+  for (int t = 0; t < kPipelines; ++t) {
+    EXPECT_EQ(frames[t], kFrames) << "pipeline " << t;
+    EXPECT_EQ(differing[t], 0) << "pipeline " << t;
   }
 }
 

@@ -28,6 +28,10 @@ class VoxelSampler {
   void put(std::span<const Point> points);
   void close(Cloud& out);
 
+  /// Runs the portable form of put() and close() even where the AVX2 form would run (tests compare
+  /// the two; both give the same output).
+  void set_portable(bool on) { portable_ = on; }
+
   /// A voxel's sums, one cache line: the position sums and the count in doubles (the count is exact
   /// below 2^53), the colour sums in integers (alpha summed too, unused); two 32-byte vectors.
   struct alignas(64) Sums {
@@ -60,6 +64,7 @@ class VoxelSampler {
   std::vector<BlockSlot> block_slots_;  ///< hash of blocks_ with their keys (one cache line per probe), load <= 1/2
   std::vector<BlockSlot> block_cache_;  ///< recently used blocks, direct-mapped (512, 8 KB), checked before the hash
   std::uint32_t last_block_ = UINT32_MAX;
+  bool portable_ = false;
   std::int32_t last_b_[3] = {0, 0, 0};
 };
 

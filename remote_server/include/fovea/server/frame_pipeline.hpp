@@ -10,7 +10,8 @@
 // per-frame quality decision: the server's OperatorPipeline::profile_for_frame), where the chunks go.
 // Threads: encoding runs on the executor given at construction (the server's encoder pool through
 // parallel_for_on; the codec's own loops run on the same executor, so no threads are started per
-// call). Not thread-safe: one FramePipeline per pipeline thread (it reuses its working memory).
+// call; while another pipeline is encoding, a frame is encoded on the calling thread alone, the
+// same bytes). Not thread-safe: one FramePipeline per pipeline thread (it reuses its working memory).
 // Extension points: sample() is the one sampling step (exact voxel-centroid sampling today; a
 // multi-resolution mode replaces its body); a codec is chosen by the profile (codec registry).
 #include <cstdint>
