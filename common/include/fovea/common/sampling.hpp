@@ -28,13 +28,19 @@ class VoxelSampler {
   void put(std::span<const Point> points);
   void close(Cloud& out);
 
-  struct Sums {
-    double sx, sy, sz;
-    std::uint64_t sr, sg, sb;
-    std::uint32_t count, pad;
+  /// Runs the portable form of put() and close() even where the AVX2 form would run (tests compare
+  /// the two; both give the same output).
+  void set_portable(bool on) { portable_ = on; }
+
+  /// A voxel's sums, one cache line: the position sums and the count in doubles (the count is exact
+  /// below 2^53), the colour sums in integers (alpha summed too, unused); two 32-byte vectors.
+  struct alignas(64) Sums {
+    double sx, sy, sz, n;
+    std::uint64_t sr, sg, sb, sa;
   };
 
  private:
+  friend struct SamplerKernels;  // the vector forms of put() and emit() (sampling.cpp)
   void emit(const Sums* sums, std::size_t n, Cloud& out);
   void reset_blocks();
 
@@ -51,12 +57,14 @@ class VoxelSampler {
   };
   std::uint32_t find_block(std::int32_t bx, std::int32_t by, std::int32_t bz);
   std::vector<Block> blocks_;
-  struct BlockSlot {
+  struct alignas(16) BlockSlot {
     std::int32_t bx, by, bz;
     std::uint32_t block;  ///< its index in blocks_, UINT32_MAX: empty
   };
   std::vector<BlockSlot> block_slots_;  ///< hash of blocks_ with their keys (one cache line per probe), load <= 1/2
+  std::vector<BlockSlot> block_cache_;  ///< recently used blocks, direct-mapped (512, 8 KB), checked before the hash
   std::uint32_t last_block_ = UINT32_MAX;
+  bool portable_ = false;
   std::int32_t last_b_[3] = {0, 0, 0};
 };
 
