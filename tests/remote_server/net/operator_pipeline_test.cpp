@@ -16,6 +16,7 @@
 #include "fovea/client/net/client.hpp"
 #include "fovea/common/frames.hpp"
 #include "remote_server/net/loopback_fixture.hpp"
+#include "remote_server/point_multiset.hpp"
 
 namespace fovea {
 namespace {
@@ -37,14 +38,7 @@ class Sweep final : public client::GazeSource {
   std::string describe() const override { return "sweep"; }
 };
 
-using Key = std::tuple<float, float, float, int>;
-std::vector<Key> sorted_points(const std::vector<const Cloud*>& clouds) {
-  std::vector<Key> v;
-  for (const Cloud* c : clouds)
-    for (const Point& p : *c) v.emplace_back(p.x, p.y, p.z, p.r << 16 | p.g << 8 | p.b);
-  std::sort(v.begin(), v.end());
-  return v;
-}
+using test::sorted_points;
 
 TEST(OperatorPipeline, LodPartialReuseSendsEveryMapPointOnce) {
   spdlog::set_level(spdlog::level::warn);
@@ -74,7 +68,7 @@ TEST(OperatorPipeline, LodPartialReuseSendsEveryMapPointOnce) {
   cfg.sampling = "lod";
   cfg.rate_control = "auto";
   cfg.frame_rate_hz = 10;  // raw frames of 3.8 MB: well below the rate cap
-  std::vector<std::pair<unsigned, std::vector<Key>>> partial;  // reused regions, the frame's points
+  std::vector<std::pair<unsigned, std::vector<test::PointKey>>> partial;  // reused regions, the frame's points
   std::size_t frames = 0, complete = 0;
   client::RunSummary sum;
   {

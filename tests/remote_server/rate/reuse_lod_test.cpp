@@ -15,6 +15,7 @@
 #include "fovea/common/profile_io.hpp"
 #include "fovea/server/rate/reuse.hpp"
 #include "fovea_test_data.hpp"
+#include "remote_server/point_multiset.hpp"
 
 namespace fovea::rate {
 namespace {
@@ -32,14 +33,7 @@ Eigen::Vector3d rotated(const Eigen::Vector3d& d, double deg) {  // about the y 
   return {d.x() * std::cos(a) + d.z() * std::sin(a), d.y(), -d.x() * std::sin(a) + d.z() * std::cos(a)};
 }
 
-using Key = std::tuple<float, float, float, int>;
-std::vector<Key> sorted_points(const std::vector<const Cloud*>& clouds) {
-  std::vector<Key> v;
-  for (const Cloud* c : clouds)
-    for (const Point& p : *c) v.emplace_back(p.x, p.y, p.z, p.r << 16 | p.g << 8 | p.b);
-  std::sort(v.begin(), v.end());
-  return v;
-}
+using test::sorted_points;
 
 struct ReuseLod : ::testing::Test {
   void SetUp() override {
