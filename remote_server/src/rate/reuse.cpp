@@ -63,6 +63,14 @@ std::size_t first_reused_region(const Profile& profile, std::span<const RegionAn
   return k;
 }
 
+void reuse_keep_cones(const Profile& profile, std::span<const RegionAnchor> anchors, std::size_t first_reused,
+                      std::vector<KeepCone>& out) {
+  out.clear();
+  if (first_reused == 0) return;
+  for (std::size_t j = first_reused; j < profile.regions.size() && j < anchors.size(); ++j)
+    out.push_back({anchors[j].ray, profile.regions[j - 1].outer_deg});  // anchor j, region j−1's outer edge
+}
+
 void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::span<const RegionAnchor> anchors,
                       std::size_t first_reused, Cloud& keep) {
   if (first_reused == 0) {  // the whole frame is reused: nothing to rebuild
@@ -73,11 +81,13 @@ void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::s
   // outer bound (= region j's inner one) of the anchor's gaze, among what was left to it: a point is
   // kept when every reused region's anchor puts it into region 0 of {outer_{j−1}, 180°}. One pass,
   // in map order (as partitioning once per reused region would leave them).
+  thread_local std::vector<KeepCone> keep_cones;
   thread_local std::vector<ConeClassifier> cones;
+  reuse_keep_cones(profile, anchors, first_reused, keep_cones);
   cones.clear();
-  for (std::size_t j = first_reused; j < profile.regions.size() && j < anchors.size(); ++j) {
-    const double bounds[2] = {profile.regions[j - 1].outer_deg, 180.0};
-    cones.emplace_back(anchors[j].ray, bounds);
+  for (const KeepCone& c : keep_cones) {
+    const double bounds[2] = {c.inside_deg, 180.0};
+    cones.emplace_back(c.ray, bounds);
   }
   ConeClassifier::select_first_region(cones, map, keep);
 }
@@ -98,14 +108,6 @@ Profile truncated_profile(const Profile& profile, std::size_t k) {
   p.regions.resize(k);
   p.regions.back().outer_deg = 180;
   return p;
-}
-
-void reuse_keep_cones(const Profile& profile, std::span<const RegionAnchor> anchors, std::size_t first_reused,
-                      std::vector<KeepCone>& out) {
-  out.clear();
-  if (first_reused == 0) return;
-  for (std::size_t j = first_reused; j < profile.regions.size() && j < anchors.size(); ++j)
-    out.push_back({anchors[j].ray, profile.regions[j - 1].outer_deg});  // as reuse_keep_inner()'s bounds
 }
 
 }  // namespace fovea::rate
