@@ -39,7 +39,9 @@ pipeline:
 stream:
   # auto: each operator's quality level (coarser sampled regions, fewer colour bits, outer regions
   # less often; the fovea never changes) follows what its path delivers, and regions the operator
-  # already holds are not resent (docs/RATE.md); off: every region of the profile every frame.
+  # already holds are not resent (docs/RATE.md), so the server's CPU follows the eye: choose it
+  # for many operators or large maps (README "Multi-resolution map"); off: every region of the
+  # profile every frame, as the paper's method sends them.
   rate_control: off
   max_rate_MBps: 125               # per operator, never exceeded with rate_control auto
   pacing_backlog: false            # true: unsent bytes with the RTT at its minimum are the sender's pacing, not congestion (docs/RATE.md)
