@@ -12,8 +12,9 @@
 // parallel_for_on; the codec's own loops run on the same executor, so no threads are started per
 // call; while another pipeline is encoding, a frame is encoded on the calling thread alone, the
 // same bytes). Not thread-safe: one FramePipeline per pipeline thread (it reuses its working memory).
-// Extension points: sample() is the one sampling step (exact voxel-centroid sampling today; a
-// multi-resolution mode replaces its body); a codec is chosen by the profile (codec registry).
+// Extension points: sample() is the one sampling step (exact voxel centroids over the map, or the
+// selection from its multi-resolution map, pipeline.sampling); a codec is chosen by the profile
+// (codec registry).
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -96,7 +97,9 @@ class FramePipeline {
   /// The sampling step: partition and foveated sampling of the map around the gaze, exact
   /// (voxel centroids over `map`, Eq. 13) or, when `lod` is given, selected from the
   /// multi-resolution map (the same regions, d0 and voxel sizes; docs/LOD.md), restricted to the
-  /// `keep` cones when given. The one place a sampling mode is chosen.
+  /// `keep` cones when given. The one place a frame's sampling mode is chosen; region reuse's plan
+  /// (OperatorPipeline) follows the same `lod` test for its d0 and for how it hands over the kept
+  /// points (keep cones with lod, the kept points as `map` without).
   const FoveatedFrame& sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
                               const Profile& profile, const Eigen::Vector3d* gaze_hit,
                               std::span<const KeepCone> keep = {});
