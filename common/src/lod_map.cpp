@@ -1,6 +1,7 @@
 #include "fovea/common/lod_map.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <bit>
 #include <chrono>
 #include <cmath>
@@ -58,6 +59,11 @@ void LodMap::set_anchor(const Eigen::Vector3d& a) {
   anchored_ = true;
 }
 
+void LodMap::new_layout() {
+  static std::atomic<std::uint64_t> next{0};
+  layout_id_ = next.fetch_add(1, std::memory_order_relaxed) + 1;
+}
+
 void LodMap::clear() {
   roots_.clear();
   nodes_.clear();
@@ -66,6 +72,7 @@ void LodMap::clear() {
   links_.clear();
   ranges_ = false;
   changed_ = 0;
+  layout_id_ = 0;
   free_nodes_.clear();
   free_blocks_.clear();
   free_slots_ = kNone;
@@ -423,6 +430,7 @@ void LodMap::compact() {
   if (!key_table_.empty())
     for (std::uint32_t s = 0; s < n; ++s) *find_key(slot_key_[s]) = s;
   ranges_ = true;
+  new_layout();
   changed_ = 0;
 }
 
@@ -448,6 +456,7 @@ void LodMap::set_ranges() {
   };
   for (const Root& r : roots_) walk(walk, r.node, K);
   ranges_ = true;
+  new_layout();
   changed_ = 0;
 }
 
@@ -1178,6 +1187,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   FoveatedFrame& f = frame_;
   stats_ = {};
   f.points_in = map.size();
+  f.layout_id = map.layout_id();
   auto t0 = std::chrono::steady_clock::now();
   outer_.clear();
   for (const auto& r : profile.regions) outer_.push_back(r.outer_deg);
@@ -1259,6 +1269,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
   const auto merge_region = [&](std::size_t k) {
     FoveatedRegion& out = f.regions[k];
     out.points_in = 0;
+    out.parts.clear();
     for (std::size_t c = 0; c < C; ++c) out.points_in += w.chunks[c].points_in[k];
     if (fr.voxel[k] > 0) {
       // The chunks' voxels in chunk order: a voxel inside its item is the frame's as it is; a seam
@@ -1302,6 +1313,8 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
       for (std::size_t c = 0; c < C; ++c)
         for (const WalkChunk::Piece& q : w.chunks[c].pieces[k]) {
           const Point* from = q.run ? &map.point(q.first) : w.chunks[c].points[k].data() + q.first;
+          if (q.run && cfg_.part_min_points > 0 && q.count >= cfg_.part_min_points)
+            out.parts.push_back({static_cast<std::uint32_t>(out.points.size()), q.count, q.first});
           out.points.insert(out.points.end(), from, from + q.count);
         }
     }

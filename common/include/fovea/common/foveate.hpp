@@ -9,11 +9,25 @@
 
 namespace fovea {
 
+/// A run of an unsampled region's points that is one node of the multi-resolution map taken whole
+/// (lod selection, LodSelectConfig::part_min_points): the map's slots [slot, slot + count), the same
+/// points in every frame that takes the node, for as long as the map's layout_id() stands
+/// (FoveatedFrame::layout_id). A server may encode it once and send the bytes in many frames and to
+/// many operators (FramePipeline's part cache, docs/LOD.md "Parts").
+struct RegionPart {
+  std::uint32_t offset = 0;  ///< its first point in FoveatedRegion::points
+  std::uint32_t count = 0;
+  std::uint32_t slot = 0;    ///< its first map slot (LodMap::Node::first)
+};
+
 struct FoveatedRegion {
   const RegionSpec* spec = nullptr;  ///< points into the profile passed to foveate()
   double voxel_size_m = 0;           ///< 0 for an unsampled region
   std::size_t points_in = 0;
   Cloud points;                      ///< sampled output
+  /// lod, unsampled regions: the runs of `points` that are map nodes, by offset, disjoint; the
+  /// other points are the region's own. Empty on the exact path.
+  std::vector<RegionPart> parts;
 };
 
 struct FoveatedFrame {
@@ -22,6 +36,8 @@ struct FoveatedFrame {
   double partition_ms = 0;
   double sampling_ms = 0;
   std::size_t points_in = 0;
+  /// LodMap::layout_id() of the map the regions' parts name; 0: no parts (the exact path).
+  std::uint64_t layout_id = 0;
   std::size_t points_out() const;
 };
 

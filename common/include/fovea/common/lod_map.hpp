@@ -135,6 +135,13 @@ class LodMap {
   bool ranges() const { return ranges_; }
   /// Points removed or upserted by apply() since the last build() or compact().
   std::size_t changes_since_compact() const { return changed_; }
+  /// A stamp of the map's layout, unique in the process: set by build() and by a compact() that
+  /// lays the map out anew, kept by apply() and by copies; 0 for a map never laid out. While it
+  /// stands, a node that holds a run (Node::first != kNone) holds the same points in the same slots
+  /// as when it was set (apply() clears the runs of the nodes whose points it changes), so
+  /// (layout_id(), first, count) names those points for as long as they exist: a server encodes
+  /// such a run once and sends the bytes in many frames and to many operators (RegionPart).
+  std::uint64_t layout_id() const { return layout_id_; }
   /// A node's points when it holds a run (Node::first != kNone).
   std::span<const Point> range(const Node& n) const { return {pts_.data() + n.first, n.count}; }
   int root_level() const { return cfg_.root_level; }
@@ -182,6 +189,8 @@ class LodMap {
   std::vector<Link> links_;  ///< by slot
   bool ranges_ = false;
   std::size_t changed_ = 0;
+  std::uint64_t layout_id_ = 0;
+  void new_layout();
   void set_ranges();
   void relayout();
   std::vector<std::uint32_t> free_nodes_, free_blocks_;
@@ -228,6 +237,10 @@ struct LodSelectConfig {
   /// order than one walk would (centroids equal to float rounding; counts, colours, voxels and their
   /// order are those of one walk). 1: one walk.
   std::uint32_t chunks = 16;
+  /// An unsampled region's node taken whole with at least this many points is reported as a part
+  /// of the region (FoveatedRegion::parts: its run of points, named by the map's layout_id() and
+  /// its first slot); 0: no parts. The frame's points are the same either way.
+  std::uint32_t part_min_points = 4096;
 };
 
 /// A cone the selection keeps to (region reuse, docs/RATE.md: the rebuilt regions come from the

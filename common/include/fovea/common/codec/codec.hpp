@@ -26,7 +26,8 @@
 
 namespace fovea::codec {
 
-enum class CodecId : std::uint8_t { raw = 1, pcl_octree = 2, draco = 3, fovea = 4 };
+/// `parts` is not a codec of its own: its payload is envelopes of the others (encode_parts()).
+enum class CodecId : std::uint8_t { raw = 1, pcl_octree = 2, draco = 3, fovea = 4, parts = 5 };
 inline constexpr std::uint8_t kEnvelopeVersion = 1;
 inline constexpr std::size_t kEnvelopeSize = 20;
 
@@ -88,6 +89,15 @@ std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& wher
 /// Envelope + payload. Throws std::invalid_argument for a cloud the codec cannot represent (for
 /// example a non-finite coordinate, or `fovea` with more than 2^21 steps across).
 std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> cloud, const EncodeContext& ctx = {});
+
+/// One region as independent pieces: `envelopes` (each a complete envelope from encode(), of any
+/// codec but `parts`) in one envelope of codec id `parts`, whose point count is theirs summed. A
+/// server encodes a piece that many frames or operators send (a map node's points, RegionPart)
+/// once and sends its bytes again; decode() yields the pieces' points in order. Payload (format
+/// version 1): varint piece count, then per piece varint size and the envelope. Throws
+/// std::invalid_argument for a piece that is not an envelope or is itself `parts`, and
+/// std::length_error past 2^32-1 points or 4 GiB.
+std::vector<std::uint8_t> encode_parts(std::span<const std::span<const std::uint8_t>> envelopes);
 
 /// Decodes any envelope whatever its codec. Never throws on bad bytes: returns !ok with a reason.
 /// Thread-safe (codecs keep per-thread scratch memory).
