@@ -2,6 +2,7 @@
 add_library(fovea_server_core STATIC
   src/oneshot.cpp
   src/frame_pipeline.cpp
+  src/part_cache.cpp
   src/config.cpp
   src/progress.cpp
   src/map_source.cpp

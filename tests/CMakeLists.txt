@@ -53,6 +53,7 @@ fovea_add_test(server_tests
   remote_server/gaze/live_raycaster_test.cpp
   remote_server/oneshot_test.cpp
   remote_server/frame_pipeline_test.cpp
+  remote_server/part_cache_test.cpp
   remote_server/config_test.cpp
   remote_server/robot/simulated_panda_test.cpp
   remote_server/robot/arbiter_test.cpp
