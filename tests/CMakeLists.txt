@@ -23,6 +23,7 @@ fovea_add_test(common_tests
   common/metrics_test.cpp
   common/frames_test.cpp
   common/codec_test.cpp
+  common/codec_parts_test.cpp
   common/protocol/messages_test.cpp
   common/protocol/dispersion_test.cpp
   common/protocol/probe_train_test.cpp

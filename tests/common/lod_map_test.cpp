@@ -466,6 +466,99 @@ TEST(LodMap, IncrementalUpdatesEqualABuildFromScratch) {
   EXPECT_EQ(inc.memory().nodes, 0u);
 }
 
+/// Every part of every region is a run of `region.points` that equals the map's slots it names,
+/// by offset and disjoint, of at least `min_points`; sampled regions have none. Returns the points
+/// in parts.
+std::size_t expect_parts_are_runs(const LodMap& map, const FoveatedFrame& f, std::uint32_t min_points, const std::string& what) {
+  SCOPED_TRACE(what);
+  EXPECT_EQ(f.layout_id, map.layout_id());
+  std::size_t in_parts = 0;
+  for (const FoveatedRegion& r : f.regions) {
+    if (r.voxel_size_m > 0) {
+      EXPECT_TRUE(r.parts.empty()) << r.spec->name << ": a sampled region has no parts";
+      continue;
+    }
+    std::size_t end = 0;
+    for (const RegionPart& q : r.parts) {
+      EXPECT_GE(q.offset, end) << r.spec->name << ": parts by offset, disjoint";
+      EXPECT_GE(q.count, min_points);
+      if (std::size_t{q.offset} + q.count > r.points.size() || std::size_t{q.slot} + q.count > map.size()) {
+        ADD_FAILURE() << r.spec->name << ": a part beyond the region's points or the map's slots";
+        return 0;
+      }
+      for (std::uint32_t i = 0; i < q.count; ++i)
+        if (!(r.points[q.offset + i] == map.point(q.slot + i))) {
+          ADD_FAILURE() << r.spec->name << ": part at " << q.offset << ", point " << i << " is not its slot's";
+          return 0;
+        }
+      end = q.offset + q.count;
+      in_parts += q.count;
+    }
+  }
+  return in_parts;
+}
+
+TEST(LodMap, PartsAreTheMapsNodeRunsNamedByItsLayout) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap map;
+  map.build(cloud);
+  ASSERT_NE(map.layout_id(), 0u);
+  LodSelectConfig small;
+  small.part_min_points = 256;
+  LodSelectConfig none;
+  none.part_min_points = 0;
+  LodSelector parts, few(small), without(none);
+  for (const char* name : {"F2", "F3", "FREF"}) {
+    const Profile p = profile(name);
+    for (std::size_t g = 0; g < gazes().size(); ++g) {
+      const std::string what = std::string(name) + " gaze " + std::to_string(g);
+      const FoveatedFrame& a = parts.run(map, gazes()[g], p);
+      const std::size_t in_parts = expect_parts_are_runs(map, a, LodSelectConfig{}.part_min_points, what);
+      const FoveatedFrame& b = few.run(map, gazes()[g], p);
+      EXPECT_GE(expect_parts_are_runs(map, b, 256, what + ", 256"), in_parts) << "smaller parts cover at least as much";
+      const FoveatedFrame& c = without.run(map, gazes()[g], p);
+      for (std::size_t k = 0; k < a.regions.size(); ++k) {
+        EXPECT_TRUE(c.regions[k].parts.empty());
+        EXPECT_EQ(c.regions[k].points, a.regions[k].points) << what << ": parts do not change the frame";
+      }
+      if (std::string(name) == "F2" && g == 0) {
+        // A good share of this frame's fovea is whole nodes of 256 points or more: what a server
+        // can encode once.
+        std::size_t small_parts = 0;
+        for (const RegionPart& q : b.regions[0].parts) small_parts += q.count;
+        EXPECT_GT(small_parts, b.regions[0].points.size() / 3) << b.regions[0].points.size() << " fovea points";
+      }
+    }
+  }
+  // The stamp: a copy and apply() keep it (the runs that stand still hold their points), a build
+  // and a compact() that lays the map out anew give a new one, unique in the process.
+  const std::uint64_t id = map.layout_id();
+  LodMap copy = map;
+  EXPECT_EQ(copy.layout_id(), id);
+  copy.compact();  // already laid out: a no-op
+  EXPECT_EQ(copy.layout_id(), id);
+  std::vector<KeyedPoint> moved;
+  for (std::uint64_t k = 0; k < cloud.size(); k += 97) {
+    Point q = cloud[k];
+    q.x += 0.05f;
+    moved.push_back({k, q});
+  }
+  const std::vector<std::uint64_t> removed = {1, 2, 3};
+  copy.apply(removed, moved);
+  EXPECT_EQ(copy.layout_id(), id);
+  const FoveatedFrame& u = parts.run(copy, gazes()[0], profile("F2"));
+  expect_parts_are_runs(copy, u, LodSelectConfig{}.part_min_points, "updated copy");  // the runs left are the original slots
+  copy.compact();
+  EXPECT_NE(copy.layout_id(), id);
+  expect_parts_are_runs(copy, parts.run(copy, gazes()[0], profile("F2")), LodSelectConfig{}.part_min_points, "compacted copy");
+  LodMap again;
+  again.build(cloud);
+  EXPECT_NE(again.layout_id(), id);
+  EXPECT_NE(again.layout_id(), copy.layout_id());
+  EXPECT_EQ(LodMap().layout_id(), 0u);
+}
+
 TEST(LodMap, KilometresFromTheOriginKeepTheFoveasMillimetres) {
   FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
   const Cloud near = load_cloud(path);

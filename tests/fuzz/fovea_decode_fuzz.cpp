@@ -1,6 +1,8 @@
-// libFuzzer target for the `fovea` payload decoder, run by scripts/fuzz.sh.
+// libFuzzer target for the `fovea` payload decoder and the `parts` container of envelopes (whose
+// pieces are `fovea` and other envelopes), run by scripts/fuzz.sh.
 //
-// Input: u8 options (bit 0: decode on 2 threads), u32 little-endian point count, then the payload.
+// Input: u8 options (bit 0: decode on 2 threads; bit 1: the payload is a `parts` payload), u32
+// little-endian point count, then the payload.
 // The harness wraps it in a valid envelope (magic, versions, sizes, CRC) so that the bytes reach the
 // payload decoder instead of stopping at the checksum, as a hostile sender's would. The decoder
 // must return an error or a cloud of at most the declared count; sanitizers catch the rest.
@@ -32,7 +34,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   fovea::bytes::ByteWriter w(buf);
   w.bytes(std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>("FVCD"), 4));
   w.u8(fovea::codec::kEnvelopeVersion);
-  w.u8(static_cast<std::uint8_t>(fovea::codec::CodecId::fovea));
+  w.u8(static_cast<std::uint8_t>((data[0] & 2) ? fovea::codec::CodecId::parts : fovea::codec::CodecId::fovea));
   w.u8(1);
   w.u8(0);
   w.u32(count);

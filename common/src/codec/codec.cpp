@@ -32,6 +32,7 @@ std::uint32_t checksum(std::span<const std::uint8_t> head16, std::span<const std
 }  // namespace
 
 const char* to_string(CodecId id) {
+  if (id == CodecId::parts) return "parts";
   const detail::CodecEntry* e = find(static_cast<std::uint8_t>(id));
   return e ? e->name : "unknown";
 }
@@ -45,26 +46,114 @@ std::unique_ptr<Codec> make_codec(const CodecSpec& spec, const std::string& wher
   throw_input_error(where, "unknown codec '" + spec.name + "' (known: " + known + ")");
 }
 
-std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> cloud, const EncodeContext& ctx) {
-  if (cloud.size() > UINT32_MAX) throw std::length_error("encode: more than 2^32-1 points");
-  std::vector<std::uint8_t> out(kEnvelopeSize);
-  if (!cloud.empty()) codec.append_payload(cloud, ctx, out);
+namespace {
+
+/// Writes the envelope header into out[0, kEnvelopeSize) for the payload that follows it.
+void seal(std::vector<std::uint8_t>& out, CodecId id, std::uint8_t version, std::uint64_t count, const char* what) {
+  if (count > UINT32_MAX) throw std::length_error(std::string(what) + ": more than 2^32-1 points");
   const std::size_t payload = out.size() - kEnvelopeSize;
-  if (payload > UINT32_MAX) throw std::length_error("encode: payload larger than 4 GiB");
+  if (payload > UINT32_MAX) throw std::length_error(std::string(what) + ": payload larger than 4 GiB");
   std::vector<std::uint8_t> head;
   head.reserve(kEnvelopeSize);
   bytes::ByteWriter w(head);
   w.bytes(kMagic);
   w.u8(kEnvelopeVersion);
-  w.u8(static_cast<std::uint8_t>(codec.id()));
-  w.u8(codec.payload_version());
+  w.u8(static_cast<std::uint8_t>(id));
+  w.u8(version);
   w.u8(0);  // flags
-  w.u32(static_cast<std::uint32_t>(cloud.size()));
+  w.u32(static_cast<std::uint32_t>(count));
   w.u32(static_cast<std::uint32_t>(payload));
   w.u32(checksum(head, {out.data() + kEnvelopeSize, payload}));
   std::memcpy(out.data(), head.data(), kEnvelopeSize);
+}
+
+constexpr std::uint8_t kPartsVersion = 1;
+
+}  // namespace
+
+std::vector<std::uint8_t> encode(const Codec& codec, std::span<const Point> cloud, const EncodeContext& ctx) {
+  if (cloud.size() > UINT32_MAX) throw std::length_error("encode: more than 2^32-1 points");
+  std::vector<std::uint8_t> out(kEnvelopeSize);
+  if (!cloud.empty()) codec.append_payload(cloud, ctx, out);
+  seal(out, codec.id(), codec.payload_version(), cloud.size(), "encode");
   return out;
 }
+
+std::vector<std::uint8_t> encode_parts(std::span<const std::span<const std::uint8_t>> envelopes) {
+  std::size_t size = kEnvelopeSize + 10;
+  std::uint64_t count = 0;
+  for (std::size_t i = 0; i < envelopes.size(); ++i) {
+    const auto e = envelopes[i];
+    const std::string where = "encode_parts: piece " + std::to_string(i);
+    if (e.size() < kEnvelopeSize || std::memcmp(e.data(), kMagic, 4) != 0)
+      throw std::invalid_argument(where + " is not a codec envelope");
+    if (e[5] == static_cast<std::uint8_t>(CodecId::parts)) throw std::invalid_argument(where + " is itself a parts envelope");
+    fovea::bytes::ByteReader head(e.subspan(8, 8));
+    count += head.u32();
+    if (head.u32() != e.size() - kEnvelopeSize) throw std::invalid_argument(where + ": its payload size does not match its bytes");
+    size += 10 + e.size();
+  }
+  std::vector<std::uint8_t> out(kEnvelopeSize);
+  if (count == 0) {  // an empty cloud, as encode() writes one: no payload
+    seal(out, CodecId::parts, kPartsVersion, 0, "encode_parts");
+    return out;
+  }
+  out.reserve(size);
+  bytes::ByteWriter w(out);
+  w.varint(envelopes.size());
+  for (const auto e : envelopes) {
+    w.varint(e.size());
+    w.bytes(e);
+  }
+  seal(out, CodecId::parts, kPartsVersion, count, "encode_parts");
+  return out;
+}
+
+namespace {
+
+/// A parts payload: each piece decoded as an envelope of its own (never parts) and appended to
+/// `out`, within the outer envelope's declared count, every byte used. "" or what is wrong.
+std::string decode_parts(std::span<const std::uint8_t> payload, std::uint8_t version, std::uint32_t count,
+                         const DecodeLimits& limits, Cloud& out) {
+  if (version != kPartsVersion)
+    return "unsupported format version " + std::to_string(version) + " (expected " + std::to_string(kPartsVersion) + ")";
+  bytes::ByteReader r(payload);
+  std::uint64_t n = 0;
+  if (!r.varint(n)) return r.error();
+  if (n > r.remaining() / kEnvelopeSize)
+    return "claims " + std::to_string(n) + " pieces in " + std::to_string(r.remaining()) + " bytes";
+  out.clear();
+  thread_local DecodeResult piece;
+  std::uint64_t declared = 0;
+  for (std::uint64_t i = 0; i < n; ++i) {
+    const std::string where = "piece " + std::to_string(i) + ": ";
+    std::uint64_t size = 0;
+    if (!r.varint(size)) return where + r.error();
+    if (size > r.remaining())
+      return where + "size " + std::to_string(size) + " runs past the payload (" + std::to_string(r.remaining()) + " bytes left)";
+    std::span<const std::uint8_t> env;
+    r.bytes(size, env);
+    if (env.size() >= kEnvelopeSize && env[5] == static_cast<std::uint8_t>(CodecId::parts))
+      return where + "a parts envelope inside parts";
+    if (env.size() >= kEnvelopeSize) {
+      fovea::bytes::ByteReader head(env.subspan(8, 4));
+      declared += head.u32();
+      if (declared > count)
+        return where + "its points take the pieces past the " + std::to_string(count) + " points declared";
+    }
+    DecodeLimits lim = limits;
+    lim.max_points = count;
+    decode_into(env, piece, lim);
+    if (!piece.ok) return where + piece.error;
+    out.insert(out.end(), piece.points.begin(), piece.points.end());
+  }
+  if (r.remaining() != 0) return std::to_string(r.remaining()) + " bytes after the last piece";
+  if (declared != count)
+    return "the pieces hold " + std::to_string(declared) + " points, the envelope declares " + std::to_string(count);
+  return {};
+}
+
+}  // namespace
 
 DecodeResult decode(std::span<const std::uint8_t> bytes, const DecodeLimits& limits) {
   DecodeResult r;
@@ -105,6 +194,8 @@ void decode_into(std::span<const std::uint8_t> bytes, DecodeResult& r, const Dec
   if (count == 0) {
     if (size != 0) err = "empty cloud with a non-empty payload";
     r.points.clear();
+  } else if (id == static_cast<std::uint8_t>(CodecId::parts)) {
+    err = decode_parts(payload, version, count, limits, r.points);
   } else if (const detail::CodecEntry* e = find(id)) {
     err = e->decode(payload, version, count, limits, r.points);
   } else {

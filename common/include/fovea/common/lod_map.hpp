@@ -239,8 +239,11 @@ struct LodSelectConfig {
   std::uint32_t chunks = 16;
   /// An unsampled region's node taken whole with at least this many points is reported as a part
   /// of the region (FoveatedRegion::parts: its run of points, named by the map's layout_id() and
-  /// its first slot); 0: no parts. The frame's points are the same either way.
-  std::uint32_t part_min_points = 4096;
+  /// its first slot); 0: no parts. The frame's points are the same either way. A part coded on its
+  /// own costs about 0.8 KB more than inside its region (1 mm lossless, office1: 3.4 KB against
+  /// 2.6 KB for 1,024 points): at 1,024 the fovea of an F2 frame on office1 4×4 has 49 % of its
+  /// points in parts for 5.6 % more bytes (docs/LOD.md "Parts").
+  std::uint32_t part_min_points = 1024;
 };
 
 /// A cone the selection keeps to (region reuse, docs/RATE.md: the rebuilt regions come from the
