@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <array>
 #include <cstring>
+#include <memory>
 
 namespace fovea::codec::detail {
 
@@ -19,7 +20,9 @@ constexpr std::uint32_t kScaleBits = 12;
 constexpr std::uint32_t kScale = 1u << kScaleBits;
 constexpr std::uint32_t kL = 1u << 15;
 constexpr int kStates = 4;
-constexpr std::size_t kTwoCountsFrom = 4096;  ///< blocks this long count into two alternating tables
+constexpr std::size_t kTwoCountsFrom = 4096;
+/// A rANS block whose tables exceed 1/kTryZstdTables of it is also tried as zstd (level 1).
+constexpr std::size_t kTryZstdTables = 8;  ///< blocks this long count into two alternating tables
 
 enum Mode : std::uint8_t { kStored = 0, kConstant = 1, kRans = 2, kZstd = 3 };
 
@@ -245,6 +248,7 @@ bool rans_encode(std::span<const std::uint8_t> raw, const std::uint8_t* base, co
       start += f[s];
     }
   }
+  sc.table_bytes = sc.coded.size();
   // Encode backwards: at most one 16-bit word a symbol, and 2 bytes of slack below, as every
   // enc_put writes the 2 bytes under ptr.
   const std::size_t n = raw.size();
@@ -394,6 +398,20 @@ void put_block(ByteWriter& w, std::span<const std::uint8_t> raw, const EntropyOp
                        : map            ? rans_encode<false, true>(raw, base.data(), map, n_ctx, sc, &constant)
                                         : rans_encode<false, false>(raw, base.data(), map, n_ctx, sc, &constant);
     mode = coded ? kRans : kConstant;
+    // A block whose frequency tables are a large share of its rANS form (short blocks, many
+    // contexts: a region of a few thousand points, a map node coded as a part of its own) is often
+    // smaller as one zstd frame, which needs no tables: the smaller is kept (the decoder reads
+    // either). Larger blocks, whose tables are a small share, are not tried (no cost).
+    if (mode == kRans && sc.table_bytes * kTryZstdTables > sc.coded.size()) {
+      sc.alt.resize(ZSTD_compressBound(raw.size()));
+      thread_local const std::unique_ptr<ZSTD_CCtx, std::size_t (*)(ZSTD_CCtx*)> cctx(ZSTD_createCCtx(), ZSTD_freeCCtx);
+      const std::size_t n = cctx ? ZSTD_compressCCtx(cctx.get(), sc.alt.data(), sc.alt.size(), raw.data(), raw.size(), 1) : 0;
+      if (n > 0 && !ZSTD_isError(n) && n < sc.coded.size()) {
+        sc.alt.resize(n);
+        std::swap(sc.coded, sc.alt);
+        mode = kZstd;
+      }
+    }
   } else if (!raw.empty() && std::all_of(raw.begin(), raw.end(), [&](std::uint8_t b) { return b == raw[0]; })) {
     constant = raw[0];
     mode = kConstant;

@@ -52,6 +52,8 @@ struct EntropyScratch {
   ScratchBuffer<std::uint8_t> words;
   ScratchBuffer<std::uint16_t> idx;  ///< each byte's table index, context · 256 + byte
   std::vector<std::uint8_t> coded;
+  std::size_t table_bytes = 0;  ///< of `coded`, the frequency tables (rANS)
+  std::vector<std::uint8_t> alt;  ///< the zstd form tried for a block whose tables are a large share
   struct Sym {
     std::uint32_t x_max, rcp_freq, bias;
     std::uint16_t cmpl_freq, rcp_shift;
@@ -60,7 +62,9 @@ struct EntropyScratch {
 };
 
 /// Appends one block coding `raw` with the contexts given by base and map as above (every context
-/// < n_ctx <= kMaxContexts). Picks the rANS or zstd form (options) or, if smaller, the stored one.
+/// < n_ctx <= kMaxContexts). Picks the rANS or zstd form (options) or, if smaller, the stored one;
+/// with rANS, a block whose tables are more than an eighth of its rANS form is also coded as zstd
+/// and the smaller form kept.
 void put_block(ByteWriter& w, std::span<const std::uint8_t> raw, const EntropyOptions& options,
                std::span<const std::uint8_t> base, const std::uint8_t* map, int n_ctx, EntropyScratch& scratch);
 
