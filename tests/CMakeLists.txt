@@ -111,8 +111,8 @@ target_link_libraries(tls_tests PRIVATE fovea_tls)
 # One loopback streaming test at a time: two servers and their clients at once on two cores measure
 # the machine, not the code.
 fovea_add_test(streaming_tests RESOURCE_LOCK loopback_streaming remote_server/net/streaming_test.cpp
-  remote_server/net/pipeline_identity_test.cpp)
-target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog)
+  remote_server/net/pipeline_identity_test.cpp remote_server/net/part_cache_streaming_test.cpp)
+target_link_libraries(streaming_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog nlohmann_json::nlohmann_json)
 # The server against a hostile peer (issue 13); ports 26000-26199.
 fovea_add_test(hardening_tests RESOURCE_LOCK loopback_streaming remote_server/net/hardening_test.cpp)
 target_link_libraries(hardening_tests PRIVATE fovea_server_core fovea_client_core Boost::boost spdlog::spdlog OpenSSL::Crypto)

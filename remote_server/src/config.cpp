@@ -181,6 +181,10 @@ const Table& table() {
                        "exact: partition + voxel centroids over the map; lod: selection by cone from the multi-resolution map (static and live maps)");
     t.add<unsigned>("pipeline.encode_threads", FOVEA_MEMBER(encode_threads), "threads", in_range(1u, 64u),
                     "the encoder pool shared by every operator's regions");
+    t.add<unsigned>("pipeline.part_cache_mb", FOVEA_MEMBER(part_cache_mb), "MB", in_range(0u, 65536u),
+                    "lod: encoded map nodes of the unsampled regions kept for every operator's frames (docs/LOD.md \"Parts\"); 0 = off");
+    t.add<unsigned>("pipeline.part_min_points", FOVEA_MEMBER(part_min_points), "points", in_range(1u, 1u << 24),
+                    "lod, with part_cache_mb: the smallest map node taken whole into an unsampled region that is sent as a cached part");
     t.add<float>("pipeline.gaze_hit_radius_m", FOVEA_MEMBER(gaze_hit_radius_m), "m", above(0.0f),
                  "disc radius of static-map points for the gaze ray cast");
     t.add<double>("pipeline.stats_interval_s", FOVEA_MEMBER(stats_interval_s), "s", above(0.0),
@@ -332,6 +336,7 @@ std::vector<std::string> describe(const ServerConfig& c) {
 
 std::vector<std::string> describe_once(const ServerConfig& c) {
   return table().describe_only(c, {"map.", "pipeline.codec", "pipeline.sampling", "pipeline.encode_threads",
+                                   "pipeline.part_cache_mb", "pipeline.part_min_points",
                                    "pipeline.gaze_hit_radius_m", "logging."});
 }
 

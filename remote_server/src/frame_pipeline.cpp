@@ -3,7 +3,9 @@
 
 #include <atomic>
 #include <chrono>
+#include <span>
 #include <stdexcept>
+#include <string>
 
 #include "fovea/common/clock.hpp"
 
@@ -17,9 +19,55 @@ double ms_since(clock_type::time_point t0) {
   return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
 }
 
+/// Whether `r`'s parts are runs of its points in order, disjoint and inside it (LodSelector reports
+/// them so; anything else is encoded whole rather than split wrongly).
+bool parts_in_order(const FoveatedRegion& r) {
+  std::size_t at = 0;
+  for (const RegionPart& p : r.parts) {
+    if (p.count == 0 || p.offset < at || std::size_t{p.offset} + p.count > r.points.size()) return false;
+    at = std::size_t{p.offset} + p.count;
+  }
+  return true;
+}
+
+/// A region as its parts' envelopes (cached, or encoded and cached) and one envelope of its other
+/// points (`own`: scratch memory), joined by codec::encode_parts.
+std::vector<std::uint8_t> encode_in_parts(PartCache& cache, const codec::Codec& codec, const std::string& identity,
+                                          std::uint64_t layout, const FoveatedRegion& r, const codec::EncodeContext& ctx,
+                                          Cloud& own, EncodedRegion& e) {
+  std::vector<PartCache::Bytes> pieces;
+  pieces.reserve(r.parts.size() + 1);
+  own.clear();
+  const std::span<const Point> points(r.points);
+  std::size_t at = 0;
+  for (const RegionPart& p : r.parts) {
+    own.insert(own.end(), points.begin() + static_cast<std::ptrdiff_t>(at), points.begin() + p.offset);
+    bool hit = false;
+    pieces.push_back(cache.get({layout, p.slot, p.count, identity},
+                               [&] { return codec::encode(codec, points.subspan(p.offset, p.count), ctx); }, &hit));
+    e.parts_cached += hit;
+    at = std::size_t{p.offset} + p.count;
+  }
+  own.insert(own.end(), points.begin() + static_cast<std::ptrdiff_t>(at), points.end());
+  if (!own.empty()) pieces.push_back(std::make_shared<const std::vector<std::uint8_t>>(codec::encode(codec, own, ctx)));
+  std::vector<std::span<const std::uint8_t>> envelopes;
+  envelopes.reserve(pieces.size());
+  for (const auto& b : pieces) envelopes.emplace_back(*b);
+  e.parts = static_cast<std::uint32_t>(r.parts.size());
+  return codec::encode_parts(envelopes);
+}
+
+/// The selection reports parts only for a pipeline that sends them, from nodes of the cache's size.
+LodSelectConfig selection_config(const PartCache* parts) {
+  LodSelectConfig c;
+  c.part_min_points = parts ? parts->min_points() : 0;
+  return c;
+}
+
 }  // namespace
 
-FramePipeline::FramePipeline(ParallelFor encoders) : encoders_(std::move(encoders)) {
+FramePipeline::FramePipeline(ParallelFor encoders, std::shared_ptr<PartCache> parts)
+    : encoders_(std::move(encoders)), parts_(std::move(parts)), selector_(selection_config(parts_.get())) {
   selector_.set_parallel(or_shared_pool(encoders_));  // the lod selection's chunks on the encoders' executor
 }
 
@@ -77,13 +125,25 @@ void FramePipeline::encode(const LoadedProfile& lp, const FoveatedFrame& f) {
   } encoding;
   static const ParallelFor inline_for = serial_for();
   const ParallelFor& parallel = encoding.alone ? or_shared_pool(encoders_) : inline_for;
+  // Parts: only where pieces coded apart decode to the points coded together.
+  const bool split = parts_ && f.layout_id != 0 && lp.codec->preserves_count();
+  const std::string identity = split ? PartCache::codec_identity(*lp.codec) : std::string();
+  if (own_.size() < n) own_.resize(n);
   parallel(n, [&](std::size_t k) {
     const auto t0 = clock_type::now();
     const FoveatedRegion& r = f.regions[k];
+    EncodedRegion& e = frame_.regions[k];
     codec::EncodeContext ctx{r.voxel_size_m};
     ctx.parallel = parallel;
-    frame_.regions[k].payload = std::make_shared<const std::vector<std::uint8_t>>(codec::encode(*lp.codec, r.points, ctx));
-    frame_.regions[k].encode_ms = ms_since(t0);
+    if (split && r.voxel_size_m == 0 && !r.parts.empty() && parts_in_order(r)) {
+      e.payload = std::make_shared<const std::vector<std::uint8_t>>(
+          encode_in_parts(*parts_, *lp.codec, identity, f.layout_id, r, ctx, own_[k], e));
+      e.codec = codec::CodecId::parts;
+    } else {
+      e.payload = std::make_shared<const std::vector<std::uint8_t>>(codec::encode(*lp.codec, r.points, ctx));
+      e.codec = lp.codec->id();
+    }
+    e.encode_ms = ms_since(t0);
   });
   frame_.encoding_ms = ms_since(t_enc);
 }
@@ -116,7 +176,7 @@ void FramePipeline::package(const FrameRequest& rq, const FoveatedFrame& f) {
     h.region_count = static_cast<std::uint8_t>(rq.region_count ? rq.region_count : n);
     h.capture_time_ns = rq.capture_time_ns;
     h.gaze_sequence = rq.gaze_sequence;
-    h.codec_id = static_cast<std::uint8_t>(lp.codec->id());
+    h.codec_id = static_cast<std::uint8_t>(e.codec);
     h.voxel_size_m = static_cast<float>(reg.voxel_size_m);
     h.point_count = static_cast<std::uint32_t>(reg.points.size());
     h.encoded_time_ns = system_now_ns();

@@ -206,6 +206,8 @@ int once(const fovea::DaemonCommandLine& cli) {
   }
   o.sampling = cfg.sampling;
   o.encode_threads = cfg.encode_threads;
+  o.part_cache_mb = cfg.part_cache_mb;
+  o.part_min_points = cfg.part_min_points;
   const auto s = fovea::server::run_once(o);
   spdlog::info("once: {} -> {} points, {} bytes, d0 = {:.3f} m, written to {}", s.points_in, s.points_out, s.bytes, s.d0_m,
                o.dump_dir);

@@ -60,7 +60,9 @@ OnceSummary run_once(const OnceOptions& o) {
   }
   std::optional<WorkerPool> encoders;
   if (o.encode_threads > 0) encoders.emplace(o.encode_threads);
-  FramePipeline pipeline(encoders ? encoders->executor() : ParallelFor{});
+  // The daemon's bytes: its regions with parts (lod) from a cache of this one frame's.
+  FramePipeline pipeline(encoders ? encoders->executor() : ParallelFor{},
+                         o.part_cache_mb ? std::make_shared<PartCache>(std::size_t{o.part_cache_mb} << 20, o.part_min_points) : nullptr);
   const PipelineFrame& result = pipeline.run(rq);
   const FoveatedFrame& frame = *result.foveated;
   const std::optional<GazeHit>& hit = result.hit;
@@ -97,6 +99,7 @@ OnceSummary run_once(const OnceOptions& o) {
                        {"bytes", encoded.size()},
                        {"codec", codec::to_string(codec->id())},
                        {"codec_settings", codec->settings()},
+                       {"parts", result.regions[k].parts},
                        {"encode_ms", result.regions[k].encode_ms}});
     if (o.dump_pcd) {
       codec::DecodeResult dec = codec::decode(encoded);

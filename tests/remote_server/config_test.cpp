@@ -83,6 +83,31 @@ TEST(ServerConfig, SamplingIsExactOrLod) {
       << error_of("", {"pipeline.sampling=fast"});
 }
 
+// Issue 20, parts: the part cache's budget (0 = off) and its smallest part, from the file and --set;
+// a negative or non-numeric value is refused naming the key.
+TEST(ServerConfig, PartCacheKeys) {
+  EXPECT_EQ(load_server_config("", {}).part_cache_mb, 64u);
+  EXPECT_EQ(load_server_config("", {}).part_min_points, 1024u);
+  EXPECT_EQ(load_server_config("", {"pipeline.part_cache_mb=0"}).part_cache_mb, 0u);
+  EXPECT_EQ(load_server_config("", {"pipeline.part_cache_mb=256", "pipeline.part_min_points=512"}).part_cache_mb, 256u);
+  EXPECT_EQ(load_server_config("", {"pipeline.part_min_points=512"}).part_min_points, 512u);
+  EXPECT_EQ(load_server_config(test::source_dir() + "/config/server.yaml", {}).part_cache_mb, 64u);
+  for (const char* bad : {"-1", "lots", "1.5", "65537"}) {
+    const std::string e = error_of("", {std::string("pipeline.part_cache_mb=") + bad});
+    EXPECT_NE(e.find("'pipeline.part_cache_mb'"), std::string::npos) << bad << ": " << e;
+  }
+  for (const char* bad : {"0", "-4096", "many"}) {
+    const std::string e = error_of("", {std::string("pipeline.part_min_points=") + bad});
+    EXPECT_NE(e.find("'pipeline.part_min_points'"), std::string::npos) << bad << ": " << e;
+  }
+  const fs::path p = fs::temp_directory_path() / ("server_parts_" + std::to_string(::getpid()) + ".yaml");
+  std::ofstream(p) << "pipeline:\n  part_cache_mb: -64\n";
+  const std::string e = error_of(p.string());
+  EXPECT_NE(e.find(p.string()), std::string::npos) << e;
+  EXPECT_NE(e.find("'pipeline.part_cache_mb'"), std::string::npos) << e;
+  fs::remove(p);
+}
+
 // Issue 13: a bad listen address used to surface as "internal error: Invalid argument" at bind.
 TEST(ServerConfig, ListenAddressLogLevelAndHardeningKeysAreValidated) {
   EXPECT_NE(error_of("", {"server.listen_address=not-an-ip"}).find("'server.listen_address'"), std::string::npos)

@@ -65,6 +65,7 @@ void RunStats::server_statistics(const std::string& json) {
   const auto j = nlohmann::json::parse(json, nullptr, /*allow_exceptions=*/false);
   if (j.is_object() && j.contains("stages_ms") && j["stages_ms"].is_object()) server_stages_ = j["stages_ms"];
   if (j.is_object() && j.contains("live_map") && j["live_map"].is_object()) server_live_map_ = j["live_map"];
+  if (j.is_object() && j.contains("part_cache") && j["part_cache"].is_object()) server_part_cache_ = j["part_cache"];
 }
 
 void RunStats::frame(const FrameOut& out, double decode_ms, bool complete) {
@@ -141,6 +142,7 @@ nlohmann::json RunStats::line(double dt, bool summary, const StatsContext& ctx) 
                                 ? server_stages_[k]
                                 : nlohmann::json(nullptr);
   j["live_map"] = server_live_map_;  // frames fused / skipped / lost and per-stage means since the map started
+  j["part_cache"] = server_part_cache_;  // the server's, since it started: hits, misses, bytes held (docs/LOD.md "Parts")
   j["bytes_per_frame"] = mean(sum.frame_bytes);
   // The rate while frames flow (first to last frame), without the connection's set-up.
   const double flow_s = sum.frames > 1 ? std::chrono::duration<double>(last_frame_ - first_frame_).count() : 0;

@@ -46,7 +46,8 @@ class RunStats {
   }
   void manifest(const protocol::FrameManifest& fm);
   /// The server's once-a-second Statistics: its stage means go into the summary's components, its
-  /// live map's counters and stage means (when it streams a live map) into the summary's live_map.
+  /// live map's counters and stage means (when it streams a live map) into the summary's live_map,
+  /// its part cache's counters (pipeline.part_cache_mb) into the summary's part_cache.
   void server_statistics(const std::string& json);
   void command_round_trip(double ms) {
     sum.command_to_state_ms.add(ms);
@@ -73,6 +74,7 @@ class RunStats {
   ClientProgress progress_;
   nlohmann::json server_stages_;  ///< the server's latest read / fusion / ray-cast means (ms)
   nlohmann::json server_live_map_;  ///< the server's latest live_map object (null: a static map)
+  nlohmann::json server_part_cache_;  ///< the server's latest part_cache object (null: off)
   std::chrono::steady_clock::time_point first_frame_, last_frame_;
   std::uint64_t i_frames_ = 0, i_bytes_ = 0, i_complete_ = 0, i_reused_ = 0;
   Samples i_level_;

@@ -13,8 +13,10 @@
 namespace fovea::server::net {
 
 OperatorPipeline::OperatorPipeline(double frame_rate_hz, const MapSource& map, const ProfileRegistry& profiles,
-                                   ParallelFor encoders, std::optional<rate::RateSettings> rate)
-    : frame_rate_hz_(frame_rate_hz), rate_(rate), map_(map), profiles_(profiles), pipeline_(std::move(encoders)) {}
+                                   ParallelFor encoders, std::optional<rate::RateSettings> rate,
+                                   std::shared_ptr<PartCache> parts)
+    : frame_rate_hz_(frame_rate_hz), rate_(rate), map_(map), profiles_(profiles),
+      pipeline_(std::move(encoders), std::move(parts)) {}
 
 const LoadedProfile* OperatorPipeline::profile_for_frame(Operator& op, const ProfileSet& profiles,
                                                          const std::string& requested, std::int64_t now_ns) {
@@ -203,6 +205,7 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
       op.stages.read_ms += snap->read_ms;
       op.stages.fusion_ms += snap->fusion_ms;
       op.stages.ray_cast_ms += f ? f->ray_cast_ms : 0.0;
+      op.stages.encoding_ms += f ? f->encoding_ms : 0.0;
       op.stages.frames++;
     }
     ++op.frames_in_flight;

@@ -27,8 +27,10 @@ class OperatorPipeline {
 
   /// `rate`: rate control settings (stream.rate_control auto), or nullopt for off (every frame at
   /// the requested profile, byte-identical to a server without rate control).
+  /// `parts`: the server's cache of encoded map nodes (pipeline.part_cache_mb), shared by every
+  /// operator's FramePipeline; null: off.
   OperatorPipeline(double frame_rate_hz, const MapSource& map, const ProfileRegistry& profiles, ParallelFor encoders,
-                   std::optional<rate::RateSettings> rate = std::nullopt);
+                   std::optional<rate::RateSettings> rate = std::nullopt, std::shared_ptr<PartCache> parts = nullptr);
 
   /// Computes frames until op.stop. Throws what a stage throws (the caller's error boundary).
   void run(Operator& op, const Deliver& deliver);

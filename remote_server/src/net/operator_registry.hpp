@@ -102,6 +102,7 @@ struct Operator {
   /// writes, the stats timer reads).
   struct StageTimes {
     double read_ms = 0, fusion_ms = 0, ray_cast_ms = 0;
+    double encoding_ms = 0;  ///< also in the manifest; here for the server's own statistics
     std::uint64_t frames = 0;
   };
   std::mutex stage_mutex;

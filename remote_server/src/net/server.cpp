@@ -51,6 +51,8 @@ struct Server::Impl final : ServerContext, std::enable_shared_from_this<Server::
   asio::io_context ioc;
   asio::thread_pool encoders;
   ParallelFor encode_on_pool;  ///< the encoder pool as the pipelines' and the codec's executor
+  /// The map nodes' envelopes every operator's frames share (pipeline.part_cache_mb; null: off).
+  std::shared_ptr<PartCache> part_cache;
   tcp::acceptor control_acceptor{ioc};
   std::vector<std::unique_ptr<tcp::acceptor>> region_acceptors;
   asio::signal_set signals{ioc};
@@ -69,6 +71,7 @@ struct Server::Impl final : ServerContext, std::enable_shared_from_this<Server::
       : ServerContext(std::move(c), std::move(m), std::move(r)), encoders(cfg.encode_threads) {
     encode_on_pool = parallel_for_on([this](std::function<void()> task) { asio::post(encoders, std::move(task)); },
                                      cfg.encode_threads);
+    if (cfg.part_cache_mb > 0) part_cache = std::make_shared<PartCache>(std::size_t{cfg.part_cache_mb} << 20, cfg.part_min_points);
   }
 
   void bind(tcp::acceptor& a, std::uint16_t port) {
@@ -205,7 +208,8 @@ void Server::Impl::start_pipeline(const std::shared_ptr<Operator>& op) {
     try {
       std::optional<rate::RateSettings> rate;
       if (self->cfg.rate_control == "auto") rate = rate::RateSettings{self->cfg.max_rate_MBps * 1e6, self->cfg.frame_rate_hz, true, self->cfg.pacing_backlog, self->cfg.rate_probe, self->cfg.capacity_probe};
-      OperatorPipeline pipeline(self->cfg.frame_rate_hz, *self->map, self->profiles, self->encode_on_pool, rate);
+      OperatorPipeline pipeline(self->cfg.frame_rate_hz, *self->map, self->profiles, self->encode_on_pool, rate,
+                                self->part_cache);
       pipeline.run(*op, [&self, &op](std::vector<std::shared_ptr<const OutChunk>> chunks,
                                      std::shared_ptr<const std::vector<std::uint8_t>> manifest) {
         asio::post(self->ioc, [op, chunks = std::move(chunks), manifest = std::move(manifest)] {
@@ -290,7 +294,21 @@ void Server::Impl::publish_stats() {
       // Means over the session's frames; read and fusion stay 0 for a static map.
       std::lock_guard lk(op->stage_mutex);
       const double n = std::max<double>(1, op->stages.frames);
-      j["stages_ms"] = {{"read", op->stages.read_ms / n}, {"fusion", op->stages.fusion_ms / n}, {"ray_cast", op->stages.ray_cast_ms / n}};
+      j["stages_ms"] = {{"read", op->stages.read_ms / n}, {"fusion", op->stages.fusion_ms / n}, {"ray_cast", op->stages.ray_cast_ms / n},
+                         {"encoding", op->stages.encoding_ms / n}};
+    }
+    if (part_cache) {
+      // Server-wide, since it started: map nodes' envelopes found (hits) or encoded (misses) for
+      // the operators' frames, what the cache holds and what it let go.
+      const PartCache::Stats pc = part_cache->stats();
+      const std::uint64_t looked = pc.hits + pc.misses;
+      j["part_cache"] = {{"hits", pc.hits},
+                         {"misses", pc.misses},
+                         {"hit_rate", looked ? static_cast<double>(pc.hits) / static_cast<double>(looked) : 0.0},
+                         {"bytes", pc.bytes},
+                         {"entries", pc.entries},
+                         {"evictions", pc.evictions},
+                         {"budget_bytes", pc.budget}};
     }
     if (const auto snap = map->latest(); snap && snap->live.frames_read > 0) {
       // The live map's own counters and per-stage means since it started (every fused frame).

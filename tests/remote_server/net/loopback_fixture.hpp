@@ -70,12 +70,14 @@ inline std::filesystem::path write_key(const std::string& name, const std::strin
   return p;
 }
 
-/// The office1 map (loaded once per process), or nullptr when the data is missing.
-inline std::shared_ptr<server::MapSource> office_map() {
+/// The office1 map (loaded once per process), with its multi-resolution map when `lod`
+/// (pipeline.sampling lod), or nullptr when the data is missing.
+inline std::shared_ptr<server::MapSource> office_map(bool lod = false) {
   const std::string path = data_dir() + "/pcl/office1.pcd";
   if (!std::filesystem::exists(path)) return nullptr;
-  static std::shared_ptr<server::MapSource> map = std::make_shared<server::StaticMapSource>(path, 0.005f);
-  return map;
+  static std::shared_ptr<server::MapSource> maps[2];
+  if (!maps[lod]) maps[lod] = std::make_shared<server::StaticMapSource>(path, 0.005f, lod);
+  return maps[lod];
 }
 
 /// A loopback test over the office1 map (map_): skipped without the data, failed when

@@ -44,7 +44,9 @@ std::vector<std::uint8_t> read_file(const fs::path& p) {
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
-TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) {
+/// --once's region files against what the daemon streams for the same map, gaze, profile and
+/// settings: `sampling`, and with lod the part cache's smallest part (`part_min_points`).
+void expect_streamed_equal_to_once(const std::string& sampling, unsigned part_min_points, std::uint16_t port) {
   spdlog::set_level(spdlog::level::warn);
   const std::string map_path = test::data_dir() + "/pcl/office1.pcd";
   if (!fs::exists(map_path)) {
@@ -60,6 +62,8 @@ TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) {
   o.eye_m = eye_O;
   o.gaze = gaze_O;
   o.dump_dir = (fs::temp_directory_path() / ("fovea_identity_" + std::to_string(::getpid()))).string();
+  o.sampling = sampling;
+  o.part_min_points = part_min_points;
   server::run_once(o);
   std::vector<std::vector<std::uint8_t>> once;
   for (int k = 0; fs::exists(fs::path(o.dump_dir) / ("region_" + std::to_string(k) + ".bin")); ++k)
@@ -68,10 +72,11 @@ TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) {
   fs::remove_all(o.dump_dir);
 
   // The streaming server: the same map, profile and gaze (Unreal frame on the wire).
-  const std::uint16_t port = 23200;
   auto cfg = test::loopback_server_config(port);
   cfg.profile = "F2";
-  test::RunningServer srv(cfg, std::make_shared<server::StaticMapSource>(map_path, o.gaze_hit_radius_m));
+  cfg.sampling = sampling;
+  cfg.part_min_points = part_min_points;
+  test::RunningServer srv(cfg, std::make_shared<server::StaticMapSource>(map_path, o.gaze_hit_radius_m, sampling == "lod"));
   boost::asio::io_context ioc;
   tcp::socket ctl(ioc);
   ctl.connect({boost::asio::ip::address_v4::loopback(), port});
@@ -99,8 +104,17 @@ TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) {
     EXPECT_EQ(chunk.gaze_sequence, 1u);
     EXPECT_EQ(chunk.data.size(), once[k].size()) << "region " << k;
     EXPECT_TRUE(chunk.data == once[k]) << "region " << k << ": the streamed payload differs from --once's";
+    if (sampling == "lod" && k == 0) {
+      EXPECT_EQ(chunk.codec_id, static_cast<std::uint8_t>(codec::CodecId::parts)) << "the fovea went out as parts";
+    }
   }
 }
+
+TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) { expect_streamed_equal_to_once("exact", 1024, 23200); }
+
+// lod with the part cache (office1's fovea holds ~6.6 k points: nodes of >= 256 points are parts):
+// --once's own cache for its one frame gives the daemon's bytes.
+TEST(PipelineIdentity, StreamedLodRegionsWithPartsAreByteIdenticalToOnce) { expect_streamed_equal_to_once("lod", 256, 11040); }
 
 TEST(PipelineIdentity, ConcurrentPipelinesEncodeTheSameBytesAsALoneOne) {
   // A pipeline that encodes while others do encodes on its own thread instead of the shared

@@ -44,6 +44,11 @@ struct ServerConfig {
   /// streams exact).
   std::string sampling = "exact";
   unsigned encode_threads = 2;
+  /// MB of encoded map nodes shared by every operator's frames (lod, unsampled regions: FramePipeline's
+  /// parts, docs/LOD.md "Parts"); 0: off, every region encoded whole.
+  unsigned part_cache_mb = 64;
+  /// The smallest map node sent as a part (LodSelectConfig::part_min_points).
+  unsigned part_min_points = 1024;
   float gaze_hit_radius_m = 0.005f;         ///< disc radius of static-map points for the gaze ray cast
   double stats_interval_s = 1.0;
   double progress_interval_s = 5.0;         ///< the progress line at info level; 0 = none
@@ -87,8 +92,8 @@ std::string security_summary(const ServerConfig& c);
 
 /// Every effective setting as "key: value" lines, for the start-up log.
 std::vector<std::string> describe(const ServerConfig& c);
-/// The settings `--once` uses (map.path, pipeline.codec/sampling/encode_threads/gaze_hit_radius_m,
-/// logging.*), the same lines.
+/// The settings `--once` uses (map.path, pipeline.codec/sampling/encode_threads/part_cache_mb/
+/// part_min_points/gaze_hit_radius_m, logging.*), the same lines.
 std::vector<std::string> describe_once(const ServerConfig& c);
 
 }  // namespace fovea::server

@@ -14,7 +14,8 @@
 // same bytes). Not thread-safe: one FramePipeline per pipeline thread (it reuses its working memory).
 // Extension points: sample() is the one sampling step (exact voxel centroids over the map, or the
 // selection from its multi-resolution map, pipeline.sampling); a codec is chosen by the profile
-// (codec registry).
+// (codec registry). Parts (docs/LOD.md "Parts"): with a PartCache, an unsampled region's map nodes
+// taken whole (FoveatedRegion::parts) are encoded once for every frame and operator that sends them.
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -29,6 +30,7 @@
 #include "fovea/common/parallel.hpp"
 #include "fovea/common/protocol/messages.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
+#include "fovea/server/part_cache.hpp"
 
 namespace fovea::server {
 
@@ -74,6 +76,11 @@ struct EncodedRegion {
   protocol::RegionChunk header;
   std::shared_ptr<const std::vector<std::uint8_t>> payload;
   double encode_ms = 0;
+  /// The payload's codec: the profile's, or `parts` (codec::encode_parts) when the region went out
+  /// as its map nodes' cached envelopes and one of its own points.
+  codec::CodecId codec = codec::CodecId::raw;
+  std::uint32_t parts = 0;         ///< map nodes sent as pieces (0: encoded whole)
+  std::uint32_t parts_cached = 0;  ///< of them, found in the cache (not encoded for this frame)
 };
 
 /// A computed frame; valid until the next run() of the same pipeline.
@@ -88,10 +95,19 @@ struct PipelineFrame {
 class FramePipeline {
  public:
   /// `encoders`: where the regions (and the codec's inner loops) are encoded and the lod selection's
-  /// chunks run (LodSelectConfig::chunks); empty = the shared pool.
-  explicit FramePipeline(ParallelFor encoders = {});
+  /// chunks run (LodSelectConfig::chunks); empty = the shared pool. `parts`: the cache of map
+  /// nodes' envelopes shared with the server's other pipelines (pipeline.part_cache_mb); null: every
+  /// region is encoded whole, as without lod.
+  explicit FramePipeline(ParallelFor encoders = {}, std::shared_ptr<PartCache> parts = nullptr);
 
   /// Runs every stage for one frame. Throws std::invalid_argument for a zero gaze direction.
+  /// Encoding: a region with parts (lod, unsampled, FoveatedFrame::layout_id set), when a cache is
+  /// set and the codec preserves the point count (pieces coded apart decode to the points coded
+  /// together; a merging or voxelizing codec is never split), goes out as codec::encode_parts of
+  /// each part's envelope (from the cache, or encoded and cached: codec::encode of the part's points
+  /// with voxel_size_m 0) and one envelope of the region's other points, in order (none when there
+  /// are none); its chunk's codec id says `parts`. Every other region: codec::encode of its points.
+  /// The bytes depend only on the frame and the codec, not on what the cache held.
   const PipelineFrame& run(const FrameRequest& request);
 
   /// The sampling step: partition and foveated sampling of the map around the gaze, exact
@@ -109,6 +125,8 @@ class FramePipeline {
   void package(const FrameRequest& request, const FoveatedFrame& f);
 
   ParallelFor encoders_;
+  std::shared_ptr<PartCache> parts_;
+  std::vector<Cloud> own_;  ///< per region: its points outside its parts (encode, reused)
   Foveator foveator_;
   LodSelector selector_;
   PipelineFrame frame_;

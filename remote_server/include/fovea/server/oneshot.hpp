@@ -24,6 +24,10 @@ struct OnceOptions {
   std::string sampling = "exact";
   /// Threads of the encoder pool (pipeline.encode_threads; the caller works too); 0: the shared pool.
   unsigned encode_threads = 0;
+  /// pipeline.part_cache_mb: with lod, the fovea's map nodes go out as parts (codec::encode_parts)
+  /// as the daemon sends them, from a cache of this frame's own; 0: every region encoded whole.
+  unsigned part_cache_mb = 64;
+  unsigned part_min_points = 1024;  ///< pipeline.part_min_points
 };
 
 struct OnceSummary {

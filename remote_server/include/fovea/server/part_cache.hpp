@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "fovea/common/codec/codec.hpp"
+#include "fovea/common/lod_map.hpp"
 
 namespace fovea::server {
 
@@ -47,7 +48,9 @@ class PartCache {
   };
 
   /// Holds at most `budget_bytes` of envelopes (a piece larger than that is encoded, not kept).
-  explicit PartCache(std::size_t budget_bytes);
+  /// `min_points`: the smallest map node its pipelines send as a piece
+  /// (LodSelectConfig::part_min_points of their selection; pipeline.part_min_points).
+  explicit PartCache(std::size_t budget_bytes, std::uint32_t min_points = LodSelectConfig{}.part_min_points);
 
   /// A codec's identity for Key::codec: its id, payload version and settings().
   static std::string codec_identity(const codec::Codec& c);
@@ -66,6 +69,7 @@ class PartCache {
 
   Stats stats() const;
   std::size_t budget_bytes() const { return budget_; }
+  std::uint32_t min_points() const { return min_points_; }
 
  private:
   struct KeyHash {
@@ -78,6 +82,7 @@ class PartCache {
   using Lru = std::list<Entry>;  ///< front: used last
 
   const std::size_t budget_;
+  const std::uint32_t min_points_;
   mutable std::mutex mutex_;
   Lru lru_;
   std::unordered_map<Key, Lru::iterator, KeyHash> index_;
