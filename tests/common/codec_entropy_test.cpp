@@ -100,6 +100,32 @@ TEST(EntropyBlock, ContextsFromAnotherStreamAndFromThePreviousByte) {
   }
 }
 
+TEST(EntropyBlock, ZstdForTablesKeepsTheSmallerFormOfAShortManyContextBlock) {
+  // 3,000 skewed bytes over 16 contexts (the previous byte's class): 16 tables of ~20 symbols cost
+  // more than zstd's form of the block; a long block keeps rANS (its tables are a small share).
+  std::uint8_t map[256];
+  for (int b = 0; b < 256; ++b) map[b] = static_cast<std::uint8_t>(b % 16);
+  auto code = [&](const std::vector<std::uint8_t>& raw, bool zstd_for_tables) {
+    Coded c;
+    ByteWriter w(c.bytes);
+    EntropyScratch sc;
+    EntropyOptions o{EntropyMode::rans, 1};
+    o.zstd_for_tables = zstd_for_tables;
+    put_block(w, raw, o, {}, map, 16, sc);
+    std::vector<std::uint8_t> out(raw.size());
+    EXPECT_EQ(get(c, out, {}, map, 16), "");
+    EXPECT_EQ(out, raw);
+    return c.bytes;
+  };
+  const std::vector<std::uint8_t> shortblock = source(3000, 256, 0.3, 5);
+  const auto plain = code(shortblock, false), tried = code(shortblock, true);
+  EXPECT_EQ(plain[0], 2) << "rANS without the option";
+  EXPECT_EQ(tried[0], 3) << "zstd kept: smaller than rANS with 16 tables";
+  EXPECT_LT(tried.size(), plain.size());
+  const auto longblock = source(200000, 256, 0.5, 6);
+  EXPECT_EQ(code(longblock, true), code(longblock, false)) << "tables a small share: not tried";
+}
+
 TEST(EntropyBlock, CorruptBlocksFailCleanly) {
   const auto raw = source(3000, 64, 0.2, 9);
   for (EntropyMode mode : {EntropyMode::rans, EntropyMode::zstd}) {

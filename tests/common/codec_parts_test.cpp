@@ -50,6 +50,27 @@ TEST(Parts, PiecesOfAnyCodecDecodeToTheirPointsInOrder) {
   EXPECT_FALSE(decode(bytes, DecodeLimits{static_cast<std::uint32_t>(count - 1)}).ok) << "the limit covers the pieces' sum";
 }
 
+TEST(Parts, ReusedPiecesAreSmallerAndDecodeToTheSamePoints) {
+  // EncodeContext::reused: the codec may spend time for bytes (fovea: short blocks also tried as
+  // zstd). The points decoded are those of the default encoding, in the same order.
+  const auto fovea = codec_of("fovea");
+  for (std::size_t n : {1024u, 4096u}) {
+    const Cloud in = random_cloud(n, 11);
+    EncodeContext reused;
+    reused.reused = true;
+    const auto plain = encode(*fovea, in), small = encode(*fovea, in, reused);
+    EXPECT_LT(small.size(), plain.size()) << n << " points";
+    const DecodeResult a = decode(plain), b = decode(small);
+    ASSERT_TRUE(a.ok && b.ok) << a.error << b.error;
+    ASSERT_EQ(a.points.size(), b.points.size());
+    for (std::size_t i = 0; i < a.points.size(); ++i) ASSERT_TRUE(a.points[i] == b.points[i]) << i;
+  }
+  EncodeContext reused;
+  reused.reused = true;
+  const Cloud big = random_cloud(200000, 12);
+  EXPECT_LE(encode(*fovea, big, reused).size(), encode(*fovea, big).size());
+}
+
 TEST(Parts, NoPiecesIsAnEmptyCloudAndDecodeIntoReusesTheResult) {
   const DecodeResult r = decode(encode_parts({}));
   ASSERT_TRUE(r.ok) << r.error;

@@ -172,13 +172,12 @@ TEST_P(HardenedCodec, ResealedFlipsTruncationsAndExtensionsNeverCrash) {
 }
 
 // raw: any 15-byte pattern is a valid point, so flips pass; sizes are exact. fovea accounts for
-// every byte; its rANS blocks end in a state check, zstd blocks carry less redundancy (and 700
-// random points make short blocks whose rANS tables would be a large share: most are zstd).
+// every byte; its rANS blocks end in a state check, zstd blocks carry less redundancy.
 INSTANTIATE_TEST_SUITE_P(
     Codecs, HardenedCodec,
     ::testing::Values(Hostile{"raw", "raw", {}, 700, 0.0, 1.0}, Hostile{"draco", "draco", {}, 200, 0.0, 0.9},
-                      Hostile{"fovea", "fovea", {}, 700, 0.1, 1.0},
-                      Hostile{"fovea_merge_4bit", "fovea", {{"merge", "true"}, {"merge_refine_bits", "1"}, {"color_bits", "4"}, {"step_m", "0.05"}}, 700, 0.2, 1.0},
+                      Hostile{"fovea", "fovea", {}, 700, 0.5, 1.0},
+                      Hostile{"fovea_merge_4bit", "fovea", {{"merge", "true"}, {"merge_refine_bits", "1"}, {"color_bits", "4"}, {"step_m", "0.05"}}, 700, 0.5, 1.0},
                       Hostile{"fovea_zstd", "fovea", {{"entropy", "zstd"}}, 700, 0.1, 1.0}),
     [](const auto& info) { return std::string(info.param.label); });
 

@@ -399,10 +399,10 @@ void put_block(ByteWriter& w, std::span<const std::uint8_t> raw, const EntropyOp
                                         : rans_encode<false, false>(raw, base.data(), map, n_ctx, sc, &constant);
     mode = coded ? kRans : kConstant;
     // A block whose frequency tables are a large share of its rANS form (short blocks, many
-    // contexts: a region of a few thousand points, a map node coded as a part of its own) is often
-    // smaller as one zstd frame, which needs no tables: the smaller is kept (the decoder reads
-    // either). Larger blocks, whose tables are a small share, are not tried (no cost).
-    if (mode == kRans && sc.table_bytes * kTryZstdTables > sc.coded.size()) {
+    // contexts: a map node coded as a part of its own, a region of a few thousand points) is often
+    // smaller as one zstd frame, which needs no tables: with zstd_for_tables the smaller is kept
+    // (the decoder reads either). Larger blocks, whose tables are a small share, are not tried.
+    if (mode == kRans && options.zstd_for_tables && sc.table_bytes * kTryZstdTables > sc.coded.size()) {
       sc.alt.resize(ZSTD_compressBound(raw.size()));
       thread_local const std::unique_ptr<ZSTD_CCtx, std::size_t (*)(ZSTD_CCtx*)> cctx(ZSTD_createCCtx(), ZSTD_freeCCtx);
       const std::size_t n = cctx ? ZSTD_compressCCtx(cctx.get(), sc.alt.data(), sc.alt.size(), raw.data(), raw.size(), 1) : 0;

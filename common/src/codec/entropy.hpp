@@ -42,6 +42,10 @@ enum class EntropyMode : std::uint8_t { rans, zstd, stored };
 struct EntropyOptions {
   EntropyMode mode = EntropyMode::rans;
   int zstd_level = 1;
+  /// rANS: a block whose tables are more than an eighth of its rANS form is also coded as zstd
+  /// (level 1) and the smaller kept. 0.1–1.2 % smaller streams of 200 k points, 2.5–3 % of 15 k,
+  /// 20 % for a 1,024-point part; the encoder takes up to 1.3× the CPU on blocks that short.
+  bool zstd_for_tables = false;
 };
 
 inline constexpr int kMaxContexts = 64;

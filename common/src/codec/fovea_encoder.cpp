@@ -327,6 +327,7 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
   const double cell_step = ctx.voxel_size_m > 0 ? std::max(s_.step_m, ctx.voxel_size_m / s_.voxel_divisor) : s_.step_m;
   FoveaSettings s = s_;  // this region's colour bits
   if (ctx.voxel_size_m > 0 && s_.sampled_color_bits) s.color_bits = s_.sampled_color_bits;
+  s.entropy.zstd_for_tables = ctx.reused;
   // A refined merge quantizes on a grid 2^bits finer and merges blocks of (2^bits)^3 fine cells.
   const int refine = s_.merge ? s_.merge_refine_bits : 0;
   const double step = cell_step / (1 << refine);

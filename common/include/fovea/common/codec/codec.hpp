@@ -43,6 +43,11 @@ struct EncodeContext {
   /// that encodes several regions at once on its own pool passes that pool here (parallel_for_on),
   /// so the codec adds no threads of its own.
   ParallelFor parallel = {};
+  /// The bytes will be sent in many frames or to many operators (a part a server caches,
+  /// encode_parts()): the codec may spend more time for fewer bytes (`fovea`: a short block whose
+  /// rANS tables are a large share of it is also tried as zstd, docs/CODEC.md "Parts"). Any decoder
+  /// reads the result.
+  bool reused = false;
 };
 
 /// What a decoder may spend on one buffer.
