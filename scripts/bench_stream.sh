@@ -4,7 +4,7 @@
 # a verdict against the streaming target, and writes OUT/stream_bench.json (+ per-run JSON lines).
 #   scripts/bench_stream.sh [--map FILE [--tiles N] | --scene living_room|office|balloon [--scene-frames N]] [--profiles "F0 F1 F2 F3 FREF"]
 #                           [--operators "1 4"] [--duration S] [--port P] [--out DIR] [--set key=value] [--tls off|on|both]
-#                           [--server-cpus LIST --client-cpus LIST]
+#                           [--server-cpus LIST --client-cpus LIST] [--gaze-seed N]
 # --tls on: both daemons over TLS 1.3 with mutual authentication (certificates made by
 # scripts/make_certs.sh in OUT/certs); --tls both: a plain and a TLS server side by side (ports P and
 # P+100), each run made once plain and once over TLS, one after the other, so that one benchmark
@@ -19,6 +19,8 @@
 # separate cores, so that the server's capacity is measured with the clients on cores of their own
 # (a second machine's worth, as far as this one has them). After the table, a line per run gives the
 # server's capacity: its CPU per operator-frame and the operators it serves at 29 fps per core.
+# --gaze-seed N gives every operator the scripted gaze of seed N (by default operator i has seed i):
+# operators looking at the same place, which is what a server can share between them.
 # --out defaults to results/ in the source tree (the benchmark record); the script names it at the end.
 # Target (README, "Streaming on loopback"): every foveated profile (F0-F3) at >= 27 frames/s (the
 # server's 30 Hz clock, with a 10 % margin for a shared machine) with motion-to-photon p50 <= 50 ms;
@@ -40,6 +42,7 @@ EXTRA=()
 TLS=off
 SERVER_CPUS=""
 CLIENT_CPUS=""
+GAZE_SEED=""
 while [[ $# -gt 0 ]]; do
   case $1 in
     --map) MAP=$2; shift 2 ;;
@@ -55,9 +58,11 @@ while [[ $# -gt 0 ]]; do
     --tls) TLS=$2; shift 2 ;;
     --server-cpus) SERVER_CPUS=$2; shift 2 ;;
     --client-cpus) CLIENT_CPUS=$2; shift 2 ;;
+    --gaze-seed) GAZE_SEED=$2; shift 2 ;;
     *) echo "bench_stream: unknown option $1" >&2; exit 2 ;;
   esac
 done
+[[ -z $GAZE_SEED || $GAZE_SEED =~ ^[0-9]+$ ]] || { echo "bench_stream: --gaze-seed $GAZE_SEED: a non-negative integer" >&2; exit 2; }
 [[ $TLS == off || $TLS == on || $TLS == both ]] || { echo "bench_stream: --tls $TLS: off, on or both" >&2; exit 2; }
 SERVER_PIN=() CLIENT_PIN=()
 for spec in "server:$SERVER_CPUS" "client:$CLIENT_CPUS"; do
@@ -163,7 +168,7 @@ for p in $PROFILES; do
         # The client's own CPU time (user + system) from bash's time, into OUT/TAG_opI.cpu.
         ( TIMEFORMAT='%U %S'
           { time "${CLIENT_PIN[@]}" "$BIN/operator_client" --server "127.0.0.1:${SRV_PORT[$mode]}" --profile "$p" --duration "$DURATION" \
-              --name "op$i" --set operator.gaze_seed="$i" --stats-out "$OUT/${tag}_op$i.jsonl" --log-level warn \
+              --name "op$i" --set operator.gaze_seed="${GAZE_SEED:-$i}" --stats-out "$OUT/${tag}_op$i.jsonl" --log-level warn \
               "${client_tls[@]}" 2>>"$OUT/client.log"; } 2>"$OUT/${tag}_op$i.cpu" ) &
         pids+=($!)
       done
