@@ -39,12 +39,14 @@ std::vector<std::uint8_t> encode_in_parts(PartCache& cache, const codec::Codec& 
   pieces.reserve(r.parts.size() + 1);
   own.clear();
   const std::span<const Point> points(r.points);
+  codec::EncodeContext cached = ctx;
+  cached.reused = true;  // sent in many frames and to many operators: more time for fewer bytes
   std::size_t at = 0;
   for (const RegionPart& p : r.parts) {
     own.insert(own.end(), points.begin() + static_cast<std::ptrdiff_t>(at), points.begin() + p.offset);
     bool hit = false;
     pieces.push_back(cache.get({layout, p.slot, p.count, identity},
-                               [&] { return codec::encode(codec, points.subspan(p.offset, p.count), ctx); }, &hit));
+                               [&] { return codec::encode(codec, points.subspan(p.offset, p.count), cached); }, &hit));
     e.parts_cached += hit;
     at = std::size_t{p.offset} + p.count;
   }

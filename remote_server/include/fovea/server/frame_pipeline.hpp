@@ -105,7 +105,7 @@ class FramePipeline {
   /// set and the codec preserves the point count (pieces coded apart decode to the points coded
   /// together; a merging or voxelizing codec is never split), goes out as codec::encode_parts of
   /// each part's envelope (from the cache, or encoded and cached: codec::encode of the part's points
-  /// with voxel_size_m 0) and one envelope of the region's other points, in order (none when there
+  /// with voxel_size_m 0 and EncodeContext::reused) and one envelope of the region's other points, in order (none when there
   /// are none); its chunk's codec id says `parts`. Every other region: codec::encode of its points.
   /// The bytes depend only on the frame and the codec, not on what the cache held.
   const PipelineFrame& run(const FrameRequest& request);
