@@ -6,7 +6,7 @@ namespace fovea::server {
 PartCache::PartCache(std::size_t budget_bytes, std::uint32_t min_points) : budget_(budget_bytes), min_points_(min_points) {}
 
 std::string PartCache::codec_identity(const codec::Codec& c) {
-  return std::string(codec::to_string(c.id())) + "/" + std::to_string(c.payload_version()) + ":" + c.settings();
+  return std::string(codec::to_string(c.id())) + "/" + std::to_string(c.payload_version()) + ":" + c.unsampled_settings();
 }
 
 std::size_t PartCache::KeyHash::operator()(const Key& k) const {

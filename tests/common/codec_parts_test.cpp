@@ -71,6 +71,23 @@ TEST(Parts, ReusedPiecesAreSmallerAndDecodeToTheSamePoints) {
   EXPECT_LE(encode(*fovea, big, reused).size(), encode(*fovea, big).size());
 }
 
+TEST(Parts, CodecsThatAgreeOnUnsampledSettingsEncodeAnUnsampledRegionAlike) {
+  const Cloud in = random_cloud(5000, 13);
+  const auto a = make_codec(CodecSpec{"fovea", {{"voxel_divisor", "4"}, {"sampled_color_bits", "6"}}}, "test");
+  const auto b = make_codec(CodecSpec{"fovea", {{"voxel_divisor", "8"}, {"sampled_color_bits", "3"}, {"threads", "1"}}}, "test");
+  const auto c = make_codec(CodecSpec{"fovea", {{"color_bits", "6"}}}, "test");
+  EXPECT_EQ(a->unsampled_settings(), b->unsampled_settings());
+  EXPECT_NE(a->settings(), b->settings());
+  EXPECT_EQ(encode(*a, in), encode(*b, in)) << "an unsampled region: the same bytes";
+  EncodeContext sampled;
+  sampled.voxel_size_m = 0.01;
+  EXPECT_NE(encode(*a, in, sampled), encode(*b, in, sampled));
+  EXPECT_NE(a->unsampled_settings(), c->unsampled_settings());
+  EXPECT_NE(encode(*a, in), encode(*c, in));
+  const auto raw = codec_of("raw");
+  EXPECT_EQ(raw->unsampled_settings(), raw->settings());
+}
+
 TEST(Parts, NoPiecesIsAnEmptyCloudAndDecodeIntoReusesTheResult) {
   const DecodeResult r = decode(encode_parts({}));
   ASSERT_TRUE(r.ok) << r.error;

@@ -87,6 +87,12 @@ TEST(PartCache, LayoutsSlotsCountsAndCodecsDoNotCollide) {
   EXPECT_NE(ia, ib) << "the same codec with other settings is another identity";
   EXPECT_NE(ia, ir);
   EXPECT_EQ(ia, PartCache::codec_identity(*codec::make_codec(fine, "again"))) << "an identity does not depend on the instance";
+  // Rate control's quality levels change only the sampled regions' settings: the same parts.
+  const CodecSpec level0{"fovea", {{"voxel_divisor", "4"}, {"sampled_color_bits", "6"}}},
+      level3{"fovea", {{"voxel_divisor", "4"}, {"sampled_color_bits", "4"}, {"threads", "1"}}},
+      lossy{"fovea", {{"voxel_divisor", "4"}, {"sampled_color_bits", "6"}, {"color_bits", "7"}}};
+  EXPECT_EQ(PartCache::codec_identity(*codec::make_codec(level0, "test")), PartCache::codec_identity(*codec::make_codec(level3, "test")));
+  EXPECT_NE(PartCache::codec_identity(*codec::make_codec(level0, "test")), PartCache::codec_identity(*codec::make_codec(lossy, "test")));
   PartCache c(1 << 20);
   const std::vector<PartCache::Key> keys = {key(1, 0, 4096, ia), key(2, 0, 4096, ia), key(1, 8, 4096, ia),
                                             key(1, 0, 4097, ia), key(1, 0, 4096, ib), key(1, 0, 4096, ir)};

@@ -309,6 +309,7 @@ class FoveaCodec final : public Codec {
   std::uint8_t payload_version() const override { return kVersion; }
   bool preserves_count() const override { return !s_.merge; }
   std::string settings() const override { return describe(s_); }
+  std::string unsampled_settings() const override { return describe_unsampled(s_); }
   std::vector<std::uint8_t> encode_payload(std::span<const Point> cloud, const EncodeContext& ctx) const override {
     std::vector<std::uint8_t> out;
     append_payload(cloud, ctx, out);

@@ -84,16 +84,34 @@ FoveaSettings parse_fovea_settings(const Params& params, const std::string& wher
   return s;
 }
 
-std::string describe(const FoveaSettings& s) {
-  std::ostringstream o;
-  o << "step_m=" << s.step_m << ",voxel_divisor=" << s.voxel_divisor << ",color_bits=" << s.color_bits;
-  if (s.sampled_color_bits) o << ",sampled_color_bits=" << s.sampled_color_bits;
+namespace {
+
+void merge_and_entropy(std::ostringstream& o, const FoveaSettings& s) {
   o << ",merge=" << (s.merge ? "true" : "false");
   if (s.merge && s.merge_refine_bits) o << ",merge_refine_bits=" << s.merge_refine_bits;
   o << ",entropy="
     << (s.entropy.mode == EntropyMode::rans ? "rans" : s.entropy.mode == EntropyMode::zstd ? "zstd" : "stored");
   if (s.entropy.mode == EntropyMode::zstd) o << ",zstd_level=" << s.entropy.zstd_level;
+}
+
+}  // namespace
+
+std::string describe(const FoveaSettings& s) {
+  std::ostringstream o;
+  o << "step_m=" << s.step_m << ",voxel_divisor=" << s.voxel_divisor << ",color_bits=" << s.color_bits;
+  if (s.sampled_color_bits) o << ",sampled_color_bits=" << s.sampled_color_bits;
+  merge_and_entropy(o, s);
   o << ",threads=" << s.threads << ",chunk_points=" << s.chunk_points;
+  return o.str();
+}
+
+std::string describe_unsampled(const FoveaSettings& s) {
+  // Neither voxel_divisor nor sampled_color_bits applies to an unsampled region, and the bytes do
+  // not depend on the thread count.
+  std::ostringstream o;
+  o << "step_m=" << s.step_m << ",color_bits=" << s.color_bits;
+  merge_and_entropy(o, s);
+  o << ",chunk_points=" << s.chunk_points;
   return o.str();
 }
 

@@ -29,6 +29,8 @@ FoveaSettings parse_fovea_settings(const Params& params, const std::string& wher
 
 /// "step_m=0.001,voxel_divisor=8,...": every effective setting.
 std::string describe(const FoveaSettings& s);
+/// The settings that shape an unsampled region's bytes (Codec::unsampled_settings()).
+std::string describe_unsampled(const FoveaSettings& s);
 
 /// The task count a setting of `threads` asks for (0: one per hardware thread).
 unsigned resolve_threads(unsigned requested);

@@ -52,7 +52,9 @@ class PartCache {
   /// (LodSelectConfig::part_min_points of their selection; pipeline.part_min_points).
   explicit PartCache(std::size_t budget_bytes, std::uint32_t min_points = LodSelectConfig{}.part_min_points);
 
-  /// A codec's identity for Key::codec: its id, payload version and settings().
+  /// A codec's identity for Key::codec: its id, payload version and unsampled_settings() (parts are
+  /// unsampled regions' nodes: codecs that differ only in their sampled regions' settings, as rate
+  /// control's quality levels do, share them).
   static std::string codec_identity(const codec::Codec& c);
 
   /// The envelope of `key`: the cached one (a hit), or `encode()`'s (a miss; called without the

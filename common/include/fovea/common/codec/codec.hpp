@@ -73,6 +73,10 @@ class Codec {
   virtual std::uint8_t payload_version() const = 0;
   /// Human-readable effective settings, e.g. "profile=MED_RES_ONLINE_COMPRESSION_WITH_COLOR".
   virtual std::string settings() const = 0;
+  /// The settings that shape an unsampled region's bytes (EncodeContext::voxel_size_m == 0): two
+  /// codecs that agree here encode such a region to the same bytes, whatever their settings for
+  /// sampled regions (rate control's quality levels change only those). Default: settings().
+  virtual std::string unsampled_settings() const { return settings(); }
   /// Whether decoding yields exactly the encoded point count (false for voxelizing codecs).
   virtual bool preserves_count() const { return true; }
   /// Payload only; the envelope is added by encode(). `cloud` is never empty.
