@@ -126,6 +126,36 @@ TEST(EntropyBlock, ZstdForTablesKeepsTheSmallerFormOfAShortManyContextBlock) {
   EXPECT_EQ(code(longblock, true), code(longblock, false)) << "tables a small share: not tried";
 }
 
+TEST(EntropyBlock, ManyContextBlocksOfEveryLengthDecodeAndFlipsNeverCrash) {
+  // 32 contexts (16 order-1 classes and a context from another stream), blocks from 60 bytes (a
+  // map node's part) to 9,000: each decodes what was coded; a flipped byte is an error or other
+  // bytes, never a crash.
+  std::uint8_t map[256];
+  for (int b = 0; b < 256; ++b) map[b] = static_cast<std::uint8_t>(std::min(b, 15));
+  for (std::size_t n : {60u, 700u, 4095u, 4096u, 4097u, 9000u}) {
+    const auto raw = source(n, 256, 0.35, static_cast<unsigned>(n));
+    const auto base = source(n, 2, 0.0, static_cast<unsigned>(n + 1));
+    std::vector<std::uint8_t> base16(n);
+    for (std::size_t i = 0; i < n; ++i) base16[i] = static_cast<std::uint8_t>(16 * base[i]);
+    const Coded c = put(raw, EntropyMode::rans, base16, map, 32);
+    if (n >= 700) {
+      ASSERT_EQ(c.bytes[0], 2) << n << ": a rANS block";
+    }
+    std::vector<std::uint8_t> out(n);
+    ASSERT_EQ(get(c, out, base16, map, 32), "") << n;
+    ASSERT_EQ(out, raw) << n;
+    for (std::size_t i = 1; i < c.bytes.size(); i += std::max<std::size_t>(1, c.bytes.size() / 40)) {
+      Coded bad = c;
+      bad.bytes[i] ^= 0x21;
+      std::vector<std::uint8_t> o(n);
+      const std::string e = get(bad, o, base16, map, 32);
+      if (e.empty()) {
+        EXPECT_NE(o, raw) << n << ": byte " << i;
+      }
+    }
+  }
+}
+
 TEST(EntropyBlock, CorruptBlocksFailCleanly) {
   const auto raw = source(3000, 64, 0.2, 9);
   for (EntropyMode mode : {EntropyMode::rans, EntropyMode::zstd}) {

@@ -384,6 +384,21 @@ std::string rans_decode(std::span<const std::uint8_t> coded, std::span<std::uint
 
 }  // namespace
 
+namespace {
+
+/// A thread's zstd contexts, made once: ZSTD_compress/ZSTD_decompress set one up (and allocate
+/// its workspace) on every call, which costs more than a short block's coding.
+ZSTD_CCtx* zstd_cctx() {
+  thread_local const std::unique_ptr<ZSTD_CCtx, std::size_t (*)(ZSTD_CCtx*)> c(ZSTD_createCCtx(), ZSTD_freeCCtx);
+  return c.get();
+}
+ZSTD_DCtx* zstd_dctx() {
+  thread_local const std::unique_ptr<ZSTD_DCtx, std::size_t (*)(ZSTD_DCtx*)> c(ZSTD_createDCtx(), ZSTD_freeDCtx);
+  return c.get();
+}
+
+}  // namespace
+
 void put_block(ByteWriter& w, std::span<const std::uint8_t> raw, const EntropyOptions& options,
                std::span<const std::uint8_t> base, const std::uint8_t* map, int n_ctx, EntropyScratch& sc) {
   if (n_ctx < 1 || n_ctx > kMaxContexts) n_ctx = 1, base = {}, map = nullptr;
@@ -404,8 +419,8 @@ void put_block(ByteWriter& w, std::span<const std::uint8_t> raw, const EntropyOp
     // (the decoder reads either). Larger blocks, whose tables are a small share, are not tried.
     if (mode == kRans && options.zstd_for_tables && sc.table_bytes * kTryZstdTables > sc.coded.size()) {
       sc.alt.resize(ZSTD_compressBound(raw.size()));
-      thread_local const std::unique_ptr<ZSTD_CCtx, std::size_t (*)(ZSTD_CCtx*)> cctx(ZSTD_createCCtx(), ZSTD_freeCCtx);
-      const std::size_t n = cctx ? ZSTD_compressCCtx(cctx.get(), sc.alt.data(), sc.alt.size(), raw.data(), raw.size(), 1) : 0;
+      ZSTD_CCtx* const cctx = zstd_cctx();
+      const std::size_t n = cctx ? ZSTD_compressCCtx(cctx, sc.alt.data(), sc.alt.size(), raw.data(), raw.size(), 1) : 0;
       if (n > 0 && !ZSTD_isError(n) && n < sc.coded.size()) {
         sc.alt.resize(n);
         std::swap(sc.coded, sc.alt);
@@ -417,7 +432,9 @@ void put_block(ByteWriter& w, std::span<const std::uint8_t> raw, const EntropyOp
     mode = kConstant;
   } else if (options.mode == EntropyMode::zstd && raw.size() >= kMinCoded) {
     sc.coded.resize(ZSTD_compressBound(raw.size()));
-    const std::size_t n = ZSTD_compress(sc.coded.data(), sc.coded.size(), raw.data(), raw.size(), options.zstd_level);
+    ZSTD_CCtx* const cctx = zstd_cctx();
+    const std::size_t n = cctx ? ZSTD_compressCCtx(cctx, sc.coded.data(), sc.coded.size(), raw.data(), raw.size(), options.zstd_level)
+                               : ZSTD_compress(sc.coded.data(), sc.coded.size(), raw.data(), raw.size(), options.zstd_level);
     if (!ZSTD_isError(n)) {
       sc.coded.resize(n);
       mode = kZstd;
@@ -473,7 +490,9 @@ std::string get_block(ByteReader& r, std::span<std::uint8_t> out, std::span<cons
   if (content == ZSTD_CONTENTSIZE_ERROR || content == ZSTD_CONTENTSIZE_UNKNOWN) return "bad zstd frame header";
   if (content != out.size())
     return "zstd frame holds " + std::to_string(content) + " bytes, expected " + std::to_string(out.size());
-  const std::size_t n = ZSTD_decompress(out.data(), out.size(), coded.data(), coded.size());
+  ZSTD_DCtx* const dctx = zstd_dctx();
+  const std::size_t n = dctx ? ZSTD_decompressDCtx(dctx, out.data(), out.size(), coded.data(), coded.size())
+                             : ZSTD_decompress(out.data(), out.size(), coded.data(), coded.size());
   if (ZSTD_isError(n)) return std::string("zstd: ") + ZSTD_getErrorName(n);
   if (n != out.size()) return "zstd frame decoded to the wrong size";
   return "";
