@@ -31,31 +31,46 @@ bool parts_in_order(const FoveatedRegion& r) {
 }
 
 /// A region as its parts' envelopes (cached, or encoded and cached) and one envelope of its other
-/// points (`own`: scratch memory), joined by codec::encode_parts.
+/// points (`own`: scratch memory), joined by codec::encode_parts. The missing parts and the own
+/// points are encoded as tasks of ctx.parallel: one operator's rebuilt fovea keeps both cores, as
+/// the codec's own chunks would for the region encoded whole.
 std::vector<std::uint8_t> encode_in_parts(PartCache& cache, const codec::Codec& codec, const std::string& identity,
                                           std::uint64_t layout, const FoveatedRegion& r, const codec::EncodeContext& ctx,
                                           Cloud& own, EncodedRegion& e) {
-  std::vector<PartCache::Bytes> pieces;
-  pieces.reserve(r.parts.size() + 1);
+  const std::size_t n = r.parts.size();
+  std::vector<PartCache::Bytes> pieces(n + 1);
+  std::vector<std::size_t> missing;
   own.clear();
   const std::span<const Point> points(r.points);
-  codec::EncodeContext cached = ctx;
-  cached.reused = true;  // sent in many frames and to many operators: more time for fewer bytes
   std::size_t at = 0;
-  for (const RegionPart& p : r.parts) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const RegionPart& p = r.parts[i];
     own.insert(own.end(), points.begin() + static_cast<std::ptrdiff_t>(at), points.begin() + p.offset);
-    bool hit = false;
-    pieces.push_back(cache.get({layout, p.slot, p.count, identity},
-                               [&] { return codec::encode(codec, points.subspan(p.offset, p.count), cached); }, &hit));
-    e.parts_cached += hit;
+    pieces[i] = cache.find({layout, p.slot, p.count, identity});
+    if (pieces[i]) ++e.parts_cached;
+    else missing.push_back(i);
     at = std::size_t{p.offset} + p.count;
   }
   own.insert(own.end(), points.begin() + static_cast<std::ptrdiff_t>(at), points.end());
-  if (!own.empty()) pieces.push_back(std::make_shared<const std::vector<std::uint8_t>>(codec::encode(codec, own, ctx)));
+  codec::EncodeContext cached = ctx;
+  cached.reused = true;  // sent in many frames and to many operators: more time for fewer bytes
+  cached.parallel = serial_for();  // a part is one task of its own
+  const std::size_t tasks = missing.size() + (own.empty() ? 0 : 1);
+  or_shared_pool(ctx.parallel)(tasks, [&](std::size_t j) {
+    if (j == missing.size()) {
+      pieces[n] = std::make_shared<const std::vector<std::uint8_t>>(codec::encode(codec, own, ctx));
+      return;
+    }
+    const RegionPart& p = r.parts[missing[j]];
+    pieces[missing[j]] = cache.insert({layout, p.slot, p.count, identity},
+                                      std::make_shared<const std::vector<std::uint8_t>>(
+                                          codec::encode(codec, points.subspan(p.offset, p.count), cached)));
+  });
   std::vector<std::span<const std::uint8_t>> envelopes;
-  envelopes.reserve(pieces.size());
-  for (const auto& b : pieces) envelopes.emplace_back(*b);
-  e.parts = static_cast<std::uint32_t>(r.parts.size());
+  envelopes.reserve(n + 1);
+  for (const auto& b : pieces)
+    if (b) envelopes.emplace_back(*b);
+  e.parts = static_cast<std::uint32_t>(n);
   return codec::encode_parts(envelopes);
 }
 
