@@ -33,7 +33,8 @@ pipeline:
   codec: ""                        # NAME[:key=value,...] for every region; empty = the profile's codec
   sampling: exact                  # exact (the paper's, whole map per frame) | lod (multi-resolution map, static and live maps; docs/LOD.md)
   encode_threads: 2
-  part_cache_mb: 64                # lod: a fovea's map nodes encoded once for every frame and operator that sends them (docs/LOD.md "Parts"); 0 = off
+  part_cache_mb: 0                 # lod: MB of a fovea's map nodes encoded once for every frame and operator that sends them (docs/LOD.md "Parts"); 0 = off.
+                                   #   64 for many operators looking at the same place: less server CPU, 3 % more bytes; one operator's m2p p50 rose 2-11 ms with it
   part_min_points: 1024            # lod: the smallest such node sent as a part (fewer: more of the fovea cached, more pieces)
   gaze_hit_radius_m: 0.005         # disc radius of static-map points for the Embree gaze ray cast
   stats_interval_s: 1

@@ -86,12 +86,12 @@ TEST(ServerConfig, SamplingIsExactOrLod) {
 // Issue 20, parts: the part cache's budget (0 = off) and its smallest part, from the file and --set;
 // a negative or non-numeric value is refused naming the key.
 TEST(ServerConfig, PartCacheKeys) {
-  EXPECT_EQ(load_server_config("", {}).part_cache_mb, 64u);
+  EXPECT_EQ(load_server_config("", {}).part_cache_mb, 0u) << "off unless asked";
   EXPECT_EQ(load_server_config("", {}).part_min_points, 1024u);
   EXPECT_EQ(load_server_config("", {"pipeline.part_cache_mb=0"}).part_cache_mb, 0u);
   EXPECT_EQ(load_server_config("", {"pipeline.part_cache_mb=256", "pipeline.part_min_points=512"}).part_cache_mb, 256u);
   EXPECT_EQ(load_server_config("", {"pipeline.part_min_points=512"}).part_min_points, 512u);
-  EXPECT_EQ(load_server_config(test::source_dir() + "/config/server.yaml", {}).part_cache_mb, 64u);
+  EXPECT_EQ(load_server_config(test::source_dir() + "/config/server.yaml", {}).part_cache_mb, 0u);
   for (const char* bad : {"-1", "lots", "1.5", "65537"}) {
     const std::string e = error_of("", {std::string("pipeline.part_cache_mb=") + bad});
     EXPECT_NE(e.find("'pipeline.part_cache_mb'"), std::string::npos) << bad << ": " << e;

@@ -46,7 +46,7 @@ std::vector<std::uint8_t> read_file(const fs::path& p) {
 
 /// --once's region files against what the daemon streams for the same map, gaze, profile and
 /// settings: `sampling`, and with lod the part cache's smallest part (`part_min_points`).
-void expect_streamed_equal_to_once(const std::string& sampling, unsigned part_min_points, std::uint16_t port) {
+void expect_streamed_equal_to_once(const std::string& sampling, unsigned part_cache_mb, unsigned part_min_points, std::uint16_t port) {
   spdlog::set_level(spdlog::level::warn);
   const std::string map_path = test::data_dir() + "/pcl/office1.pcd";
   if (!fs::exists(map_path)) {
@@ -63,6 +63,7 @@ void expect_streamed_equal_to_once(const std::string& sampling, unsigned part_mi
   o.gaze = gaze_O;
   o.dump_dir = (fs::temp_directory_path() / ("fovea_identity_" + std::to_string(::getpid()))).string();
   o.sampling = sampling;
+  o.part_cache_mb = part_cache_mb;
   o.part_min_points = part_min_points;
   server::run_once(o);
   std::vector<std::vector<std::uint8_t>> once;
@@ -75,6 +76,7 @@ void expect_streamed_equal_to_once(const std::string& sampling, unsigned part_mi
   auto cfg = test::loopback_server_config(port);
   cfg.profile = "F2";
   cfg.sampling = sampling;
+  cfg.part_cache_mb = part_cache_mb;
   cfg.part_min_points = part_min_points;
   test::RunningServer srv(cfg, std::make_shared<server::StaticMapSource>(map_path, o.gaze_hit_radius_m, sampling == "lod"));
   boost::asio::io_context ioc;
@@ -110,11 +112,11 @@ void expect_streamed_equal_to_once(const std::string& sampling, unsigned part_mi
   }
 }
 
-TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) { expect_streamed_equal_to_once("exact", 1024, 23200); }
+TEST(PipelineIdentity, StreamedRegionsAreByteIdenticalToOnce) { expect_streamed_equal_to_once("exact", 64, 1024, 23200); }
 
 // lod with the part cache (office1's fovea holds ~6.6 k points: nodes of >= 256 points are parts):
 // --once's own cache for its one frame gives the daemon's bytes.
-TEST(PipelineIdentity, StreamedLodRegionsWithPartsAreByteIdenticalToOnce) { expect_streamed_equal_to_once("lod", 256, 11040); }
+TEST(PipelineIdentity, StreamedLodRegionsWithPartsAreByteIdenticalToOnce) { expect_streamed_equal_to_once("lod", 64, 256, 11040); }
 
 TEST(PipelineIdentity, ConcurrentPipelinesEncodeTheSameBytesAsALoneOne) {
   // A pipeline that encodes while others do encodes on its own thread instead of the shared

@@ -46,7 +46,7 @@ struct ServerConfig {
   unsigned encode_threads = 2;
   /// MB of encoded map nodes shared by every operator's frames (lod, unsampled regions: FramePipeline's
   /// parts, docs/LOD.md "Parts"); 0: off, every region encoded whole.
-  unsigned part_cache_mb = 64;
+  unsigned part_cache_mb = 0;
   /// The smallest map node sent as a part (LodSelectConfig::part_min_points).
   unsigned part_min_points = 1024;
   float gaze_hit_radius_m = 0.005f;         ///< disc radius of static-map points for the gaze ray cast

@@ -26,7 +26,7 @@ struct OnceOptions {
   unsigned encode_threads = 0;
   /// pipeline.part_cache_mb: with lod, the fovea's map nodes go out as parts (codec::encode_parts)
   /// as the daemon sends them, from a cache of this frame's own; 0: every region encoded whole.
-  unsigned part_cache_mb = 64;
+  unsigned part_cache_mb = 0;
   unsigned part_min_points = 1024;  ///< pipeline.part_min_points
 };
 
