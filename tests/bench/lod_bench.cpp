@@ -65,7 +65,22 @@ void quality(benchmark::State& state, const fovea::FoveatedFrame& f, const fovea
   state.counters["acuity_err"] = fovea::acuity_error_share(map, decoded, kRay, f2().acuity).share;
 }
 
+/// FNV-1a of every region's points (bytes, in order) and voxel size: two selections that give the
+/// same frame to the bit give the same value (24 bits, the benchmark's label).
+double frame_hash(const fovea::FoveatedFrame& f) {
+  std::uint64_t h = 1469598103934665603ull;
+  const auto mix = [&h](const void* p, std::size_t n) {
+    for (std::size_t i = 0; i < n; ++i) h = (h ^ static_cast<const unsigned char*>(p)[i]) * 1099511628211ull;
+  };
+  for (const fovea::FoveatedRegion& r : f.regions) {
+    mix(&r.voxel_size_m, sizeof r.voxel_size_m);
+    mix(r.points.data(), r.points.size() * sizeof(fovea::Point));
+  }
+  return static_cast<double>((h ^ (h >> 24) ^ (h >> 48)) & 0xFFFFFF);
+}
+
 void count(benchmark::State& state, const fovea::FoveatedFrame& f, double ms) {
+  state.SetLabel("frame " + std::to_string(static_cast<std::uint32_t>(frame_hash(f))));
   state.counters["map_points"] = static_cast<double>(f.points_in);
   state.counters["points"] = static_cast<double>(f.points_out());
   state.counters["part_sel_ms"] = ms / static_cast<double>(state.iterations());
