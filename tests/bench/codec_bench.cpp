@@ -5,11 +5,17 @@
 //
 //   build/bin/bench_codec [--repeat N] [--json out.json] [--data DIR] [--cloud NAME]... [--only SUBSTR]
 //                         [--spec NAME:k=v,...]... [--no-metrics] [--voxel M]
+//   build/bin/bench_codec --frame4x4 [--repeat N] [--region K] [--threads T] [--rounds R]
 // --voxel M encodes each cloud as a server's sampled region of voxel size M: the cloud voxel-sampled
 // at M (fovea::VoxelSampler) and EncodeContext::voxel_size_m = M (so `fovea` uses its step
 // max(step_m, M / voxel_divisor) and sampled_color_bits).
 // --only keeps the configurations whose spec contains SUBSTR (or whose level is SUBSTR); --spec
 // replaces the list by the given codecs.
+// --frame4x4 codes the regions of the F2 frame a server selects from office1 tiled 4 × 4 (4.07 M
+// points, fovea::LodSelector with its defaults, one gaze) with F2's codec, one region at a time on
+// `threads` (1) tasks: per region its points, bytes, FNV-1a digest of the envelope (to compare
+// builds) and the fastest encode and decode CPU time of N; --region K keeps region K only and
+// --rounds R repeats the whole measurement (e.g. for perf record).
 // Times are the fastest of N encodes (N decodes) of the same cloud after one warm-up call, as the
 // machine is shared and slower runs measure other people's jobs; the JSON also has the medians.
 // Encode includes the envelope and checksum, decode verifies them. Encoders keep scratch memory
@@ -28,10 +34,12 @@
 
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
+#include "fovea/common/lod_map.hpp"
 #include "fovea/common/metrics.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea/common/sampling.hpp"
 #include "fovea_test_data.hpp"
+#include "office1_tiles.hpp"
 
 namespace {
 
@@ -105,6 +113,55 @@ std::vector<Config> configs() {
   return out;
 }
 
+/// --frame4x4: the regions of F2's frame on office1 4 × 4, each encoded and decoded `repeat` times.
+int frame4x4(int repeat, int only_region, unsigned threads, int rounds) {
+  const fovea::Cloud& map = fovea::bench::office1_tiled(4, "bench_codec");
+  fovea::LodMap lod;
+  lod.build(map);
+  const fovea::Profile f2 = fovea::load_profile(fovea::test::source_dir() + "/config/profiles/F2.yaml");
+  const fovea::GazeRay ray{Eigen::Vector3d::Zero(), Eigen::Vector3d(0.1, 0.05, 1.0)};
+  fovea::LodSelector selector;
+  const fovea::FoveatedFrame& f = selector.run(lod, ray, f2);
+  fovea::CodecSpec spec = f2.codec;
+  spec.params.emplace_back("threads", std::to_string(threads));
+  const auto c = codec::make_codec(spec, "F2");
+  std::printf("map %zu points, F2 frame %zu points, codec %s\n", map.size(), f.points_out(), c->settings().c_str());
+  std::printf("%6s %8s %9s %9s %16s %9s %9s\n", "region", "voxel_mm", "points", "bytes", "fnv1a", "enc_cpu", "dec_cpu");
+  for (int round = 0; round < rounds; ++round)
+    for (std::size_t k = 0; k < f.regions.size(); ++k) {
+      const fovea::FoveatedRegion& r = f.regions[k];
+      if (r.points.empty() || (only_region >= 0 && static_cast<std::size_t>(only_region) != k)) continue;
+      codec::EncodeContext ctx;
+      ctx.voxel_size_m = r.voxel_size_m;
+      std::vector<std::uint8_t> bytes = codec::encode(*c, r.points, ctx);  // warm-up
+      double enc = 1e30, dec = 1e30;
+      for (int i = 0; i < repeat; ++i) {
+        const double c0 = cpu_ms();
+        bytes = codec::encode(*c, r.points, ctx);
+        enc = std::min(enc, cpu_ms() - c0);
+      }
+      codec::DecodeLimits limits;
+      limits.threads = threads;
+      codec::DecodeResult d;
+      codec::decode_into(bytes, d, limits);
+      if (!d.ok || d.points.size() != r.points.size()) {
+        std::fprintf(stderr, "bench_codec: region %zu does not decode: %s\n", k, d.error.c_str());
+        return 1;
+      }
+      for (int i = 0; i < repeat; ++i) {
+        const double c0 = cpu_ms();
+        codec::decode_into(bytes, d, limits);
+        dec = std::min(dec, cpu_ms() - c0);
+      }
+      std::uint64_t h = 14695981039346656037ull;
+      for (std::uint8_t b : bytes) h = (h ^ b) * 1099511628211ull;
+      std::printf("%6zu %8.2f %9zu %9zu %016llx %9.3f %9.3f\n", k, r.voxel_size_m * 1e3, r.points.size(), bytes.size(),
+                  static_cast<unsigned long long>(h), enc, dec);
+      std::fflush(stdout);
+    }
+  return 0;
+}
+
 nlohmann::json number_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 }  // namespace
@@ -115,6 +172,9 @@ int main(int argc, char** argv) {
   std::vector<std::string> clouds, specs;
   bool metrics = true;
   double voxel = 0;
+  bool frame = false;
+  int region = -1, rounds = 1;
+  unsigned frame_threads = 1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -138,14 +198,24 @@ int main(int argc, char** argv) {
       metrics = false;
     else if (a == "--voxel")
       voxel = std::stod(next());
+    else if (a == "--frame4x4")
+      frame = true;
+    else if (a == "--region")
+      region = std::stoi(next());
+    else if (a == "--threads")
+      frame_threads = static_cast<unsigned>(std::stoi(next()));
+    else if (a == "--rounds")
+      rounds = std::max(1, std::stoi(next()));
     else if (a == "--spec")
       specs.push_back(next());
     else {
       std::cerr << "usage: bench_codec [--repeat N] [--json FILE] [--data DIR] [--cloud NAME]... [--only SUBSTR] "
-                   "[--spec NAME:k=v,...]... [--no-metrics] [--voxel M]\n";
+                   "[--spec NAME:k=v,...]... [--no-metrics] [--voxel M]\n"
+                   "       bench_codec --frame4x4 [--repeat N] [--region K] [--threads T] [--rounds R]\n";
       return 2;
     }
   }
+  if (frame) return frame4x4(repeat, region, frame_threads, rounds);
   if (clouds.empty()) clouds = {"office1", "five_people", "table_scene_mug_stereo_textured", "milk_cartoon_all_small_clorox"};
 
   std::vector<Result> results;
