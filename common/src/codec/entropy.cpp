@@ -77,12 +77,14 @@ void enc_sym_init(EntropyScratch::Sym& e, std::uint32_t start, std::uint32_t fre
 
 /// Branch-free: the word is always stored below ptr (scratch space until emitted), and ptr moves
 /// only when it is emitted; the renormalization decision is data-dependent and would mispredict.
+/// Written as arithmetic on the 0/1 decision (a shift by 16·emit, a pointer step of 2·emit): as
+/// selects, GCC compiled them to a conditional jump, which mispredicts about as often as it is taken.
 [[gnu::always_inline]] inline std::uint32_t enc_put(std::uint32_t x, std::uint8_t*& ptr, const EntropyScratch::Sym& s) {
-  const bool emit = x >= s.x_max;
+  const std::uint32_t emit = x >= s.x_max;
   const std::uint16_t word = static_cast<std::uint16_t>(x);  // little-endian host
   std::memcpy(ptr - 2, &word, 2);
-  ptr = emit ? ptr - 2 : ptr;
-  x = emit ? x >> 16 : x;
+  ptr -= 2 * emit;
+  x >>= 16 * emit;
   const auto q = static_cast<std::uint32_t>((std::uint64_t{x} * s.rcp_freq) >> s.rcp_shift);
   return x + s.bias + q * s.cmpl_freq;
 }
@@ -333,8 +335,11 @@ std::string rans_decode_loop(const std::uint32_t* tab, const std::uint32_t* x_in
     }
     std::uint16_t word = 0;
     if (!checked || have) std::memcpy(&word, p, 2);
-    x = take ? (s << 16) | word : s;
-    p += 2 * (take & have);
+    // x = take ? s << 16 | word : s, as arithmetic on the 0/1 decision (GCC compiles the select
+    // to a conditional jump, which mispredicts on every other renormalization).
+    const std::uint32_t t = take;
+    x = s << (16 * t) | (word & (0u - t));
+    p += 2 * (t & have);
     prev = e & 0xff;
     dst[q][r] = static_cast<std::uint8_t>(e);
   };
