@@ -12,8 +12,13 @@
 #include <atomic>
 #include <bit>
 #include <cmath>
+#include <cstring>
 #include <string>
 #include <vector>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "codec_internal.hpp"
 #include "entropy.hpp"
@@ -54,7 +59,7 @@ struct DecodeScratch {
 /// parent's shifted left by one (every field at once) plus its child-index bits.
 constexpr std::uint64_t kFieldMask = (1u << 21) - 1;
 struct ChildTable {
-  std::uint64_t bits[256][8];  ///< the occupied children's offsets, in child-index order
+  alignas(64) std::uint64_t bits[256][8];  ///< the occupied children's offsets, in child-index order
   std::uint8_t count[256];
   ChildTable() {
     for (unsigned o = 0; o < 256; ++o) {
@@ -69,6 +74,59 @@ struct ChildTable {
 const ChildTable& child_table() {
   static const ChildTable t;
   return t;
+}
+
+/// The children of n_nodes nodes, in order, from their occupancy bytes: all eight slots are
+/// written (a node's row of ChildTable::bits or'ed with its shifted coordinates) and the pointer
+/// moves by the children present, so up to 7 slots past the last child are written.
+#if !defined(__x86_64__)
+void expand_scalar(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
+                   const ChildTable& ct) {
+  for (std::size_t i = 0; i < n_nodes; ++i) {
+    const std::uint64_t base = nodes[i] << 1;
+    const std::uint8_t o = occ[i];
+    const std::uint64_t* bits = ct.bits[o];
+    for (unsigned k = 0; k < 8; ++k) nx[k] = base | bits[k];
+    nx += ct.count[o];
+  }
+}
+#endif
+
+#if defined(__x86_64__)
+[[gnu::target("avx2")]] void expand_avx2(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes,
+                                         std::uint64_t* nx, const ChildTable& ct) {
+  for (std::size_t i = 0; i < n_nodes; ++i) {
+    const __m256i base = _mm256_set1_epi64x(static_cast<long long>(nodes[i] << 1));
+    const std::uint8_t o = occ[i];
+    const auto* bits = reinterpret_cast<const __m256i*>(ct.bits[o]);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(nx), _mm256_or_si256(base, _mm256_load_si256(bits)));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(nx + 4), _mm256_or_si256(base, _mm256_load_si256(bits + 1)));
+    nx += ct.count[o];
+  }
+}
+
+void expand_sse2(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
+                 const ChildTable& ct) {
+  for (std::size_t i = 0; i < n_nodes; ++i) {
+    const __m128i base = _mm_set1_epi64x(static_cast<long long>(nodes[i] << 1));
+    const std::uint8_t o = occ[i];
+    const auto* bits = reinterpret_cast<const __m128i*>(ct.bits[o]);
+    for (int k = 0; k < 4; ++k)
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(nx + 2 * k), _mm_or_si128(base, _mm_load_si128(bits + k)));
+    nx += ct.count[o];
+  }
+}
+#endif
+
+void expand(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
+            const ChildTable& ct) {
+#if defined(__x86_64__)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  if (avx2) return expand_avx2(nodes, occ, n_nodes, nx, ct);
+  return expand_sse2(nodes, occ, n_nodes, nx, ct);
+#else
+  expand_scalar(nodes, occ, n_nodes, nx, ct);
+#endif
 }
 
 std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, DecodeScratch& sc) {
@@ -89,9 +147,18 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
     std::uint8_t* occ = sc.occ.resize(n_nodes);
     if (std::string e = get_block(r, sc.occ.span(), {}, mp.occ, kOccContexts); !e.empty())
       return "octree depth " + std::to_string(d) + ": " + e;
-    std::uint64_t total = 0;
-    bool empty = false;
-    for (std::size_t i = 0; i < n_nodes; ++i) {
+    // Eight occupancy bytes a step: their children are the popcount of the 64-bit word, and a zero
+    // byte is one whose (b - 1) & ~b sets its top bit.
+    std::uint64_t total = 0, zero = 0;
+    std::size_t i0 = 0;
+    for (; i0 + 8 <= n_nodes; i0 += 8) {
+      std::uint64_t v;
+      std::memcpy(&v, occ + i0, 8);
+      total += static_cast<std::uint64_t>(std::popcount(v));
+      zero |= (v - 0x0101010101010101ull) & ~v & 0x8080808080808080ull;
+    }
+    bool empty = zero != 0;
+    for (std::size_t i = i0; i < n_nodes; ++i) {
       empty |= occ[i] == 0;
       total += mp.popcount[occ[i]];
     }
@@ -99,19 +166,10 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
     if (total > ch.cells)
       return "octree depth " + std::to_string(d) + " has " + std::to_string(total) + " nodes, more than the " +
              std::to_string(ch.cells) + " cells declared";
-    // Two children are written unconditionally (8 slots of slack), the rest only when present.
+    // All eight slots are written (8 slots of slack) and the pointer moves by the children
+    // present: no branch on the child count, which mispredicts (a node has 1 to 8).
     std::uint64_t* next = sc.next.resize(static_cast<std::size_t>(total) + 8);
-    std::uint64_t* nx = next;
-    for (std::size_t i = 0; i < n_nodes; ++i) {
-      const std::uint64_t base = nodes[i] << 1;
-      const std::uint8_t o = occ[i];
-      const std::uint64_t* bits = ct.bits[o];
-      nx[0] = base | bits[0];
-      nx[1] = base | bits[1];
-      if (ct.count[o] > 2)
-        for (unsigned k = 2; k < ct.count[o]; ++k) nx[k] = base | bits[k];
-      nx += ct.count[o];
-    }
+    expand(nodes, occ, n_nodes, next, ct);
     sc.nodes.truncate(0);
     std::swap(sc.nodes, sc.next);
     nodes = sc.nodes.data();
