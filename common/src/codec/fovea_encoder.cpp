@@ -65,6 +65,11 @@ struct Codes {
   std::size_t size() const { return n; }
 };
 
+/// All ones when `fresh` is 0, else 0: `bits & keep_mask(fresh)` restarts an occupancy byte on a new
+/// parent. As a select (fresh ? 0 : bits), GCC compiled the two-depth pass's to a conditional jump,
+/// which mispredicts at every other parent.
+[[gnu::always_inline]] inline std::uint32_t keep_mask(std::size_t fresh) { return static_cast<std::uint32_t>(fresh) - 1u; }
+
 /// Codes one chunk: its points' sorted Morton codes, with their colours in curve order in sc.r/g/b
 /// already cut to color_bits (unmerged) or in full in sc.r8/g8/b8 (merged).
 [[gnu::always_inline]] inline void encode_chunk_impl(const FoveaSettings& s, int D, Codes codes, ChunkScratch& sc) {
@@ -161,12 +166,12 @@ struct Codes {
         const std::size_t fresh = p != last, fresh2 = g != last2;
         o[k] = static_cast<std::uint8_t>(bits);
         k += fresh;
-        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        bits = (bits & keep_mask(fresh)) | 1u << (c & 7);
         last = p;
         o2[k2] = static_cast<std::uint8_t>(bits2);
         up[k2] = last2;
         k2 += fresh2;
-        bits2 = (fresh2 ? 0u : bits2) | 1u << (p & 7);
+        bits2 = (bits2 & keep_mask(fresh2)) | 1u << (p & 7);
         last2 = g;
       }
       o[k++] = static_cast<std::uint8_t>(bits);
@@ -186,7 +191,7 @@ struct Codes {
         o[k] = static_cast<std::uint8_t>(bits);
         up[k] = last;
         k += fresh;
-        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        bits = (bits & keep_mask(fresh)) | 1u << (c & 7);
         last = p;
       }
       o[k] = static_cast<std::uint8_t>(bits);
