@@ -186,10 +186,11 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
     std::size_t expected_over = 0;
     for (std::uint8_t c : sc.cnt) expected_over += c == 255;
     if (n_over != expected_over) return "count overflow list has the wrong length";
-    sc.counts.resize(cells);
+    std::uint32_t* const counts = sc.counts.resize(cells);
+    const std::uint8_t* const cnt = sc.cnt.data();
     std::uint64_t sum = 0;
     for (std::size_t i = 0; i < cells; ++i) {
-      std::uint64_t c = sc.cnt[i];
+      std::uint64_t c = cnt[i];
       if (c == 255) {
         std::uint64_t extra;
         if (!r.varint(extra)) return "truncated count overflow list";
@@ -198,22 +199,27 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
       }
       sum += c + 1;
       if (sum > ch.points) return "cell counts exceed the chunk's point count";
-      sc.counts[i] = static_cast<std::uint32_t>(c + 1);
+      counts[i] = static_cast<std::uint32_t>(c + 1);
     }
     if (sum != ch.points) return "cell counts do not add up to the chunk's point count";
   }
 
+  // The blocks' bytes through local pointers: every byte stored (into base, into a Point) may
+  // alias the scratch buffers' own pointers, which the loops would otherwise reload at each store.
   const std::size_t n = static_cast<std::size_t>(ch.points);
-  sc.zg.resize(n), sc.zr.resize(n), sc.zb.resize(n), sc.base.resize(n);
+  std::uint8_t* const zg = sc.zg.resize(n);
+  std::uint8_t* const zr = sc.zr.resize(n);
+  std::uint8_t* const zb = sc.zb.resize(n);
+  std::uint8_t* const base = sc.base.resize(n);
   if (std::string e = get_block(r, sc.zg.span(), {}, mp.mag, kGContexts); !e.empty()) return "colour G: " + e;
-  for (std::size_t i = 0; i < n; ++i) sc.base[i] = mp.mag4[sc.zg[i]];
+  for (std::size_t i = 0; i < n; ++i) base[i] = mp.mag4[zg[i]];
   if (std::string e = get_block(r, sc.zr.span(), sc.base.span(), mp.mag, kRContexts); !e.empty()) return "colour R-G: " + e;
-  for (std::size_t i = 0; i < n; ++i) sc.base[i] = static_cast<std::uint8_t>(sc.base[i] + mp.mag[sc.zr[i]]);
+  for (std::size_t i = 0; i < n; ++i) base[i] = static_cast<std::uint8_t>(base[i] + mp.mag[zr[i]]);
   if (std::string e = get_block(r, sc.zb.span(), sc.base.span(), nullptr, kBContexts); !e.empty()) return "colour B-G: " + e;
   if (r.remaining() != 0) return std::to_string(r.remaining()) + " unused bytes at the end of the chunk";
   const std::uint32_t m = 1u << h.color_bits, mask = m - 1;
   std::uint8_t any = 0;
-  for (std::size_t i = 0; i < n; ++i) any |= sc.zg[i] | sc.zr[i] | sc.zb[i];
+  for (std::size_t i = 0; i < n; ++i) any |= zg[i] | zr[i] | zb[i];
   if (any >= m) return "colour residual out of range for " + std::to_string(h.color_bits) + " bits";
 
   // Points: cell centres, colours integrated along the curve and put at their bin centres.
@@ -223,24 +229,34 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
   const std::uint32_t half = shift ? 1u << (shift - 1) : 0;
   std::uint32_t pg = 0, pr = 0, pb = 0;
   const double s = h.step, ox = h.qmin[0], oy = h.qmin[1], oz = h.qmin[2];
+  auto put = [&](std::size_t i, float x, float y, float z) {
+    pg = (pg + unz[zg[i]]) & mask;
+    pr = (pr + unz[zr[i]]) & mask;
+    pb = (pb + unz[zb[i]]) & mask;
+    Point& p = out[i];
+    p.x = x, p.y = y, p.z = z;
+    p.g = static_cast<std::uint8_t>((pg << shift) | half);
+    p.r = static_cast<std::uint8_t>((((pr + pg) & mask) << shift) | half);
+    p.b = static_cast<std::uint8_t>((((pb + pg) & mask) << shift) | half);
+    p.a = 255;
+  };
+  const std::uint64_t* const cell = nodes;
+  if (h.merged || n == cells) {  // one point a cell (the counts, all 1, add up to the points)
+    for (std::size_t c = 0; c < cells; ++c) {
+      const std::uint64_t q = cell[c];
+      put(c, static_cast<float>((ox + double(q & kFieldMask)) * s),
+          static_cast<float>((oy + double((q >> 21) & kFieldMask)) * s), static_cast<float>((oz + double(q >> 42)) * s));
+    }
+    return "";
+  }
+  const std::uint32_t* const counts = sc.counts.data();
   std::size_t i = 0;
   for (std::size_t c = 0; c < cells; ++c) {
-    const std::uint64_t q = nodes[c];
+    const std::uint64_t q = cell[c];
     const float x = static_cast<float>((ox + double(q & kFieldMask)) * s);
     const float y = static_cast<float>((oy + double((q >> 21) & kFieldMask)) * s);
     const float z = static_cast<float>((oz + double(q >> 42)) * s);
-    const std::uint32_t k = h.merged ? 1 : sc.counts[c];
-    for (std::uint32_t j = 0; j < k; ++j, ++i) {
-      pg = (pg + unz[sc.zg[i]]) & mask;
-      pr = (pr + unz[sc.zr[i]]) & mask;
-      pb = (pb + unz[sc.zb[i]]) & mask;
-      Point& p = out[i];
-      p.x = x, p.y = y, p.z = z;
-      p.g = static_cast<std::uint8_t>((pg << shift) | half);
-      p.r = static_cast<std::uint8_t>((((pr + pg) & mask) << shift) | half);
-      p.b = static_cast<std::uint8_t>((((pb + pg) & mask) << shift) | half);
-      p.a = 255;
-    }
+    for (std::uint32_t j = 0, k = counts[c]; j < k; ++j, ++i) put(i, x, y, z);
   }
   return "";
 }
