@@ -76,6 +76,41 @@ const ChildTable& child_table() {
   return t;
 }
 
+/// The children of n occupancy bytes, eight a step (the popcount of the 64-bit word; a zero byte
+/// is one whose (b - 1) & ~b sets its top bit); `empty` is set if a byte is 0.
+[[gnu::always_inline]] inline std::uint64_t count_children_impl(const std::uint8_t* occ, std::size_t n, bool& empty) {
+  std::uint64_t total = 0, zero = 0;
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    std::uint64_t v;
+    std::memcpy(&v, occ + i, 8);
+    total += static_cast<std::uint64_t>(std::popcount(v));
+    zero |= (v - 0x0101010101010101ull) & ~v & 0x8080808080808080ull;
+  }
+  empty = zero != 0;
+  const Maps& mp = maps();
+  for (; i < n; ++i) {
+    empty |= occ[i] == 0;
+    total += mp.popcount[occ[i]];
+  }
+  return total;
+}
+
+#if defined(__x86_64__)
+// popcnt in one instruction (without it, std::popcount is a libgcc call).
+[[gnu::target("popcnt")]] std::uint64_t count_children_popcnt(const std::uint8_t* occ, std::size_t n, bool& empty) {
+  return count_children_impl(occ, n, empty);
+}
+#endif
+
+std::uint64_t count_children(const std::uint8_t* occ, std::size_t n, bool& empty) {
+#if defined(__x86_64__)
+  static const bool popcnt = __builtin_cpu_supports("popcnt");
+  if (popcnt) return count_children_popcnt(occ, n, empty);
+#endif
+  return count_children_impl(occ, n, empty);
+}
+
 /// The children of n_nodes nodes, in order, from their occupancy bytes: all eight slots are
 /// written (a node's row of ChildTable::bits or'ed with its shifted coordinates) and the pointer
 /// moves by the children present, so up to 7 slots past the last child are written.
@@ -147,21 +182,8 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
     std::uint8_t* occ = sc.occ.resize(n_nodes);
     if (std::string e = get_block(r, sc.occ.span(), {}, mp.occ, kOccContexts); !e.empty())
       return "octree depth " + std::to_string(d) + ": " + e;
-    // Eight occupancy bytes a step: their children are the popcount of the 64-bit word, and a zero
-    // byte is one whose (b - 1) & ~b sets its top bit.
-    std::uint64_t total = 0, zero = 0;
-    std::size_t i0 = 0;
-    for (; i0 + 8 <= n_nodes; i0 += 8) {
-      std::uint64_t v;
-      std::memcpy(&v, occ + i0, 8);
-      total += static_cast<std::uint64_t>(std::popcount(v));
-      zero |= (v - 0x0101010101010101ull) & ~v & 0x8080808080808080ull;
-    }
-    bool empty = zero != 0;
-    for (std::size_t i = i0; i < n_nodes; ++i) {
-      empty |= occ[i] == 0;
-      total += mp.popcount[occ[i]];
-    }
+    bool empty = false;
+    const std::uint64_t total = count_children(occ, n_nodes, empty);
     if (empty) return "octree depth " + std::to_string(d) + ": empty node";
     if (total > ch.cells)
       return "octree depth " + std::to_string(d) + " has " + std::to_string(total) + " nodes, more than the " +
