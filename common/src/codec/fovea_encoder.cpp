@@ -41,7 +41,7 @@ struct ChunkScratch {
   ScratchBuffer<std::uint32_t> counts;
   ScratchBuffer<std::uint8_t> r8, g8, b8;  ///< the chunk's points' colours in curve order
   std::vector<ScratchBuffer<std::uint8_t>> occ;
-  ScratchBuffer<std::uint8_t> cnt, g, r, b, zg, zr, zb, base;
+  ScratchBuffer<std::uint8_t> cnt, g, r, b, zg, zr, zb, base, base_b;
   std::vector<std::uint8_t> out;
   std::vector<std::uint32_t> overflow;
   EntropyScratch entropy;
@@ -228,20 +228,25 @@ struct Codes {
   std::uint8_t* zg = sc.zg.resize(n_out);
   std::uint8_t* zr = sc.zr.resize(n_out);
   std::uint8_t* zb = sc.zb.resize(n_out);
+  // One pass makes the residuals and both context bases (R−G's from G's residual, B−G's from
+  // both), each byte kept in a register for the next use instead of read back after its store.
   std::uint8_t* base = sc.base.resize(n_out);
+  std::uint8_t* base_b = sc.base_b.resize(n_out);
   std::uint32_t pg = 0, pr = 0, pb = 0;
   for (std::size_t i = 0; i < n_out; ++i) {
     const std::uint32_t g = G[i], r = (R[i] - g) & mask, b = (B[i] - g) & mask;
-    zg[i] = zz[(g - pg) & mask];
-    zr[i] = zz[(r - pr) & mask];
-    zb[i] = zz[(b - pb) & mask];
-    base[i] = mp.mag4[zg[i]];
+    const std::uint8_t vg = zz[(g - pg) & mask], vr = zz[(r - pr) & mask], vb = zz[(b - pb) & mask];
+    zg[i] = vg;
+    zr[i] = vr;
+    zb[i] = vb;
+    const std::uint8_t bg = mp.mag4[vg];
+    base[i] = bg;
+    base_b[i] = static_cast<std::uint8_t>(bg + mp.mag[vr]);
     pg = g, pr = r, pb = b;
   }
   put_block(w, sc.zg.span(), s.entropy, {}, mp.mag, kGContexts, sc.entropy);
   put_block(w, sc.zr.span(), s.entropy, sc.base.span(), mp.mag, kRContexts, sc.entropy);
-  for (std::size_t i = 0; i < n_out; ++i) base[i] = static_cast<std::uint8_t>(base[i] + mp.mag[zr[i]]);
-  put_block(w, sc.zb.span(), s.entropy, sc.base.span(), nullptr, kBContexts, sc.entropy);
+  put_block(w, sc.zb.span(), s.entropy, sc.base_b.span(), nullptr, kBContexts, sc.entropy);
 }
 
 #if defined(__x86_64__)
