@@ -454,9 +454,12 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
       std::uint8_t* g8 = (s.merge ? sc.g8 : sc.g).resize(e - b);
       std::uint8_t* b8 = (s.merge ? sc.b8 : sc.b).resize(e - b);
       Codes codes{packed ? wk.keys.data() + b : nullptr, lo_bit, e - b};
+      // The keys through a local pointer: the byte stores may alias the vector's own pointer,
+      // which the loop would otherwise reload at every store.
+      const std::uint64_t* const keys = wk.keys.data();
       if (mode == KeyMode::colour) {
         for (std::size_t i = b; i < e; ++i) {
-          const std::uint64_t k = wk.keys[i];
+          const std::uint64_t k = keys[i];
           r8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k) >> cut);
           g8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 8) >> cut);
           b8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 16) >> cut);
@@ -464,7 +467,7 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
       } else if (mode == KeyMode::index) {
         const std::uint64_t imask = (std::uint64_t{1} << ib) - 1;
         for (std::size_t i = b; i < e; ++i) {
-          const Point& p = cloud[wk.keys[i] & imask];
+          const Point& p = cloud[keys[i] & imask];
           r8[i - b] = static_cast<std::uint8_t>(p.r >> cut), g8[i - b] = static_cast<std::uint8_t>(p.g >> cut),
                  b8[i - b] = static_cast<std::uint8_t>(p.b >> cut);
         }
