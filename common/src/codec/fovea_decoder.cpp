@@ -12,8 +12,13 @@
 #include <atomic>
 #include <bit>
 #include <cmath>
+#include <cstring>
 #include <string>
 #include <vector>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "codec_internal.hpp"
 #include "entropy.hpp"
@@ -54,7 +59,7 @@ struct DecodeScratch {
 /// parent's shifted left by one (every field at once) plus its child-index bits.
 constexpr std::uint64_t kFieldMask = (1u << 21) - 1;
 struct ChildTable {
-  std::uint64_t bits[256][8];  ///< the occupied children's offsets, in child-index order
+  alignas(64) std::uint64_t bits[256][8];  ///< the occupied children's offsets, in child-index order
   std::uint8_t count[256];
   ChildTable() {
     for (unsigned o = 0; o < 256; ++o) {
@@ -69,6 +74,94 @@ struct ChildTable {
 const ChildTable& child_table() {
   static const ChildTable t;
   return t;
+}
+
+/// The children of n occupancy bytes, eight a step (the popcount of the 64-bit word; a zero byte
+/// is one whose (b - 1) & ~b sets its top bit); `empty` is set if a byte is 0.
+[[gnu::always_inline]] inline std::uint64_t count_children_impl(const std::uint8_t* occ, std::size_t n, bool& empty) {
+  std::uint64_t total = 0, zero = 0;
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    std::uint64_t v;
+    std::memcpy(&v, occ + i, 8);
+    total += static_cast<std::uint64_t>(std::popcount(v));
+    zero |= (v - 0x0101010101010101ull) & ~v & 0x8080808080808080ull;
+  }
+  empty = zero != 0;
+  const Maps& mp = maps();
+  for (; i < n; ++i) {
+    empty |= occ[i] == 0;
+    total += mp.popcount[occ[i]];
+  }
+  return total;
+}
+
+#if defined(__x86_64__)
+// popcnt in one instruction (without it, std::popcount is a libgcc call).
+[[gnu::target("popcnt")]] std::uint64_t count_children_popcnt(const std::uint8_t* occ, std::size_t n, bool& empty) {
+  return count_children_impl(occ, n, empty);
+}
+#endif
+
+std::uint64_t count_children(const std::uint8_t* occ, std::size_t n, bool& empty) {
+#if defined(__x86_64__)
+  static const bool popcnt = __builtin_cpu_supports("popcnt");
+  if (popcnt) return count_children_popcnt(occ, n, empty);
+#endif
+  return count_children_impl(occ, n, empty);
+}
+
+/// The children of n_nodes nodes, in order, from their occupancy bytes: all eight slots are
+/// written (a node's row of ChildTable::bits or'ed with its shifted coordinates) and the pointer
+/// moves by the children present, so up to 7 slots past the last child are written.
+#if !defined(__x86_64__)
+void expand_scalar(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
+                   const ChildTable& ct) {
+  for (std::size_t i = 0; i < n_nodes; ++i) {
+    const std::uint64_t base = nodes[i] << 1;
+    const std::uint8_t o = occ[i];
+    const std::uint64_t* bits = ct.bits[o];
+    for (unsigned k = 0; k < 8; ++k) nx[k] = base | bits[k];
+    nx += ct.count[o];
+  }
+}
+#endif
+
+#if defined(__x86_64__)
+[[gnu::target("avx2")]] void expand_avx2(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes,
+                                         std::uint64_t* nx, const ChildTable& ct) {
+  for (std::size_t i = 0; i < n_nodes; ++i) {
+    const __m256i base = _mm256_set1_epi64x(static_cast<long long>(nodes[i] << 1));
+    const std::uint8_t o = occ[i];
+    const auto* bits = reinterpret_cast<const __m256i*>(ct.bits[o]);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(nx), _mm256_or_si256(base, _mm256_load_si256(bits)));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(nx + 4), _mm256_or_si256(base, _mm256_load_si256(bits + 1)));
+    nx += ct.count[o];
+  }
+}
+
+void expand_sse2(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
+                 const ChildTable& ct) {
+  for (std::size_t i = 0; i < n_nodes; ++i) {
+    const __m128i base = _mm_set1_epi64x(static_cast<long long>(nodes[i] << 1));
+    const std::uint8_t o = occ[i];
+    const auto* bits = reinterpret_cast<const __m128i*>(ct.bits[o]);
+    for (int k = 0; k < 4; ++k)
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(nx + 2 * k), _mm_or_si128(base, _mm_load_si128(bits + k)));
+    nx += ct.count[o];
+  }
+}
+#endif
+
+void expand(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
+            const ChildTable& ct) {
+#if defined(__x86_64__)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  if (avx2) return expand_avx2(nodes, occ, n_nodes, nx, ct);
+  return expand_sse2(nodes, occ, n_nodes, nx, ct);
+#else
+  expand_scalar(nodes, occ, n_nodes, nx, ct);
+#endif
 }
 
 std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, DecodeScratch& sc) {
@@ -89,29 +182,16 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
     std::uint8_t* occ = sc.occ.resize(n_nodes);
     if (std::string e = get_block(r, sc.occ.span(), {}, mp.occ, kOccContexts); !e.empty())
       return "octree depth " + std::to_string(d) + ": " + e;
-    std::uint64_t total = 0;
     bool empty = false;
-    for (std::size_t i = 0; i < n_nodes; ++i) {
-      empty |= occ[i] == 0;
-      total += mp.popcount[occ[i]];
-    }
+    const std::uint64_t total = count_children(occ, n_nodes, empty);
     if (empty) return "octree depth " + std::to_string(d) + ": empty node";
     if (total > ch.cells)
       return "octree depth " + std::to_string(d) + " has " + std::to_string(total) + " nodes, more than the " +
              std::to_string(ch.cells) + " cells declared";
-    // Two children are written unconditionally (8 slots of slack), the rest only when present.
+    // All eight slots are written (8 slots of slack) and the pointer moves by the children
+    // present: no branch on the child count, which mispredicts (a node has 1 to 8).
     std::uint64_t* next = sc.next.resize(static_cast<std::size_t>(total) + 8);
-    std::uint64_t* nx = next;
-    for (std::size_t i = 0; i < n_nodes; ++i) {
-      const std::uint64_t base = nodes[i] << 1;
-      const std::uint8_t o = occ[i];
-      const std::uint64_t* bits = ct.bits[o];
-      nx[0] = base | bits[0];
-      nx[1] = base | bits[1];
-      if (ct.count[o] > 2)
-        for (unsigned k = 2; k < ct.count[o]; ++k) nx[k] = base | bits[k];
-      nx += ct.count[o];
-    }
+    expand(nodes, occ, n_nodes, next, ct);
     sc.nodes.truncate(0);
     std::swap(sc.nodes, sc.next);
     nodes = sc.nodes.data();
@@ -128,10 +208,11 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
     std::size_t expected_over = 0;
     for (std::uint8_t c : sc.cnt) expected_over += c == 255;
     if (n_over != expected_over) return "count overflow list has the wrong length";
-    sc.counts.resize(cells);
+    std::uint32_t* const counts = sc.counts.resize(cells);
+    const std::uint8_t* const cnt = sc.cnt.data();
     std::uint64_t sum = 0;
     for (std::size_t i = 0; i < cells; ++i) {
-      std::uint64_t c = sc.cnt[i];
+      std::uint64_t c = cnt[i];
       if (c == 255) {
         std::uint64_t extra;
         if (!r.varint(extra)) return "truncated count overflow list";
@@ -140,22 +221,27 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
       }
       sum += c + 1;
       if (sum > ch.points) return "cell counts exceed the chunk's point count";
-      sc.counts[i] = static_cast<std::uint32_t>(c + 1);
+      counts[i] = static_cast<std::uint32_t>(c + 1);
     }
     if (sum != ch.points) return "cell counts do not add up to the chunk's point count";
   }
 
+  // The blocks' bytes through local pointers: every byte stored (into base, into a Point) may
+  // alias the scratch buffers' own pointers, which the loops would otherwise reload at each store.
   const std::size_t n = static_cast<std::size_t>(ch.points);
-  sc.zg.resize(n), sc.zr.resize(n), sc.zb.resize(n), sc.base.resize(n);
+  std::uint8_t* const zg = sc.zg.resize(n);
+  std::uint8_t* const zr = sc.zr.resize(n);
+  std::uint8_t* const zb = sc.zb.resize(n);
+  std::uint8_t* const base = sc.base.resize(n);
   if (std::string e = get_block(r, sc.zg.span(), {}, mp.mag, kGContexts); !e.empty()) return "colour G: " + e;
-  for (std::size_t i = 0; i < n; ++i) sc.base[i] = mp.mag4[sc.zg[i]];
+  for (std::size_t i = 0; i < n; ++i) base[i] = mp.mag4[zg[i]];
   if (std::string e = get_block(r, sc.zr.span(), sc.base.span(), mp.mag, kRContexts); !e.empty()) return "colour R-G: " + e;
-  for (std::size_t i = 0; i < n; ++i) sc.base[i] = static_cast<std::uint8_t>(sc.base[i] + mp.mag[sc.zr[i]]);
+  for (std::size_t i = 0; i < n; ++i) base[i] = static_cast<std::uint8_t>(base[i] + mp.mag[zr[i]]);
   if (std::string e = get_block(r, sc.zb.span(), sc.base.span(), nullptr, kBContexts); !e.empty()) return "colour B-G: " + e;
   if (r.remaining() != 0) return std::to_string(r.remaining()) + " unused bytes at the end of the chunk";
   const std::uint32_t m = 1u << h.color_bits, mask = m - 1;
   std::uint8_t any = 0;
-  for (std::size_t i = 0; i < n; ++i) any |= sc.zg[i] | sc.zr[i] | sc.zb[i];
+  for (std::size_t i = 0; i < n; ++i) any |= zg[i] | zr[i] | zb[i];
   if (any >= m) return "colour residual out of range for " + std::to_string(h.color_bits) + " bits";
 
   // Points: cell centres, colours integrated along the curve and put at their bin centres.
@@ -165,24 +251,34 @@ std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, Decode
   const std::uint32_t half = shift ? 1u << (shift - 1) : 0;
   std::uint32_t pg = 0, pr = 0, pb = 0;
   const double s = h.step, ox = h.qmin[0], oy = h.qmin[1], oz = h.qmin[2];
+  auto put = [&](std::size_t i, float x, float y, float z) {
+    pg = (pg + unz[zg[i]]) & mask;
+    pr = (pr + unz[zr[i]]) & mask;
+    pb = (pb + unz[zb[i]]) & mask;
+    Point& p = out[i];
+    p.x = x, p.y = y, p.z = z;
+    p.g = static_cast<std::uint8_t>((pg << shift) | half);
+    p.r = static_cast<std::uint8_t>((((pr + pg) & mask) << shift) | half);
+    p.b = static_cast<std::uint8_t>((((pb + pg) & mask) << shift) | half);
+    p.a = 255;
+  };
+  const std::uint64_t* const cell = nodes;
+  if (h.merged || n == cells) {  // one point a cell (the counts, all 1, add up to the points)
+    for (std::size_t c = 0; c < cells; ++c) {
+      const std::uint64_t q = cell[c];
+      put(c, static_cast<float>((ox + double(q & kFieldMask)) * s),
+          static_cast<float>((oy + double((q >> 21) & kFieldMask)) * s), static_cast<float>((oz + double(q >> 42)) * s));
+    }
+    return "";
+  }
+  const std::uint32_t* const counts = sc.counts.data();
   std::size_t i = 0;
   for (std::size_t c = 0; c < cells; ++c) {
-    const std::uint64_t q = nodes[c];
+    const std::uint64_t q = cell[c];
     const float x = static_cast<float>((ox + double(q & kFieldMask)) * s);
     const float y = static_cast<float>((oy + double((q >> 21) & kFieldMask)) * s);
     const float z = static_cast<float>((oz + double(q >> 42)) * s);
-    const std::uint32_t k = h.merged ? 1 : sc.counts[c];
-    for (std::uint32_t j = 0; j < k; ++j, ++i) {
-      pg = (pg + unz[sc.zg[i]]) & mask;
-      pr = (pr + unz[sc.zr[i]]) & mask;
-      pb = (pb + unz[sc.zb[i]]) & mask;
-      Point& p = out[i];
-      p.x = x, p.y = y, p.z = z;
-      p.g = static_cast<std::uint8_t>((pg << shift) | half);
-      p.r = static_cast<std::uint8_t>((((pr + pg) & mask) << shift) | half);
-      p.b = static_cast<std::uint8_t>((((pb + pg) & mask) << shift) | half);
-      p.a = 255;
-    }
+    for (std::uint32_t j = 0, k = counts[c]; j < k; ++j, ++i) put(i, x, y, z);
   }
   return "";
 }

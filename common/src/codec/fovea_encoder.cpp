@@ -41,7 +41,7 @@ struct ChunkScratch {
   ScratchBuffer<std::uint32_t> counts;
   ScratchBuffer<std::uint8_t> r8, g8, b8;  ///< the chunk's points' colours in curve order
   std::vector<ScratchBuffer<std::uint8_t>> occ;
-  ScratchBuffer<std::uint8_t> cnt, g, r, b, zg, zr, zb, base;
+  ScratchBuffer<std::uint8_t> cnt, g, r, b, zg, zr, zb, base, base_b;
   std::vector<std::uint8_t> out;
   std::vector<std::uint32_t> overflow;
   EntropyScratch entropy;
@@ -64,6 +64,11 @@ struct Codes {
   std::uint64_t operator[](std::size_t i) const { return keys[i] >> shift; }
   std::size_t size() const { return n; }
 };
+
+/// All ones when `fresh` is 0, else 0: `bits & keep_mask(fresh)` restarts an occupancy byte on a new
+/// parent. As a select (fresh ? 0 : bits), GCC compiled the two-depth pass's to a conditional jump,
+/// which mispredicts at every other parent.
+[[gnu::always_inline]] inline std::uint32_t keep_mask(std::size_t fresh) { return static_cast<std::uint32_t>(fresh) - 1u; }
 
 /// Codes one chunk: its points' sorted Morton codes, with their colours in curve order in sc.r/g/b
 /// already cut to color_bits (unmerged) or in full in sc.r8/g8/b8 (merged).
@@ -161,12 +166,12 @@ struct Codes {
         const std::size_t fresh = p != last, fresh2 = g != last2;
         o[k] = static_cast<std::uint8_t>(bits);
         k += fresh;
-        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        bits = (bits & keep_mask(fresh)) | 1u << (c & 7);
         last = p;
         o2[k2] = static_cast<std::uint8_t>(bits2);
         up[k2] = last2;
         k2 += fresh2;
-        bits2 = (fresh2 ? 0u : bits2) | 1u << (p & 7);
+        bits2 = (bits2 & keep_mask(fresh2)) | 1u << (p & 7);
         last2 = g;
       }
       o[k++] = static_cast<std::uint8_t>(bits);
@@ -186,7 +191,7 @@ struct Codes {
         o[k] = static_cast<std::uint8_t>(bits);
         up[k] = last;
         k += fresh;
-        bits = (fresh ? 0u : bits) | 1u << (c & 7);
+        bits = (bits & keep_mask(fresh)) | 1u << (c & 7);
         last = p;
       }
       o[k] = static_cast<std::uint8_t>(bits);
@@ -223,20 +228,25 @@ struct Codes {
   std::uint8_t* zg = sc.zg.resize(n_out);
   std::uint8_t* zr = sc.zr.resize(n_out);
   std::uint8_t* zb = sc.zb.resize(n_out);
+  // One pass makes the residuals and both context bases (R−G's from G's residual, B−G's from
+  // both), each byte kept in a register for the next use instead of read back after its store.
   std::uint8_t* base = sc.base.resize(n_out);
+  std::uint8_t* base_b = sc.base_b.resize(n_out);
   std::uint32_t pg = 0, pr = 0, pb = 0;
   for (std::size_t i = 0; i < n_out; ++i) {
     const std::uint32_t g = G[i], r = (R[i] - g) & mask, b = (B[i] - g) & mask;
-    zg[i] = zz[(g - pg) & mask];
-    zr[i] = zz[(r - pr) & mask];
-    zb[i] = zz[(b - pb) & mask];
-    base[i] = mp.mag4[zg[i]];
+    const std::uint8_t vg = zz[(g - pg) & mask], vr = zz[(r - pr) & mask], vb = zz[(b - pb) & mask];
+    zg[i] = vg;
+    zr[i] = vr;
+    zb[i] = vb;
+    const std::uint8_t bg = mp.mag4[vg];
+    base[i] = bg;
+    base_b[i] = static_cast<std::uint8_t>(bg + mp.mag[vr]);
     pg = g, pr = r, pb = b;
   }
   put_block(w, sc.zg.span(), s.entropy, {}, mp.mag, kGContexts, sc.entropy);
   put_block(w, sc.zr.span(), s.entropy, sc.base.span(), mp.mag, kRContexts, sc.entropy);
-  for (std::size_t i = 0; i < n_out; ++i) base[i] = static_cast<std::uint8_t>(base[i] + mp.mag[zr[i]]);
-  put_block(w, sc.zb.span(), s.entropy, sc.base.span(), nullptr, kBContexts, sc.entropy);
+  put_block(w, sc.zb.span(), s.entropy, sc.base_b.span(), nullptr, kBContexts, sc.entropy);
 }
 
 #if defined(__x86_64__)
@@ -444,9 +454,12 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
       std::uint8_t* g8 = (s.merge ? sc.g8 : sc.g).resize(e - b);
       std::uint8_t* b8 = (s.merge ? sc.b8 : sc.b).resize(e - b);
       Codes codes{packed ? wk.keys.data() + b : nullptr, lo_bit, e - b};
+      // The keys through a local pointer: the byte stores may alias the vector's own pointer,
+      // which the loop would otherwise reload at every store.
+      const std::uint64_t* const keys = wk.keys.data();
       if (mode == KeyMode::colour) {
         for (std::size_t i = b; i < e; ++i) {
-          const std::uint64_t k = wk.keys[i];
+          const std::uint64_t k = keys[i];
           r8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k) >> cut);
           g8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 8) >> cut);
           b8[i - b] = static_cast<std::uint8_t>(static_cast<std::uint8_t>(k >> 16) >> cut);
@@ -454,7 +467,7 @@ void FoveaCodec::append_payload(std::span<const Point> cloud, const EncodeContex
       } else if (mode == KeyMode::index) {
         const std::uint64_t imask = (std::uint64_t{1} << ib) - 1;
         for (std::size_t i = b; i < e; ++i) {
-          const Point& p = cloud[wk.keys[i] & imask];
+          const Point& p = cloud[keys[i] & imask];
           r8[i - b] = static_cast<std::uint8_t>(p.r >> cut), g8[i - b] = static_cast<std::uint8_t>(p.g >> cut),
                  b8[i - b] = static_cast<std::uint8_t>(p.b >> cut);
         }
