@@ -29,7 +29,7 @@ double default_psnr_radius_m(const AcuityModel& acuity, double d0_m) {
 }
 
 const FoveatedFrame& Foveator::run(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
-                                   const Eigen::Vector3d* gaze_hit) {
+                                   const Eigen::Vector3d* gaze_hit, const Eigen::Vector3d* map_sum) {
   // Partition (Alg. 1) as a label per point, then one pass that puts each run of points of one
   // region into that region's grid (or copies it, unsampled): no region clouds in between. Every
   // voxel gets the same points in the same order as partition() followed by sample() would give it.
@@ -40,7 +40,7 @@ const FoveatedFrame& Foveator::run(std::span<const Point> map, const GazeRay& ra
   for (const auto& r : profile.regions) outer_.push_back(r.outer_deg);
   const ConeClassifier cone(ray, outer_, kRetinalRegions[0].outer_deg);
   cone.classify(map, labels_);
-  f.d0 = fovea_distance(labels_.fovea_cone_points, labels_.fovea_cone_sum, map, ray, gaze_hit);
+  f.d0 = fovea_distance(labels_.fovea_cone_points, labels_.fovea_cone_sum, map, ray, gaze_hit, map_sum);
   f.partition_ms = ms_since(t0);
 
   t0 = std::chrono::steady_clock::now();

@@ -386,16 +386,21 @@ D0 fovea_distance(const PartitionResult& part, std::span<const Point> cloud, con
   return fovea_distance(part.fovea_cone_points, part.fovea_cone_sum, cloud, ray, gaze_hit);
 }
 
+Eigen::Vector3d cloud_position_sum(std::span<const Point> cloud) {
+  Eigen::Vector3d s = Eigen::Vector3d::Zero();
+  for (const Point& p : cloud) s += Eigen::Vector3d(p.x, p.y, p.z);
+  return s;
+}
+
 D0 fovea_distance(std::size_t fovea_cone_points, const Eigen::Vector3d& fovea_cone_sum, std::span<const Point> cloud,
-                  const GazeRay& ray, const Eigen::Vector3d* gaze_hit) {
+                  const GazeRay& ray, const Eigen::Vector3d* gaze_hit, const Eigen::Vector3d* cloud_sum) {
   if (fovea_cone_points > 0) {
     const Eigen::Vector3d c = fovea_cone_sum / static_cast<double>(fovea_cone_points);
     return {(c - ray.eye).norm(), D0Source::fovea_centroid};
   }
   if (gaze_hit) return {(*gaze_hit - ray.eye).norm(), D0Source::gaze_hit};
   if (cloud.empty()) return {0.0, D0Source::none};
-  Eigen::Vector3d s = Eigen::Vector3d::Zero();
-  for (const Point& p : cloud) s += Eigen::Vector3d(p.x, p.y, p.z);
+  const Eigen::Vector3d s = cloud_sum ? *cloud_sum : cloud_position_sum(cloud);
   return {(s / static_cast<double>(cloud.size()) - ray.eye).norm(), D0Source::cloud_centroid};
 }
 

@@ -90,10 +90,10 @@ FramePipeline::FramePipeline(ParallelFor encoders, std::shared_ptr<PartCache> pa
 
 const FoveatedFrame& FramePipeline::sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
                                            const Profile& profile, const Eigen::Vector3d* gaze_hit,
-                                           std::span<const KeepCone> keep) {
+                                           std::span<const KeepCone> keep, const Eigen::Vector3d* map_sum) {
   if (lod) return selector_.run(*lod, ray, profile, gaze_hit, keep);
   if (!keep.empty()) throw std::invalid_argument("FramePipeline::sample: keep cones need the lod map (the exact path takes the kept points as its map)");
-  return foveator_.run(map, ray, profile, gaze_hit);
+  return foveator_.run(map, ray, profile, gaze_hit, map_sum);
 }
 
 const PipelineFrame& FramePipeline::run(const FrameRequest& rq) {
@@ -110,12 +110,12 @@ const PipelineFrame& FramePipeline::run(const FrameRequest& rq) {
     frame_.hit = rq.cast(rq.ray);
     frame_.ray_cast_ms = ms_since(t);
   }
-  f = &sample(rq.map, rq.lod, rq.ray, profile, frame_.hit ? &frame_.hit->point : nullptr, rq.keep);
+  f = &sample(rq.map, rq.lod, rq.ray, profile, frame_.hit ? &frame_.hit->point : nullptr, rq.keep, rq.map_sum);
   if (rq.cast && rq.cast_policy == RayCast::when_fovea_empty && f->d0.source != D0Source::fovea_centroid) {
     const auto t = clock_type::now();
     frame_.hit = rq.cast(rq.ray);
     frame_.ray_cast_ms = ms_since(t);
-    if (frame_.hit) f = &sample(rq.map, rq.lod, rq.ray, profile, &frame_.hit->point, rq.keep);
+    if (frame_.hit) f = &sample(rq.map, rq.lod, rq.ray, profile, &frame_.hit->point, rq.keep, rq.map_sum);
   }
   frame_.foveated = f;
   encode(*rq.profile, *f);

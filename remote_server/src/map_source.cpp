@@ -2,6 +2,7 @@
 
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/error.hpp"
+#include "fovea/common/partition.hpp"
 #include "fovea/server/gaze/raycaster.hpp"
 
 namespace fovea::server {
@@ -23,6 +24,7 @@ StaticMapSource::StaticMapSource(const std::string& path, float hit_radius_m, bo
     snap->lod = std::move(lod);
   }
   snap->version = 1;
+  snap->points_sum = cloud_position_sum(snap->points);
   snap->bounds_min = snap->bounds_max = {snap->points[0].x, snap->points[0].y, snap->points[0].z};
   for (const Point& p : snap->points) {
     snap->bounds_min = snap->bounds_min.cwiseMin(Eigen::Vector3f(p.x, p.y, p.z));

@@ -248,5 +248,35 @@ TEST(ExactPath, BothSamplerFormsMatchTheReferenceOnOffice1) {
   }
 }
 
+TEST(ExactPath, D0FromTheMapsKnownSumIsTheOneTheFrameSumsItself) {
+  // No point in the fovea cone and no gaze hit: d0 is the distance to the whole map's centroid
+  // (Eq. 10's last fallback). A map that many frames foveate hands its position sum over
+  // (MapSnapshot::points_sum) instead of summing it each frame: the same frame, bit for bit.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(-2, 2);
+  Cloud map(30000);
+  for (Point& p : map) p = {u(rng), u(rng), 3.0f + u(rng), 120, 60, 30, 255};  // all in front (+z)
+  const GazeRay away{Eigen::Vector3d::Zero(), Eigen::Vector3d(0.05, 0.02, -1.0)};  // every point behind the eye
+  const Profile f2 = profile("F2");
+  Foveator summing, given;
+  const FoveatedFrame& a = summing.run(map, away, f2);
+  const Eigen::Vector3d sum = cloud_position_sum(map);
+  const FoveatedFrame& b = given.run(map, away, f2, nullptr, &sum);
+  ASSERT_EQ(a.d0.source, D0Source::cloud_centroid);
+  EXPECT_EQ(b.d0.source, D0Source::cloud_centroid);
+  EXPECT_EQ(a.d0.d0_m, b.d0.d0_m);
+  ASSERT_EQ(a.regions.size(), b.regions.size());
+  for (std::size_t k = 0; k < a.regions.size(); ++k) {
+    EXPECT_EQ(a.regions[k].voxel_size_m, b.regions[k].voxel_size_m) << "region " << k;
+    expect_same_points(a.regions[k].points, b.regions[k].points);
+  }
+  // The sum given is the one used: another sum moves d0.
+  const Eigen::Vector3d shifted = sum + Eigen::Vector3d(0, 0, static_cast<double>(map.size()));
+  EXPECT_NE(given.run(map, away, f2, nullptr, &shifted).d0.d0_m, a.d0.d0_m);
+  // With a fovea point or a gaze hit the sum is not consulted.
+  const Eigen::Vector3d hit(0, 0, -2);
+  EXPECT_EQ(given.run(map, away, f2, &hit, &shifted).d0.source, D0Source::gaze_hit);
+}
+
 }  // namespace
 }  // namespace fovea

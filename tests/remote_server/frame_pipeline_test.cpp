@@ -10,6 +10,7 @@
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
 #include "fovea/common/profile_io.hpp"
+#include "fovea/server/map_source.hpp"
 #include "fovea_test_data.hpp"
 #include "remote_server/point_multiset.hpp"
 
@@ -54,6 +55,32 @@ TEST(FramePipeline, KeepConesSelectFromTheLodMapAndAreRefusedWithoutIt) {
   }
 }
 
+
+TEST(FramePipeline, TheStaticMapsPositionSumGivesTheFrameThatSumsTheMap) {
+  // The exact path's d0 fallback (no fovea point, no gaze hit) with the static map's sum
+  // (MapSnapshot::points_sum, FrameRequest::map_sum): the same d0, manifest and payload bytes.
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const StaticMapSource source(path, 0.005f);
+  const auto snap = source.latest();
+  ASSERT_TRUE(snap && snap->points_sum);
+  EXPECT_EQ(*snap->points_sum, cloud_position_sum(snap->points));
+  const Profile f2 = load_profile(test::source_dir() + "/config/profiles/F2.yaml");
+  const LoadedProfile lp{f2, codec::make_codec(f2.codec, "F2")};
+  // From far outside the map, looking away from it: an empty fovea cone and no hit.
+  const GazeRay ray{Eigen::Vector3d(0, 0, -50), Eigen::Vector3d(0.02, 0.01, -1)};
+  FramePipeline summing, given;
+  FrameRequest rq;
+  rq.map = snap->points;
+  rq.ray = ray;
+  rq.profile = &lp;
+  const PipelineFrame& a = summing.run(rq);
+  rq.map_sum = &*snap->points_sum;
+  const PipelineFrame& b = given.run(rq);
+  ASSERT_EQ(a.foveated->d0.source, D0Source::cloud_centroid);
+  EXPECT_EQ(a.manifest.d0_m, b.manifest.d0_m);
+  ASSERT_EQ(a.regions.size(), b.regions.size());
+  for (std::size_t k = 0; k < a.regions.size(); ++k) EXPECT_EQ(*a.regions[k].payload, *b.regions[k].payload) << "region " << k;
+}
 
 // Parts (docs/LOD.md "Parts"): with a part cache, the fovea's map nodes taken whole go out as their
 // own envelopes in a `parts` envelope; the frame decodes to the points the frame encoded whole

@@ -80,6 +80,7 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
 
     FrameRequest rq;
     rq.map = snap->points;
+    rq.map_sum = snap->points_sum ? &*snap->points_sum : nullptr;
     rq.lod = snap->lod.get();  // set when pipeline.sampling is lod (static and live maps)
     // Eq. 5: head position and gaze from Unreal's frame into the map frame O.
     rq.ray = GazeRay{frames::point_O_from_U({gaze->head_position_cm[0], gaze->head_position_cm[1], gaze->head_position_cm[2]}),
@@ -126,6 +127,7 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
         } else {
           rate::reuse_keep_inner(snap->points, lp->profile, anchors, k, keep_);
           rq.map = keep_;
+          rq.map_sum = nullptr;  // the kept points, not the map
         }
         truncated_ = LoadedProfile{level_set_->truncated(level_, k), lp->codec};
         rq.profile = &truncated_;

@@ -55,9 +55,11 @@ class Foveator {
  public:
   /// Runs the stage. `gaze_hit` (may be null) is the ray-cast hit, used for d0 when the fovea cone
   /// is empty. The result stays valid until the next run(). Throws std::invalid_argument for a
-  /// zero gaze direction.
+  /// zero gaze direction. `map_sum` (may be null): cloud_position_sum(map), known beforehand for a
+  /// map that many frames foveate (MapSnapshot::points_sum): d0's last fallback then takes no pass
+  /// over the map. The frame is the same with or without it.
   const FoveatedFrame& run(std::span<const Point> map, const GazeRay& ray, const Profile& profile,
-                           const Eigen::Vector3d* gaze_hit = nullptr);
+                           const Eigen::Vector3d* gaze_hit = nullptr, const Eigen::Vector3d* map_sum = nullptr);
 
  private:
   ConeLabels labels_;

@@ -123,8 +123,14 @@ struct D0 {
 /// given, else |H − centroid of the whole cloud|.
 D0 fovea_distance(const PartitionResult& part, std::span<const Point> cloud, const GazeRay& ray,
                   const Eigen::Vector3d* gaze_hit);
-/// The same from the fovea cone's point count and position sum.
+/// The same from the fovea cone's point count and position sum. `cloud_sum` (may be null): the sum
+/// of `cloud`'s positions as cloud_position_sum() gives it, for a cloud that is the map of many
+/// frames (MapSnapshot::points_sum); without it the last fallback sums the cloud (one pass).
 D0 fovea_distance(std::size_t fovea_cone_points, const Eigen::Vector3d& fovea_cone_sum, std::span<const Point> cloud,
-                  const GazeRay& ray, const Eigen::Vector3d* gaze_hit);
+                  const GazeRay& ray, const Eigen::Vector3d* gaze_hit, const Eigen::Vector3d* cloud_sum = nullptr);
+
+/// The sum of the cloud's positions in input order, in doubles: the whole-cloud centroid's
+/// numerator of fovea_distance()'s last fallback (the same additions, so the same bits).
+Eigen::Vector3d cloud_position_sum(std::span<const Point> cloud);
 
 }  // namespace fovea

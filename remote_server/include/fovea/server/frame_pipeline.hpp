@@ -49,6 +49,9 @@ enum class RayCast {
 /// One frame to compute.
 struct FrameRequest {
   std::span<const Point> map;                        ///< map frame O, metres
+  /// cloud_position_sum(map) when known (MapSnapshot::points_sum of the map `map` is), else null:
+  /// the exact path's d0 fallback then sums `map`. Never set it for other points (the kept ones).
+  const Eigen::Vector3d* map_sum = nullptr;
   /// The multi-resolution map of `map` (may be null): when set the sampling step selects from it
   /// (pipeline.sampling: lod), else it runs the exact path over `map`.
   const LodMap* lod = nullptr;
@@ -116,9 +119,10 @@ class FramePipeline {
   /// `keep` cones when given. The one place a frame's sampling mode is chosen; region reuse's plan
   /// (OperatorPipeline) follows the same `lod` test for its d0 and for how it hands over the kept
   /// points (keep cones with lod, the kept points as `map` without).
+  /// `map_sum`: FrameRequest::map_sum (exact path only; may be null).
   const FoveatedFrame& sample(std::span<const Point> map, const LodMap* lod, const GazeRay& ray,
                               const Profile& profile, const Eigen::Vector3d* gaze_hit,
-                              std::span<const KeepCone> keep = {});
+                              std::span<const KeepCone> keep = {}, const Eigen::Vector3d* map_sum = nullptr);
 
  private:
   void encode(const LoadedProfile& lp, const FoveatedFrame& f);

@@ -4,6 +4,7 @@
 #include <Eigen/Geometry>
 #include <cstdint>
 #include <memory>
+#include <optional>
 
 #include "fovea/common/lod_map.hpp"
 #include "fovea/common/point.hpp"
@@ -27,6 +28,10 @@ struct MapSnapshot {
   /// The multi-resolution map of `points` (pipeline.sampling: lod), null otherwise.
   std::shared_ptr<const LodMap> lod;
   Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero(), bounds_max = Eigen::Vector3f::Zero();  ///< of `points`
+  /// cloud_position_sum(points), when the source computed it (the static map, once at load): the
+  /// exact path's d0 fallback (no fovea point, no gaze hit) then takes no pass over the map per
+  /// frame. nullopt: each such frame sums the map itself (the same value).
+  std::optional<Eigen::Vector3d> points_sum;
   float read_ms = 0;    ///< reading the newest frame from its source (0 = static map)
   float fusion_ms = 0;  ///< tracking + fusing it + taking this snapshot (0 = static map)
   /// The live map's counters since it started (all zero for a static map): frames the source gave,
