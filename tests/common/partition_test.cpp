@@ -9,6 +9,7 @@
 #include <limits>
 #include <numbers>
 #include <random>
+#include <tuple>
 
 namespace fovea {
 namespace {
@@ -229,6 +230,28 @@ TEST(PartitionCone, SelectFirstRegionKeepsWhatEveryConePutsInRegionZero) {
     EXPECT_TRUE(same_bytes(got, pts)) << "one region holds every point";
     ConeClassifier::select_first_region({}, pts, got);
     EXPECT_TRUE(same_bytes(got, pts)) << "no cone holds every point";
+  }
+}
+
+TEST(ConeLabels, RunsAreTheLabelsConsecutiveEqualStretches) {
+  // for_each_run() against the one-label-at-a-time scan: runs of every length from 1 to past a
+  // 64-bit word, at every alignment, ending at the last label, and labels that differ in one bit.
+  std::mt19937 rng(3);
+  for (int trial = 0; trial < 200; ++trial) {
+    ConeLabels l;
+    const std::size_t n = rng() % 300;
+    while (l.labels.size() < n) {
+      const std::uint8_t v = static_cast<std::uint8_t>(rng() % 3 == 0 ? 1u << (rng() % 8) : rng() % 6);
+      const std::size_t len = 1 + rng() % (rng() % 4 == 0 ? 40 : 9);
+      for (std::size_t k = 0; k < len && l.labels.size() < n; ++k) l.labels.push_back(v);
+    }
+    std::vector<std::tuple<std::uint8_t, std::size_t, std::size_t>> want, got;
+    for (std::size_t i = 0, j; i < n; i = j) {
+      for (j = i + 1; j < n && l.labels[j] == l.labels[i];) ++j;
+      want.emplace_back(l.labels[i], i, j);
+    }
+    l.for_each_run([&](std::uint8_t k, std::size_t i, std::size_t j) { got.emplace_back(k, i, j); });
+    ASSERT_EQ(got, want) << "trial " << trial << ", " << n << " labels";
   }
 }
 

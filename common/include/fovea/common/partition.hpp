@@ -1,7 +1,9 @@
 #pragma once
 // 3D point partitioning (Algorithm 1, Eq. 7): concentric cones around the gaze ray.
 #include <Eigen/Core>
+#include <bit>
 #include <cstdint>
+#include <cstring>
 #include <span>
 #include <vector>
 
@@ -85,9 +87,24 @@ struct ConeLabels {
   void for_each_run(F&& f) const {
     const std::size_t n = labels.size();
     for (std::size_t i = 0, j; i < n; i = j) {
-      for (j = i + 1; j < n && labels[j] == labels[i];) ++j;
+      j = run_end(labels.data(), i + 1, n, labels[i]);
       f(labels[i], i, j);
     }
+  }
+
+  /// The first index from `j` on (up to `n`) whose label is not `v`: eight labels a step (one
+  /// 64-bit compare; a depth image's rows give runs of hundreds), then one at a time.
+  static std::size_t run_end(const std::uint8_t* l, std::size_t j, std::size_t n, std::uint8_t v) {
+    if constexpr (std::endian::native == std::endian::little) {
+      const std::uint64_t all = 0x0101010101010101ull * v;
+      for (; j + 8 <= n; j += 8) {
+        std::uint64_t w;
+        std::memcpy(&w, l + j, 8);
+        if (const std::uint64_t x = w ^ all) return j + static_cast<std::size_t>(std::countr_zero(x) >> 3);
+      }
+    }
+    while (j < n && l[j] == v) ++j;
+    return j;
   }
 };
 
