@@ -112,7 +112,12 @@ TEST(FusionMapSource, PacedSourceCountsEveryFrameDueAndFusesTheNewest) {
   c.rate_hz = 200;
   fus::FusionMapSource live(cap::make_source(c), fus::FusionConfig{}, {.skip_when_behind = true});
   std::shared_ptr<const server::MapSnapshot> first, s;
-  for (int i = 0; i < 2000 && !(first && s && s->version >= first->version + 8); ++i) {
+  // At least a second between the two snapshots: the read-ahead at either end (a read takes the
+  // frame due by the time it will be ready) is a few tens of frames whatever the window, which
+  // over 8 fused frames of a slow machine (0.2 s, 40 due) exceeded the bound by itself.
+  for (int i = 0; i < 2000 && !(first && s && s->version >= first->version + 8 &&
+                                s->capture_time_ns - first->capture_time_ns >= 1'000'000'000);
+       ++i) {
     std::this_thread::sleep_for(10ms);
     s = live.latest();
     if (s && !first && s->version >= 2) first = s;
