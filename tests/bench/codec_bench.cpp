@@ -38,6 +38,7 @@
 #include "fovea/common/metrics.hpp"
 #include "fovea/common/profile_io.hpp"
 #include "fovea/common/sampling.hpp"
+#include "common/digest.hpp"
 #include "fovea_test_data.hpp"
 #include "office1_tiles.hpp"
 
@@ -153,8 +154,7 @@ int frame4x4(int repeat, int only_region, unsigned threads, int rounds) {
         codec::decode_into(bytes, d, limits);
         dec = std::min(dec, cpu_ms() - c0);
       }
-      std::uint64_t h = 14695981039346656037ull;
-      for (std::uint8_t b : bytes) h = (h ^ b) * 1099511628211ull;
+      const std::uint64_t h = fovea::test::fnv1a(bytes);
       std::printf("%6zu %8.2f %9zu %9zu %016llx %9.3f %9.3f\n", k, r.voxel_size_m * 1e3, r.points.size(), bytes.size(),
                   static_cast<unsigned long long>(h), enc, dec);
       std::fflush(stdout);

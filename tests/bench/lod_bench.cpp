@@ -23,6 +23,7 @@
 #include "fovea/server/capture/source_config.hpp"
 #include "fovea/server/fusion/live_lod.hpp"
 #include "fovea/server/fusion/surfel_map.hpp"
+#include "common/digest.hpp"
 #include "fovea_test_data.hpp"
 #include "office1_tiles.hpp"
 
@@ -68,10 +69,8 @@ void quality(benchmark::State& state, const fovea::FoveatedFrame& f, const fovea
 /// FNV-1a of every region's points (bytes, in order) and voxel size: two selections that give the
 /// same frame to the bit give the same value (24 bits, the benchmark's label).
 double frame_hash(const fovea::FoveatedFrame& f) {
-  std::uint64_t h = 1469598103934665603ull;
-  const auto mix = [&h](const void* p, std::size_t n) {
-    for (std::size_t i = 0; i < n; ++i) h = (h ^ static_cast<const unsigned char*>(p)[i]) * 1099511628211ull;
-  };
+  std::uint64_t h = fovea::test::kFnv1aBasis;
+  const auto mix = [&h](const void* p, std::size_t n) { h = fovea::test::fnv1a({static_cast<const std::uint8_t*>(p), n}, h); };
   for (const fovea::FoveatedRegion& r : f.regions) {
     mix(&r.voxel_size_m, sizeof r.voxel_size_m);
     mix(r.points.data(), r.points.size() * sizeof(fovea::Point));

@@ -16,6 +16,7 @@
 
 #include "fovea/common/cloud_io.hpp"
 #include "fovea/common/codec/codec.hpp"
+#include "common/digest.hpp"
 #include "fovea_test_data.hpp"
 
 namespace fovea::codec {
@@ -23,11 +24,7 @@ namespace {
 
 using Params = std::vector<std::pair<std::string, std::string>>;
 
-std::uint64_t fnv1a(const std::vector<std::uint8_t>& b) {
-  std::uint64_t h = 1469598103934665603ull;
-  for (std::uint8_t v : b) h = (h ^ v) * 1099511628211ull;
-  return h;
-}
+using fovea::test::fnv1a;
 
 struct Case {
   const char* name;

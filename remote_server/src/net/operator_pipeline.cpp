@@ -110,7 +110,7 @@ void OperatorPipeline::run(Operator& op, const Deliver& deliver) {
       if (possible) {
         // d0 as the frame would find it, only when a copy may stand: from the lod map's nodes (the
         // selection's own first pass), else one pass over the map.
-        const double d0 = rq.lod ? LodSelector::d0(*rq.lod, rq.ray).d0_m : rate::frame_d0_m(snap->points, rq.ray, nullptr);
+        const double d0 = rq.lod ? LodSelector::d0(*rq.lod, rq.ray).d0_m : rate::frame_d0_m(snap->points, rq.ray, nullptr, rq.map_sum);
         std::lock_guard lk(op.rate_mutex);
         k = op.rate->plan_reuse(rq.frame_id, level_, snap->version, rq.ray, d0, snap->cells.get());
       }

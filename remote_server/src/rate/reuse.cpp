@@ -92,14 +92,15 @@ void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::s
   ConeClassifier::select_first_region(cones, map, keep);
 }
 
-double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit) {
+double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit,
+                  const Eigen::Vector3d* map_sum) {
   // Foveator::run's count and sum of the fovea cone (the same doubles), without labelling the map.
   const double bounds[1] = {180.0};
   const ConeClassifier cone(ray, bounds, kRetinalRegions[0].outer_deg);
   std::size_t points;
   Eigen::Vector3d sum;
   cone.fovea_cone(map, points, sum);
-  return fovea_distance(points, sum, map, ray, gaze_hit).d0_m;
+  return fovea_distance(points, sum, map, ray, gaze_hit, map_sum).d0_m;
 }
 
 Profile truncated_profile(const Profile& profile, std::size_t k) {

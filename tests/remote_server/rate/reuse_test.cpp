@@ -425,6 +425,9 @@ TEST(Reuse, FrameD0IsTheOldOneAndTheFoveatorsToTheBit) {
   EXPECT_EQ(frame_d0_m(aside, rays[2], nullptr), reference::frame_d0_m(aside, rays[2], nullptr));
   EXPECT_NEAR(frame_d0_m(aside, rays[2], nullptr), std::hypot(1.0, 1.0), 1e-6);
   EXPECT_EQ(frame_d0_m(Cloud{}, rays[2], nullptr), 0.0);
+  // The map's position sum known beforehand (a static map's, taken at load) gives the same bits.
+  const Eigen::Vector3d aside_sum = cloud_position_sum(aside);
+  EXPECT_EQ(frame_d0_m(aside, rays[2], nullptr, &aside_sum), frame_d0_m(aside, rays[2], nullptr));
 }
 
 TEST(Reuse, FrameD0OnOffice1IsTheOldOne) {

@@ -78,7 +78,10 @@ void reuse_keep_inner(std::span<const Point> map, const Profile& profile, std::s
 
 /// d0 of a frame (Eq. 9–10) as the full build would find it (the fovea cone's centroid, else the
 /// gaze hit, else the map's centroid), for deciding reuse before building: one pass over the map.
-double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit);
+/// `map_sum` (may be null): cloud_position_sum(map) when known (MapSnapshot::points_sum), as
+/// Foveator::run takes it: the map's centroid then costs no second pass.
+double frame_d0_m(std::span<const Point> map, const GazeRay& ray, const Eigen::Vector3d* gaze_hit,
+                  const Eigen::Vector3d* map_sum = nullptr);
 
 /// The profile truncated to regions 0..k−1 with region k−1 extended to 180°, for building the
 /// rebuilt part from reuse_keep_inner()'s points (its last region takes every leftover point).
