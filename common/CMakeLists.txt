@@ -45,6 +45,7 @@ add_library(fovea_common STATIC
   src/codec/fovea_settings.cpp
   src/codec/fovea_encoder.cpp
   src/codec/fovea_decoder.cpp
+  src/codec/octree_kernels.cpp
   src/codec/draco_codec.cpp
 )
 fovea_target_options(fovea_common)

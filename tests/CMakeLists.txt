@@ -37,6 +37,7 @@ fovea_add_test(common_tests
   common/codec_fovea_test.cpp
   common/codec_entropy_test.cpp
   common/codec/radix_sort_test.cpp
+  common/codec/octree_kernels_test.cpp
   common/bytes_test.cpp
   common/parallel_test.cpp
   common/lod_map_test.cpp

@@ -16,16 +16,13 @@
 #include <string>
 #include <vector>
 
-#if defined(__x86_64__)
-#include <immintrin.h>
-#endif
-
 #include "codec_internal.hpp"
 #include "entropy.hpp"
 #include "fovea/common/parallel.hpp"
 #include "fovea_format.hpp"
 #include "fovea_settings.hpp"
 #include "morton.hpp"
+#include "octree_kernels.hpp"
 #include "scratch_buffer.hpp"
 
 namespace fovea::codec::detail {
@@ -54,115 +51,6 @@ struct DecodeScratch {
   ScratchBuffer<std::uint8_t> occ, cnt, zg, zr, zb, base;
   ScratchBuffer<std::uint32_t> counts;
 };
-
-/// A node's grid coordinates at its depth, packed x | y << 21 | z << 42: a child's are the
-/// parent's shifted left by one (every field at once) plus its child-index bits.
-constexpr std::uint64_t kFieldMask = (1u << 21) - 1;
-struct ChildTable {
-  alignas(64) std::uint64_t bits[256][8];  ///< the occupied children's offsets, in child-index order
-  std::uint8_t count[256];
-  ChildTable() {
-    for (unsigned o = 0; o < 256; ++o) {
-      count[o] = 0;
-      for (unsigned c = 0; c < 8; ++c) bits[o][c] = 0;
-      for (unsigned c = 0; c < 8; ++c)
-        if (o >> c & 1)
-          bits[o][count[o]++] = std::uint64_t{c & 1} | std::uint64_t{(c >> 1) & 1} << 21 | std::uint64_t{c >> 2} << 42;
-    }
-  }
-};
-const ChildTable& child_table() {
-  static const ChildTable t;
-  return t;
-}
-
-/// The children of n occupancy bytes, eight a step (the popcount of the 64-bit word; a zero byte
-/// is one whose (b - 1) & ~b sets its top bit); `empty` is set if a byte is 0.
-[[gnu::always_inline]] inline std::uint64_t count_children_impl(const std::uint8_t* occ, std::size_t n, bool& empty) {
-  std::uint64_t total = 0, zero = 0;
-  std::size_t i = 0;
-  for (; i + 8 <= n; i += 8) {
-    std::uint64_t v;
-    std::memcpy(&v, occ + i, 8);
-    total += static_cast<std::uint64_t>(std::popcount(v));
-    zero |= (v - 0x0101010101010101ull) & ~v & 0x8080808080808080ull;
-  }
-  empty = zero != 0;
-  const Maps& mp = maps();
-  for (; i < n; ++i) {
-    empty |= occ[i] == 0;
-    total += mp.popcount[occ[i]];
-  }
-  return total;
-}
-
-#if defined(__x86_64__)
-// popcnt in one instruction (without it, std::popcount is a libgcc call).
-[[gnu::target("popcnt")]] std::uint64_t count_children_popcnt(const std::uint8_t* occ, std::size_t n, bool& empty) {
-  return count_children_impl(occ, n, empty);
-}
-#endif
-
-std::uint64_t count_children(const std::uint8_t* occ, std::size_t n, bool& empty) {
-#if defined(__x86_64__)
-  static const bool popcnt = __builtin_cpu_supports("popcnt");
-  if (popcnt) return count_children_popcnt(occ, n, empty);
-#endif
-  return count_children_impl(occ, n, empty);
-}
-
-/// The children of n_nodes nodes, in order, from their occupancy bytes: all eight slots are
-/// written (a node's row of ChildTable::bits or'ed with its shifted coordinates) and the pointer
-/// moves by the children present, so up to 7 slots past the last child are written.
-#if !defined(__x86_64__)
-void expand_scalar(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
-                   const ChildTable& ct) {
-  for (std::size_t i = 0; i < n_nodes; ++i) {
-    const std::uint64_t base = nodes[i] << 1;
-    const std::uint8_t o = occ[i];
-    const std::uint64_t* bits = ct.bits[o];
-    for (unsigned k = 0; k < 8; ++k) nx[k] = base | bits[k];
-    nx += ct.count[o];
-  }
-}
-#endif
-
-#if defined(__x86_64__)
-[[gnu::target("avx2")]] void expand_avx2(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes,
-                                         std::uint64_t* nx, const ChildTable& ct) {
-  for (std::size_t i = 0; i < n_nodes; ++i) {
-    const __m256i base = _mm256_set1_epi64x(static_cast<long long>(nodes[i] << 1));
-    const std::uint8_t o = occ[i];
-    const auto* bits = reinterpret_cast<const __m256i*>(ct.bits[o]);
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(nx), _mm256_or_si256(base, _mm256_load_si256(bits)));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(nx + 4), _mm256_or_si256(base, _mm256_load_si256(bits + 1)));
-    nx += ct.count[o];
-  }
-}
-
-void expand_sse2(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
-                 const ChildTable& ct) {
-  for (std::size_t i = 0; i < n_nodes; ++i) {
-    const __m128i base = _mm_set1_epi64x(static_cast<long long>(nodes[i] << 1));
-    const std::uint8_t o = occ[i];
-    const auto* bits = reinterpret_cast<const __m128i*>(ct.bits[o]);
-    for (int k = 0; k < 4; ++k)
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(nx + 2 * k), _mm_or_si128(base, _mm_load_si128(bits + k)));
-    nx += ct.count[o];
-  }
-}
-#endif
-
-void expand(const std::uint64_t* nodes, const std::uint8_t* occ, std::size_t n_nodes, std::uint64_t* nx,
-            const ChildTable& ct) {
-#if defined(__x86_64__)
-  static const bool avx2 = __builtin_cpu_supports("avx2");
-  if (avx2) return expand_avx2(nodes, occ, n_nodes, nx, ct);
-  return expand_sse2(nodes, occ, n_nodes, nx, ct);
-#else
-  expand_scalar(nodes, occ, n_nodes, nx, ct);
-#endif
-}
 
 std::string decode_chunk(const Header& h, const ChunkRef& ch, Point* out, DecodeScratch& sc) {
   const Maps& mp = maps();
