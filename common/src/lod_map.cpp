@@ -47,6 +47,8 @@ LodMap::LodMap(LodMapConfig config) : cfg_(config) {
     throw std::invalid_argument("lod map: root_level must be in 1..20, got " + std::to_string(cfg_.root_level));
   if (cfg_.leaf_points < 1 || cfg_.leaf_points > 1024)
     throw std::invalid_argument("lod map: leaf_points must be in 1..1024, got " + std::to_string(cfg_.leaf_points));
+  if (!(cfg_.level_cells_max >= 0 && cfg_.level_cells_max <= 1))
+    throw std::invalid_argument("lod map: level_cells_max must be in [0, 1], got " + std::to_string(cfg_.level_cells_max));
   // The leaf edge as a power of two of fixed-point steps.
   leaf_shift_ = std::clamp(static_cast<int>(std::lround(std::log2(cfg_.leaf_edge_m * kInvQuantum))), 7, 20);
   leaf_edge_m_ = std::ldexp(kQuantum, leaf_shift_);
@@ -78,6 +80,8 @@ void LodMap::clear() {
   free_slots_ = kNone;
   points_ = 0;
   slot_key_.clear();
+  cells_.clear();
+  cells_lo_ = 0;
   key_table_.clear();
   keys_ = 0;
 }
@@ -344,6 +348,7 @@ void LodMap::build_points(std::span<const KeyedPoint> pts) {
   }
   relayout();
   set_ranges();
+  build_cells();
 }
 
 void LodMap::relayout() {
@@ -401,6 +406,14 @@ void LodMap::compact() {
   std::vector<Link> links(n);
   std::vector<std::uint64_t> keys(n);
   std::uint32_t next = 0;
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> order;
+  std::vector<Point> tmp_pts;
+  std::vector<std::uint64_t> tmp_keys;
+  const auto morton0 = [&](const Point& p) {
+    const std::array<std::int32_t, 3> lc = cell(to_fixed(p, "compact"), 0);
+    const auto low = [&](std::int32_t v) { return static_cast<std::uint32_t>(v) & ((1u << cfg_.root_level) - 1); };
+    return codec::detail::morton_encode(low(lc[0]), low(lc[1]), low(lc[2]));
+  };
   auto walk = [&](auto&& self, std::uint32_t i, int l) -> void {
     Node& nd = nodes_[i];
     nd.first = next;
@@ -411,6 +424,17 @@ void LodMap::compact() {
         keys[next] = slot_key_[s];
         links[next] = {next + 1, next == head ? kNone : next - 1};
         ++next;
+      }
+      if (l > 0 && next - head > 1) {
+        // A leaf's points in the Morton order of their level-0 cells, as a build lays them out, so
+        // that every finer level's cells are runs of slots too (build_cells()).
+        order.clear();
+        for (std::uint32_t s = head; s < next; ++s) order.push_back({morton0(pts[s]), s});
+        std::stable_sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+        tmp_pts.clear(), tmp_keys.clear();
+        for (const auto& [m, s] : order) tmp_pts.push_back(pts[s]), tmp_keys.push_back(keys[s]);
+        std::copy(tmp_pts.begin(), tmp_pts.end(), pts.begin() + head);
+        std::copy(tmp_keys.begin(), tmp_keys.end(), keys.begin() + head);
       }
       if (next != head) links[next - 1].next = kNone;
       if (next - head != nd.count) throw std::logic_error("lod map: a leaf's list does not hold its count");
@@ -432,6 +456,85 @@ void LodMap::compact() {
   ranges_ = true;
   new_layout();
   changed_ = 0;
+  build_cells();
+}
+
+void LodMap::build_cells() {
+  // One pass finds where each slot starts a new cell (the levels below the highest bit in which
+  // its fixed-point position differs from the previous slot's: the slots are in Morton order, so
+  // a cell's points are consecutive), counts the cells a level and picks the finest level worth an
+  // array; a second fills the arrays: integer sums as the nodes', centroids rounded to float.
+  cells_.clear();
+  cells_lo_ = 0;
+  const int K = cfg_.root_level;
+  if (!ranges_ || points_ == 0 || cfg_.level_cells_max <= 0) return;
+  if (pts_.size() != points_ || free_slots_ != kNone) throw std::logic_error("lod map: a laid-out map has free slots");
+  const auto n = static_cast<std::uint32_t>(points_);
+  std::vector<std::uint8_t> starts(n);  // slot s starts a cell at every level < starts[s]
+  std::vector<std::size_t> per(K + 1, 0);
+  Fixed prev{0, 0, 0};
+  for (std::uint32_t s = 0; s < n; ++s) {
+    const Fixed f = to_fixed(pts_[s], "cells");
+    int h = K;
+    if (s > 0) {
+      const auto x = static_cast<std::uint64_t>((f.x ^ prev.x) | (f.y ^ prev.y) | (f.z ^ prev.z)) >> leaf_shift_;
+      h = std::min(K, static_cast<int>(std::bit_width(x)));
+    }
+    starts[s] = static_cast<std::uint8_t>(h);
+    ++per[h];
+    prev = f;
+  }
+  std::vector<std::size_t> count(K, 0);  // cells of level L: slots with starts > L
+  for (int L = K - 1; L >= 0; --L) count[L] = per[L + 1] + (L + 1 < K ? count[L + 1] : 0);
+  int lo = 0;
+  while (lo < K && static_cast<double>(count[lo]) > cfg_.level_cells_max * n) ++lo;
+  if (lo == K) return;
+  cells_lo_ = lo;
+  cells_.resize(K - lo);
+  for (int L = lo; L < K; ++L) {
+    LodLevelCells& c = cells_[L - lo];
+    c.level = L;
+    c.first.reserve(count[L] + 1);
+    c.cells.reserve(count[L]);
+  }
+  struct Acc {
+    std::uint64_t sx, sy, sz;
+    std::uint32_t sr, sg, sb, count;
+    Fixed at;
+  };
+  std::vector<Acc> acc(K - lo);
+  const auto close = [&](int L) {
+    Acc& a = acc[L - lo];
+    if (a.count == 0) return;
+    const double e = edge_m(L), c = a.count;
+    const int sh = leaf_shift_ + L;
+    cells_[L - lo].cells.push_back({static_cast<float>(static_cast<double>(a.at.x >> sh) * e + static_cast<double>(a.sx) / c * kQuantum),
+                                    static_cast<float>(static_cast<double>(a.at.y >> sh) * e + static_cast<double>(a.sy) / c * kQuantum),
+                                    static_cast<float>(static_cast<double>(a.at.z >> sh) * e + static_cast<double>(a.sz) / c * kQuantum),
+                                    a.sr, a.sg, a.sb});
+    a = Acc{};
+  };
+  for (std::uint32_t s = 0; s < n; ++s) {
+    const Fixed f = to_fixed(pts_[s], "cells");
+    const Point& p = pts_[s];
+    for (int L = lo; L < K; ++L) {
+      Acc& a = acc[L - lo];
+      if (starts[s] > L) {
+        close(L);
+        cells_[L - lo].first.push_back(s);
+        a.at = f;
+      }
+      const std::int64_t mask = (std::int64_t{1} << (leaf_shift_ + L)) - 1;
+      a.sx += static_cast<std::uint64_t>(f.x & mask), a.sy += static_cast<std::uint64_t>(f.y & mask),
+          a.sz += static_cast<std::uint64_t>(f.z & mask);
+      a.sr += p.r, a.sg += p.g, a.sb += p.b, ++a.count;
+    }
+  }
+  for (int L = lo; L < K; ++L) {
+    close(L);
+    cells_[L - lo].first.push_back(n);
+    if (cells_[L - lo].size() != count[L]) throw std::logic_error("lod map: the cell arrays lost cells");
+  }
 }
 
 void LodMap::set_ranges() {
@@ -601,7 +704,11 @@ LodMemory LodMap::memory() const {
   m.points = points_;
   m.nodes = nodes_.size() - free_nodes_.size();
   m.inner_nodes = blocks_.size() - free_blocks_.size();
-  m.bytes = nodes_.capacity() * sizeof(Node) + blocks_.capacity() * sizeof(blocks_[0]) +
+  for (const LodLevelCells& c : cells_) {
+    m.cells += c.size();
+    m.cell_bytes += c.cells.capacity() * sizeof(LodCell) + c.first.capacity() * sizeof(std::uint32_t);
+  }
+  m.bytes = m.cell_bytes + cells_.capacity() * sizeof(LodLevelCells) + nodes_.capacity() * sizeof(Node) + blocks_.capacity() * sizeof(blocks_[0]) +
             pts_.capacity() * sizeof(Point) + links_.capacity() * sizeof(Link) + slot_key_.capacity() * sizeof(std::uint64_t) +
             key_table_.capacity() * sizeof(KeyEntry) + roots_.capacity() * sizeof(Root) +
             (free_nodes_.capacity() + free_blocks_.capacity()) * sizeof(std::uint32_t);
@@ -868,6 +975,9 @@ struct LodSelector::Frame {
   double voxel[16] = {};       ///< Eq. 12 size per region, 0 = unsampled
   double use_edge[16] = {};    ///< largest edge of a node across voxels that stands for its points
   double inv_voxel[16] = {};   ///< 1 / voxel
+  int cell_level[16] = {};     ///< coarsest level of the map's cell arrays with edge <= use_edge, -1: none
+  double inv_leaf_edge = 0;    ///< 1 / the map's leaf edge
+  std::uint32_t cursor[24] = {};  ///< by level: where the last seek in its cell array ended (walk order)
   WalkChunk* out = nullptr;    ///< where the selection puts its points (pass 2)
   LodSelectStats* stats = nullptr;
   // d0 pass
@@ -1028,6 +1138,56 @@ struct LodSelector::Frame {
     return std::max(1.0, ((centre - eye).norm() - e) * inv_d0);
   }
 
+  /// The level whose cells stand for the points of a node wholly inside sampled region k that is
+  /// coarser than use_edge: the coarsest level of the map's cell arrays with edge <= use_edge (times
+  /// the node's angular scale, the smallest of its points'), below `level`; -1 when it has none.
+  int cells_level(std::size_t k, int level, double scale) const {
+    int L = cell_level[k];
+    if (scale > 1) {
+      const double x = use_edge[k] * scale * inv_leaf_edge;
+      L = x >= 1 ? std::ilogb(x) : -1;
+      if (L >= 0 && !map.cells(L)) L = -1;
+    }
+    return L >= 0 && L < level && map.cells(L) ? L : -1;
+  }
+
+  /// The first cell of `lv` at or after the cursor whose first slot is >= `slot` (galloping from
+  /// the cursor: the walk reads each level's cells forward; from 0 if it passed `slot`).
+  static std::uint32_t seek(const LodLevelCells& lv, std::uint32_t j, std::uint32_t slot) {
+    const std::uint32_t* first = lv.first.data();
+    const auto n = static_cast<std::uint32_t>(lv.first.size());  // first[n - 1]: every point laid out, > slot
+    if (j >= n || first[j] > slot) j = 0;
+    std::uint32_t lo = j, hi = j, step = 1;
+    while (hi < n && first[hi] < slot) {
+      lo = hi + 1;
+      hi += step;
+      step *= 2;
+    }
+    return static_cast<std::uint32_t>(std::lower_bound(first + lo, first + std::min(hi + 1, n), slot) - first);
+  }
+
+  /// A node wholly inside sampled region k, with its run of slots: its cells of level L go into the
+  /// region's grid, as its descendants of level L would, with no walk and no point read. A leaf's
+  /// points come grouped into their level-L cells (of edge <= use_edge) too.
+  void add_cells(std::size_t k, const LodMap::Node& n, int L) {
+    const LodLevelCells& lv = *map.cells(L);
+    std::uint32_t j = seek(lv, cursor[L], n.first);
+    const std::uint32_t* first = lv.first.data();
+    if (first[j] != n.first) throw std::logic_error("lod selection: a node's run does not start a cell");
+    const std::uint32_t end = n.first + n.count, j0 = j;
+    LodGrid& g = out->grids[k];
+    const double ax = map.anchor().x(), ay = map.anchor().y(), az = map.anchor().z();
+    for (; first[j] < end; ++j) {
+      const LodCell& c = lv.cells[j];
+      const std::uint32_t cnt = first[j + 1] - first[j];
+      const double w = cnt, x = ax + c.x, y = ay + c.y, z = az + c.z;
+      g.add(x, y, z, x * w, y * w, z * w, c.sr, c.sg, c.sb, cnt);
+    }
+    cursor[L] = j;
+    out->points_in[k] += n.count;
+    stats->cells_used += j - j0;
+  }
+
   /// Whether a node wholly inside region k is taken at once: an unsampled region's node with a run
   /// of points, or a sampled region's node that stands for its points.
   bool taken_whole(std::size_t k, const LodMap::Node& n, int level, const std::array<std::int32_t, 3>& c) const {
@@ -1045,9 +1205,23 @@ struct LodSelector::Frame {
       stats->points_read += n.count;
       return;
     }
-    if (voxel[k] > 0 && taken_whole(k, n, level, c)) {
-      add_node(k, n, level, c);
-      return;
+    if (voxel[k] > 0) {
+      const double sc = scale(level, c);
+      if (map.edge_m(level) <= use_edge[k] * sc) {
+        add_node(k, n, level, c);
+        return;
+      }
+      if (n.first != LodMap::kNone) {
+        const int L = cells_level(k, level, sc);
+        if (L >= 0) {
+          add_cells(k, n, L);
+          return;
+        }
+      }
+      if (in_one_voxel(k, level, c)) {
+        add_node(k, n, level, c);
+        return;
+      }
     }
     if (map.is_leaf(n.count, level)) {
       if (voxel[k] > 0 && n.first != LodMap::kNone) {
@@ -1135,7 +1309,11 @@ struct LodSelector::Frame {
     const bool whole = mask == 0 && k >= 0 && taken_whole(static_cast<std::size_t>(k), n, level, c);
     if (whole || n.count <= most || map.is_leaf(n.count, level)) {
       items.push_back({i, level, c, k, mask});
-      weights.push_back(whole ? (voxel[k] == 0 ? n.count / 16 + 1 : 1) : n.count);
+      // Costs: a run copied, one add, a node's cells (about a point's add each, fewer than its
+      // points), its points.
+      const bool cells = !whole && mask == 0 && k >= 0 && voxel[k] > 0 && n.first != LodMap::kNone &&
+                         cells_level(static_cast<std::size_t>(k), level, scale(level, c)) >= 0;
+      weights.push_back(whole ? (voxel[k] == 0 ? n.count / 16 + 1 : 1) : cells ? n.count / 2 + 1 : n.count);
       return;
     }
     ++stats->nodes_visited;
@@ -1218,6 +1396,12 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
     fr.voxel[k] = out.voxel_size_m > 0 ? out.voxel_size_m : 0;
     fr.use_edge[k] = fr.voxel[k] * cfg_.node_fraction;
     fr.inv_voxel[k] = fr.voxel[k] > 0 ? 1.0 / fr.voxel[k] : 0.0;
+  }
+  fr.inv_leaf_edge = 1.0 / map.edge_m(0);
+  for (std::size_t k = 0; k < n; ++k) {
+    const double x = fr.use_edge[k] * fr.inv_leaf_edge;
+    const int L = fr.voxel[k] > 0 && x >= 1 ? std::ilogb(x) : -1;
+    fr.cell_level[k] = L >= 0 && map.cells(L) ? L : -1;
   }
   fr.inv_d0 = cfg_.angular && f.d0.d0_m > 0 ? 1.0 / f.d0.d0_m : 0.0;
 
@@ -1331,6 +1515,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
     const LodSelectStats& s = w.chunks[c].stats;
     stats_.nodes_visited += s.nodes_visited, stats_.nodes_used += s.nodes_used;
     stats_.points_read += s.points_read, stats_.points_classified += s.points_classified;
+    stats_.cells_used += s.cells_used;
   }
   if (fr.keep_all) {  // the frame's input: the kept points
     f.points_in = 0;

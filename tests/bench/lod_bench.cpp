@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <iostream>
 #include <map>
+#include <tuple>
 #include <utility>
 
 #include "fovea/common/acuity_error.hpp"
@@ -31,13 +32,15 @@ namespace {
 
 const fovea::Cloud& tiled(int n) { return fovea::bench::office1_tiled(n, "bench_lod"); }
 
-const fovea::LodMap& lod_map(int n, std::uint32_t leaf_points) {
-  static std::map<std::pair<int, std::uint32_t>, fovea::LodMap> maps;
-  auto it = maps.find({n, leaf_points});
+/// The map of office1 tiled n×n; cells: LodMapConfig::level_cells_max × 100 (0: no cell arrays).
+const fovea::LodMap& lod_map(int n, std::uint32_t leaf_points, int cells = 50) {
+  static std::map<std::tuple<int, std::uint32_t, int>, fovea::LodMap> maps;
+  auto it = maps.find({n, leaf_points, cells});
   if (it != maps.end()) return it->second;
   fovea::LodMapConfig cfg;
   cfg.leaf_points = leaf_points;
-  fovea::LodMap& m = maps.emplace(std::pair{n, leaf_points}, fovea::LodMap(cfg)).first->second;
+  cfg.level_cells_max = cells / 100.0;
+  fovea::LodMap& m = maps.emplace(std::tuple{n, leaf_points, cells}, fovea::LodMap(cfg)).first->second;
   m.build(tiled(n));
   return m;
 }
@@ -108,12 +111,12 @@ double cpu_ms(clockid_t clock) {
   return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
 }
 
-// BM_Lod/tiles/node_fraction·100/angular/leaf_points/threads/chunks: threads 1 selects on the
+// BM_Lod/tiles/node_fraction·100/angular/leaf_points/threads/chunks/cells: threads 1 selects on the
 // calling thread, more on a WorkerPool of threads − 1 workers and the caller (the server's encoder
 // pool is 2 helpers and the pipeline thread). cpu_ms: the process's CPU time a frame (every thread).
 void BM_Lod(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
-  const fovea::LodMap& lod = lod_map(n, static_cast<std::uint32_t>(state.range(3)));
+  const fovea::LodMap& lod = lod_map(n, static_cast<std::uint32_t>(state.range(3)), static_cast<int>(state.range(6)));
   const auto threads = static_cast<unsigned>(state.range(4));
   fovea::WorkerPool pool(threads > 1 ? threads - 1 : 0);
   fovea::LodSelectConfig cfg{state.range(1) / 100.0, state.range(2) != 0};
@@ -134,37 +137,50 @@ void BM_Lod(benchmark::State& state) {
   state.counters["visited"] = static_cast<double>(selector.stats().nodes_visited);
   state.counters["classified"] = static_cast<double>(selector.stats().points_classified);
   state.counters["merged"] = static_cast<double>(selector.stats().voxels_merged);
+  state.counters["cells_used"] = static_cast<double>(selector.stats().cells_used);
   const fovea::LodMemory mem = lod.memory();
   state.counters["lod_MB"] = static_cast<double>(mem.bytes) / 1e6;
+  state.counters["cells_MB"] = static_cast<double>(mem.cell_bytes) / 1e6;
+  state.counters["cells"] = static_cast<double>(mem.cells);
   state.counters["nodes"] = static_cast<double>(mem.nodes);
   state.counters["inner"] = static_cast<double>(mem.inner_nodes);
   quality(state, f, tiled(n));
 }
 
 // Interleaved so that both see the same machine load.
-// BM_Lod/tiles/node_fraction·100/angular/leaf_points/threads/chunks; the defaults are 50/0/8/-/16;
+// BM_Lod/tiles/node_fraction·100/angular/leaf_points/threads/chunks/cells; the defaults are
+// 50/0/8/-/16/50; cells 0: a map without cell arrays (the walk down to points);
 // node_fraction 0.01 takes only nodes that lie in one voxel of the grid (the exact path's output);
 // chunks 1 is one serial walk.
 BENCHMARK(BM_Exact)->Arg(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({1, 50, 0, 8, 1, 1})->Args({1, 50, 0, 8, 1, 16})->Args({1, 50, 0, 8, 2, 16})->Args({1, 100, 0, 8, 1, 16})->Args({1, 50, 0, 2, 1, 16})->Args({1, 50, 0, 32, 1, 16})->Args({1, 1, 0, 8, 1, 16})->Args({1, 50, 1, 8, 1, 16})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({1, 50, 0, 8, 1, 1, 50})->Args({1, 50, 0, 8, 1, 1, 0})->Args({1, 50, 0, 8, 2, 16, 0})->Args({1, 50, 0, 8, 1, 16, 50})->Args({1, 50, 0, 8, 2, 16, 50})->Args({1, 100, 0, 8, 1, 16, 50})->Args({1, 50, 0, 2, 1, 16, 50})->Args({1, 50, 0, 32, 1, 16, 50})->Args({1, 1, 0, 8, 1, 16, 50})->Args({1, 50, 1, 8, 1, 16, 50})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(2)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({2, 50, 0, 8, 1, 1})->Args({2, 50, 0, 8, 1, 16})->Args({2, 50, 0, 8, 2, 16})->Args({2, 100, 0, 8, 1, 16})->Args({2, 1, 0, 8, 1, 16})->Args({2, 50, 1, 8, 1, 16})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({2, 50, 0, 8, 1, 1, 50})->Args({2, 50, 0, 8, 1, 1, 0})->Args({2, 50, 0, 8, 2, 16, 0})->Args({2, 50, 0, 8, 1, 16, 50})->Args({2, 50, 0, 8, 2, 16, 50})->Args({2, 100, 0, 8, 1, 16, 50})->Args({2, 1, 0, 8, 1, 16, 50})->Args({2, 50, 1, 8, 1, 16, 50})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Exact)->Arg(4)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({4, 50, 0, 8, 1, 1})->Args({4, 50, 0, 8, 1, 16})->Args({4, 50, 0, 8, 2, 16})->Args({4, 50, 0, 8, 3, 16})->Args({4, 50, 0, 8, 2, 32})->Args({4, 100, 0, 8, 1, 16})->Args({4, 50, 0, 2, 1, 16})->Args({4, 1, 0, 8, 1, 16})->Args({4, 25, 0, 8, 1, 16})->Args({4, 50, 1, 8, 1, 16})->Args({4, 1, 0, 2, 1, 16})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({4, 50, 0, 8, 1, 1, 50})->Args({4, 50, 0, 8, 1, 1, 0})->Args({4, 50, 0, 8, 2, 16, 0})->Args({4, 50, 0, 8, 1, 16, 50})->Args({4, 50, 0, 8, 2, 16, 50})->Args({4, 50, 0, 8, 3, 16, 50})->Args({4, 50, 0, 8, 2, 32, 50})->Args({4, 100, 0, 8, 1, 16, 50})->Args({4, 50, 0, 2, 1, 16, 50})->Args({4, 1, 0, 8, 1, 16, 50})->Args({4, 25, 0, 8, 1, 16, 50})->Args({4, 50, 1, 8, 1, 16, 50})->Args({4, 1, 0, 2, 1, 16, 50})->Unit(benchmark::kMillisecond);
 // 16.3 M points (office1 8×8): needs ~2 GB.
 BENCHMARK(BM_Exact)->Arg(8)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Lod)->Args({8, 50, 0, 8, 1, 1})->Args({8, 50, 0, 8, 1, 16})->Args({8, 50, 0, 8, 2, 16})->Args({8, 1, 0, 8, 1, 16})->Args({8, 50, 1, 8, 1, 16})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Lod)->Args({8, 50, 0, 8, 1, 1, 50})->Args({8, 50, 0, 8, 1, 1, 0})->Args({8, 50, 0, 8, 2, 16, 0})->Args({8, 50, 0, 8, 1, 16, 50})->Args({8, 50, 0, 8, 2, 16, 50})->Args({8, 1, 0, 8, 1, 16, 50})->Args({8, 50, 1, 8, 1, 16, 50})->Unit(benchmark::kMillisecond);
 
 /// Building the pyramid of a static map once (what the server does at load).
+/// BM_LodBuild/tiles/cells (level_cells_max × 100; 0: no cell arrays).
 void BM_LodBuild(benchmark::State& state) {
   const fovea::Cloud& map = tiled(static_cast<int>(state.range(0)));
+  fovea::LodMapConfig cfg;
+  cfg.level_cells_max = static_cast<double>(state.range(1)) / 100.0;
+  fovea::LodMemory mem;
   for (auto _ : state) {
-    fovea::LodMap m;
+    fovea::LodMap m(cfg);
     m.build(map);
+    mem = m.memory();
     benchmark::DoNotOptimize(m.size());
   }
+  state.counters["MB"] = static_cast<double>(mem.bytes) / 1e6;
+  state.counters["cells_MB"] = static_cast<double>(mem.cell_bytes) / 1e6;
+  state.counters["B_a_point"] = static_cast<double>(mem.bytes) / static_cast<double>(map.size());
+  state.counters["cell_B_a_point"] = static_cast<double>(mem.cell_bytes) / static_cast<double>(map.size());
 }
-BENCHMARK(BM_LodBuild)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(2);
+BENCHMARK(BM_LodBuild)->Args({1, 0})->Args({1, 50})->Args({2, 0})->Args({2, 50})->Args({4, 0})->Args({4, 50})->Args({8, 0})->Args({8, 50})->Unit(benchmark::kMillisecond)->Iterations(2);
 
 /// The live map's pyramid: the redkitchen frames 0–99 fused with ground-truth poses (FusionConfig
 /// defaults, 2 threads), the pyramid following each frame's change feed as the server's fusion

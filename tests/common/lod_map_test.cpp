@@ -435,14 +435,23 @@ TEST(LodMap, IncrementalUpdatesEqualABuildFromScratch) {
   ASSERT_EQ(inc.size(), scratch.size());
   for (int l = 0; l <= inc.root_level(); ++l) EXPECT_EQ(inc.nodes(l), scratch.nodes(l)) << "level " << l;
   EXPECT_EQ(sorted(inc.points()), sorted(scratch.points()));
-  // The selections agree as sets (the order of points within a leaf is the order they came in).
+  // The selections agree: the unsampled regions as sets (the order of points within a leaf is the
+  // order they came in), the sampled ones within the selection's tolerance (the updated map's
+  // nodes have no runs, so it walks down to their points; the built one reads its cell arrays).
   LodSelector a, b;
   const Profile p = profile("F3");
   const FoveatedFrame fa = a.run(inc, gazes()[1], p);
+  EXPECT_EQ(a.stats().cells_used, 0u);
   const FoveatedFrame& fb = b.run(scratch, gazes()[1], p);
+  EXPECT_GT(b.stats().cells_used, 0u);
   for (std::size_t k = 0; k < fa.regions.size(); ++k) {
     EXPECT_EQ(fa.regions[k].points_in, fb.regions[k].points_in);
-    EXPECT_EQ(sorted(fa.regions[k].points), sorted(fb.regions[k].points));
+    if (fa.regions[k].voxel_size_m == 0) {
+      EXPECT_EQ(sorted(fa.regions[k].points), sorted(fb.regions[k].points));
+    } else if (fb.regions[k].points.size() >= 1000) {
+      EXPECT_NEAR(static_cast<double>(fa.regions[k].points.size()) / static_cast<double>(fb.regions[k].points.size()), 1.0, 0.05);
+      EXPECT_GT(psnr_d1(fb.regions[k].points, fa.regions[k].points).psnr_db, 50.0);
+    }
   }
   // Compacted, it holds runs of points again and selects the same frame (as a set) with them.
   LodMap packed = inc;
@@ -715,6 +724,232 @@ TEST(LodMap, ParallelSelectionIsTheSameFrameWhateverTheThreads) {
   EXPECT_GT(voxels, 100000u);
   EXPECT_GT(merged, 100u);        // the chunks did share voxels
   EXPECT_LT(moved, voxels / 100);  // only voxels on the chunks' seams may differ, by float rounding  // only voxels on the chunks' seams may differ, by float rounding
+}
+
+/// The map's fixed-point cell of `p` at a level of edge `edge_m` (as LodMap computes it: offsets
+/// from the anchor in 2^-20 m steps, floored to the cell).
+std::array<std::int64_t, 3> fixed_cell(const LodMap& map, const Point& p, double edge_m) {
+  const auto steps = static_cast<std::int64_t>(std::llround(edge_m * 1048576.0));
+  const double d[3] = {p.x - map.anchor().x(), p.y - map.anchor().y(), p.z - map.anchor().z()};
+  std::array<std::int64_t, 3> c{};
+  for (int a = 0; a < 3; ++a) {
+    const std::int64_t f = std::llround(d[a] * 1048576.0);
+    c[a] = f >= 0 ? f / steps : -((-f + steps - 1) / steps);
+  }
+  return c;
+}
+
+TEST(LodMap, CellArraysAreThePointsGroupedByCell) {
+  // Every built level's cell array equals a brute-force grouping of the map's points into that
+  // level's cells: as many cells, each with its points' count, colour sums and centroid (float),
+  // its slots all inside it; the finest level built is the finest with at most half as many cells
+  // as points; the memory is as stated.
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMap map;
+  map.build(cloud);
+  int finest = -1, built = 0;
+  std::size_t cells = 0;
+  for (int l = 0; l < map.root_level(); ++l) {
+    struct Sums {
+      std::size_t n = 0;
+      std::uint64_t r = 0, g = 0, b = 0;
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    };
+    std::map<std::array<std::int64_t, 3>, Sums> truth;
+    for (const Point& p : cloud) {
+      Sums& t = truth[fixed_cell(map, p, map.edge_m(l))];
+      ++t.n, t.r += p.r, t.g += p.g, t.b += p.b;
+      t.sum += Eigen::Vector3d(p.x, p.y, p.z);
+    }
+    const LodLevelCells* lv = map.cells(l);
+    if (!lv) {
+      EXPECT_EQ(finest, -1) << "level " << l << ": no cells above a level with cells";
+      EXPECT_GT(truth.size(), cloud.size() / 2) << "level " << l;
+      continue;
+    }
+    SCOPED_TRACE("level " + std::to_string(l));
+    if (finest < 0) finest = l;
+    ++built;
+    ASSERT_EQ(lv->level, l);
+    EXPECT_LE(truth.size(), cloud.size() / 2);
+    ASSERT_EQ(lv->size(), truth.size());
+    ASSERT_EQ(lv->first.size(), lv->size() + 1);
+    EXPECT_EQ(lv->first.front(), 0u);
+    EXPECT_EQ(lv->first.back(), cloud.size());
+    cells += lv->size();
+    std::size_t bad = 0;
+    for (std::size_t i = 0; i < lv->size(); ++i) {
+      ASSERT_LT(lv->first[i], lv->first[i + 1]);
+      const auto key = fixed_cell(map, map.point(lv->first[i]), map.edge_m(l));
+      for (std::uint32_t s = lv->first[i]; s < lv->first[i + 1]; ++s) bad += fixed_cell(map, map.point(s), map.edge_m(l)) != key;
+      const auto it = truth.find(key);
+      ASSERT_NE(it, truth.end());
+      const auto& [n, r, g, b, sum] = std::tie(it->second.n, it->second.r, it->second.g, it->second.b, it->second.sum);
+      ASSERT_EQ(lv->count(i), n);
+      EXPECT_EQ(lv->cells[i].sr, r);
+      EXPECT_EQ(lv->cells[i].sg, g);
+      EXPECT_EQ(lv->cells[i].sb, b);
+      const Eigen::Vector3d c = map.anchor() + Eigen::Vector3d(lv->cells[i].x, lv->cells[i].y, lv->cells[i].z);
+      ASSERT_LT((c - sum / static_cast<double>(n)).norm(), 1e-5) << "cell " << i;
+    }
+    EXPECT_EQ(bad, 0u);
+  }
+  EXPECT_GE(finest, 1);
+  EXPECT_EQ(built, map.root_level() - finest);
+  const LodMemory m = map.memory();
+  EXPECT_EQ(m.cells, cells);
+  EXPECT_EQ(m.cell_bytes, cells * (sizeof(LodCell) + sizeof(std::uint32_t)) + built * sizeof(std::uint32_t));
+  EXPECT_LE(m.cell_bytes, cloud.size() * 20);  // docs/LOD.md: at most 28 B a cell, at most 0.7 cells a point here
+  // None asked for: none built, and none counted.
+  LodMapConfig none;
+  none.level_cells_max = 0;
+  LodMap bare(none);
+  bare.build(cloud);
+  for (int l = 0; l <= bare.root_level(); ++l) EXPECT_EQ(bare.cells(l), nullptr);
+  EXPECT_EQ(bare.memory().cell_bytes, 0u);
+  EXPECT_EQ(bare.memory().bytes + m.cell_bytes + built * sizeof(LodLevelCells), m.bytes);  // memory() counts them
+}
+
+/// Calls f(node, level) for every node of the map.
+template <class F>
+void for_each_node(const LodMap& map, F&& f) {
+  auto walk = [&](auto&& self, std::uint32_t i, int l) -> void {
+    const LodMap::Node& n = map.node(i);
+    f(n, l);
+    if (map.is_leaf(n.count, l)) return;
+    for (std::uint32_t c : map.children(n))
+      if (c != LodMap::kNone) self(self, c, l - 1);
+  };
+  for (const LodMap::Root& r : map.roots()) walk(walk, r.node, map.root_level());
+}
+
+/// Checks that every node with a run holds exactly the cells of each finer built level whose first
+/// slot lies in its run: the cell found by binary search starts at its first slot, and the cells up
+/// to its end sum to its count and colour sums and average to its centroid. Returns the nodes checked.
+std::size_t expect_runs_hold_their_cells(const LodMap& map) {
+  std::size_t checked = 0, bad = 0;
+  for_each_node(map, [&](const LodMap::Node& n, int level) {
+    if (n.first == LodMap::kNone || n.count == 0) return;
+    for (int l = 0; l < level; ++l) {
+      const LodLevelCells* lv = map.cells(l);
+      if (!lv) continue;
+      auto j = static_cast<std::size_t>(std::lower_bound(lv->first.begin(), lv->first.end(), n.first) - lv->first.begin());
+      if (lv->first[j] != n.first) {
+        ++bad;
+        continue;
+      }
+      std::uint64_t count = 0, r = 0, g = 0, b = 0;
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      for (; lv->first[j] < n.first + n.count; ++j) {
+        const LodCell& c = lv->cells[j];
+        count += lv->count(j), r += c.sr, g += c.sg, b += c.sb;
+        sum += static_cast<double>(lv->count(j)) * Eigen::Vector3d(c.x, c.y, c.z);
+      }
+      const bool ok = count == n.count && lv->first[j] == n.first + n.count && r == n.sr && g == n.sg && b == n.sb;
+      bad += !ok;
+      ++checked;
+      if (ok && n.count > 0) {  // the cells' centroids average to the node's points' (float rounding)
+        Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+        for (const Point& q : map.range(n)) mean += Eigen::Vector3d(q.x, q.y, q.z);
+        bad += (mean / n.count - (map.anchor() + sum / static_cast<double>(count))).norm() > 1e-5;
+      }
+    }
+  });
+  EXPECT_EQ(bad, 0u);
+  return checked;
+}
+
+TEST(LodMap, ANodesRunHoldsExactlyItsCells) {
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  LodMapConfig cfg;
+  cfg.anchor = Eigen::Vector3d(0.3, -0.2, 2.0);  // the same cells for both maps
+  LodMap map(cfg);
+  map.build(cloud);
+  EXPECT_GT(expect_runs_hold_their_cells(map), 50000u);
+  // A map made by apply() and compacted: its leaves' points laid out in Morton order too.
+  std::vector<KeyedPoint> keyed;
+  for (std::size_t i = 0; i < cloud.size(); ++i) keyed.push_back({i, cloud[(i * 7919) % cloud.size()]});
+  LodMap updated(cfg);
+  updated.apply({}, keyed);
+  EXPECT_EQ(updated.cells(map.root_level() - 1), nullptr);  // never laid out: no cells
+  updated.compact();
+  ASSERT_TRUE(updated.ranges());
+  EXPECT_GT(expect_runs_hold_their_cells(updated), 50000u);
+  for (int l = 0; l < map.root_level(); ++l) {
+    ASSERT_EQ(map.cells(l) == nullptr, updated.cells(l) == nullptr) << "level " << l;
+    if (map.cells(l)) {
+      EXPECT_EQ(map.cells(l)->size(), updated.cells(l)->size()) << "level " << l;
+    }
+  }
+}
+
+TEST(LodMap, UpdatedNodesFallBackToTheWalkAndTheFrameIsAFreshBuilds) {
+  // A built map updated by apply(): the nodes it changed lose their runs and are walked, the others
+  // still read their cells; the frame then equals (the unsampled regions as sets, the sampled ones
+  // within the selection's tolerance) the frame of a map built at once from the same points, and
+  // compacted it is that frame exactly (as sets).
+  FOVEA_REQUIRE_DATA_FILE(path, "pcl/office1.pcd");
+  const Cloud cloud = load_cloud(path);
+  std::vector<KeyedPoint> keyed;
+  for (std::size_t i = 0; i < cloud.size(); ++i) keyed.push_back({i, cloud[i]});
+  LodMap map;
+  map.build(keyed);
+  std::map<std::uint64_t, Point> truth;
+  for (const KeyedPoint& k : keyed) truth[k.key] = k.point;
+  std::vector<std::uint64_t> removed;
+  std::vector<KeyedPoint> upserted;
+  for (std::size_t i = 0; i < cloud.size(); i += 37) {
+    if (i % 2 == 0) {
+      removed.push_back(i);
+      truth.erase(i);
+    } else {
+      Point p = cloud[i];
+      p.x += 0.03f, p.r = 7;
+      upserted.push_back({i, p});
+      truth[i] = p;
+    }
+  }
+  map.apply(removed, upserted);
+  ASSERT_FALSE(map.ranges());
+  expect_runs_hold_their_cells(map);  // the nodes that kept their runs still hold their cells
+  std::vector<KeyedPoint> now;
+  for (const auto& [k, p] : truth) now.push_back({k, p});
+  LodMap fresh;
+  fresh.build(now);
+  Cloud now_cloud;
+  for (const KeyedPoint& k : now) now_cloud.push_back(k.point);
+  Foveator exact;
+  for (const char* name : {"F2", "F3"}) {
+    const Profile p = profile(name);
+    for (std::size_t g = 0; g < 2; ++g) {
+      SCOPED_TRACE(std::string(name) + " gaze " + std::to_string(g));
+      LodSelector a, b, c;
+      const FoveatedFrame& fu = a.run(map, gazes()[g], p);
+      EXPECT_GT(a.stats().cells_used, 1000u);  // the unchanged nodes still read their cells
+      const FoveatedFrame& ff = b.run(fresh, gazes()[g], p);
+      EXPECT_GT(b.stats().cells_used, a.stats().cells_used);
+      ASSERT_EQ(fu.regions.size(), ff.regions.size());
+      for (std::size_t k = 0; k < fu.regions.size(); ++k) {
+        EXPECT_EQ(fu.regions[k].points_in, ff.regions[k].points_in);
+        if (fu.regions[k].voxel_size_m == 0) {
+          EXPECT_EQ(sorted(fu.regions[k].points), sorted(ff.regions[k].points));
+        } else if (ff.regions[k].points.size() >= 1000) {
+          const double ratio = static_cast<double>(fu.regions[k].points.size()) / static_cast<double>(ff.regions[k].points.size());
+          EXPECT_NEAR(ratio, 1.0, 0.03) << fu.regions[k].spec->name;
+          EXPECT_GT(psnr_d1(ff.regions[k].points, fu.regions[k].points).psnr_db, 50.0) << fu.regions[k].spec->name;
+        }
+      }
+      expect_like_exact(exact.run(now_cloud, gazes()[g], p), fu, 0.10, 40.0, "updated against exact");
+      LodMap packed = map;
+      packed.compact();
+      const FoveatedFrame& fp = c.run(packed, gazes()[g], p);
+      EXPECT_EQ(c.stats().cells_used, b.stats().cells_used);
+      for (std::size_t k = 0; k < fp.regions.size(); ++k)
+        EXPECT_EQ(sorted(fp.regions[k].points), sorted(ff.regions[k].points)) << fp.regions[k].spec->name;
+    }
+  }
 }
 
 TEST(LodMap, TiledMapIsTheCloudRepeated) {

@@ -41,6 +41,10 @@ struct LodMapConfig {
   double leaf_edge_m = 1.0 / 512;
   int root_level = 14;       ///< roots are leaf_edge_m·2^root_level (32 m by default), 1..20
   std::uint32_t leaf_points = 8;  ///< a node with more points than this has children, 1..1024
+  /// Per-level cell arrays (LodMap::cells()): built for every level from the finest one with at
+  /// most this many occupied cells a point up to root_level − 1, whenever the map is laid out
+  /// (build(), compact()). 0: none (the selection then walks the tree down to points). [0, 1].
+  double level_cells_max = 0.5;
   /// Cell anchor A in the map frame (metres). When unset (NaN), build() takes the centre of the
   /// cloud's bounding box rounded to metres and apply() on an empty map its first point's.
   Eigen::Vector3d anchor = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
@@ -64,7 +68,29 @@ struct LodNodeView {
 
 struct LodMemory {
   std::size_t points = 0, nodes = 0, inner_nodes = 0;
+  std::size_t cells = 0;       ///< cells of the per-level cell arrays (LodMap::cells())
+  std::size_t cell_bytes = 0;  ///< their share of `bytes`
   std::size_t bytes = 0;  ///< what the structure holds allocated (capacities, not sizes)
+};
+
+/// One occupied cell of a level of the map's cell arrays (LodMap::cells()): the centroid of its
+/// points relative to the anchor (metres, from the fixed-point sums, rounded to float: 2 µm at
+/// 30 m from the anchor) and their colour sums; its count is the gap to the next cell's first slot.
+struct LodCell {
+  float x, y, z;
+  std::uint32_t sr, sg, sb;
+};
+
+/// Every occupied cell of one level (edge leaf_edge·2^level) in the order of the points' slots
+/// (the Morton order of a laid-out map): cell i holds the slots [first[i], first[i + 1]), so a node
+/// of a coarser level whose points are the run [f, f + count) holds exactly the cells whose first
+/// slot lies in that run (a leaf's points included: its cells are those of its points).
+struct LodLevelCells {
+  int level = 0;
+  std::vector<std::uint32_t> first;  ///< cells + 1 entries, the last = the points laid out
+  std::vector<LodCell> cells;
+  std::size_t size() const { return cells.size(); }
+  std::uint32_t count(std::size_t i) const { return first[i + 1] - first[i]; }
 };
 
 class LodMap {
@@ -144,6 +170,14 @@ class LodMap {
   std::uint64_t layout_id() const { return layout_id_; }
   /// A node's points when it holds a run (Node::first != kNone).
   std::span<const Point> range(const Node& n) const { return {pts_.data() + n.first, n.count}; }
+  /// The cell array of `level` as the map was last laid out (build(), compact()), nullptr when that
+  /// level has none (finer than the finest built, see LodMapConfig::level_cells_max, or the map was
+  /// never laid out). A node that holds a run (Node::first != kNone: its points are those of the
+  /// layout, apply() clears it on the nodes it changes) holds exactly the cells of any finer level
+  /// whose first slot lies in its run; the other nodes' cells are stale.
+  const LodLevelCells* cells(int level) const {
+    return level >= cells_lo_ && level - cells_lo_ < static_cast<int>(cells_.size()) ? &cells_[level - cells_lo_] : nullptr;
+  }
   int root_level() const { return cfg_.root_level; }
   /// Centroid of a node of `level` whose cube is `cell`, relative to the anchor (metres).
   Eigen::Vector3d local_centroid(const Node& n, int level, const std::array<std::int32_t, 3>& cell) const {
@@ -193,6 +227,9 @@ class LodMap {
   void new_layout();
   void set_ranges();
   void relayout();
+  void build_cells();
+  std::vector<LodLevelCells> cells_;  ///< levels cells_lo_.. (build_cells())
+  int cells_lo_ = 0;
   std::vector<std::uint32_t> free_nodes_, free_blocks_;
   std::uint32_t free_slots_ = kNone;
   std::size_t points_ = 0;
@@ -212,6 +249,7 @@ struct LodSelectStats {
   std::size_t nodes_used = 0;     ///< nodes that stood for their points (one centroid each)
   std::size_t points_read = 0;    ///< leaf points read one by one
   std::size_t points_classified = 0;  ///< of those, points of leaves on a region boundary (d0 pass included)
+  std::size_t cells_used = 0;     ///< cells of the map's cell arrays added to a sampled region's grid
   std::size_t voxels_merged = 0;  ///< output voxels that more than one chunk of the walk added to
 };
 
