@@ -805,6 +805,7 @@ class LodGrid {
     acc_.clear();
     for (const Block& b : blocks_) table_[b.slot] = kNone;  // touch only the used entries
     blocks_.clear();
+    std::fill(std::begin(recent_), std::end(recent_), kNone);
     if (table_.empty()) table_.assign(256, kNone);
     last_block_ = kNone;
     cur_ = kNone;
@@ -854,10 +855,11 @@ class LodGrid {
 
  private:
   static constexpr std::uint32_t kNone = UINT32_MAX;
+  static constexpr int kB = 2;  ///< blocks of 2^kB voxels an axis
   struct Block {
     std::int32_t bx, by, bz;
     std::uint32_t slot;  ///< its entry in table_
-    std::uint32_t idx[64];
+    std::uint32_t idx[1 << (3 * kB)];
   };
   std::int32_t cell(double c) const {
     return static_cast<std::int32_t>(floor64(std::clamp(c * inv_, -2147483520.0, 2147483520.0)));
@@ -868,12 +870,20 @@ class LodGrid {
   }
   Acc& at(std::int32_t ix, std::int32_t iy, std::int32_t iz) {
     if (cur_ != kNone && ix == cur_i_[0] && iy == cur_i_[1] && iz == cur_i_[2]) return acc_[cur_];
-    const std::int32_t bx = ix >> 2, by = iy >> 2, bz = iz >> 2;
+    return at_slow(ix, iy, iz);
+  }
+  __attribute__((noinline)) Acc& at_slow(std::int32_t ix, std::int32_t iy, std::int32_t iz) {
+    const std::int32_t bx = ix >> kB, by = iy >> kB, bz = iz >> kB;
     if (!(last_block_ != kNone && last_b_[0] == bx && last_b_[1] == by && last_b_[2] == bz)) {
-      last_block_ = find_block(bx, by, bz);
+      // The walk's input comes in Morton order, so it goes back and forth between a few
+      // neighbouring blocks: a direct-mapped cache of the 4×4×4 blocks around, before the hash.
+      std::uint32_t& r = recent_[(bx & 3) | (by & 3) << 2 | (bz & 3) << 4];
+      if (r == kNone || blocks_[r].bx != bx || blocks_[r].by != by || blocks_[r].bz != bz) r = find_block(bx, by, bz);
+      last_block_ = r;
       last_b_[0] = bx, last_b_[1] = by, last_b_[2] = bz;
     }
-    std::uint32_t& idx = blocks_[last_block_].idx[(ix & 3) | (iy & 3) << 2 | (iz & 3) << 4];
+    constexpr std::int32_t m = (1 << kB) - 1;
+    std::uint32_t& idx = blocks_[last_block_].idx[(ix & m) | (iy & m) << kB | (iz & m) << (2 * kB)];
     if (idx == kNone) {
       idx = static_cast<std::uint32_t>(acc_.size());
       const bool inner = ix >= in_lo_[0] && ix <= in_hi_[0] && iy >= in_lo_[1] && iy <= in_hi_[1] && iz >= in_lo_[2] &&
@@ -916,6 +926,7 @@ class LodGrid {
   std::vector<Block> blocks_;
   std::vector<std::uint32_t> table_;
   std::uint32_t last_block_ = kNone, cur_ = kNone;
+  std::uint32_t recent_[64];  ///< blocks by the low 2 bits of their coordinates (begin() clears it)
   std::int32_t last_b_[3] = {0, 0, 0}, cur_i_[3] = {0, 0, 0};
   std::int64_t in_lo_[3] = {1, 1, 1}, in_hi_[3] = {0, 0, 0};  ///< voxels inside the current item (none: all seams)
 };
