@@ -19,6 +19,9 @@
 // 48 B per node and 32 B per inner node (its 8 child links), plus for a keyed map (built from keyed
 // points, or after the first apply()) a key table of 16 B a slot at a load of at most 1/2. Leaves
 // hold on average several points, so there are fewer nodes than points (office1: docs/LOD.md).
+// Plus the per-level cell arrays (cells()): 28 B a cell, every occupied cell of each level from the
+// finest with at most LodMapConfig::level_cells_max (1/2) cells a point up to root_level − 1 (on
+// office1 and its tilings about 0.57 cells, 16 B, a point: docs/LOD.md).
 //
 // Thread-safety: a LodMap is not thread-safe for build()/apply(); const members (and LodSelector
 // runs over one const map) may run from any number of threads.
@@ -254,10 +257,12 @@ struct LodSelectStats {
 };
 
 struct LodSelectConfig {
-  /// A node stands for its points in a sampled region when all of them fall into one voxel of the
-  /// region's grid (edge v, Eq. 12: then exactly), or when its edge <= node_fraction × v (then its
-  /// centroid goes to the voxel that holds it, though some of its points lie in the next one);
-  /// otherwise its children (or a leaf's points) are read. The output is resampled on the exact
+  /// A node stands for its points in a sampled region when its edge <= node_fraction × v (edge v,
+  /// Eq. 12; then its centroid goes to the voxel that holds it, though some of its points may lie
+  /// in the next one); a coarser node adds its cells of the coarsest level of the map's cell arrays
+  /// within node_fraction × v when it holds its run of slots (LodMap::cells()), else it stands for
+  /// its points when all of them fall into one voxel of the region's grid (then exactly), else its
+  /// children (or a leaf's points) are read. The output is resampled on the exact
   /// path's grid of edge v, so every region gets voxels of exactly its Eq. 12 size; smaller
   /// fractions read more nodes and follow the exact centroids more closely, and a tiny one (1e-6)
   /// gives the exact path's voxels and centroids (to float rounding). (0, 1].
@@ -299,7 +304,12 @@ struct KeepCone {
 /// sphere: one that lies in one region is emitted whole (an unsampled region: its points, one copy
 /// of its run of slots; a sampled one: its centroid, or its children, see node_fraction), one that
 /// straddles a boundary is descended down to its points, which are classified by the exact path's
-/// rule (ConeClassifier), so the partition is the exact one. FoveatedFrame::partition_ms is the
+/// rule (ConeClassifier), so the partition is the exact one. A sampled region's node coarser than
+/// node_fraction·v that holds a run of slots adds its cells of the coarsest level of the map's cell
+/// arrays within node_fraction·v (LodMap::cells(): found by a search from where the walk's last
+/// search at that level ended) instead of being walked down to its points, so a leaf's points come
+/// grouped into cells of that edge as an inner node's do; a node without a run (changed by
+/// apply()) or a region whose node_fraction·v is finer than the finest level built is walked. FoveatedFrame::partition_ms is the
 /// d0 pass (serial), sampling_ms the selection (its chunks on the executor, see
 /// LodSelectConfig::chunks). Not thread-safe: one selector per pipeline thread.
 class LodSelector {
