@@ -503,6 +503,8 @@ void LodMap::build_cells() {
     Fixed at;
   };
   std::vector<Acc> acc(K - lo);
+  // Points are summed at the finest level; a closing cell adds its sums to its parent's (its
+  // offsets moved by its place in the parent), so the pass costs O(points + cells).
   const auto close = [&](int L) {
     Acc& a = acc[L - lo];
     if (a.count == 0) return;
@@ -512,23 +514,28 @@ void LodMap::build_cells() {
                                     static_cast<float>(static_cast<double>(a.at.y >> sh) * e + static_cast<double>(a.sy) / c * kQuantum),
                                     static_cast<float>(static_cast<double>(a.at.z >> sh) * e + static_cast<double>(a.sz) / c * kQuantum),
                                     a.sr, a.sg, a.sb});
+    if (L + 1 < K) {
+      Acc& up = acc[L + 1 - lo];
+      const auto moved = [&](std::int64_t at) { return static_cast<std::uint64_t>((at >> sh) & 1) << sh; };
+      up.sx += a.sx + a.count * moved(a.at.x), up.sy += a.sy + a.count * moved(a.at.y), up.sz += a.sz + a.count * moved(a.at.z);
+      up.sr += a.sr, up.sg += a.sg, up.sb += a.sb, up.count += a.count;
+    }
     a = Acc{};
   };
+  const std::int64_t mask = (std::int64_t{1} << (leaf_shift_ + lo)) - 1;
   for (std::uint32_t s = 0; s < n; ++s) {
     const Fixed f = to_fixed(pts_[s], "cells");
     const Point& p = pts_[s];
-    for (int L = lo; L < K; ++L) {
-      Acc& a = acc[L - lo];
-      if (starts[s] > L) {
-        close(L);
-        cells_[L - lo].first.push_back(s);
-        a.at = f;
-      }
-      const std::int64_t mask = (std::int64_t{1} << (leaf_shift_ + L)) - 1;
-      a.sx += static_cast<std::uint64_t>(f.x & mask), a.sy += static_cast<std::uint64_t>(f.y & mask),
-          a.sz += static_cast<std::uint64_t>(f.z & mask);
-      a.sr += p.r, a.sg += p.g, a.sb += p.b, ++a.count;
+    const int top = std::min<int>(starts[s], K);
+    for (int L = lo; L < top; ++L) close(L);  // finer first: each adds into its parent
+    for (int L = lo; L < top; ++L) {
+      cells_[L - lo].first.push_back(s);
+      acc[L - lo].at = f;
     }
+    Acc& a = acc[0];
+    a.sx += static_cast<std::uint64_t>(f.x & mask), a.sy += static_cast<std::uint64_t>(f.y & mask),
+        a.sz += static_cast<std::uint64_t>(f.z & mask);
+    a.sr += p.r, a.sg += p.g, a.sb += p.b, ++a.count;
   }
   for (int L = lo; L < K; ++L) {
     close(L);
