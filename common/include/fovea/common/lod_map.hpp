@@ -21,7 +21,10 @@
 // hold on average several points, so there are fewer nodes than points (office1: docs/LOD.md).
 // Plus the per-level cell arrays (cells()): 28 B a cell, every occupied cell of each level from the
 // finest with at most LodMapConfig::level_cells_max (1/2) cells a point up to root_level − 1 (on
-// office1 and its tilings about 0.57 cells, 16 B, a point: docs/LOD.md).
+// office1 and its tilings about 0.57 cells, 16 B, a point: docs/LOD.md). Bound: no level built holds
+// more cells than level_cells_max a point and there are at most root_level of them, so at most
+// level_cells_max · root_level · 28 B a point (196 B at the defaults, for points too sparse to share
+// cells at any level; coarser levels of real maps shrink about fourfold a level).
 //
 // Thread-safety: a LodMap is not thread-safe for build()/apply(); const members (and LodSelector
 // runs over one const map) may run from any number of threads.
