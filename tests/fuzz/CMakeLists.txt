@@ -27,7 +27,8 @@ set(CODEC_SOURCES
   ${FOVEA_ROOT}/common/src/codec/entropy.cpp
   ${FOVEA_ROOT}/common/src/codec/fovea_settings.cpp
   ${FOVEA_ROOT}/common/src/codec/fovea_encoder.cpp
-  ${FOVEA_ROOT}/common/src/codec/fovea_decoder.cpp)
+  ${FOVEA_ROOT}/common/src/codec/fovea_decoder.cpp
+  ${FOVEA_ROOT}/common/src/codec/octree_kernels.cpp)
 
 add_library(fovea_codec_fuzz STATIC ${CODEC_SOURCES})
 target_include_directories(fovea_codec_fuzz PUBLIC ${FOVEA_ROOT}/common/include)
