@@ -1160,13 +1160,14 @@ struct LodSelector::Frame {
   /// coarser than use_edge: the coarsest level of the map's cell arrays with edge <= use_edge (times
   /// the node's angular scale, the smallest of its points'), below `level`; -1 when it has none.
   int cells_level(std::size_t k, int level, double scale) const {
-    int L = cell_level[k];
-    if (scale > 1) {
-      const double x = use_edge[k] * scale * inv_leaf_edge;
-      L = x >= 1 ? std::ilogb(x) : -1;
-      if (L >= 0 && !map.cells(L)) L = -1;
-    }
-    return L >= 0 && L < level && map.cells(L) ? L : -1;
+    const int L = scale > 1 ? cell_level_within(use_edge[k] * scale) : cell_level[k];
+    return L < level ? L : -1;
+  }
+  /// The coarsest level of the map's cell arrays whose edge is <= `edge` (metres), -1 when none is.
+  int cell_level_within(double edge) const {
+    const double x = edge * inv_leaf_edge;
+    const int L = x >= 1 ? std::ilogb(x) : -1;
+    return L >= 0 && map.cells(L) ? L : -1;
   }
 
   /// The first cell of `lv` at or after the cursor whose first slot is >= `slot` (galloping from
@@ -1416,11 +1417,7 @@ const FoveatedFrame& LodSelector::run(const LodMap& map, const GazeRay& ray, con
     fr.inv_voxel[k] = fr.voxel[k] > 0 ? 1.0 / fr.voxel[k] : 0.0;
   }
   fr.inv_leaf_edge = 1.0 / map.edge_m(0);
-  for (std::size_t k = 0; k < n; ++k) {
-    const double x = fr.use_edge[k] * fr.inv_leaf_edge;
-    const int L = fr.voxel[k] > 0 && x >= 1 ? std::ilogb(x) : -1;
-    fr.cell_level[k] = L >= 0 && map.cells(L) ? L : -1;
-  }
+  for (std::size_t k = 0; k < n; ++k) fr.cell_level[k] = fr.cell_level_within(fr.use_edge[k]);  // unsampled: edge 0, none
   fr.inv_d0 = cfg_.angular && f.d0.d0_m > 0 ? 1.0 / f.d0.d0_m : 0.0;
 
   // Pass 2 in chunks: the walk is cut into subtrees (split(), in the serial walk's order) and those

@@ -1,13 +1,14 @@
 // The `fovea` decoder's octree loops in each of their forms (octree_kernels.hpp).
 #include "octree_kernels.hpp"
 
-#include <array>
 #include <bit>
 #include <cstring>
 
 #if defined(__x86_64__)
 #include <immintrin.h>
 #endif
+
+#include "fovea_format.hpp"
 
 namespace fovea::codec::detail {
 
@@ -28,13 +29,6 @@ const ChildTable& child_table() {
 
 namespace {
 
-/// The tail's popcounts from a table (std::popcount without the popcnt instruction is a libgcc call).
-constexpr std::array<std::uint8_t, 256> kPopcount = [] {
-  std::array<std::uint8_t, 256> t{};
-  for (unsigned i = 0; i < 256; ++i) t[i] = static_cast<std::uint8_t>(std::popcount(i));
-  return t;
-}();
-
 /// Eight occupancy bytes a step (the popcount of the 64-bit word; a zero byte is one whose
 /// (b - 1) & ~b sets its top bit).
 [[gnu::always_inline]] inline std::uint64_t count_children_impl(const std::uint8_t* occ, std::size_t n, bool& empty) {
@@ -47,9 +41,12 @@ constexpr std::array<std::uint8_t, 256> kPopcount = [] {
     zero |= (v - 0x0101010101010101ull) & ~v & 0x8080808080808080ull;
   }
   empty = zero != 0;
+  // The tail's popcounts from the format's table (std::popcount without the popcnt instruction is
+  // a libgcc call).
+  const std::uint8_t* popcount = fovea_format::maps().popcount;
   for (; i < n; ++i) {
     empty |= occ[i] == 0;
-    total += kPopcount[occ[i]];
+    total += popcount[occ[i]];
   }
   return total;
 }
